@@ -1,0 +1,89 @@
+"""Delayed-regulation errors, the synchronization verdict and the design certificate.
+
+e_i(k) = x_i(k) − x_r(k − κ_ir) (homogeneous, state) or y_i(k) − y_r(k − κ_ir)
+(heterogeneous, output), defined for k ≥ κ_ir (SPEC §2). The run is synchronized when
+max_i ‖e_i(T)‖ ≤ tolerance · (1 + max_k ‖reference(k)‖) (SPEC §5).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .models import spectral_radius
+
+
+def error_bound(tolerance: float, reference: np.ndarray) -> float:
+    """tolerance · (1 + max_k ‖reference(k)‖) for a reference of shape (T+1, dim)."""
+    ref_max = float(np.max(np.linalg.norm(reference, axis=1))) if reference.size else 0.0
+    return float(tolerance) * (1.0 + ref_max)
+
+
+def is_synchronized(errors_final: np.ndarray, bound: float) -> bool:
+    """Every agent has an error at T (κ_ir ≤ T) and max_i ‖e_i(T)‖ ≤ bound."""
+    if errors_final.size == 0 or np.any(np.isnan(errors_final)):
+        return False
+    return bool(np.max(errors_final) <= bound)
+
+
+def settling_step(max_error: np.ndarray, bound: float, first_complete: int) -> int | None:
+    """First k ≥ first_complete from which max_i ‖e_i(k)‖ ≤ bound holds to the end (None if never).
+
+    ``first_complete`` is max_i κ_ir: before it some agent has no error yet, so the bound
+    cannot hold "for every agent".
+    """
+    T = max_error.size - 1
+    if first_complete > T:
+        return None
+    ok = np.asarray(max_error <= bound)
+    if not ok[-1]:
+        return None
+    bad = np.flatnonzero(~ok)
+    k = int(bad[-1]) + 1 if bad.size else 0
+    return max(k, int(first_complete))
+
+
+def closed_loop_matrix(tree, groups) -> np.ndarray:
+    """The full delay-free closed-loop matrix with the reference removed (dense; small N).
+
+    ``groups`` is a list of (Agent, GenericController, internal indices). State order: for
+    each agent (internal order) its x_i then x_c,i. With all delays zero and y_r = 0 this is the
+    matrix whose Schur stability the paper's proofs establish first.
+    """
+    N = tree.n_agents
+    model = [None] * N
+    for agent, ctrl, idx in groups:
+        for i in np.asarray(idx):
+            model[int(i)] = (agent, ctrl)
+    sizes = [a.n + c.nc for a, c in model]
+    offs = np.concatenate([[0], np.cumsum(sizes)])
+    M = np.zeros((offs[-1], offs[-1]))
+    c = tree.coefficients
+    for i in range(N):
+        a, k = model[i]
+        n = a.n
+        o = offs[i]
+        # own dynamics: x⁺ = A x + B F_c x_c ; x_c⁺ = A_c x_c + B_1 c C x + B_2 c H_c x_c + B_z C^m x
+        M[o:o + n, o:o + n] = a.A
+        M[o:o + n, o + n:o + n + k.nc] = a.B @ k.Fc
+        M[o + n:o + n + k.nc, o:o + n] = c[i] * k.B1 @ a.C + k.Bz @ a.Cm
+        M[o + n:o + n + k.nc, o + n:o + n + k.nc] = k.Ac + c[i] * k.B2 @ k.Hc
+        j = int(tree.parent[i])
+        if j >= 0:
+            aj, kj = model[j]
+            oj = offs[j]
+            M[o + n:o + n + k.nc, oj:oj + aj.n] -= c[i] * k.B1 @ aj.C
+            M[o + n:o + n + k.nc, oj + aj.n:oj + aj.n + kj.nc] -= c[i] * k.B2 @ kj.Hc
+    return M
+
+
+def network_certificate(tree, groups, protocol_rho_A: float, dense_limit: int = 200) -> dict:
+    """The graph-dependent part of the certificate: max_i |d̄_ii|·ρ(A) and, for N ≤ dense_limit,
+    the spectral radius of the full delay-free closed loop."""
+    dii = 1.0 - tree.coefficients
+    out = {"max_dbar_ii": float(np.max(np.abs(dii))), "max_dbar_ii_times_rho_A": float(np.max(np.abs(dii))
+                                                                                        * protocol_rho_A)}
+    if tree.n_agents <= dense_limit:
+        out["rho_closed_loop_delay_free"] = spectral_radius(closed_loop_matrix(tree, groups))
+    else:
+        out["rho_closed_loop_delay_free"] = None
+    return out

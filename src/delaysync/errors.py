@@ -1,0 +1,32 @@
+"""Exceptions raised by delaysync.
+
+Every error caused by bad input derives from :class:`DelaysyncError`, itself a
+``ValueError``, and carries a one-line message that names the offending field,
+matrix or node, so the CLI can print it without a traceback (SPEC §6).
+"""
+
+from __future__ import annotations
+
+
+class DelaysyncError(ValueError):
+    """Base class for bad input (exit code 2 in the CLI)."""
+
+
+class ModelError(DelaysyncError):
+    """An agent or exosystem model is malformed or violates an assumption."""
+
+
+class NetworkError(DelaysyncError):
+    """The communication network is not a valid directed spanning tree."""
+
+
+class DesignError(DelaysyncError):
+    """A protocol cannot be designed, or user-given gains are not acceptable."""
+
+
+class ScenarioError(DelaysyncError):
+    """A scenario file is malformed (unknown key, wrong type, ...)."""
+
+
+class MemoryEstimateError(DelaysyncError):
+    """A run would need more memory than the machine has available."""

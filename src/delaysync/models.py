@@ -1,0 +1,266 @@
+"""Agent and exosystem models, with validation.
+
+=========================  =======================
+paper                      code
+=========================  =======================
+(A, B, C)                  ``Agent.A``, ``Agent.B``, ``Agent.C``
+C_i^m (local measurement)  ``Agent.Cm``
+(A_r, C_r), x_r(0)         ``Exosystem.A``, ``Exosystem.C``, ``Exosystem.x0``
+=========================  =======================
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import ModelError
+
+#: Eigenvalues with modulus above ``1 + UNIT_TOL`` count as outside the closed unit disc.
+UNIT_TOL = 1e-9
+
+
+def as_matrix(value, name: str, *, rows: int | None = None, cols: int | None = None) -> np.ndarray:
+    """Convert ``value`` to a finite 2-D float array, or raise an error naming ``name``."""
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ModelError(f"matrix {name} must be a list of rows of numbers") from None
+    if arr.ndim == 1 and arr.size and rows is None and cols is not None and cols == arr.size:
+        arr = arr.reshape(1, -1)
+    if arr.ndim == 0:
+        arr = arr.reshape(1, 1)
+    if arr.ndim != 2:
+        raise ModelError(f"matrix {name} must be 2-D (a list of rows); got {arr.ndim} dimensions")
+    if arr.size == 0:
+        raise ModelError(f"matrix {name} is empty")
+    if not np.all(np.isfinite(arr)):
+        raise ModelError(f"matrix {name} has non-finite entries (NaN or inf)")
+    if rows is not None and arr.shape[0] != rows:
+        raise ModelError(f"matrix {name} has {arr.shape[0]} rows, expected {rows} (shape {arr.shape})")
+    if cols is not None and arr.shape[1] != cols:
+        raise ModelError(f"matrix {name} has {arr.shape[1]} columns, expected {cols} (shape {arr.shape})")
+    return arr
+
+
+def as_vector(value, name: str, *, size: int | None = None) -> np.ndarray:
+    """Convert ``value`` to a finite 1-D float array, or raise an error naming ``name``."""
+    try:
+        arr = np.array(value, dtype=float).reshape(-1) if np.ndim(value) <= 2 else None
+    except (TypeError, ValueError):
+        arr = None
+    if arr is None or (np.ndim(value) == 2 and min(np.shape(value)) != 1):
+        raise ModelError(f"vector {name} must be a list of numbers")
+    if not np.all(np.isfinite(arr)):
+        raise ModelError(f"vector {name} has non-finite entries (NaN or inf)")
+    if size is not None and arr.size != size:
+        raise ModelError(f"vector {name} has {arr.size} entries, expected {size}")
+    return arr
+
+
+def spectral_radius(M: np.ndarray) -> float:
+    """Largest modulus of the eigenvalues of a square matrix (0 for an empty one)."""
+    if M.size == 0:
+        return 0.0
+    return float(np.max(np.abs(np.linalg.eigvals(M))))
+
+
+def _unstable_modes_controllable(A: np.ndarray, B: np.ndarray, tol: float = 1e-9) -> list[complex]:
+    """Eigenvalues with |λ| ≥ 1 that fail the PBH rank test rank[A − λI, B] = n."""
+    n = A.shape[0]
+    bad = []
+    for lam in np.linalg.eigvals(A):
+        if abs(lam) < 1 - 1e-9:
+            continue
+        M = np.hstack([A - lam * np.eye(n), B])
+        s = np.linalg.svd(M, compute_uv=False)
+        if s.size < n or s[n - 1] <= tol * max(1.0, s[0]):
+            bad.append(complex(lam))
+    return bad
+
+
+def uncontrollable_unstable_modes(A, B) -> list[complex]:
+    """Modes of A on or outside the unit circle that B cannot reach (empty ⇔ stabilizable)."""
+    return _unstable_modes_controllable(np.asarray(A, float), np.asarray(B, float))
+
+
+def unobservable_unstable_modes(A, C) -> list[complex]:
+    """Modes of A on or outside the unit circle that C cannot see (empty ⇔ detectable)."""
+    return _unstable_modes_controllable(np.asarray(A, float).T, np.asarray(C, float).T)
+
+
+def _fmt_eigs(eigs) -> str:
+    return ", ".join(f"{complex(e).real:.4g}{complex(e).imag:+.4g}j" for e in eigs)
+
+
+@dataclass(frozen=True, eq=False)
+class Agent:
+    """A discrete-time agent x(k+1) = A x + B u, y = C x, z = C^m x.
+
+    Parameters
+    ----------
+    A, B, C : array_like
+        State, input and output matrices (n×n, n×m, p×n).
+    Cm : array_like, optional
+        Local measurement matrix C_i^m (q×n) of an introspective agent; default identity.
+    name : str, optional
+        Used in error messages (e.g. ``"agent"`` or ``"models[2]"``).
+
+    Shapes and finiteness are checked on construction; the paper's assumptions are checked by
+    :meth:`check_homogeneous` (Assumption 1) or by the heterogeneous design (Assumption 2).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    Cm: np.ndarray | None = None
+    name: str = "agent"
+    _key: bytes = field(init=False, repr=False)
+
+    def __post_init__(self):
+        nm = self.name
+        A = as_matrix(self.A, f"{nm}.A")
+        if A.shape[0] != A.shape[1]:
+            raise ModelError(f"matrix {nm}.A must be square; got shape {A.shape}")
+        n = A.shape[0]
+        B = as_matrix(self.B, f"{nm}.B", rows=n)
+        C = as_matrix(self.C, f"{nm}.C", cols=n)
+        Cm = np.eye(n) if self.Cm is None else as_matrix(self.Cm, f"{nm}.Cm", cols=n)
+        for attr, val in (("A", A), ("B", B), ("C", C), ("Cm", Cm)):
+            val.setflags(write=False)
+            object.__setattr__(self, attr, val)
+        key = b"".join(np.ascontiguousarray(M).tobytes() + str(M.shape).encode() for M in (A, B, C, Cm))
+        object.__setattr__(self, "_key", key)
+
+    @property
+    def n(self) -> int:
+        """State dimension."""
+        return self.A.shape[0]
+
+    @property
+    def m(self) -> int:
+        """Input dimension."""
+        return self.B.shape[1]
+
+    @property
+    def p(self) -> int:
+        """Output dimension."""
+        return self.C.shape[0]
+
+    @property
+    def q(self) -> int:
+        """Local measurement dimension."""
+        return self.Cm.shape[0]
+
+    @property
+    def full_state(self) -> bool:
+        """True when C = I (full-state coupling)."""
+        return self.p == self.n and np.array_equal(self.C, np.eye(self.n))
+
+    def same_model(self, other: Agent) -> bool:
+        """True when both agents have identical matrices (they then share one design)."""
+        return self._key == other._key
+
+    def __hash__(self):
+        return hash(self._key)
+
+    def __eq__(self, other):
+        return isinstance(other, Agent) and self._key == other._key
+
+    def check_homogeneous(self) -> None:
+        """Check the paper's Assumption 1, raising :class:`ModelError` naming the matrix.
+
+        All eigenvalues of A in the closed unit disc; (A, B) stabilizable; (A, C) detectable.
+        """
+        nm = self.name
+        eigs = np.linalg.eigvals(self.A)
+        out = eigs[np.abs(eigs) > 1 + UNIT_TOL]
+        if out.size:
+            raise ModelError(
+                f"matrix {nm}.A has eigenvalues outside the closed unit disc ({_fmt_eigs(out)}; "
+                f"max |λ| = {np.max(np.abs(out)):.6g}), violating Assumption 1"
+            )
+        bad = uncontrollable_unstable_modes(self.A, self.B)
+        if bad:
+            raise ModelError(
+                f"({nm}.A, {nm}.B) is not stabilizable: mode(s) {_fmt_eigs(bad)} cannot be reached by {nm}.B"
+            )
+        bad = unobservable_unstable_modes(self.A, self.C)
+        if bad:
+            raise ModelError(
+                f"({nm}.A, {nm}.C) is not detectable: mode(s) {_fmt_eigs(bad)} are not seen by {nm}.C"
+            )
+
+    def to_dict(self) -> dict:
+        return {"A": self.A.tolist(), "B": self.B.tolist(), "C": self.C.tolist(), "Cm": self.Cm.tolist()}
+
+
+@dataclass(frozen=True, eq=False)
+class Exosystem:
+    """The reference generator x_r(k+1) = A_r x_r, y_r = C_r x_r, x_r(0) = x0."""
+
+    A: np.ndarray
+    C: np.ndarray
+    x0: np.ndarray
+    name: str = "exosystem"
+
+    def __post_init__(self):
+        nm = self.name
+        A = as_matrix(self.A, f"{nm}.A")
+        if A.shape[0] != A.shape[1]:
+            raise ModelError(f"matrix {nm}.A must be square; got shape {A.shape}")
+        C = as_matrix(self.C, f"{nm}.C", cols=A.shape[0])
+        x0 = as_vector(self.x0, f"{nm}.x0", size=A.shape[0])
+        for attr, val in (("A", A), ("C", C), ("x0", x0)):
+            val.setflags(write=False)
+            object.__setattr__(self, attr, val)
+
+    @property
+    def n(self) -> int:
+        return self.A.shape[0]
+
+    @property
+    def p(self) -> int:
+        return self.C.shape[0]
+
+    @classmethod
+    def for_agent(cls, agent: Agent, x0) -> Exosystem:
+        """The homogeneous exosystem (paper eq. (exo)): the agents' own A and C."""
+        return cls(agent.A, agent.C, x0)
+
+    def check_matches(self, agent: Agent) -> None:
+        """Homogeneous MAS: the exosystem must use the agents' A and C (SPEC §2)."""
+        if self.A.shape != agent.A.shape or not np.allclose(self.A, agent.A, rtol=0, atol=1e-12):
+            raise ModelError(f"matrix {self.name}.A differs from agent.A (identical agents track x_r(k+1) = A x_r)")
+        if self.C.shape != agent.C.shape or not np.allclose(self.C, agent.C, rtol=0, atol=1e-12):
+            raise ModelError(f"matrix {self.name}.C differs from agent.C (identical agents track y_r = C x_r)")
+
+    def check_heterogeneous(self) -> None:
+        """Assumption 3 (relaxed to |λ| ≤ 1): (C_r, A_r) observable, eigenvalues in the closed unit disc."""
+        eigs = np.linalg.eigvals(self.A)
+        out = eigs[np.abs(eigs) > 1 + UNIT_TOL]
+        if out.size:
+            raise ModelError(
+                f"matrix {self.name}.A has eigenvalues outside the closed unit disc ({_fmt_eigs(out)}); "
+                "the reference would diverge"
+            )
+        n = self.n
+        O = np.vstack([self.C @ np.linalg.matrix_power(self.A, k) for k in range(n)])
+        s = np.linalg.svd(O, compute_uv=False)
+        if s.size < n or s[n - 1] <= 1e-10 * max(1.0, s[0]) * n:
+            raise ModelError(f"({self.name}.C, {self.name}.A) is not observable (Assumption 3)")
+
+    def trajectory(self, start: int, stop: int) -> np.ndarray:
+        """States x_r(k) for k = start .. stop-1 (start ≥ 0), shape (stop-start, n)."""
+        out = np.empty((max(stop - start, 0), self.n))
+        x = self.x0.copy()
+        for _ in range(start):
+            x = self.A @ x
+        for i in range(out.shape[0]):
+            out[i] = x
+            x = self.A @ x
+        return out
+
+    def to_dict(self) -> dict:
+        return {"A": self.A.tolist(), "C": self.C.tolist(), "x0": self.x0.tolist()}

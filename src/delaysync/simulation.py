@@ -1,0 +1,327 @@
+"""The simulator: one engine for every protocol in the generic form (SPEC §3).
+
+The exosystem is node 0 (the root's parent): its output is y_r and its shared variable is 0,
+so the root and every other agent go through one code path. Delayed signals come from ring
+buffers of length max(κ)+1 and max(κ̂)+1, so memory is O(N · max delay), never O(N · T)
+unless trajectories are asked for. The time loop is vectorised over agents: agents that share a
+model form a contiguous group and each group is advanced with a few matrix products per step.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import analysis
+from ._version import __version__
+from .design import GenericController
+from .errors import DelaysyncError, MemoryEstimateError, ModelError
+from .models import Agent, Exosystem, as_vector
+from .network import Tree
+
+DEFAULT_RECORD_LIMIT = 50  #: "all" trajectories are recorded by default only up to this many agents
+
+
+@dataclass
+class Group:
+    """Agents sharing one model and one controller; ``index`` are internal (tree) indices."""
+
+    agent: Agent
+    controller: GenericController
+    index: np.ndarray
+
+
+@dataclass
+class SimulationResult:
+    """What a run produces. Arrays over agents use the tree's internal order (``labels``).
+
+    Attributes
+    ----------
+    errors_final : ndarray (N,)
+        ‖e_i(T)‖, NaN for agents with κ_ir > T.
+    max_error : ndarray (T+1,)
+        max_i ‖e_i(k)‖ over agents with k ≥ κ_ir (NaN when none).
+    reference : ndarray (T+1, dim)
+        The signal being tracked, undelayed: x_r(k) (state errors) or y_r(k) (output errors).
+    errors : ndarray (T+1, N) or None
+        ‖e_i(k)‖ for every agent and step (NaN where k < κ_ir), only when asked for.
+    recorded_labels, states, outputs
+        Recorded trajectories (states padded with NaN to the largest n) for the labels asked for.
+    """
+
+    labels: tuple
+    path_delays: np.ndarray
+    steps: int
+    error_kind: str
+    errors_final: np.ndarray
+    max_error: np.ndarray
+    reference: np.ndarray
+    reference_output: np.ndarray
+    tolerance: float
+    bound: float
+    synchronized: bool
+    settling_step: int | None
+    transient_peak: float
+    simulate_seconds: float
+    seed: int | None
+    protocol_kind: str
+    message: str = ""
+    errors: np.ndarray | None = None
+    recorded_labels: tuple = ()
+    states: np.ndarray | None = None
+    outputs: np.ndarray | None = None
+    scenario_name: str | None = None
+    scenario_text: str | None = None
+    engine: str = "numpy"
+    version: str = __version__
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def n_agents(self) -> int:
+        return len(self.labels)
+
+    @property
+    def max_error_final(self) -> float:
+        return float(np.nanmax(self.errors_final)) if np.any(~np.isnan(self.errors_final)) else float("nan")
+
+    def error_of(self, label) -> np.ndarray:
+        """‖e_i(k)‖ for one recorded label (requires ``errors`` to be recorded)."""
+        if self.errors is None:
+            raise DelaysyncError("errors were not recorded: simulate(..., record_errors=True)")
+        return self.errors[:, self.labels.index(label)]
+
+    def summary(self, errors_limit: int = 10_000) -> dict:
+        """The JSON summary of ``delaysync run --json`` (SPEC §5)."""
+        out = {
+            "scenario": self.scenario_name,
+            "agents": self.n_agents,
+            "steps": self.steps,
+            "protocol": self.protocol_kind,
+            "max_error_final": _num(self.max_error_final),
+            "synchronized": bool(self.synchronized),
+            "settling_step": self.settling_step,
+            "tolerance": self.tolerance,
+            "error_bound": self.bound,
+            "transient_peak": _num(self.transient_peak),
+            "max_path_delay": int(np.max(self.path_delays)),
+            "simulate_seconds": self.simulate_seconds,
+            "seed": self.seed,
+            "engine": self.engine,
+            "version": self.version,
+            "error_kind": self.error_kind,
+            "message": self.message,
+        }
+        if self.n_agents <= errors_limit:
+            out["errors_final"] = {str(lab): _num(v) for lab, v in zip(self.labels, self.errors_final)}
+        out.update(self.extra)
+        return out
+
+
+def _num(v) -> float | None:
+    v = float(v)
+    return None if np.isnan(v) else v
+
+
+def available_memory() -> int:
+    """Bytes of memory available to a new allocation (MemAvailable, else a large number)."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return 1 << 60
+
+
+def estimate_memory(N: int, steps: int, n_state: int, n_ctrl: int, p: int, n_shared: int, max_delay: int,
+                    max_protocol_delay: int, record_errors: bool = False, n_recorded: int = 0) -> int:
+    """Peak bytes of a time-major run (buffers, states, temporaries, network arrays, recordings)."""
+    f = 8
+    buffers = (max_delay + 1) * (N + 1) * p + (max_protocol_delay + 1) * (N + 1) * n_shared
+    per_agent = 3 * (n_state + n_ctrl + p + n_shared) + 6 * (p + n_shared) + 4 * max(n_state, p) + 4
+    network = 12 * N  # parent, weight, delays, path delays, coefficients, indices
+    rec = (steps + 1) * (N if record_errors else 0) + (steps + 1) * n_recorded * (n_state + p)
+    ref = (steps + 1) * (n_state + p) * 2
+    return int(f * (buffers + N * per_agent + network + rec + ref))
+
+
+def _initial_states(tree: Tree, groups: list[Group], initial, seed, scale: float) -> list[np.ndarray]:
+    """Agent states per group: standard normal with ``seed`` (× scale), overridden by label."""
+    rng = np.random.default_rng(seed)
+    states = [scale * rng.standard_normal((g.index.size, g.agent.n)) for g in groups]
+    if initial:
+        where = {}
+        for gi, g in enumerate(groups):
+            for row, i in enumerate(g.index):
+                where[int(i)] = (gi, row)
+        for lab, vec in initial.items():
+            i = _find_label(tree, lab)
+            gi, row = where[i]
+            states[gi][row] = as_vector(vec, f"simulation.initial[{str(lab)!r}]", size=groups[gi].agent.n)
+    return states
+
+
+def _find_label(tree: Tree, lab) -> int:
+    try:
+        return tree.index(lab)
+    except DelaysyncError:
+        pass
+    # scenario files give labels as strings: match the string form of the tree's labels
+    for cand in (lab, str(lab)):
+        for tl in tree.labels[: min(len(tree.labels), 10_000_000)]:
+            if str(tl) == str(cand):
+                return tree.index(tl)
+    raise ModelError(f"simulation.initial: node {lab!r} is not in the network")
+
+
+def make_groups(tree: Tree, protocol, agents=None) -> list[Group]:
+    """Pair every agent with its model and controller.
+
+    ``agents`` is None or an Agent (identical agents: the protocol's model), a mapping label →
+    Agent, or a pair (models, model_index) with model_index[i] the model of internal agent i.
+    """
+    N = tree.n_agents
+    if not protocol.heterogeneous:
+        agent, ctrl = protocol.controllers()[0]
+        if agent is not None and isinstance(agents, Agent) and not agents.same_model(agent):
+            raise ModelError("agent: the agents' model differs from the one the protocol was designed for")
+        return [Group(agent, ctrl, np.arange(N))]
+    if isinstance(agents, tuple) and len(agents) == 2:
+        models, which = agents
+        which = np.asarray(which, dtype=np.int64)
+    elif isinstance(agents, Mapping):
+        models, which_list, seen = [], [], {}
+        for lab in tree.labels:
+            a = agents.get(lab, agents.get(str(lab)))
+            if a is None:
+                raise ModelError(f"models: node {lab!r} has no model")
+            k = seen.get(a)
+            if k is None:
+                k = seen[a] = len(models)
+                models.append(a)
+            which_list.append(k)
+        which = np.asarray(which_list, dtype=np.int64)
+    else:
+        raise ModelError("models: heterogeneous agents need a mapping label → Agent or (models, model_index)")
+    if which.shape != (N,):
+        raise ModelError(f"models: model_index has {which.size} entries for {N} agents")
+    groups = []
+    for k, a in enumerate(models):
+        idx = np.flatnonzero(which == k)
+        if idx.size:
+            groups.append(Group(a, protocol.controller_for(a), idx))
+    return groups
+
+
+def simulate(tree: Tree, protocol, exosystem: Exosystem, steps: int, *, agents=None, initial=None, seed=0,
+             history: str = "zero", tolerance: float = 1e-6, record=None, record_errors: bool = False,
+             initial_scale: float = 1.0, progress: Callable[[int, int], None] | None = None,
+             memory_limit: int | None = None, engine: str = "auto") -> SimulationResult:
+    """Simulate the delayed closed loop for ``steps`` steps.
+
+    Parameters
+    ----------
+    tree : Tree
+        The network (any directed spanning tree, any delays).
+    protocol : Protocol or HeterogeneousProtocol
+        Designed beforehand from the agent models alone.
+    exosystem : Exosystem
+        The reference generator (homogeneous: the agents' own A and C).
+    steps : int
+        Horizon T; k = 0 .. T.
+    agents : optional
+        Heterogeneous: mapping label → Agent, or (models, model_index per internal agent).
+    initial : mapping label → state, optional
+        Explicit agent states; the others are drawn N(0, initial_scale²) with ``seed``.
+    history : {"zero", "initial"}
+        What a not-yet-arrived value counts as: zero, or the sender's initial value.
+    record : None, "all" or sequence of labels
+        Whose state/output trajectories to keep (None: nobody; memory stays O(N)).
+    record_errors : bool
+        Keep ‖e_i(k)‖ for all agents and steps ((T+1)·N floats).
+    progress : callable(k, T), optional
+        Called now and then during the run (the CLI draws a progress bar with it).
+    """
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
+        raise DelaysyncError(f"simulation.steps must be an integer ≥ 0; got {steps!r}")
+    steps = int(steps)
+    if history not in ("zero", "initial"):
+        raise DelaysyncError(f"simulation.history must be 'zero' or 'initial'; got {history!r}")
+    if not (isinstance(tolerance, (int, float)) and tolerance > 0 and np.isfinite(tolerance)):
+        raise DelaysyncError(f"simulation.tolerance must be a positive number; got {tolerance!r}")
+    groups = make_groups(tree, protocol, agents)
+    hetero = protocol.heterogeneous
+    if not hetero:
+        exosystem.check_matches(groups[0].agent)
+    N = tree.n_agents
+    if record == "all":
+        rec_idx = np.arange(N)
+    elif record is None:
+        rec_idx = np.zeros(0, np.int64)
+    else:
+        rec_idx = np.array([_find_label(tree, lab) for lab in record], dtype=np.int64)
+
+    n_max = max(g.agent.n for g in groups)
+    nc_max = max(g.controller.nc for g in groups)
+    p = groups[0].agent.p
+    nxi = groups[0].controller.n_shared
+    for g in groups:
+        if g.agent.p != (exosystem.p if hetero else p):
+            raise ModelError(f"{g.agent.name}.C has {g.agent.p} outputs; the exosystem has {exosystem.p}")
+    need = estimate_memory(N, steps, n_max, nc_max, p, nxi, int(tree.delay.max()),
+                           int(tree.protocol_delay.max()), record_errors, rec_idx.size)
+    limit = available_memory() if memory_limit is None else memory_limit
+    if need > limit:
+        raise MemoryEstimateError(
+            f"simulation: the run needs about {need / 2**30:.3g} GiB but only {limit / 2**30:.3g} GiB is available"
+        )
+
+    X0 = _initial_states(tree, groups, initial, seed, initial_scale)
+    # reference: x_r(k) and y_r(k) for k = 0..T, computed once (O(T), not O(N·T))
+    xr = exosystem.trajectory(0, steps + 1)
+    yr = xr @ exosystem.C.T
+    ref = yr if hetero else xr
+
+    from .engine_numpy import run_time_major
+
+    t0 = time.perf_counter()
+    out = run_time_major(tree, groups, X0, xr, yr, steps, hetero, history, rec_idx, record_errors, progress)
+    secs = time.perf_counter() - t0
+
+    pd = tree.path_delays
+    bound = analysis.error_bound(tolerance, ref)
+    first_complete = int(pd.max())
+    sync = analysis.is_synchronized(out["errors_final"], bound)
+    settle = analysis.settling_step(out["max_error"], bound, first_complete) if sync else None
+    if first_complete > steps:
+        msg = (f"the horizon T = {steps} is shorter than the longest path delay {first_complete}: "
+               "some agents have no error yet")
+    elif sync:
+        msg = f"synchronized: max_i ||e_i(T)|| <= {bound:.3g} from step {settle} on"
+    else:
+        msg = f"not synchronized: max_i ||e_i(T)|| = {np.nanmax(out['errors_final']):.3g} > {bound:.3g}"
+    peak = float(np.nanmax(out["max_error"])) if np.any(~np.isnan(out["max_error"])) else float("nan")
+    return SimulationResult(
+        labels=tree.labels, path_delays=pd, steps=steps, error_kind="output" if hetero else "state",
+        errors_final=out["errors_final"], max_error=out["max_error"], reference=ref, reference_output=yr,
+        tolerance=float(tolerance), bound=bound, synchronized=sync, settling_step=settle, transient_peak=peak,
+        simulate_seconds=secs, seed=seed, protocol_kind=protocol.kind, message=msg, errors=out.get("errors"),
+        recorded_labels=tuple(tree.labels[i] for i in rec_idx), states=out.get("states"),
+        outputs=out.get("outputs"), engine=out.get("engine", "numpy"),
+    )
+
+
+def default_record(tree: Tree, limit: int = DEFAULT_RECORD_LIMIT) -> Sequence | str:
+    """"all" for small networks, else the root and a handful of the deepest agents."""
+    if tree.n_agents <= limit:
+        return "all"
+    deepest = np.argsort(tree.path_delays)[-(limit - 1):]
+    return [tree.labels[0]] + [tree.labels[i] for i in deepest if i != 0]
