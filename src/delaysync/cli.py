@@ -1,0 +1,271 @@
+"""The ``delaysync`` command line (SPEC §5).
+
+Exit codes: 0 success; 1 ran but did not synchronize; 2 bad input (one line on stderr).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ._version import __version__
+from .errors import DelaysyncError
+
+EXIT_OK, EXIT_NOT_SYNC, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse's own errors: one line, exit code 2
+        sys.stderr.write(f"delaysync: error: {message}\n")
+        raise SystemExit(EXIT_BAD_INPUT)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="delaysync", description="Scale-free delayed regulated synchronization of discrete-time MAS.")
+    p.add_argument("--version", action="version", version=f"delaysync {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    r = sub.add_parser("run", help="simulate a scenario (file or built-in name)")
+    r.add_argument("scenario")
+    r.add_argument("--steps", type=int)
+    r.add_argument("--seed", type=int)
+    r.add_argument("--plot", metavar="FILE", help="write the figure (PNG, PDF, SVG)")
+    r.add_argument("--json", action="store_true", help="print one JSON object")
+    r.add_argument("--out", metavar="FILE", help="write results (.npz), whole or not at all")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--engine", choices=["auto", "numpy", "compiled"], default="auto")
+    d = sub.add_parser("design", help="print the designed protocol")
+    d.add_argument("scenario")
+    d.add_argument("--json", action="store_true")
+    c = sub.add_parser("check", help="validate and print the certificate")
+    c.add_argument("scenario")
+    c.add_argument("--json", action="store_true")
+    sub.add_parser("examples", help="list the built-in scenarios")
+    s = sub.add_parser("show", help="print a built-in scenario's TOML")
+    s.add_argument("name")
+    return p
+
+
+def _progress_bar(enabled: bool):
+    if not enabled:
+        return None
+    state = {"t0": time.perf_counter(), "last": -1}
+
+    def cb(k, T):
+        pct = int(100 * k / max(T, 1))
+        if pct == state["last"]:
+            return
+        state["last"] = pct
+        bar = "#" * (pct // 4) + "-" * (25 - pct // 4)
+        sys.stderr.write(f"\r[{bar}] {pct:3d}% step {k}/{T} {time.perf_counter() - state['t0']:.1f}s")
+        if k >= T:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+    return cb
+
+
+def _progress_enabled(quiet: bool) -> bool:
+    return (not quiet) and sys.stderr.isatty() and not os.environ.get("CI")
+
+
+def write_npz_atomic(path: str | Path, **arrays) -> None:
+    """Write an .npz through a temporary file and an atomic rename: whole or not at all."""
+    path = Path(path)
+    if path.suffix != ".npz":
+        raise DelaysyncError(f"--out: the results file must end in .npz; got {str(path)!r}")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise DelaysyncError(f"--out: directory {str(parent)!r} does not exist")
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=parent)
+    os.close(fd)
+    try:
+        np.savez_compressed(tmp, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _check_plot_path(path: str) -> None:
+    p = Path(path)
+    if p.suffix.lower() not in (".png", ".pdf", ".svg", ".jpg", ".jpeg"):
+        raise DelaysyncError(f"--plot: unsupported file type {p.suffix!r} (use .png, .pdf or .svg)")
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise DelaysyncError(f"--plot: directory {str(parent)!r} does not exist")
+
+
+def cmd_run(args) -> int:
+    from .scenarios import load_scenario
+    from .simulation import default_record
+
+    if args.steps is not None and args.steps < 0:
+        raise DelaysyncError(f"--steps must be ≥ 0; got {args.steps}")
+    if args.plot:
+        _check_plot_path(args.plot)
+    if args.out and not args.out.endswith(".npz"):
+        raise DelaysyncError(f"--out: the results file must end in .npz; got {args.out!r}")
+    sc = load_scenario(args.scenario)
+    protocol = sc.design()
+    record = default_record(sc.tree) if (args.plot or args.out) else None
+    res = sc.simulate(protocol, steps=args.steps, seed=args.seed, record=record, record_errors=bool(args.out),
+                      progress=_progress_bar(_progress_enabled(args.quiet)), engine=args.engine)
+    if args.out:
+        labels = np.array([str(lab) for lab in res.labels])
+        err = res.errors
+        write_npz_atomic(
+            args.out, labels=labels, errors=err, path_delays=np.asarray(res.path_delays),
+            max_error=res.max_error, errors_final=res.errors_final, reference=res.reference,
+            recorded_labels=np.array([str(lab) for lab in res.recorded_labels]),
+            states=res.states if res.states is not None else np.zeros((res.steps + 1, 0, 0)),
+            outputs=res.outputs if res.outputs is not None else np.zeros((res.steps + 1, 0, 0)),
+            scenario=np.array(sc.text), seed=np.array(-1 if res.seed is None else res.seed),
+            version=np.array(__version__), summary=np.array(json.dumps(res.summary(), allow_nan=False)),
+        )
+    if args.plot:
+        from .plotting import plot_result, save_figure
+
+        save_figure(plot_result(res, sc.tree), args.plot)
+    if args.json:
+        print(json.dumps(res.summary(), allow_nan=False))
+    else:
+        s = res.summary()
+        print(f"{sc.name}: {res.n_agents} agents, {res.steps} steps, protocol {res.protocol_kind} "
+              f"({res.engine} engine, {res.simulate_seconds:.3f} s)")
+        print(f"  max_i ||e_i(T)|| = {s['max_error_final']}, transient peak {s['transient_peak']}, "
+              f"settling step {res.settling_step}")
+        print(f"  {res.message}")
+        if args.plot:
+            print(f"  figure written to {args.plot}")
+        if args.out:
+            print(f"  results written to {args.out}")
+    return EXIT_OK if res.synchronized else EXIT_NOT_SYNC
+
+
+def _design_dict(sc, protocol) -> dict:
+    d = {"scenario": sc.name, **protocol.to_dict()}
+    return d
+
+
+def cmd_design(args) -> int:
+    from .scenarios import load_scenario
+
+    sc = load_scenario(args.scenario)
+    protocol = sc.design()
+    d = _design_dict(sc, protocol)
+    if args.json:
+        print(json.dumps(d, allow_nan=False))
+        return EXIT_OK
+    np.set_printoptions(precision=5, suppress=True, linewidth=110)
+    print(f"{sc.name}: protocol {protocol.kind} (gains: {protocol.method})")
+    print("K =\n", np.asarray(protocol.K))
+    if protocol.H is not None:
+        print("H =\n", np.asarray(protocol.H))
+    if protocol.heterogeneous:
+        t = protocol.target
+        print(f"target model (uniform rank n_q = {t.n_q}):")
+        print("  A =\n", t.A, "\n  B =\n", t.B, "\n  C =\n", t.C)
+        for a, pre, ctrl in zip(protocol.models, protocol.precompensators, protocol.controllers_):
+            print(f"model {a.name}: pre-compensator of order {pre.A_h.shape[0]}, controller order {ctrl.nc}")
+    else:
+        ctrl = protocol.controller
+        for k in ("Ac", "B1", "B2", "Bz", "Fc", "Hc"):
+            print(f"{k} =\n", getattr(ctrl, k))
+    return EXIT_OK
+
+
+def certificate(sc, protocol) -> dict:
+    from .analysis import network_certificate
+    from .simulation import make_groups
+
+    cert = protocol.certificate()
+    groups = [(g.agent, g.controller, g.index) for g in make_groups(sc.tree, protocol, sc.agents_arg())]
+    cert.update(network_certificate(sc.tree, groups, cert["rho_A"]))
+    ok = cert["rho_A_minus_BK"] < 1 and cert.get("rho_A_minus_HC", 0.0) < 1 and cert["max_dbar_ii_times_rho_A"] < 1
+    if cert.get("rho_closed_loop_delay_free") is not None:
+        ok = ok and cert["rho_closed_loop_delay_free"] < 1
+    for m in cert.get("models", []):
+        ok = ok and m["tf_deviation"] < 1e-6 and m["hidden_spectral_radius"] < 1
+    cert["conditions_met"] = bool(ok)
+    cert["network"] = sc.tree.summary()
+    return cert
+
+
+def cmd_check(args) -> int:
+    from .scenarios import load_scenario
+
+    sc = load_scenario(args.scenario)
+    protocol = sc.design()
+    cert = certificate(sc, protocol)
+    if args.json:
+        print(json.dumps({"scenario": sc.name, "protocol": protocol.kind, **cert}, allow_nan=False, default=str))
+        return EXIT_OK if cert["conditions_met"] else EXIT_NOT_SYNC
+    net = cert["network"]
+    print(f"{sc.name}: assumptions hold; network is a directed spanning tree of {net['agents']} agents "
+          f"(depth {net['depth']}, max path delay {net['max_path_delay']})")
+    print(f"  protocol: {protocol.kind}")
+    print(f"  rho(A - BK)             = {cert['rho_A_minus_BK']:.6g}  (< 1 required)")
+    if "rho_A_minus_HC" in cert:
+        print(f"  rho(A - HC)             = {cert['rho_A_minus_HC']:.6g}  (< 1 required)")
+    print(f"  max_i |dbar_ii| rho(A)  = {cert['max_dbar_ii_times_rho_A']:.6g}  (< 1 required; rho(A) = "
+          f"{cert['rho_A']:.6g})")
+    for m in cert.get("models", []):
+        print(f"  model {m['model']}: compensated agent matches the target (max |G - G_target| = "
+              f"{m['tf_deviation']:.2e}), hidden modes spectral radius {m['hidden_spectral_radius']:.6g}")
+    rho = cert.get("rho_closed_loop_delay_free")
+    if rho is not None:
+        print(f"  rho(delay-free closed loop) = {rho:.6g}")
+    else:
+        print("  rho(delay-free closed loop): skipped (N > 200)")
+    print("  certificate: " + ("all conditions of the theorem are met" if cert["conditions_met"] else "FAILED"))
+    return EXIT_OK if cert["conditions_met"] else EXIT_NOT_SYNC
+
+
+def cmd_examples(args) -> int:
+    from .scenarios import builtin_names, builtin_text, parse_scenario
+
+    for name in builtin_names():
+        import tomllib
+
+        desc = tomllib.loads(builtin_text(name)).get("description", "")
+        print(f"{name:24s} {desc}")
+    del parse_scenario
+    return EXIT_OK
+
+
+def cmd_show(args) -> int:
+    from .scenarios import builtin_text
+
+    sys.stdout.write(builtin_text(args.name))
+    return EXIT_OK
+
+
+COMMANDS = {"run": cmd_run, "design": cmd_design, "check": cmd_check, "examples": cmd_examples, "show": cmd_show}
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except DelaysyncError as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        sys.stderr.write(f"delaysync: error: {msg}\n")
+        return EXIT_BAD_INPUT
+    except (TypeError, OSError) as exc:
+        sys.stderr.write(f"delaysync: error: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}\n")
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        sys.stderr.write("delaysync: interrupted\n")
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -1,0 +1,158 @@
+"""Figures like the paper's: trajectories with the reference, errors on a log scale, the tree.
+
+Library functions return matplotlib Figures and never call ``plt.show()``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _figure(**kw):
+    from matplotlib.figure import Figure
+
+    return Figure(**kw)
+
+
+def tree_layout(tree, max_nodes: int = 400) -> dict:
+    """Layered positions (x, −depth) with parents centred over their children (internal indices)."""
+    N = min(tree.n_agents, max_nodes)
+    parent = tree.parent[:N]
+    children: list[list[int]] = [[] for _ in range(N)]
+    for i in range(1, N):
+        children[int(parent[i])].append(i)
+    x = np.zeros(N)
+    nxt = 0.0
+    for i in range(N - 1, -1, -1):  # children come after parents: reverse order is bottom-up
+        if not children[i]:
+            x[i] = np.nan
+    # assign leaves left-to-right by a depth-first walk
+    order, stack = [], [0]
+    while stack:
+        u = stack.pop()
+        order.append(u)
+        stack.extend(reversed(children[u]))
+    for u in order:
+        if not children[u]:
+            x[u] = nxt
+            nxt += 1.0
+    for u in reversed(order):
+        if children[u]:
+            x[u] = np.mean([x[c] for c in children[u]])
+    depth = tree.depths[:N]
+    return {i: (float(x[i]), -float(depth[i])) for i in range(N)}
+
+
+def draw_tree(tree, ax, max_nodes: int = 60) -> None:
+    """Draw the tree with κ and κ̂ on every edge and the exosystem above the root."""
+    N = tree.n_agents
+    if N > max_nodes:
+        ax.text(0.5, 0.5, f"tree of {N} agents\n(depth {tree.depth}, max path delay {int(tree.path_delays.max())})",
+                ha="center", va="center", transform=ax.transAxes)
+        ax.set_axis_off()
+        return
+    pos = tree_layout(tree)
+    xs = np.array([p[0] for p in pos.values()])
+    rx = float(pos[0][0])
+    ax.annotate("", xy=pos[0], xytext=(rx, 1.0), arrowprops=dict(arrowstyle="->", color="0.3"))
+    ax.text(rx, 1.0, "r", ha="center", va="center", fontsize=9,
+            bbox=dict(boxstyle="round", fc="0.85", ec="0.3"))
+    ax.text(rx + 0.08, 0.5, f"κ={tree.root_delay}", fontsize=7, va="center")
+    for i in range(1, N):
+        j = int(tree.parent[i])
+        ax.annotate("", xy=pos[i], xytext=pos[j], arrowprops=dict(arrowstyle="->", color="0.3", shrinkA=8,
+                                                                 shrinkB=8))
+        mx, my = (pos[i][0] + pos[j][0]) / 2, (pos[i][1] + pos[j][1]) / 2
+        ax.text(mx, my, f"κ={tree.delay[i]}\nκ̂={tree.protocol_delay[i]}", fontsize=6, ha="center", va="center",
+                bbox=dict(boxstyle="round,pad=0.1", fc="white", ec="none", alpha=0.8))
+    for i, (px, py) in pos.items():
+        ax.text(px, py, str(tree.labels[i]), ha="center", va="center", fontsize=8,
+                bbox=dict(boxstyle="circle", fc="#cfe3ff", ec="#1f4e99"))
+    ax.set_xlim(xs.min() - 0.7, xs.max() + 0.7)
+    ax.set_ylim(-tree.depth - 0.6, 1.4)
+    ax.set_axis_off()
+    ax.set_title("network (κ: output delay, κ̂: protocol delay)", fontsize=9)
+
+
+def recorded_errors(result, tree) -> np.ndarray:
+    """‖e_i(k)‖ for the recorded agents from their trajectories (NaN where k < κ_ir)."""
+    T = result.steps
+    R = len(result.recorded_labels)
+    out = np.full((T + 1, R), np.nan)
+    for r, lab in enumerate(result.recorded_labels):
+        kap = int(tree.path_delays[tree.index(lab)])
+        if kap > T:
+            continue
+        if result.error_kind == "state":
+            sig = result.states[:, r, : result.reference.shape[1]]
+        else:
+            sig = result.outputs[:, r]
+        e = sig[kap:] - result.reference[: T + 1 - kap]
+        out[kap:, r] = np.linalg.norm(e, axis=1)
+    return out
+
+
+def plot_result(result, tree, title: str | None = None):
+    """One figure: every recorded agent's components with the reference, the errors, the tree."""
+    state = result.error_kind == "state"
+    comps = result.reference.shape[1]
+    fig = _figure(figsize=(12, max(6.0, 2.2 * comps + 1)), layout="constrained")
+    gs = fig.add_gridspec(max(comps, 2), 2, width_ratios=[1.3, 1])
+    k = np.arange(result.steps + 1)
+    R = len(result.recorded_labels)
+    cmap = fig.colormaps["viridis"] if hasattr(fig, "colormaps") else None
+    import matplotlib
+
+    cmap = matplotlib.colormaps["viridis"]
+    colors = [cmap(i / max(R - 1, 1)) for i in range(R)]
+    for c in range(comps):
+        ax = fig.add_subplot(gs[c, 0])
+        for r in range(R):
+            sig = result.states[:, r, c] if state else result.outputs[:, r, c]
+            ax.plot(k, sig, color=colors[r], lw=0.9, label=f"agent {result.recorded_labels[r]}" if c == 0 else None)
+        ax.plot(k, result.reference[:, c], "k--", lw=1.4, label="reference" if c == 0 else None)
+        ax.set_ylabel(f"{'x' if state else 'y'}$_{{{c + 1}}}$")
+        if c == comps - 1:
+            ax.set_xlabel("k")
+        if c == 0:
+            ax.set_title(("states $x_i$" if state else "outputs $y_i$") + " and reference (dashed)", fontsize=9)
+            if R <= 12:
+                ax.legend(fontsize=6, ncol=2)
+    rows = max(comps, 2)
+    ax = fig.add_subplot(gs[: rows // 2, 1])
+    errs = recorded_errors(result, tree) if R else np.zeros((len(k), 0))
+    floor = 1e-300
+    for r in range(R):
+        ax.semilogy(k, np.maximum(errs[:, r], floor), color=colors[r], lw=0.9)
+    ax.semilogy(k, np.maximum(result.max_error, floor), "k", lw=1.6, label="max over all agents")
+    ax.axhline(result.bound, color="r", ls=":", lw=1, label="tolerance bound")
+    ax.set_title(r"$\|e_i(k)\|$, $e_i(k) = $" + (r"$x_i(k) - x_r(k-\kappa_{ir})$" if state
+                                                  else r"$y_i(k) - y_r(k-\kappa_{ir})$"), fontsize=9)
+    ax.set_xlabel("k")
+    ax.legend(fontsize=7)
+    fin = result.max_error[np.isfinite(result.max_error)]
+    if fin.size:
+        ax.set_ylim(max(min(fin.min(), result.bound) / 10, 1e-18), fin.max() * 10)
+    ax2 = fig.add_subplot(gs[rows // 2:, 1])
+    draw_tree(tree, ax2)
+    fig.suptitle(title or f"{result.scenario_name or 'simulation'}: {result.message}", fontsize=10)
+    return fig
+
+
+def save_figure(fig, path) -> None:
+    """Write a figure atomically (temporary file, then rename)."""
+    import os
+    import tempfile
+    from pathlib import Path
+
+    path = Path(path)
+    fmt = path.suffix.lstrip(".") or "png"
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=path.suffix, dir=path.parent or ".")
+    os.close(fd)
+    try:
+        fig.savefig(tmp, format=fmt, dpi=110)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
