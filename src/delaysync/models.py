@@ -59,6 +59,23 @@ def as_vector(value, name: str, *, size: int | None = None) -> np.ndarray:
     return arr
 
 
+def outside_unit_disc(A: np.ndarray, tol: float = UNIT_TOL) -> np.ndarray:
+    """Eigenvalues of A outside the closed unit disc, robust to defective eigenvalues.
+
+    A Jordan block of size k at λ has numerically computed eigenvalues spread by ~eps^(1/k)
+    around λ, so a Jordan block at 1 seems to poke out of the disc. Eigenvalues closer than
+    1e-4 are clustered and judged by their mean, which is accurate to rounding.
+    """
+    eigs = np.linalg.eigvals(A)
+    cand = np.flatnonzero(np.abs(eigs) > 1 + tol)
+    out = []
+    for i in cand:
+        cluster = eigs[np.abs(eigs - eigs[i]) < 1e-4]
+        if abs(cluster.mean()) > 1 + tol:
+            out.append(eigs[i])
+    return np.array(out)
+
+
 def spectral_radius(M: np.ndarray) -> float:
     """Largest modulus of the eigenvalues of a square matrix (0 for an empty one)."""
     if M.size == 0:
@@ -174,8 +191,7 @@ class Agent:
         All eigenvalues of A in the closed unit disc; (A, B) stabilizable; (A, C) detectable.
         """
         nm = self.name
-        eigs = np.linalg.eigvals(self.A)
-        out = eigs[np.abs(eigs) > 1 + UNIT_TOL]
+        out = outside_unit_disc(self.A)
         if out.size:
             raise ModelError(
                 f"matrix {nm}.A has eigenvalues outside the closed unit disc ({_fmt_eigs(out)}; "
@@ -238,8 +254,7 @@ class Exosystem:
 
     def check_heterogeneous(self) -> None:
         """Assumption 3 (relaxed to |λ| ≤ 1): (C_r, A_r) observable, eigenvalues in the closed unit disc."""
-        eigs = np.linalg.eigvals(self.A)
-        out = eigs[np.abs(eigs) > 1 + UNIT_TOL]
+        out = outside_unit_disc(self.A)
         if out.size:
             raise ModelError(
                 f"matrix {self.name}.A has eigenvalues outside the closed unit disc ({_fmt_eigs(out)}); "

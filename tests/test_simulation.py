@@ -1,0 +1,125 @@
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from conftest import EX1_A, random_assumption1_agent
+from delaysync import Agent, Exosystem, MemoryEstimateError, Tree, design, random_tree, simulate
+from delaysync.scenarios import load_scenario
+from reference_loop import reference_simulation
+
+
+@pytest.mark.parametrize("case", [1, 2, 3])
+def test_paper_example1_cases_synchronize(case):
+    sc = load_scenario(f"paper-ex1-case{case}")
+    res = sc.simulate()
+    assert res.synchronized and res.max_error_final < 1e-12
+    assert res.settling_step is not None and res.settling_step < 150
+    # the error really decays: large early, tiny late
+    assert np.nanmax(res.max_error[:20]) > 1e-2
+    assert res.n_agents == {1: 3, 2: 5, 3: 10}[case]
+
+
+@pytest.mark.parametrize("history", ["zero", "initial"])
+@pytest.mark.parametrize("full", [False, True])
+def test_agrees_with_an_independent_per_agent_loop(history, full, ex1_agent):
+    rng = np.random.default_rng(7)
+    agent = Agent(ex1_agent.A, ex1_agent.B, np.eye(3)) if full else ex1_agent
+    proto = design(agent)
+    edges = {2: (1, 1.0, 3, 2), 3: (1, 0.5, 0, 4), 4: (3, 2.0, 5, 0), 5: (3, 1.5, 1, 1), 6: (2, 3.0, 2, 7)}
+    tree = Tree.from_edges([(p, ch, w, d, dh) for ch, (p, w, d, dh) in edges.items()], root=1, root_delay=2)
+    x0 = {lab: rng.standard_normal(3) for lab in tree.labels}
+    T = 60
+    xr0 = [0.3, 0.1, 0.1]
+    res = simulate(tree, proto, Exosystem.for_agent(agent, xr0), T, initial=x0, history=history, record="all",
+                   record_errors=True)
+    x, xr = reference_simulation(edges, 1, 2, agent.A, agent.B, agent.C, proto.K, proto.H, xr0, x0, T, history)
+    pd = dict(zip(tree.labels, tree.path_delays))
+    for r, lab in enumerate(res.recorded_labels):
+        ref = np.array(x[lab])
+        assert np.max(np.abs(res.states[:, r, :] - ref)) <= 1e-10 * max(1, np.max(np.abs(ref)))
+        e = np.array([np.linalg.norm(x[lab][k] - xr[k - pd[lab]]) if k >= pd[lab] else np.nan for k in range(T + 1)])
+        col = res.errors[:, tree.index(lab)]
+        assert np.array_equal(np.isnan(col), np.isnan(e))
+        assert np.nanmax(np.abs(col - e)) <= 1e-10 * max(1, np.nanmax(e))
+
+
+def _delay_case(data):
+    seed = data.draw(st.integers(0, 10**6))
+    rng = np.random.default_rng(seed)
+    full = data.draw(st.booleans())
+    agent = random_assumption1_agent(rng, full_state=full)
+    N = data.draw(st.integers(1, 250))
+    maxd = data.draw(st.integers(0, 30))
+    return agent, N, maxd, seed
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.data())
+def test_one_design_synchronizes_random_trees_with_random_delays(data):
+    agent, N, maxd, seed = _delay_case(data)
+    proto = design(agent)  # made before any network exists
+    tree = random_tree(N, delay=[0, maxd], protocol_delay=[0, maxd], root_delay=int(seed % (maxd + 1)),
+                       weight=[0.5, 3.0], seed=seed)
+    ex = Exosystem.for_agent(agent, np.random.default_rng(seed + 1).standard_normal(agent.n))
+    T = int(tree.path_delays.max()) + 150 + 40 * tree.depth
+    res = simulate(tree, proto, ex, T, seed=seed, tolerance=1e-6)
+    assert res.synchronized, (res.message, tree.depth, res.max_error_final, res.bound)
+
+
+def test_the_error_uses_the_path_delays(ex1_agent):
+    # the reference of Example 1 rotates by pi/6 per step (period 12): use a non-periodic
+    # reference instead, a rotation at an irrational angle plus a ramp (Jordan block at 1)
+    th = np.sqrt(2)
+    A = np.array([[np.cos(th), -np.sin(th), 0, 0], [np.sin(th), np.cos(th), 0, 0], [0, 0, 1, 1], [0, 0, 0, 1]])
+    B = np.array([[1.0], [0.0], [0.0], [1.0]])
+    C = np.array([[1.0, 0, 1, 0]])
+    agent = Agent(A, B, C)
+    proto = design(agent)
+    tree = Tree.from_edges([(1, 2, 1.0, 3, 1), (2, 3, 1.0, 4, 6), (1, 4, 1.0, 2, 2)], root_delay=2)
+    ex = Exosystem.for_agent(agent, [1.0, 0.0, 0.5, 0.1])
+    res = simulate(tree, proto, ex, 400, record="all")
+    assert res.synchronized
+    # recompute errors with path delays shifted by one step: no longer converges
+    pd = dict(zip(tree.labels, tree.path_delays))
+    for r, lab in enumerate(res.recorded_labels):
+        k = np.arange(pd[lab] + 1, 401)
+        right = np.linalg.norm(res.states[k, r] - res.reference[k - pd[lab]], axis=1)
+        wrong = np.linalg.norm(res.states[k, r] - res.reference[k - pd[lab] - 1], axis=1)
+        assert right[-1] < 1e-8 and wrong[-50:].min() > 1e-2
+
+
+def test_horizon_shorter_than_path_delay_is_not_synchronized(ex1_protocol, ex1_agent):
+    tree = Tree.from_edges([(1, 2, 1.0, 50)], root_delay=2)
+    res = simulate(tree, ex1_protocol, Exosystem.for_agent(ex1_agent, [1, 0, 0]), 30)
+    assert not res.synchronized and "shorter than the longest path delay" in res.message
+    assert np.isnan(res.errors_final[1]) and res.summary()["errors_final"]["2"] is None
+
+
+def test_memory_estimate_refuses_up_front(ex1_protocol, ex1_agent):
+    tree = random_tree(1000, delay=[1, 10], seed=0)
+    with pytest.raises(MemoryEstimateError, match=r"needs about .* GiB but only"):
+        simulate(tree, ex1_protocol, Exosystem.for_agent(ex1_agent, [1, 0, 0]), 200, memory_limit=10_000)
+
+
+def test_default_memory_does_not_grow_with_N_times_T(ex1_protocol, ex1_agent):
+    from delaysync.simulation import estimate_memory
+
+    a = estimate_memory(1000, 100, 3, 6, 1, 3, 10, 10)
+    b = estimate_memory(1000, 100_000, 3, 6, 1, 3, 10, 10)
+    assert b - a < 100_000 * 100  # only the O(T) reference grows with T
+    res = simulate(random_tree(50, delay=[1, 3], seed=1), ex1_protocol, Exosystem.for_agent(ex1_agent, [1, 0, 0]),
+                   100)
+    assert res.errors is None and res.states is None and res.max_error.shape == (101,)
+
+
+def test_initial_states_seeded_and_explicit(ex1_protocol, ex1_agent):
+    tree = random_tree(20, delay=[1, 3], seed=1)
+    ex = Exosystem.for_agent(ex1_agent, [1, 0, 0])
+    r1 = simulate(tree, ex1_protocol, ex, 50, seed=3, record=[1])
+    r2 = simulate(tree, ex1_protocol, ex, 50, seed=3, record=[1])
+    r3 = simulate(tree, ex1_protocol, ex, 50, seed=4, record=[1])
+    assert np.array_equal(r1.states, r2.states) and not np.array_equal(r1.states, r3.states)
+    r4 = simulate(tree, ex1_protocol, ex, 5, initial={1: [1.0, 2.0, 3.0]}, record=[1])
+    assert np.array_equal(r4.states[0, 0], [1.0, 2.0, 3.0])
+    assert np.allclose(r4.states[1, 0], EX1_A @ [1.0, 2.0, 3.0])  # controller starts at 0 → u(0) = 0
