@@ -384,12 +384,26 @@ def _ab08nd(slycot, A, B, C):
     return z, int(rank), orders
 
 
+def _rank_by_evaluation(rng, A, B, C) -> int:
+    """Independent oracle: the normal rank is the rank of G(z) at generic points z."""
+    n = A.shape[0]
+    best = 0
+    for _ in range(3):
+        z = 2.0 * np.exp(2j * np.pi * rng.uniform())
+        G = C @ np.linalg.solve(z * np.eye(n) - A, B)
+        s = np.linalg.svd(G, compute_uv=False)
+        best = max(best, int(np.count_nonzero(s > 1e-8 * max(1.0, s.max(initial=0.0)))))
+    return best
+
+
 def test_agreement_with_slycot_ab08nd():
     slycot = pytest.importorskip("slycot")
     rng = np.random.default_rng(2024)
-    counts = dict.fromkeys(["square", "non-square", "uncontrollable", "unobservable", "sparse integer"], 0)
+    kinds = ["square", "non-square", "uncontrollable", "unobservable", "sparse integer"]
+    counts = dict.fromkeys(kinds, 0)
+    ab08nd_wrong = 0
     for trial in range(400):
-        kind = list(counts)[trial % 5]
+        kind = kinds[trial % 5]
         n, m, p = int(rng.integers(1, 8)), int(rng.integers(1, 4)), int(rng.integers(1, 4))
         if kind == "sparse integer":
             A, B, C = (rng.integers(-1, 2, shape) * (rng.random(shape) < 0.4) + 0.0
@@ -410,8 +424,31 @@ def test_agreement_with_slycot_ab08nd():
         z_ref, rank_ref, orders_ref = _ab08nd(slycot, A, B, C)
         izs = infinite_zero_structure(A, B, C)
         z = invariant_zeros(A, B, C)
+        oracle = _rank_by_evaluation(rng, A, B, C)
+        assert izs.normal_rank == oracle, (kind, n, m, p)
+        if rank_ref != oracle:
+            # AB08ND (slycot 0.7.1) misjudges the normal rank of a few exactly structured integer
+            # systems, e.g. A=[[-1,0,0],[-1,0,1],[1,0,0]], B=[[0,-1],[1,0],[1,0]], C=[[0,-1,-1],[0,-1,0]]
+            # has det G(z) = 2/(z²(z+1)) but AB08ND reports rank 1.
+            assert kind == "sparse integer"
+            ab08nd_wrong += 1
+            continue
         assert izs.normal_rank == rank_ref, (kind, n, m, p)
         assert izs.orders == orders_ref, (kind, n, m, p)
         assert same_zeros(z, z_ref), (kind, n, m, p, z, z_ref)
         counts[kind] += 1
-    assert all(c == 80 for c in counts.values())
+    assert ab08nd_wrong <= 4
+    assert all(c == 80 for k, c in counts.items() if k != "sparse integer")
+    assert counts["sparse integer"] >= 76
+
+
+def test_ab08nd_misjudged_case_by_hand():
+    A = np.array([[-1.0, 0, 0], [-1, 0, 1], [1, 0, 0]])
+    B = np.array([[0, -1.0], [1, 0], [1, 0]])
+    C = np.array([[0, -1.0, -1], [0, -1, 0]])
+    # y1 - 2 y2 = [0, 1, -1] x has C B = 0 and C A B = [1, 2], independent of the CB row [-1, 0]
+    assert infinite_zero_structure(A, B, C) == InfiniteZeroStructure((1, 2), 2)
+    assert invariant_zeros(A, B, C).size == 0
+    for z in (2.0, 3.0, 10.0):
+        G = C @ np.linalg.solve(z * np.eye(3) - A, B)
+        assert np.linalg.det(G) == pytest.approx(2 / (z**2 * (z + 1)))
