@@ -106,7 +106,7 @@ def plot_result(result, tree, title: str | None = None):
     cmap = matplotlib.colormaps["viridis"]
     colors = [cmap(i / max(R - 1, 1)) for i in range(R)]
     for c in range(comps):
-        ax = fig.add_subplot(gs[c, 0])
+        ax = fig.add_subplot(gs[c, 0] if comps > 1 else gs[:, 0])
         for r in range(R):
             sig = result.states[:, r, c] if state else result.outputs[:, r, c]
             ax.plot(k, sig, color=colors[r], lw=0.9, label=f"agent {result.recorded_labels[r]}" if c == 0 else None)

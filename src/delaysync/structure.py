@@ -291,7 +291,7 @@ def invariant_zeros(A, B, C, D=None, tol: float | None = None) -> np.ndarray:
         _, s, Vt = _svd_full(M)
         r = _rank(s, tol)
         if r != mf or Df.shape[0] != mf:  # pragma: no cover - guarded by the theory
-            raise DesignError("invariant_zeros: the reduced feed-through is not square invertible (tolerance too loose?)")
+            raise DesignError("invariant_zeros: the reduced feed-through is not square invertible (check tol)")
         W = np.hstack([Vt[r:].T, Vt[:r].T])
         W1 = W[:, :nf]
         z = sla.eigvals(np.hstack([Af, Bf]) @ W1, W1[:nf])
@@ -446,7 +446,8 @@ def stabilizing_friend(A, B, C, tol: float | None = None) -> tuple[np.ndarray, n
         try:
             P = sla.solve_discrete_are(Fc, Nc, np.eye(Fc.shape[0]), np.eye(k))
         except (np.linalg.LinAlgError, ValueError) as exc:
-            raise DesignError(f"stabilizing_friend: the Riccati equation on V* has no stabilising solution ({exc})") from None
+            msg = f"stabilizing_friend: the Riccati equation on V* has no stabilising solution ({exc})"
+            raise DesignError(msg) from None
         Wc = -np.linalg.solve(np.eye(k) + Nc.T @ P @ Nc, Nc.T @ P @ Fc)
         W = Wc @ Tc.T
     return Z, F0 + N1 @ W, Th0 + N2 @ W
