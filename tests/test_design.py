@@ -3,9 +3,10 @@ import inspect
 import numpy as np
 import pytest
 
-from conftest import EX1_H, EX1_K, random_assumption1_agent
 from delaysync import Agent, DesignError, design
 from delaysync.models import spectral_radius
+
+from conftest import EX1_H, EX1_K, random_assumption1_agent
 
 
 def test_design_takes_agent_models_only():

@@ -161,7 +161,7 @@ CHAIN = 'A = [[0.0, 1.0], [0.0, 0.0]]\nB = [[0.0], [1.0]]'
     (f"[[models]]\n{CHAIN}\nC = [[-2.0, 1.0]]\n", None, r"R4 failed.*minimum phase.*2\+0j.*no pre-compensator"),
     (f"[[models]]\n{CHAIN}\nC = [[1.0, 1.0]]\n", None, r"R4 failed.*-1\+0j"),
     (f"[[models]]\n{CHAIN}\nC = [[1.0, 0.0], [0.0, 1.0]]\n", None, r"2 outputs; the exosystem has 1"),
-    (f"[[models]]\nA = [[1.0, 0.0], [0.0, 0.5]]\nB = [[1.0], [0.0]]\nC = [[1.0, 1.0]]\nCm = [[0.0, 1.0]]\n", None,
+    ("[[models]]\nA = [[1.0, 0.0], [0.0, 0.5]]\nB = [[1.0], [0.0]]\nC = [[1.0, 1.0]]\nCm = [[0.0, 1.0]]\n", None,
      r"R5|detectable"),
     (f"[[models]]\n{CHAIN}\nC = [[1.0, 0.0]]\n", "A = [[1.5]]\nC = [[1.0]]\nx0 = [1.0]",
      r"exosystem\.A has eigenvalues outside"),

@@ -3,9 +3,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from conftest import EX1_A, random_assumption1_agent
 from delaysync import Agent, Exosystem, MemoryEstimateError, Tree, design, random_tree, simulate
 from delaysync.scenarios import load_scenario
+
+from conftest import EX1_A, random_assumption1_agent
 from reference_loop import reference_simulation
 
 

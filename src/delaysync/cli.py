@@ -212,10 +212,14 @@ def cmd_check(args) -> int:
     print(f"{sc.name}: assumptions hold; network is a directed spanning tree of {net['agents']} agents "
           f"(depth {net['depth']}, max path delay {net['max_path_delay']})")
     print(f"  protocol: {protocol.kind}")
-    print(f"  rho(A - BK)             = {cert['rho_A_minus_BK']:.6g}  (< 1 required)")
+    a, b, c = ("Ar", "Br", "Cr") if protocol.heterogeneous else ("A", "B", "C")
+    if protocol.heterogeneous:
+        print(f"  target model (Ar, Br, Cr): uniform rank n_q = {protocol.target.n_q}, "
+              f"{protocol.target.A.shape[0]} states")
+    print(f"  rho({a} - {b}K)           = {cert['rho_A_minus_BK']:.6g}  (< 1 required)")
     if "rho_A_minus_HC" in cert:
-        print(f"  rho(A - HC)             = {cert['rho_A_minus_HC']:.6g}  (< 1 required)")
-    print(f"  max_i |dbar_ii| rho(A)  = {cert['max_dbar_ii_times_rho_A']:.6g}  (< 1 required; rho(A) = "
+        print(f"  rho({a} - H{c})           = {cert['rho_A_minus_HC']:.6g}  (< 1 required)")
+    print(f"  max_i |dbar_ii| rho({a}) = {cert['max_dbar_ii_times_rho_A']:.6g}  (< 1 required; rho({a}) = "
           f"{cert['rho_A']:.6g})")
     for m in cert.get("models", []):
         print(f"  model {m['model']}: compensated agent matches the target (max |G - G_target| = "

@@ -103,7 +103,8 @@ class HeterogeneousProtocol:
         for a, pre, ctrl in zip(self.models, self.precompensators, self.controllers_):
             models.append({
                 "model": a.name,
-                "precompensator": {k: np.asarray(getattr(pre, k)).tolist() for k in ("A_h", "B_h", "C_h", "D_h", "E_h")},
+                "precompensator": {k: np.asarray(getattr(pre, k)).tolist()
+                                   for k in ("A_h", "B_h", "C_h", "D_h", "E_h")},
                 "infinite_zero_orders": list(map(int, pre.orders)),
                 "invariant_zeros": [[float(np.real(z)), float(np.imag(z))] for z in np.asarray(pre.zeros)],
                 "generic": ctrl.to_dict(),

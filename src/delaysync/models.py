@@ -260,10 +260,9 @@ class Exosystem:
                 f"matrix {self.name}.A has eigenvalues outside the closed unit disc ({_fmt_eigs(out)}); "
                 "the reference would diverge"
             )
-        n = self.n
-        O = np.vstack([self.C @ np.linalg.matrix_power(self.A, k) for k in range(n)])
-        s = np.linalg.svd(O, compute_uv=False)
-        if s.size < n or s[n - 1] <= 1e-10 * max(1.0, s[0]) * n:
+        from .structure import is_observable  # orthogonal staircase, not matrix powers
+
+        if not is_observable(self.C, self.A):
             raise ModelError(f"({self.name}.C, {self.name}.A) is not observable (Assumption 3)")
 
     def trajectory(self, start: int, stop: int) -> np.ndarray:

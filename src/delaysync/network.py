@@ -57,8 +57,8 @@ class Tree:
 
     Attributes
     ----------
-    labels : tuple
-        User labels, in internal (parent-first) order.
+    labels : tuple or range
+        User labels, in internal (parent-first) order (generated trees: ``range(1, N + 1)``).
     parent : ndarray of int
         Internal index of each agent's parent; -1 for the root (its parent is the exosystem).
     weight, delay, protocol_delay : ndarray
@@ -96,6 +96,10 @@ class Tree:
 
     def index(self, label) -> int:
         """Internal index of a label."""
+        if isinstance(self.labels, range):  # generated trees: labels 1..N without a dict
+            if isinstance(label, (int, np.integer)) and not isinstance(label, bool) and label in self.labels:
+                return self.labels.index(int(label))
+            raise NetworkError(f"node {label!r} is not in the network")
         idx = self._cache.get("index")
         if idx is None:
             idx = {lab: i for i, lab in enumerate(self.labels)}
@@ -247,7 +251,7 @@ class Tree:
         w[0] = 1.0
         d[0] = _check_delay(root_delay, "network.root_delay")
         pdl[0] = 0
-        labs = tuple(range(1, N + 1)) if labels is None else tuple(labels)
+        labs = range(1, N + 1) if labels is None else tuple(labels)
         return cls(labs, parent, w, d, pdl)
 
 

@@ -54,7 +54,8 @@ def read_scenario_text(source: str | Path) -> tuple[str, str]:
             raise ScenarioError(f"scenario: cannot read {str(source)!r} ({exc})") from None
     if str(source) in builtin_names():
         return builtin_text(str(source)), str(source)
-    raise ScenarioError(f"scenario: {str(source)!r} is neither a file nor a built-in scenario (see 'delaysync examples')")
+    raise ScenarioError(f"scenario: {str(source)!r} is neither a file nor a built-in scenario "
+                        "(see 'delaysync examples')")
 
 
 def _check_keys(d, allowed: set, where: str) -> None:
@@ -259,10 +260,9 @@ def parse_scenario(text: str, default_name: str = "scenario") -> Scenario:
 
 
 def _resolve_initial(tree, initial, agent, models, model_index) -> dict:
-    by_str = {str(lab): i for i, lab in enumerate(tree.labels)} if tree.n_agents <= 10_000_000 else {}
     out = {}
     for key, vec in initial.items():
-        i = by_str.get(str(key))
+        i = label_index(tree, key)
         if i is None:
             raise ScenarioError(f"simulation.initial: node {key!r} is not in the network")
         n = agent.n if agent is not None else models[model_index[i]].n
@@ -271,6 +271,23 @@ def _resolve_initial(tree, initial, agent, models, model_index) -> dict:
             raise ScenarioError(f"simulation.initial[{key!r}] must be a list of {n} finite numbers")
         out[tree.labels[i]] = arr
     return out
+
+
+def label_index(tree: Tree, key) -> int | None:
+    """Internal index of a label given in a file (labels may come as strings), or None."""
+    try:
+        return tree.index(key)
+    except DelaysyncError:
+        pass
+    if isinstance(tree.labels, range):
+        try:
+            return tree.index(int(str(key)))
+        except (ValueError, DelaysyncError):
+            return None
+    by_str = tree._cache.get("by_str")
+    if by_str is None:
+        by_str = tree._cache["by_str"] = {str(lab): i for i, lab in enumerate(tree.labels)}
+    return by_str.get(str(key))
 
 
 def _parse_network(net: dict) -> Tree:
@@ -313,10 +330,9 @@ def _assign_models(tree: Tree, model_labels: list, net: dict) -> np.ndarray:
     which = np.full(N, -1, dtype=np.int64)
     with_labels = [i for i, labs in enumerate(model_labels) if labs is not None]
     without = [i for i, labs in enumerate(model_labels) if labs is None]
-    index = {str(lab): i for i, lab in enumerate(tree.labels)} if with_labels else {}
     for mi in with_labels:
         for lab in model_labels[mi]:
-            i = index.get(str(lab))
+            i = label_index(tree, lab)
             if i is None:
                 raise ScenarioError(f"models[{mi}].labels: node {lab!r} is not in the network")
             if which[i] >= 0:
@@ -328,10 +344,7 @@ def _assign_models(tree: Tree, model_labels: list, net: dict) -> np.ndarray:
             raise ScenarioError(f"models: node {tree.labels[int(free[0])]!r} has no model "
                                 "(list it in some [[models]].labels)")
         # deal the label-less models to the remaining agents in turn, in label order 1..N
-        order = free
-        if "generator" in net:
-            labs = np.asarray([tree.labels[i] for i in free])
-            order = free[np.argsort(labs, kind="stable")]
+        order = free  # generated trees: internal order is label order 1..N
         which[order] = np.asarray(without, dtype=np.int64)[np.arange(order.size) % len(without)]
     return which
 

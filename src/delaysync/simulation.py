@@ -174,11 +174,11 @@ def _find_label(tree: Tree, lab) -> int:
         return tree.index(lab)
     except DelaysyncError:
         pass
-    # scenario files give labels as strings: match the string form of the tree's labels
-    for cand in (lab, str(lab)):
-        for tl in tree.labels[: min(len(tree.labels), 10_000_000)]:
-            if str(tl) == str(cand):
-                return tree.index(tl)
+    from .scenarios import label_index
+
+    i = label_index(tree, lab)  # scenario files give labels as strings
+    if i is not None:
+        return i
     raise ModelError(f"simulation.initial: node {lab!r} is not in the network")
 
 
