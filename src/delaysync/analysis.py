@@ -87,3 +87,26 @@ def network_certificate(tree, groups, protocol_rho_A: float, dense_limit: int = 
     else:
         out["rho_closed_loop_delay_free"] = None
     return out
+
+
+def certify(tree, protocol, agents=None, dense_limit: int = 200) -> dict:
+    """The certificate of ``delaysync check`` (SPEC §5) for a designed protocol on a network.
+
+    Graph-free part (from the design): ρ(A − BK), ρ(A − HC) (on the target model for
+    Protocol 3) and, per heterogeneous model, the transfer-function match and hidden modes.
+    Network part: max_i |d̄_ii|·ρ(A) and, for N ≤ ``dense_limit``, ρ of the delay-free closed loop.
+    ``conditions_met`` is True when every quantity meets the theorem's condition.
+    """
+    from .simulation import make_groups
+
+    cert = protocol.certificate()
+    groups = [(g.agent, g.controller, g.index) for g in make_groups(tree, protocol, agents)]
+    cert.update(network_certificate(tree, groups, cert["rho_A"], dense_limit))
+    ok = cert["rho_A_minus_BK"] < 1 and cert.get("rho_A_minus_HC", 0.0) < 1 and cert["max_dbar_ii_times_rho_A"] < 1
+    if cert.get("rho_closed_loop_delay_free") is not None:
+        ok = ok and cert["rho_closed_loop_delay_free"] < 1
+    for m in cert.get("models", []):
+        ok = ok and m["tf_deviation"] < 1e-6 and m["hidden_spectral_radius"] < 1
+    cert["conditions_met"] = bool(ok)
+    cert["network"] = tree.summary()
+    return cert

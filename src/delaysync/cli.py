@@ -182,29 +182,14 @@ def cmd_design(args) -> int:
     return EXIT_OK
 
 
-def certificate(sc, protocol) -> dict:
-    from .analysis import network_certificate
-    from .simulation import make_groups
-
-    cert = protocol.certificate()
-    groups = [(g.agent, g.controller, g.index) for g in make_groups(sc.tree, protocol, sc.agents_arg())]
-    cert.update(network_certificate(sc.tree, groups, cert["rho_A"]))
-    ok = cert["rho_A_minus_BK"] < 1 and cert.get("rho_A_minus_HC", 0.0) < 1 and cert["max_dbar_ii_times_rho_A"] < 1
-    if cert.get("rho_closed_loop_delay_free") is not None:
-        ok = ok and cert["rho_closed_loop_delay_free"] < 1
-    for m in cert.get("models", []):
-        ok = ok and m["tf_deviation"] < 1e-6 and m["hidden_spectral_radius"] < 1
-    cert["conditions_met"] = bool(ok)
-    cert["network"] = sc.tree.summary()
-    return cert
-
-
 def cmd_check(args) -> int:
     from .scenarios import load_scenario
 
     sc = load_scenario(args.scenario)
     protocol = sc.design()
-    cert = certificate(sc, protocol)
+    from .analysis import certify
+
+    cert = certify(sc.tree, protocol, sc.agents_arg())
     if args.json:
         print(json.dumps({"scenario": sc.name, "protocol": protocol.kind, **cert}, allow_nan=False, default=str))
         return EXIT_OK if cert["conditions_met"] else EXIT_NOT_SYNC
