@@ -49,6 +49,18 @@ def _parser() -> argparse.ArgumentParser:
     sub.add_parser("examples", help="list the built-in scenarios")
     s = sub.add_parser("show", help="print a built-in scenario's TOML")
     s.add_argument("name")
+    w = sub.add_parser("sweep", help="run many random trials of one designed protocol (file or built-in name)")
+    w.add_argument("sweep")
+    w.add_argument("--trials", type=int, help="override the number of trials")
+    w.add_argument("--out", metavar="FILE.csv", help="results table (default: NAME.csv)")
+    w.add_argument("--resume", action="store_true", help="continue the table given by --out")
+    w.add_argument("--rerun", type=int, metavar="TRIAL", help="re-run one trial alone")
+    w.add_argument("--write-scenario", metavar="FILE.toml", help="with --rerun: write the trial as a scenario")
+    w.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask distributed cluster")
+    w.add_argument("--jobs", type=int, default=-1, help="joblib workers (default -1: all cores)")
+    w.add_argument("--plot", metavar="FILE.png", help="write the sweep's figure")
+    w.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    w.add_argument("--quiet", action="store_true", help="no progress line")
     return p
 
 
@@ -237,7 +249,86 @@ def cmd_show(args) -> int:
     return EXIT_OK
 
 
-COMMANDS = {"run": cmd_run, "design": cmd_design, "check": cmd_check, "examples": cmd_examples, "show": cmd_show}
+def cmd_sweep(args) -> int:
+    from .sweep import hop_amplification, load_sweep, plot_sweep, rerun_trial, run_sweep, summarize
+
+    if args.trials is not None and args.trials < 1:
+        raise DelaysyncError(f"--trials must be ≥ 1; got {args.trials}")
+    if args.plot:
+        _check_plot_path(args.plot)
+    if args.write_scenario is not None and args.rerun is None:
+        raise DelaysyncError("--write-scenario needs --rerun TRIAL")
+    sw = load_sweep(args.sweep, trials=args.trials)
+    protocol = sw.scenario.design()
+    if args.rerun is not None:
+        row, text = rerun_trial(sw, args.rerun, protocol)
+        if args.write_scenario:
+            if not args.write_scenario.endswith(".toml"):
+                raise DelaysyncError(f"--write-scenario: the file must end in .toml; got {args.write_scenario!r}")
+            from .sweep import _atomic_write
+
+            target = Path(args.write_scenario)
+            if not (target.parent if str(target.parent) else Path(".")).is_dir():
+                raise DelaysyncError(f"--write-scenario: directory {str(target.parent)!r} does not exist")
+            _atomic_write(target, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"), ".toml")
+        if args.json:
+            print(json.dumps(row, allow_nan=True))
+        else:
+            print(f"{sw.name} trial {row['trial']}: {row['generator']} tree, N = {row['N']}, depth {row['depth']}, "
+                  f"max path delay {row['max_path_delay']}, horizon {row['horizon']}")
+            print(f"  final error {row['final_error']:.3g} (bound {row['bound']:.3g}), transient peak "
+                  f"{row['transient_peak']:.3g}, settling step {row['settling_step']}, "
+                  f"{'synchronized' if row['synchronized'] else 'NOT synchronized'}")
+            if args.write_scenario:
+                print(f"  scenario written to {args.write_scenario}")
+        return EXIT_OK if row["synchronized"] else EXIT_NOT_SYNC
+    out = args.out or f"{sw.name}.csv"
+    from .sweep import read_table
+
+    before = len(read_table(Path(out))) if args.resume else 0
+    show = _progress_enabled(args.quiet)
+    t0 = time.perf_counter()
+
+    def prog(done, total):
+        if show:
+            el = time.perf_counter() - t0
+            sys.stderr.write(f"\r{done}/{total} trials, {el:.0f} s")
+            sys.stderr.flush()
+
+    rows = run_sweep(sw, out, resume=args.resume, jobs=args.jobs, scheduler=args.scheduler, progress=prog,
+                     protocol=protocol)
+    wall = time.perf_counter() - t0
+    if show:
+        sys.stderr.write("\n")
+    amp = hop_amplification(protocol, np.linspace(*sw.weight_range(), 6))
+    summary = summarize(sw, rows, amp)
+    ran = len(rows) - before
+    summary.update(out=out, trials_run_now=ran, wall_seconds=wall, trials_per_second=ran / wall if wall > 0 else None)
+    if args.plot:
+        plot_sweep(rows, args.plot, amp, title=f"{sw.name}: {summary['synchronized']}/{summary['trials']} synchronized")
+        summary["plot"] = args.plot
+    if args.json:
+        print(json.dumps(summary, allow_nan=False, default=str))
+    else:
+        print(f"{sw.name}: {summary['trials']} trials, {summary['synchronized']} synchronized "
+              f"(pass rate {100 * (summary['pass_rate'] or 0):.2f} %), {wall:.1f} s wall")
+        print(f"  worst final error {summary['worst_error']} (trial {summary['worst_trial']}, "
+              f"{summary['worst_error_over_bound']} of its bound)")
+        if summary["failed"]:
+            print(f"  failed trials: {summary['failed'][:20]}{' ...' if len(summary['failed']) > 20 else ''}")
+        print(f"  largest N {summary['max_agents']}, depth {summary['max_depth']}, path delay "
+              f"{summary['max_path_delay']}; {summary['extended']} trial(s) needed a longer horizon")
+        g = summary["observed_growth_per_hop"]
+        print(f"  transient peak grows with depth: observed x{g:.3g} per hop; per-hop amplification of the "
+              f"designed protocol: H-inf norm {amp['hinf']:.4g}, growth rate {amp['growth_rate']:.4g} "
+              f"(c in [{amp['c_range'][0]:.3g}, {amp['c_range'][1]:.3g}])" if g else
+              f"  per-hop amplification: H-inf norm {amp['hinf']:.4g}, growth rate {amp['growth_rate']:.4g}")
+        print(f"  results in {out}" + (f", figure in {args.plot}" if args.plot else ""))
+    return EXIT_OK if not summary["failed"] else EXIT_NOT_SYNC
+
+
+COMMANDS = {"run": cmd_run, "design": cmd_design, "check": cmd_check, "examples": cmd_examples, "show": cmd_show,
+            "sweep": cmd_sweep}
 
 
 def main(argv=None) -> int:

@@ -1,10 +1,12 @@
 """Compiled agent-major engine (numba): a tree is a cascade, so agents advance one after another.
 
 Once a parent's outputs over a time block [t0, t0 + B) are known, each child runs that whole
-block with its own state in a few cache lines, reading the parent's (y, ξ) history. Agents are
-processed depth level by depth level (a level depends only on the one above it); wide levels are
-split over threads (``prange``), runs of narrow levels go through one thread in parent-first
-order.
+block with its state in registers, reading the parent's (y, ξ) history from cache. Agents are
+processed in breadth-first order, laid out in memory in that order (so a block streams through
+memory): depth level by depth level (a level depends only on the one above it), wide levels
+split over threads (``prange``), runs of narrow levels through one thread. The per-agent update
+is generated straight-line code with the models' non-zero matrix entries as constants, two
+agents interleaved to hide the latency of their sums (see :func:`kernel_source`).
 
 Memory: every agent that has children keeps a ring of its last L = D + B outputs (y, ξ), with D
 the largest non-root link delay; leaves keep nothing. The block length B is chosen from a
@@ -14,12 +16,20 @@ the per-step maximum over agents) are reduced as the run goes.
 
 numba is optional (``pip install delaysync[fast]``): :func:`numba_available` tells whether this
 engine can run; the time-major numpy engine gives the same numbers (to rounding) without it.
-Arithmetic is plain IEEE double (no fastmath), so the two engines agree to ~1e-12 relative.
+Arithmetic is IEEE double without reassociation (numba fastmath off except fused multiply-add
+contraction), so the two engines agree to rounding: ~1e-15 relative to the largest value the run
+went through (its transient peak), well inside 1e-12.
 """
 
 from __future__ import annotations
 
+import hashlib
+import importlib.util
+import os
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -27,7 +37,6 @@ from .errors import DelaysyncError
 
 try:  # pragma: no cover - depends on the environment
     import numba
-    from numba import njit, prange
 
     _NUMBA_ERROR = None
 except Exception as exc:  # pragma: no cover - depends on the environment
@@ -38,6 +47,14 @@ except Exception as exc:  # pragma: no cover - depends on the environment
 DEFAULT_HISTORY_BUDGET = 512 * 2**20
 #: a level at least this wide is split over threads; narrower runs of levels go through one thread
 PARALLEL_LEVEL_WIDTH = 512
+#: longest time block (steps per agent between ring hand-overs)
+MAX_BLOCK = 512
+#: a level is also split over threads when it holds at least this many agent-steps of one block
+PARALLEL_MIN_WORK = 20_000
+#: numba fastmath flags of the per-agent kernels: only 'contract' (a·b + c may become one fused
+#: multiply-add, rounded once); no reassociation, no NaN/inf assumptions, so the order of every
+#: sum is the one written and results agree with the numpy engine to rounding (~1e-15 relative)
+FASTMATH = {"contract"}
 #: below this many agent-steps ``engine="auto"`` keeps the numpy engine (JIT start-up would dominate)
 AUTO_MIN_AGENT_STEPS = 2_000_000
 
@@ -68,8 +85,8 @@ def history_rows_bound(N: int) -> int:
 def fixed_bytes(N: int, steps: int, nw: int, q: int, n_state: int, p: int, record_errors: bool = False,
                 n_recorded: int = 0) -> int:
     """Bytes the compiled engine needs besides the output rings."""
-    per_agent = 8 * nw + 8 * 12 + 8 * n_state  # state W; 12 int64/float64 per-agent arrays; initial states
-    rec = 8 * ((steps + 1) * (N if record_errors else 0) + (steps + 1) * n_recorded * (n_state + p + 1))
+    per_agent = 8 * nw + 8 * 18 + 8 * n_state  # state W; per-agent index/parameter arrays; initial states
+    rec = 8 * (2 * (steps + 1) * (N if record_errors else 0) + (steps + 1) * n_recorded * (n_state + p + 1))
     ref = 8 * (steps + 1) * (n_state + p) * 3
     return int(N * per_agent + rec + ref + (1 << 20))
 
@@ -79,247 +96,319 @@ def ring_bytes(n_rows: int, q: int, length: int) -> int:
 
 
 def choose_block(steps: int, max_delay: int, n_rows: int, q: int, budget: int) -> int:
-    """Block length B: the whole horizon (T + 1) if its rings fit in ``budget``, else the largest that fits."""
+    """Block length B: the whole horizon (T + 1) if its rings fit in ``budget``, else the largest that fits.
+
+    B is capped at :data:`MAX_BLOCK`: longer blocks save nothing measurable (the per-block cost
+    is a few loads per agent) and would only hold more memory.
+    """
     per_slot = max(8 * n_rows * q, 1)
     L = budget // per_slot
     B = int(L - max_delay)
-    return int(max(1, min(steps + 1, B)))
+    return int(max(1, min(steps + 1, B, MAX_BLOCK)))
 
 
 # ------------------------------------------------------------------------------- kernels
-if numba is not None:
+# The per-agent update is generated as straight-line code with each group's matrices as
+# constants (only the non-zero entries, exact float literals), so an agent's state lives in
+# registers; the module is written once per set of models to a cache folder and compiled by
+# numba with cache=True, so later runs load the machine code instead of compiling it.
 
-    @njit(cache=True, nogil=True)
-    def _advance(a, t0, t1, T, L, init_hist, err_state, nsig, gid, cvec, kap, kaph, pd, par, hrow, W, hist,
-                 ref, yr, optr, ocol, oval, uptr, ucol, uval, nwg, p, q, u, wn, o, maxe, ef, errors, rec_row,
-                 states, outputs, ng_state):
-        """Advance agent ``a`` over steps t0 .. t1-1 (computing outputs/errors at each k, updating to k+1)."""
-        g = gid[a]
-        nw = nwg[g]
-        nst = ng_state[g]
-        op = optr[g]
-        oc = ocol[g]
-        ov = oval[g]
-        up = uptr[g]
-        uc = ucol[g]
-        uv = uval[g]
-        for r in range(nw):
-            u[r] = W[a, r]
-        ca = cvec[a]
-        ka = kap[a]
-        kh = kaph[a]
-        pda = pd[a]
-        pa = par[a]
-        hr = hrow[a]
-        hp = hrow[pa] if pa >= 0 else -1
-        rr = rec_row[a]
-        rec_err = errors.shape[0] > 0
-        nxi = q - p
-        for k in range(t0, t1):
-            # outputs (y, ξ) = O W
-            for r in range(q):
-                s = 0.0
-                for j in range(op[r], op[r + 1]):
-                    s += ov[j] * u[oc[j]]
-                o[r] = s
-            if hr >= 0:
-                sl = k % L
-                for r in range(q):
-                    hist[hr, sl, r] = o[r]
-            # delayed-regulation error, defined for k ≥ κ_ir
-            if k >= pda:
-                jr = k - pda
-                e = 0.0
-                if err_state:
-                    for r in range(nsig):
-                        d = u[r] - ref[jr, r]
-                        e += d * d
-                else:
-                    for r in range(nsig):
-                        d = o[r] - ref[jr, r]
-                        e += d * d
-                e = np.sqrt(e)
-                if e > maxe[k - t0]:
-                    maxe[k - t0] = e
-                if k == T:
-                    ef[a] = e
-                if rec_err:
-                    errors[k, a] = e
-            if rr >= 0:
-                for r in range(nst):
-                    states[k, rr, r] = u[r]
-                for r in range(p):
-                    outputs[k, rr, r] = o[r]
-            if k == T:
-                break
-            # what arrived from the parent (node -1 = exosystem: y = y_r, ξ = 0)
-            jy = k - ka
-            jx = k - kh
-            if pa < 0:
-                if jy >= 0:
-                    for r in range(p):
-                        u[nw + r] = ca * (o[r] - yr[jy, r])
-                elif init_hist:
-                    for r in range(p):
-                        u[nw + r] = ca * (o[r] - yr[0, r])
-                else:
-                    for r in range(p):
-                        u[nw + r] = ca * o[r]
-                for r in range(nxi):
-                    u[nw + p + r] = ca * o[p + r]
-            else:
-                if jy >= 0:
-                    sy = jy % L
-                    for r in range(p):
-                        u[nw + r] = ca * (o[r] - hist[hp, sy, r])
-                elif init_hist:
-                    for r in range(p):
-                        u[nw + r] = ca * (o[r] - hist[hp, 0, r])
-                else:
-                    for r in range(p):
-                        u[nw + r] = ca * o[r]
-                if jx >= 0:
-                    sx = jx % L
-                    for r in range(nxi):
-                        u[nw + p + r] = ca * (o[p + r] - hist[hp, sx, p + r])
-                elif init_hist:
-                    for r in range(nxi):
-                        u[nw + p + r] = ca * (o[p + r] - hist[hp, 0, p + r])
-                else:
-                    for r in range(nxi):
-                        u[nw + p + r] = ca * o[p + r]
-            # W⁺ = [M  B̄  B̂] [W; ζ̄; ζ̂]  (sparse rows)
-            for r in range(nw):
-                s = 0.0
-                for j in range(up[r], up[r + 1]):
-                    s += uv[j] * u[uc[j]]
-                wn[r] = s
-            for r in range(nw):
-                u[r] = wn[r]
-        for r in range(nw):
-            W[a, r] = u[r]
+_ARR = {"i1": "int64[::1]", "f1": "float64[::1]", "f2": "float64[:, ::1]", "f3": "float64[:, :, ::1]",
+        "b1": "boolean[::1]"}
+_ADV_ARGS = [("a", "int64"), ("t0", "int64"), ("t1", "int64"), ("T", "int64"), ("L", "int64"),
+             ("init_hist", "boolean"), ("W", "f2"), ("hist", "f3"), ("ref", "f2"), ("yr", "f2"), ("cvec", "f1"),
+             ("kap", "i1"), ("kaph", "i1"), ("pd", "i1"), ("hpar", "i1"), ("hrow", "i1"), ("cm", "f2"),
+             ("crow", "int64"), ("ef", "f1"), ("errors", "f2"), ("rec_row", "i1"), ("states", "f3"),
+             ("outputs", "f3")]
+_RUN_ARGS = [("t0", "int64"), ("t1", "int64"), ("T", "int64"), ("L", "int64"), ("init_hist", "boolean"),
+             ("seg_lo", "i1"), ("seg_hi", "i1"), ("seg_par", "b1"), ("nchunk", "int64"),
+             ("gid", "i1")] + [x for x in _ADV_ARGS[6:] if x[0] != "crow"]
 
-    @njit(cache=True, parallel=True, nogil=True)
-    def _run_block(t0, t1, T, L, init_hist, err_state, nsig, order, seg_lo, seg_hi, seg_par, nchunk, chunk_max,
-                   gid, cvec, kap, kaph, pd, par, hrow, W, hist, ref, yr, optr, ocol, oval, uptr, ucol, uval, nwg,
-                   p, q, ef, errors, rec_row, states, outputs, ng_state):
-        nb = t1 - t0
-        dim = uptr.shape[1] - 1 + q
-        u0 = np.empty(dim)
-        wn0 = np.empty(dim)
-        o0 = np.empty(q)
-        for s in range(seg_lo.size):
-            lo = seg_lo[s]
-            hi = seg_hi[s]
-            if seg_par[s]:
-                n = hi - lo
-                for c in prange(nchunk):
-                    a0 = lo + (n * c) // nchunk
-                    a1 = lo + (n * (c + 1)) // nchunk
-                    u = np.empty(dim)
-                    wn = np.empty(dim)
-                    o = np.empty(q)
-                    mx = chunk_max[c, :nb]
-                    for idx in range(a0, a1):
-                        _advance(order[idx], t0, t1, T, L, init_hist, err_state, nsig, gid, cvec, kap, kaph, pd,
-                                 par, hrow, W, hist, ref, yr, optr, ocol, oval, uptr, ucol, uval, nwg, p, q, u, wn,
-                                 o, mx, ef, errors, rec_row, states, outputs, ng_state)
-            else:
-                mx = chunk_max[0, :nb]
-                for idx in range(lo, hi):
-                    _advance(order[idx], t0, t1, T, L, init_hist, err_state, nsig, gid, cvec, kap, kaph, pd, par,
-                             hrow, W, hist, ref, yr, optr, ocol, oval, uptr, ucol, uval, nwg, p, q, u0, wn0, o0,
-                             mx, ef, errors, rec_row, states, outputs, ng_state)
+
+def _sig(args, extra=()) -> str:
+    return "void(" + ", ".join(_ARR.get(t, t) for t in list(extra) + [t for _, t in args]) + ")"
+
+
+def _lin(row, names) -> str:
+    """Left-to-right sum of the non-zero terms coefficient · name, with exact float literals."""
+    terms = []
+    for v, nm in zip(row, names):
+        v = float(v)
+        if v == 0.0:
+            continue
+        if v == 1.0:
+            t, neg = nm, False
+        elif v == -1.0:
+            t, neg = nm, True
+        else:
+            t, neg = f"{abs(v)!r} * {nm}", v < 0
+        if not terms:
+            terms.append(f"-{t}" if neg else t)
+        else:
+            terms.append(f" - {t}" if neg else f" + {t}")
+    return "".join(terms) if terms else "0.0"
+
+
+def _group_source(gi: int, g, err_state: bool, nsig: int, lanes: int) -> str:
+    """``adv{lanes}_{gi}``: agents a .. a+lanes-1 (same group, consecutive positions) in lockstep.
+
+    Interleaving independent agents hides the latency of each agent's chain of adds; within a
+    step every lane's outputs are stored before any lane reads its parent, so lane 1 may even be
+    lane 0's child (zero delay included).
+    """
+    a, k = g.agent, g.controller
+    n, nc, p, nxi = a.n, k.nc, a.p, k.n_shared
+    nw = n + nc
+    M = np.block([[a.A, a.B @ k.Fc], [k.Bz @ a.Cm, k.Ac]])
+    U = np.hstack([M, np.vstack([np.zeros((n, p)), k.B1]), np.vstack([np.zeros((n, nxi)), k.B2])])
+    O = np.block([[a.C, np.zeros((p, nc))], [np.zeros((nxi, n)), k.Hc]])
+    q = p + nxi
+    out = []
+    add = out.append
+    add(f"@njit({_sig(_ADV_ARGS)!r}, cache=True, nogil=True, fastmath={FASTMATH!r})")
+    add(f"def adv{lanes}_{gi}(" + ", ".join(nm for nm, _ in _ADV_ARGS) + "):")
+    add("    rec_err = errors.shape[0] > 0")
+    for ln in range(lanes):
+        add(f"    a{ln} = a + {ln}")
+        for i in range(nw):
+            add(f"    w{i}_{ln} = W[a{ln}, {i}]")
+        for nm, arr in (("ca", "cvec"), ("ka", "kap"), ("kh", "kaph"), ("pda", "pd"), ("hp", "hpar"),
+                        ("hr", "hrow"), ("rr", "rec_row")):
+            add(f"    {nm}_{ln} = {arr}[a{ln}]")
+    add("    sl = t0 % L - 1  # ring slot of step k, advanced without a division per step")
+    add("    for k in range(t0, t1):")
+    add("        sl += 1\n        if sl == L:\n            sl = 0")
+    for ln in range(lanes):
+        w = [f"w{i}_{ln}" for i in range(nw)]
+        for r in range(q):
+            add(f"        o{r}_{ln} = {_lin(O[r], w)}")
+    for ln in range(lanes):
+        add(f"        if hr_{ln} >= 0:")
+        for r in range(q):
+            add(f"            hist[hr_{ln}, sl, {r}] = o{r}_{ln}")
+    for ln in range(lanes):
+        sig = [f"w{i}_{ln}" for i in range(nsig)] if err_state else [f"o{i}_{ln}" for i in range(nsig)]
+        add(f"        if k >= pda_{ln}:\n            jr = k - pda_{ln}\n            e = 0.0")
+        for r in range(nsig):
+            add(f"            d = {sig[r]} - ref[jr, {r}]\n            e += d * d")
+        add("            e = np.sqrt(e)\n            if e > cm[crow, k - t0]:\n                cm[crow, k - t0] = e")
+        add(f"            if k == T:\n                ef[a{ln}] = e")
+        add(f"            if rec_err:\n                errors[k, a{ln}] = e")
+        add(f"        if rr_{ln} >= 0:")
+        for i in range(n):
+            add(f"            states[k, rr_{ln}, {i}] = w{i}_{ln}")
+        for i in range(p):
+            add(f"            outputs[k, rr_{ln}, {i}] = o{i}_{ln}")
+    add("        if k == T:\n            break")
+    for ln in range(lanes):
+        add(f"        jy = k - ka_{ln}\n        if jy < 0:\n            jy = 0 if init_hist else -1")
+        add(f"        jx = k - kh_{ln}\n        if jx < 0:\n            jx = 0 if init_hist else -1")
+        add(f"        if hp_{ln} < 0:")  # the exosystem: y = y_r, ξ = 0
+        add("            if jy >= 0:")
+        for r in range(p):
+            add(f"                y{r}_{ln} = yr[jy, {r}]")
+        add("            else:")
+        for r in range(p):
+            add(f"                y{r}_{ln} = 0.0")
+        for r in range(nxi):
+            add(f"            x{r}_{ln} = 0.0")
+        add(f"        else:\n            if jy >= 0:\n                sy = sl - ka_{ln} if k >= ka_{ln} else 0")
+        add("                if sy < 0:\n                    sy += L")
+        for r in range(p):
+            add(f"                y{r}_{ln} = hist[hp_{ln}, sy, {r}]")
+        add("            else:")
+        for r in range(p):
+            add(f"                y{r}_{ln} = 0.0")
+        add(f"            if jx >= 0:\n                sx = sl - kh_{ln} if k >= kh_{ln} else 0")
+        add("                if sx < 0:\n                    sx += L")
+        for r in range(nxi):
+            add(f"                x{r}_{ln} = hist[hp_{ln}, sx, {p + r}]")
+        add("            else:")
+        for r in range(nxi):
+            add(f"                x{r}_{ln} = 0.0")
+        for r in range(p):
+            add(f"        z{r}_{ln} = (o{r}_{ln} - y{r}_{ln}) * ca_{ln}")
+        for r in range(nxi):
+            add(f"        h{r}_{ln} = (o{p + r}_{ln} - x{r}_{ln}) * ca_{ln}")
+    for r in range(nw):
+        for ln in range(lanes):
+            un = [f"w{i}_{ln}" for i in range(nw)] + [f"z{i}_{ln}" for i in range(p)] + \
+                 [f"h{i}_{ln}" for i in range(nxi)]
+            add(f"        n{r}_{ln} = {_lin(U[r], un)}")
+    for ln in range(lanes):
+        for r in range(nw):
+            add(f"        w{r}_{ln} = n{r}_{ln}")
+    for ln in range(lanes):
+        for i in range(nw):
+            add(f"    W[a{ln}, {i}] = w{i}_{ln}")
+    return "\n".join(out) + "\n"
+
+
+def kernel_source(groups, hetero: bool, nsig: int) -> str:
+    """The generated module: ``adv1_g``/``adv2_g`` per group, dispatchers and the block driver ``run_block``."""
+    G = len(groups)
+    parts = ["# generated by delaysync.engine_compiled: do not edit", "import numpy as np",
+             "from numba import njit, prange", ""]
+    for gi, g in enumerate(groups):
+        for lanes in (1, 2):
+            parts.append(_group_source(gi, g, not hetero, nsig, lanes))
+    adv_names = ", ".join(nm for nm, _ in _ADV_ARGS)
+    for lanes in (1, 2):
+        parts.append(f"@njit({_sig(_ADV_ARGS, ['int64'])!r}, cache=True, nogil=True)")
+        parts.append(f"def dispatch{lanes}(g, {adv_names}):")
+        for gi in range(G):
+            parts.append(f"    {'if' if gi == 0 else 'elif'} g == {gi}:\n        adv{lanes}_{gi}({adv_names})")
+        parts.append("")
+    run_names = ", ".join(nm for nm, _ in _RUN_ARGS)
+    rr_args = [("a0", "int64"), ("a1", "int64"), ("crow", "int64")] + _ADV_ARGS[1:6] + [("gid", "i1")] + \
+        [x for x in _ADV_ARGS[6:] if x[0] != "crow"]
+    rr_names = ", ".join(nm for nm, _ in rr_args[3:])
+    parts.append(f"@njit({_sig(rr_args)!r}, cache=True, nogil=True)")
+    parts.append(f"def run_range({', '.join(nm for nm, _ in rr_args)}):")
+    parts.append("""    a = a0
+    while a < a1:
+        if a + 1 < a1 and gid[a + 1] == gid[a]:
+            dispatch2(gid[a], CALL)
+            a += 2
+        else:
+            dispatch1(gid[a], CALL)
+            a += 1
+""".replace("CALL", adv_names))
+    parts.append(f"@njit({_sig(_RUN_ARGS)!r}, cache=True, parallel=True, nogil=True)")
+    parts.append(f"def run_block({run_names}):")
+    rest = rr_names
+    parts.append("""    for s in range(seg_lo.size):
+        lo = seg_lo[s]
+        hi = seg_hi[s]
+        if seg_par[s]:
+            n = hi - lo
+            for c in prange(nchunk):
+                run_range(lo + (n * c) // nchunk, lo + (n * (c + 1)) // nchunk, c, REST)
+        else:
+            run_range(lo, hi, 0, REST)
+""".replace("REST", rest))
+    return "\n".join(parts)
+
+
+_KERNELS: dict = {}
+_SOURCE_VERSION = 2  #: bump when the generated code changes shape
+
+
+def kernel_dir() -> Path:
+    """Where generated kernels (and numba's cache of them) live: $DELAYSYNC_KERNEL_DIR or ~/.cache/delaysync."""
+    cands = []
+    if os.environ.get("DELAYSYNC_KERNEL_DIR"):
+        cands.append(Path(os.environ["DELAYSYNC_KERNEL_DIR"]))
+    cands.append(Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "delaysync" / "kernels")
+    cands.append(Path(tempfile.gettempdir()) / f"delaysync-kernels-{os.getuid() if hasattr(os, 'getuid') else 0}")
+    for d in cands:
+        try:
+            d.mkdir(parents=True, exist_ok=True)
+            if os.access(d, os.W_OK):
+                return d
+        except OSError:
+            continue
+    raise DelaysyncError("compiled engine: no writable folder for generated kernels (set DELAYSYNC_KERNEL_DIR)")
+
+
+def get_kernel(groups, hetero: bool, nsig: int):
+    """The compiled module for these models (generated, written and compiled/loaded once per process)."""
+    require_numba()
+    h = hashlib.sha1(f"{bool(hetero)} {int(nsig)} {numba.__version__} {_SOURCE_VERSION}".encode())
+    for g in groups:
+        for m in (g.agent.A, g.agent.B, g.agent.C, g.agent.Cm, g.controller.Ac, g.controller.B1, g.controller.B2,
+                  g.controller.Bz, g.controller.Fc, g.controller.Hc):
+            m = np.ascontiguousarray(m, dtype=np.float64)
+            h.update(repr(m.shape).encode())
+            h.update(m.tobytes())
+    fast = h.hexdigest()
+    mod = _KERNELS.get(fast)
+    if mod is not None:
+        return mod
+    src = kernel_source(groups, hetero, nsig)
+    key = hashlib.sha1((src + numba.__version__).encode()).hexdigest()[:20]
+    path = kernel_dir() / f"dsk_{key}.py"
+    if not path.exists():
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+        with os.fdopen(fd, "w") as fh:
+            fh.write(src)
+        os.replace(tmp, path)
+    name = f"_delaysync_kernel_{key}"
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)  # eager signatures: compiles here, or loads numba's cache
+    _KERNELS[fast] = mod
+    return mod
 
 
 # ------------------------------------------------------------------------------ preparation
-def _csr_rows(M: np.ndarray):
-    """Row pointers, columns and values of the non-zeros of M (exact zeros skipped)."""
-    ptr = [0]
-    col, val = [], []
-    for r in range(M.shape[0]):
-        nz = np.flatnonzero(M[r] != 0.0)
-        col.extend(nz.tolist())
-        val.extend(M[r, nz].tolist())
-        ptr.append(len(col))
-    return ptr, col, val
+if numba is not None:
+
+    @numba.njit(cache=True, nogil=True)
+    def _bfs(parent):
+        """Breadth-first order (levels in turn, siblings together, in their parents' order) and depths."""
+        N = parent.size
+        start = np.zeros(N + 1, np.int64)
+        for i in range(1, N):
+            start[parent[i] + 1] += 1
+        for i in range(N):
+            start[i + 1] += start[i]
+        fill = start[:-1].copy()
+        kids = np.empty(max(N - 1, 1), np.int64)
+        for i in range(1, N):
+            kids[fill[parent[i]]] = i
+            fill[parent[i]] += 1
+        order = np.empty(N, np.int64)
+        depth = np.zeros(N, np.int64)
+        order[0] = 0
+        tail = 1
+        for head in range(N):
+            u = order[head]
+            for j in range(start[u], start[u + 1]):
+                c = kids[j]
+                depth[c] = depth[u] + 1
+                order[tail] = c
+                tail += 1
+        return order, depth[order], start[1:] - start[:-1]
 
 
-def group_operators(groups):
-    """Per-group sparse operators, padded to common sizes.
+def schedule(tree, threads: int, width: int = PARALLEL_LEVEL_WIDTH, block_of=None):
+    """Processing order and segments.
 
-    Output rows: [y; ξ] = O W. Update rows: W⁺ = [M, B̄, B̂] [W; ζ̄; ζ̂] with the input part of the
-    working vector starting right after the group's own state (column nw_g).
+    Returns (order, pos, hrow, hpar, nrows, seg_lo, seg_hi, seg_par): ``order`` is breadth-first
+    (every level after the one above it, siblings together in their parents' order), ``pos`` its
+    inverse; ``hrow``/``hpar`` are, by position, the agent's own ring row (-1 for a leaf) and its
+    parent's (-1 for the root, whose parent is the exosystem). Segments cover positions: a wide
+    level is one parallel segment, consecutive narrow levels one serial run.
     """
-    G = len(groups)
-    p = groups[0].agent.p
-    q = p + groups[0].controller.n_shared
-    nwg = np.array([g.agent.n + g.controller.nc for g in groups], np.int64)
-    nwmax = int(nwg.max())
-    outs, ups = [], []
-    for g in groups:
-        a, k = g.agent, g.controller
-        n, nc = a.n, k.nc
-        M = np.block([[a.A, a.B @ k.Fc], [k.Bz @ a.Cm, k.Ac]])
-        Bbar = np.vstack([np.zeros((n, k.B1.shape[1])), k.B1])
-        Bhat = np.vstack([np.zeros((n, k.B2.shape[1])), k.B2])
-        O = np.block([[a.C, np.zeros((a.p, nc))], [np.zeros((k.n_shared, n)), k.Hc]])
-        outs.append(_csr_rows(O))
-        ups.append(_csr_rows(np.hstack([M, Bbar, Bhat])))
-
-    def pack(rows, nrows):
-        nnz = max(1, max(len(c) for _, c, _ in rows))
-        ptr = np.zeros((G, nrows + 1), np.int64)
-        col = np.zeros((G, nnz), np.int64)
-        val = np.zeros((G, nnz), np.float64)
-        for i, (pt, c, v) in enumerate(rows):
-            ptr[i, : len(pt)] = pt
-            ptr[i, len(pt):] = pt[-1]
-            col[i, : len(c)] = c
-            val[i, : len(v)] = v
-        return ptr, col, val
-
-    optr, ocol, oval = pack(outs, q)
-    uptr, ucol, uval = pack(ups, nwmax)
-    ng_state = np.array([g.agent.n for g in groups], np.int64)
-    return dict(optr=optr, ocol=ocol, oval=oval, uptr=uptr, ucol=ucol, uval=uval, nwg=nwg, ng_state=ng_state,
-                p=p, q=q, nwmax=nwmax)
-
-
-def schedule(tree, threads: int, width: int = PARALLEL_LEVEL_WIDTH):
-    """Processing order (by depth, children grouped by parent) and segments (parallel levels / serial runs)."""
+    require_numba()
     N = tree.n_agents
-    depth = np.asarray(tree.depths)
-    parent = np.asarray(tree.parent)
-    counts = np.bincount(depth)
-    starts = np.concatenate([[0], np.cumsum(counts)])
-    # rows in the ring array go to agents with children, in processing order; a level's agents are
-    # sorted by their parent's row, so siblings run back to back and reuse the parent's history in cache
-    has_child = np.zeros(N, bool)
-    has_child[parent[1:]] = True
-    order = np.empty(N, np.int64)
+    parent = np.ascontiguousarray(tree.parent, dtype=np.int64)
+    order, depth_o, nkids = _bfs(parent)
+    pos = np.empty(N, np.int64)
+    pos[order] = np.arange(N)
+    has_child = nkids[order] > 0
     hrow = np.full(N, -1, np.int64)
-    by_depth = np.argsort(depth, kind="stable")
-    nrows = 0
-    for d in range(counts.size):
-        lvl = by_depth[starts[d]:starts[d + 1]]
-        if d > 0:
-            lvl = lvl[np.argsort(hrow[parent[lvl]], kind="stable")]
-        order[starts[d]:starts[d + 1]] = lvl
-        hc = lvl[has_child[lvl]]
-        hrow[hc] = np.arange(nrows, nrows + hc.size)
-        nrows += hc.size
-    lo, hi, par = [], [], []
-    for d in range(counts.size):
-        s, e = int(starts[d]), int(starts[d + 1])
-        wide = threads > 1 and e - s >= width
-        if not wide and par and not par[-1]:
-            hi[-1] = e  # extend the current serial run
-        else:
-            lo.append(s)
-            hi.append(e)
-            par.append(wide)
-    return order, hrow, nrows, np.array(lo, np.int64), np.array(hi, np.int64), np.array(par, np.bool_)
+    nrows = int(np.count_nonzero(has_child))
+    hrow[has_child] = np.arange(nrows)
+    hpar = np.full(N, -1, np.int64)
+    if N > 1:
+        hpar[1:] = hrow[pos[parent[order[1:]]]]
+    counts = np.bincount(depth_o)
+    starts = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    if block_of is not None:  # long blocks: narrower levels are worth a parallel launch too
+        width = min(width, max(4 * threads, -(-PARALLEL_MIN_WORK // int(block_of(nrows)))))
+    wide = (counts >= width) if threads > 1 else np.zeros(counts.size, bool)
+    # a new segment starts at every wide level and at a narrow level that follows a wide one
+    new = wide.copy()
+    new[0] = True
+    new[1:] |= wide[:-1]
+    first = np.flatnonzero(new)
+    seg_lo = starts[first]
+    seg_hi = np.append(starts[first[1:]], N).astype(np.int64)
+    seg_par = wide[first].astype(np.bool_)
+    return order, pos, hrow, hpar, nrows, seg_lo, seg_hi, seg_par
 
 
 def _max_link_delay(tree) -> int:
@@ -339,66 +428,64 @@ def plan(tree, groups, steps: int, history_budget: int | None = None):
             "max_link_delay": D}
 
 
-_WARM = {"done": False, "seconds": 0.0}
+def prepare(groups, hetero: bool, nsig: int | None = None) -> float:
+    """Generate and compile (or load from cache) the kernels for these models; returns the seconds spent.
 
-
-def warm_up() -> float:
-    """Compile (or load from numba's cache) the kernels on a two-agent run; returns the seconds it took."""
-    require_numba()
-    if _WARM["done"]:
-        return 0.0
-    from types import SimpleNamespace
-
-    from .network import Tree
-
+    :func:`delaysync.simulate` calls it before starting the clock, so ``simulate_seconds`` excludes
+    the JIT start-up.
+    """
     t = time.perf_counter()
-    tree = Tree.from_parents([-1, 0], delay=[0, 1], protocol_delay=[0, 1], root_delay=1)
-    I1 = np.eye(1)
-    ag = SimpleNamespace(A=I1 * 0.5, B=I1, C=I1, Cm=I1, n=1, p=1)
-    ct = SimpleNamespace(Ac=I1 * 0.5, B1=I1, B2=I1, Bz=I1 * 0, Fc=I1, Hc=I1, nc=1, n_shared=1)
-    g = SimpleNamespace(agent=ag, controller=ct, index=np.arange(2))
-    xr = np.ones((4, 1))
-    for hetero in (False, True):
-        run_agent_major(tree, [g], [np.ones((2, 1))], xr, xr, 3, hetero, "zero", np.zeros(0, np.int64), False,
-                        None, _warm=True, history_budget=64)
-    _WARM["done"] = True
-    _WARM["seconds"] = time.perf_counter() - t
-    return _WARM["seconds"]
+    if nsig is None:
+        nsig = groups[0].agent.p if hetero else groups[0].agent.n
+    get_kernel(groups, hetero, nsig)
+    return time.perf_counter() - t
+
+
+def _own(x, dtype) -> np.ndarray:
+    """A writable, C-contiguous copy-if-needed (numba's eager signatures take no read-only arrays)."""
+    x = np.ascontiguousarray(x, dtype=dtype)
+    return x if x.flags.writeable else x.copy()
 
 
 def run_agent_major(tree, groups, X0, xr, yr, steps, hetero, history, rec_idx, record_errors, progress=None, *,
-                    history_budget: int | None = None, threads: int | None = None, _warm: bool = False):
-    """Same contract as :func:`delaysync.engine_numpy.run_time_major` (the compiled, agent-major engine)."""
+                    history_budget: int | None = None, threads: int | None = None):
+    """Same contract as :func:`delaysync.engine_numpy.run_time_major` (the compiled, agent-major engine).
+
+    Extra keys in the result: ``block`` (time-block length B), ``ring_bytes`` and ``threads``.
+    """
     require_numba()
-    if not _warm:
-        warm_up()
     N = tree.n_agents
     T = int(steps)
-    gp = group_operators(groups)
-    p, q, nwmax = gp["p"], gp["q"], gp["nwmax"]
+    ref = _own(yr if hetero else xr, np.float64)
+    nsig = ref.shape[1]
+    if not hetero and any(g.agent.n != nsig for g in groups):
+        raise DelaysyncError("compiled engine: state errors need every agent's state to match the exosystem's")
+    p = groups[0].agent.p
+    q = p + groups[0].controller.n_shared
+    if any(g.agent.p != p or g.controller.n_shared != q - p for g in groups):
+        raise DelaysyncError("compiled engine: all groups must share the output and shared-variable sizes")
+    kern = get_kernel(groups, hetero, nsig)
+    nwmax = max(g.agent.n + g.controller.nc for g in groups)
+    threads = n_threads() if threads is None else max(1, int(threads))
+    D = _max_link_delay(tree)
+    budget = DEFAULT_HISTORY_BUDGET if history_budget is None else int(history_budget)
+    order, pos, hrow, hpar, nrows, seg_lo, seg_hi, seg_par = schedule(
+        tree, threads, block_of=lambda rows: choose_block(T, D, rows, q, budget))
+    # every per-agent array is laid out in processing order, so a block streams through memory
     gid = np.empty(N, np.int64)
     W = np.zeros((N, nwmax))
     for gi, (g, x0) in enumerate(zip(groups, X0)):
-        gid[g.index] = gi
-        W[g.index, : g.agent.n] = x0
-    threads = n_threads() if threads is None else int(threads)
-    order, hrow, nrows, seg_lo, seg_hi, seg_par = schedule(tree, threads)
-    D = _max_link_delay(tree)
-    budget = DEFAULT_HISTORY_BUDGET if history_budget is None else int(history_budget)
+        where = pos[g.index]
+        gid[where] = gi
+        W[where, : g.agent.n] = x0
     B = choose_block(T, D, nrows, q, budget)
     L = D + B
     hist = np.zeros((max(nrows, 1), L, q))
-    cvec = np.ascontiguousarray(tree.coefficients, dtype=np.float64)
-    kap = np.ascontiguousarray(tree.delay, dtype=np.int64)
-    kaph = np.ascontiguousarray(tree.protocol_delay, dtype=np.int64)
-    pd = np.ascontiguousarray(tree.path_delays, dtype=np.int64)
-    par = np.ascontiguousarray(tree.parent, dtype=np.int64)
-    ref = np.ascontiguousarray(yr if hetero else xr, dtype=np.float64)
-    yr_c = np.ascontiguousarray(yr, dtype=np.float64)
-    err_state = not hetero
-    nsig = ref.shape[1]
-    if err_state and any(g.agent.n != nsig for g in groups):
-        raise DelaysyncError("compiled engine: state errors need every agent's state to match the exosystem's")
+    cvec = _own(tree.coefficients[order], np.float64)
+    kap = _own(tree.delay[order], np.int64)
+    kaph = _own(tree.protocol_delay[order], np.int64)
+    pd = _own(tree.path_delays[order], np.int64)
+    yr_c = _own(yr, np.float64)
     ef = np.full(N, np.nan)
     errors = np.full((T + 1, N), np.nan) if record_errors else np.zeros((0, 0))
     n_rec = int(rec_idx.size)
@@ -406,7 +493,7 @@ def run_agent_major(tree, groups, X0, xr, yr, steps, hetero, history, rec_idx, r
     if n_rec:
         if np.unique(rec_idx).size != n_rec:
             raise DelaysyncError("compiled engine: recorded agents must be distinct")
-        rec_row[rec_idx] = np.arange(n_rec)
+        rec_row[pos[rec_idx]] = np.arange(n_rec)
     n_max = max(g.agent.n for g in groups)
     states = np.full((T + 1, n_rec, n_max), np.nan) if n_rec else np.zeros((0, 0, 0))
     outputs = np.empty((T + 1, n_rec, p)) if n_rec else np.zeros((0, 0, 0))
@@ -417,16 +504,17 @@ def run_agent_major(tree, groups, X0, xr, yr, steps, hetero, history, rec_idx, r
     for t0 in range(0, T + 1, B):
         t1 = min(T + 1, t0 + B)
         chunk_max.fill(-1.0)
-        _run_block(t0, t1, T, L, init_hist, err_state, nsig, order, seg_lo, seg_hi, seg_par, nchunk, chunk_max,
-                   gid, cvec, kap, kaph, pd, par, hrow, W, hist, ref, yr_c, gp["optr"], gp["ocol"], gp["oval"],
-                   gp["uptr"], gp["ucol"], gp["uval"], gp["nwg"], p, q, ef, errors, rec_row, states, outputs,
-                   gp["ng_state"])
+        kern.run_block(t0, t1, T, L, init_hist, seg_lo, seg_hi, seg_par, nchunk, gid, W, hist, ref, yr_c,
+                       cvec, kap, kaph, pd, hpar, hrow, chunk_max, ef, errors, rec_row, states, outputs)
         m = chunk_max[:, : t1 - t0].max(axis=0)
         max_error[t0:t1] = np.where(m >= 0.0, m, np.nan)
         if progress is not None and t1 <= T:
             progress(t1 - 1, T)
     if progress is not None:
         progress(T, T)
+    ef = ef[pos]  # back to the tree's order
+    if record_errors:
+        errors = errors[:, pos]
     out = {"errors_final": ef, "max_error": max_error, "engine": "compiled",
            "block": B, "ring_bytes": int(hist.nbytes), "threads": threads}
     if record_errors:

@@ -141,16 +141,75 @@ def available_memory() -> int:
         return 1 << 60
 
 
+ENGINES = ("auto", "numpy", "compiled")
+#: bytes per agent to build a generated tree (parent, weights, delays, labels, path delays, temporaries)
+TREE_BYTES_PER_AGENT = 200
+
+
 def estimate_memory(N: int, steps: int, n_state: int, n_ctrl: int, p: int, n_shared: int, max_delay: int,
-                    max_protocol_delay: int, record_errors: bool = False, n_recorded: int = 0) -> int:
-    """Peak bytes of a time-major run (buffers, states, temporaries, network arrays, recordings)."""
+                    max_protocol_delay: int, record_errors: bool = False, n_recorded: int = 0,
+                    engine: str = "numpy") -> int:
+    """Peak bytes of a run of the given engine (buffers, states, temporaries, network arrays, recordings).
+
+    ``engine="numpy"``: the time-major engine (ring buffers of max delay + 1 steps for all agents).
+    ``engine="compiled"``: the agent-major engine at its smallest block (rings of max delay + 1
+    steps for the agents with children); it grows its block only into memory that is free.
+    """
     f = 8
+    network = 12 * N  # parent, weight, delays, path delays, coefficients, indices
+    if engine == "compiled":
+        from . import engine_compiled as ec
+
+        D = max(int(max_delay), int(max_protocol_delay))
+        q = p + n_shared
+        return int(ec.fixed_bytes(N, steps, n_state + n_ctrl, q, n_state, p, record_errors, n_recorded)
+                   + ec.ring_bytes(ec.history_rows_bound(N), q, D + 1) + f * network)
     buffers = (max_delay + 1) * (N + 1) * p + (max_protocol_delay + 1) * (N + 1) * n_shared
     per_agent = 3 * (n_state + n_ctrl + p + n_shared) + 6 * (p + n_shared) + 4 * max(n_state, p) + 4
-    network = 12 * N  # parent, weight, delays, path delays, coefficients, indices
     rec = (steps + 1) * (N if record_errors else 0) + (steps + 1) * n_recorded * (n_state + p)
     ref = (steps + 1) * (n_state + p) * 2
     return int(f * (buffers + N * per_agent + network + rec + ref))
+
+
+def _memory_error(need: int, limit: int, what: str = "the run") -> MemoryEstimateError:
+    return MemoryEstimateError(
+        f"simulation: {what} needs about {need / 2**30:.3g} GiB but only {limit / 2**30:.3g} GiB is available"
+    )
+
+
+def estimate_scenario_memory(N: int, steps: int, n_state: int, p: int, max_delay: int, max_protocol_delay: int,
+                             n_ctrl: int | None = None, n_shared: int | None = None, engine: str = "auto") -> int:
+    """Peak bytes of building a generated tree of N agents and simulating it, before anything is built.
+
+    For a scenario loader: the controller sizes default to Protocol 2's (n_c = 2n, ξ of size n),
+    a lower bound for Protocol 3. With ``engine="auto"`` the smaller of the two engines counts
+    (the one ``simulate`` can fall back to).
+    """
+    n_ctrl = 2 * n_state if n_ctrl is None else n_ctrl
+    n_shared = n_state if n_shared is None else n_shared
+    args = (N, steps, n_state, n_ctrl, p, n_shared, max_delay, max_protocol_delay)
+    if engine == "auto":
+        run = estimate_memory(*args, engine="numpy")
+        from . import engine_compiled as ec
+
+        if ec.numba_available():
+            run = min(run, estimate_memory(*args, engine="compiled"))
+    else:
+        run = estimate_memory(*args, engine=engine)
+    return int(TREE_BYTES_PER_AGENT * N + run)
+
+
+def check_scenario_memory(N: int, steps: int, n_state: int, p: int, max_delay: int, max_protocol_delay: int,
+                          memory_limit: int | None = None, **kw) -> int:
+    """Raise :class:`MemoryEstimateError` (with the estimate) if a generated scenario cannot fit; else its bytes.
+
+    Cheap (no allocation): call it before generating the tree, e.g. for ``agents = 10**9``.
+    """
+    need = estimate_scenario_memory(N, steps, n_state, p, max_delay, max_protocol_delay, **kw)
+    limit = available_memory() if memory_limit is None else memory_limit
+    if need > limit:
+        raise _memory_error(need, limit, f"a network of {N} agents over {steps} steps")
+    return need
 
 
 def _initial_states(tree: Tree, groups: list[Group], initial, seed, scale: float) -> list[np.ndarray]:
@@ -276,13 +335,25 @@ def simulate(tree: Tree, protocol, exosystem: Exosystem, steps: int, *, agents=N
     for g in groups:
         if g.agent.p != (exosystem.p if hetero else p):
             raise ModelError(f"{g.agent.name}.C has {g.agent.p} outputs; the exosystem has {exosystem.p}")
-    need = estimate_memory(N, steps, n_max, nc_max, p, nxi, int(tree.delay.max()),
-                           int(tree.protocol_delay.max()), record_errors, rec_idx.size)
+    if engine not in ENGINES:
+        raise DelaysyncError(f"simulation.engine must be one of {', '.join(ENGINES)}; got {engine!r}")
+    from . import engine_compiled as ec
+
+    requested = engine
+    if engine == "compiled":
+        ec.require_numba()
+    mem_args = (N, steps, n_max, nc_max, p, nxi, int(tree.delay.max()), int(tree.protocol_delay.max()),
+                record_errors, rec_idx.size)
+    need = {e: estimate_memory(*mem_args, engine=e) for e in ("numpy", "compiled")}
     limit = available_memory() if memory_limit is None else memory_limit
-    if need > limit:
-        raise MemoryEstimateError(
-            f"simulation: the run needs about {need / 2**30:.3g} GiB but only {limit / 2**30:.3g} GiB is available"
-        )
+    if engine == "auto":
+        # compiled when numba is there and the run is long enough to amortise loading the kernels
+        big = N * (steps + 1) >= ec.AUTO_MIN_AGENT_STEPS
+        engine = "compiled" if ec.numba_available() and (big or need["numpy"] > limit) else "numpy"
+        if engine == "compiled" and need["compiled"] > limit and need["numpy"] <= limit:
+            engine = "numpy"
+    if need[engine] > limit:
+        raise _memory_error(need[engine], limit)
 
     X0 = _initial_states(tree, groups, initial, seed, initial_scale)
     # reference: x_r(k) and y_r(k) for k = 0..T, computed once (O(T), not O(N·T))
@@ -292,8 +363,24 @@ def simulate(tree: Tree, protocol, exosystem: Exosystem, steps: int, *, agents=N
 
     from .engine_numpy import run_time_major
 
+    kw = {}
+    if engine == "compiled":
+        try:
+            ec.prepare(groups, hetero, ref.shape[1])  # generate/compile or load the kernels: start-up, not timed
+            runner = ec.run_agent_major
+            fixed = need["compiled"] - ec.ring_bytes(ec.history_rows_bound(N), p + nxi, 1 + max(
+                int(tree.delay.max()), int(tree.protocol_delay.max())))
+            kw["history_budget"] = int(min(ec.DEFAULT_HISTORY_BUDGET, max(0, (limit - fixed) // 2)))
+        except DelaysyncError:
+            raise
+        except Exception as exc:  # pragma: no cover - a broken numba install
+            if requested == "compiled":
+                raise DelaysyncError(f"engine 'compiled' could not build its kernels: {exc}") from exc
+            runner = run_time_major  # the compiled path is optional: numpy gives the same numbers
+    else:
+        runner = run_time_major
     t0 = time.perf_counter()
-    out = run_time_major(tree, groups, X0, xr, yr, steps, hetero, history, rec_idx, record_errors, progress)
+    out = runner(tree, groups, X0, xr, yr, steps, hetero, history, rec_idx, record_errors, progress, **kw)
     secs = time.perf_counter() - t0
 
     pd = tree.path_delays

@@ -48,7 +48,7 @@ Per-trial numbers
     ``delaysync run`` reproduces number for number.
 
 Horizon rule
-    T = max path delay κ_ir + settle_base + settle_per_depth · depth. Before max κ_ir some agent
+    T = max path delay κ_ir + max(settle_base + settle_per_depth · depth, 10). Before max κ_ir some agent
     has no error yet, so the horizon always covers every path delay; the margin covers the
     settling of the error cascade, which takes longer the deeper the tree (the transient grows
     per hop, see :func:`hop_amplification`). If a trial is not synchronized at T, the margin is
@@ -114,6 +114,7 @@ _INT_COLS = {"trial", "seed", "state_seed", "N", "depth", "branching", "root_del
 _FLOAT_COLS = {"min_weight", "max_weight", "initial_scale", "final_error", "bound", "transient_peak", "seconds"}
 _BOOL_COLS = {"synchronized", "roundoff_limited"}
 EPS = float(np.finfo(float).eps)
+MIN_MARGIN = 10  #: the settle margin is at least this many steps (so that doubling it extends the horizon)
 
 
 # ------------------------------------------------------------------ TOML output
@@ -523,8 +524,8 @@ def trial_scenario_text(sweep: Sweep, t: int, steps: int) -> str:
 
 
 def horizon(sweep: Sweep, max_path_delay: int, depth: int, extension: int = 0) -> int:
-    """The horizon rule: max κ_ir + (settle_base + settle_per_depth·depth)·2^extension."""
-    margin = (sweep.settle_base + sweep.settle_per_depth * depth) * (2 ** extension)
+    """The horizon rule: max κ_ir + max(settle_base + settle_per_depth·depth, 10)·2^extension."""
+    margin = max(sweep.settle_base + sweep.settle_per_depth * depth, MIN_MARGIN) * (2 ** extension)
     return int(max_path_delay + math.ceil(margin))
 
 
@@ -616,6 +617,9 @@ def _atomic_write(path: Path, write: Callable[[str], None], suffix: str) -> None
     os.close(fd)
     try:
         write(tmp)
+        mask = os.umask(0o22)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)  # mkstemp makes 0600 files; a results file gets the usual mode
         with open(tmp, "rb") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, path)
@@ -817,8 +821,10 @@ def hop_amplification(protocol, weights: Iterable[float] = (1.0,), n_freq: int =
             lo, hi = w[max(k - 1, 0)], w[min(k + 1, w.size - 1)]
             val, om = float(sv[k]), float(w[k])
             if hi > lo:
-                r = minimize_scalar(lambda x: -np.linalg.svd(_freq_response(M, Nin, Cout, np.array([x]))[0],
-                                                             compute_uv=False)[0], bounds=(lo, hi), method="bounded")
+                def neg_gain(x, M=M, Nin=Nin, Cout=Cout):
+                    return -np.linalg.svd(_freq_response(M, Nin, Cout, np.array([x]))[0], compute_uv=False)[0]
+
+                r = minimize_scalar(neg_gain, bounds=(lo, hi), method="bounded")
                 if -r.fun > val:
                     val, om = float(-r.fun), float(r.x)
             if val > best["hinf"]:
@@ -837,11 +843,16 @@ def hop_amplification(protocol, weights: Iterable[float] = (1.0,), n_freq: int =
 
 
 def observed_growth(rows: list[dict]) -> float | None:
-    """exp(slope) of log(max transient peak at each depth) against depth (least squares), or None."""
+    """exp(slope) of log(max over trials of peak / initial_scale, at each depth) against depth, or None.
+
+    The peak scales with the initial states, so it is divided by the trial's ``initial_scale``
+    before the upper envelope per depth is fitted by least squares.
+    """
     env: dict[int, float] = {}
     for r in rows:
         pk = r["transient_peak"]
-        if pk is not None and np.isfinite(pk) and pk > 0:
+        if pk is not None and np.isfinite(pk) and pk > 0 and r["initial_scale"]:
+            pk = pk / r["initial_scale"]
             env[r["depth"]] = max(env.get(r["depth"], 0.0), pk)
     if len(env) < 2:
         return None
@@ -913,7 +924,9 @@ def plot_sweep(rows: list[dict], path: str | Path, amplification: dict | None = 
     if depth.size and np.isfinite(peak).any():
         d = np.arange(0, int(depth.max()) + 1)
         g = observed_growth(rows)
-        base = np.nanmin(peak[depth == depth.min()]) if (depth == depth.min()).any() else 1.0
+        scale = np.array([r["initial_scale"] or 1.0 for r in rows], float)
+        dm = depth == depth.min()
+        base = float(np.nanmax(peak[dm] / scale[dm]) * np.nanmax(scale))
         if g:
             ax[2].plot(d, base * g ** (d - depth.min()), "k--", lw=1, label=f"fit: ×{g:.3g} per hop")
         if amplification:

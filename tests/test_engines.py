@@ -1,0 +1,248 @@
+"""The compiled agent-major engine against the numpy time-major engine and an independent loop."""
+
+import time
+
+import numpy as np
+import pytest
+
+from delaysync import Agent, DelaysyncError, Exosystem, MemoryEstimateError, Tree, design, random_tree, simulate
+from delaysync.network import kary_tree, path_tree, star_tree
+
+from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K
+from reference_loop import reference_simulation
+
+RTOL = 1e-12
+
+
+def close(a, b, rtol=RTOL, scale=1.0):
+    """|a − b| ≤ rtol · max(1, |a|, scale) elementwise, with NaN exactly where the other has NaN.
+
+    Engines sum in different orders, so their rounding differs by ~1e-16 of the largest value the
+    run went through (the transient peak), which later errors inherit: ``scale`` is that peak.
+    """
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    assert a.shape == b.shape
+    assert np.array_equal(np.isnan(a), np.isnan(b))
+    m = ~np.isnan(a)
+    return bool(np.all(np.abs(a[m] - b[m]) <= rtol * np.maximum(max(1.0, scale), np.abs(a[m]))))
+
+
+def both(tree, protocol, exo, steps, **kw):
+    a = simulate(tree, protocol, exo, steps, engine="numpy", **kw)
+    b = simulate(tree, protocol, exo, steps, engine="compiled", **kw)
+    assert a.engine == "numpy" and b.engine == "compiled"
+    return a, b
+
+
+def assert_same(a, b):
+    peak = a.transient_peak if np.isfinite(a.transient_peak) else 1.0
+    assert close(a.transient_peak, b.transient_peak)
+    assert close(a.errors_final, b.errors_final, scale=peak)
+    assert close(a.max_error, b.max_error, scale=peak)
+    for name in ("errors", "states", "outputs"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert (x is None) == (y is None), name
+        if x is not None:
+            assert close(x, y, scale=max(peak, np.nanmax(np.abs(x), initial=1.0))), name
+    assert a.recorded_labels == b.recorded_labels
+    assert a.synchronized == b.synchronized and a.settling_step == b.settling_step
+
+
+@pytest.fixture(scope="module")
+def numba():
+    return pytest.importorskip("numba")
+
+
+@pytest.fixture
+def exo1():
+    return Exosystem(EX1_A, EX1_C, [0.3, 0.1, 0.1])
+
+
+# ------------------------------------------------------------------- against the plain engine
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("history", ["zero", "initial"])
+def test_compiled_matches_numpy_random_trees(numba, ex1_protocol, exo1, seed, history):
+    rng = np.random.default_rng(seed)
+    N = int(rng.integers(2, 400))
+    tree = random_tree(N, delay=[0, 9], protocol_delay=[0, 6], root_delay=int(rng.integers(0, 4)),
+                       weight=[0.3, 3.0], seed=seed)
+    a, b = both(tree, ex1_protocol, exo1, int(rng.integers(1, 250)), seed=seed, history=history,
+                record=[tree.labels[i] for i in rng.choice(N, size=min(N, 5), replace=False)], record_errors=True)
+    assert_same(a, b)
+
+
+@pytest.mark.parametrize("make", [star_tree, path_tree, lambda n, **k: kary_tree(n, 3, **k)])
+def test_compiled_matches_numpy_shapes(numba, ex1_protocol, exo1, make):
+    tree = make(600, delay=[1, 5], protocol_delay=[0, 3], root_delay=2, seed=4)
+    assert_same(*both(tree, ex1_protocol, exo1, 120, record_errors=True))
+
+
+def test_wide_levels_run_in_parallel_blocks(numba, ex1_protocol, exo1):
+    from delaysync import engine_compiled as ec
+
+    tree = random_tree(5000, delay=[1, 10], root_delay=2, seed=9)
+    _, _, _, _, _, _, _, seg_par = ec.schedule(tree, threads=2)
+    assert seg_par.any()  # wide levels are split over threads
+    assert_same(*both(tree, ex1_protocol, exo1, 60))
+
+
+def test_full_state_protocol(numba):
+    A = np.array([[0.0, 1.0], [-1.0, 0.0]])
+    ag = Agent(A, np.array([[0.0], [1.0]]), np.eye(2))
+    proto = design(ag, "full-state")
+    exo = Exosystem.for_agent(ag, [1.0, 0.0])
+    tree = random_tree(150, delay=[0, 7], root_delay=1, seed=5)
+    assert_same(*both(tree, proto, exo, 150, history="initial", record_errors=True))
+
+
+# ------------------------------------------------------------- against an independent loop
+@pytest.mark.parametrize("history", ["zero", "initial"])
+def test_compiled_matches_reference_loop(numba, ex1_agent, ex1_protocol, history):
+    rng = np.random.default_rng(11)
+    tree = random_tree(25, delay=[0, 6], protocol_delay=[0, 4], root_delay=3, weight=[0.5, 2.0], seed=11)
+    x0 = {lab: rng.standard_normal(3) for lab in tree.labels}
+    xr0 = np.array([0.3, 0.1, 0.1])
+    T = 80
+    res = simulate(tree, ex1_protocol, Exosystem.for_agent(ex1_agent, xr0), T, initial=x0, history=history,
+                   engine="compiled", record="all")
+    edges = {tree.labels[i]: (tree.labels[tree.parent[i]], float(tree.weight[i]), int(tree.delay[i]),
+                              int(tree.protocol_delay[i])) for i in range(1, tree.n_agents)}
+    x, xr = reference_simulation(edges, tree.labels[0], tree.root_delay, EX1_A, EX1_B, EX1_C, EX1_K, EX1_H, xr0, x0,
+                                 T, history=history)
+    for i, lab in enumerate(tree.labels):
+        traj = np.array(x[lab])
+        assert close(traj, res.states[:, i, :])
+        pdl = int(tree.path_delays[i])
+        want = np.linalg.norm(traj[T] - xr[T - pdl]) if pdl <= T else np.nan
+        assert close(want, res.errors_final[i])
+
+
+# ---------------------------------------------------------------------------- heterogeneous
+def test_heterogeneous_groups(numba):
+    from delaysync.scenarios import load_scenario
+
+    sc = load_scenario("paper-ex2-case3")
+    proto = sc.design()
+    N = 300
+    tree = random_tree(N, delay=[0, 6], protocol_delay=[0, 4], root_delay=1, seed=3)
+    which = np.random.default_rng(3).integers(0, len(sc.models), N)
+    a, b = both(tree, proto, sc.exosystem, 150, agents=(sc.models, which), record=[1, 2, 3, 50], record_errors=True,
+                history="initial")
+    assert a.error_kind == "output"
+    assert_same(a, b)
+
+
+# --------------------------------------------------------------------- blocks and deep trees
+def test_blocking_gives_the_same_numbers(numba, ex1_protocol, exo1):
+    from delaysync import engine_compiled as ec
+    from delaysync.simulation import _initial_states, make_groups
+
+    tree = random_tree(300, delay=[0, 8], protocol_delay=[2, 5], root_delay=1, seed=2)
+    groups = make_groups(tree, ex1_protocol)
+    X0 = _initial_states(tree, groups, None, 0, 1.0)
+    T = 97
+    xr = exo1.trajectory(0, T + 1)
+    yr = xr @ exo1.C.T
+    rec = np.array([0, 7, 299])
+    runs = [ec.run_agent_major(tree, groups, X0, xr, yr, T, False, "initial", rec, True, history_budget=b)
+            for b in (1, 300 * 4 * 8 * 20, None)]
+    assert runs[0]["block"] == 1 and 1 < runs[1]["block"] < T and runs[2]["block"] == T + 1
+    assert runs[1]["block"] == ec.plan(tree, groups, T, 300 * 4 * 8 * 20)["block"]
+    for r in runs[1:]:
+        for key in ("errors_final", "max_error", "errors", "states", "outputs"):
+            assert np.array_equal(runs[0][key], r[key], equal_nan=True), key
+
+
+def test_deep_path_memory_bounded_by_delays(numba, ex1_protocol, exo1):
+    from delaysync import engine_compiled as ec
+
+    N, T = 400, 4000
+    tree = path_tree(N, delay=[1, 10], root_delay=2, seed=1)
+    assert int(tree.path_delays.max()) > T / 2
+    budget = 2 * 2**20
+    from delaysync.simulation import _initial_states, make_groups
+
+    groups = make_groups(tree, ex1_protocol)
+    X0 = _initial_states(tree, groups, None, 0, 1.0)
+    xr = exo1.trajectory(0, T + 1)
+    out = ec.run_agent_major(tree, groups, X0, xr, xr @ exo1.C.T, T, False, "zero", np.zeros(0, np.int64), False,
+                             history_budget=budget)
+    assert out["block"] < T and out["ring_bytes"] <= budget  # blocked: no N × T buffer
+    ref = simulate(tree, ex1_protocol, exo1, T, engine="numpy")
+    assert close(ref.errors_final, out["errors_final"], 1e-10) and close(ref.max_error, out["max_error"], 1e-10)
+
+
+def test_progress_is_called_between_blocks(numba, ex1_protocol, exo1):
+    from delaysync import engine_compiled as ec
+    from delaysync.simulation import _initial_states, make_groups
+
+    calls = []
+    tree = random_tree(50, delay=[1, 3], seed=1)
+    groups = make_groups(tree, ex1_protocol)
+    T = 40
+    xr = exo1.trajectory(0, T + 1)
+    ec.run_agent_major(tree, groups, _initial_states(tree, groups, None, 0, 1.0), xr, xr @ exo1.C.T, T, False, "zero",
+                       np.zeros(0, np.int64), False, lambda k, n: calls.append((k, n)), history_budget=50 * 4 * 8 * 8)
+    assert len(calls) > 2 and calls[-1] == (T, T) and [k for k, _ in calls] == sorted(k for k, _ in calls)
+
+
+# ------------------------------------------------------------------------- engine selection
+def test_engine_selection(ex1_protocol, exo1, monkeypatch):
+    from delaysync import engine_compiled as ec
+
+    tree = random_tree(30, delay=[1, 3], seed=1)
+    assert simulate(tree, ex1_protocol, exo1, 20).engine == "numpy"  # small runs stay on numpy
+    with pytest.raises(DelaysyncError, match="engine must be one of"):
+        simulate(tree, ex1_protocol, exo1, 20, engine="gpu")
+    monkeypatch.setattr(ec, "numba", None)
+    with pytest.raises(DelaysyncError, match="needs numba"):
+        simulate(tree, ex1_protocol, exo1, 20, engine="compiled")
+    monkeypatch.setattr(ec, "AUTO_MIN_AGENT_STEPS", 1)
+    assert simulate(tree, ex1_protocol, exo1, 20).engine == "numpy"  # no numba: auto falls back
+
+
+def test_auto_picks_compiled_for_large_runs(numba, ex1_protocol, exo1, monkeypatch):
+    from delaysync import engine_compiled as ec
+
+    monkeypatch.setattr(ec, "AUTO_MIN_AGENT_STEPS", 1000)
+    tree = random_tree(100, delay=[1, 3], seed=1)
+    assert simulate(tree, ex1_protocol, exo1, 20).engine == "compiled"
+
+
+# ---------------------------------------------------------------------------------- memory
+def test_memory_refused_up_front_for_both_engines(ex1_protocol, exo1):
+    tree = random_tree(2000, delay=[1, 10], seed=0)
+    for engine in ("numpy", "compiled", "auto"):
+        if engine == "compiled":
+            pytest.importorskip("numba")
+        with pytest.raises(MemoryEstimateError, match=r"needs about .* GiB but only"):
+            simulate(tree, ex1_protocol, exo1, 200, memory_limit=50_000, engine=engine)
+
+
+def test_billion_agent_scenario_refused_before_building(monkeypatch):
+    from delaysync import simulation
+
+    monkeypatch.setattr(simulation, "available_memory", lambda: 16 * 2**30)
+    t = time.perf_counter()
+    with pytest.raises(MemoryEstimateError, match=r"10+ agents .* needs about .* GiB but only 16 GiB"):
+        simulation.check_scenario_memory(10**9, 200, 3, 1, 10, 10)
+    assert time.perf_counter() - t < 0.5
+    assert simulation.check_scenario_memory(10**6, 200, 3, 1, 10, 10) < 2 * 2**30
+
+
+def test_memory_estimates_do_not_grow_with_N_times_T():
+    from delaysync.simulation import estimate_memory
+
+    for engine in ("numpy", "compiled"):
+        a = estimate_memory(10_000, 100, 3, 6, 1, 3, 10, 10, engine=engine)
+        b = estimate_memory(10_000, 200_000, 3, 6, 1, 3, 10, 10, engine=engine)
+        assert b - a < 200_000 * 200  # only the O(T) reference grows with T
+    # the compiled engine keeps rings only for agents with children, never for the whole horizon
+    assert estimate_memory(10**6, 200, 3, 6, 1, 3, 10, 10, engine="compiled") < 2**30
+
+
+def test_single_agent_and_zero_steps(numba, ex1_protocol, exo1):
+    one = Tree.from_parents([-1], root_delay=0)
+    assert_same(*both(one, ex1_protocol, exo1, 30, record_errors=True))
+    tree = random_tree(20, delay=[0, 3], seed=1)
+    assert_same(*both(tree, ex1_protocol, exo1, 0, record="all"))

@@ -1,0 +1,330 @@
+"""Tests of ``delaysync sweep`` (issue 5): schema, seeds, horizons, resume after SIGKILL, engines."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import delaysync
+from delaysync.cli import main
+from delaysync.errors import DelaysyncError
+from delaysync.scenarios import load_scenario
+from delaysync.sweep import (
+    COLUMNS,
+    Context,
+    _hop_system,
+    hop_amplification,
+    load_sweep,
+    observed_growth,
+    parse_sweep,
+    plot_sweep,
+    rerun_trial,
+    run_sweep,
+    run_trial,
+    summarize,
+    trial_params,
+    trial_seed_sequence,
+)
+
+SRC = str(Path(delaysync.__file__).resolve().parents[1])
+
+SMALL = """
+name = "small"
+base = "paper-ex1-case3"
+trials = 10
+seed = 11
+batch = 3
+[ranges]
+generator = ["random", "kary", "path", "star"]
+agents = [3, 60]
+log_uniform = true
+branching = [2, 4]
+delay = [1, 20]
+protocol_delay = [0, 20]
+root_delay = [0, 200]
+weight = [0.5, 2.0]
+initial_scale = [0.1, 10]
+[ranges.path]
+agents = [3, 8]
+"""
+
+HET = """
+name = "het"
+base = "paper-ex2-case3"
+trials = 6
+seed = 3
+batch = 2
+[ranges]
+generator = ["random", "path"]
+agents = [3, 30]
+delay = [1, 15]
+protocol_delay = [1, 15]
+root_delay = [0, 30]
+weight = [0.5, 2.0]
+models = "{dealing}"
+[ranges.path]
+agents = [3, 6]
+"""
+
+
+def _env():
+    env = dict(os.environ)
+    env["PYTHONPATH"] = SRC + os.pathsep + env.get("PYTHONPATH", "")
+    env.pop("CI", None)
+    return env
+
+
+def _strip(rows):
+    return [{k: v for k, v in r.items() if k != "seconds"} for r in rows]
+
+
+def _read_csv(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.fixture(scope="module")
+def small():
+    sw = parse_sweep(SMALL, "small")
+    return sw, sw.scenario.design()
+
+
+# ------------------------------------------------------------------ schema
+@pytest.mark.parametrize("text,needle", [
+    ('trials = 3\nbase = "paper-ex1-case3"\ntrails = 4\n', "'trails'"),
+    ('base = "paper-ex1-case3"\n[ranges]\nagent = [3, 5]\n', "'agent'"),
+    ('base = "paper-ex1-case3"\n[ranges]\ngenerator = ["path"]\n[ranges.path]\ndelays = 3\n', "'delays'"),
+    ('base = "paper-ex1-case3"\n[simulation]\nsteps = 3\n', "'steps'"),
+    ('base = "paper-ex1-case3"\n[ranges]\ngenerator = ["tree"]\n', "'tree'"),
+    ('base = "paper-ex1-case3"\n[ranges]\ndelay = [5, 2]\n', "ranges.delay"),
+    ('base = "paper-ex1-case3"\n[ranges]\nweight = [0, 2]\n', "ranges.weight"),
+    ('base = "paper-ex1-case3"\n[ranges]\ndelay = -1\n', "ranges.delay"),
+    ('base = "paper-ex1-case3"\n[ranges]\nmodels = "shuffle"\n', "ranges.models"),
+    ('base = "paper-ex1-case3"\ntrials = 0\n', "sweep.trials"),
+    ('base = "no-such-scenario"\n', "no-such-scenario"),
+    ('trials = 3\n', "agent model"),
+    ('base = "paper-ex1-case3"\n[agent]\nA = [[1.0, 0.0], [0.0, 1.0]]\nB = [[1.0], [0.0]]\nC = [[1.0, 0.0]]\n',
+     "exosystem"),
+])
+def test_schema_errors_name_the_field(text, needle):
+    with pytest.raises(DelaysyncError) as exc:
+        parse_sweep(text)
+    assert needle in str(exc.value)
+
+
+def test_explicit_tables_without_base():
+    sc = load_scenario("paper-ex1-case3")
+    A, B, C = (sc.agent.A.tolist(), sc.agent.B.tolist(), sc.agent.C.tolist())
+    text = (f'name = "explicit"\ntrials = 2\n[agent]\nA = {A}\nB = {B}\nC = {C}\n'
+            f'[exosystem]\nx0 = [0.3, 0.1, 0.1]\n[ranges]\nagents = 5\ndelay = 3\n')
+    sw = parse_sweep(text)
+    assert not sw.heterogeneous
+    assert sw.scenario.design().kind == "partial-state"  # DARE gains, from the model alone
+
+
+def test_builtin_sweeps_load():
+    hom = load_sweep("sweep-homogeneous")
+    het = load_sweep("sweep-heterogeneous", trials=7)
+    assert hom.trials == 10_000 and hom.ranges["random"].agents == (3, 10_000)
+    assert hom.ranges["random"].delay == [1, 100] and not hom.heterogeneous
+    assert het.trials == 7 and het.heterogeneous and het.n_models == 4
+
+
+def test_cli_bad_input_exits_2(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('base = "paper-ex1-case3"\n[ranges]\nagnets = 4\n')
+    assert main(["sweep", str(bad), "--out", str(tmp_path / "x.csv")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "'agnets'" in err
+    assert main(["sweep", "nothing-here", "--out", str(tmp_path / "x.csv")]) == 2
+    assert main(["sweep", "sweep-homogeneous", "--trials", "0"]) == 2
+
+
+# ------------------------------------------------------------------ seeds, horizon
+def test_trial_seeds_come_from_seedsequence_spawn(small):
+    sw, _ = small
+    children = np.random.SeedSequence(sw.seed).spawn(sw.trials)
+    for t in (0, 4, 9):
+        assert trial_seed_sequence(sw, t).spawn_key == children[t].spawn_key == (t,)
+        assert np.array_equal(trial_seed_sequence(sw, t).generate_state(4), children[t].generate_state(4))
+    # trial t's numbers do not depend on how many trials the sweep has
+    big = parse_sweep(SMALL.replace("trials = 10", "trials = 5000"))
+    assert trial_params(sw, 7) == trial_params(big, 7)
+    assert trial_params(sw, 7) != trial_params(sw, 8)
+
+
+def test_horizon_covers_path_delays_and_extends(small):
+    sw, proto = small
+    row = run_trial(Context(sw, proto), 1)
+    assert row["horizon"] >= row["max_path_delay"] + 60 + 25 * row["depth"]
+    # a rule with (almost) no settle margin: trials are extended until they synchronize
+    tight = parse_sweep(SMALL + "[simulation]\nsettle_base = 0\nsettle_per_depth = 0\nmax_extensions = 8\n")
+    rows = [run_trial(Context(tight, proto), t) for t in range(4)]
+    assert all(r["synchronized"] for r in rows)
+    assert any(r["extensions"] > 0 for r in rows)
+    for r in rows:
+        assert r["horizon"] == r["max_path_delay"] + 10 * 2 ** r["extensions"]
+        assert r["settling_step"] >= r["max_path_delay"]
+
+
+# ------------------------------------------------------------------ run, rerun, scenario round trip
+def test_small_sweep_cli_json_plot_rerun(tmp_path, capsys):
+    f = tmp_path / "small.toml"
+    f.write_text(SMALL)
+    out, png = tmp_path / "res.csv", tmp_path / "res.png"
+    rc = main(["sweep", str(f), "--out", str(out), "--plot", str(png), "--json", "--jobs", "1"])
+    summary = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    assert summary["trials"] == 10 and summary["synchronized"] == 10 and summary["failed"] == []
+    assert summary["worst_error"] <= summary["worst_error_over_bound"] * 2 and summary["worst_trial"] in range(10)
+    amp = summary["hop_amplification"]
+    assert amp["hinf"] >= amp["growth_rate"] >= amp["growth_rate_equal_delays"] > 0
+    assert png.stat().st_size > 10_000
+    rows = _read_csv(out)
+    assert [int(r["trial"]) for r in rows] == list(range(10)) and tuple(rows[0]) == COLUMNS
+    # --rerun reproduces the row, and the written scenario reproduces it through `delaysync run`
+    scen = tmp_path / "t6.toml"
+    assert main(["sweep", str(f), "--rerun", "6", "--write-scenario", str(scen), "--json"]) == 0
+    again = json.loads(capsys.readouterr().out)
+    for k in ("N", "depth", "max_path_delay", "horizon", "final_error", "transient_peak", "settling_step"):
+        assert str(again[k]) == rows[6][k] or float(again[k]) == float(rows[6][k])
+    assert main(["run", str(scen), "--json"]) == 0
+    run = json.loads(capsys.readouterr().out)
+    assert run["max_error_final"] == again["final_error"]
+    assert run["transient_peak"] == again["transient_peak"] and run["settling_step"] == again["settling_step"]
+    assert run["steps"] == again["horizon"] and run["agents"] == again["N"]
+    # an existing table is never overwritten without --resume
+    assert main(["sweep", str(f), "--out", str(out), "--jobs", "1"]) == 2
+
+
+@pytest.mark.parametrize("dealing", ["cycle", "random"])
+def test_heterogeneous_sweep_and_rerun_scenario(tmp_path, dealing):
+    sw = parse_sweep(HET.format(dealing=dealing))
+    proto = sw.scenario.design()
+    rows = run_sweep(sw, tmp_path / "h.csv", jobs=1, protocol=proto)
+    assert len(rows) == 6 and all(r["synchronized"] for r in rows)
+    row, text = rerun_trial(sw, 2, proto)
+    p = tmp_path / "h2.toml"
+    p.write_text(text)
+    res = load_scenario(p).simulate()
+    assert res.max_error_final == row["final_error"] == rows[2]["final_error"]
+    assert res.n_agents == row["N"] and res.steps == row["horizon"]
+
+
+# ------------------------------------------------------------------ resume after SIGKILL
+def test_resume_after_sigkill_loses_and_repeats_nothing(tmp_path):
+    text = SMALL.replace("trials = 10", "trials = 30").replace("batch = 3", "batch = 2") \
+                .replace("agents = [3, 60]", "agents = [150, 400]").replace('generator = ["random", "kary", '
+                                                                           '"path", "star"]', 'generator = "random"')
+    text = text.replace("[ranges.path]\nagents = [3, 8]\n", "")
+    f = tmp_path / "k.toml"
+    f.write_text(text)
+    out = tmp_path / "k.csv"
+    cmd = [sys.executable, "-m", "delaysync", "sweep", str(f), "--out", str(out), "--jobs", "1", "--quiet"]
+    proc = subprocess.Popen(cmd, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    killed_at = None
+    t0 = time.time()
+    while time.time() - t0 < 60:
+        if out.exists():
+            n = len(_read_csv(out))
+            if n >= 4:
+                os.kill(proc.pid, signal.SIGKILL)
+                killed_at = n
+                break
+        if proc.poll() is not None:
+            break
+        time.sleep(0.005)
+    proc.wait(timeout=30)
+    assert killed_at is not None, proc.stderr.read().decode()
+    partial = _read_csv(out)
+    assert 4 <= len(partial) < 30, "the sweep finished before it could be killed"
+    assert proc.returncode == -signal.SIGKILL
+    rc = subprocess.run(cmd + ["--resume"], env=_env(), capture_output=True, timeout=120)
+    assert rc.returncode == 0, rc.stderr.decode()
+    resumed = _read_csv(out)
+    ids = [int(r["trial"]) for r in resumed]
+    assert ids == list(range(30))  # each trial exactly once
+    for r in partial:  # rows written before the kill are kept as they were
+        assert resumed[int(r["trial"])] == r
+    ref = run_sweep(parse_sweep(text), tmp_path / "ref.csv", jobs=1)
+    ref_rows = _read_csv(tmp_path / "ref.csv")
+    assert _strip(resumed) == _strip(ref_rows) and len(ref) == 30
+
+
+def test_resume_refuses_another_sweep(tmp_path, small):
+    sw, proto = small
+    out = tmp_path / "r.csv"
+    run_sweep(parse_sweep(SMALL.replace("trials = 10", "trials = 3")), out, jobs=1, protocol=proto)
+    other = parse_sweep(SMALL.replace("seed = 11", "seed = 12"))
+    with pytest.raises(DelaysyncError, match="different sweep"):
+        run_sweep(other, out, resume=True, jobs=1, protocol=proto)
+    rows = run_sweep(sw, out, resume=True, jobs=1, protocol=proto)  # extends 3 → 10 trials
+    assert [r["trial"] for r in rows] == list(range(10))
+
+
+# ------------------------------------------------------------------ engines
+def test_joblib_parallel_and_dask_give_identical_results(tmp_path, small):
+    distributed = pytest.importorskip("distributed")
+    sw, proto = small
+    seq = run_sweep(sw, tmp_path / "seq.csv", jobs=1, protocol=proto)
+    par = run_sweep(sw, tmp_path / "par.csv", jobs=2, protocol=proto)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cl:
+        dsk = run_sweep(sw, tmp_path / "dask.csv", scheduler=cl.scheduler_address, protocol=proto)
+    assert _strip(seq) == _strip(par) == _strip(dsk)
+    assert _strip(_read_csv(tmp_path / "seq.csv")) == _strip(_read_csv(tmp_path / "dask.csv"))
+
+
+# ------------------------------------------------------------------ amplification, summary, plot
+def test_hop_system_matches_the_closed_loop_matrix():
+    """The per-hop map is read off the simulator's own delay-free closed loop (analysis.closed_loop_matrix)."""
+    from delaysync.analysis import closed_loop_matrix
+    from delaysync.network import path_tree
+
+    for name in ("paper-ex1-case3", "paper-ex2-case3"):
+        sc = load_scenario(name)
+        proto = sc.design()
+        agent, ctrl = proto.controllers()[0]
+        tree = path_tree(3, weight=1.5)
+        M_full = closed_loop_matrix(tree, [(agent, ctrl, np.arange(3))])
+        d = agent.n + ctrl.nc
+        c = 1.5 / 3.5
+        M, Nin, Cout = _hop_system(agent, ctrl, c)
+        assert np.allclose(M_full[2 * d:, 2 * d:], M)
+        assert np.allclose(M_full[2 * d:, d:2 * d], Nin @ Cout)  # child rows, parent columns
+        assert np.allclose(M_full[d:2 * d, :d], Nin @ Cout)
+        assert np.max(np.abs(np.linalg.eigvals(M))) < 1
+
+
+def test_amplification_predicts_peak_growth_on_paths(small):
+    sw, proto = small
+    amp = hop_amplification(proto, [0.5, 1.0, 2.0])
+    assert amp["growth_rate"] > 1.5  # mismatched κ, κ̂ phases amplify per hop
+    assert amp["growth_rate_equal_delays"] <= 1.0 + 1e-6
+    paths = parse_sweep(SMALL.replace('generator = ["random", "kary", "path", "star"]', 'generator = "path"')
+                        .replace("agents = [3, 8]", "agents = [2, 14]").replace("trials = 10", "trials = 14"))
+    rows = [run_trial(Context(paths, proto), t) for t in range(14)]
+    assert all(r["synchronized"] for r in rows)
+    g = observed_growth(rows)
+    assert 1.0 < g <= amp["hinf"]
+    s = summarize(paths, rows, amp)
+    assert s["observed_growth_per_hop"] == g and s["synchronized"] == 14
+
+
+def test_plot_sweep_writes_png(tmp_path, small):
+    sw, proto = small
+    rows = [run_trial(Context(sw, proto), t) for t in range(5)]
+    rows[0] = dict(rows[0], synchronized=False, settling_step=None)
+    plot_sweep(rows, tmp_path / "p.png", {"growth_rate": 3.0}, title="t")
+    assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
+    s = summarize(sw, rows)
+    assert s["failed"] == [0] and s["synchronized"] == 4 and s["pass_rate"] == 0.8
