@@ -231,21 +231,28 @@ def cmd_check(args) -> int:
 
 
 def cmd_examples(args) -> int:
-    from .scenarios import builtin_names, builtin_text, parse_scenario
+    import tomllib
 
+    from .scenarios import builtin_names, builtin_text
+    from .sweep import builtin_sweep_names, read_sweep_text
+
+    print("scenarios (delaysync run NAME):")
     for name in builtin_names():
-        import tomllib
-
-        desc = tomllib.loads(builtin_text(name)).get("description", "")
-        print(f"{name:24s} {desc}")
-    del parse_scenario
+        print(f"  {name:24s} {tomllib.loads(builtin_text(name)).get('description', '')}")
+    print("sweeps (delaysync sweep NAME):")
+    for name in builtin_sweep_names():
+        print(f"  {name:24s} {tomllib.loads(read_sweep_text(name)[0]).get('description', '')}")
     return EXIT_OK
 
 
 def cmd_show(args) -> int:
-    from .scenarios import builtin_text
+    from .scenarios import builtin_names, builtin_text
+    from .sweep import builtin_sweep_names, read_sweep_text
 
-    sys.stdout.write(builtin_text(args.name))
+    if args.name not in builtin_names() and args.name in builtin_sweep_names():
+        sys.stdout.write(read_sweep_text(args.name)[0])
+    else:
+        sys.stdout.write(builtin_text(args.name))
     return EXIT_OK
 
 
