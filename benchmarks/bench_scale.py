@@ -76,7 +76,7 @@ def main(argv=None):
         for engine in engines:
             if engine == "numpy" and N > 100_000:
                 continue
-            tree, build, res = _time_delaysync(N, T, protocol, exo, engine, 3 if N <= 100_000 else 2)
+            tree, build, res = _time_delaysync(N, T, protocol, exo, engine, 7 if N <= 100_000 else 3)
             results[(engine, N)] = res
             show(engine, N, build, res.simulate_seconds)
         if N <= 1000:

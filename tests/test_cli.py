@@ -168,3 +168,17 @@ def test_console_script_runs_as_module():
     r = subprocess.run([sys.executable, "-m", "delaysync", "run", "paper-ex1-case2", "--json"], capture_output=True,
                        text=True)
     assert r.returncode == 0 and json.loads(r.stdout)["synchronized"]
+
+
+def test_a_run_too_large_for_memory_is_refused_up_front(tmp_path, capsys):
+    import time
+
+    f = tmp_path / "huge.toml"
+    f.write_text(_variant("""root = 1
+root_delay = 2
+edges = [ { parent = 1, child = 2, delay = 2, protocol_delay = 3 }, { parent = 1, child = 3, delay = 1 } ]""",
+                          'generator = "path"\nagents = 1000000000\ndelay = [1, 10]'))
+    t0 = time.perf_counter()
+    code, o = run_cli("run", str(f), capsys=capsys)
+    assert code == 2 and "needs about" in o.err and "GiB" in o.err
+    assert time.perf_counter() - t0 < 5  # refused before building a 10⁹-agent tree

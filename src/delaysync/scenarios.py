@@ -206,7 +206,8 @@ def parse_scenario(text: str, default_name: str = "scenario") -> Scenario:
                 raise ScenarioError(f"exosystem.{k} is missing")
         exo = Exosystem(ex["A"], ex["C"], ex["x0"])
 
-    # --- network
+    # --- network (a generated one is sized first: refuse before allocating, SPEC §6)
+    _precheck_memory(d, agent, models)
     tree = _parse_network(d["network"])
 
     # --- heterogeneous assignment
@@ -288,6 +289,31 @@ def label_index(tree: Tree, key) -> int | None:
     if by_str is None:
         by_str = tree._cache["by_str"] = {str(lab): i for i, lab in enumerate(tree.labels)}
     return by_str.get(str(key))
+
+
+def _precheck_memory(d: dict, agent, models) -> None:
+    """For a generated network, compare the memory estimate with what is available, cheaply."""
+    net, sim = d["network"], d.get("simulation", {})
+    if not isinstance(net, dict) or "generator" not in net or not isinstance(sim, dict):
+        return
+    N, steps = net.get("agents"), sim.get("steps", 200)
+    if isinstance(N, bool) or not isinstance(N, int) or N < 1 or isinstance(steps, bool) or not isinstance(steps, int):
+        return  # the generator and the [simulation] parser report these
+
+    def top(v, default):
+        v = default if v is None else v
+        v = max(v) if isinstance(v, list) and v else v
+        return v if isinstance(v, int) and not isinstance(v, bool) and v >= 0 else None
+
+    kap = top(net.get("delay"), 1)
+    kaph = top(net.get("protocol_delay"), kap)
+    if kap is None or kaph is None or steps < 0:
+        return
+    from .simulation import check_scenario_memory
+
+    n = agent.n if agent is not None else max(m.n for m in models)
+    p = agent.p if agent is not None else models[0].p
+    check_scenario_memory(N, steps, n, p, kap, kaph)
 
 
 def _parse_network(net: dict) -> Tree:
