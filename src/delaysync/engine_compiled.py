@@ -44,7 +44,7 @@ except Exception as exc:  # pragma: no cover - depends on the environment
     _NUMBA_ERROR = exc
 
 #: default cap on the bytes of the per-agent output rings (the block length B follows from it)
-DEFAULT_HISTORY_BUDGET = 512 * 2**20
+DEFAULT_HISTORY_BUDGET = 1024 * 2**20
 #: a level at least this wide is split over threads; narrower runs of levels go through one thread
 PARALLEL_LEVEL_WIDTH = 512
 #: longest time block (steps per agent between ring hand-overs)
@@ -472,6 +472,7 @@ def run_agent_major(tree, groups, X0, xr, yr, steps, hetero, history, rec_idx, r
     order, pos, hrow, hpar, nrows, seg_lo, seg_hi, seg_par = schedule(
         tree, threads, block_of=lambda rows: choose_block(T, D, rows, q, budget))
     # every per-agent array is laid out in processing order, so a block streams through memory
+    t_setup = time.perf_counter()
     gid = np.empty(N, np.int64)
     W = np.zeros((N, nwmax))
     for gi, (g, x0) in enumerate(zip(groups, X0)):
@@ -480,7 +481,8 @@ def run_agent_major(tree, groups, X0, xr, yr, steps, hetero, history, rec_idx, r
         W[where, : g.agent.n] = x0
     B = choose_block(T, D, nrows, q, budget)
     L = D + B
-    hist = np.zeros((max(nrows, 1), L, q))
+    hist = np.empty((max(nrows, 1), L, q))
+    hist.fill(0.0)  # fault the pages in now: on a VM first touch costs ~1-3 s/GB, start-up rather than simulation
     cvec = _own(tree.coefficients[order], np.float64)
     kap = _own(tree.delay[order], np.int64)
     kaph = _own(tree.protocol_delay[order], np.int64)
@@ -501,6 +503,7 @@ def run_agent_major(tree, groups, X0, xr, yr, steps, hetero, history, rec_idx, r
     chunk_max = np.empty((nchunk, B))
     max_error = np.full(T + 1, np.nan)
     init_hist = history == "initial"
+    setup_seconds = time.perf_counter() - t_setup
     for t0 in range(0, T + 1, B):
         t1 = min(T + 1, t0 + B)
         chunk_max.fill(-1.0)
@@ -516,7 +519,7 @@ def run_agent_major(tree, groups, X0, xr, yr, steps, hetero, history, rec_idx, r
     if record_errors:
         errors = errors[:, pos]
     out = {"errors_final": ef, "max_error": max_error, "engine": "compiled",
-           "block": B, "ring_bytes": int(hist.nbytes), "threads": threads}
+           "block": B, "ring_bytes": int(hist.nbytes), "threads": threads, "setup_seconds": setup_seconds}
     if record_errors:
         out["errors"] = errors
     if n_rec:

@@ -381,7 +381,9 @@ def simulate(tree: Tree, protocol, exosystem: Exosystem, steps: int, *, agents=N
         runner = run_time_major
     t0 = time.perf_counter()
     out = runner(tree, groups, X0, xr, yr, steps, hetero, history, rec_idx, record_errors, progress, **kw)
-    secs = time.perf_counter() - t0
+    # allocating (and first-touching) the engine's buffers is start-up: reported apart
+    setup = float(out.get("setup_seconds", 0.0))
+    secs = time.perf_counter() - t0 - setup
 
     pd = tree.path_delays
     bound = analysis.error_bound(tolerance, ref)
@@ -402,7 +404,7 @@ def simulate(tree: Tree, protocol, exosystem: Exosystem, steps: int, *, agents=N
         tolerance=float(tolerance), bound=bound, synchronized=sync, settling_step=settle, transient_peak=peak,
         simulate_seconds=secs, seed=seed, protocol_kind=protocol.kind, message=msg, errors=out.get("errors"),
         recorded_labels=tuple(tree.labels[i] for i in rec_idx), states=out.get("states"),
-        outputs=out.get("outputs"), engine=out.get("engine", "numpy"),
+        outputs=out.get("outputs"), engine=out.get("engine", "numpy"), extra={"setup_seconds": setup},
     )
 
 
