@@ -88,7 +88,9 @@ def _variant(old, new):
 BAD = [
     (_variant("steps = 150", "steps = 150\nstepz = 3"), r"simulation: unknown key\(s\) 'stepz'"),
     (_variant("[network]", "[network]\nfoo = 1"), r"network: unknown key\(s\) 'foo'"),
-    (_variant("child = 3, delay = 1", "child = 2, delay = 1"), r"node 2 has two parents"),
+    (_variant("child = 3, delay = 1", "child = 2, delay = 1"), r"link 1 → 2 is listed twice"),
+    (_variant("{ parent = 1, child = 3, delay = 1 }", "{ parent = 1, child = 3, delay = 1 }, "
+              "{ parent = 2, child = 3, delay = 1 }"), r"node 3 has two parents \(1 and 2\)"),
     (_variant("child = 3, delay = 1", "child = 1, delay = 1"), r"self-loop at node 1"),
     (_variant("{ parent = 1, child = 3, delay = 1 }", "{ parent = 3, child = 1, delay = 1 }"),
      r"root: node 1 has a parent"),
@@ -116,6 +118,17 @@ BAD = [
     (_variant("steps = 150", "steps = -5"), r"simulation\.steps must be ≥ 0"),
     (_variant("steps = 150", "steps = 150\nhistory = \"past\""), r"simulation\.history"),
     ("name = 'x'\n[agent\n", r"invalid TOML"),
+    ('protocol = "abc"\n' + BASE, r"protocol must be a table"),
+    (_variant("steps = 150", 'steps = 150\ninitial = { "1" = ["a", 1, 2] }'), r"simulation\.initial\['1'\]"),
+    (_variant("steps = 150", 'steps = 150\ninitial = { "1" = [[1, 2], [3]] }'), r"simulation\.initial\['1'\]"),
+    (_variant("child = 3, delay = 1", "child = 3, delay = 99999999999999999"), r"delay .*too large"),
+    (_variant("parent = 1, child = 3", "parent = [1], child = 3"), r"edges\[1\]\.parent: node label must be"),
+    (BASE + '[protocol]\nkind = ["a"]\n', r"protocol\.kind must be one of"),
+    (BASE + '[protocol]\nmethod = "place"\npoles_K = "x"\npoles_H = [0.1, 0.2, 0.3]\n',
+     r"protocol\.poles_K must be a list of numbers"),
+    (_variant("B = [[1.0], [1.0], [0.0]]", "B = [[true], [1.0], [0.0]]"), r"agent\.B must hold numbers, not booleans"),
+    (_variant("steps = 150", "steps = 150\ntolerance = inf"), r"simulation\.tolerance"),
+    (_variant("steps = 150", "steps = 150\ninitial_scale = inf"), r"simulation\.initial_scale"),
     (BASE.replace("[agent]", "[agnet]"), r"unknown key\(s\) 'agnet'"),
 ]
 
@@ -182,3 +195,37 @@ edges = [ { parent = 1, child = 2, delay = 2, protocol_delay = 3 }, { parent = 1
     code, o = run_cli("run", str(f), capsys=capsys)
     assert code == 2 and "needs about" in o.err and "GiB" in o.err
     assert time.perf_counter() - t0 < 5  # refused before building a 10⁹-agent tree
+
+
+def test_h_is_refused_for_full_state_coupling(tmp_path, capsys):
+    f = tmp_path / "fs.toml"
+    f.write_text(_variant("C = [[1.0, 0.0, 1.0]]", "C = [[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]]")
+                 + "[protocol]\nH = [[1.0], [0.0], [0.0]]\n")
+    code, o = run_cli("run", str(f), capsys=capsys)
+    assert code == 2 and "full-state coupling (Protocol 1) has no observer" in o.err
+
+
+def test_overflowing_run_is_not_synchronized_and_json_stays_valid(tmp_path, capsys):
+    f = tmp_path / "big.toml"
+    f.write_text(_variant("x0 = [0.3, 0.1, 0.1]", "x0 = [1e308, 1e308, 1e308]"))
+    code, o = run_cli("run", str(f), "--json", capsys=capsys)
+    d = json.loads(o.out)
+    assert code == 1 and d["synchronized"] is False and "overflowed" in d["message"]
+    assert o.err == ""
+
+
+def test_negative_seed_is_bad_input(capsys):
+    code, o = run_cli("run", "paper-ex1-case1", "--seed", "-1", capsys=capsys)
+    assert code == 2 and "--seed" in o.err
+
+
+def test_out_holds_the_resolved_run(tmp_path, capsys):
+    out = tmp_path / "r.npz"
+    code, o = run_cli("run", "paper-ex1-case2", "--steps", "50", "--seed", "3", "--out", str(out), capsys=capsys)
+    z = np.load(out)
+    r = json.loads(str(z["resolved"]))
+    assert r["steps"] == 50 and r["seed"] == 3 and z["errors"].shape == (51, 5)
+    assert list(z["delay"]) == [2, 2, 4, 1, 2] and list(z["protocol_delay"])[1:] == [2, 5, 2, 2]
+    import stat
+
+    assert stat.S_IMODE(out.stat().st_mode) & 0o044  # readable like a normally created file

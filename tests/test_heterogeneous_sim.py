@@ -187,3 +187,21 @@ def test_non_right_invertible_agent_is_rejected(tmp_path, capsys):
     code = main(["run", str(f)])
     err = capsys.readouterr().err
     assert code == 2 and "R2" in err and "right-invertible" in err
+
+
+def test_unlabelled_models_with_explicit_edges_are_dealt_in_label_order():
+    from delaysync.scenarios import parse_scenario
+
+    text = builtin_text("paper-ex2-case2")
+    for labs in ("labels = [1]\n", "labels = [2]\n", "labels = [3, 4]\n", "labels = [5]\n"):
+        text = text.replace(labs, "", 1)
+    # list the links in another order: dealing must not depend on it
+    a = parse_scenario(text)
+    e2 = "{ parent = 1, child = 2, delay = 2, protocol_delay = 2 },"
+    e5 = "{ parent = 3, child = 5, delay = 2, protocol_delay = 2 },"
+    assert e2 in text and e5 in text
+    b = parse_scenario(text.replace(e2, "@").replace(e5, e2).replace("@", e5))
+    assert b.tree.labels != a.tree.labels  # a different internal order
+    for sc in (a, b):
+        got = {lab: sc.models[i].name for lab, i in zip(sc.tree.labels, sc.model_index)}
+        assert got == {1: "type-a", 2: "type-b", 3: "type-c", 4: "type-d", 5: "type-a"}

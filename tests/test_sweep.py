@@ -328,3 +328,12 @@ def test_plot_sweep_writes_png(tmp_path, small):
     assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
     s = summarize(sw, rows)
     assert s["failed"] == [0] and s["synchronized"] == 4 and s["pass_rate"] == 0.8
+
+
+def test_bad_jobs_and_rerun_out_of_range_are_bad_input(tmp_path, capsys):
+    from delaysync.cli import main
+
+    assert main(["sweep", "sweep-homogeneous", "--trials", "2", "--jobs", "0", "--out", str(tmp_path / "t.csv")]) == 2
+    assert "--jobs" in capsys.readouterr().err
+    assert main(["sweep", "sweep-homogeneous", "--trials", "3", "--rerun", "5"]) == 2
+    assert "trial 5 does not exist" in capsys.readouterr().err

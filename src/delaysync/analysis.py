@@ -20,7 +20,7 @@ def error_bound(tolerance: float, reference: np.ndarray) -> float:
 
 def is_synchronized(errors_final: np.ndarray, bound: float) -> bool:
     """Every agent has an error at T (κ_ir ≤ T) and max_i ‖e_i(T)‖ ≤ bound."""
-    if errors_final.size == 0 or np.any(np.isnan(errors_final)):
+    if errors_final.size == 0 or not np.all(np.isfinite(errors_final)) or not np.isfinite(bound):
         return False
     return bool(np.max(errors_final) <= bound)
 

@@ -87,6 +87,13 @@ def _progress_enabled(quiet: bool) -> bool:
     return (not quiet) and sys.stderr.isatty() and not os.environ.get("CI")
 
 
+def _umask_mode(path) -> None:
+    """mkstemp creates 0600 files: give the result the mode a plain open() would."""
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(path, 0o666 & ~mask)
+
+
 def write_npz_atomic(path: str | Path, **arrays) -> None:
     """Write an .npz through a temporary file and an atomic rename: whole or not at all."""
     path = Path(path)
@@ -99,11 +106,25 @@ def write_npz_atomic(path: str | Path, **arrays) -> None:
     os.close(fd)
     try:
         np.savez_compressed(tmp, **arrays)
+        _umask_mode(tmp)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def _finite(obj):
+    """JSON-safe copy: NaN and ±inf become null (JSON has no such numbers)."""
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if np.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
 
 
 def _check_plot_path(path: str) -> None:
@@ -121,6 +142,8 @@ def cmd_run(args) -> int:
 
     if args.steps is not None and args.steps < 0:
         raise DelaysyncError(f"--steps must be ≥ 0; got {args.steps}")
+    if args.seed is not None and args.seed < 0:
+        raise DelaysyncError(f"--seed must be ≥ 0; got {args.seed}")
     if args.plot:
         _check_plot_path(args.plot)
     if args.out and not args.out.endswith(".npz"):
@@ -140,14 +163,22 @@ def cmd_run(args) -> int:
             states=res.states if res.states is not None else np.zeros((res.steps + 1, 0, 0)),
             outputs=res.outputs if res.outputs is not None else np.zeros((res.steps + 1, 0, 0)),
             scenario=np.array(sc.text), seed=np.array(-1 if res.seed is None else res.seed),
-            version=np.array(__version__), summary=np.array(json.dumps(res.summary(), allow_nan=False)),
+            # the resolved run: the network actually simulated (internal order, parent = index, -1 =
+            # exosystem) and the effective options, whatever the file or the command line said
+            parent=np.asarray(sc.tree.parent), weight=np.asarray(sc.tree.weight), delay=np.asarray(sc.tree.delay),
+            protocol_delay=np.asarray(sc.tree.protocol_delay),
+            resolved=np.array(json.dumps({"steps": res.steps, "seed": res.seed, "history": sc.history,
+                                          "tolerance": sc.tolerance, "initial_scale": sc.initial_scale,
+                                          "engine": res.engine, "root_delay": sc.tree.root_delay,
+                                          "protocol": protocol.to_dict()}, default=str)),
+            version=np.array(__version__), summary=np.array(json.dumps(_finite(res.summary()), allow_nan=False)),
         )
     if args.plot:
         from .plotting import plot_result, save_figure
 
         save_figure(plot_result(res, sc.tree), args.plot)
     if args.json:
-        print(json.dumps(res.summary(), allow_nan=False))
+        print(json.dumps(_finite(res.summary()), allow_nan=False))
     else:
         s = res.summary()
         print(f"{sc.name}: {res.n_agents} agents, {res.steps} steps, protocol {res.protocol_kind} "
@@ -174,7 +205,7 @@ def cmd_design(args) -> int:
     protocol = sc.design()
     d = _design_dict(sc, protocol)
     if args.json:
-        print(json.dumps(d, allow_nan=False))
+        print(json.dumps(_finite(d), allow_nan=False))
         return EXIT_OK
     np.set_printoptions(precision=5, suppress=True, linewidth=110)
     print(f"{sc.name}: protocol {protocol.kind} (gains: {protocol.method})")
@@ -186,7 +217,12 @@ def cmd_design(args) -> int:
         print(f"target model (uniform rank n_q = {t.n_q}):")
         print("  A =\n", t.A, "\n  B =\n", t.B, "\n  C =\n", t.C)
         for a, pre, ctrl in zip(protocol.models, protocol.precompensators, protocol.controllers_):
-            print(f"model {a.name}: pre-compensator of order {pre.A_h.shape[0]}, controller order {ctrl.nc}")
+            print(f"model {a.name}: pre-compensator of order {pre.A_h.shape[0]}, controller order {ctrl.nc}, "
+                  f"infinite-zero orders {list(pre.orders)}, invariant zeros {np.round(pre.zeros, 6).tolist()}")
+            for k in ("A_h", "B_h", "C_h", "D_h", "E_h"):
+                print(f"  {k} =\n", np.asarray(getattr(pre, k)))
+            for k in ("Ac", "B1", "B2", "Bz", "Fc", "Hc"):
+                print(f"  {k} =\n", getattr(ctrl, k))
     else:
         ctrl = protocol.controller
         for k in ("Ac", "B1", "B2", "Bz", "Fc", "Hc"):
@@ -203,7 +239,8 @@ def cmd_check(args) -> int:
 
     cert = certify(sc.tree, protocol, sc.agents_arg())
     if args.json:
-        print(json.dumps({"scenario": sc.name, "protocol": protocol.kind, **cert}, allow_nan=False, default=str))
+        d = _finite({"scenario": sc.name, "protocol": protocol.kind, **cert})
+        print(json.dumps(d, allow_nan=False, default=str))
         return EXIT_OK if cert["conditions_met"] else EXIT_NOT_SYNC
     net = cert["network"]
     print(f"{sc.name}: assumptions hold; network is a directed spanning tree of {net['agents']} agents "
@@ -279,7 +316,7 @@ def cmd_sweep(args) -> int:
                 raise DelaysyncError(f"--write-scenario: directory {str(target.parent)!r} does not exist")
             _atomic_write(target, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"), ".toml")
         if args.json:
-            print(json.dumps(row, allow_nan=True))
+            print(json.dumps(_finite(row), allow_nan=False))
         else:
             print(f"{sw.name} trial {row['trial']}: {row['generator']} tree, N = {row['N']}, depth {row['depth']}, "
                   f"max path delay {row['max_path_delay']}, horizon {row['horizon']}")
@@ -346,6 +383,12 @@ def main(argv=None) -> int:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         sys.stderr.write(f"delaysync: error: {msg}\n")
         return EXIT_BAD_INPUT
+    except BrokenPipeError:  # e.g. `delaysync design X | head`: the reader has gone, nothing to report
+        try:
+            sys.stdout = open(os.devnull, "w")
+        except OSError:
+            pass
+        return EXIT_OK
     except (TypeError, OSError) as exc:
         sys.stderr.write(f"delaysync: error: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}\n")
         return EXIT_BAD_INPUT

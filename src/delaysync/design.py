@@ -116,6 +116,7 @@ class Protocol:
         d = {
             "kind": self.kind,
             "method": self.method,
+            "gains": self.info.get("gains", {}),
             "K": self.K.tolist(),
             "H": None if self.H is None else self.H.tolist(),
             "generic": self.controller.to_dict(),
@@ -153,7 +154,10 @@ def place_gain(A, B, poles, name: str = "K") -> np.ndarray:
     """K with eig(A − BK) = poles (scipy.signal.place_poles)."""
     from scipy.signal import place_poles
 
-    poles = np.asarray(poles, dtype=complex)
+    try:
+        poles = np.asarray(poles, dtype=complex).reshape(-1)
+    except (TypeError, ValueError):
+        raise DesignError(f"protocol.poles_{name} must be a list of numbers") from None
     if poles.size != A.shape[0]:
         raise DesignError(f"protocol.poles_{name}: need {A.shape[0]} poles, got {poles.size}")
     if np.any(np.abs(poles) >= 1):
@@ -261,12 +265,16 @@ def design(agent: Agent, kind: str = "auto", *, K=None, H=None, method: str = "d
     if kind == "full-state":
         if not agent.full_state:
             raise DesignError("protocol.kind: full-state coupling needs C = I (use 'partial-state')")
+        if H is not None or poles_H is not None or Q_H is not None or R_H is not None:
+            raise DesignError("protocol.H: full-state coupling (Protocol 1) has no observer; remove H")
         Kg, how = _gain_K(agent, K, method, poles_K, Q, R)
         ctrl = full_state_controller(agent.A, agent.B, Kg)
-        return Protocol("full-state", agent, Kg, None, ctrl, how)
+        return Protocol("full-state", agent, Kg, None, ctrl, how, info={"gains": {"K": how}})
     if kind == "partial-state":
         Kg, how = _gain_K(agent, K, method, poles_K, Q, R)
         Hg = _gain_H(agent, H, method, poles_H, Q_H, R_H)
+        how_H = "given" if H is not None else method
         ctrl = partial_state_controller(agent.A, agent.B, agent.C, Kg, Hg)
-        return Protocol("partial-state", agent, Kg, Hg, ctrl, how if H is None or K is None else "given")
+        overall = how if how == how_H else f"K {how}, H {how_H}"
+        return Protocol("partial-state", agent, Kg, Hg, ctrl, overall, info={"gains": {"K": how, "H": how_H}})
     raise DesignError(f"protocol.kind: unknown kind {kind!r}; choose 'auto', 'full-state' or 'partial-state'")

@@ -112,6 +112,7 @@ class HeterogeneousProtocol:
         return {
             "kind": self.kind,
             "method": self.method,
+            "gains": self.info.get("gains", {}),
             "target": {"A": t.A.tolist(), "B": t.B.tolist(), "C": t.C.tolist(), "n_q": int(t.n_q)},
             "K": self.K.tolist(),
             "H": self.H.tolist(),
@@ -218,6 +219,7 @@ def design_heterogeneous(models, exosystem: Exosystem, *, K=None, H=None, n_q: i
         how = "place"
     else:
         K = dlqr_gain(tgt.A, tgt.B, Q, R)
+    how_H = "given" if H is not None else ("place" if method == "place" else "dare")
     if H is not None:
         H = as_matrix(H, "protocol.H", rows=tgt.A.shape[0], cols=tgt.C.shape[0])
         check_schur(tgt.A - H @ tgt.C, "Ǎ_r − H Č_r with the given protocol.H")
@@ -230,4 +232,5 @@ def design_heterogeneous(models, exosystem: Exosystem, *, K=None, H=None, n_q: i
     pres = tuple(design_precompensator(a, tgt) for a in uniq)
     ctrls = tuple(heterogeneous_controller(pre, tgt, K, H) for pre in pres)
     return HeterogeneousProtocol(target=tgt, K=K, H=H, models=tuple(uniq), precompensators=pres,
-                                 controllers_=ctrls, method=how)
+                                 controllers_=ctrls, method=how if how == how_H else f"K {how}, H {how_H}",
+                                 info={"gains": {"K": how, "H": how_H}})

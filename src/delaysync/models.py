@@ -21,8 +21,18 @@ from .errors import ModelError
 UNIT_TOL = 1e-9
 
 
+def _has_bool(value) -> bool:
+    if isinstance(value, (bool, np.bool_)):
+        return True
+    if isinstance(value, (list, tuple)):
+        return any(_has_bool(v) for v in value)
+    return isinstance(value, np.ndarray) and value.dtype == bool
+
+
 def as_matrix(value, name: str, *, rows: int | None = None, cols: int | None = None) -> np.ndarray:
     """Convert ``value`` to a finite 2-D float array, or raise an error naming ``name``."""
+    if _has_bool(value):
+        raise ModelError(f"matrix {name} must hold numbers, not booleans")
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
@@ -46,6 +56,8 @@ def as_matrix(value, name: str, *, rows: int | None = None, cols: int | None = N
 
 def as_vector(value, name: str, *, size: int | None = None) -> np.ndarray:
     """Convert ``value`` to a finite 1-D float array, or raise an error naming ``name``."""
+    if _has_bool(value):
+        raise ModelError(f"vector {name} must hold numbers, not booleans")
     try:
         arr = np.array(value, dtype=float).reshape(-1) if np.ndim(value) <= 2 else None
     except (TypeError, ValueError):

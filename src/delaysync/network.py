@@ -26,6 +26,7 @@ import numpy as np
 
 from .errors import NetworkError
 
+MAX_DELAY = 2**40  #: larger delays are refused (int64 path sums stay exact; no horizon reaches them)
 EXOSYSTEM = -1  #: parent index of the root: the exosystem (node 0 of the paper's extended graph)
 
 
@@ -36,6 +37,8 @@ def _check_delay(value, what: str) -> int:
         raise NetworkError(f"{what} must be an integer ≥ 0; got {value!r}")
     if value < 0:
         raise NetworkError(f"{what} must be ≥ 0; got {value!r}")
+    if value > MAX_DELAY:
+        raise NetworkError(f"{what} = {value!r} is too large (at most {MAX_DELAY} steps)")
     return int(value)
 
 
@@ -314,6 +317,8 @@ def _parse_edge(e, k: int) -> tuple:
         w = t[2] if len(t) > 2 else 1.0
         d = t[3] if len(t) > 3 else 0
         pd = t[4] if len(t) > 4 else d
+    for role, lab in (("parent", p), ("child", c)):
+        _check_label(lab, f"{where}.{role}")
     if p == c:
         raise NetworkError(f"{where}: self-loop at node {p!r}")
     w = _check_weight(w, f"{where}.weight (link {p!r} → {c!r})")
@@ -322,8 +327,20 @@ def _parse_edge(e, k: int) -> tuple:
     return (p, c, w, d, pd)
 
 
+def _check_label(lab, what: str) -> None:
+    """Node labels may be any hashable value except containers from a file (lists, tables) and bools."""
+    if isinstance(lab, (bool, float)) or isinstance(lab, (list, dict, set)):
+        raise NetworkError(f"{what}: node label must be an integer or a string; got {lab!r}")
+    try:
+        hash(lab)
+    except TypeError:
+        raise NetworkError(f"{what}: node label must be hashable (an integer or a string); got {lab!r}") from None
+
+
 def _build(parsed: list[tuple], root, root_delay, nodes) -> Tree:
     root_delay = _check_delay(root_delay, "network.root_delay")
+    if root is not None:
+        _check_label(root, "network.root")
     parent_of: dict = {}
     link: dict = {}
     children: dict = {}
@@ -334,6 +351,8 @@ def _build(parsed: list[tuple], root, root_delay, nodes) -> Tree:
         all_nodes.setdefault(p, None)
         all_nodes.setdefault(c, None)
         if c in parent_of:
+            if parent_of[c] == p:
+                raise NetworkError(f"network: link {p!r} → {c!r} is listed twice")
             raise NetworkError(f"network: node {c!r} has two parents ({parent_of[c]!r} and {p!r})")
         parent_of[c] = p
         link[c] = (w, d, pd)

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import DelaysyncError, ScenarioError
-from .models import Agent, Exosystem, as_matrix
+from .models import Agent, Exosystem, as_matrix, as_vector
 from .network import Tree, generate
 
 TOP_KEYS = {"name", "description", "exosystem", "agent", "models", "network", "protocol", "simulation"}
@@ -188,8 +188,9 @@ def parse_scenario(text: str, default_name: str = "scenario") -> Scenario:
                 raise ScenarioError(f"{where}.name must be a string")
             models.append(Agent(m["A"], m["B"], m["C"], m.get("Cm"), name=nm))
             labs = m.get("labels")
-            if labs is not None and not isinstance(labs, list):
-                raise ScenarioError(f"{where}.labels must be a list of node labels")
+            if labs is not None and (not isinstance(labs, list)
+                                     or not all(isinstance(x, (int, str)) and not isinstance(x, bool) for x in labs)):
+                raise ScenarioError(f"{where}.labels must be a list of node labels (integers or strings)")
             model_labels.append(labs)
 
     # --- exosystem
@@ -216,10 +217,10 @@ def parse_scenario(text: str, default_name: str = "scenario") -> Scenario:
         model_index = _assign_models(tree, model_labels, d["network"])
 
     # --- protocol
+    _check_keys(d.get("protocol", {}), PROTO_KEYS, "protocol")
     proto = dict(d.get("protocol", {}))
-    _check_keys(proto, PROTO_KEYS, "protocol")
     kind = proto.get("kind", "auto")
-    if kind not in KINDS:
+    if not isinstance(kind, str) or kind not in KINDS:
         raise ScenarioError(f"protocol.kind must be one of {sorted(KINDS)}; got {kind!r}")
     if "method" in proto and proto["method"] not in ("dare", "place"):
         raise ScenarioError(f"protocol.method must be 'dare' or 'place'; got {proto['method']!r}")
@@ -244,17 +245,19 @@ def parse_scenario(text: str, default_name: str = "scenario") -> Scenario:
     if history not in ("zero", "initial"):
         raise ScenarioError(f"simulation.history must be 'zero' or 'initial'; got {history!r}")
     tol = sim.get("tolerance", 1e-6)
-    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not tol > 0:
+    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not 0 < tol < float("inf"):
         raise ScenarioError(f"simulation.tolerance must be a positive number; got {tol!r}")
     scale = sim.get("initial_scale", 1.0)
-    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not scale >= 0:
-        raise ScenarioError(f"simulation.initial_scale must be a number ≥ 0; got {scale!r}")
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not 0 <= scale < float("inf"):
+        raise ScenarioError(f"simulation.initial_scale must be a finite number ≥ 0; got {scale!r}")
     initial = sim.get("initial")
     if initial is not None:
         if not isinstance(initial, dict):
             raise ScenarioError('simulation.initial must be a table { "label" = [x...] }')
         initial = _resolve_initial(tree, initial, agent, models, model_index)
     desc = d.get("description", "")
+    if not isinstance(desc, str):
+        raise ScenarioError("description must be a string")
     return Scenario(name=name, text=text, exosystem=exo, tree=tree, agent=agent, models=models,
                     model_index=model_index, protocol_options=proto, steps=steps, seed=seed, history=history,
                     tolerance=float(tol), initial=initial, initial_scale=float(scale), description=str(desc))
@@ -267,10 +270,9 @@ def _resolve_initial(tree, initial, agent, models, model_index) -> dict:
         if i is None:
             raise ScenarioError(f"simulation.initial: node {key!r} is not in the network")
         n = agent.n if agent is not None else models[model_index[i]].n
-        arr = np.asarray(vec, dtype=float) if isinstance(vec, list) else None
-        if arr is None or arr.shape != (n,) or not np.all(np.isfinite(arr)):
+        if not isinstance(vec, list) or any(isinstance(v, (list, dict)) for v in vec):
             raise ScenarioError(f"simulation.initial[{key!r}] must be a list of {n} finite numbers")
-        out[tree.labels[i]] = arr
+        out[tree.labels[i]] = as_vector(vec, f"simulation.initial[{key!r}]", size=n)
     return out
 
 
@@ -300,10 +302,14 @@ def _precheck_memory(d: dict, agent, models) -> None:
     if isinstance(N, bool) or not isinstance(N, int) or N < 1 or isinstance(steps, bool) or not isinstance(steps, int):
         return  # the generator and the [simulation] parser report these
 
+    def ok(v):
+        return isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 2**40
+
     def top(v, default):
         v = default if v is None else v
-        v = max(v) if isinstance(v, list) and v else v
-        return v if isinstance(v, int) and not isinstance(v, bool) and v >= 0 else None
+        if isinstance(v, list):
+            return max(v) if v and all(ok(x) for x in v) else None
+        return v if ok(v) else None
 
     kap = top(net.get("delay"), 1)
     kaph = top(net.get("protocol_delay"), kap)
@@ -370,7 +376,12 @@ def _assign_models(tree: Tree, model_labels: list, net: dict) -> np.ndarray:
             raise ScenarioError(f"models: node {tree.labels[int(free[0])]!r} has no model "
                                 "(list it in some [[models]].labels)")
         # deal the label-less models to the remaining agents in turn, in label order 1..N
-        order = free  # generated trees: internal order is label order 1..N
+        order = free  # generated trees: internal order is already label order 1..N
+        if not isinstance(tree.labels, range):
+            # explicit edges: deal in the order of the labels (ints before strings), not the tree's order
+            labs = [tree.labels[i] for i in free]
+            keys = [(0, lab, "") if isinstance(lab, int) else (1, 0, str(lab)) for lab in labs]
+            order = free[sorted(range(free.size), key=keys.__getitem__)]
         which[order] = np.asarray(without, dtype=np.int64)[np.arange(order.size) % len(without)]
     return which
 

@@ -123,7 +123,7 @@ class SimulationResult:
 
 def _num(v) -> float | None:
     v = float(v)
-    return None if np.isnan(v) else v
+    return v if np.isfinite(v) else None
 
 
 def available_memory() -> int:
@@ -312,6 +312,8 @@ def simulate(tree: Tree, protocol, exosystem: Exosystem, steps: int, *, agents=N
     if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
         raise DelaysyncError(f"simulation.steps must be an integer ≥ 0; got {steps!r}")
     steps = int(steps)
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
+        raise DelaysyncError(f"simulation.seed must be an integer ≥ 0 or None; got {seed!r}")
     if history not in ("zero", "initial"):
         raise DelaysyncError(f"simulation.history must be 'zero' or 'initial'; got {history!r}")
     if not (isinstance(tolerance, (int, float)) and tolerance > 0 and np.isfinite(tolerance)):
@@ -357,8 +359,9 @@ def simulate(tree: Tree, protocol, exosystem: Exosystem, steps: int, *, agents=N
 
     X0 = _initial_states(tree, groups, initial, seed, initial_scale)
     # reference: x_r(k) and y_r(k) for k = 0..T, computed once (O(T), not O(N·T))
-    xr = exosystem.trajectory(0, steps + 1)
-    yr = xr @ exosystem.C.T
+    with np.errstate(all="ignore"):
+        xr = exosystem.trajectory(0, steps + 1)
+        yr = xr @ exosystem.C.T
     ref = yr if hetero else xr
 
     from .engine_numpy import run_time_major
@@ -380,24 +383,30 @@ def simulate(tree: Tree, protocol, exosystem: Exosystem, steps: int, *, agents=N
     else:
         runner = run_time_major
     t0 = time.perf_counter()
-    out = runner(tree, groups, X0, xr, yr, steps, hetero, history, rec_idx, record_errors, progress, **kw)
+    with np.errstate(all="ignore"):  # overflow shows up as a non-finite error and a clear verdict below
+        out = runner(tree, groups, X0, xr, yr, steps, hetero, history, rec_idx, record_errors, progress, **kw)
     # allocating (and first-touching) the engine's buffers is start-up: reported apart
     setup = float(out.get("setup_seconds", 0.0))
     secs = time.perf_counter() - t0 - setup
 
     pd = tree.path_delays
-    bound = analysis.error_bound(tolerance, ref)
+    with np.errstate(all="ignore"):
+        bound = analysis.error_bound(tolerance, ref)
     first_complete = int(pd.max())
     sync = analysis.is_synchronized(out["errors_final"], bound)
     settle = analysis.settling_step(out["max_error"], bound, first_complete) if sync else None
     if first_complete > steps:
         msg = (f"the horizon T = {steps} is shorter than the longest path delay {first_complete}: "
                "some agents have no error yet")
+    elif not np.isfinite(bound) or not np.all(np.isfinite(out["errors_final"])):
+        msg = ("not synchronized: the run overflowed double precision (non-finite reference or errors); "
+               "scale down exosystem.x0 or the initial states")
     elif sync:
         msg = f"synchronized: max_i ||e_i(T)|| <= {bound:.3g} from step {settle} on"
     else:
         msg = f"not synchronized: max_i ||e_i(T)|| = {np.nanmax(out['errors_final']):.3g} > {bound:.3g}"
-    peak = float(np.nanmax(out["max_error"])) if np.any(~np.isnan(out["max_error"])) else float("nan")
+    with np.errstate(all="ignore"):
+        peak = float(np.nanmax(out["max_error"])) if np.any(~np.isnan(out["max_error"])) else float("nan")
     return SimulationResult(
         labels=tree.labels, path_delays=pd, steps=steps, error_kind="output" if hetero else "state",
         errors_final=out["errors_final"], max_error=out["max_error"], reference=ref, reference_output=yr,

@@ -723,6 +723,8 @@ def run_sweep(sweep: Sweep, out: str | Path, *, resume: bool = False, jobs: int 
 
     Without ``resume`` an existing non-empty table is an error (nothing is overwritten).
     """
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs == 0:
+        raise SweepError(f"--jobs must be a non-zero integer (-1: all cores); got {jobs!r}")
     out = Path(out)
     if out.suffix.lower() != ".csv":
         raise SweepError(f"--out: the results table must end in .csv; got {str(out)!r}")
@@ -951,6 +953,8 @@ def rerun_trial(sweep: Sweep, t: int, protocol=None) -> tuple[dict, str]:
     """Re-run trial t alone: (row, the trial as an ordinary scenario file with its final horizon)."""
     if isinstance(t, bool) or not isinstance(t, int) or t < 0:
         raise SweepError(f"--rerun: trial must be an integer ≥ 0; got {t!r}")
+    if t >= sweep.trials:
+        raise SweepError(f"--rerun: trial {t} does not exist (the sweep has trials 0 .. {sweep.trials - 1})")
     protocol = design_once(sweep) if protocol is None else protocol
     row = run_trial(Context(sweep, protocol), t)
     return row, trial_scenario_text(sweep, t, row["horizon"])
