@@ -246,3 +246,51 @@ def test_single_agent_and_zero_steps(numba, ex1_protocol, exo1):
     assert_same(*both(one, ex1_protocol, exo1, 30, record_errors=True))
     tree = random_tree(20, delay=[0, 3], seed=1)
     assert_same(*both(tree, ex1_protocol, exo1, 0, record="all"))
+
+
+# ------------------------------------------------------ depth-first subtree schedule
+@pytest.mark.parametrize("shape", ["random", "star", "kary", "path", "caterpillar"])
+@pytest.mark.parametrize("threads", [1, 2])
+def test_subtree_and_level_schedules_agree_with_numpy(numba, ex1_protocol, exo1, shape, threads):
+    from delaysync import Tree, kary_tree, path_tree, star_tree
+    from delaysync import engine_compiled as ec
+    from delaysync.engine_numpy import run_time_major
+    from delaysync.simulation import make_groups
+
+    rng = np.random.default_rng(11)
+    if shape == "random":
+        tree = random_tree(3000, delay=[0, 6], protocol_delay=[0, 6], root_delay=1, weight=[0.5, 2], seed=3)
+    elif shape == "star":
+        tree = star_tree(400, delay=[0, 4], protocol_delay=[0, 4], seed=1)
+    elif shape == "kary":
+        tree = kary_tree(1500, 3, delay=[0, 5], protocol_delay=[1, 5], seed=2)
+    elif shape == "path":
+        tree = path_tree(300, delay=[0, 3], protocol_delay=[0, 3], seed=4)
+    else:  # a spine with a leaf on every node: siblings and uncles interleave in preorder
+        edges = [(i, i + 1, 1.0, int(rng.integers(0, 4)), int(rng.integers(0, 4))) for i in range(1, 200)]
+        edges += [(i, 1000 + i, 1.0, int(rng.integers(0, 4)), int(rng.integers(0, 4))) for i in range(1, 200)]
+        tree = Tree.from_edges(edges, root_delay=2)
+    groups = make_groups(tree, ex1_protocol)
+    X0 = [rng.standard_normal((tree.n_agents, 3))]
+    xr = exo1.trajectory(0, 81)
+    yr = xr @ exo1.C.T
+    args = (tree, groups, X0, xr, yr, 80, False, "initial", np.zeros(0, np.int64), True)
+    ref = run_time_major(*args)
+    for layout in ("subtrees", "levels"):
+        out = ec.run_agent_major(*args, threads=threads, layout=layout)
+        assert out["schedule"] == layout
+        scale = max(1.0, float(np.nanmax(ref["max_error"])))
+        both_nan = np.isnan(out["errors"]) & np.isnan(ref["errors"])
+        assert np.array_equal(np.isnan(out["errors"]), np.isnan(ref["errors"]))
+        assert np.max(np.abs(np.where(both_nan, 0, out["errors"] - ref["errors"]))) <= 1e-12 * scale
+
+
+def test_subtree_schedule_keeps_rings_small_and_balanced(numba):
+    from delaysync import engine_compiled as ec
+
+    tree = random_tree(200_000, delay=[1, 10], seed=5)
+    order, pos, hrow, hpar, nrows, seg_lo, seg_hi, seg_par, ptr, lo, hi, pair_ok = ec.subtree_schedule(tree, 2)
+    assert sorted(order) == list(range(200_000)) and np.all(pos[order] == np.arange(200_000))
+    assert np.all(pos[tree.parent[1:]] < pos[np.arange(1, 200_000)])  # parents run before children
+    assert nrows < 2_000  # rings per depth per chunk, not one per parent (~100 000 parents)
+    assert seg_par[1] and (hi - lo).max() < 2 * 200_000 / lo.size  # chunks of similar size

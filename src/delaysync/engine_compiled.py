@@ -47,6 +47,8 @@ except Exception as exc:  # pragma: no cover - depends on the environment
 DEFAULT_HISTORY_BUDGET = 1024 * 2**20
 #: a level at least this wide is split over threads; narrower runs of levels go through one thread
 PARALLEL_LEVEL_WIDTH = 512
+#: the depth-first schedule opens up at most this many subtrees (deep chains use the level schedule)
+MAX_TOP = 20_000
 #: longest time block (steps per agent between ring hand-overs)
 MAX_BLOCK = 512
 #: a level is also split over threads when it holds at least this many agent-steps of one block
@@ -121,8 +123,8 @@ _ADV_ARGS = [("a", "int64"), ("t0", "int64"), ("t1", "int64"), ("T", "int64"), (
              ("crow", "int64"), ("ef", "f1"), ("errors", "f2"), ("rec_row", "i1"), ("states", "f3"),
              ("outputs", "f3")]
 _RUN_ARGS = [("t0", "int64"), ("t1", "int64"), ("T", "int64"), ("L", "int64"), ("init_hist", "boolean"),
-             ("seg_lo", "i1"), ("seg_hi", "i1"), ("seg_par", "b1"), ("nchunk", "int64"),
-             ("gid", "i1")] + [x for x in _ADV_ARGS[6:] if x[0] != "crow"]
+             ("seg_lo", "i1"), ("seg_hi", "i1"), ("seg_par", "b1"), ("chunk_ptr", "i1"), ("chunk_lo", "i1"),
+             ("chunk_hi", "i1"), ("pair_ok", "b1"), ("gid", "i1")] + [x for x in _ADV_ARGS[6:] if x[0] != "crow"]
 
 
 def _sig(args, extra=()) -> str:
@@ -260,14 +262,14 @@ def kernel_source(groups, hetero: bool, nsig: int) -> str:
             parts.append(f"    {'if' if gi == 0 else 'elif'} g == {gi}:\n        adv{lanes}_{gi}({adv_names})")
         parts.append("")
     run_names = ", ".join(nm for nm, _ in _RUN_ARGS)
-    rr_args = [("a0", "int64"), ("a1", "int64"), ("crow", "int64")] + _ADV_ARGS[1:6] + [("gid", "i1")] + \
-        [x for x in _ADV_ARGS[6:] if x[0] != "crow"]
+    rr_args = [("a0", "int64"), ("a1", "int64"), ("crow", "int64")] + _ADV_ARGS[1:6] + \
+        [("pair_ok", "b1"), ("gid", "i1")] + [x for x in _ADV_ARGS[6:] if x[0] != "crow"]
     rr_names = ", ".join(nm for nm, _ in rr_args[3:])
     parts.append(f"@njit({_sig(rr_args)!r}, cache=True, nogil=True)")
     parts.append(f"def run_range({', '.join(nm for nm, _ in rr_args)}):")
     parts.append("""    a = a0
     while a < a1:
-        if a + 1 < a1 and gid[a + 1] == gid[a]:
+        if a + 1 < a1 and gid[a + 1] == gid[a] and pair_ok[a]:
             dispatch2(gid[a], CALL)
             a += 2
         else:
@@ -278,20 +280,18 @@ def kernel_source(groups, hetero: bool, nsig: int) -> str:
     parts.append(f"def run_block({run_names}):")
     rest = rr_names
     parts.append("""    for s in range(seg_lo.size):
-        lo = seg_lo[s]
-        hi = seg_hi[s]
         if seg_par[s]:
-            n = hi - lo
-            for c in prange(nchunk):
-                run_range(lo + (n * c) // nchunk, lo + (n * (c + 1)) // nchunk, c, REST)
+            c0 = chunk_ptr[s]
+            for c in prange(chunk_ptr[s + 1] - c0):
+                run_range(chunk_lo[c0 + c], chunk_hi[c0 + c], c, REST)
         else:
-            run_range(lo, hi, 0, REST)
+            run_range(seg_lo[s], seg_hi[s], 0, REST)
 """.replace("REST", rest))
     return "\n".join(parts)
 
 
 _KERNELS: dict = {}
-_SOURCE_VERSION = 2  #: bump when the generated code changes shape
+_SOURCE_VERSION = 3  #: bump when the generated code changes shape
 
 
 def kernel_dir() -> Path:
@@ -411,6 +411,160 @@ def schedule(tree, threads: int, width: int = PARALLEL_LEVEL_WIDTH, block_of=Non
     return order, pos, hrow, hpar, nrows, seg_lo, seg_hi, seg_par
 
 
+def even_chunks(seg_lo, seg_hi, seg_par, nchunk: int):
+    """(chunk_ptr, chunk_lo, chunk_hi): every parallel segment cut into ``nchunk`` equal position ranges."""
+    ptr = [0]
+    lo, hi = [], []
+    for s in range(seg_lo.size):
+        if seg_par[s]:
+            n = int(seg_hi[s] - seg_lo[s])
+            for c in range(nchunk):
+                lo.append(int(seg_lo[s]) + (n * c) // nchunk)
+                hi.append(int(seg_lo[s]) + (n * (c + 1)) // nchunk)
+        ptr.append(len(lo))
+    return (np.asarray(ptr, np.int64), np.asarray(lo or [0], np.int64), np.asarray(hi or [0], np.int64))
+
+
+if numba is not None:
+
+    @numba.njit(cache=True, nogil=True)
+    def _children(parent):
+        """Children of every agent in index order, as CSR: kids[start[u]:start[u + 1]]."""
+        N = parent.size
+        start = np.zeros(N + 1, np.int64)
+        for i in range(1, N):
+            start[parent[i] + 1] += 1
+        for i in range(N):
+            start[i + 1] += start[i]
+        fill = start[:-1].copy()
+        kids = np.empty(max(N - 1, 1), np.int64)
+        for i in range(1, N):
+            kids[fill[parent[i]]] = i
+            fill[parent[i]] += 1
+        return start, kids
+
+    @numba.njit(cache=True, nogil=True)
+    def _preorder(start, kids, roots):
+        """Depth-first preorder of the subtrees under ``roots`` (children in index order), and sizes."""
+        N = start.size - 1
+        out = np.empty(N, np.int64)
+        sizes = np.zeros(roots.size, np.int64)
+        stack = np.empty(N, np.int64)
+        n = 0
+        for r in range(roots.size):
+            top = 0
+            stack[0] = roots[r]
+            first = n
+            while top >= 0:
+                u = stack[top]
+                top -= 1
+                out[n] = u
+                n += 1
+                for j in range(start[u + 1] - 1, start[u] - 1, -1):  # push in reverse: pop in index order
+                    top += 1
+                    stack[top] = kids[j]
+            sizes[r] = n - first
+        return out[:n], sizes
+
+
+def subtree_schedule(tree, threads: int, chunks_per_thread: int = 4):
+    """Depth-first schedule whose rings are reused by depth, so they stay in cache.
+
+    The tree is split into a small *top* (run first, breadth-first, on one thread, every parent
+    with a ring of its own) and independent subtrees below it: starting from the root, the
+    largest subtree is opened up (its root joins the top, its children become subtrees) until
+    none holds more than N / (4 · chunks). The subtrees are dealt to ``chunks_per_thread · threads``
+    chunks, largest first onto the least loaded chunk, and the chunks run in parallel. Inside a
+    chunk agents go in depth-first preorder, so when an agent at depth d runs, every earlier agent
+    at depth d has finished its subtree and the chunk's ring for depth d can be reused: memory is
+    (top parents + chunks · depth) rings instead of one per parent.
+
+    Returns the same tuple as :func:`schedule` plus (chunk_ptr, chunk_lo, chunk_hi, pair_ok).
+    """
+    import heapq
+
+    require_numba()
+    N = tree.n_agents
+    parent = np.ascontiguousarray(tree.parent, dtype=np.int64)
+    depth = np.asarray(tree.depths)
+    size = _subtree_sizes(parent)
+    nchunk = max(1, chunks_per_thread * threads)
+    target = max(N // (4 * nchunk), 1)
+    kid_start, kids_order = _children(parent)
+    heap = [(-int(size[0]), 0)]
+    top = []
+    while heap and -heap[0][0] > target and len(top) < MAX_TOP:
+        _, v = heapq.heappop(heap)
+        top.append(v)
+        for c in kids_order[kid_start[v]:kid_start[v + 1]]:
+            heapq.heappush(heap, (-int(size[c]), int(c)))
+    roots = np.asarray(sorted((v for _, v in heap), key=lambda v: -size[v]), np.int64)
+    # largest subtree first onto the least loaded chunk
+    load = [(0, c) for c in range(nchunk)]
+    assign = np.empty(roots.size, np.int64)
+    for i, r in enumerate(roots):
+        ld, c = heapq.heappop(load)
+        assign[i] = c
+        heapq.heappush(load, (ld + int(size[r]), c))
+    by_chunk = np.argsort(assign, kind="stable")
+    roots = roots[by_chunk]
+    assign = assign[by_chunk]
+    top = np.asarray(top, np.int64)
+    top = top[np.argsort(depth[top], kind="stable")] if top.size else top  # parents before children
+    if roots.size:
+        sub, sizes = _preorder(kid_start, kids_order, roots)
+    else:
+        sub, sizes = np.zeros(0, np.int64), np.zeros(0, np.int64)
+    order = np.concatenate([top, sub]).astype(np.int64)
+    pos = np.empty(N, np.int64)
+    pos[order] = np.arange(N)
+    base = top.size
+    csum = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    used = np.unique(assign)
+    chunk_lo = np.asarray([base + csum[np.searchsorted(assign, c, "left")] for c in used], np.int64)
+    chunk_hi = np.asarray([base + csum[np.searchsorted(assign, c, "right")] for c in used], np.int64)
+    nkids = kid_start[1:] - kid_start[:-1]
+    hrow = np.full(N, -1, np.int64)
+    top_par = nkids[top] > 0 if top.size else np.zeros(0, bool)
+    n_top_rows = int(np.count_nonzero(top_par))
+    hrow[pos[top[top_par]]] = np.arange(n_top_rows)
+    dmin = int(depth[roots].min()) if roots.size else 0
+    per_chunk = max(int(depth.max()) - dmin + 1, 1) if N else 1
+    for ci in range(chunk_lo.size):
+        seg = order[chunk_lo[ci]:chunk_hi[ci]]
+        has = nkids[seg] > 0
+        hrow[chunk_lo[ci] + np.flatnonzero(has)] = n_top_rows + ci * per_chunk + (depth[seg[has]] - dmin)
+    nrows = n_top_rows + chunk_lo.size * per_chunk
+    hpar = np.full(N, -1, np.int64)
+    if N > 1:
+        par_o = parent[order]
+        has_par = par_o >= 0
+        hpar[has_par] = hrow[pos[par_o[has_par]]]
+    # two lanes in lockstep are safe unless the second overwrites the ring the first reads
+    pair_ok = np.ones(N, np.bool_)
+    if N > 1:
+        pair_ok[:-1] = ~((hrow[1:] >= 0) & (hrow[1:] == hpar[:-1]))
+    seg_lo = np.asarray([0, base], np.int64)
+    seg_hi = np.asarray([base, N], np.int64)
+    parallel = threads > 1 and chunk_lo.size > 1
+    seg_par = np.asarray([False, parallel], np.bool_)
+    chunk_ptr = np.asarray([0, 0, chunk_lo.size if parallel else 0], np.int64)
+    if not chunk_lo.size:
+        chunk_lo = chunk_hi = np.zeros(1, np.int64)
+    return order, pos, hrow, hpar, nrows, seg_lo, seg_hi, seg_par, chunk_ptr, chunk_lo, chunk_hi, pair_ok
+
+
+if numba is not None:
+
+    @numba.njit(cache=True, nogil=True)
+    def _subtree_sizes(parent):
+        """Agents in each agent's subtree (parent[i] < i, so one reverse sweep)."""
+        size = np.ones(parent.size, np.int64)
+        for i in range(parent.size - 1, 0, -1):
+            size[parent[i]] += size[i]
+        return size
+
+
 def _max_link_delay(tree) -> int:
     if tree.n_agents <= 1:
         return 0
@@ -448,7 +602,7 @@ def _own(x, dtype) -> np.ndarray:
 
 
 def run_agent_major(tree, groups, X0, xr, yr, steps, hetero, history, rec_idx, record_errors, progress=None, *,
-                    history_budget: int | None = None, threads: int | None = None):
+                    history_budget: int | None = None, threads: int | None = None, layout: str = "auto"):
     """Same contract as :func:`delaysync.engine_numpy.run_time_major` (the compiled, agent-major engine).
 
     Extra keys in the result: ``block`` (time-block length B), ``ring_bytes`` and ``threads``.
@@ -469,17 +623,31 @@ def run_agent_major(tree, groups, X0, xr, yr, steps, hetero, history, rec_idx, r
     threads = n_threads() if threads is None else max(1, int(threads))
     D = _max_link_delay(tree)
     budget = DEFAULT_HISTORY_BUDGET if history_budget is None else int(history_budget)
-    order, pos, hrow, hpar, nrows, seg_lo, seg_hi, seg_par = schedule(
-        tree, threads, block_of=lambda rows: choose_block(T, D, rows, q, budget))
+    t_setup = time.perf_counter()  # scheduling and buffers are start-up, reported apart from the run
+    nchunk = max(1, 4 * threads)
+    # depth-first subtrees with rings reused by depth (they stay in cache) when the whole horizon
+    # fits for every ring; else breadth-first levels in time blocks, one ring per parent
+    if layout not in ("auto", "subtrees", "levels"):
+        raise DelaysyncError(f"compiled engine: layout must be 'auto', 'subtrees' or 'levels'; got {layout!r}")
+    sub = subtree_schedule(tree, threads) if layout != "levels" else None
+    if sub is not None and (layout == "subtrees" or ring_bytes(max(sub[4], 1), q, D + T + 1) <= budget):
+        mode = "subtrees"
+        order, pos, hrow, hpar, nrows, seg_lo, seg_hi, seg_par, chunk_ptr, chunk_lo, chunk_hi, pair_ok = sub
+        nchunk = max(nchunk, int(chunk_lo.size))
+    else:
+        mode = "levels"
+        order, pos, hrow, hpar, nrows, seg_lo, seg_hi, seg_par = schedule(
+            tree, threads, block_of=lambda rows: choose_block(T, D, rows, q, budget))
+        chunk_ptr, chunk_lo, chunk_hi = even_chunks(seg_lo, seg_hi, seg_par, nchunk)
+        pair_ok = np.ones(N, np.bool_)
     # every per-agent array is laid out in processing order, so a block streams through memory
-    t_setup = time.perf_counter()
     gid = np.empty(N, np.int64)
     W = np.zeros((N, nwmax))
     for gi, (g, x0) in enumerate(zip(groups, X0)):
         where = pos[g.index]
         gid[where] = gi
         W[where, : g.agent.n] = x0
-    B = choose_block(T, D, nrows, q, budget)
+    B = T + 1 if mode == "subtrees" else choose_block(T, D, nrows, q, budget)
     L = D + B
     hist = np.empty((max(nrows, 1), L, q))
     hist.fill(0.0)  # fault the pages in now: on a VM first touch costs ~1-3 s/GB, start-up rather than simulation
@@ -499,7 +667,6 @@ def run_agent_major(tree, groups, X0, xr, yr, steps, hetero, history, rec_idx, r
     n_max = max(g.agent.n for g in groups)
     states = np.full((T + 1, n_rec, n_max), np.nan) if n_rec else np.zeros((0, 0, 0))
     outputs = np.empty((T + 1, n_rec, p)) if n_rec else np.zeros((0, 0, 0))
-    nchunk = max(1, 4 * threads)
     chunk_max = np.empty((nchunk, B))
     max_error = np.full(T + 1, np.nan)
     init_hist = history == "initial"
@@ -507,7 +674,8 @@ def run_agent_major(tree, groups, X0, xr, yr, steps, hetero, history, rec_idx, r
     for t0 in range(0, T + 1, B):
         t1 = min(T + 1, t0 + B)
         chunk_max.fill(-1.0)
-        kern.run_block(t0, t1, T, L, init_hist, seg_lo, seg_hi, seg_par, nchunk, gid, W, hist, ref, yr_c,
+        kern.run_block(t0, t1, T, L, init_hist, seg_lo, seg_hi, seg_par, chunk_ptr, chunk_lo, chunk_hi, pair_ok,
+                       gid, W, hist, ref, yr_c,
                        cvec, kap, kaph, pd, hpar, hrow, chunk_max, ef, errors, rec_row, states, outputs)
         m = chunk_max[:, : t1 - t0].max(axis=0)
         max_error[t0:t1] = np.where(m >= 0.0, m, np.nan)
@@ -519,7 +687,8 @@ def run_agent_major(tree, groups, X0, xr, yr, steps, hetero, history, rec_idx, r
     if record_errors:
         errors = errors[:, pos]
     out = {"errors_final": ef, "max_error": max_error, "engine": "compiled",
-           "block": B, "ring_bytes": int(hist.nbytes), "threads": threads, "setup_seconds": setup_seconds}
+           "block": B, "ring_bytes": int(hist.nbytes), "threads": threads, "setup_seconds": setup_seconds,
+           "schedule": mode}
     if record_errors:
         out["errors"] = errors
     if n_rec:
