@@ -144,8 +144,9 @@ def test_blocking_gives_the_same_numbers(numba, ex1_protocol, exo1):
     xr = exo1.trajectory(0, T + 1)
     yr = xr @ exo1.C.T
     rec = np.array([0, 7, 299])
-    runs = [ec.run_agent_major(tree, groups, X0, xr, yr, T, False, "initial", rec, True, history_budget=b)
-            for b in (1, 300 * 4 * 8 * 20, None)]
+    runs = [ec.run_agent_major(tree, groups, X0, xr, yr, T, False, "initial", rec, True, history_budget=b,
+                               layout=lay)
+            for b, lay in ((1, "levels"), (300 * 4 * 8 * 20, "levels"), (None, "levels"), (None, "subtrees"))]
     assert runs[0]["block"] == 1 and 1 < runs[1]["block"] < T and runs[2]["block"] == T + 1
     assert runs[1]["block"] == ec.plan(tree, groups, T, 300 * 4 * 8 * 20)["block"]
     for r in runs[1:]:

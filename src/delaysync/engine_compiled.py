@@ -1,18 +1,22 @@
 """Compiled agent-major engine (numba): a tree is a cascade, so agents advance one after another.
 
 Once a parent's outputs over a time block [t0, t0 + B) are known, each child runs that whole
-block with its state in registers, reading the parent's (y, ξ) history from cache. Agents are
-processed in breadth-first order, laid out in memory in that order (so a block streams through
-memory): depth level by depth level (a level depends only on the one above it), wide levels
-split over threads (``prange``), runs of narrow levels through one thread. The per-agent update
-is generated straight-line code with the models' non-zero matrix entries as constants, two
-agents interleaved to hide the latency of their sums (see :func:`kernel_source`).
+block with its state in registers, reading the parent's (y, ξ) history. The per-agent update is
+generated straight-line code with the models' non-zero matrix entries as constants, two agents
+interleaved to hide the latency of their sums (see :func:`kernel_source`). Two schedules:
 
-Memory: every agent that has children keeps a ring of its last L = D + B outputs (y, ξ), with D
-the largest non-root link delay; leaves keep nothing. The block length B is chosen from a
-memory budget (a single block, i.e. the whole horizon per agent, when it fits), so memory is
-O(N · (D + B)), never O(N · T), also on deep trees. Summary errors (per-agent final error and
-the per-step maximum over agents) are reduced as the run goes.
+* **subtrees** (:func:`subtree_schedule`, the default whenever its rings fit): a small top of
+  the tree runs first; below it, independent subtrees are dealt to balanced chunks that run in
+  parallel, each in depth-first preorder over the whole horizon (B = T + 1). In preorder the
+  ring of depth d is free again when the next agent of depth d starts, so a chunk needs one
+  ring per depth: a few hundred rings for 10⁶ agents, all in cache.
+* **levels** (:func:`schedule`): breadth-first, level by level (wide levels split over threads),
+  every agent with children keeping a ring of its last L = D + B outputs (D the largest link
+  delay), B chosen from a memory budget. Used for deep chains (a path of 10⁴ agents over 2·10⁵
+  steps), where per-depth rings over the whole horizon would not fit.
+
+Either way memory is O(rings · (D + B)), never O(N · T). Summary errors (per-agent final error
+and the per-step maximum over agents) are reduced as the run goes.
 
 numba is optional (``pip install delaysync[fast]``): :func:`numba_available` tells whether this
 engine can run; the time-major numpy engine gives the same numbers (to rounding) without it.
@@ -467,7 +471,7 @@ if numba is not None:
         return out[:n], sizes
 
 
-def subtree_schedule(tree, threads: int, chunks_per_thread: int = 4):
+def subtree_schedule(tree, threads: int, chunks_per_thread: int = 1):
     """Depth-first schedule whose rings are reused by depth, so they stay in cache.
 
     The tree is split into a small *top* (run first, breadth-first, on one thread, every parent
