@@ -350,8 +350,8 @@ def get_kernel(groups, hetero: bool, nsig: int):
 if numba is not None:
 
     @numba.njit(cache=True, nogil=True)
-    def _bfs(parent):
-        """Breadth-first order (levels in turn, siblings together, in their parents' order) and depths."""
+    def _children(parent):
+        """Children of every agent in index order, as CSR: kids[start[u]:start[u + 1]]."""
         N = parent.size
         start = np.zeros(N + 1, np.int64)
         for i in range(1, N):
@@ -363,6 +363,13 @@ if numba is not None:
         for i in range(1, N):
             kids[fill[parent[i]]] = i
             fill[parent[i]] += 1
+        return start, kids
+
+    @numba.njit(cache=True, nogil=True)
+    def _bfs(parent):
+        """Breadth-first order (levels in turn, siblings together, in their parents' order) and depths."""
+        N = parent.size
+        start, kids = _children(parent)
         order = np.empty(N, np.int64)
         depth = np.zeros(N, np.int64)
         order[0] = 0
@@ -430,22 +437,6 @@ def even_chunks(seg_lo, seg_hi, seg_par, nchunk: int):
 
 
 if numba is not None:
-
-    @numba.njit(cache=True, nogil=True)
-    def _children(parent):
-        """Children of every agent in index order, as CSR: kids[start[u]:start[u + 1]]."""
-        N = parent.size
-        start = np.zeros(N + 1, np.int64)
-        for i in range(1, N):
-            start[parent[i] + 1] += 1
-        for i in range(N):
-            start[i + 1] += start[i]
-        fill = start[:-1].copy()
-        kids = np.empty(max(N - 1, 1), np.int64)
-        for i in range(1, N):
-            kids[fill[parent[i]]] = i
-            fill[parent[i]] += 1
-        return start, kids
 
     @numba.njit(cache=True, nogil=True)
     def _preorder(start, kids, roots):
