@@ -337,3 +337,21 @@ def test_bad_jobs_and_rerun_out_of_range_are_bad_input(tmp_path, capsys):
     assert "--jobs" in capsys.readouterr().err
     assert main(["sweep", "sweep-homogeneous", "--trials", "3", "--rerun", "5"]) == 2
     assert "trial 5 does not exist" in capsys.readouterr().err
+
+
+def test_sweep_runs_without_joblib(tmp_path, monkeypatch):
+    import builtins
+
+    from delaysync.sweep import load_sweep, run_sweep
+
+    real_import = builtins.__import__
+
+    def no_joblib(name, *a, **k):
+        if name == "joblib" or name.startswith("joblib."):
+            raise ImportError("no joblib here")
+        return real_import(name, *a, **k)
+
+    monkeypatch.setattr(builtins, "__import__", no_joblib)
+    sw = load_sweep("sweep-homogeneous", trials=3)
+    rows = run_sweep(sw, tmp_path / "t.csv", jobs=-1)
+    assert sorted(r["trial"] for r in rows) == [0, 1, 2] and all(r["synchronized"] for r in rows)

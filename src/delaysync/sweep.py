@@ -690,9 +690,11 @@ def _batches(ids: list[int], size: int) -> list[list[int]]:
 
 
 def _iter_joblib(ctx, batches, jobs):
-    from joblib import Parallel, delayed
-
-    if jobs == 1:
+    try:
+        from joblib import Parallel, delayed
+    except ImportError:  # joblib is optional (extra "parallel"): same batches, one after another
+        Parallel = None
+    if jobs == 1 or Parallel is None:
         for b in batches:
             yield _run_batch(ctx, b)
         return
