@@ -58,21 +58,19 @@ def closed_loop_matrix(tree, groups) -> np.ndarray:
     offs = np.concatenate([[0], np.cumsum(sizes)])
     M = np.zeros((offs[-1], offs[-1]))
     c = tree.coefficients
+    loops = {}
     for i in range(N):
         a, k = model[i]
-        n = a.n
-        o = offs[i]
-        # own dynamics: x⁺ = A x + B F_c x_c ; x_c⁺ = A_c x_c + B_1 c C x + B_2 c H_c x_c + B_z C^m x
-        M[o:o + n, o:o + n] = a.A
-        M[o:o + n, o + n:o + n + k.nc] = a.B @ k.Fc
-        M[o + n:o + n + k.nc, o:o + n] = c[i] * k.B1 @ a.C + k.Bz @ a.Cm
-        M[o + n:o + n + k.nc, o + n:o + n + k.nc] = k.Ac + c[i] * k.B2 @ k.Hc
+        if id(k) not in loops:
+            loops[id(k)] = k.agent_loop(a)
+        Mi, Ni, Oi = loops[id(k)]
+        o, e = offs[i], offs[i + 1]
+        # ζ̄, ζ̂ = c_i ((y, ξ)_i − (y, ξ)_parent), undelayed; the exosystem's (y_r, 0) is removed
+        M[o:e, o:e] = Mi + c[i] * Ni @ Oi
         j = int(tree.parent[i])
         if j >= 0:
-            aj, kj = model[j]
-            oj = offs[j]
-            M[o + n:o + n + k.nc, oj:oj + aj.n] -= c[i] * k.B1 @ aj.C
-            M[o + n:o + n + k.nc, oj + aj.n:oj + aj.n + kj.nc] -= c[i] * k.B2 @ kj.Hc
+            Oj = loops[id(model[j][1])][2]  # parents come first: its blocks are built
+            M[o:e, offs[j]:offs[j + 1]] -= c[i] * Ni @ Oj
     return M
 
 

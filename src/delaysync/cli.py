@@ -193,17 +193,12 @@ def cmd_run(args) -> int:
     return EXIT_OK if res.synchronized else EXIT_NOT_SYNC
 
 
-def _design_dict(sc, protocol) -> dict:
-    d = {"scenario": sc.name, **protocol.to_dict()}
-    return d
-
-
 def cmd_design(args) -> int:
     from .scenarios import load_scenario
 
     sc = load_scenario(args.scenario)
     protocol = sc.design()
-    d = _design_dict(sc, protocol)
+    d = {"scenario": sc.name, **protocol.to_dict()}
     if args.json:
         print(json.dumps(_finite(d), allow_nan=False))
         return EXIT_OK

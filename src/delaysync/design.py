@@ -58,6 +58,19 @@ class GenericController:
     def to_dict(self) -> dict:
         return {k: getattr(self, k).tolist() for k in ("Ac", "B1", "B2", "Bz", "Fc", "Hc")}
 
+    def agent_loop(self, agent: Agent) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(M, N, O) of one agent closed with this controller, on W = (x, x_c).
+
+        W⁺ = M W + N (ζ̄, ζ̂) and (y, ξ) = O W, with M = [[A, B F_c], [B_z C^m, A_c]],
+        N = [[0, 0], [B_1, B_2]] and O = diag(C, H_c). Engines, the delay-free closed loop and the
+        per-hop gain are all built from these blocks.
+        """
+        n, nc, p, nxi = agent.n, self.nc, agent.p, self.n_shared
+        M = np.block([[agent.A, agent.B @ self.Fc], [self.Bz @ agent.Cm, self.Ac]])
+        N = np.vstack([np.zeros((n, p + nxi)), np.hstack([self.B1, self.B2])])
+        O = np.block([[agent.C, np.zeros((p, nc))], [np.zeros((nxi, n)), self.Hc]])
+        return M, N, O
+
     def to_statespace(self, dt: float | bool = True):
         """A python-control ``StateSpace`` with inputs (ζ̄, ζ̂, z) and outputs (u, ξ).
 

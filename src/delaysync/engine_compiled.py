@@ -165,9 +165,8 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, lanes: int) -> str:
     a, k = g.agent, g.controller
     n, nc, p, nxi = a.n, k.nc, a.p, k.n_shared
     nw = n + nc
-    M = np.block([[a.A, a.B @ k.Fc], [k.Bz @ a.Cm, k.Ac]])
-    U = np.hstack([M, np.vstack([np.zeros((n, p)), k.B1]), np.vstack([np.zeros((n, nxi)), k.B2])])
-    O = np.block([[a.C, np.zeros((p, nc))], [np.zeros((nxi, n)), k.Hc]])
+    M, Nin, O = k.agent_loop(a)
+    U = np.hstack([M, Nin])
     q = p + nxi
     out = []
     add = out.append

@@ -22,14 +22,10 @@ def _layout(tree, groups):
 
 
 def _group_matrices(g):
-    a, k = g.agent, g.controller
-    n, nc = a.n, k.nc
-    M = np.block([[a.A, a.B @ k.Fc], [k.Bz @ a.Cm, k.Ac]])  # W⁺ = M W + [0; B1] ζ̄ + [0; B2] ζ̂
-    Bbar = np.vstack([np.zeros((n, k.B1.shape[1])), k.B1])
-    Bhat = np.vstack([np.zeros((n, k.B2.shape[1])), k.B2])
-    out = np.block([[a.C, np.zeros((a.p, nc))], [np.zeros((k.n_shared, n)), k.Hc]])  # [y; ξ] = out W
-    return (np.ascontiguousarray(M.T), np.ascontiguousarray(Bbar.T), np.ascontiguousarray(Bhat.T),
-            np.ascontiguousarray(out.T))
+    M, N, O = g.controller.agent_loop(g.agent)  # W⁺ = M W + N (ζ̄, ζ̂), (y, ξ) = O W
+    p = g.agent.p
+    return (np.ascontiguousarray(M.T), np.ascontiguousarray(N[:, :p].T), np.ascontiguousarray(N[:, p:].T),
+            np.ascontiguousarray(O.T))
 
 
 def _delay_tables(kap, par_node, L, Nn):

@@ -112,6 +112,22 @@ class Tree:
         except KeyError:
             raise NetworkError(f"node {label!r} is not in the network") from None
 
+    def find(self, key) -> int | None:
+        """Internal index of a label, also when it is given as a string (as in scenario files); or None."""
+        try:
+            return self.index(key)
+        except NetworkError:
+            pass
+        if isinstance(self.labels, range):
+            try:
+                return self.index(int(str(key)))
+            except (ValueError, NetworkError):
+                return None
+        by_str = self._cache.get("by_str")
+        if by_str is None:
+            by_str = self._cache["by_str"] = {str(lab): i for i, lab in enumerate(self.labels)}
+        return by_str.get(str(key))
+
     @property
     def coefficients(self) -> np.ndarray:
         """c_i = 1 − d̄_ii: 1/2 for the root, a/(2 + a) for a child with parent weight a (SPEC §2)."""

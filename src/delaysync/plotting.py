@@ -23,9 +23,6 @@ def tree_layout(tree, max_nodes: int = 400) -> dict:
         children[int(parent[i])].append(i)
     x = np.zeros(N)
     nxt = 0.0
-    for i in range(N - 1, -1, -1):  # children come after parents: reverse order is bottom-up
-        if not children[i]:
-            x[i] = np.nan
     # assign leaves left-to-right by a depth-first walk
     order, stack = [], [0]
     while stack:

@@ -266,7 +266,7 @@ def parse_scenario(text: str, default_name: str = "scenario") -> Scenario:
 def _resolve_initial(tree, initial, agent, models, model_index) -> dict:
     out = {}
     for key, vec in initial.items():
-        i = label_index(tree, key)
+        i = tree.find(key)
         if i is None:
             raise ScenarioError(f"simulation.initial: node {key!r} is not in the network")
         n = agent.n if agent is not None else models[model_index[i]].n
@@ -274,23 +274,6 @@ def _resolve_initial(tree, initial, agent, models, model_index) -> dict:
             raise ScenarioError(f"simulation.initial[{key!r}] must be a list of {n} finite numbers")
         out[tree.labels[i]] = as_vector(vec, f"simulation.initial[{key!r}]", size=n)
     return out
-
-
-def label_index(tree: Tree, key) -> int | None:
-    """Internal index of a label given in a file (labels may come as strings), or None."""
-    try:
-        return tree.index(key)
-    except DelaysyncError:
-        pass
-    if isinstance(tree.labels, range):
-        try:
-            return tree.index(int(str(key)))
-        except (ValueError, DelaysyncError):
-            return None
-    by_str = tree._cache.get("by_str")
-    if by_str is None:
-        by_str = tree._cache["by_str"] = {str(lab): i for i, lab in enumerate(tree.labels)}
-    return by_str.get(str(key))
 
 
 def _precheck_memory(d: dict, agent, models) -> None:
@@ -364,7 +347,7 @@ def _assign_models(tree: Tree, model_labels: list, net: dict) -> np.ndarray:
     without = [i for i, labs in enumerate(model_labels) if labs is None]
     for mi in with_labels:
         for lab in model_labels[mi]:
-            i = label_index(tree, lab)
+            i = tree.find(lab)
             if i is None:
                 raise ScenarioError(f"models[{mi}].labels: node {lab!r} is not in the network")
             if which[i] >= 0:

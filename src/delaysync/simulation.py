@@ -228,17 +228,11 @@ def _initial_states(tree: Tree, groups: list[Group], initial, seed, scale: float
     return states
 
 
-def _find_label(tree: Tree, lab) -> int:
-    try:
-        return tree.index(lab)
-    except DelaysyncError:
-        pass
-    from .scenarios import label_index
-
-    i = label_index(tree, lab)  # scenario files give labels as strings
-    if i is not None:
-        return i
-    raise ModelError(f"simulation.initial: node {lab!r} is not in the network")
+def _find_label(tree: Tree, lab, what: str = "simulation.initial") -> int:
+    i = tree.find(lab)
+    if i is None:
+        raise ModelError(f"{what}: node {lab!r} is not in the network")
+    return i
 
 
 def make_groups(tree: Tree, protocol, agents=None) -> list[Group]:
@@ -328,7 +322,7 @@ def simulate(tree: Tree, protocol, exosystem: Exosystem, steps: int, *, agents=N
     elif record is None:
         rec_idx = np.zeros(0, np.int64)
     else:
-        rec_idx = np.array([_find_label(tree, lab) for lab in record], dtype=np.int64)
+        rec_idx = np.array([_find_label(tree, lab, "record") for lab in record], dtype=np.int64)
 
     n_max = max(g.agent.n for g in groups)
     nc_max = max(g.controller.nc for g in groups)

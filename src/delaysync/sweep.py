@@ -769,12 +769,8 @@ def run_sweep(sweep: Sweep, out: str | Path, *, resume: bool = False, jobs: int 
 # ------------------------------------------------------------------ per-hop amplification
 def _hop_system(agent, ctrl, c: float):
     """(M, N, Ĉ) of one agent and its controller driven by its parent's (y, ξ) signals."""
-    A, B, C, Cm = agent.A, agent.B, agent.C, agent.Cm
-    n, nc = A.shape[0], ctrl.nc
-    M = np.block([[A, B @ ctrl.Fc], [c * ctrl.B1 @ C + ctrl.Bz @ Cm, ctrl.Ac + c * ctrl.B2 @ ctrl.Hc]])
-    Nin = np.vstack([np.zeros((n, ctrl.B1.shape[1] + ctrl.B2.shape[1])), np.hstack([ctrl.B1, ctrl.B2])])
-    Cout = np.block([[C, np.zeros((C.shape[0], nc))], [np.zeros((ctrl.Hc.shape[0], n)), ctrl.Hc]])
-    return M, -c * Nin, Cout
+    M, Nin, Cout = ctrl.agent_loop(agent)
+    return M + c * Nin @ Cout, -c * Nin, Cout
 
 
 def _freq_response(M, Nin, Cout, w):
