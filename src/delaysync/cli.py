@@ -9,12 +9,12 @@ import argparse
 import json
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from ._files import atomic_write, check_output_path
 from ._version import __version__
 from .errors import DelaysyncError
 
@@ -87,31 +87,10 @@ def _progress_enabled(quiet: bool) -> bool:
     return (not quiet) and sys.stderr.isatty() and not os.environ.get("CI")
 
 
-def _umask_mode(path) -> None:
-    """mkstemp creates 0600 files: give the result the mode a plain open() would."""
-    mask = os.umask(0)
-    os.umask(mask)
-    os.chmod(path, 0o666 & ~mask)
-
-
 def write_npz_atomic(path: str | Path, **arrays) -> None:
     """Write an .npz through a temporary file and an atomic rename: whole or not at all."""
-    path = Path(path)
-    if path.suffix != ".npz":
-        raise DelaysyncError(f"--out: the results file must end in .npz; got {str(path)!r}")
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise DelaysyncError(f"--out: directory {str(parent)!r} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=parent)
-    os.close(fd)
-    try:
-        np.savez_compressed(tmp, **arrays)
-        _umask_mode(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    path = check_output_path(path, (".npz",), "--out")
+    atomic_write(path, lambda tmp: np.savez_compressed(tmp, **arrays))
 
 
 def _finite(obj):
@@ -128,12 +107,7 @@ def _finite(obj):
 
 
 def _check_plot_path(path: str) -> None:
-    p = Path(path)
-    if p.suffix.lower() not in (".png", ".pdf", ".svg", ".jpg", ".jpeg"):
-        raise DelaysyncError(f"--plot: unsupported file type {p.suffix!r} (use .png, .pdf or .svg)")
-    parent = p.parent if str(p.parent) else Path(".")
-    if not parent.is_dir():
-        raise DelaysyncError(f"--plot: directory {str(parent)!r} does not exist")
+    check_output_path(path, (".png", ".pdf", ".svg", ".jpg", ".jpeg"), "--plot")
 
 
 def cmd_run(args) -> int:
@@ -146,8 +120,8 @@ def cmd_run(args) -> int:
         raise DelaysyncError(f"--seed must be ≥ 0; got {args.seed}")
     if args.plot:
         _check_plot_path(args.plot)
-    if args.out and not args.out.endswith(".npz"):
-        raise DelaysyncError(f"--out: the results file must end in .npz; got {args.out!r}")
+    if args.out:
+        check_output_path(args.out, (".npz",), "--out")
     sc = load_scenario(args.scenario)
     protocol = sc.design()
     record = default_record(sc.tree) if (args.plot or args.out) else None
@@ -300,16 +274,11 @@ def cmd_sweep(args) -> int:
     sw = load_sweep(args.sweep, trials=args.trials)
     protocol = sw.scenario.design()
     if args.rerun is not None:
+        target = check_output_path(args.write_scenario, (".toml",), "--write-scenario") if args.write_scenario \
+            else None
         row, text = rerun_trial(sw, args.rerun, protocol)
-        if args.write_scenario:
-            if not args.write_scenario.endswith(".toml"):
-                raise DelaysyncError(f"--write-scenario: the file must end in .toml; got {args.write_scenario!r}")
-            from .sweep import _atomic_write
-
-            target = Path(args.write_scenario)
-            if not (target.parent if str(target.parent) else Path(".")).is_dir():
-                raise DelaysyncError(f"--write-scenario: directory {str(target.parent)!r} does not exist")
-            _atomic_write(target, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"), ".toml")
+        if target is not None:
+            atomic_write(target, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
         if args.json:
             print(json.dumps(_finite(row), allow_nan=False))
         else:

@@ -137,22 +137,10 @@ def plot_result(result, tree, title: str | None = None):
 
 
 def save_figure(fig, path) -> None:
-    """Write a figure atomically (temporary file, then rename)."""
-    import os
-    import tempfile
+    """Write a figure atomically (temporary file, then rename): whole or not at all."""
     from pathlib import Path
 
-    path = Path(path)
-    fmt = path.suffix.lstrip(".") or "png"
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=path.suffix, dir=path.parent or ".")
-    os.close(fd)
-    try:
-        fig.savefig(tmp, format=fmt, dpi=110)
-        mask = os.umask(0)
-        os.umask(mask)
-        os.chmod(tmp, 0o666 & ~mask)  # mkstemp made it 0600
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    from ._files import atomic_write
+
+    fmt = Path(path).suffix.lstrip(".").lower() or "png"
+    atomic_write(path, lambda tmp: fig.savefig(tmp, format=fmt, dpi=110))

@@ -77,8 +77,6 @@ import hashlib
 import io
 import json
 import math
-import os
-import tempfile
 import time
 import tomllib
 from collections.abc import Callable, Iterable
@@ -88,6 +86,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._files import atomic_write, check_output_path
 from .errors import ScenarioError
 from .network import generate
 from .scenarios import parse_scenario, read_scenario_text
@@ -331,7 +330,10 @@ def parse_sweep(text: str, default_name: str = "sweep", trials: int | None = Non
         if not isinstance(d["base"], str):
             raise SweepError("sweep.base must be a scenario name or path (a string)")
         btext, _ = read_scenario_text(d["base"])
-        bd = tomllib.loads(btext)
+        try:
+            bd = tomllib.loads(btext)
+        except tomllib.TOMLDecodeError as exc:
+            raise SweepError(f"sweep.base: {d['base']!r} is not valid TOML ({exc})") from None
         for k in ("exosystem", "agent", "models", "protocol"):
             if k in bd:
                 tpl[k] = bd[k]
@@ -442,8 +444,8 @@ def trial_seed_sequence(sweep: Sweep, t: int) -> np.random.SeedSequence:
     """Child t of ``SeedSequence(sweep.seed).spawn(...)`` (independent of the number spawned)."""
     if not 0 <= t:
         raise SweepError(f"--rerun: trial {t} must be ≥ 0")
-    ss = np.random.SeedSequence(sweep.seed)
-    return ss.spawn(t + 1)[t]
+    # exactly SeedSequence(seed).spawn(n)[t] for any n > t, without building the t children before it
+    return np.random.SeedSequence(sweep.seed, spawn_key=(t,))
 
 
 def trial_params(sweep: Sweep, t: int) -> TrialParams:
@@ -613,20 +615,7 @@ def parse_row(row: dict) -> dict:
 
 
 def _atomic_write(path: Path, write: Callable[[str], None], suffix: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=suffix, dir=path.parent)
-    os.close(fd)
-    try:
-        write(tmp)
-        mask = os.umask(0o22)
-        os.umask(mask)
-        os.chmod(tmp, 0o666 & ~mask)  # mkstemp makes 0600 files; a results file gets the usual mode
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write(path, write, suffix)
 
 
 def write_table(path: Path, rows: dict[int, dict]) -> None:
@@ -728,10 +717,7 @@ def run_sweep(sweep: Sweep, out: str | Path, *, resume: bool = False, jobs: int 
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs == 0:
         raise SweepError(f"--jobs must be a non-zero integer (-1: all cores); got {jobs!r}")
     out = Path(out)
-    if out.suffix.lower() != ".csv":
-        raise SweepError(f"--out: the results table must end in .csv; got {str(out)!r}")
-    if not (out.parent if str(out.parent) else Path(".")).is_dir():
-        raise SweepError(f"--out: directory {str(out.parent)!r} does not exist")
+    check_output_path(out, (".csv",), "--out", SweepError)
     meta = {"sweep": sweep.name, "fingerprint": sweep.fingerprint(), "seed": sweep.seed}
     rows: dict[int, dict] = {}
     if out.exists():
