@@ -127,6 +127,7 @@ def cmd_run(args) -> int:
     record = default_record(sc.tree) if (args.plot or args.out) else None
     res = sc.simulate(protocol, steps=args.steps, seed=args.seed, record=record, record_errors=bool(args.out),
                       progress=_progress_bar(_progress_enabled(args.quiet)), engine=args.engine)
+    summary = res.summary()
     if args.out:
         labels = np.array([str(lab) for lab in res.labels])
         err = res.errors
@@ -145,16 +146,16 @@ def cmd_run(args) -> int:
                                           "tolerance": sc.tolerance, "initial_scale": sc.initial_scale,
                                           "engine": res.engine, "root_delay": sc.tree.root_delay,
                                           "protocol": protocol.to_dict()}, default=str)),
-            version=np.array(__version__), summary=np.array(json.dumps(_finite(res.summary()), allow_nan=False)),
+            version=np.array(__version__), summary=np.array(json.dumps(_finite(summary), allow_nan=False)),
         )
     if args.plot:
         from .plotting import plot_result, save_figure
 
         save_figure(plot_result(res, sc.tree), args.plot)
     if args.json:
-        print(json.dumps(_finite(res.summary()), allow_nan=False))
+        print(json.dumps(_finite(summary), allow_nan=False))
     else:
-        s = res.summary()
+        s = summary
         print(f"{sc.name}: {res.n_agents} agents, {res.steps} steps, protocol {res.protocol_kind} "
               f"({res.engine} engine, {res.simulate_seconds:.3f} s)")
         print(f"  max_i ||e_i(T)|| = {s['max_error_final']}, transient peak {s['transient_peak']}, "

@@ -24,8 +24,7 @@ def _layout(tree, groups):
 def _group_matrices(g):
     M, N, O = g.controller.agent_loop(g.agent)  # W⁺ = M W + N (ζ̄, ζ̂), (y, ξ) = O W
     p = g.agent.p
-    return (np.ascontiguousarray(M.T), np.ascontiguousarray(N[:, :p].T), np.ascontiguousarray(N[:, p:].T),
-            np.ascontiguousarray(O.T))
+    return tuple(np.ascontiguousarray(m) for m in (M, N[:, :p], N[:, p:], O))
 
 
 def _delay_tables(kap, par_node, L, Nn):
@@ -56,7 +55,7 @@ def run_time_major(tree, groups, X0, xr, yr, steps, hetero, history, rec_idx, re
     tab_y = _delay_tables(kap, par_node, Ly, Nn)
     tab_x = _delay_tables(kaph, par_node, Lx, Nn)
 
-    mats = [tuple(np.ascontiguousarray(m.T) for m in _group_matrices(g)) for g in groups]
+    mats = [_group_matrices(g) for g in groups]
     W = []
     for g, x0 in zip(groups, X0):
         w = np.zeros((g.agent.n + g.controller.nc, g.index.size))
@@ -84,7 +83,7 @@ def run_time_major(tree, groups, X0, xr, yr, steps, hetero, history, rec_idx, re
     errors = np.empty((steps + 1, N)) if record_errors else None
     max_error = np.full(steps + 1, np.nan)
     errors_final = None
-    homog_single = (not hetero) and len(groups) == 1
+    homog_single = not hetero  # identical agents form one group
     n0 = groups[0].agent.n
     tick = max(1, steps // 100)
     diff = np.empty((refT.shape[0], N))

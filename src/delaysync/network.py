@@ -281,30 +281,27 @@ def _jsonable(x):
 
 
 def _accumulate(parent: np.ndarray, value: np.ndarray) -> np.ndarray:
-    """Sum ``value`` along root paths, for parent-first ordered arrays (vectorised by depth)."""
-    out = value.copy()
-    N = parent.size
-    if N <= 1:
-        return out
-    # pointer doubling: O(N log depth), no Python loop over agents
-    anc = parent.copy()
-    anc[0] = 0
-    acc = value.copy()
-    acc[0] = 0  # root contribution is added once at the end
-    total = acc.copy()
-    jump = anc.copy()
-    # total[i] accumulates value over the segment (ancestor-chain) of length 2^k
+    """Sum ``value`` along every root path (root included), by pointer doubling.
+
+    O(N log depth) vector operations, no Python loop over agents: after round r, ``total[i]``
+    holds the sum over the 2^r nearest ancestors-or-self of i below the root, and ``jump[i]``
+    the next unvisited ancestor (0, the root, once the chain is exhausted).
+    """
+    if parent.size <= 1:
+        return value.copy()
+    total = value.copy()
+    total[0] = 0  # the root's value is added once, at the end
+    jump = parent.copy()
+    jump[0] = 0
     while True:
         active = jump != 0
         if not active.any():
             break
         total = total + np.where(active, total[jump], 0)
-        # nodes whose jump reached 0 have been fully accumulated except the root value
         jump = np.where(active, jump[jump], 0)
-    # total excludes root value (acc[0]=0); add value[0] for every node
-    out = total + value[0]
-    out[0] = value[0]
-    return out
+    total += value[0]
+    total[0] = value[0]
+    return total
 
 
 def _parse_edge(e, k: int) -> tuple:

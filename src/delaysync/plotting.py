@@ -97,7 +97,6 @@ def plot_result(result, tree, title: str | None = None):
     gs = fig.add_gridspec(max(comps, 2), 2, width_ratios=[1.3, 1])
     k = np.arange(result.steps + 1)
     R = len(result.recorded_labels)
-    cmap = fig.colormaps["viridis"] if hasattr(fig, "colormaps") else None
     import matplotlib
 
     cmap = matplotlib.colormaps["viridis"]

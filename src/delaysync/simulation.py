@@ -216,16 +216,19 @@ def _initial_states(tree: Tree, groups: list[Group], initial, seed, scale: float
     """Agent states per group: standard normal with ``seed`` (× scale), overridden by label."""
     rng = np.random.default_rng(seed)
     states = [scale * rng.standard_normal((g.index.size, g.agent.n)) for g in groups]
-    if initial:
-        where = {}
-        for gi, g in enumerate(groups):
-            for row, i in enumerate(g.index):
-                where[int(i)] = (gi, row)
-        for lab, vec in initial.items():
-            i = _find_label(tree, lab)
-            gi, row = where[i]
-            states[gi][row] = as_vector(vec, f"simulation.initial[{str(lab)!r}]", size=groups[gi].agent.n)
+    for lab, vec in (initial or {}).items():
+        gi, row = _group_row(groups, _find_label(tree, lab))
+        states[gi][row] = as_vector(vec, f"simulation.initial[{str(lab)!r}]", size=groups[gi].agent.n)
     return states
+
+
+def _group_row(groups: list[Group], i: int) -> tuple[int, int]:
+    """(group, row) of internal agent i; each ``g.index`` is sorted, so no per-agent map is built."""
+    for gi, g in enumerate(groups):
+        row = int(np.searchsorted(g.index, i))
+        if row < g.index.size and g.index[row] == i:
+            return gi, row
+    raise ModelError(f"agent {i} belongs to no model group")  # unreachable: groups cover every agent
 
 
 def _find_label(tree: Tree, lab, what: str = "simulation.initial") -> int:
