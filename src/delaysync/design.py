@@ -189,32 +189,39 @@ def check_schur(M: np.ndarray, what: str) -> float:
     return rho
 
 
-def _gain_K(agent: Agent, K, method: str, poles, Q, R) -> tuple[np.ndarray, str]:
-    A, B = agent.A, agent.B
+def gain_K(A, B, K, method: str, poles, Q, R, what: str = "A − BK") -> tuple[np.ndarray, str]:
+    """K with ``what`` = A − BK Schur: checked if given, else by pole placement or DARE; and how."""
     if K is not None:
-        K = as_matrix(K, "protocol.K", rows=agent.m, cols=agent.n)
-        check_schur(A - B @ K, "A − BK with the given protocol.K")
+        K = as_matrix(K, "protocol.K", rows=B.shape[1], cols=A.shape[0])
+        check_schur(A - B @ K, f"{what} with the given protocol.K")
         return K, "given"
     if method == "place":
         if poles is None:
-            raise DesignError("protocol.poles_K: pole placement needs poles for A − BK")
+            raise DesignError(f"protocol.poles_K: pole placement needs poles for {what}")
         return place_gain(A, B, poles, "K"), "place"
     if method != "dare":
         raise DesignError(f"protocol.method: unknown method {method!r}; choose 'dare' or 'place'")
     return dlqr_gain(A, B, Q, R), "dare"
 
 
-def _gain_H(agent: Agent, H, method: str, poles, Q, R) -> np.ndarray:
-    A, C = agent.A, agent.C
+def gain_H(A, C, H, method: str, poles, Q, R, what: str = "A − HC") -> tuple[np.ndarray, str]:
+    """H with ``what`` = A − HC Schur (the dual of :func:`gain_K`); and how it was obtained."""
     if H is not None:
-        H = as_matrix(H, "protocol.H", rows=agent.n, cols=agent.p)
-        check_schur(A - H @ C, "A − HC with the given protocol.H")
-        return H
+        H = as_matrix(H, "protocol.H", rows=A.shape[0], cols=C.shape[0])
+        check_schur(A - H @ C, f"{what} with the given protocol.H")
+        return H, "given"
     if method == "place":
         if poles is None:
-            raise DesignError("protocol.poles_H: pole placement needs poles for A − HC")
-        return place_gain(A.T, C.T, poles, "H").T
-    return observer_gain(A, C, Q, R)
+            raise DesignError(f"protocol.poles_H: pole placement needs poles for {what}")
+        return place_gain(A.T, C.T, poles, "H").T, "place"
+    if method != "dare":
+        raise DesignError(f"protocol.method: unknown method {method!r}; choose 'dare' or 'place'")
+    return observer_gain(A, C, Q, R), "dare"
+
+
+def gains_method(how_K: str, how_H: str) -> str:
+    """One word when both gains came the same way, else e.g. "K given, H dare"."""
+    return how_K if how_K == how_H else f"K {how_K}, H {how_H}"
 
 
 # ------------------------------------------------------------- protocols
@@ -280,14 +287,13 @@ def design(agent: Agent, kind: str = "auto", *, K=None, H=None, method: str = "d
             raise DesignError("protocol.kind: full-state coupling needs C = I (use 'partial-state')")
         if H is not None or poles_H is not None or Q_H is not None or R_H is not None:
             raise DesignError("protocol.H: full-state coupling (Protocol 1) has no observer; remove H")
-        Kg, how = _gain_K(agent, K, method, poles_K, Q, R)
+        Kg, how = gain_K(agent.A, agent.B, K, method, poles_K, Q, R)
         ctrl = full_state_controller(agent.A, agent.B, Kg)
         return Protocol("full-state", agent, Kg, None, ctrl, how, info={"gains": {"K": how}})
     if kind == "partial-state":
-        Kg, how = _gain_K(agent, K, method, poles_K, Q, R)
-        Hg = _gain_H(agent, H, method, poles_H, Q_H, R_H)
-        how_H = "given" if H is not None else method
+        Kg, how = gain_K(agent.A, agent.B, K, method, poles_K, Q, R)
+        Hg, how_H = gain_H(agent.A, agent.C, H, method, poles_H, Q_H, R_H)
         ctrl = partial_state_controller(agent.A, agent.B, agent.C, Kg, Hg)
-        overall = how if how == how_H else f"K {how}, H {how_H}"
-        return Protocol("partial-state", agent, Kg, Hg, ctrl, overall, info={"gains": {"K": how, "H": how_H}})
+        return Protocol("partial-state", agent, Kg, Hg, ctrl, gains_method(how, how_H),
+                        info={"gains": {"K": how, "H": how_H}})
     raise DesignError(f"protocol.kind: unknown kind {kind!r}; choose 'auto', 'full-state' or 'partial-state'")

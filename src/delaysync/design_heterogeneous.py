@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .design import GenericController, check_schur, dlqr_gain, observer_gain
+from .design import GenericController, gain_H, gain_K, gains_method
 from .errors import DesignError, ModelError
 from .models import Agent, Exosystem, as_matrix, spectral_radius
 
@@ -185,7 +185,6 @@ def design_heterogeneous(models, exosystem: Exosystem, *, K=None, H=None, n_q: i
     target : mapping with A, B, C, optional
         A given target (Ǎ_r, B̌_r, Č_r), e.g. the paper's; checked, not remodelled.
     """
-    from .design import place_gain
     from .heterogeneous import design_precompensator, max_infinite_zero_order, remodel_exosystem
 
     uniq: list[Agent] = []
@@ -207,30 +206,10 @@ def design_heterogeneous(models, exosystem: Exosystem, *, K=None, H=None, n_q: i
     else:
         n_ag = max_infinite_zero_order(uniq)
         tgt = remodel_exosystem(exosystem, n_ag=n_ag, n_q=n_q)
-    how = "dare"
-    if K is not None:
-        K = as_matrix(K, "protocol.K", rows=tgt.B.shape[1], cols=tgt.A.shape[0])
-        check_schur(tgt.A - tgt.B @ K, "Ǎ_r − B̌_r K with the given protocol.K")
-        how = "given"
-    elif method == "place":
-        if poles_K is None:
-            raise DesignError("protocol.poles_K: pole placement needs poles for Ǎ_r − B̌_r K")
-        K = place_gain(tgt.A, tgt.B, poles_K, "K")
-        how = "place"
-    else:
-        K = dlqr_gain(tgt.A, tgt.B, Q, R)
-    how_H = "given" if H is not None else ("place" if method == "place" else "dare")
-    if H is not None:
-        H = as_matrix(H, "protocol.H", rows=tgt.A.shape[0], cols=tgt.C.shape[0])
-        check_schur(tgt.A - H @ tgt.C, "Ǎ_r − H Č_r with the given protocol.H")
-    elif method == "place":
-        if poles_H is None:
-            raise DesignError("protocol.poles_H: pole placement needs poles for Ǎ_r − H Č_r")
-        H = place_gain(tgt.A.T, tgt.C.T, poles_H, "H").T
-    else:
-        H = observer_gain(tgt.A, tgt.C, Q_H, R_H)
+    K, how = gain_K(tgt.A, tgt.B, K, method, poles_K, Q, R, "Ǎ_r − B̌_r K")
+    H, how_H = gain_H(tgt.A, tgt.C, H, method, poles_H, Q_H, R_H, "Ǎ_r − H Č_r")
     pres = tuple(design_precompensator(a, tgt) for a in uniq)
     ctrls = tuple(heterogeneous_controller(pre, tgt, K, H) for pre in pres)
     return HeterogeneousProtocol(target=tgt, K=K, H=H, models=tuple(uniq), precompensators=pres,
-                                 controllers_=ctrls, method=how if how == how_H else f"K {how}, H {how_H}",
+                                 controllers_=ctrls, method=gains_method(how, how_H),
                                  info={"gains": {"K": how, "H": how_H}})
