@@ -195,11 +195,11 @@ def design_heterogeneous(models, exosystem: Exosystem, *, K=None, H=None, n_q: i
             uniq.append(a)
     if not uniq:
         raise ModelError("models: at least one agent model is needed")
-    exosystem.check_heterogeneous()
     for a in uniq:
         if a.p != exosystem.p:
             raise ModelError(f"{a.name}.C has {a.p} outputs; the exosystem has {exosystem.p} (requirement R1)")
     if target is not None:
+        exosystem.check_heterogeneous()  # (remodel_exosystem checks it itself)
         tgt = target_from_matrices(target["A"], target["B"], target["C"], exosystem)
         if n_q is not None and n_q != tgt.n_q:
             raise DesignError(f"protocol.n_q = {n_q} but the given target has uniform rank {tgt.n_q}")

@@ -140,34 +140,6 @@ def _luenberger_scan(Ar: np.ndarray, Cr: np.ndarray, tol: float):
     return [int(v) for v in mu], beta
 
 
-def _outside_unit_disc(eigs: np.ndarray) -> np.ndarray:
-    """Eigenvalues outside the closed unit disc, robust to the splitting of Jordan blocks.
-
-    A k×k Jordan block at λ computes as a ring of eigenvalues of radius ~ eps^{1/k} around λ; the
-    mean of such a cluster is accurate, so clusters (eigenvalues within 1e-4 of each other) are
-    judged by the modulus of their mean.
-    """
-    eigs = np.asarray(eigs, complex)
-    out = []
-    done = np.zeros(eigs.size, bool)
-    for i in range(eigs.size):
-        if done[i]:
-            continue
-        members = [i]
-        done[i] = True
-        grew = True
-        while grew:  # transitive closure of "within 1e-4"
-            grew = False
-            for j in np.flatnonzero(~done):
-                if np.min(np.abs(eigs[members] - eigs[j])) < 1e-4:
-                    members.append(j)
-                    done[j] = True
-                    grew = True
-        if abs(np.mean(eigs[members])) > 1 + UNIT_TOL:
-            out.extend(eigs[members])
-    return np.array(out, complex)
-
-
 def remodel_exosystem(exosystem: Exosystem, n_ag: int = 1, n_q: int | None = None) -> Target:
     """Step 1 of Protocol 3: the target model (Ǎ_r, B̌_r, Č_r) of uniform rank n_q.
 
@@ -202,20 +174,8 @@ def remodel_exosystem(exosystem: Exosystem, n_ag: int = 1, n_q: int | None = Non
     nm = exosystem.name
     Ar, Cr = np.asarray(exosystem.A, float), np.asarray(exosystem.C, float)
     p, r = Cr.shape
-    eigs = np.linalg.eigvals(Ar)
-    out = _outside_unit_disc(eigs)
-    if out.size:
-        raise ModelError(
-            f"matrix {nm}.A has eigenvalues outside the closed unit disc ({_fmt_eigs(out)}; "
-            f"max |λ| = {np.max(np.abs(out)):.6g}): the reference would diverge"
-        )
+    obs = exosystem.check_heterogeneous()  # |λ| ≤ 1 and observable, else a ModelError naming the matrix
     tol = structure.design_tolerance(Ar, np.zeros((r, 0)), Cr)
-    obs = structure.observability_indices(Cr, Ar, tol)
-    if sum(obs) != r:
-        raise ModelError(
-            f"matrix {nm}.C does not observe all of {nm}.A: (C_r, A_r) has an unobservable subspace of "
-            f"dimension {r - sum(obs)} (remove the unobservable modes from the exosystem)"
-        )
     n_ag = int(n_ag)
     if n_ag < 1:
         raise DesignError(f"n_ag must be a positive integer (largest infinite-zero order); got {n_ag}")

@@ -74,18 +74,29 @@ def as_vector(value, name: str, *, size: int | None = None) -> np.ndarray:
 def outside_unit_disc(A: np.ndarray, tol: float = UNIT_TOL) -> np.ndarray:
     """Eigenvalues of A outside the closed unit disc, robust to defective eigenvalues.
 
-    A Jordan block of size k at λ has numerically computed eigenvalues spread by ~eps^(1/k)
-    around λ, so a Jordan block at 1 seems to poke out of the disc. Eigenvalues closer than
-    1e-4 are clustered and judged by their mean, which is accurate to rounding.
+    A k×k Jordan block at λ computes as a ring of eigenvalues of radius ~ eps^(1/k) around λ, so a
+    Jordan block at 1 seems to poke out of the disc. The mean of such a cluster is accurate, so
+    clusters (the transitive closure of "within 1e-4") are judged by the modulus of their mean.
     """
-    eigs = np.linalg.eigvals(A)
-    cand = np.flatnonzero(np.abs(eigs) > 1 + tol)
+    eigs = np.linalg.eigvals(np.asarray(A, float)).astype(complex)
     out = []
-    for i in cand:
-        cluster = eigs[np.abs(eigs - eigs[i]) < 1e-4]
-        if abs(cluster.mean()) > 1 + tol:
-            out.append(eigs[i])
-    return np.array(out)
+    done = np.zeros(eigs.size, bool)
+    for i in range(eigs.size):
+        if done[i]:
+            continue
+        members = [i]
+        done[i] = True
+        grew = True
+        while grew:
+            grew = False
+            for j in np.flatnonzero(~done):
+                if np.min(np.abs(eigs[members] - eigs[j])) < 1e-4:
+                    members.append(j)
+                    done[j] = True
+                    grew = True
+        if abs(np.mean(eigs[members])) > 1 + tol:
+            out.extend(eigs[members])
+    return np.array(out, complex)
 
 
 def spectral_radius(M: np.ndarray) -> float:
@@ -264,18 +275,28 @@ class Exosystem:
         if self.C.shape != agent.C.shape or not np.allclose(self.C, agent.C, rtol=0, atol=1e-12):
             raise ModelError(f"matrix {self.name}.C differs from agent.C (identical agents track y_r = C x_r)")
 
-    def check_heterogeneous(self) -> None:
-        """Assumption 3 (relaxed to |λ| ≤ 1): (C_r, A_r) observable, eigenvalues in the closed unit disc."""
+    def check_heterogeneous(self) -> tuple[int, ...]:
+        """Assumption 3 (relaxed to |λ| ≤ 1): eigenvalues in the closed unit disc, (C_r, A_r) observable.
+
+        Returns the observability indices of (C_r, A_r) (Step 1 of Protocol 3 needs them).
+        """
+        nm = self.name
         out = outside_unit_disc(self.A)
         if out.size:
             raise ModelError(
-                f"matrix {self.name}.A has eigenvalues outside the closed unit disc ({_fmt_eigs(out)}); "
-                "the reference would diverge"
+                f"matrix {nm}.A has eigenvalues outside the closed unit disc ({_fmt_eigs(out)}; "
+                f"max |λ| = {np.max(np.abs(out)):.6g}): the reference would diverge"
             )
-        from .structure import is_observable  # orthogonal staircase, not matrix powers
+        from .structure import design_tolerance, observability_indices  # orthogonal staircase
 
-        if not is_observable(self.C, self.A):
-            raise ModelError(f"({self.name}.C, {self.name}.A) is not observable (Assumption 3)")
+        r = self.n
+        obs = observability_indices(self.C, self.A, design_tolerance(self.A, np.zeros((r, 0)), self.C))
+        if sum(obs) != r:
+            raise ModelError(
+                f"matrix {nm}.C does not observe all of {nm}.A: (C_r, A_r) is not observable, with an unobservable "
+                f"subspace of dimension {r - sum(obs)} (remove the unobservable modes from the exosystem)"
+            )
+        return tuple(obs)
 
     def trajectory(self, start: int, stop: int) -> np.ndarray:
         """States x_r(k) for k = start .. stop-1 (start ≥ 0), shape (stop-start, n)."""
