@@ -146,16 +146,24 @@ class Protocol:
 
 
 # ---------------------------------------------------------------- gains
+def dare_gain(A, B, Q=None, R=None) -> np.ndarray:
+    """The LQR gain K = (R + BᵀPB)⁻¹BᵀPA of the DARE (Q = I, R = I by default); scipy's errors pass through."""
+    n, m = B.shape
+    Q = np.eye(n) if Q is None else Q
+    R = np.eye(m) if R is None else R
+    P = sla.solve_discrete_are(A, B, Q, R)
+    return np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+
+
 def dlqr_gain(A, B, Q=None, R=None) -> np.ndarray:
     """K with A − BK Schur, from the discrete algebraic Riccati equation (Q = I, R = I by default)."""
     n, m = B.shape
-    Q = np.eye(n) if Q is None else as_matrix(Q, "protocol.Q", rows=n, cols=n)
-    R = np.eye(m) if R is None else as_matrix(R, "protocol.R", rows=m, cols=m)
+    Q = None if Q is None else as_matrix(Q, "protocol.Q", rows=n, cols=n)
+    R = None if R is None else as_matrix(R, "protocol.R", rows=m, cols=m)
     try:
-        P = sla.solve_discrete_are(A, B, Q, R)
+        return dare_gain(A, B, Q, R)
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise DesignError(f"protocol.K: the Riccati equation for (A, B) has no stabilising solution ({exc})") from None
-    return np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
 
 
 def observer_gain(A, C, Q=None, R=None) -> np.ndarray:

@@ -560,9 +560,7 @@ if numba is not None:
 
 
 def _max_link_delay(tree) -> int:
-    if tree.n_agents <= 1:
-        return 0
-    return int(max(tree.delay[1:].max(), tree.protocol_delay[1:].max()))
+    return max(tree.max_delay, tree.max_protocol_delay)
 
 
 def plan(tree, groups, steps: int, history_budget: int | None = None):

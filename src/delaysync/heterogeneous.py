@@ -33,6 +33,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from . import structure
+from .design import dare_gain
 from .errors import DesignError, ModelError
 from .models import (
     UNIT_TOL,
@@ -305,12 +306,6 @@ def max_infinite_zero_order(agents: Iterable[Agent]) -> int:
     return best
 
 
-def _dlqr(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """K with A + B K Schur (LQ with unit weights)."""
-    P = sla.solve_discrete_are(A, B, np.eye(A.shape[0]), np.eye(B.shape[1]))
-    return -np.linalg.solve(np.eye(B.shape[1]) + B.T @ P @ B, B.T @ P @ A)
-
-
 def _model_matching(A, B, C, Z, Ac, Bc, Cc):
     """Minimum-norm least-squares solution of the model-matching equations (§C.2)."""
     n, m = B.shape
@@ -425,9 +420,9 @@ def design_precompensator(agent: Agent, target: Target, tol: float | None = None
             f"{nm}: the model-matching equations AΠ + BΓ = ΠǍ + ZG, CΠ = Č, BΔ = ΠB̌ + ZH_z have no solution "
             f"(relative residual {rel:.3g})"
         )
-    try:
-        K = _dlqr(A, B)
-        L = _dlqr(A.T, Cm.T).T * -1.0
+    try:  # the same unit-weight DLQR as Protocols 1–2, in this construction's sign: A + B K_i Schur
+        K = -dare_gain(A, B)
+        L = dare_gain(A.T, Cm.T).T
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise DesignError(f"{nm}: the Riccati equation for K or L has no stabilising solution ({exc})") from None
     n, N, d = A.shape[0], target.n, Z.shape[1]

@@ -162,6 +162,16 @@ class Tree:
         return d
 
     @property
+    def max_delay(self) -> int:
+        """Largest output delay κ over the links (0 for a single agent; κ_1r is not a link)."""
+        return int(self.delay[1:].max()) if self.n_agents > 1 else 0
+
+    @property
+    def max_protocol_delay(self) -> int:
+        """Largest protocol delay κ̂ over the links (0 for a single agent)."""
+        return int(self.protocol_delay[1:].max()) if self.n_agents > 1 else 0
+
+    @property
     def depth(self) -> int:
         return int(self.depths.max()) if self.n_agents else 0
 
@@ -202,8 +212,8 @@ class Tree:
             "root_delay": self.root_delay,
             "depth": self.depth,
             "max_path_delay": int(self.path_delays.max()),
-            "max_delay": int(self.delay[1:].max()) if self.n_agents > 1 else 0,
-            "max_protocol_delay": int(self.protocol_delay[1:].max()) if self.n_agents > 1 else 0,
+            "max_delay": self.max_delay,
+            "max_protocol_delay": self.max_protocol_delay,
         }
 
     # ------------------------------------------------------------ constructors

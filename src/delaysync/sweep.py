@@ -570,8 +570,8 @@ def run_trial(ctx: Context, t: int) -> dict:
     return {
         "trial": t, "seed": p.seed, "state_seed": p.state_seed, "generator": p.generator, "N": tree.n_agents,
         "depth": depth, "branching": p.branching, "root_delay": p.root_delay, "max_path_delay": pdmax,
-        "max_delay": int(tree.delay[1:].max()) if tree.n_agents > 1 else 0,
-        "max_protocol_delay": int(tree.protocol_delay[1:].max()) if tree.n_agents > 1 else 0,
+        "max_delay": tree.max_delay,
+        "max_protocol_delay": tree.max_protocol_delay,
         "min_weight": float(np.min(w)), "max_weight": float(np.max(w)), "initial_scale": p.initial_scale,
         "horizon": T, "extensions": ext, "final_error": float(fe), "bound": float(res.bound),
         "transient_peak": float(peak), "settling_step": res.settling_step, "synchronized": bool(res.synchronized),
