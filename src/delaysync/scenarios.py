@@ -29,10 +29,18 @@ SIM_KEYS = {"steps", "seed", "history", "tolerance", "initial", "initial_scale"}
 KINDS = {"auto", "full-state", "partial-state", "heterogeneous"}
 
 
+def builtin_files(folder: str) -> list[str]:
+    """Names of the TOML files shipped in ``delaysync/<folder>/`` (without the suffix)."""
+    files = resources.files("delaysync").joinpath(folder)
+    try:
+        return sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".toml"))
+    except (FileNotFoundError, NotADirectoryError):
+        return []
+
+
 def builtin_names() -> list[str]:
     """Names of the built-in scenarios."""
-    files = resources.files("delaysync").joinpath("scenarios")
-    return sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".toml"))
+    return builtin_files("scenarios")
 
 
 def builtin_text(name: str) -> str:
@@ -42,29 +50,35 @@ def builtin_text(name: str) -> str:
     return resources.files("delaysync").joinpath("scenarios", name + ".toml").read_text(encoding="utf-8")
 
 
-def read_scenario_text(source: str | Path) -> tuple[str, str]:
-    """(text, default name) for a path or a built-in name."""
-    p = Path(source)
+def read_toml_source(source, folder: str, what: str, error: type, hint: str) -> tuple[str, str]:
+    """(text, default name) of a TOML path or of a built-in file of ``folder``; errors say ``what``."""
+    p = Path(str(source))
     if p.suffix == ".toml" or p.exists():
         try:
             return p.read_text(encoding="utf-8"), p.stem
         except FileNotFoundError:
-            raise ScenarioError(f"scenario: file {str(source)!r} not found") from None
+            raise error(f"{what}: file {str(source)!r} not found") from None
         except (OSError, UnicodeDecodeError) as exc:
-            raise ScenarioError(f"scenario: cannot read {str(source)!r} ({exc})") from None
-    if str(source) in builtin_names():
-        return builtin_text(str(source)), str(source)
-    raise ScenarioError(f"scenario: {str(source)!r} is neither a file nor a built-in scenario "
-                        "(see 'delaysync examples')")
+            raise error(f"{what}: cannot read {str(source)!r} ({exc})") from None
+    if str(source) in builtin_files(folder):
+        return resources.files("delaysync").joinpath(folder, f"{source}.toml").read_text(encoding="utf-8"), \
+            str(source)
+    raise error(f"{what}: {str(source)!r} is neither a file nor a built-in {what} ({hint})")
 
 
-def _check_keys(d, allowed: set, where: str) -> None:
+def read_scenario_text(source: str | Path) -> tuple[str, str]:
+    """(text, default name) for a path or a built-in name."""
+    return read_toml_source(source, "scenarios", "scenario", ScenarioError, "see 'delaysync examples'")
+
+
+def check_keys(d, allowed, where: str, error: type = ScenarioError) -> None:
+    """A table whose keys are all allowed: unknown keys are errors (a typo must not be ignored)."""
     if not isinstance(d, dict):
-        raise ScenarioError(f"{where} must be a table")
-    unknown = sorted(set(d) - allowed)
+        raise error(f"{where} must be a table")
+    unknown = sorted(set(d) - set(allowed))
     if unknown:
-        raise ScenarioError(f"{where}: unknown key(s) {', '.join(repr(k) for k in unknown)} "
-                            f"(allowed: {', '.join(sorted(allowed))})")
+        raise error(f"{where}: unknown key(s) {', '.join(repr(k) for k in unknown)} "
+                    f"(allowed: {', '.join(sorted(allowed))})")
 
 
 def _int(v, where: str, minimum: int | None = 0) -> int:
@@ -152,7 +166,7 @@ def parse_scenario(text: str, default_name: str = "scenario") -> Scenario:
         d = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"scenario: invalid TOML ({exc})") from None
-    _check_keys(d, TOP_KEYS, "scenario")
+    check_keys(d, TOP_KEYS, "scenario")
     name = d.get("name", default_name)
     if not isinstance(name, str):
         raise ScenarioError("name must be a string")
@@ -169,7 +183,7 @@ def parse_scenario(text: str, default_name: str = "scenario") -> Scenario:
     models: list[Agent] = []
     model_labels: list = []
     if "agent" in d:
-        _check_keys(d["agent"], AGENT_KEYS, "agent")
+        check_keys(d["agent"], AGENT_KEYS, "agent")
         for k in ("A", "B", "C"):
             if k not in d["agent"]:
                 raise ScenarioError(f"agent.{k} is missing")
@@ -179,7 +193,7 @@ def parse_scenario(text: str, default_name: str = "scenario") -> Scenario:
             raise ScenarioError("models must be one or more [[models]] tables")
         for i, m in enumerate(d["models"]):
             where = f"models[{i}]"
-            _check_keys(m, MODEL_KEYS, where)
+            check_keys(m, MODEL_KEYS, where)
             for k in ("A", "B", "C"):
                 if k not in m:
                     raise ScenarioError(f"{where}.{k} is missing")
@@ -195,7 +209,7 @@ def parse_scenario(text: str, default_name: str = "scenario") -> Scenario:
 
     # --- exosystem
     ex = d["exosystem"]
-    _check_keys(ex, EXO_KEYS, "exosystem")
+    check_keys(ex, EXO_KEYS, "exosystem")
     if "x0" not in ex:
         raise ScenarioError("exosystem.x0 is missing")
     if agent is not None:
@@ -217,7 +231,7 @@ def parse_scenario(text: str, default_name: str = "scenario") -> Scenario:
         model_index = _assign_models(tree, model_labels, d["network"])
 
     # --- protocol
-    _check_keys(d.get("protocol", {}), PROTO_KEYS, "protocol")
+    check_keys(d.get("protocol", {}), PROTO_KEYS, "protocol")
     proto = dict(d.get("protocol", {}))
     kind = proto.get("kind", "auto")
     if not isinstance(kind, str) or kind not in KINDS:
@@ -226,7 +240,7 @@ def parse_scenario(text: str, default_name: str = "scenario") -> Scenario:
         raise ScenarioError(f"protocol.method must be 'dare' or 'place'; got {proto['method']!r}")
     if "target" in proto:
         t = proto["target"]
-        _check_keys(t, {"A", "B", "C"}, "protocol.target")
+        check_keys(t, {"A", "B", "C"}, "protocol.target")
         for k in ("A", "B", "C"):
             if k not in t:
                 raise ScenarioError(f"protocol.target.{k} is missing")
@@ -236,7 +250,7 @@ def parse_scenario(text: str, default_name: str = "scenario") -> Scenario:
 
     # --- simulation
     sim = d.get("simulation", {})
-    _check_keys(sim, SIM_KEYS, "simulation")
+    check_keys(sim, SIM_KEYS, "simulation")
     steps = _int(sim.get("steps", 200), "simulation.steps")
     seed = sim.get("seed", 0)
     if seed is not None:
@@ -306,7 +320,7 @@ def _precheck_memory(d: dict, agent, models) -> None:
 
 
 def _parse_network(net: dict) -> Tree:
-    _check_keys(net, NET_KEYS, "network")
+    check_keys(net, NET_KEYS, "network")
     if "generator" in net:
         if "edges" in net or "root" in net:
             raise ScenarioError("network: give either 'generator' or 'root'/'edges', not both")

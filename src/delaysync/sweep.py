@@ -81,7 +81,6 @@ import time
 import tomllib
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -89,7 +88,7 @@ import numpy as np
 from ._files import atomic_write, check_output_path
 from .errors import ScenarioError
 from .network import generate
-from .scenarios import parse_scenario, read_scenario_text
+from .scenarios import builtin_files, check_keys, parse_scenario, read_scenario_text, read_toml_source
 
 
 class SweepError(ScenarioError):
@@ -227,27 +226,11 @@ class Sweep:
 
 def builtin_sweep_names() -> list[str]:
     """Names of the built-in sweep files."""
-    files = resources.files("delaysync").joinpath("sweeps")
-    try:
-        return sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".toml"))
-    except (FileNotFoundError, NotADirectoryError):
-        return []
+    return builtin_files("sweeps")
 
 
 def read_sweep_text(source) -> tuple[str, str]:
-    p = Path(str(source))
-    if p.suffix == ".toml" or p.exists():
-        try:
-            return p.read_text(encoding="utf-8"), p.stem
-        except FileNotFoundError:
-            raise SweepError(f"sweep: file {str(source)!r} not found") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise SweepError(f"sweep: cannot read {str(source)!r} ({exc})") from None
-    if str(source) in builtin_sweep_names():
-        return resources.files("delaysync").joinpath("sweeps", f"{source}.toml").read_text(encoding="utf-8"), \
-            str(source)
-    raise SweepError(f"sweep: {str(source)!r} is neither a file nor a built-in sweep "
-                     f"({', '.join(builtin_sweep_names()) or 'none'})")
+    return read_toml_source(source, "sweeps", "sweep", SweepError, ", ".join(builtin_sweep_names()) or "none")
 
 
 def load_sweep(source, trials: int | None = None) -> Sweep:
@@ -257,12 +240,7 @@ def load_sweep(source, trials: int | None = None) -> Sweep:
 
 
 def _check_keys(d, allowed, where):
-    if not isinstance(d, dict):
-        raise SweepError(f"{where} must be a table")
-    unknown = sorted(set(d) - set(allowed))
-    if unknown:
-        raise SweepError(f"{where}: unknown key(s) {', '.join(repr(k) for k in unknown)} "
-                         f"(allowed: {', '.join(sorted(allowed))})")
+    check_keys(d, allowed, where, SweepError)
 
 
 def _int_range(v, where, minimum) -> tuple[int, int]:
