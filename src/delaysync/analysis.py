@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .closedloop import closed_loop_matrix, coefficients, make_groups
 from .models import spectral_radius
 
 
@@ -42,42 +43,10 @@ def settling_step(max_error: np.ndarray, bound: float, first_complete: int) -> i
     return max(k, int(first_complete))
 
 
-def closed_loop_matrix(tree, groups) -> np.ndarray:
-    """The full delay-free closed-loop matrix with the reference removed (dense; small N).
-
-    ``groups`` is a list of (Agent, GenericController, internal indices). State order: for
-    each agent (internal order) its x_i then x_c,i. With all delays zero and y_r = 0 this is the
-    matrix whose Schur stability the paper's proofs establish first.
-    """
-    N = tree.n_agents
-    model = [None] * N
-    for agent, ctrl, idx in groups:
-        for i in np.asarray(idx):
-            model[int(i)] = (agent, ctrl)
-    sizes = [a.n + c.nc for a, c in model]
-    offs = np.concatenate([[0], np.cumsum(sizes)])
-    M = np.zeros((offs[-1], offs[-1]))
-    c = tree.coefficients
-    loops = {}
-    for i in range(N):
-        a, k = model[i]
-        if id(k) not in loops:
-            loops[id(k)] = k.agent_loop(a)
-        Mi, Ni, Oi = loops[id(k)]
-        o, e = offs[i], offs[i + 1]
-        # ζ̄, ζ̂ = c_i ((y, ξ)_i − (y, ξ)_parent), undelayed; the exosystem's (y_r, 0) is removed
-        M[o:e, o:e] = Mi + c[i] * Ni @ Oi
-        j = int(tree.parent[i])
-        if j >= 0:
-            Oj = loops[id(model[j][1])][2]  # parents come first: its blocks are built
-            M[o:e, offs[j]:offs[j + 1]] -= c[i] * Ni @ Oj
-    return M
-
-
 def network_certificate(tree, groups, protocol_rho_A: float, dense_limit: int = 200) -> dict:
     """The graph-dependent part of the certificate: max_i |d̄_ii|·ρ(A) and, for N ≤ dense_limit,
     the spectral radius of the full delay-free closed loop."""
-    dii = 1.0 - tree.coefficients
+    dii = 1.0 - coefficients(tree)
     out = {"max_dbar_ii": float(np.max(np.abs(dii))), "max_dbar_ii_times_rho_A": float(np.max(np.abs(dii))
                                                                                         * protocol_rho_A)}
     if tree.n_agents <= dense_limit:
@@ -95,8 +64,6 @@ def certify(tree, protocol, agents=None, dense_limit: int = 200) -> dict:
     Network part: max_i |d̄_ii|·ρ(A) and, for N ≤ ``dense_limit``, ρ of the delay-free closed loop.
     ``conditions_met`` is True when every quantity meets the theorem's condition.
     """
-    from .simulation import make_groups
-
     cert = protocol.certificate()
     groups = [(g.agent, g.controller, g.index) for g in make_groups(tree, protocol, agents)]
     cert.update(network_certificate(tree, groups, cert["rho_A"], dense_limit))

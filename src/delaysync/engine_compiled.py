@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .closedloop import local_loop
 from .errors import DelaysyncError
 
 try:  # pragma: no cover - depends on the environment
@@ -165,7 +166,7 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, lanes: int) -> str:
     a, k = g.agent, g.controller
     n, nc, p, nxi = a.n, k.nc, a.p, k.n_shared
     nw = n + nc
-    M, Nin, O = k.agent_loop(a)
+    M, Nin, O = local_loop(a, k)
     U = np.hstack([M, Nin])
     q = p + nxi
     out = []

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .closedloop import local_loop
+
 
 def _layout(tree, groups):
     perm = np.concatenate([g.index for g in groups]).astype(np.int64)
@@ -22,7 +24,7 @@ def _layout(tree, groups):
 
 
 def _group_matrices(g):
-    M, N, O = g.controller.agent_loop(g.agent)  # W⁺ = M W + N (ζ̄, ζ̂), (y, ξ) = O W
+    M, N, O = local_loop(g.agent, g.controller)  # W⁺ = M W + N (ζ̄, ζ̂), (y, ξ) = O W
     p = g.agent.p
     return tuple(np.ascontiguousarray(m) for m in (M, N[:, :p], N[:, p:], O))
 

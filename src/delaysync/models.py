@@ -15,60 +15,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._validate import as_matrix, as_vector
 from .errors import ModelError
 
 #: Eigenvalues with modulus above ``1 + UNIT_TOL`` count as outside the closed unit disc.
 UNIT_TOL = 1e-9
-
-
-def _has_bool(value) -> bool:
-    if isinstance(value, (bool, np.bool_)):
-        return True
-    if isinstance(value, (list, tuple)):
-        return any(_has_bool(v) for v in value)
-    return isinstance(value, np.ndarray) and value.dtype == bool
-
-
-def as_matrix(value, name: str, *, rows: int | None = None, cols: int | None = None) -> np.ndarray:
-    """Convert ``value`` to a finite 2-D float array, or raise an error naming ``name``."""
-    if _has_bool(value):
-        raise ModelError(f"matrix {name} must hold numbers, not booleans")
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ModelError(f"matrix {name} must be a list of rows of numbers") from None
-    if arr.ndim == 1 and arr.size and rows is None and cols is not None and cols == arr.size:
-        arr = arr.reshape(1, -1)
-    if arr.ndim == 0:
-        arr = arr.reshape(1, 1)
-    if arr.ndim != 2:
-        raise ModelError(f"matrix {name} must be 2-D (a list of rows); got {arr.ndim} dimensions")
-    if arr.size == 0:
-        raise ModelError(f"matrix {name} is empty")
-    if not np.all(np.isfinite(arr)):
-        raise ModelError(f"matrix {name} has non-finite entries (NaN or inf)")
-    if rows is not None and arr.shape[0] != rows:
-        raise ModelError(f"matrix {name} has {arr.shape[0]} rows, expected {rows} (shape {arr.shape})")
-    if cols is not None and arr.shape[1] != cols:
-        raise ModelError(f"matrix {name} has {arr.shape[1]} columns, expected {cols} (shape {arr.shape})")
-    return arr
-
-
-def as_vector(value, name: str, *, size: int | None = None) -> np.ndarray:
-    """Convert ``value`` to a finite 1-D float array, or raise an error naming ``name``."""
-    if _has_bool(value):
-        raise ModelError(f"vector {name} must hold numbers, not booleans")
-    try:
-        arr = np.array(value, dtype=float).reshape(-1) if np.ndim(value) <= 2 else None
-    except (TypeError, ValueError):
-        arr = None
-    if arr is None or (np.ndim(value) == 2 and min(np.shape(value)) != 1):
-        raise ModelError(f"vector {name} must be a list of numbers")
-    if not np.all(np.isfinite(arr)):
-        raise ModelError(f"vector {name} has non-finite entries (NaN or inf)")
-    if size is not None and arr.size != size:
-        raise ModelError(f"vector {name} has {arr.size} entries, expected {size}")
-    return arr
 
 
 def outside_unit_disc(A: np.ndarray, tol: float = UNIT_TOL) -> np.ndarray:

@@ -11,28 +11,19 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from . import analysis
 from ._version import __version__
-from .design import GenericController
+from .closedloop import Group, make_groups
 from .errors import DelaysyncError, MemoryEstimateError, ModelError
-from .models import Agent, Exosystem, as_vector
+from .models import Exosystem, as_vector
 from .network import Tree
 
 DEFAULT_RECORD_LIMIT = 50  #: "all" trajectories are recorded by default only up to this many agents
-
-
-@dataclass
-class Group:
-    """Agents sharing one model and one controller; ``index`` are internal (tree) indices."""
-
-    agent: Agent
-    controller: GenericController
-    index: np.ndarray
 
 
 @dataclass
@@ -236,45 +227,6 @@ def _find_label(tree: Tree, lab, what: str = "simulation.initial") -> int:
     if i is None:
         raise ModelError(f"{what}: node {lab!r} is not in the network")
     return i
-
-
-def make_groups(tree: Tree, protocol, agents=None) -> list[Group]:
-    """Pair every agent with its model and controller.
-
-    ``agents`` is None or an Agent (identical agents: the protocol's model), a mapping label →
-    Agent, or a pair (models, model_index) with model_index[i] the model of internal agent i.
-    """
-    N = tree.n_agents
-    if not protocol.heterogeneous:
-        agent, ctrl = protocol.controllers()[0]
-        if agent is not None and isinstance(agents, Agent) and not agents.same_model(agent):
-            raise ModelError("agent: the agents' model differs from the one the protocol was designed for")
-        return [Group(agent, ctrl, np.arange(N))]
-    if isinstance(agents, tuple) and len(agents) == 2:
-        models, which = agents
-        which = np.asarray(which, dtype=np.int64)
-    elif isinstance(agents, Mapping):
-        models, which_list, seen = [], [], {}
-        for lab in tree.labels:
-            a = agents.get(lab, agents.get(str(lab)))
-            if a is None:
-                raise ModelError(f"models: node {lab!r} has no model")
-            k = seen.get(a)
-            if k is None:
-                k = seen[a] = len(models)
-                models.append(a)
-            which_list.append(k)
-        which = np.asarray(which_list, dtype=np.int64)
-    else:
-        raise ModelError("models: heterogeneous agents need a mapping label → Agent or (models, model_index)")
-    if which.shape != (N,):
-        raise ModelError(f"models: model_index has {which.size} entries for {N} agents")
-    groups = []
-    for k, a in enumerate(models):
-        idx = np.flatnonzero(which == k)
-        if idx.size:
-            groups.append(Group(a, protocol.controller_for(a), idx))
-    return groups
 
 
 def simulate(tree: Tree, protocol, exosystem: Exosystem, steps: int, *, agents=None, initial=None, seed=0,

@@ -1,0 +1,165 @@
+"""The one checker for user-given numbers: matrices, vectors, integers, floats and booleans.
+
+Every function takes the value and the name of the field it came from (``"agent.A"``,
+``"network.root_delay"``, ...) and either returns a clean Python/numpy value or raises a
+:class:`~delaysync.errors.DelaysyncError` subclass whose one-line message names that field.
+Strict on purpose: booleans and strings are not numbers (``B = [["1"]]`` is refused), integers
+beyond int64 and values that overflow double precision are refused, and so are NaN and inf.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+
+import numpy as np
+
+from .errors import DelaysyncError, ModelError
+
+__all__ = ["as_matrix", "as_vector", "as_int", "as_float", "as_bool"]
+
+_INT64 = 2**63
+
+
+def _bad_leaf(value) -> str | None:
+    """Why a scalar is not a number, or None when it is one."""
+    if isinstance(value, (bool, np.bool_)):
+        return "booleans"
+    if isinstance(value, (str, bytes)):
+        return "strings"
+    if isinstance(value, numbers.Integral) and not -_INT64 <= int(value) < _INT64:
+        return "integers beyond 64 bits"
+    return None
+
+
+def _bad_entries(value) -> str | None:
+    """Walk nested lists/tuples (and object arrays) for entries that are not numbers."""
+    if isinstance(value, np.ndarray):
+        if value.dtype == bool:
+            return "booleans"
+        if value.dtype.kind in "USV":
+            return "strings"
+        if value.dtype.kind != "O":
+            return None
+        value = value.tolist()
+    if isinstance(value, (list, tuple)):
+        for v in value:
+            why = _bad_entries(v)
+            if why:
+                return why
+        return None
+    return _bad_leaf(value)
+
+
+def _to_float_array(value, what: str, error: type[DelaysyncError]) -> np.ndarray:
+    why = _bad_entries(value)
+    if why:
+        raise error(f"{what} must hold numbers, not {why}")
+    try:
+        with np.errstate(over="raise"):
+            return np.array(value, dtype=float)
+    except (OverflowError, FloatingPointError):
+        raise error(f"{what} has entries too large for double precision") from None
+    except (TypeError, ValueError):
+        return None
+
+
+def as_matrix(value, name: str, *, rows: int | None = None, cols: int | None = None,
+              error: type[DelaysyncError] = ModelError) -> np.ndarray:
+    """A finite 2-D float array from ``value``, or ``error`` naming the matrix ``name``.
+
+    A scalar counts as a 1×1 matrix; a flat list counts as one row when ``cols`` says so.
+    """
+    what = f"matrix {name}"
+    arr = _to_float_array(value, what, error)
+    if arr is None:
+        raise error(f"{what} must be a list of rows of numbers")
+    if arr.ndim == 1 and arr.size and rows is None and cols is not None and cols == arr.size:
+        arr = arr.reshape(1, -1)
+    if arr.ndim == 0:
+        arr = arr.reshape(1, 1)
+    if arr.ndim != 2:
+        raise error(f"{what} must be 2-D (a list of rows); got {arr.ndim} dimensions")
+    if arr.size == 0:
+        raise error(f"{what} is empty")
+    if not np.all(np.isfinite(arr)):
+        raise error(f"{what} has non-finite entries (NaN or inf)")
+    if rows is not None and arr.shape[0] != rows:
+        raise error(f"{what} has {arr.shape[0]} rows, expected {rows} (shape {arr.shape})")
+    if cols is not None and arr.shape[1] != cols:
+        raise error(f"{what} has {arr.shape[1]} columns, expected {cols} (shape {arr.shape})")
+    return arr
+
+
+def as_vector(value, name: str, *, size: int | None = None, error: type[DelaysyncError] = ModelError) -> np.ndarray:
+    """A finite 1-D float array from ``value`` (a row or column matrix is flattened), or ``error``."""
+    what = f"vector {name}"
+    arr = _to_float_array(value, what, error)
+    if arr is None or arr.ndim > 2 or (arr.ndim == 2 and min(arr.shape) != 1):
+        raise error(f"{what} must be a list of numbers")
+    arr = arr.reshape(-1)
+    if not np.all(np.isfinite(arr)):
+        raise error(f"{what} has non-finite entries (NaN or inf)")
+    if size is not None and arr.size != size:
+        raise error(f"{what} has {arr.size} entries, expected {size}")
+    return arr
+
+
+def _range_text(low, high) -> str:
+    if low == 0 and high is None:
+        return "an integer ≥ 0"
+    if low == 1 and high is None:
+        return "a positive integer"
+    if low is None and high is None:
+        return "an integer"
+    if high is None:
+        return f"an integer ≥ {low}"
+    return f"an integer in [{low}, {high}]" if low is not None else f"an integer ≤ {high}"
+
+
+def as_int(value, name: str, *, low: int | None = None, high: int | None = None, integral_float: bool = False,
+           error: type[DelaysyncError] = DelaysyncError) -> int:
+    """A Python int from ``value`` with ``low ≤ value ≤ high``, or ``error`` naming ``name``.
+
+    Booleans and strings are refused; a float with an integral value (``3.0``) is accepted only
+    with ``integral_float=True`` (scenario files may write delays that way). Beyond ``high`` the
+    message says the value is too large rather than out of range.
+    """
+    want = _range_text(low, high)
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise error(f"{name} must be {want}; got {value!r}")
+    if not isinstance(value, numbers.Integral):
+        if not (integral_float and math.isfinite(value) and float(value).is_integer()):
+            raise error(f"{name} must be {want}; got {value!r}")
+    value_int = int(value)
+    if low is not None and value_int < low:
+        raise error(f"{name} must be {want}; got {value!r}")
+    if high is not None and value_int > high:
+        raise error(f"{name} = {value!r} is too large (at most {high})")
+    if not -_INT64 <= value_int < _INT64:
+        raise error(f"{name} = {value!r} is too large (beyond 64 bits)")
+    return value_int
+
+
+def as_float(value, name: str, *, positive: bool = False, nonnegative: bool = False,
+             error: type[DelaysyncError] = DelaysyncError) -> float:
+    """A finite Python float from ``value`` (optionally > 0 or ≥ 0), or ``error`` naming ``name``."""
+    want = "a positive number" if positive else ("a number ≥ 0" if nonnegative else "a number")
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise error(f"{name} must be {want}; got {value!r}")
+    try:
+        out = float(value)
+    except OverflowError:
+        raise error(f"{name} = {value!r} is too large for double precision") from None
+    if not math.isfinite(out):
+        raise error(f"{name} must be {want}; got {value!r}")
+    if (positive and not out > 0) or (nonnegative and not out >= 0):
+        raise error(f"{name} must be {want}; got {value!r}")
+    return out
+
+
+def as_bool(value, name: str, *, error: type[DelaysyncError] = DelaysyncError) -> bool:
+    """``value`` if it is a boolean (true/false in TOML), else ``error`` naming ``name``."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise error(f"{name} must be true or false; got {value!r}")
+    return bool(value)

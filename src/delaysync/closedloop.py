@@ -1,0 +1,186 @@
+"""The closed loop of agents, protocols and links: groups, c_i, D̄ and the one local-loop assembly.
+
+For agent i with parent j (the exosystem for the root) the protocol receives (paper eq. (6),
+with the tree's D̄ = I − (2I + D_in)⁻¹ L̄)::
+
+    ζ̄_i(k) = c_i (y_i(k) − y_j(k − κ_ij)),     ζ̂_i(k) = c_i (ξ_i(k) − ξ_j(k − κ̂_ij)),
+
+where c_i = 1 − d̄_ii is 1/2 for the root (its parent is the exosystem, weight 1) and
+a_ij/(2 + a_ij) for a child. With W_i = (x_i, x_c,i) the agent and its protocol in the generic
+form (A_c, B_1, B_2, B_z, F_c, H_c) close into::
+
+    W_i(k+1) = M W_i(k) + N (ζ̄_i(k), ζ̂_i(k)),     (y_i, ξ_i) = O W_i,
+
+    M = [[A, B F_c], [B_z C^m, A_c]],   N = [[0, 0], [B_1, B_2]],   O = diag(C, H_c).
+
+:func:`local_loop` is the only place these blocks are built; the engines, the delay-free
+closed-loop matrix, the certificate and the per-hop amplification all use it.
+
+This module knows agents and controllers only through their matrices (duck typing), so it
+imports neither the design layer nor the network package.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ModelError
+from .models import Agent
+
+__all__ = ["Group", "make_groups", "coupling_coefficients", "coefficients", "dbar", "local_loop",
+           "closed_loop_matrix"]
+
+
+@dataclass
+class Group:
+    """Agents sharing one model and one controller; ``index`` are internal (tree) indices, sorted."""
+
+    agent: Agent
+    controller: object
+    index: np.ndarray
+
+
+def coupling_coefficients(weight: np.ndarray) -> np.ndarray:
+    """c_i = 1 − d̄_ii from the parent-link weights a_ij (index 0 is the root: c = 1/2).
+
+    Row i of (2I + D_in)⁻¹ L̄ is a_ij/(2 + a_ij) (e_i − e_j) in a tree, where every agent has one
+    in-neighbour (the root's is the exosystem with weight 1), so d̄_ii = 2/(2 + a_ij).
+    """
+    c = np.asarray(weight, dtype=float) / (2.0 + np.asarray(weight, dtype=float))
+    if c.size:
+        c[0] = 0.5
+    return c
+
+
+def coefficients(tree) -> np.ndarray:
+    """c_i for every agent of ``tree`` in its internal order (read-only array)."""
+    c = coupling_coefficients(tree.weight)
+    c.setflags(write=False)
+    return c
+
+
+def dbar(tree) -> np.ndarray:
+    """The dense N×N matrix D̄ = I − (2I + D_in)⁻¹ L̄ (paper eq. (5); for small N: certificates, tests)."""
+    N = tree.n_agents
+    c = coefficients(tree)
+    D = np.zeros((N, N))
+    D[np.arange(N), np.arange(N)] = 1.0 - c
+    D[np.arange(1, N), tree.parent[1:]] = c[1:]
+    return D
+
+
+def local_loop(agent: Agent, controller, c: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(M_c, N, O) of one agent closed with its protocol, on W = (x, x_c).
+
+    Parameters
+    ----------
+    agent : Agent
+        (A, B, C, C^m).
+    controller : GenericController
+        The protocol in generic form (A_c, B_1, B_2, B_z, F_c, H_c).
+    c : float
+        The agent's coefficient c_i; 0 gives the open blocks (M, N, O) the engines use, which
+        apply c_i per agent themselves.
+
+    Returns
+    -------
+    M_c, N, O : ndarray
+        M_c = M + c N O with M = [[A, B F_c], [B_z C^m, A_c]], N = [[0, 0], [B_1, B_2]] and
+        O = diag(C, H_c): then W⁺ = M_c W − c N (y, ξ)_parent(delayed) and (y, ξ) = O W.
+    """
+    n, nc, p = agent.n, controller.Ac.shape[0], agent.p
+    nxi = controller.Hc.shape[0]
+    M = np.block([[agent.A, agent.B @ controller.Fc], [controller.Bz @ agent.Cm, controller.Ac]])
+    N = np.vstack([np.zeros((n, p + nxi)), np.hstack([controller.B1, controller.B2])])
+    O = np.block([[agent.C, np.zeros((p, nc))], [np.zeros((nxi, n)), controller.Hc]])
+    if c:
+        M = M + c * (N @ O)
+    return M, N, O
+
+
+def closed_loop_matrix(tree, groups) -> np.ndarray:
+    """The full delay-free closed-loop matrix with the reference removed (dense; small N).
+
+    ``groups`` is a list of :class:`Group` (or of (agent, controller, indices) triples). State
+    order: for each agent (internal order) its x_i then x_c,i. With all delays zero and y_r = 0
+    this is the matrix whose Schur stability the paper's proofs establish first.
+    """
+    N = tree.n_agents
+    model: list = [None] * N
+    for g in groups:
+        agent, ctrl, idx = (g.agent, g.controller, g.index) if isinstance(g, Group) else g
+        for i in np.asarray(idx):
+            model[int(i)] = (agent, ctrl)
+    sizes = [a.n + k.Ac.shape[0] for a, k in model]
+    offs = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+    M = np.zeros((offs[-1], offs[-1]))
+    c = coefficients(tree)
+    for i in range(N):
+        agent, ctrl = model[i]
+        Mi, Ni, _ = local_loop(agent, ctrl, float(c[i]))
+        o, e = offs[i], offs[i + 1]
+        M[o:e, o:e] = Mi
+        j = int(tree.parent[i])
+        if j >= 0:
+            Oj = local_loop(*model[j])[2]
+            M[o:e, offs[j]:offs[j + 1]] -= c[i] * Ni @ Oj
+    return M
+
+
+def _models_by_label(tree, agents: Mapping) -> tuple[list[Agent], np.ndarray]:
+    """(distinct models, model index per internal agent) from a mapping label → Agent.
+
+    A label may be given as written in a file (a string for an integer label).
+    """
+    models: list[Agent] = []
+    which = np.empty(tree.n_agents, dtype=np.int64)
+    seen: dict = {}
+    for i, lab in enumerate(tree.labels):
+        a = agents.get(lab, agents.get(str(lab)))
+        if a is None:
+            raise ModelError(f"models: node {lab!r} has no model")
+        if not isinstance(a, Agent):
+            raise ModelError(f"models: node {lab!r} is mapped to {type(a).__name__}, not an Agent")
+        k = seen.get(a)
+        if k is None:
+            k = seen[a] = len(models)
+            models.append(a)
+        which[i] = k
+    return models, which
+
+
+def make_groups(tree, protocol, agents=None) -> list[Group]:
+    """Pair every agent with its model and controller.
+
+    Parameters
+    ----------
+    tree : Tree
+    protocol : HomogeneousProtocol or HeterogeneousProtocol
+    agents : optional
+        None or an Agent (identical agents: the protocol's model), a mapping label → Agent, or a
+        pair (models, model_index) with model_index[i] the model of internal agent i.
+    """
+    N = tree.n_agents
+    if not protocol.heterogeneous:
+        agent, ctrl = protocol.controllers()[0]
+        if agent is not None and isinstance(agents, Agent) and not agents.same_model(agent):
+            raise ModelError("agent: the agents' model differs from the one the protocol was designed for")
+        return [Group(agent, ctrl, np.arange(N))]
+    if isinstance(agents, tuple) and len(agents) == 2:
+        models, which = agents
+        which = np.asarray(which, dtype=np.int64)
+    elif isinstance(agents, Mapping):
+        models, which = _models_by_label(tree, agents)
+    else:
+        raise ModelError("models: heterogeneous agents need a mapping label → Agent or (models, model_index)")
+    if which.shape != (N,):
+        raise ModelError(f"models: model_index has {which.size} entries for {N} agents")
+    groups = []
+    for k, a in enumerate(models):
+        idx = np.flatnonzero(which == k)
+        if idx.size:
+            groups.append(Group(a, protocol.controller_for(a), idx))
+    return groups
