@@ -105,16 +105,10 @@ def as_vector(value, name: str, *, size: int | None = None, error: type[Delaysyn
     return arr
 
 
-def _range_text(low, high) -> str:
-    if low == 0 and high is None:
-        return "an integer ≥ 0"
-    if low == 1 and high is None:
+def _range_text(low) -> str:
+    if low == 1:
         return "a positive integer"
-    if low is None and high is None:
-        return "an integer"
-    if high is None:
-        return f"an integer ≥ {low}"
-    return f"an integer in [{low}, {high}]" if low is not None else f"an integer ≤ {high}"
+    return "an integer" if low is None else f"an integer ≥ {low}"
 
 
 def as_int(value, name: str, *, low: int | None = None, high: int | None = None, integral_float: bool = False,
@@ -125,7 +119,7 @@ def as_int(value, name: str, *, low: int | None = None, high: int | None = None,
     with ``integral_float=True`` (scenario files may write delays that way). Beyond ``high`` the
     message says the value is too large rather than out of range.
     """
-    want = _range_text(low, high)
+    want = _range_text(low)
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
         raise error(f"{name} must be {want}; got {value!r}")
     if not isinstance(value, numbers.Integral):
@@ -133,7 +127,7 @@ def as_int(value, name: str, *, low: int | None = None, high: int | None = None,
             raise error(f"{name} must be {want}; got {value!r}")
     value_int = int(value)
     if low is not None and value_int < low:
-        raise error(f"{name} must be {want}; got {value!r}")
+        raise error(f"{name} must be {want if low == 1 else f'≥ {low}'}; got {value!r}")
     if high is not None and value_int > high:
         raise error(f"{name} = {value!r} is too large (at most {high})")
     if not -_INT64 <= value_int < _INT64:
@@ -154,7 +148,7 @@ def as_float(value, name: str, *, positive: bool = False, nonnegative: bool = Fa
     if not math.isfinite(out):
         raise error(f"{name} must be {want}; got {value!r}")
     if (positive and not out > 0) or (nonnegative and not out >= 0):
-        raise error(f"{name} must be {want}; got {value!r}")
+        raise error(f"{name} must be {'positive' if positive else '≥ 0'}; got {value!r}")
     return out
 
 

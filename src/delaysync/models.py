@@ -17,6 +17,7 @@ import numpy as np
 
 from ._validate import as_matrix, as_vector
 from .errors import ModelError
+from .linalg import design_tolerance, observability_indices
 
 #: Eigenvalues with modulus above ``1 + UNIT_TOL`` count as outside the closed unit disc.
 UNIT_TOL = 1e-9
@@ -238,8 +239,6 @@ class Exosystem:
                 f"matrix {nm}.A has eigenvalues outside the closed unit disc ({_fmt_eigs(out)}; "
                 f"max |λ| = {np.max(np.abs(out)):.6g}): the reference would diverge"
             )
-        from .structure import design_tolerance, observability_indices  # orthogonal staircase
-
         r = self.n
         obs = observability_indices(self.C, self.A, design_tolerance(self.A, np.zeros((r, 0)), self.C))
         if sum(obs) != r:

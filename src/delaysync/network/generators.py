@@ -1,0 +1,116 @@
+"""Random and regular tree generators (labels 1..N), networkx-style: ``seed=`` as in numpy.
+
+``delay``, ``protocol_delay`` and ``weight`` are constants or ``[min, max]`` ranges drawn per
+link; ``protocol_delay=None`` copies each link's ``delay``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._validate import as_int
+from ..errors import NetworkError
+from .convert import EXOSYSTEM, check_delay, check_weight
+from .tree import Tree
+
+__all__ = ["random_tree", "path_tree", "star_tree", "kary_tree", "generate", "GENERATORS"]
+
+
+def _draw_delays(spec, size: int, rng: np.random.Generator, what: str) -> np.ndarray:
+    """A constant delay, or integers drawn uniformly from [min, max] per link."""
+    if isinstance(spec, (list, tuple, np.ndarray)):
+        if len(spec) != 2:
+            raise NetworkError(f"network.{what} must be an integer or [min, max]")
+        lo = check_delay(spec[0], f"network.{what}[0]")
+        hi = check_delay(spec[1], f"network.{what}[1]")
+        if hi < lo:
+            raise NetworkError(f"network.{what}: max {hi} < min {lo}")
+        return rng.integers(lo, hi + 1, size=size, dtype=np.int64)
+    return np.full(size, check_delay(spec, f"network.{what}"), dtype=np.int64)
+
+
+def _draw_weights(spec, size: int, rng: np.random.Generator) -> np.ndarray:
+    if isinstance(spec, (list, tuple, np.ndarray)):
+        if len(spec) != 2:
+            raise NetworkError("network.weight must be a number or [min, max]")
+        lo = check_weight(spec[0], "network.weight[0]")
+        hi = check_weight(spec[1], "network.weight[1]")
+        if hi < lo:
+            raise NetworkError(f"network.weight: max {hi} < min {lo}")
+        return rng.uniform(lo, hi, size=size)
+    return np.full(size, check_weight(spec, "network.weight"))
+
+
+def _finish(parent: np.ndarray, delay, protocol_delay, root_delay, weight, seed) -> Tree:
+    """Draw κ, then κ̂ (unless copied), then the weights, in that order from one stream."""
+    N = parent.size
+    rng = np.random.default_rng(seed)
+    kappa = np.zeros(N, np.int64)
+    kappa[1:] = _draw_delays(delay, N - 1, rng, "delay")
+    if protocol_delay is None:
+        kappa_hat = kappa.copy()
+    else:
+        kappa_hat = np.zeros(N, np.int64)
+        kappa_hat[1:] = _draw_delays(protocol_delay, N - 1, rng, "protocol_delay")
+    w = np.ones(N)
+    w[1:] = _draw_weights(weight, N - 1, rng)
+    return Tree.from_parents(parent, w, kappa, kappa_hat, root_delay=root_delay)
+
+
+def _check_n(n) -> int:
+    return as_int(n, "network.agents", low=1, error=NetworkError)
+
+
+def random_tree(n: int, *, delay=0, protocol_delay=None, root_delay: int = 0, weight=1.0, seed=None) -> Tree:
+    """Random recursive tree: agent i (i ≥ 2) picks its parent uniformly among agents 1..i−1.
+
+    ``delay``/``protocol_delay``/``weight`` are constants or ``[min, max]`` drawn per link
+    (``protocol_delay=None`` copies ``delay``); labels are 1..n; ``seed`` as in numpy.
+    """
+    n = _check_n(n)
+    rng = np.random.default_rng(seed)
+    parent = np.empty(n, np.int64)
+    parent[0] = EXOSYSTEM
+    if n > 1:
+        parent[1:] = np.floor(rng.random(n - 1) * np.arange(1, n)).astype(np.int64)
+    return _finish(parent, delay, protocol_delay, root_delay, weight, rng)
+
+
+def path_tree(n: int, *, delay=0, protocol_delay=None, root_delay: int = 0, weight=1.0, seed=None) -> Tree:
+    """The path 1 → 2 → … → n."""
+    n = _check_n(n)
+    parent = np.arange(-1, n - 1, dtype=np.int64)
+    return _finish(parent, delay, protocol_delay, root_delay, weight, seed)
+
+
+def star_tree(n: int, *, delay=0, protocol_delay=None, root_delay: int = 0, weight=1.0, seed=None) -> Tree:
+    """Agent 1 is the parent of every other agent."""
+    n = _check_n(n)
+    parent = np.zeros(n, np.int64)
+    parent[0] = EXOSYSTEM
+    return _finish(parent, delay, protocol_delay, root_delay, weight, seed)
+
+
+def kary_tree(n: int, branching: int = 2, *, delay=0, protocol_delay=None, root_delay: int = 0, weight=1.0,
+              seed=None) -> Tree:
+    """Complete k-ary tree in breadth-first order: parent of i is (i − 1) // k (0-based)."""
+    n = _check_n(n)
+    branching = as_int(branching, "network.branching", low=1, error=NetworkError)
+    parent = (np.arange(n, dtype=np.int64) - 1) // branching
+    parent[0] = EXOSYSTEM
+    return _finish(parent, delay, protocol_delay, root_delay, weight, seed)
+
+
+GENERATORS = {"random": random_tree, "path": path_tree, "star": star_tree, "kary": kary_tree}
+
+
+def generate(generator: str, agents: int, **kw) -> Tree:
+    """Dispatch to a generator by name (``random``, ``path``, ``star``, ``kary``)."""
+    try:
+        fn = GENERATORS[generator]
+    except (KeyError, TypeError):
+        raise NetworkError(f"network.generator: unknown generator {generator!r}; choose from {sorted(GENERATORS)}") \
+            from None
+    if generator != "kary":
+        kw.pop("branching", None)
+    return fn(agents, **kw)

@@ -1,0 +1,271 @@
+"""Directed spanning trees with per-link delays: storage and the arrays derived from it.
+
+=====================  ==========================  ===========================================
+paper                  meaning                     code
+=====================  ==========================  ===========================================
+a_ij                   weight of link j → i        ``Tree.weight[i]`` (parent link of i)
+κ_ij                   output-channel delay        ``Tree.delay[i]``
+κ̂_ij                   protocol-channel delay      ``Tree.protocol_delay[i]``
+κ_1r                   exosystem → root delay      ``Tree.root_delay`` (= ``delay[0]``)
+κ_ir                   path delay to agent i       ``Tree.path_delays``
+c_i = 1 − d̄_ii         per-agent coefficient       ``Tree.coefficients``
+D̄                      I − (2I + D_in)⁻¹ L̄         ``Tree.dbar()`` (dense, small N only)
+=====================  ==========================  ===========================================
+
+Internally agents are ordered so that every parent precedes its children (index 0 is the
+root); the exosystem is node "-1" (the root's parent). Labels are kept exactly as given.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Hashable, Iterable, Sequence
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from ..errors import NetworkError
+from . import convert
+from .convert import EXOSYSTEM, check_delay
+
+__all__ = ["Tree"]
+
+
+@dataclass(frozen=True, eq=False)
+class Tree:
+    """A directed spanning tree whose every link carries its own delays.
+
+    Use the constructors :meth:`from_edges`, :meth:`from_networkx` or the generators
+    (:func:`~delaysync.network.random_tree`, :func:`~delaysync.network.path_tree`, ...);
+    they validate the input. Arrays are indexed in parent-before-child order.
+
+    Attributes
+    ----------
+    labels : tuple or range
+        User labels, in internal (parent-first) order (generated trees: ``range(1, N + 1)``).
+    parent : ndarray of int
+        Internal index of each agent's parent; -1 for the root (its parent is the exosystem).
+    weight, delay, protocol_delay : ndarray
+        Weight a_ij, output delay κ_ij and protocol delay κ̂_ij of each agent's incoming link
+        (for the root: weight 1, κ_1r, and an unused protocol delay of 0).
+    """
+
+    labels: tuple
+    parent: np.ndarray
+    weight: np.ndarray
+    delay: np.ndarray
+    protocol_delay: np.ndarray
+
+    def __post_init__(self):
+        for name in ("parent", "weight", "delay", "protocol_delay"):
+            getattr(self, name).setflags(write=False)
+
+    # ------------------------------------------------------------------ basics
+    @property
+    def n_agents(self) -> int:
+        return len(self.parent)
+
+    def __len__(self) -> int:
+        return self.n_agents
+
+    @property
+    def root(self) -> Hashable:
+        return self.labels[0]
+
+    @property
+    def root_delay(self) -> int:
+        """κ_1r, the delay of the exosystem → root channel."""
+        return int(self.delay[0])
+
+    # ------------------------------------------------------------ label lookup
+    @cached_property
+    def _positions(self) -> dict:
+        return {lab: i for i, lab in enumerate(self.labels)}
+
+    @cached_property
+    def _positions_by_text(self) -> dict:
+        return {str(lab): i for i, lab in enumerate(self.labels)}
+
+    def _lookup(self, label, as_text: bool) -> int | None:
+        """The one label lookup: exact label, then (``as_text``) the label as written in a file."""
+        if isinstance(self.labels, range):  # generated trees: labels 1..N without a dict
+            if isinstance(label, (int, np.integer)) and not isinstance(label, bool) and label in self.labels:
+                return int(label) - self.labels.start
+            if as_text and isinstance(label, str) and label.strip().lstrip("+-").isdigit():
+                return self._lookup(int(label), False)
+            return None
+        try:
+            i = self._positions.get(label)
+        except TypeError:  # unhashable
+            i = None
+        if i is None and as_text:
+            i = self._positions_by_text.get(str(label))
+        return i
+
+    def index(self, label) -> int:
+        """Internal index of ``label`` (exact match); :class:`NetworkError` if it is not a node."""
+        i = self._lookup(label, as_text=False)
+        if i is None:
+            raise NetworkError(f"node {label!r} is not in the network")
+        return i
+
+    def find(self, key) -> int | None:
+        """Internal index of a label also when it is written as text (``"3"`` for 3, as in a TOML key); else None.
+
+        Unlike :meth:`index` it never raises: callers name the field in their own error.
+        """
+        return self._lookup(key, as_text=True)
+
+    # ------------------------------------------------------------ derived arrays
+    @cached_property
+    def coefficients(self) -> np.ndarray:
+        """c_i = 1 − d̄_ii: 1/2 for the root, a/(2 + a) for a child with parent weight a (paper eq. (5))."""
+        from ..closedloop import coefficients
+
+        return coefficients(self)
+
+    def dbar(self) -> np.ndarray:
+        """The dense N×N matrix D̄ = I − (2I + D_in)⁻¹ L̄ (for small N: certificates, tests)."""
+        from ..closedloop import dbar
+
+        return dbar(self)
+
+    @cached_property
+    def path_delays(self) -> np.ndarray:
+        """κ_ir: κ_1r plus the output delays along the path from the root to agent i."""
+        kir = _accumulate(self.parent, self.delay.astype(np.int64))
+        kir.setflags(write=False)
+        return kir
+
+    @cached_property
+    def depths(self) -> np.ndarray:
+        """Number of links from the root (root: 0)."""
+        ones = np.ones(self.n_agents, dtype=np.int64)
+        ones[0] = 0
+        d = _accumulate(self.parent, ones)
+        d.setflags(write=False)
+        return d
+
+    @property
+    def max_delay(self) -> int:
+        """Largest output delay κ over the links (0 for a single agent; κ_1r is not a link)."""
+        return int(self.delay[1:].max()) if self.n_agents > 1 else 0
+
+    @property
+    def max_protocol_delay(self) -> int:
+        """Largest protocol delay κ̂ over the links (0 for a single agent)."""
+        return int(self.protocol_delay[1:].max()) if self.n_agents > 1 else 0
+
+    @property
+    def depth(self) -> int:
+        return int(self.depths.max()) if self.n_agents else 0
+
+    def edges(self) -> list[tuple]:
+        """(parent label, child label, weight, delay, protocol_delay) for every link."""
+        return [
+            (self.labels[self.parent[i]], self.labels[i], float(self.weight[i]), int(self.delay[i]),
+             int(self.protocol_delay[i]))
+            for i in range(1, self.n_agents)
+        ]
+
+    def to_networkx(self, *, weight: str = "weight", delay: str = "delay", protocol_delay: str = "protocol_delay"):
+        """A networkx DiGraph with the link attributes under the given names (see :func:`convert.to_networkx`)."""
+        return convert.to_networkx(self, weight, delay, protocol_delay)
+
+    def summary(self) -> dict:
+        return {
+            "agents": self.n_agents,
+            "root": _jsonable(self.root),
+            "root_delay": self.root_delay,
+            "depth": self.depth,
+            "max_path_delay": int(self.path_delays.max()),
+            "max_delay": self.max_delay,
+            "max_protocol_delay": self.max_protocol_delay,
+        }
+
+    # ------------------------------------------------------------ constructors
+    @classmethod
+    def from_edges(cls, edges: Iterable, root=None, root_delay=0, nodes: Iterable | None = None) -> Tree:
+        """Build a tree from links.
+
+        Parameters
+        ----------
+        edges : iterable
+            Each link as a mapping with keys ``parent``, ``child`` and optional ``weight``
+            (default 1.0), ``delay`` (κ, default 0) and ``protocol_delay`` (κ̂, default = delay),
+            or as a tuple ``(parent, child[, weight[, delay[, protocol_delay]]])``.
+        root : label, optional
+            The root (the agent that hears the exosystem); inferred when omitted.
+        root_delay : int
+            κ_1r.
+        nodes : iterable, optional
+            All agents; a listed node without a link is reported as unreachable.
+        """
+        return cls(*convert.tree_arrays(convert.parse_edges(edges), root, root_delay, nodes))
+
+    @classmethod
+    def from_networkx(cls, G, root=None, *, weight: str = "weight", delay: str = "delay",
+                      protocol_delay: str = "protocol_delay", root_delay: int | None = None) -> Tree:
+        """Build a tree from a networkx DiGraph whose edges point parent → child.
+
+        Edge attributes named by ``weight``, ``delay`` and ``protocol_delay`` give a_ij, κ and κ̂
+        (defaults 1.0, 0, and κ). ``root`` and ``root_delay`` default to ``G.graph["root"]`` and
+        ``G.graph["root_delay"]`` (else inferred and 0). Node labels are kept.
+        """
+        parsed = convert.networkx_edges(G, weight, delay, protocol_delay)
+        root = G.graph.get("root") if root is None else root
+        root_delay = G.graph.get("root_delay", 0) if root_delay is None else root_delay
+        return cls(*convert.tree_arrays(parsed, root, root_delay, list(G.nodes)))
+
+    @classmethod
+    def from_parents(cls, parent, weight=None, delay=None, protocol_delay=None, root_delay: int = 0,
+                     labels: Sequence | None = None) -> Tree:
+        """Fast constructor from a parent array with parent[i] < i (parent[0] = -1): generators use it."""
+        parent = np.asarray(parent, dtype=np.int64)
+        N = parent.size
+        if N == 0:
+            raise NetworkError("network: a tree needs at least one agent")
+        if parent[0] != EXOSYSTEM or np.any(parent[1:] >= np.arange(1, N)) or np.any(parent[1:] < 0):
+            raise NetworkError("network: parent array must satisfy parent[0] = -1 and 0 ≤ parent[i] < i")
+        w = np.ones(N) if weight is None else np.asarray(weight, dtype=float).copy()
+        kappa = np.zeros(N, np.int64) if delay is None else np.asarray(delay, dtype=np.int64).copy()
+        kappa_hat = kappa.copy() if protocol_delay is None else np.asarray(protocol_delay, dtype=np.int64).copy()
+        if np.any(~np.isfinite(w)) or np.any(w <= 0):
+            raise NetworkError("network: weights must be positive")
+        if np.any(kappa < 0) or np.any(kappa_hat < 0):
+            raise NetworkError("network: delays must be integers ≥ 0")
+        w[0] = 1.0
+        kappa[0] = check_delay(root_delay, "network.root_delay")
+        kappa_hat[0] = 0
+        labs = range(1, N + 1) if labels is None else tuple(labels)
+        return cls(labs, parent, w, kappa, kappa_hat)
+
+
+def _jsonable(x):
+    if isinstance(x, np.integer):
+        return int(x)
+    return x if isinstance(x, (int, float, str)) else str(x)
+
+
+def _accumulate(parent: np.ndarray, value: np.ndarray) -> np.ndarray:
+    """Sum ``value`` along every root path (root included), by pointer doubling.
+
+    O(N log depth) vector operations, no Python loop over agents: after round r, ``total[i]``
+    holds the sum over the 2^r nearest ancestors-or-self of i below the root, and ``jump[i]``
+    the next unvisited ancestor (0, the root, once the chain is exhausted).
+    """
+    if parent.size <= 1:
+        return value.copy()
+    total = value.copy()
+    total[0] = 0  # the root's value is added once, at the end
+    jump = parent.copy()
+    jump[0] = 0
+    while True:
+        active = jump != 0
+        if not active.any():
+            break
+        total = total + np.where(active, total[jump], 0)
+        jump = np.where(active, jump[jump], 0)
+    total += value[0]
+    total[0] = value[0]
+    return total
