@@ -3,17 +3,49 @@
 Design (from agent models alone), simulation over any directed spanning tree with arbitrary
 per-link delays, verification and plots for the protocols of Nojavanzadeh, Liu, Saberi and
 Stoorvogel.
+
+Layers, each importing only those before it: ``_validate`` → ``linalg`` → ``models`` →
+``network`` → ``closedloop`` → ``design`` → ``analysis`` → ``simulation`` → ``io`` /
+``scenarios`` → ``sweep`` → ``plotting`` → ``cli``.
 """
 
+import warnings
+
 from ._version import __version__
-from .design import GenericController, Protocol, design
+from .analysis import Certificate, Verdict, certify
+from .closedloop import local_loop, make_groups
+from .design import (
+    DesignedProtocol,
+    GenericController,
+    HeterogeneousProtocol,
+    HomogeneousProtocol,
+    design,
+    design_heterogeneous,
+)
 from .errors import DelaysyncError, DesignError, MemoryEstimateError, ModelError, NetworkError, ScenarioError
 from .models import Agent, Exosystem
 from .network import Tree, generate, kary_tree, path_tree, random_tree, star_tree
 from .simulation import SimulationResult, simulate
 
 __all__ = [
-    "__version__", "Agent", "Exosystem", "Tree", "Protocol", "GenericController", "design", "simulate",
-    "SimulationResult", "random_tree", "path_tree", "star_tree", "kary_tree", "generate", "DelaysyncError",
-    "ModelError", "NetworkError", "DesignError", "ScenarioError", "MemoryEstimateError",
+    "__version__", "Agent", "Exosystem", "Tree", "HomogeneousProtocol", "HeterogeneousProtocol", "DesignedProtocol",
+    "GenericController", "design", "design_heterogeneous", "simulate", "SimulationResult", "random_tree",
+    "path_tree", "star_tree", "kary_tree", "generate", "local_loop", "make_groups", "certify", "Certificate",
+    "Verdict", "load_scenario", "plot_result", "DelaysyncError", "ModelError", "NetworkError", "DesignError",
+    "ScenarioError", "MemoryEstimateError",
 ]
+
+# names whose modules pull in TOML parsing or matplotlib: imported on first use
+_LAZY = {"load_scenario": "scenarios", "plot_result": "plotting"}
+
+
+def __getattr__(name):
+    if name == "Protocol":
+        warnings.warn("delaysync.Protocol is deprecated; use delaysync.HomogeneousProtocol", DeprecationWarning,
+                      stacklevel=2)
+        return HomogeneousProtocol
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,0 +1,52 @@
+"""Simulation engines behind one registry.
+
+An engine is a module with ``NAME``, ``run(EngineInput, **options) -> EngineOutput`` and
+``estimate_memory(MemorySpec) -> int``. ``numpy`` (time-major, :mod:`.numpy_engine`) always
+runs; ``compiled`` (agent-major numba kernels, :mod:`.compiled`) needs numba. Estimating the
+compiled engine's memory does not import numba (:mod:`.compiled_memory`), so a numpy run never
+loads it.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import sys
+from types import ModuleType
+
+from ...errors import DelaysyncError
+from . import compiled_memory, numpy_engine
+from .base import EngineInput, EngineOutput, MemorySpec, Schedule
+
+__all__ = ["ENGINES", "EngineInput", "EngineOutput", "MemorySpec", "Schedule", "get_engine", "estimate_memory",
+           "compiled_available", "AUTO_MIN_AGENT_STEPS"]
+
+#: the choices of ``simulate(engine=...)``
+ENGINES = ("auto", "numpy", "compiled")
+#: below this many agent-steps ``engine="auto"`` keeps the numpy engine (JIT start-up would dominate)
+AUTO_MIN_AGENT_STEPS = 2_000_000
+
+_MODULES = {"numpy": f"{__name__}.numpy_engine", "compiled": f"{__name__}.compiled"}
+_ESTIMATORS = {"numpy": numpy_engine.estimate_memory, "compiled": compiled_memory.estimate_memory}
+
+
+def get_engine(name: str) -> ModuleType:
+    """The engine module registered as ``name`` (imports it: for ``compiled``, numba)."""
+    if name not in _MODULES:
+        raise DelaysyncError(f"simulation.engine must be one of {', '.join(ENGINES)}; got {name!r}")
+    return importlib.import_module(_MODULES[name])
+
+
+def estimate_memory(name: str, spec: MemorySpec) -> int:
+    """Peak bytes of a run of engine ``name`` (no engine module beyond its estimator is imported)."""
+    return int(_ESTIMATORS[name](spec))
+
+
+def compiled_available() -> bool:
+    """Whether the compiled engine can run: numba importable (asks the engine once it is loaded)."""
+    mod = sys.modules.get(_MODULES["compiled"])
+    if mod is not None:
+        return mod.numba_available()
+    if importlib.util.find_spec("numba") is None:
+        return False
+    return get_engine("compiled").numba_available()

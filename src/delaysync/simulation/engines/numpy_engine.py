@@ -1,0 +1,181 @@
+"""Time-major numpy engine: all agents advance one step at a time.
+
+Agents are laid out group by group (a group = one model and its controller) so each group
+is a contiguous block; per step and group the update is two matrix products on the stacked
+state W = [x, x_c] plus one gather per delayed channel from the ring buffers.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ...closedloop import local_loop
+from .base import EngineInput, EngineOutput, MemorySpec
+
+__all__ = ["NAME", "run", "estimate_memory"]
+
+NAME = "numpy"
+
+
+def _layout(tree, groups):
+    perm = np.concatenate([g.index for g in groups]).astype(np.int64)
+    N = perm.size
+    pos = np.empty(N, np.int64)
+    pos[perm] = np.arange(N)
+    parent = tree.parent[perm]
+    par_node = np.where(parent >= 0, pos[np.maximum(parent, 0)] + 1, 0)  # node 0 = exosystem
+    bounds = np.concatenate([[0], np.cumsum([g.index.size for g in groups])])
+    return perm, pos, par_node, bounds
+
+
+def _group_matrices(g):
+    M, N, O = local_loop(g.agent, g.controller)  # W⁺ = M W + N (ζ̄, ζ̂), (y, ξ) = O W
+    p = g.agent.p
+    return tuple(np.ascontiguousarray(m) for m in (M, N[:, :p], N[:, p:], O))
+
+
+def _delay_tables(kap, par_node, L, Nn):
+    """Flat ring-buffer indices for every slot k mod L: table[s][i] = ((s − κ_i) mod L)·Nn + parent_i."""
+    slots = np.arange(L, dtype=np.int64)[:, None]
+    dtype = np.int32 if L * Nn < 2**31 else np.int64
+    return (((slots - kap[None, :]) % L) * Nn + par_node[None, :]).astype(dtype)
+
+
+def estimate_memory(s: MemorySpec) -> int:
+    """Peak bytes: ring buffers of max delay + 1 steps for all agents, states, temporaries, recordings."""
+    buffers = (s.max_delay + 1) * (s.N + 1) * s.p + (s.max_protocol_delay + 1) * (s.N + 1) * s.n_shared
+    per_agent = 3 * (s.n_state + s.n_ctrl + s.p + s.n_shared) + 6 * (s.p + s.n_shared) + 4 * max(s.n_state, s.p) + 4
+    rec = (s.steps + 1) * (s.N if s.record_errors else 0) + (s.steps + 1) * s.n_recorded * (s.n_state + s.p)
+    ref = (s.steps + 1) * (s.n_state + s.p) * 2
+    network = 12 * s.N  # parent, weight, delays, path delays, coefficients, indices
+    return int(8 * (buffers + s.N * per_agent + network + rec + ref))
+
+
+def _error_norms(k: int, sig, refT, pd, pd_max: int, diff, sq, max_error) -> np.ndarray:
+    """‖e_i(k)‖ = ‖signal_i(k) − ref(k − κ_ir)‖ per agent (NaN for k < κ_ir); sets max_error[k]."""
+    j = k - pd
+    if k >= pd_max:
+        np.take(refT, j, axis=1, out=diff)
+        np.subtract(sig, diff, out=diff)
+        np.einsum("ij,ij->j", diff, diff, out=sq)
+        nrm = np.sqrt(sq)
+        max_error[k] = nrm.max()
+        return nrm
+    valid = j >= 0
+    np.take(refT, np.maximum(j, 0), axis=1, out=diff)
+    np.subtract(sig, diff, out=diff)
+    nrm = np.sqrt(np.einsum("ij,ij->j", diff, diff))
+    nrm[~valid] = np.nan
+    if valid.any():
+        max_error[k] = nrm[valid].max()
+    return nrm
+
+
+class _Recorder:
+    """Trajectories of the recorded agents and, if asked, every agent's error norm."""
+
+    def __init__(self, inp: EngineInput, pos, bounds, p: int):
+        steps, N, rec_idx = inp.steps, inp.tree.n_agents, inp.rec_idx
+        self.groups, self.pos, self.bounds = inp.groups, pos, bounds
+        self.n_rec = rec_idx.size
+        self.rec_pos = pos[rec_idx] if self.n_rec else rec_idx
+        n_max = max(g.agent.n for g in inp.groups)
+        self.states = np.full((steps + 1, self.n_rec, n_max), np.nan) if self.n_rec else None
+        self.outputs = np.empty((steps + 1, self.n_rec, p)) if self.n_rec else None
+        self.rec_group = np.searchsorted(bounds, self.rec_pos, side="right") - 1 if self.n_rec else None
+        self.errors = np.empty((steps + 1, N)) if inp.record_errors else None
+
+    def record(self, k: int, nrm, y, W) -> None:
+        if self.errors is not None:
+            self.errors[k] = nrm[self.pos]
+        if self.n_rec:
+            self.outputs[k] = y[:, self.rec_pos].T
+            for r, (sp, gi) in enumerate(zip(self.rec_pos, self.rec_group)):
+                n_g = self.groups[gi].agent.n
+                self.states[k, r, :n_g] = W[gi][:n_g, sp - self.bounds[gi]]
+
+
+def _advance(W, Wn, mats, tmp, bounds, zbar, zhat) -> None:
+    """W⁺ = M W + N_1 ζ̄ + N_2 ζ̂, group by group, into Wn."""
+    for gi, (w, wn, m, t) in enumerate(zip(W, Wn, mats, tmp)):
+        s, e = bounds[gi], bounds[gi + 1]
+        np.matmul(m[0], w, out=wn)
+        np.matmul(m[1], zbar[:, s:e], out=t)
+        wn += t
+        np.matmul(m[2], zhat[:, s:e], out=t)
+        wn += t
+
+
+def _initial_W(groups, X0) -> list[np.ndarray]:
+    W = []
+    for g, x0 in zip(groups, X0):
+        w = np.zeros((g.agent.n + g.controller.nc, g.index.size))
+        w[: g.agent.n] = x0.T
+        W.append(w)
+    return W
+
+
+def run(inp: EngineInput) -> EngineOutput:
+    """Run the closed loop; per-agent final errors, per-step max error and recordings.
+
+    Layout is component-major (arrays of shape (dim, N)) so each step is a handful of long
+    BLAS products and gathers.
+    """
+    tree, groups, steps = inp.tree, inp.groups, inp.steps
+    N = tree.n_agents
+    perm, pos, par_node, bounds = _layout(tree, groups)
+    p = groups[0].agent.p
+    nxi = groups[0].controller.n_shared
+    c = tree.coefficients[perm][None, :]
+    kap, kaph, pd = tree.delay[perm], tree.protocol_delay[perm], tree.path_delays[perm]
+    pd_max = int(pd.max())
+    Ly, Lx, Nn = int(kap.max()) + 1, int(kaph.max()) + 1, N + 1
+    tab_y = _delay_tables(kap, par_node, Ly, Nn)
+    tab_x = _delay_tables(kaph, par_node, Lx, Nn)
+    mats = [_group_matrices(g) for g in groups]
+    W = _initial_W(groups, inp.X0)
+    Wn = [np.empty_like(w) for w in W]
+    tmp = [np.empty_like(w) for w in W]
+    yxi = np.empty((p + nxi, N))
+    # ring buffers, slot-major: node j at slot s sits in column s·Nn + j (node 0 = exosystem)
+    Yb, Xb = np.zeros((p, Ly * Nn)), np.zeros((nxi, Lx * Nn))
+    zbar, ypar = np.empty((p, N)), np.empty((p, N))
+    zhat, xipar = np.empty((nxi, N)), np.empty((nxi, N))
+    refT = np.ascontiguousarray(inp.reference.T)
+    yrT = np.ascontiguousarray(inp.yr.T)
+    rec = _Recorder(inp, pos, bounds, p)
+    max_error = np.full(steps + 1, np.nan)
+    n0 = groups[0].agent.n  # identical agents (state errors) form one group
+    tick = max(1, steps // 100)
+    diff, sq = np.empty((refT.shape[0], N)), np.empty(N)
+    for k in range(steps + 1):
+        for gi, (w, m) in enumerate(zip(W, mats)):
+            np.matmul(m[3], w, out=yxi[:, bounds[gi]:bounds[gi + 1]])
+        y, xi = yxi[:p], yxi[p:]
+        sy, sx = (k % Ly) * Nn, (k % Lx) * Nn
+        if k == 0 and inp.history == "initial":
+            for s in range(Ly):
+                Yb[:, s * Nn + 1:(s + 1) * Nn] = y
+                Yb[:, s * Nn] = yrT[:, 0]
+        Yb[:, sy + 1:sy + Nn] = y
+        Yb[:, sy] = yrT[:, k]
+        Xb[:, sx + 1:sx + Nn] = xi
+        Xb[:, sx] = 0.0
+        nrm = _error_norms(k, y if inp.hetero else W[0][:n0], refT, pd, pd_max, diff, sq, max_error)
+        rec.record(k, nrm, y, W)
+        if k == steps:
+            errors_final = nrm[pos].copy()
+            break
+        np.take(Yb, tab_y[k % Ly], axis=1, out=ypar)
+        np.take(Xb, tab_x[k % Lx], axis=1, out=xipar)
+        np.subtract(y, ypar, out=zbar)
+        zbar *= c
+        np.subtract(xi, xipar, out=zhat)
+        zhat *= c
+        _advance(W, Wn, mats, tmp, bounds, zbar, zhat)
+        W, Wn = Wn, W
+        if inp.progress is not None and k % tick == 0:
+            inp.progress(k, steps)
+    if inp.progress is not None:
+        inp.progress(steps, steps)
+    return EngineOutput(errors_final, max_error, NAME, errors=rec.errors, states=rec.states, outputs=rec.outputs)

@@ -1,0 +1,118 @@
+"""The result of a run: errors, verdict, recordings and the JSON summary of ``delaysync run --json``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .._version import __version__
+from ..analysis import Verdict
+from ..errors import DelaysyncError
+
+__all__ = ["SimulationResult"]
+
+
+def _label_position(labels, label) -> int:
+    try:
+        return labels.index(label)
+    except ValueError:
+        raise DelaysyncError(f"node {label!r} is not in the network") from None
+
+
+@dataclass
+class SimulationResult:
+    """What a run produces. Arrays over agents use the tree's internal order (``labels``).
+
+    Attributes
+    ----------
+    errors_final : ndarray (N,)
+        ‖e_i(T)‖, NaN for agents with κ_ir > T.
+    max_error : ndarray (T+1,)
+        max_i ‖e_i(k)‖ over agents with k ≥ κ_ir (NaN when none).
+    reference : ndarray (T+1, dim)
+        The signal being tracked, undelayed: x_r(k) (state errors) or y_r(k) (output errors).
+    errors : ndarray (T+1, N) or None
+        ‖e_i(k)‖ for every agent and step (NaN where k < κ_ir), only when asked for.
+    recorded_labels, states, outputs
+        Recorded trajectories (states padded with NaN to the largest n) for the labels asked for.
+    """
+
+    labels: tuple
+    path_delays: np.ndarray
+    steps: int
+    error_kind: str
+    errors_final: np.ndarray
+    max_error: np.ndarray
+    reference: np.ndarray
+    reference_output: np.ndarray
+    tolerance: float
+    bound: float
+    synchronized: bool
+    settling_step: int | None
+    transient_peak: float
+    simulate_seconds: float
+    seed: int | None
+    protocol_kind: str
+    message: str = ""
+    errors: np.ndarray | None = None
+    recorded_labels: tuple = ()
+    states: np.ndarray | None = None
+    outputs: np.ndarray | None = None
+    scenario_name: str | None = None
+    scenario_text: str | None = None
+    engine: str = "numpy"
+    version: str = __version__
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def verdict(self) -> Verdict:
+        """The run's verdict as one typed value."""
+        return Verdict(self.synchronized, self.settling_step, self.bound, self.tolerance, self.transient_peak,
+                       self.message)
+
+    @property
+    def n_agents(self) -> int:
+        return len(self.labels)
+
+    @property
+    def max_error_final(self) -> float:
+        return float(np.nanmax(self.errors_final)) if np.any(~np.isnan(self.errors_final)) else float("nan")
+
+    def error_of(self, label) -> np.ndarray:
+        """‖e_i(k)‖ for one recorded label (requires ``errors`` to be recorded)."""
+        if self.errors is None:
+            raise DelaysyncError("errors were not recorded: simulate(..., record_errors=True)")
+        i = _label_position(self.labels, label)
+        return self.errors[:, i]
+
+    def summary(self, errors_limit: int = 10_000) -> dict:
+        """The JSON summary of ``delaysync run --json`` (SPEC §5)."""
+        out = {
+            "scenario": self.scenario_name,
+            "agents": self.n_agents,
+            "steps": self.steps,
+            "protocol": self.protocol_kind,
+            "max_error_final": _num(self.max_error_final),
+            "synchronized": bool(self.synchronized),
+            "settling_step": self.settling_step,
+            "tolerance": self.tolerance,
+            "error_bound": self.bound,
+            "transient_peak": _num(self.transient_peak),
+            "max_path_delay": int(np.max(self.path_delays)),
+            "simulate_seconds": self.simulate_seconds,
+            "seed": self.seed,
+            "engine": self.engine,
+            "version": self.version,
+            "error_kind": self.error_kind,
+            "message": self.message,
+        }
+        if self.n_agents <= errors_limit:
+            out["errors_final"] = {str(lab): _num(v) for lab, v in zip(self.labels, self.errors_final)}
+        out.update(self.extra)
+        return out
+
+
+def _num(v) -> float | None:
+    v = float(v)
+    return v if np.isfinite(v) else None

@@ -1,0 +1,209 @@
+"""The simulator: one entry point for every protocol in the generic form.
+
+The exosystem is node 0 (the root's parent): its output is y_r and its shared variable is 0,
+so the root and every other agent go through one code path (paper eqs. (zetabar2), (add_1)).
+Delayed signals come from ring buffers of length max(κ)+1 and max(κ̂)+1, so memory is
+O(N · max delay), never O(N · T) unless trajectories are asked for. :func:`simulate` checks the
+options, pairs agents with their controllers, picks an engine from the registry within the
+memory available, runs it and judges the run (:func:`delaysync.analysis.verdict`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._validate import as_float, as_int, as_vector
+from ..analysis import verdict
+from ..closedloop import Group, make_groups
+from ..errors import DelaysyncError, ModelError
+from ..models import Exosystem
+from ..network import Tree
+from . import engines, memory
+from .engines import EngineInput, EngineOutput, compiled_memory
+from .result import SimulationResult
+
+__all__ = ["simulate", "initial_states", "default_record", "DEFAULT_RECORD_LIMIT"]
+
+DEFAULT_RECORD_LIMIT = 50  #: "all" trajectories are recorded by default only up to this many agents
+
+
+@dataclass(frozen=True)
+class _Options:
+    steps: int
+    seed: int | None
+    history: str
+    tolerance: float
+
+
+def _check_options(steps, seed, history, tolerance) -> _Options:
+    steps = as_int(steps, "simulation.steps", low=0)
+    if seed is not None:
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise DelaysyncError(f"simulation.seed must be an integer ≥ 0 or None; got {seed!r}")
+        seed = as_int(seed, "simulation.seed", low=0)
+    if history not in ("zero", "initial"):
+        raise DelaysyncError(f"simulation.history must be 'zero' or 'initial'; got {history!r}")
+    return _Options(steps, seed, history, as_float(tolerance, "simulation.tolerance", positive=True))
+
+
+def _find_label(tree: Tree, lab, what: str = "simulation.initial") -> int:
+    i = tree.find(lab)
+    if i is None:
+        raise ModelError(f"{what}: node {lab!r} is not in the network")
+    return i
+
+
+def _group_row(groups: list[Group], i: int) -> tuple[int, int]:
+    """(group, row) of internal agent i; each ``g.index`` is sorted, so no per-agent map is built."""
+    for gi, g in enumerate(groups):
+        row = int(np.searchsorted(g.index, i))
+        if row < g.index.size and g.index[row] == i:
+            return gi, row
+    raise ModelError(f"agent {i} belongs to no model group")  # unreachable: groups cover every agent
+
+
+def initial_states(tree: Tree, groups: list[Group], initial=None, seed=0, scale: float = 1.0) -> list[np.ndarray]:
+    """Agent states per group: standard normal with ``seed`` (× scale), overridden by label."""
+    rng = np.random.default_rng(seed)
+    states = [scale * rng.standard_normal((g.index.size, g.agent.n)) for g in groups]
+    for lab, vec in (initial or {}).items():
+        gi, row = _group_row(groups, _find_label(tree, lab))
+        states[gi][row] = as_vector(vec, f"simulation.initial[{str(lab)!r}]", size=groups[gi].agent.n)
+    return states
+
+
+def _record_indices(tree: Tree, record) -> np.ndarray:
+    if record == "all":
+        return np.arange(tree.n_agents)
+    if record is None:
+        return np.zeros(0, np.int64)
+    return np.array([_find_label(tree, lab, "record") for lab in record], dtype=np.int64)
+
+
+def _memory_spec(tree: Tree, groups: list[Group], steps: int, record_errors: bool, n_rec: int):
+    return engines.MemorySpec(tree.n_agents, steps, max(g.agent.n for g in groups),
+                              max(g.controller.nc for g in groups), groups[0].agent.p,
+                              groups[0].controller.n_shared, int(tree.delay.max()), int(tree.protocol_delay.max()),
+                              record_errors, n_rec)
+
+
+def _choose_engine(engine: str, spec, limit: int) -> tuple[str, dict]:
+    """The engine to run within ``limit`` bytes, and the estimates; numba is looked for only if needed."""
+    if engine not in engines.ENGINES:
+        raise DelaysyncError(f"simulation.engine must be one of {', '.join(engines.ENGINES)}; got {engine!r}")
+    if engine == "compiled":
+        engines.get_engine("compiled").require_numba()
+    need = {e: engines.estimate_memory(e, spec) for e in ("numpy", "compiled")}
+    if engine == "auto":
+        # compiled when numba is there and the run is long enough to amortise loading the kernels
+        big = spec.N * (spec.steps + 1) >= engines.AUTO_MIN_AGENT_STEPS
+        engine = "compiled" if (big or need["numpy"] > limit) and engines.compiled_available() else "numpy"
+        if engine == "compiled" and need["compiled"] > limit and need["numpy"] <= limit:
+            engine = "numpy"
+    if need[engine] > limit:
+        raise memory.memory_error(need[engine], limit)
+    return engine, need
+
+
+def _compiled_options(groups, hetero: bool, nsig: int, spec, need: int, limit: int) -> dict:
+    """Build the kernels (start-up, not timed) and the ring budget left by ``limit``."""
+    ec = engines.get_engine("compiled")
+    ec.prepare(groups, hetero, nsig)
+    D = max(spec.max_delay, spec.max_protocol_delay)
+    rings = compiled_memory.ring_bytes(compiled_memory.history_rows_bound(spec.N), spec.p + spec.n_shared, 1 + D)
+    return {"history_budget": int(min(compiled_memory.DEFAULT_HISTORY_BUDGET, max(0, (limit - (need - rings)) // 2)))}
+
+
+def _run_engine(name: str, requested: str, inp: EngineInput, spec, need: dict, limit: int) -> EngineOutput:
+    options = {}
+    if name == "compiled":
+        try:
+            options = _compiled_options(inp.groups, inp.hetero, inp.reference.shape[1], spec, need["compiled"], limit)
+        except DelaysyncError:
+            raise
+        except Exception as exc:  # pragma: no cover - a broken numba install
+            if requested == "compiled":
+                raise DelaysyncError(f"engine 'compiled' could not build its kernels: {exc}") from exc
+            name = "numpy"  # the compiled path is optional: numpy gives the same numbers
+    with np.errstate(all="ignore"):  # overflow shows up as a non-finite error and a clear verdict
+        return engines.get_engine(name).run(inp, **options)
+
+
+def _check_outputs(groups: list[Group], exosystem: Exosystem, hetero: bool) -> None:
+    p = groups[0].agent.p
+    if not hetero:
+        exosystem.check_matches(groups[0].agent)
+    for g in groups:
+        if g.agent.p != (exosystem.p if hetero else p):
+            raise ModelError(f"{g.agent.name}.C has {g.agent.p} outputs; the exosystem has {exosystem.p}")
+
+
+def simulate(tree: Tree, protocol, exosystem: Exosystem, steps: int, *, agents=None, initial=None, seed=0,
+             history: str = "zero", tolerance: float = 1e-6, record=None, record_errors: bool = False,
+             initial_scale: float = 1.0, progress: Callable[[int, int], None] | None = None,
+             memory_limit: int | None = None, engine: str = "auto") -> SimulationResult:
+    """Simulate the delayed closed loop for ``steps`` steps.
+
+    Parameters
+    ----------
+    tree : Tree
+        The network (any directed spanning tree, any delays).
+    protocol : HomogeneousProtocol or HeterogeneousProtocol
+        Designed beforehand from the agent models alone.
+    exosystem : Exosystem
+        The reference generator (homogeneous: the agents' own A and C, paper eq. (exo)).
+    steps : int
+        Horizon T; k = 0 .. T.
+    agents : optional
+        Heterogeneous: mapping label → Agent, or (models, model_index per internal agent).
+    initial : mapping label → state, optional
+        Explicit agent states; the others are drawn N(0, initial_scale²) with ``seed``.
+    history : {"zero", "initial"}
+        What a not-yet-arrived value counts as: zero, or the sender's initial value.
+    record : None, "all" or sequence of labels
+        Whose state/output trajectories to keep (None: nobody; memory stays O(N)).
+    record_errors : bool
+        Keep ‖e_i(k)‖ for all agents and steps ((T+1)·N floats).
+    progress : callable(k, T), optional
+        Called now and then during the run (the CLI draws a progress bar with it).
+    memory_limit : int, optional
+        Bytes the run may use (default: the memory available now).
+    engine : {"auto", "numpy", "compiled"}
+    """
+    opt = _check_options(steps, seed, history, tolerance)
+    groups = make_groups(tree, protocol, agents)
+    hetero = protocol.heterogeneous
+    _check_outputs(groups, exosystem, hetero)
+    rec_idx = _record_indices(tree, record)
+    spec = _memory_spec(tree, groups, opt.steps, record_errors, rec_idx.size)
+    limit = memory.available_memory() if memory_limit is None else memory_limit
+    name, need = _choose_engine(engine, spec, limit)
+    X0 = initial_states(tree, groups, initial, opt.seed, initial_scale)
+    with np.errstate(all="ignore"):  # x_r(k), y_r(k) for k = 0..T, computed once (O(T), not O(N·T))
+        xr = exosystem.trajectory(0, opt.steps + 1)
+        yr = xr @ exosystem.C.T
+    inp = EngineInput(tree, groups, X0, xr, yr, opt.steps, hetero, opt.history, rec_idx, record_errors, progress)
+    t0 = time.perf_counter()
+    out = _run_engine(name, engine, inp, spec, need, limit)
+    secs = time.perf_counter() - t0 - out.setup_seconds  # allocating the engine's buffers is start-up
+    v = verdict(out.errors_final, out.max_error, inp.reference, opt.tolerance, tree.path_delays)
+    return SimulationResult(
+        labels=tree.labels, path_delays=tree.path_delays, steps=opt.steps, error_kind="output" if hetero else "state",
+        errors_final=out.errors_final, max_error=out.max_error, reference=inp.reference, reference_output=yr,
+        tolerance=v.tolerance, bound=v.bound, synchronized=v.synchronized, settling_step=v.settling_step,
+        transient_peak=v.transient_peak, simulate_seconds=secs, seed=opt.seed, protocol_kind=protocol.kind,
+        message=v.message, errors=out.errors, recorded_labels=tuple(tree.labels[i] for i in rec_idx),
+        states=out.states, outputs=out.outputs, engine=out.engine, extra={"setup_seconds": out.setup_seconds},
+    )
+
+
+def default_record(tree: Tree, limit: int = DEFAULT_RECORD_LIMIT) -> Sequence | str:
+    """"all" for small networks, else the root and a handful of the deepest agents."""
+    if tree.n_agents <= limit:
+        return "all"
+    deepest = np.argsort(tree.path_delays)[-(limit - 1):]
+    return [tree.labels[0]] + [tree.labels[i] for i in deepest if i != 0]
