@@ -9,24 +9,24 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 import delaysync
+from delaysync.analysis.amplification import freq_response, hop_amplification, hop_system
 from delaysync.cli import main
 from delaysync.errors import DelaysyncError
+from delaysync.plotting import plot_sweep
 from delaysync.scenarios import load_scenario
 from delaysync.sweep import (
     COLUMNS,
     Context,
-    _hop_system,
-    hop_amplification,
     load_sweep,
     observed_growth,
     parse_sweep,
-    plot_sweep,
     rerun_trial,
     run_sweep,
     run_trial,
@@ -34,6 +34,8 @@ from delaysync.sweep import (
     trial_params,
     trial_seed_sequence,
 )
+
+from reference_loop import reference_simulation
 
 SRC = str(Path(delaysync.__file__).resolve().parents[1])
 
@@ -84,7 +86,7 @@ def _env():
 
 
 def _strip(rows):
-    return [{k: v for k, v in r.items() if k != "seconds"} for r in rows]
+    return [{k: v for k, v in (r if isinstance(r, dict) else r.to_dict()).items() if k != "seconds"} for r in rows]
 
 
 def _read_csv(path):
@@ -165,19 +167,56 @@ def test_trial_seeds_come_from_seedsequence_spawn(small):
 def test_horizon_covers_path_delays_and_extends(small):
     sw, proto = small
     row = run_trial(Context(sw, proto), 1)
-    assert row["horizon"] >= row["max_path_delay"] + 60 + 25 * row["depth"]
+    assert row.horizon >= row.max_path_delay + 60 + 25 * row.depth
     # a rule with (almost) no settle margin: trials are extended until they synchronize
     tight = parse_sweep(SMALL + "[simulation]\nsettle_base = 0\nsettle_per_depth = 0\nmax_extensions = 8\n")
     rows = [run_trial(Context(tight, proto), t) for t in range(4)]
-    assert all(r["synchronized"] for r in rows)
-    assert any(r["extensions"] > 0 for r in rows)
+    assert all(r.synchronized for r in rows)
+    assert any(r.extensions > 0 for r in rows)
     for r in rows:
-        assert r["horizon"] == r["max_path_delay"] + 10 * 2 ** r["extensions"]
-        assert r["settling_step"] >= r["max_path_delay"]
+        assert r.horizon == r.max_path_delay + 10 * 2 ** r.extensions
+        assert r.settling_step >= r.max_path_delay
 
 
 # ------------------------------------------------------------------ run, rerun, scenario round trip
+def _independent_final_error(scenario_path):
+    """max_i ‖e_i(T)‖ and the bound of a trial scenario, from the plain reference loop of Protocol 2.
+
+    The initial agent states are taken from the library's run (they come from its seeded draw);
+    everything after k = 0 — the protocol equations, the delays, the path delays κ_ir, the
+    reference x_r(k) = A^k x_r(0) and the bound — is computed here, independently.
+    """
+    sc = load_scenario(scenario_path)
+    proto = sc.design()
+    tree = sc.tree
+    labels = list(tree.labels)
+    res = sc.simulate(proto, record=labels)
+    x0 = {lab: res.states[0, r] for r, lab in enumerate(res.recorded_labels)}
+    edges = {tree.labels[i]: (tree.labels[int(tree.parent[i])], float(tree.weight[i]), int(tree.delay[i]),
+                              int(tree.protocol_delay[i])) for i in range(1, tree.n_agents)}
+    root = tree.labels[0]
+    A, C = sc.agent.A, sc.agent.C
+    x, xr = reference_simulation(edges, root, tree.root_delay, A, sc.agent.B, C, proto.K, proto.H,
+                                 sc.exosystem.x0, x0, sc.steps, history=sc.history)
+    kappa = {root: tree.root_delay}
+    todo = list(edges)
+    while todo:  # path delays by walking up to the root, not from the library's accumulation
+        lab = todo.pop(0)
+        par = edges[lab][0]
+        if par in kappa:
+            kappa[lab] = kappa[par] + edges[lab][2]
+        else:
+            todo.append(lab)
+    T = sc.steps
+    assert res.error_kind == "state"
+    errs = [np.linalg.norm(x[lab][T] - xr[T - kappa[lab]]) for lab in kappa]
+    bound = sc.tolerance * (1 + max(np.linalg.norm(v) for v in xr))
+    return max(errs), bound, max(kappa.values())
+
+
 def test_small_sweep_cli_json_plot_rerun(tmp_path, capsys):
+    import matplotlib.image as mpimg
+
     f = tmp_path / "small.toml"
     f.write_text(SMALL)
     out, png = tmp_path / "res.csv", tmp_path / "res.png"
@@ -185,23 +224,33 @@ def test_small_sweep_cli_json_plot_rerun(tmp_path, capsys):
     summary = json.loads(capsys.readouterr().out)
     assert rc == 0
     assert summary["trials"] == 10 and summary["synchronized"] == 10 and summary["failed"] == []
-    assert summary["worst_error"] <= summary["worst_error_over_bound"] * 2 and summary["worst_trial"] in range(10)
-    amp = summary["hop_amplification"]
-    assert amp["hinf"] >= amp["growth_rate"] >= amp["growth_rate_equal_delays"] > 0
-    assert png.stat().st_size > 10_000
     rows = _read_csv(out)
     assert [int(r["trial"]) for r in rows] == list(range(10)) and tuple(rows[0]) == COLUMNS
-    # --rerun reproduces the row, and the written scenario reproduces it through `delaysync run`
-    scen = tmp_path / "t6.toml"
-    assert main(["sweep", str(f), "--rerun", "6", "--write-scenario", str(scen), "--json"]) == 0
-    again = json.loads(capsys.readouterr().out)
-    for k in ("N", "depth", "max_path_delay", "horizon", "final_error", "transient_peak", "settling_step"):
-        assert str(again[k]) == rows[6][k] or float(again[k]) == float(rows[6][k])
-    assert main(["run", str(scen), "--json"]) == 0
-    run = json.loads(capsys.readouterr().out)
-    assert run["max_error_final"] == again["final_error"]
-    assert run["transient_peak"] == again["transient_peak"] and run["settling_step"] == again["settling_step"]
-    assert run["steps"] == again["horizon"] and run["agents"] == again["N"]
+    # the summary's worst trial is the largest error relative to its bound, read off the table
+    ratios = [float(r["final_error"]) / float(r["bound"]) for r in rows]
+    assert summary["worst_trial"] == int(np.argmax(ratios)) and summary["worst_error_over_bound"] == max(ratios)
+    amp = summary["hop_amplification"]
+    assert amp["hinf"] >= amp["growth_rate"] >= amp["growth_rate_equal_delays"] > 0
+    # the two smallest trials, re-run alone and recomputed by the independent loop: below the bound
+    for t in sorted(range(10), key=lambda k: int(rows[k]["N"]) * int(rows[k]["horizon"]))[:2]:
+        scen = tmp_path / f"t{t}.toml"
+        assert main(["sweep", str(f), "--rerun", str(t), "--write-scenario", str(scen), "--json"]) == 0
+        again = json.loads(capsys.readouterr().out)
+        err, bound, kmax = _independent_final_error(scen)
+        assert err <= bound and kmax == int(rows[t]["max_path_delay"]) == again["max_path_delay"]
+        assert err == pytest.approx(float(rows[t]["final_error"]), rel=1e-6, abs=1e-3 * bound)
+        assert bound == pytest.approx(float(rows[t]["bound"]), rel=1e-12)
+        assert again["horizon"] == int(rows[t]["horizon"]) and again["final_error"] == float(rows[t]["final_error"])
+        assert main(["run", str(scen), "--json"]) == 0
+        run = json.loads(capsys.readouterr().out)
+        assert run["max_error_final"] == again["final_error"] and run["steps"] == again["horizon"]
+    # the figure: a decodable PNG of the requested size (16 × 4.8 in at 110 dpi) with drawn content
+    img = mpimg.imread(png)
+    assert img.shape[:2] == (528, 1760)
+    rgb = img[..., :3]
+    assert (rgb.min(axis=2) < 0.9).mean() > 0.01  # not blank: axes, labels and points
+    blue = (rgb[..., 2] > rgb[..., 0] + 0.25) & (rgb[..., 2] > 0.5)  # tab:blue points of synchronized trials
+    assert blue.sum() > 50
     # an existing table is never overwritten without --resume
     assert main(["sweep", str(f), "--out", str(out), "--jobs", "1"]) == 2
 
@@ -211,13 +260,13 @@ def test_heterogeneous_sweep_and_rerun_scenario(tmp_path, dealing):
     sw = parse_sweep(HET.format(dealing=dealing))
     proto = sw.scenario.design()
     rows = run_sweep(sw, tmp_path / "h.csv", jobs=1, protocol=proto)
-    assert len(rows) == 6 and all(r["synchronized"] for r in rows)
+    assert len(rows) == 6 and all(r.synchronized for r in rows)
     row, text = rerun_trial(sw, 2, proto)
     p = tmp_path / "h2.toml"
     p.write_text(text)
     res = load_scenario(p).simulate()
-    assert res.max_error_final == row["final_error"] == rows[2]["final_error"]
-    assert res.n_agents == row["N"] and res.steps == row["horizon"]
+    assert res.max_error_final == row.final_error == rows[2].final_error
+    assert res.n_agents == row.N and res.steps == row.horizon
 
 
 # ------------------------------------------------------------------ resume after SIGKILL
@@ -269,7 +318,7 @@ def test_resume_refuses_another_sweep(tmp_path, small):
     with pytest.raises(DelaysyncError, match="different sweep"):
         run_sweep(other, out, resume=True, jobs=1, protocol=proto)
     rows = run_sweep(sw, out, resume=True, jobs=1, protocol=proto)  # extends 3 → 10 trials
-    assert [r["trial"] for r in rows] == list(range(10))
+    assert [r.trial for r in rows] == list(range(10))
 
 
 # ------------------------------------------------------------------ engines
@@ -285,49 +334,64 @@ def test_joblib_parallel_and_dask_give_identical_results(tmp_path, small):
 
 
 # ------------------------------------------------------------------ amplification, summary, plot
-def test_hop_system_matches_the_closed_loop_matrix():
-    """The per-hop map is read off the simulator's own delay-free closed loop (analysis.closed_loop_matrix)."""
-    from delaysync.analysis import closed_loop_matrix
-    from delaysync.network import path_tree
+def _one_hop_by_simulation(agent, K, H, c, omega, v, steps=4000):
+    """The child's (x, χ) response to its parent's (y, χ) = v e^{jωk}, from Protocol 2's own equations.
 
-    for name in ("paper-ex1-case3", "paper-ex2-case3"):
-        sc = load_scenario(name)
-        proto = sc.design()
-        agent, ctrl = proto.controllers()[0]
-        tree = path_tree(3, weight=1.5)
-        M_full = closed_loop_matrix(tree, [(agent, ctrl, np.arange(3))])
-        d = agent.n + ctrl.nc
-        c = 1.5 / 3.5
-        M, Nin, Cout = _hop_system(agent, ctrl, c)
-        assert np.allclose(M_full[2 * d:, 2 * d:], M)
-        assert np.allclose(M_full[2 * d:, d:2 * d], Nin @ Cout)  # child rows, parent columns
-        assert np.allclose(M_full[d:2 * d, :d], Nin @ Cout)
+    One agent with parent signals given (no delays: D(z) is a separate factor), written straight
+    from the paper's protocol (as in tests/reference_loop.py); complex signals, since the loop is
+    linear with real matrices. Returns lim e^{−jωk} (y_i(k), χ_i(k)): the transfer times v.
+    """
+    A, B, C = agent.A, agent.B, agent.C
+    n, p = A.shape[0], C.shape[0]
+    x, xh, chi = (np.zeros(n, complex) for _ in range(3))
+    for k in range(steps):
+        par = v * np.exp(1j * omega * k)
+        zbar = c * (C @ x - par[:p])
+        zhat = c * (chi - par[p:])
+        u = -K @ chi
+        x, xh, chi = A @ x + B @ u, A @ xh - B @ K @ zhat + H @ (zbar - C @ xh), A @ chi + B @ u + A @ xh - A @ zhat
+    return np.concatenate([C @ x, chi]) * np.exp(-1j * omega * steps)
+
+
+@pytest.mark.parametrize("name", ["paper-ex1-case2", "paper-ex1-case3"])
+def test_hop_transfer_matches_a_simulated_hop(name):
+    """G_c(e^{jω}) of the amplification analysis against one hop simulated with a sinusoidal parent."""
+    sc = load_scenario(name)
+    proto = sc.design()
+    agent, ctrl = proto.controllers()[0]
+    rng = np.random.default_rng(4)
+    for c, omega in ((1.5 / 3.5, 0.7), (0.2, 2.1)):
+        M, Nin, Cout = hop_system(agent, ctrl, c)
+        G = freq_response(M, Nin, Cout, np.array([omega]))[0]
+        v = rng.normal(size=G.shape[1]) + 1j * rng.normal(size=G.shape[1])
+        sim = _one_hop_by_simulation(agent, proto.K, proto.H, c, omega, v)
         assert np.max(np.abs(np.linalg.eigvals(M))) < 1
+        assert np.allclose(G @ v, sim, rtol=1e-7, atol=1e-9 * np.abs(sim).max())
 
 
 def test_amplification_predicts_peak_growth_on_paths(small):
     sw, proto = small
     amp = hop_amplification(proto, [0.5, 1.0, 2.0])
-    assert amp["growth_rate"] > 1.5  # mismatched κ, κ̂ phases amplify per hop
-    assert amp["growth_rate_equal_delays"] <= 1.0 + 1e-6
+    assert amp.growth_rate > 1.5  # mismatched κ, κ̂ phases amplify per hop
+    assert amp.growth_rate_equal_delays <= 1.0 + 1e-6
     paths = parse_sweep(SMALL.replace('generator = ["random", "kary", "path", "star"]', 'generator = "path"')
                         .replace("agents = [3, 8]", "agents = [2, 14]").replace("trials = 10", "trials = 14"))
     rows = [run_trial(Context(paths, proto), t) for t in range(14)]
-    assert all(r["synchronized"] for r in rows)
+    assert all(r.synchronized for r in rows)
     g = observed_growth(rows)
-    assert 1.0 < g <= amp["hinf"]
+    assert 1.0 < g <= amp.hinf
     s = summarize(paths, rows, amp)
-    assert s["observed_growth_per_hop"] == g and s["synchronized"] == 14
+    assert s.observed_growth_per_hop == g and s.synchronized == 14
 
 
 def test_plot_sweep_writes_png(tmp_path, small):
     sw, proto = small
     rows = [run_trial(Context(sw, proto), t) for t in range(5)]
-    rows[0] = dict(rows[0], synchronized=False, settling_step=None)
+    rows[0] = replace(rows[0], synchronized=False, settling_step=None)
     plot_sweep(rows, tmp_path / "p.png", {"growth_rate": 3.0}, title="t")
     assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
     s = summarize(sw, rows)
-    assert s["failed"] == [0] and s["synchronized"] == 4 and s["pass_rate"] == 0.8
+    assert s.failed == [0] and s.synchronized == 4 and s.pass_rate == 0.8
 
 
 def test_bad_jobs_and_rerun_out_of_range_are_bad_input(tmp_path, capsys):
@@ -354,4 +418,4 @@ def test_sweep_runs_without_joblib(tmp_path, monkeypatch):
     monkeypatch.setattr(builtins, "__import__", no_joblib)
     sw = load_sweep("sweep-homogeneous", trials=3)
     rows = run_sweep(sw, tmp_path / "t.csv", jobs=-1)
-    assert sorted(r["trial"] for r in rows) == [0, 1, 2] and all(r["synchronized"] for r in rows)
+    assert sorted(r.trial for r in rows) == [0, 1, 2] and all(r.synchronized for r in rows)

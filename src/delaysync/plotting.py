@@ -1,11 +1,19 @@
 """Figures like the paper's: trajectories with the reference, errors on a log scale, the tree.
 
-Library functions return matplotlib Figures and never call ``plt.show()``.
+Library functions return matplotlib Figures and never call ``plt.show()``; figures are written
+whole or not at all (:func:`save_figure`).
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
+
+from .io.files import atomic_write
+from .sweep.summary import observed_growth
+
+__all__ = ["draw_tree", "plot_result", "plot_sweep", "recorded_errors", "save_figure", "sweep_figure", "tree_layout"]
 
 
 def _figure(**kw):
@@ -135,11 +143,74 @@ def plot_result(result, tree, title: str | None = None):
     return fig
 
 
-def save_figure(fig, path) -> None:
+def save_figure(fig, path, what: str = "--plot") -> None:
     """Write a figure atomically (temporary file, then rename): whole or not at all."""
-    from pathlib import Path
-
-    from ._files import atomic_write
-
     fmt = Path(path).suffix.lstrip(".").lower() or "png"
-    atomic_write(path, lambda tmp: fig.savefig(tmp, format=fmt, dpi=110))
+    atomic_write(path, lambda tmp: fig.savefig(tmp, format=fmt, dpi=110), what=what)
+
+
+def _sweep_columns(rows) -> dict:
+    """The rows' columns as float arrays (None → NaN) for the sweep figure."""
+    def col(get):
+        return np.array([np.nan if get(r) is None else get(r) for r in rows], float)
+
+    return {"sync": np.array([r.synchronized for r in rows], bool), "depth": col(lambda r: r.depth),
+            "dmax": col(lambda r: max(r.max_delay, r.max_protocol_delay)), "settle": col(lambda r: r.settling_step),
+            "fe": col(lambda r: r.final_error), "N": col(lambda r: r.N), "peak": col(lambda r: r.transient_peak),
+            "scale": col(lambda r: r.initial_scale or 1.0)}
+
+
+def _growth_lines(ax, rows, c: dict, growth_rate: float | None) -> None:
+    """The observed (least-squares) and the predicted per-hop growth of the transient peak."""
+    depth, peak, scale = c["depth"], c["peak"], c["scale"]
+    d = np.arange(0, int(depth.max()) + 1)
+    dm = depth == depth.min()
+    base = float(np.nanmax(peak[dm] / scale[dm]) * np.nanmax(scale))
+    g = observed_growth(rows)
+    if g:
+        ax.plot(d, base * g ** (d - depth.min()), "k--", lw=1, label=f"fit: ×{g:.3g} per hop")
+    if growth_rate is not None:
+        if growth_rate > 1:
+            ax.plot(d, base * growth_rate ** (d - depth.min()), "g:", lw=1.2,
+                    label=f"predicted growth rate ×{growth_rate:.3g} per hop")
+        ax.set_ylim(bottom=max(np.nanmin(peak) / 10, 1e-300), top=np.nanmax(peak) * 100)
+
+
+def sweep_figure(rows, amplification=None, title: str = ""):
+    """Three panels: settling step vs depth × max delay, final error vs N, transient peak vs depth (log).
+
+    ``rows`` are :class:`~delaysync.sweep.TrialRow`; ``amplification`` an
+    :class:`~delaysync.analysis.amplification.Amplification` (or its dict), whose growth rate is
+    drawn over the observed peaks.
+    """
+    c = _sweep_columns(rows)
+    sync = c["sync"]
+    fig = _figure(figsize=(16, 4.8))
+    ax = fig.subplots(1, 3)
+    for m, colour, lab in ((sync, "tab:blue", "synchronized"), (~sync, "tab:red", "not synchronized")):
+        if m.any():
+            ax[0].scatter(c["depth"][m] * c["dmax"][m], c["settle"][m], s=6, c=colour, label=lab, alpha=0.6)
+            ax[1].scatter(c["N"][m], np.maximum(c["fe"][m], 1e-300), s=6, c=colour, label=lab, alpha=0.6)
+            ax[2].scatter(c["depth"][m], c["peak"][m], s=6, c=colour, label=lab, alpha=0.6)
+    ax[0].set(xlabel="depth × max delay max(κ, κ̂)", ylabel="settling step", title="settling step")
+    ax[1].set(xscale="log", yscale="log", xlabel="N (agents)", ylabel="max_i ‖e_i(T)‖", title="final error")
+    if rows:
+        ax[1].axhline(max(r.bound for r in rows), color="k", lw=0.8, ls="--", label="tolerance bound")
+    ax[2].set(yscale="log", xlabel="tree depth", ylabel="max_k,i ‖e_i(k)‖", title="transient peak")
+    if c["depth"].size and np.isfinite(c["peak"]).any():
+        gr = None
+        if amplification is not None:
+            gr = amplification.get("growth_rate") if isinstance(amplification, dict) else amplification.growth_rate
+        _growth_lines(ax[2], rows, c, gr)
+    for a in ax:
+        a.grid(True, alpha=0.3)
+        a.legend(fontsize=8, loc="best")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def plot_sweep(rows, path, amplification=None, title: str = "") -> None:
+    """Write the sweep figure (:func:`sweep_figure`) to ``path`` (PNG, PDF, SVG), whole or not at all."""
+    save_figure(sweep_figure(rows, amplification, title), path)

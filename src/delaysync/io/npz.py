@@ -1,0 +1,44 @@
+"""The ``--out`` results file of ``delaysync run`` (.npz, SPEC §5), written whole or not at all."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .._version import __version__
+from .files import atomic_write, check_output_path
+from .jsonout import json_safe
+
+__all__ = ["run_arrays", "write_npz_atomic"]
+
+
+def write_npz_atomic(path: str | Path, **arrays) -> None:
+    """Write an .npz through a temporary file and an atomic rename: whole or not at all."""
+    path = check_output_path(path, (".npz",), "--out")
+    atomic_write(path, lambda tmp: np.savez_compressed(tmp, **arrays), what="--out")
+
+
+def run_arrays(result, scenario, protocol, summary: dict) -> dict:
+    """The arrays of a run's .npz: errors, recorded trajectories, the scenario and the resolved run.
+
+    The resolved run is the network actually simulated (internal order, ``parent`` = index,
+    −1 = the exosystem) and the effective options, whatever the file or the command line said.
+    """
+    res, sc, tree = result, scenario, scenario.tree
+    empty = np.zeros((res.steps + 1, 0, 0))
+    resolved = {"steps": res.steps, "seed": res.seed, "history": sc.history, "tolerance": sc.tolerance,
+                "initial_scale": sc.initial_scale, "engine": res.engine, "root_delay": tree.root_delay,
+                "protocol": protocol.to_dict()}
+    return dict(
+        labels=np.array([str(lab) for lab in res.labels]), errors=res.errors, path_delays=np.asarray(res.path_delays),
+        max_error=res.max_error, errors_final=res.errors_final, reference=res.reference,
+        recorded_labels=np.array([str(lab) for lab in res.recorded_labels]),
+        states=res.states if res.states is not None else empty,
+        outputs=res.outputs if res.outputs is not None else empty,
+        scenario=np.array(sc.text), seed=np.array(-1 if res.seed is None else res.seed),
+        parent=np.asarray(tree.parent), weight=np.asarray(tree.weight), delay=np.asarray(tree.delay),
+        protocol_delay=np.asarray(tree.protocol_delay), resolved=np.array(json.dumps(resolved, default=str)),
+        version=np.array(__version__), summary=np.array(json.dumps(json_safe(summary), allow_nan=False)),
+    )

@@ -1,0 +1,233 @@
+"""Scenario files (TOML, SPEC §5): load, validate strictly, resolve into models, tree and options.
+
+A scenario names the agent model(s), the exosystem, the network and the protocol options.
+Unknown keys are errors (a typo must never be ignored). The built-in scenarios are TOML files
+shipped in ``delaysync/builtin/scenarios/`` and run by name.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .._validate import as_int, as_vector
+from ..errors import ScenarioError
+from ..models import Agent, Exosystem
+from ..network import Tree, generate
+from .schema import NetworkSpec, ScenarioSpec
+from .toml import builtin_files, parse_toml, read_toml_source
+from .toml import builtin_text as _folder_text
+
+__all__ = ["Scenario", "builtin_names", "builtin_text", "build_scenario", "load_scenario", "parse_scenario",
+           "read_scenario_text"]
+
+#: Largest delay or horizon the cheap memory pre-check trusts (beyond it the parsers report the value).
+_PRECHECK_MAX = 2**40
+
+
+def builtin_names() -> list[str]:
+    """Names of the built-in scenarios."""
+    return builtin_files("scenarios")
+
+
+def builtin_text(name: str) -> str:
+    """The TOML text of a built-in scenario."""
+    if name not in builtin_names():
+        raise ScenarioError(f"scenario: no built-in scenario {name!r}; see 'delaysync examples'")
+    return _folder_text("scenarios", name)
+
+
+def read_scenario_text(source: str | Path) -> tuple[str, str]:
+    """(text, default name) for a path or a built-in name."""
+    return read_toml_source(source, "scenarios", "scenario", ScenarioError, "see 'delaysync examples'")
+
+
+@dataclass
+class Scenario:
+    """A resolved scenario: models, exosystem, network and options."""
+
+    name: str
+    text: str
+    exosystem: Exosystem
+    tree: Tree
+    agent: Agent | None = None
+    models: list[Agent] = field(default_factory=list)
+    model_index: np.ndarray | None = None
+    protocol_options: dict = field(default_factory=dict)
+    steps: int = 200
+    seed: int | None = 0
+    history: str = "zero"
+    tolerance: float = 1e-6
+    initial: dict | None = None
+    initial_scale: float = 1.0
+    description: str = ""
+    spec: ScenarioSpec | None = field(default=None, repr=False)
+
+    @property
+    def heterogeneous(self) -> bool:
+        return self.agent is None
+
+    @property
+    def kind(self) -> str:
+        return self.protocol_options.get("kind", "auto")
+
+    def design(self):
+        """Design the protocol from the agent model(s) (and, heterogeneous, the exosystem) only."""
+        return design_protocol(self.agent, self.models, self.exosystem, self.protocol_options)
+
+    def agents_arg(self):
+        return None if not self.heterogeneous else (self.models, self.model_index)
+
+    def simulate(self, protocol=None, *, steps: int | None = None, seed=None, record=None, record_errors=False,
+                 progress=None, memory_limit=None, engine="auto"):
+        """Design (unless given) and simulate; returns a :class:`~delaysync.simulation.SimulationResult`."""
+        from ..simulation import simulate
+
+        protocol = self.design() if protocol is None else protocol
+        res = simulate(self.tree, protocol, self.exosystem, self.steps if steps is None else steps,
+                       agents=self.agents_arg(), initial=self.initial, seed=self.seed if seed is None else seed,
+                       history=self.history, tolerance=self.tolerance, record=record, record_errors=record_errors,
+                       initial_scale=self.initial_scale, progress=progress, memory_limit=memory_limit, engine=engine)
+        res.scenario_name = self.name
+        res.scenario_text = self.text
+        return res
+
+
+def design_protocol(agent: Agent | None, models: list[Agent], exosystem: Exosystem, options: dict):
+    """Protocol 1/2 for one ``agent``, Protocol 3 for heterogeneous ``models``, from the ``[protocol]`` options."""
+    from ..design import design, design_heterogeneous
+
+    opts = dict(options)
+    kind = opts.pop("kind", "auto")
+    if agent is None:
+        if kind not in ("auto", "heterogeneous"):
+            raise ScenarioError(f"protocol.kind: {kind!r} needs a single [agent]; [[models]] need 'heterogeneous'")
+        return design_heterogeneous(models, exosystem, **opts)
+    if kind == "heterogeneous":
+        raise ScenarioError("protocol.kind: 'heterogeneous' needs [[models]] tables (introspective agents)")
+    for key in ("n_q", "target"):
+        if key in opts:
+            raise ScenarioError(f"protocol.{key} applies to heterogeneous scenarios only")
+    return design(agent, kind, **opts)
+
+
+def load_scenario(source: str | Path) -> Scenario:
+    """Load a scenario from a TOML file path or a built-in name."""
+    text, default_name = read_scenario_text(source)
+    return parse_scenario(text, default_name)
+
+
+def parse_scenario(text: str, default_name: str = "scenario") -> Scenario:
+    """Parse and validate scenario TOML text."""
+    spec = ScenarioSpec.from_dict(parse_toml(text, "scenario"), default_name)
+    return build_scenario(spec, text)
+
+
+def build_scenario(spec: ScenarioSpec, text: str = "") -> Scenario:
+    """Resolve a typed scenario: build the models, the exosystem and the tree, assign models to agents."""
+    system = spec.system
+    agent = system.agent.agent("agent") if system.agent is not None else None
+    models = [m.agent(f"models[{i}]") for i, m in enumerate(system.models)]
+    exo = system.exosystem.build(agent)
+    # a generated network is sized first: refuse before allocating (SPEC §6)
+    _precheck_memory(spec.network, spec.simulation.steps, agent, models)
+    tree = build_network(spec.network)
+    model_index = None if agent is not None else assign_models(tree, [m.labels for m in system.models])
+    sim = spec.simulation
+    initial = None if sim.initial is None else _resolve_initial(tree, sim.initial, agent, models, model_index)
+    return Scenario(name=spec.name, text=text, exosystem=exo, tree=tree, agent=agent, models=models,
+                    model_index=model_index, protocol_options=system.protocol.design_options(), steps=sim.steps,
+                    seed=sim.seed, history=sim.history, tolerance=sim.tolerance, initial=initial,
+                    initial_scale=sim.initial_scale, description=spec.description, spec=spec)
+
+
+def _resolve_initial(tree, initial, agent, models, model_index) -> dict:
+    out = {}
+    for key, vec in initial.items():
+        i = tree.find(key)
+        if i is None:
+            raise ScenarioError(f"simulation.initial: node {key!r} is not in the network")
+        n = agent.n if agent is not None else models[model_index[i]].n
+        if not isinstance(vec, list) or any(isinstance(v, (list, dict)) for v in vec):
+            raise ScenarioError(f"simulation.initial[{key!r}] must be a list of {n} finite numbers")
+        out[tree.labels[i]] = as_vector(vec, f"simulation.initial[{key!r}]", size=n, error=ScenarioError)
+    return out
+
+
+def _largest(v, default):
+    """The largest delay a generator can draw from ``v`` (an integer or [min, max]), or None when malformed."""
+    def ok(x):
+        return isinstance(x, int) and not isinstance(x, bool) and 0 <= x <= _PRECHECK_MAX
+
+    v = default if v is None else v
+    if isinstance(v, list):
+        return max(v) if v and all(ok(x) for x in v) else None
+    return v if ok(v) else None
+
+
+def _precheck_memory(net: NetworkSpec, steps: int, agent, models) -> None:
+    """For a generated network, compare the memory estimate with what is available, cheaply."""
+    N = net.table.get("agents")
+    if not net.generated or isinstance(N, bool) or not isinstance(N, int) or N < 1:
+        return  # the generator reports a malformed size
+    kap = _largest(net.table.get("delay"), 1)
+    kaph = None if kap is None else _largest(net.table.get("protocol_delay"), kap)
+    if kaph is None:
+        return
+    from ..simulation import check_scenario_memory
+
+    n = agent.n if agent is not None else max(m.n for m in models)
+    p = agent.p if agent is not None else models[0].p
+    check_scenario_memory(N, steps, n, p, kap, kaph)
+
+
+def build_network(net: NetworkSpec) -> Tree:
+    """The tree of a ``[network]`` table: generated (SPEC §5 generators) or from explicit edges."""
+    t = net.table
+    if net.generated:
+        agents = as_int(t["agents"], "network.agents", low=1, error=ScenarioError)
+        seed = t.get("seed")
+        if seed is not None:
+            as_int(seed, "network.seed", low=0, error=ScenarioError)
+        kw = dict(delay=t.get("delay", 1), protocol_delay=t.get("protocol_delay"), root_delay=t.get("root_delay", 0),
+                  weight=t.get("weight", 1.0), seed=seed)
+        if t["generator"] == "kary":
+            kw["branching"] = as_int(t.get("branching", 2), "network.branching", low=1, error=ScenarioError)
+        return generate(t["generator"], agents, **kw)
+    return Tree.from_edges(t.get("edges", []), root=t.get("root"), root_delay=t.get("root_delay", 0))
+
+
+def _label_key(lab) -> tuple:
+    """Label order for dealing models: integers (by value) before strings."""
+    return (0, lab, "") if isinstance(lab, int) else (1, 0, str(lab))
+
+
+def assign_models(tree: Tree, model_labels: list) -> np.ndarray:
+    """Which model (index into ``[[models]]``) each agent has, in the tree's internal order.
+
+    Models with ``labels`` take those nodes; the models without labels are dealt in turn to the
+    remaining agents, in label order (integers before strings).
+    """
+    which = np.full(tree.n_agents, -1, dtype=np.int64)
+    without = [i for i, labs in enumerate(model_labels) if labs is None]
+    for mi, labs in enumerate(model_labels):
+        for lab in labs or ():
+            i = tree.find(lab)
+            if i is None:
+                raise ScenarioError(f"models[{mi}].labels: node {lab!r} is not in the network")
+            if which[i] >= 0:
+                raise ScenarioError(f"models[{mi}].labels: node {lab!r} already has model {int(which[i])}")
+            which[i] = mi
+    free = np.flatnonzero(which < 0)
+    if free.size:
+        if not without:
+            raise ScenarioError(f"models: node {tree.labels[int(free[0])]!r} has no model "
+                                "(list it in some [[models]].labels)")
+        order = free  # generated trees: the internal order is already the label order 1..N
+        if not isinstance(tree.labels, range):
+            labs = [tree.labels[i] for i in free]
+            order = free[sorted(range(free.size), key=lambda k: _label_key(labs[k]))]
+        which[order] = np.asarray(without, dtype=np.int64)[np.arange(order.size) % len(without)]
+    return which

@@ -1,0 +1,72 @@
+"""Where the batches of a sweep run: in this process, on joblib workers, or on a Dask cluster.
+
+All three run the same pure function (:func:`~delaysync.sweep.trials.run_batch`) on the same
+batches, so they give identical rows (apart from the ``seconds`` column). Batches are taken
+lazily from an iterator, and at most a bounded number is in flight, so the to-do list of a
+large sweep is never built in memory.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+from itertools import islice
+
+from .row import TrialRow
+from .schema import SweepError
+from .trials import Context, run_batch
+
+__all__ = ["iter_dask", "iter_joblib", "iter_sequential", "run_batches"]
+
+#: Batches in flight per worker (joblib's pre-dispatch, Dask's submission window).
+IN_FLIGHT_PER_WORKER = 4
+
+
+def iter_sequential(ctx: Context, batches: Iterable[list[int]]) -> Iterator[list[TrialRow]]:
+    """One batch after another, in this process."""
+    for b in batches:
+        yield run_batch(ctx, b)
+
+
+def iter_joblib(ctx: Context, batches: Iterable[list[int]], jobs: int) -> Iterator[list[TrialRow]]:
+    """joblib workers (``jobs``: their number, −1 all cores); in order of completion."""
+    try:
+        from joblib import Parallel, delayed
+    except ImportError:  # joblib is optional (extra "parallel"): same batches, one after another
+        yield from iter_sequential(ctx, batches)
+        return
+    if jobs == 1:
+        yield from iter_sequential(ctx, batches)
+        return
+    par = Parallel(n_jobs=jobs, return_as="generator_unordered", pre_dispatch=f"{IN_FLIGHT_PER_WORKER}*n_jobs")
+    yield from par(delayed(run_batch)(ctx, b) for b in batches)
+
+
+def iter_dask(ctx: Context, batches: Iterable[list[int]], scheduler: str) -> Iterator[list[TrialRow]]:
+    """A Dask distributed cluster at ``scheduler`` (extra ``delaysync[dask]``); in order of completion."""
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise SweepError("--scheduler needs Dask: pip install 'delaysync[dask]'") from None
+    try:
+        client = Client(scheduler, timeout=30)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise SweepError(f"--scheduler: cannot connect to {scheduler!r} ({exc})") from None
+    try:
+        cfut = client.scatter(ctx, broadcast=True)
+        window = IN_FLIGHT_PER_WORKER * max(len(client.scheduler_info().get("workers", {})), 1)
+        it = iter(batches)
+        pending = as_completed([client.submit(run_batch, cfut, b, pure=False) for b in islice(it, window)])
+        for fut in pending:
+            yield fut.result()
+            for b in islice(it, 1):
+                pending.add(client.submit(run_batch, cfut, b, pure=False))
+    finally:
+        client.close()
+
+
+def run_batches(ctx: Context, batches: Iterable[list[int]], jobs: int = -1,
+                scheduler: str | None = None) -> Iterator[list[TrialRow]]:
+    """The rows of every batch, from the executor that ``jobs``/``scheduler`` choose."""
+    if scheduler:
+        return iter_dask(ctx, batches, scheduler)
+    return iter_joblib(ctx, batches, jobs)

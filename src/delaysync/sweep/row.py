@@ -1,0 +1,91 @@
+"""One row of a sweep's results table: the typed :class:`TrialRow` and its CSV form."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+__all__ = ["COLUMNS", "TrialRow"]
+
+
+@dataclass(frozen=True)
+class TrialRow:
+    """The result of one trial: its draws, its tree, its horizon and its errors.
+
+    ``final_error`` is max_i ‖e_i(T)‖ at the final horizon T, ``bound`` the tolerance bound it is
+    compared with, ``transient_peak`` max over k and i of ‖e_i(k)‖; ``settling_step`` is None when
+    the bound was never met. Mapping-style access (``row["N"]``) is kept for code written against
+    the dict rows of delaysync 0.1.
+    """
+
+    trial: int
+    seed: int
+    state_seed: int
+    generator: str
+    N: int
+    depth: int
+    branching: int | None
+    root_delay: int
+    max_path_delay: int
+    max_delay: int
+    max_protocol_delay: int
+    min_weight: float
+    max_weight: float
+    initial_scale: float
+    horizon: int
+    extensions: int
+    final_error: float
+    bound: float
+    transient_peak: float
+    settling_step: int | None
+    synchronized: bool
+    roundoff_limited: bool
+    seconds: float
+
+    def __getitem__(self, key: str):
+        return getattr(self, key)
+
+    def to_dict(self) -> dict:
+        """The row as JSON keys (``sweep --rerun --json``), in column order."""
+        return asdict(self)
+
+    def to_csv(self) -> dict[str, str]:
+        """The row as the table's strings: ``""`` for None, ``true``/``false``, ``repr`` of floats."""
+        return {c: _fmt(_KIND[c], getattr(self, c)) for c in COLUMNS}
+
+    @classmethod
+    def from_csv(cls, row: dict[str, str]) -> TrialRow:
+        """A row read back from the table (``ValueError`` when a cell is malformed)."""
+        return cls(**{c: _parse(_KIND[c], row[c]) for c in COLUMNS})
+
+
+def _kind(annotation: str) -> str:
+    return next(k for k in ("bool", "float", "int", "str") if k in annotation)
+
+
+#: Columns of the results table, in order.
+COLUMNS = tuple(f.name for f in fields(TrialRow))
+_KIND = {f.name: _kind(str(f.type)) for f in fields(TrialRow)}
+
+
+def _fmt(kind: str, v) -> str:
+    if v is None:
+        return ""
+    if kind == "bool":
+        return "true" if v else "false"
+    if kind == "float":
+        return repr(float(v))
+    return str(v)
+
+
+def _parse(kind: str, s: str):
+    if s == "":
+        return None
+    if kind == "bool":
+        if s not in ("true", "false"):
+            raise ValueError(f"not a boolean: {s!r}")
+        return s == "true"
+    if kind == "int":
+        return int(s)
+    if kind == "float":
+        return float(s)
+    return s

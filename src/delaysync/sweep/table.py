@@ -1,0 +1,80 @@
+"""The results table of a sweep: CSV (and Parquet beside it when pyarrow is present), and its fingerprint.
+
+After every completed batch the whole table is rewritten through a temporary file and
+``os.replace``, so after a kill (even SIGKILL) it holds exactly the rows of the batches that
+completed; ``--resume`` reads it back, checks the sweep's fingerprint (``FILE.meta.json``) and
+runs the missing trials only.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from pathlib import Path
+
+from ..io.files import atomic_write, atomic_write_text
+from .row import COLUMNS, TrialRow
+from .schema import SweepError
+
+__all__ = ["meta_path", "read_meta", "read_table", "write_meta", "write_table"]
+
+
+def meta_path(path: Path) -> Path:
+    """The fingerprint file beside the table: ``FILE.meta.json``."""
+    return path.with_name(path.name + ".meta.json")
+
+
+def write_meta(path: Path, meta: dict) -> None:
+    atomic_write_text(meta_path(path), json.dumps(meta), what="--out")
+
+
+def read_meta(path: Path) -> dict:
+    """The fingerprint of an existing table (bad input when missing or unreadable)."""
+    try:
+        meta = json.loads(meta_path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        raise SweepError(f"--resume: {str(meta_path(path))!r} is missing or unreadable") from None
+    if not isinstance(meta, dict):
+        raise SweepError(f"--resume: {str(meta_path(path))!r} is not a delaysync sweep fingerprint")
+    return meta
+
+
+def write_table(path: Path, rows: dict[int, TrialRow]) -> None:
+    """Rewrite the whole table atomically, rows in trial order; Parquet too when pyarrow exists."""
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
+    w.writeheader()
+    for t in sorted(rows):
+        w.writerow(rows[t].to_csv())
+    atomic_write_text(path, buf.getvalue(), what="--out")
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        return
+    table = pa.table({c: [getattr(rows[t], c) for t in sorted(rows)] for c in COLUMNS})
+    atomic_write(path.with_suffix(".parquet"), lambda tmp: pq.write_table(table, tmp), ".parquet", what="--out")
+
+
+def read_table(path: Path) -> dict[int, TrialRow]:
+    """Rows of an existing table, keyed by trial id ({} when there is no table)."""
+    try:
+        with open(path, encoding="utf-8", newline="") as fh:
+            rd = csv.DictReader(fh)
+            if tuple(rd.fieldnames or ()) != COLUMNS:
+                raise SweepError(f"--resume: {str(path)!r} is not a delaysync sweep table (its header differs)")
+            rows: dict[int, TrialRow] = {}
+            for line, r in enumerate(rd, start=2):
+                try:
+                    row = TrialRow.from_csv(r)
+                except (TypeError, ValueError):
+                    raise SweepError(f"--resume: {str(path)!r} line {line} is malformed") from None
+                if row.trial in rows:
+                    raise SweepError(f"--resume: {str(path)!r} holds trial {row.trial} twice")
+                rows[row.trial] = row
+            return rows
+    except FileNotFoundError:
+        return {}
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SweepError(f"--resume: cannot read {str(path)!r} ({exc})") from None

@@ -1,0 +1,204 @@
+"""The trials of a sweep: their numbers (one SeedSequence child each), their scenario, and their run.
+
+Per-trial numbers
+    Trial ``t`` uses ``numpy.random.SeedSequence(seed).spawn(trials)[t]`` (child ``t`` does not
+    depend on the number of trials) to draw its generator, N, branching, κ_1r and initial scale,
+    and two 63-bit seeds: ``seed`` (given to the tree generator, which draws κ, κ̂ and a_ij per
+    link) and ``state_seed`` (the simulation's seed for the initial agent states). So trial t can
+    be re-run alone (``--rerun t``) and written as an ordinary scenario file that
+    ``delaysync run`` reproduces number for number.
+
+Horizon rule
+    T = max path delay κ_ir + max(settle_base + settle_per_depth · depth, 10). Before max κ_ir some
+    agent has no error yet, so the horizon always covers every path delay; the margin covers the
+    settling of the error cascade, which takes longer the deeper the tree (the transient grows
+    per hop, see :func:`delaysync.analysis.amplification.hop_amplification`). If a trial is not
+    synchronized at T, the margin is doubled and the trial re-run, up to ``max_extensions``
+    times. No extension is tried when the final error is at the double-precision round-off floor
+    of the transient (final error ≤ 100·ε·peak, column ``roundoff_limited``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..io.schema import NetworkSpec, ScenarioSpec, SimulationSpec
+from ..io.toml import dump_toml
+from ..network import generate
+from .row import TrialRow
+from .schema import Sweep, SweepError
+
+__all__ = ["Context", "TrialParams", "horizon", "iter_batches", "model_index", "run_trial", "trial_params",
+           "run_batch", "trial_scenario_text", "trial_seed_sequence", "trial_spec"]
+
+EPS = float(np.finfo(float).eps)
+MIN_MARGIN = 10  #: the settle margin is at least this many steps (so that doubling it extends the horizon)
+
+
+@dataclass(frozen=True)
+class TrialParams:
+    """The numbers drawn for one trial (the per-link delays and weights are drawn by the generator)."""
+
+    trial: int
+    generator: str
+    agents: int
+    branching: int | None
+    root_delay: int
+    initial_scale: float
+    seed: int
+    state_seed: int
+    models_seed: int | None
+    delay: object
+    protocol_delay: object
+    weight: object
+
+
+def trial_seed_sequence(sweep: Sweep, t: int) -> np.random.SeedSequence:
+    """Child t of ``SeedSequence(sweep.seed).spawn(...)`` (independent of the number spawned)."""
+    if not 0 <= t:
+        raise SweepError(f"--rerun: trial {t} must be ≥ 0")
+    # exactly SeedSequence(seed).spawn(n)[t] for any n > t, without building the t children before it
+    return np.random.SeedSequence(sweep.seed, spawn_key=(t,))
+
+
+def _draw_agents(rng: np.random.Generator, lo: int, hi: int, log_uniform: bool) -> int:
+    u = rng.random()
+    if log_uniform and hi > lo:
+        N = int(math.floor(math.exp(math.log(lo) + u * (math.log(hi + 1) - math.log(lo)))))
+        return min(max(N, lo), hi)
+    return lo + min(int(u * (hi - lo + 1)), hi - lo)
+
+
+def trial_params(sweep: Sweep, t: int) -> TrialParams:
+    """The numbers of trial t, drawn from its own SeedSequence child (the draw order is part of the contract)."""
+    rng = np.random.default_rng(trial_seed_sequence(sweep, t))
+    g = sweep.generators[int(rng.integers(len(sweep.generators)))]
+    r = sweep.ranges[g]
+    N = _draw_agents(rng, *r.agents, r.log_uniform)
+    b = int(rng.integers(r.branching[0], r.branching[1] + 1))
+    rd = int(rng.integers(r.root_delay[0], r.root_delay[1] + 1))
+    s_lo, s_hi = r.initial_scale
+    v = rng.random()
+    scale = s_lo * (s_hi / s_lo) ** v if s_lo > 0 and s_hi > s_lo else s_lo + v * (s_hi - s_lo)
+    seed = int(rng.integers(0, 2**63 - 1))
+    state_seed = int(rng.integers(0, 2**63 - 1))
+    mseed = int(rng.integers(0, 2**63 - 1))
+    return TrialParams(t, g, N, b if g == "kary" else None, rd, float(scale), seed, state_seed,
+                       mseed if sweep.heterogeneous and sweep.dealing == "random" else None, r.delay,
+                       r.protocol_delay, r.weight)
+
+
+def model_index(sweep: Sweep, p: TrialParams) -> np.ndarray | None:
+    """Which model each agent (labels 1..N, internal order) has; None for identical agents."""
+    if not sweep.heterogeneous:
+        return None
+    if p.models_seed is None:
+        return np.arange(p.agents, dtype=np.int64) % sweep.n_models
+    return np.random.default_rng(p.models_seed).integers(sweep.n_models, size=p.agents).astype(np.int64)
+
+
+def _network(p: TrialParams) -> NetworkSpec:
+    net = {"generator": p.generator, "agents": p.agents, "delay": p.delay}
+    if p.protocol_delay is not None:
+        net["protocol_delay"] = p.protocol_delay
+    net.update(root_delay=p.root_delay, weight=p.weight, seed=p.seed)
+    if p.branching is not None:
+        net["branching"] = p.branching
+    return NetworkSpec(net)
+
+
+def trial_spec(sweep: Sweep, p: TrialParams, steps: int) -> ScenarioSpec:
+    """Trial p as an ordinary scenario (typed), with horizon ``steps``."""
+    system = sweep.system
+    idx = model_index(sweep, p)
+    if idx is not None and p.models_seed is not None:  # dealt at random: the scenario lists each model's agents
+        models = tuple(replace(m, labels=tuple(int(i) + 1 for i in np.flatnonzero(idx == k)))
+                       for k, m in enumerate(system.models))
+        system = replace(system, models=models)
+    sim = SimulationSpec(steps=int(steps), seed=p.state_seed, history=sweep.history, tolerance=sweep.tolerance,
+                         initial_scale=p.initial_scale)
+    desc = f"trial {p.trial} of sweep {sweep.name!r} (seed {sweep.seed}), written by delaysync sweep --rerun"
+    return ScenarioSpec(f"{sweep.name}-trial-{p.trial}", system, _network(p), sim, desc)
+
+
+def trial_scenario_text(sweep: Sweep, t: int, steps: int) -> str:
+    """Trial t as an ordinary scenario file (TOML text) with horizon ``steps``."""
+    spec = trial_spec(sweep, trial_params(sweep, t), steps)
+    header = (f"[network]: generated exactly as trial {t} of the sweep: same generator, ranges and seed\n"
+              "[simulation]: steps = the trial's final horizon; seed = the trial's state_seed")
+    return dump_toml(spec.to_dict(), header=header)
+
+
+def horizon(sweep: Sweep, max_path_delay: int, depth: int, extension: int = 0) -> int:
+    """The horizon rule: max κ_ir + max(settle_base + settle_per_depth·depth, 10)·2^extension."""
+    margin = max(sweep.settle_base + sweep.settle_per_depth * depth, MIN_MARGIN) * (2 ** extension)
+    return int(max_path_delay + math.ceil(margin))
+
+
+@dataclass
+class Context:
+    """What a worker needs: the sweep and the protocol designed once beforehand."""
+
+    sweep: Sweep
+    protocol: object
+
+
+def _tree(p: TrialParams):
+    kw = dict(delay=p.delay, protocol_delay=p.protocol_delay, root_delay=p.root_delay, weight=p.weight, seed=p.seed)
+    if p.branching is not None:
+        kw["branching"] = p.branching
+    return generate(p.generator, p.agents, **kw)
+
+
+def run_trial(ctx: Context, t: int) -> TrialRow:
+    """Simulate trial t (with horizon extensions) and return its row."""
+    from ..simulation import simulate
+
+    sw = ctx.sweep
+    p = trial_params(sw, t)
+    t0 = time.perf_counter()
+    tree = _tree(p)
+    idx = model_index(sw, p)
+    agents = None if idx is None else (sw.scenario.models, idx)
+    pdmax, depth = int(tree.path_delays.max()), int(tree.depth)
+    ext = 0
+    while True:
+        T = horizon(sw, pdmax, depth, ext)
+        res = simulate(tree, ctx.protocol, sw.scenario.exosystem, T, agents=agents, seed=p.state_seed,
+                       history=sw.history, tolerance=sw.tolerance, initial_scale=p.initial_scale)
+        fe, peak = res.max_error_final, res.transient_peak
+        roundoff = bool((not res.synchronized) and np.isfinite(fe) and np.isfinite(peak)
+                        and fe <= 100 * EPS * max(peak, 1.0))
+        if res.synchronized or roundoff or ext >= sw.max_extensions or not np.isfinite(fe):
+            break
+        ext += 1
+    w = tree.weight[1:] if tree.n_agents > 1 else np.array([np.nan])
+    return TrialRow(
+        trial=t, seed=p.seed, state_seed=p.state_seed, generator=p.generator, N=tree.n_agents, depth=depth,
+        branching=p.branching, root_delay=p.root_delay, max_path_delay=pdmax, max_delay=int(tree.max_delay),
+        max_protocol_delay=int(tree.max_protocol_delay), min_weight=float(np.min(w)), max_weight=float(np.max(w)),
+        initial_scale=p.initial_scale, horizon=T, extensions=ext, final_error=float(fe), bound=float(res.bound),
+        transient_peak=float(peak), settling_step=res.settling_step, synchronized=bool(res.synchronized),
+        roundoff_limited=roundoff, seconds=time.perf_counter() - t0)
+
+
+def run_batch(ctx: Context, ids: list[int]) -> list[TrialRow]:
+    """The rows of the trials ``ids`` (one work unit)."""
+    return [run_trial(ctx, t) for t in ids]
+
+
+def iter_batches(ids: Iterable[int], size: int) -> Iterator[list[int]]:
+    """Lists of at most ``size`` trial ids, drawn lazily from ``ids`` (never the whole to-do list at once)."""
+    batch: list[int] = []
+    for t in ids:
+        batch.append(t)
+        if len(batch) == size:
+            yield batch
+            batch = []
+    if batch:
+        yield batch
