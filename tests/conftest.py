@@ -7,12 +7,11 @@ import pytest
 matplotlib.use("Agg")
 os.environ.setdefault("CI", "1")
 
-S3 = np.sqrt(3) / 2
-EX1_A = np.array([[0.5, 1, 1], [0, S3, -0.5], [0, 0.5, S3]])
-EX1_B = np.array([[1.0], [1.0], [0.0]])
-EX1_C = np.array([[1.0, 0, 1.0]])
-EX1_K = np.array([[0.0695, 1.7625, 1.2051]])
-EX1_H = np.array([[1.4327], [0.4143], [0.6993]])
+from delaysync import examples
+
+# the paper's Example 1 (delaysync.examples is the one copy of the paper's numbers)
+EX1_A, EX1_B, EX1_C, EX1_K, EX1_H = (examples.matrix(M) for M in (examples.EX1_A, examples.EX1_B, examples.EX1_C,
+                                                                   examples.EX1_K, examples.EX1_H))
 
 
 @pytest.fixture

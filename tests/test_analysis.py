@@ -1,35 +1,92 @@
 import numpy as np
+import pytest
+import scipy.linalg as sla
 
 from delaysync import Exosystem, Tree, design, random_tree, simulate
-from delaysync.analysis import certify, closed_loop_matrix, error_bound, settling_step
-from delaysync.simulation import make_groups
+from delaysync.analysis import certify, error_bound, settling_step
+from delaysync.closedloop import closed_loop_matrix, local_loop, make_groups
+
+from conftest import EX1_A, EX1_B, EX1_C
+from reference_loop import reference_simulation
 
 
-def test_closed_loop_matrix_is_the_delay_free_simulation(ex1_agent):
+def protocol2_by_hand(A, B, C, K, H, c):
+    """Agent + Protocol 2 (paper eq. (pscps)) on (x, x̂, χ), written out from the equations.
+
+    With ζ̄ = c (C x − y_par), ζ̂ = c (χ − χ_par):
+        x⁺ = A x − B K χ
+        x̂⁺ = A x̂ − B K ζ̂ + H (ζ̄ − C x̂)   = c H C x + (A − H C) x̂ − c B K χ  − c H y_par + c B K χ_par
+        χ⁺ = A χ − B K χ + A x̂ − A ζ̂     = A x̂ + (A − B K − c A) χ          + c A χ_par
+    Returns (M_c, P) with P the map of (y_par, χ_par).
+    """
+    n, p = A.shape[0], C.shape[0]
+    Z = np.zeros((n, n))
+    M = np.block([[A, Z, -B @ K], [c * H @ C, A - H @ C, -c * B @ K], [Z, A, A - B @ K - c * A]])
+    P = np.block([[np.zeros((n, p)), Z], [-c * H, c * B @ K], [np.zeros((n, p)), c * A]])
+    return M, P
+
+
+@pytest.mark.parametrize("c", [0.5, 0.2, 2 / 3])
+def test_local_loop_is_protocol_2_written_out(ex1_agent, c):
+    proto = design(ex1_agent)
+    Mc, N, O = local_loop(ex1_agent, proto.controller, c)
+    M_hand, P_hand = protocol2_by_hand(EX1_A, EX1_B, EX1_C, proto.K, proto.H, c)
+    assert np.allclose(Mc, M_hand, atol=1e-12)
+    assert np.allclose(-c * N, P_hand, atol=1e-12)  # the parent's (y, ξ = χ) enter through −c N
+    assert np.allclose(O[:1, :3], EX1_C) and np.allclose(O[1:, 6:], np.eye(3))  # (y, ξ) = (C x, χ)
+
+
+def test_closed_loop_matrix_is_the_papers_delay_free_loop(ex1_agent):
+    """Powers of the dense closed loop against the independent per-agent loop of tests/reference_loop.py."""
     proto = design(ex1_agent)
     tree = random_tree(7, delay=0, protocol_delay=0, root_delay=0, weight=[0.5, 2], seed=3)
-    groups = [(g.agent, g.controller, g.index) for g in make_groups(tree, proto)]
-    M = closed_loop_matrix(tree, groups)
+    M = closed_loop_matrix(tree, make_groups(tree, proto))
     rng = np.random.default_rng(0)
     x0 = {lab: rng.standard_normal(3) for lab in tree.labels}
-    res = simulate(tree, proto, Exosystem.for_agent(ex1_agent, np.zeros(3)), 25, initial=x0, record="all")
+    edges = {tree.labels[i]: (tree.labels[tree.parent[i]], float(tree.weight[i]), 0, 0) for i in range(1, 7)}
+    x, _ = reference_simulation(edges, tree.labels[0], 0, EX1_A, EX1_B, EX1_C, proto.K, proto.H, np.zeros(3), x0, 25)
     w = np.concatenate([np.concatenate([x0[lab], np.zeros(6)]) for lab in tree.labels])
     for k in range(26):
-        xs = w.reshape(7, 9)[:, :3]
-        assert np.allclose(res.states[k], xs, atol=1e-10 * max(1, np.abs(xs).max()))
+        for i, lab in enumerate(tree.labels):
+            assert np.allclose(w[9 * i:9 * i + 3], x[lab][k], atol=1e-10 * max(1.0, np.abs(w).max()))
         w = M @ w
 
 
-def test_certificate_numbers(ex1_agent):
+def test_certificate_numbers_against_scipy_and_the_paper(ex1_agent):
     proto = design(ex1_agent)
+    A, B, C = EX1_A, EX1_B, EX1_C
+    # K and H are the unit-weight DARE gains, solved here straight from scipy
+    P = sla.solve_discrete_are(A, B, np.eye(3), np.eye(1))
+    assert np.allclose(proto.K, sla.solve(np.eye(1) + B.T @ P @ B, B.T @ P @ A), atol=1e-10)
     tree = Tree.from_edges([(1, 2, 0.5, 3), (2, 3, 4.0, 1)], root_delay=1)
     c = certify(tree, proto)
-    assert np.isclose(c["rho_A_minus_BK"], max(abs(np.linalg.eigvals(ex1_agent.A - ex1_agent.B @ proto.K))))
-    # d̄_ii = 1 − c_i: root 1/2, weight 0.5 → 2/2.5 = 0.8, weight 4 → 1/3
-    assert np.isclose(c["max_dbar_ii"], 0.8) and np.isclose(c["max_dbar_ii_times_rho_A"], 0.8)
-    assert c["conditions_met"] and 0.8 - 1e-9 <= c["rho_closed_loop_delay_free"] < 1
+    rho_bk = max(abs(sla.eigvals(A - B @ proto.K)))
+    rho_hc = max(abs(sla.eigvals(A - proto.H @ C)))
+    assert c.rho_A_minus_BK == pytest.approx(rho_bk, rel=1e-12) and c.rho_A_minus_HC == pytest.approx(rho_hc, rel=1e-12)
+    assert c.rho_A == pytest.approx(1.0, abs=1e-12)  # eigenvalues 0.5 and e^{±iπ/6}
+    # d̄_ii = 1 − c_i = 2/(2 + a): root 1/2, weight 0.5 → 0.8, weight 4 → 1/3
+    assert c.max_dbar_ii == pytest.approx(0.8) and c.max_dbar_ii_times_rho_A == pytest.approx(0.8)
+    # delay-free, the loop is block triangular in a tree: its modes are those of each agent's own loop
+    modes = np.concatenate([sla.eigvals(protocol2_by_hand(A, B, C, proto.K, proto.H, ci)[0])
+                            for ci in (0.5, 0.5 / 2.5, 4 / 6)])
+    assert c.rho_closed_loop_delay_free == pytest.approx(max(abs(modes)), rel=1e-9)
+    # ... which are A − BK, A − HC and d̄_ii A (the paper's proof of Theorem 2)
+    assert c.rho_closed_loop_delay_free == pytest.approx(max(rho_bk, rho_hc, 0.8), rel=1e-6)
+    assert c.conditions_met
+    d = c.to_dict()
+    assert list(d) == ["rho_A", "rho_A_minus_BK", "rho_A_minus_HC", "max_dbar_ii", "max_dbar_ii_times_rho_A",
+                       "rho_closed_loop_delay_free", "conditions_met", "network"]
+    assert c["conditions_met"] is True and "rho_A_minus_HC" in c  # read like the 0.1 dict
     big = random_tree(300, seed=1)
-    assert certify(big, proto)["rho_closed_loop_delay_free"] is None  # dense check only for N ≤ 200
+    assert certify(big, proto).rho_closed_loop_delay_free is None  # dense check only for N ≤ 200
+
+
+def test_simulation_verdict_is_typed(ex1_agent):
+    proto = design(ex1_agent)
+    res = simulate(random_tree(5, delay=[0, 2], seed=1), proto, Exosystem.for_agent(ex1_agent, [0.3, 0.1, 0.1]), 150)
+    v = res.verdict
+    assert v.synchronized and v.settling_step == res.settling_step and v.bound == res.bound
+    assert v.to_dict()["error_bound"] == res.summary()["error_bound"]
 
 
 def test_settling_step_and_bound():

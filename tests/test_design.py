@@ -9,11 +9,22 @@ from delaysync.models import spectral_radius
 from conftest import EX1_H, EX1_K, random_assumption1_agent
 
 
-def test_design_takes_agent_models_only():
-    params = set(inspect.signature(design).parameters)
-    assert not params & {"tree", "network", "graph", "N", "delays", "n_agents"}
-    with pytest.raises(TypeError):
-        design(Agent(np.eye(1), np.eye(1), np.eye(1)), tree=None)  # no way to pass a network
+def test_design_takes_agent_models_only(ex1_agent):
+    from delaysync import design_heterogeneous, random_tree
+
+    banned = {"tree", "network", "graph", "G", "N", "n", "n_agents", "agents", "delay", "delays", "kappa",
+              "protocol_delay", "root_delay", "weights", "edges"}
+    for fn in (design, design_heterogeneous):
+        params = inspect.signature(fn).parameters
+        assert not set(params) & banned, fn.__name__
+        assert not any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())  # no **kw door either
+    tree = random_tree(3, seed=0)
+    with pytest.raises(DesignError, match=r"design\(\) takes an Agent .*not Tree"):
+        design(tree)
+    with pytest.raises(DesignError, match=r"design\(\) takes an Agent .*not DiGraph"):
+        design(tree.to_networkx())
+    with pytest.raises(DesignError, match=r"design_heterogeneous\(\) takes Agent models .*got Tree"):
+        design_heterogeneous([ex1_agent, tree], None)
 
 
 def test_auto_picks_protocol_1_for_full_state_and_2_otherwise(ex1_agent):
@@ -47,8 +58,12 @@ def test_user_gains_are_checked_and_the_error_gives_the_spectral_radius(ex1_agen
         design(ex1_agent, K=[[0.0, 0.0, 0.0]], H=EX1_H)
     with pytest.raises(DesignError, match=r"A − HC .*spectral radius"):
         design(ex1_agent, K=EX1_K, H=[[0.0], [0.0], [0.0]])
-    with pytest.raises(Exception, match=r"protocol\.K has 2 rows"):
+    with pytest.raises(DesignError, match=r"matrix protocol\.K has 2 rows, expected 1"):
         design(ex1_agent, K=np.ones((2, 3)))
+    with pytest.raises(DesignError, match=r"matrix protocol\.H must hold numbers, not strings"):
+        design(ex1_agent, K=EX1_K, H=[["1"], ["2"], ["3"]])
+    with pytest.raises(DesignError, match=r"matrix protocol\.Q_H has 2 rows, expected 3"):
+        design(ex1_agent, Q_H=np.eye(2))
 
 
 def test_pole_placement(ex1_agent):

@@ -1,12 +1,13 @@
 """The compiled agent-major engine against the numpy time-major engine and an independent loop."""
 
-import time
-
 import numpy as np
 import pytest
 
 from delaysync import Agent, DelaysyncError, Exosystem, MemoryEstimateError, Tree, design, random_tree, simulate
+from delaysync.closedloop import make_groups
 from delaysync.network import kary_tree, path_tree, star_tree
+from delaysync.simulation import initial_states
+from delaysync.simulation.engines import EngineInput, numpy_engine
 
 from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K
 from reference_loop import reference_simulation
@@ -53,6 +54,19 @@ def numba():
     return pytest.importorskip("numba")
 
 
+@pytest.fixture(scope="module")
+def ec(numba):
+    from delaysync.simulation.engines import compiled
+
+    return compiled
+
+
+def engine_input(tree, groups, X0, exo, T, history="zero", rec=(), record_errors=False, progress=None):
+    xr = exo.trajectory(0, T + 1)
+    return EngineInput(tree, groups, X0, xr, xr @ exo.C.T, T, False, history, np.asarray(rec, np.int64),
+                       record_errors, progress)
+
+
 @pytest.fixture
 def exo1():
     return Exosystem(EX1_A, EX1_C, [0.3, 0.1, 0.1])
@@ -77,12 +91,9 @@ def test_compiled_matches_numpy_shapes(numba, ex1_protocol, exo1, make):
     assert_same(*both(tree, ex1_protocol, exo1, 120, record_errors=True))
 
 
-def test_wide_levels_run_in_parallel_blocks(numba, ex1_protocol, exo1):
-    from delaysync import engine_compiled as ec
-
+def test_wide_levels_run_in_parallel_blocks(ec, ex1_protocol, exo1):
     tree = random_tree(5000, delay=[1, 10], root_delay=2, seed=9)
-    _, _, _, _, _, _, _, seg_par = ec.schedule(tree, threads=2)
-    assert seg_par.any()  # wide levels are split over threads
+    assert ec.schedule(tree, threads=2).seg_par.any()  # wide levels are split over threads
     assert_same(*both(tree, ex1_protocol, exo1, 60))
 
 
@@ -133,63 +144,46 @@ def test_heterogeneous_groups(numba):
 
 
 # --------------------------------------------------------------------- blocks and deep trees
-def test_blocking_gives_the_same_numbers(numba, ex1_protocol, exo1):
-    from delaysync import engine_compiled as ec
-    from delaysync.simulation import _initial_states, make_groups
-
+def test_blocking_gives_the_same_numbers(ec, ex1_protocol, exo1):
     tree = random_tree(300, delay=[0, 8], protocol_delay=[2, 5], root_delay=1, seed=2)
     groups = make_groups(tree, ex1_protocol)
-    X0 = _initial_states(tree, groups, None, 0, 1.0)
     T = 97
-    xr = exo1.trajectory(0, T + 1)
-    yr = xr @ exo1.C.T
-    rec = np.array([0, 7, 299])
-    runs = [ec.run_agent_major(tree, groups, X0, xr, yr, T, False, "initial", rec, True, history_budget=b,
-                               layout=lay)
+    inp = engine_input(tree, groups, initial_states(tree, groups), exo1, T, "initial", [0, 7, 299], True)
+    runs = [ec.run(inp, history_budget=b, layout=lay)
             for b, lay in ((1, "levels"), (300 * 4 * 8 * 20, "levels"), (None, "levels"), (None, "subtrees"))]
-    assert runs[0]["block"] == 1 and 1 < runs[1]["block"] < T and runs[2]["block"] == T + 1
-    assert runs[1]["block"] == ec.plan(tree, groups, T, 300 * 4 * 8 * 20)["block"]
+    assert runs[0].extra["block"] == 1 and 1 < runs[1].extra["block"] < T and runs[2].extra["block"] == T + 1
+    assert runs[1].extra["block"] == ec.plan(tree, groups, T, 300 * 4 * 8 * 20)["block"]
     for r in runs[1:]:
         for key in ("errors_final", "max_error", "errors", "states", "outputs"):
-            assert np.array_equal(runs[0][key], r[key], equal_nan=True), key
+            assert np.array_equal(getattr(runs[0], key), getattr(r, key), equal_nan=True), key
 
 
-def test_deep_path_memory_bounded_by_delays(numba, ex1_protocol, exo1):
-    from delaysync import engine_compiled as ec
-
+def test_deep_path_memory_bounded_by_delays(ec, ex1_protocol, exo1):
     N, T = 400, 4000
     tree = path_tree(N, delay=[1, 10], root_delay=2, seed=1)
     assert int(tree.path_delays.max()) > T / 2
     budget = 2 * 2**20
-    from delaysync.simulation import _initial_states, make_groups
-
     groups = make_groups(tree, ex1_protocol)
-    X0 = _initial_states(tree, groups, None, 0, 1.0)
-    xr = exo1.trajectory(0, T + 1)
-    out = ec.run_agent_major(tree, groups, X0, xr, xr @ exo1.C.T, T, False, "zero", np.zeros(0, np.int64), False,
-                             history_budget=budget)
-    assert out["block"] < T and out["ring_bytes"] <= budget  # blocked: no N × T buffer
+    out = ec.run(engine_input(tree, groups, initial_states(tree, groups), exo1, T), history_budget=budget)
+    assert out.extra["block"] < T and out.extra["ring_bytes"] <= budget  # blocked: no N × T buffer
     ref = simulate(tree, ex1_protocol, exo1, T, engine="numpy")
-    assert close(ref.errors_final, out["errors_final"], 1e-10) and close(ref.max_error, out["max_error"], 1e-10)
+    assert close(ref.errors_final, out.errors_final, 1e-10) and close(ref.max_error, out.max_error, 1e-10)
 
 
-def test_progress_is_called_between_blocks(numba, ex1_protocol, exo1):
-    from delaysync import engine_compiled as ec
-    from delaysync.simulation import _initial_states, make_groups
-
+def test_progress_is_called_between_blocks(ec, ex1_protocol, exo1):
     calls = []
     tree = random_tree(50, delay=[1, 3], seed=1)
     groups = make_groups(tree, ex1_protocol)
     T = 40
-    xr = exo1.trajectory(0, T + 1)
-    ec.run_agent_major(tree, groups, _initial_states(tree, groups, None, 0, 1.0), xr, xr @ exo1.C.T, T, False, "zero",
-                       np.zeros(0, np.int64), False, lambda k, n: calls.append((k, n)), history_budget=50 * 4 * 8 * 8)
+    inp = engine_input(tree, groups, initial_states(tree, groups), exo1, T, progress=lambda k, n: calls.append((k, n)))
+    ec.run(inp, history_budget=50 * 4 * 8 * 8)
     assert len(calls) > 2 and calls[-1] == (T, T) and [k for k, _ in calls] == sorted(k for k, _ in calls)
 
 
 # ------------------------------------------------------------------------- engine selection
 def test_engine_selection(ex1_protocol, exo1, monkeypatch):
-    from delaysync import engine_compiled as ec
+    from delaysync.simulation import engines
+    from delaysync.simulation.engines import compiled as ec  # importable without numba
 
     tree = random_tree(30, delay=[1, 3], seed=1)
     assert simulate(tree, ex1_protocol, exo1, 20).engine == "numpy"  # small runs stay on numpy
@@ -198,36 +192,64 @@ def test_engine_selection(ex1_protocol, exo1, monkeypatch):
     monkeypatch.setattr(ec, "numba", None)
     with pytest.raises(DelaysyncError, match="needs numba"):
         simulate(tree, ex1_protocol, exo1, 20, engine="compiled")
-    monkeypatch.setattr(ec, "AUTO_MIN_AGENT_STEPS", 1)
+    monkeypatch.setattr(engines, "AUTO_MIN_AGENT_STEPS", 1)
     assert simulate(tree, ex1_protocol, exo1, 20).engine == "numpy"  # no numba: auto falls back
 
 
-def test_auto_picks_compiled_for_large_runs(numba, ex1_protocol, exo1, monkeypatch):
-    from delaysync import engine_compiled as ec
+def test_auto_picks_compiled_for_large_runs(ec, ex1_protocol, exo1, monkeypatch):
+    from delaysync.simulation import engines
 
-    monkeypatch.setattr(ec, "AUTO_MIN_AGENT_STEPS", 1000)
+    monkeypatch.setattr(engines, "AUTO_MIN_AGENT_STEPS", 1000)
     tree = random_tree(100, delay=[1, 3], seed=1)
     assert simulate(tree, ex1_protocol, exo1, 20).engine == "compiled"
 
 
 # ---------------------------------------------------------------------------------- memory
-def test_memory_refused_up_front_for_both_engines(ex1_protocol, exo1):
-    tree = random_tree(2000, delay=[1, 10], seed=0)
-    for engine in ("numpy", "compiled", "auto"):
-        if engine == "compiled":
-            pytest.importorskip("numba")
-        with pytest.raises(MemoryEstimateError, match=r"needs about .* GiB but only"):
-            simulate(tree, ex1_protocol, exo1, 200, memory_limit=50_000, engine=engine)
+def _traced_peak(fn) -> int:
+    """Peak bytes allocated while ``fn`` runs (numpy reports its buffers to tracemalloc)."""
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        fn()
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+@pytest.mark.parametrize("engine", ["numpy", "compiled"])
+def test_memory_estimate_bounds_the_measured_peak_and_refuses_below_it(engine, ex1_protocol, exo1):
+    from delaysync.simulation import estimate_memory
+
+    if engine == "compiled":
+        pytest.importorskip("numba")
+    tree = random_tree(4000, delay=[1, 20], protocol_delay=[1, 15], seed=0)
+    T, rec = 150, [1, 2, 3]
+    need = estimate_memory(tree.n_agents, T, 3, 6, 1, 3, int(tree.delay.max()), int(tree.protocol_delay.max()),
+                           record_errors=True, n_recorded=len(rec), engine=engine)
+
+    def run(limit):
+        return simulate(tree, ex1_protocol, exo1, T, record=rec, record_errors=True, engine=engine, memory_limit=limit)
+
+    run(need)  # warm-up: kernels compiled or loaded, caches filled
+    peak = _traced_peak(lambda: run(need))
+    assert peak <= need  # the estimate is an upper bound of what the run allocates ...
+    assert need <= 4 * peak + 2**20  # ... and not a wild one
+    with pytest.raises(MemoryEstimateError, match=r"needs about .* GiB but only"):
+        run(need - 1)
 
 
 def test_billion_agent_scenario_refused_before_building(monkeypatch):
     from delaysync import simulation
+    from delaysync.simulation import memory
 
-    monkeypatch.setattr(simulation, "available_memory", lambda: 16 * 2**30)
-    t = time.perf_counter()
-    with pytest.raises(MemoryEstimateError, match=r"10+ agents .* needs about .* GiB but only 16 GiB"):
-        simulation.check_scenario_memory(10**9, 200, 3, 1, 10, 10)
-    assert time.perf_counter() - t < 0.5
+    monkeypatch.setattr(memory, "available_memory", lambda: 16 * 2**30)
+
+    def refuse():
+        with pytest.raises(MemoryEstimateError, match=r"10+ agents .* needs about .* GiB but only 16 GiB"):
+            simulation.check_scenario_memory(10**9, 200, 3, 1, 10, 10)
+
+    assert _traced_peak(refuse) < 2**20  # refused from the sizes alone: nothing of N's size was allocated
     assert simulation.check_scenario_memory(10**6, 200, 3, 1, 10, 10) < 2 * 2**30
 
 
@@ -252,12 +274,7 @@ def test_single_agent_and_zero_steps(numba, ex1_protocol, exo1):
 # ------------------------------------------------------ depth-first subtree schedule
 @pytest.mark.parametrize("shape", ["random", "star", "kary", "path", "caterpillar"])
 @pytest.mark.parametrize("threads", [1, 2])
-def test_subtree_and_level_schedules_agree_with_numpy(numba, ex1_protocol, exo1, shape, threads):
-    from delaysync import Tree, kary_tree, path_tree, star_tree
-    from delaysync import engine_compiled as ec
-    from delaysync.engine_numpy import run_time_major
-    from delaysync.simulation import make_groups
-
+def test_subtree_and_level_schedules_agree_with_numpy(ec, ex1_protocol, exo1, shape, threads):
     rng = np.random.default_rng(11)
     if shape == "random":
         tree = random_tree(3000, delay=[0, 6], protocol_delay=[0, 6], root_delay=1, weight=[0.5, 2], seed=3)
@@ -273,25 +290,22 @@ def test_subtree_and_level_schedules_agree_with_numpy(numba, ex1_protocol, exo1,
         tree = Tree.from_edges(edges, root_delay=2)
     groups = make_groups(tree, ex1_protocol)
     X0 = [rng.standard_normal((tree.n_agents, 3))]
-    xr = exo1.trajectory(0, 81)
-    yr = xr @ exo1.C.T
-    args = (tree, groups, X0, xr, yr, 80, False, "initial", np.zeros(0, np.int64), True)
-    ref = run_time_major(*args)
+    inp = engine_input(tree, groups, X0, exo1, 80, "initial", record_errors=True)
+    ref = numpy_engine.run(inp)
     for layout in ("subtrees", "levels"):
-        out = ec.run_agent_major(*args, threads=threads, layout=layout)
-        assert out["schedule"] == layout
-        scale = max(1.0, float(np.nanmax(ref["max_error"])))
-        both_nan = np.isnan(out["errors"]) & np.isnan(ref["errors"])
-        assert np.array_equal(np.isnan(out["errors"]), np.isnan(ref["errors"]))
-        assert np.max(np.abs(np.where(both_nan, 0, out["errors"] - ref["errors"]))) <= 1e-12 * scale
+        out = ec.run(inp, threads=threads, layout=layout)
+        assert out.extra["schedule"] == layout
+        scale = max(1.0, float(np.nanmax(ref.max_error)))
+        both_nan = np.isnan(out.errors) & np.isnan(ref.errors)
+        assert np.array_equal(np.isnan(out.errors), np.isnan(ref.errors))
+        assert np.max(np.abs(np.where(both_nan, 0, out.errors - ref.errors))) <= 1e-12 * scale
 
 
-def test_subtree_schedule_keeps_rings_small_and_balanced(numba):
-    from delaysync import engine_compiled as ec
-
+def test_subtree_schedule_keeps_rings_small_and_balanced(ec):
     tree = random_tree(200_000, delay=[1, 10], seed=5)
-    order, pos, hrow, hpar, nrows, seg_lo, seg_hi, seg_par, ptr, lo, hi, pair_ok = ec.subtree_schedule(tree, 2)
-    assert sorted(order) == list(range(200_000)) and np.all(pos[order] == np.arange(200_000))
-    assert np.all(pos[tree.parent[1:]] < pos[np.arange(1, 200_000)])  # parents run before children
-    assert nrows < 2_000  # rings per depth per chunk, not one per parent (~100 000 parents)
-    assert seg_par[1] and (hi - lo).max() < 2 * 200_000 / lo.size  # chunks of similar size
+    sc = ec.subtree_schedule(tree, 2)
+    assert sc.mode == "subtrees"
+    assert sorted(sc.order) == list(range(200_000)) and np.all(sc.pos[sc.order] == np.arange(200_000))
+    assert np.all(sc.pos[tree.parent[1:]] < sc.pos[np.arange(1, 200_000)])  # parents run before children
+    assert sc.nrows < 2_000  # rings per depth per chunk, not one per parent (~100 000 parents)
+    assert sc.seg_par[1] and (sc.chunk_hi - sc.chunk_lo).max() < 2 * 200_000 / sc.chunk_lo.size  # similar sizes

@@ -8,8 +8,7 @@ import scipy.linalg as sla
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from delaysync.errors import DesignError, ModelError
-from delaysync.heterogeneous import (
+from delaysync.design import (
     Precompensator,
     Target,
     design_precompensator,
@@ -17,8 +16,9 @@ from delaysync.heterogeneous import (
     remodel_exosystem,
     verify_precompensator,
 )
+from delaysync.errors import DesignError, ModelError
+from delaysync.linalg import invariant_zeros
 from delaysync.models import Agent, Exosystem
-from delaysync.structure import invariant_zeros
 
 
 def rot(t: float) -> np.ndarray:
@@ -344,3 +344,66 @@ def test_reject_assumption_2_1():
     agent = Agent(np.diag([2.0, 0.5]), [[1.0], [1.0]], [[0.0, 1.0]], name="b")
     with pytest.raises(ModelError, match=r"\(b\.A, b\.C\) is not detectable: mode\(s\) 2\+0j"):
         design_precompensator(agent, target)
+
+
+# ------------------------------------------------------------------ Protocol 3 in generic form
+def test_protocol_3_generic_form_is_the_papers_equations():
+    """x_c = (ξ, x̂, χ): pre-compensator (eq. (pre_con)) driven by v = −Kχ, and Protocol 2 on the target."""
+    from delaysync import design_heterogeneous, examples
+
+    proto = design_heterogeneous(examples.example2_models(), examples.example2_exosystem(),
+                                 target=examples.EX2_TARGET, K=examples.EX2_K, H=examples.EX2_H)
+    Ar, Br, Cr = (np.array(examples.EX2_TARGET[k], float) for k in ("A", "B", "C"))
+    K, H = np.array(examples.EX2_K), np.array(examples.EX2_H)
+    assert np.array_equal(proto.K, K) and np.array_equal(proto.H, H)
+    rng = np.random.default_rng(7)
+    for agent, pre, g in zip(proto.models, proto.precompensators, proto.controllers_):
+        nh = pre.A_h.shape[0]
+        xi, xh, chi = rng.standard_normal(nh), rng.standard_normal(3), rng.standard_normal(3)
+        zb, zh, z = rng.standard_normal(1), rng.standard_normal(3), rng.standard_normal(agent.q)
+        v = -K @ chi
+        xi1 = pre.A_h @ xi + pre.B_h @ z + pre.E_h @ v
+        xh1 = Ar @ xh - Br @ K @ zh + H @ (zb - Cr @ xh)
+        chi1 = Ar @ chi + Br @ v + Ar @ xh - Ar @ zh
+        u = pre.C_h @ xi + pre.D_h @ v
+        xc = np.concatenate([xi, xh, chi])
+        nxt = g.Ac @ xc + g.B1 @ zb + g.B2 @ zh + g.Bz @ z
+        assert np.allclose(nxt, np.concatenate([xi1, xh1, chi1]), atol=1e-12), agent.name
+        assert np.allclose(g.Fc @ xc, u, atol=1e-12) and np.allclose(g.Hc @ xc, chi)  # u and ξ_shared = χ
+
+
+# ------------------------------------------------------------------ given targets
+EXO1 = Exosystem([[0, 1, 0], [0, 0, 1], [1, -1, 1]], [[1, 0, 0]], [1.0, 0.0, 0.0])
+CHAIN_A = [[0, 1, 0], [0, 0, 1], [1, -1, 1]]
+
+
+@pytest.mark.parametrize(
+    "A, B, C, exo, pattern",
+    [
+        ([[0, 1, 0], [0, 0, 1]], [[0], [1]], [[1, 0, 0]], EXO1, r"matrix protocol\.target\.A must be square"),
+        (CHAIN_A, [[0], [0], [1]], [[1, 0, 0], [0, 1, 0]], EXO1,
+         r"protocol\.target\.C has 2 outputs; the exosystem has 1"),
+        (CHAIN_A, [[0, 0], [0, 0], [1, 0]], [[1, 0, 0]], EXO1, r"protocol\.target\.B must have 1 columns"),
+        (CHAIN_A, [[0], [0], [0]], [[1, 0, 0]], EXO1, r"must be invertible of uniform rank n_q with p·n_q states"),
+        (CHAIN_A, [[1], [0], [0]], [[1, 0, 0]], EXO1, r"must be invertible of uniform rank n_q with p·n_q states"),
+        ([[0, 1, 0], [0, 0, 1], [0.5, 0, 0]], [[0], [0], [1]], [[1, 0, 0]], EXO1,
+         r"does not generate the exosystem's output"),
+        (np.eye(2), [[1, 1], [1, 1]], np.eye(2), Exosystem(np.eye(2), np.eye(2), [1, 1]),
+         r"not of uniform rank: the first non-zero Markov parameter C A\^t B is singular"),
+        (CHAIN_A, [[0], [0], ["1"]], [[1, 0, 0]], EXO1, r"matrix protocol\.target\.B must hold numbers, not strings"),
+    ],
+)
+def test_target_from_matrices_rejects(A, B, C, exo, pattern):
+    from delaysync.design import target_from_matrices
+
+    with pytest.raises(DesignError, match=pattern):
+        target_from_matrices(A, B, C, exo)
+
+
+def test_target_from_matrices_accepts_the_papers_target():
+    from delaysync import examples
+    from delaysync.design import target_from_matrices
+
+    t = target_from_matrices(examples.EX2_TARGET["A"], examples.EX2_TARGET["B"], examples.EX2_TARGET["C"], EXO1)
+    assert t.n_q == 3 and np.allclose(t.A @ t.Pi, t.Pi @ EXO1.A) and np.allclose(t.C @ t.Pi, EXO1.C)
+    assert np.allclose(t.x0, t.Pi @ EXO1.x0)

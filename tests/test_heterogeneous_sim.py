@@ -6,9 +6,8 @@ import json
 import numpy as np
 import pytest
 
-from delaysync import Agent, Exosystem, random_tree, simulate
+from delaysync import Agent, Exosystem, design_heterogeneous, random_tree, simulate
 from delaysync.cli import main
-from delaysync.design_heterogeneous import design_heterogeneous
 from delaysync.scenarios import builtin_text, load_scenario
 
 

@@ -16,7 +16,8 @@ def test_edge_list_ordering_coefficients_and_path_delays():
     assert c["a"] == 0.5 and c["c"] == pytest.approx(2 / 4) and c["d"] == pytest.approx(0.5 / 2.5)
     assert t.protocol_delay[idx["d"]] == 1  # missing protocol delay = the link's delay
     D = t.dbar()
-    assert np.allclose(D.sum(axis=1)[1:], 1.0) and D[0, 0] == 0.5  # rows: d̄_ii + d̄_ij = 1 except root
+    assert np.allclose(D.sum(axis=1)[1:], 1.0) and D[idx["a"], idx["a"]] == 0.5  # rows: d̄_ii + d̄_ij = 1 except root
+    assert D[idx["c"], idx["b"]] == pytest.approx(2 / 4) and D[idx["c"], idx["c"]] == pytest.approx(2 / 4)
     assert np.all(np.count_nonzero(D, axis=1) <= 2)
 
 
@@ -74,7 +75,8 @@ def test_generators():
     s = star_tree(10)
     assert s.depth == 1
     k = kary_tree(13, 3)
-    assert k.depth == 2 and list(k.parent[:5]) == [-1, 0, 0, 0, 1]
+    parent_label = {k.labels[i]: k.labels[k.parent[i]] for i in range(1, len(k))}
+    assert k.depth == 2 and [parent_label[lab] for lab in (2, 3, 4, 5, 13)] == [1, 1, 1, 2, 4]  # (i − 2) // 3 + 1
     # path delays against a plain walk up the tree
     for i in np.random.default_rng(0).integers(0, 1000, 50):
         j, s_ = int(i), 0

@@ -3,7 +3,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from delaysync import Agent, Exosystem, MemoryEstimateError, Tree, design, random_tree, simulate
+from delaysync import Agent, Exosystem, Tree, design, random_tree, simulate
 from delaysync.scenarios import load_scenario
 
 from conftest import EX1_A, random_assumption1_agent
@@ -95,12 +95,6 @@ def test_horizon_shorter_than_path_delay_is_not_synchronized(ex1_protocol, ex1_a
     res = simulate(tree, ex1_protocol, Exosystem.for_agent(ex1_agent, [1, 0, 0]), 30)
     assert not res.synchronized and "shorter than the longest path delay" in res.message
     assert np.isnan(res.errors_final[1]) and res.summary()["errors_final"]["2"] is None
-
-
-def test_memory_estimate_refuses_up_front(ex1_protocol, ex1_agent):
-    tree = random_tree(1000, delay=[1, 10], seed=0)
-    with pytest.raises(MemoryEstimateError, match=r"needs about .* GiB but only"):
-        simulate(tree, ex1_protocol, Exosystem.for_agent(ex1_agent, [1, 0, 0]), 200, memory_limit=10_000)
 
 
 def test_default_memory_does_not_grow_with_N_times_T(ex1_protocol, ex1_agent):

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from scipy.optimize import linear_sum_assignment
 
 from delaysync.errors import ModelError
-from delaysync.structure import (
+from delaysync.linalg import (
     InfiniteZeroStructure,
     design_tolerance,
     infinite_zero_structure,

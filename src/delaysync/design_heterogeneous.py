@@ -4,6 +4,8 @@
 import from ``delaysync`` or ``delaysync.design`` instead.
 """
 
+import sys
+import types
 import warnings
 
 from .design.heterogeneous import HeterogeneousProtocol, design_heterogeneous, heterogeneous_controller
@@ -13,3 +15,13 @@ __all__ = ["design_heterogeneous", "HeterogeneousProtocol", "heterogeneous_contr
 
 warnings.warn("delaysync.design_heterogeneous is deprecated; import design_heterogeneous from delaysync.design",
               DeprecationWarning, stacklevel=2)
+
+
+class _CallableModule(types.ModuleType):
+    """Importing this module rebinds ``delaysync.design_heterogeneous`` to it: keep that name callable."""
+
+    def __call__(self, *args, **kwargs):
+        return design_heterogeneous(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule

@@ -99,6 +99,39 @@ def _luenberger_scan(Ar: np.ndarray, Cr: np.ndarray, tol: float):
     return [int(v) for v in mu], beta
 
 
+def _chain_form(mu: list[int], beta: list[dict], p: int, n_q: int):
+    """(Ǎ, B̌, Č) in chain coordinates from the Luenberger data: Ǎ = (block shift) + B̌ M.
+
+    The annihilator D′(z) has row j = z^{n_q−μ_j}[z^{μ_j} e_jᵀ − Σ β z^t e_lᵀ]; with Γ its unit
+    lower triangular z^{n_q} coefficient, D(z) = Γ⁻¹D′(z) = z^{n_q} I − Σ_s M^{(s)} z^{s−1}.
+    """
+    # coefficients of D'(z): Dp[t] is p×p, t = 0..n_q
+    Dp = np.zeros((n_q + 1, p, p))
+    for j in range(p):
+        shift = n_q - mu[j]
+        Dp[n_q, j, j] += 1.0
+        for (l_, t), b in beta[j].items():
+            Dp[t + shift, j, l_] -= b
+    Gam = Dp[n_q]
+    if not np.allclose(np.triu(Gam, 1), 0.0, rtol=0, atol=0) or not np.all(np.diag(Gam) == 1.0):
+        raise DesignError("remodel_exosystem: Γ is not unit lower triangular (numerical trouble)")  # pragma: no cover
+    N = p * n_q
+    Mt = np.zeros((p, N))  # Mt[j, l*n_q + s-1] = M^{(s)}[j, l]
+    for s in range(1, n_q + 1):
+        Ms = -sla.solve_triangular(Gam, Dp[s - 1], lower=True, unit_diagonal=True)
+        Mt[:, [l_ * n_q + s - 1 for l_ in range(p)]] = Ms
+    Bc = np.zeros((N, p))
+    Cc = np.zeros((p, N))
+    S = np.zeros((N, N))
+    for j in range(p):
+        Cc[j, j * n_q] = 1.0
+        Bc[j * n_q + n_q - 1, j] = 1.0
+        for s in range(n_q - 1):
+            S[j * n_q + s, j * n_q + s + 1] = 1.0
+    Ac = S + Bc @ Mt
+    return Ac, Bc, Cc
+
+
 def remodel_exosystem(exosystem: Exosystem, n_ag: int = 1, n_q: int | None = None) -> Target:
     """Step 1 of Protocol 3: the target model (Ǎ_r, B̌_r, Č_r) of uniform rank n_q.
 
@@ -153,30 +186,8 @@ def remodel_exosystem(exosystem: Exosystem, n_ag: int = 1, n_q: int | None = Non
             f"n_q = {n_q} is too small: it must be at least max(n_ag = {n_ag}, observability indices "
             f"{tuple(mu)}) = {need}"
         )
-    # coefficients of D'(z): Dp[t] is p×p, t = 0..n_q
-    Dp = np.zeros((n_q + 1, p, p))
-    for j in range(p):
-        shift = n_q - mu[j]
-        Dp[n_q, j, j] += 1.0
-        for (l_, t), b in beta[j].items():
-            Dp[t + shift, j, l_] -= b
-    Gam = Dp[n_q]
-    if not np.allclose(np.triu(Gam, 1), 0.0, rtol=0, atol=0) or not np.all(np.diag(Gam) == 1.0):
-        raise DesignError("remodel_exosystem: Γ is not unit lower triangular (numerical trouble)")  # pragma: no cover
+    Ac, Bc, Cc = _chain_form(mu, beta, p, n_q)
     N = p * n_q
-    Mt = np.zeros((p, N))  # Mt[j, l*n_q + s-1] = M^{(s)}[j, l]
-    for s in range(1, n_q + 1):
-        Ms = -sla.solve_triangular(Gam, Dp[s - 1], lower=True, unit_diagonal=True)
-        Mt[:, [l_ * n_q + s - 1 for l_ in range(p)]] = Ms
-    Bc = np.zeros((N, p))
-    Cc = np.zeros((p, N))
-    S = np.zeros((N, N))
-    for j in range(p):
-        Cc[j, j * n_q] = 1.0
-        Bc[j * n_q + n_q - 1, j] = 1.0
-        for s in range(n_q - 1):
-            S[j * n_q + s, j * n_q + s + 1] = 1.0
-    Ac = S + Bc @ Mt
     Pi = np.zeros((N, r))
     for j in range(p):
         row = Cr[j].copy()

@@ -49,6 +49,14 @@ from .compiled_memory import (  # noqa: F401 - part of this engine's interface
     history_rows_bound,
     ring_bytes,
 )
+from .compiled_schedule import (  # noqa: F401 - part of this engine's interface
+    MAX_TOP,
+    PARALLEL_LEVEL_WIDTH,
+    PARALLEL_MIN_WORK,
+    even_chunks,
+    schedule,
+    subtree_schedule,
+)
 
 NAME = "compiled"
 
@@ -60,12 +68,6 @@ except Exception as exc:  # pragma: no cover - depends on the environment
     numba = None
     _NUMBA_ERROR = exc
 
-#: a level at least this wide is split over threads; narrower runs of levels go through one thread
-PARALLEL_LEVEL_WIDTH = 512
-#: the depth-first schedule opens up at most this many subtrees (deep chains use the level schedule)
-MAX_TOP = 20_000
-#: a level is also split over threads when it holds at least this many agent-steps of one block
-PARALLEL_MIN_WORK = 20_000
 #: numba fastmath flags of the per-agent kernels: only 'contract' (a·b + c may become one fused
 #: multiply-add, rounded once); no reassociation, no NaN/inf assumptions, so the order of every
 #: sum is the one written and results agree with the numpy engine to rounding (~1e-15 relative)
@@ -131,6 +133,17 @@ def _lin(row, names) -> str:
     return "".join(terms) if terms else "0.0"
 
 
+def _lane_prologue(add, lanes: int, nw: int) -> None:
+    """Each lane's agent index, state registers and per-agent parameters, loaded once per block."""
+    for ln in range(lanes):
+        add(f"    a{ln} = a + {ln}")
+        for i in range(nw):
+            add(f"    w{i}_{ln} = W[a{ln}, {i}]")
+        for nm, arr in (("ca", "cvec"), ("ka", "kap"), ("kh", "kaph"), ("pda", "pd"), ("hp", "hpar"),
+                        ("hr", "hrow"), ("rr", "rec_row")):
+            add(f"    {nm}_{ln} = {arr}[a{ln}]")
+
+
 def _group_source(gi: int, g, err_state: bool, nsig: int, lanes: int) -> str:
     """``adv{lanes}_{gi}``: agents a .. a+lanes-1 (same group, consecutive positions) in lockstep.
 
@@ -149,13 +162,7 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, lanes: int) -> str:
     add(f"@njit({_sig(_ADV_ARGS)!r}, cache=True, nogil=True, fastmath={FASTMATH!r})")
     add(f"def adv{lanes}_{gi}(" + ", ".join(nm for nm, _ in _ADV_ARGS) + "):")
     add("    rec_err = errors.shape[0] > 0")
-    for ln in range(lanes):
-        add(f"    a{ln} = a + {ln}")
-        for i in range(nw):
-            add(f"    w{i}_{ln} = W[a{ln}, {i}]")
-        for nm, arr in (("ca", "cvec"), ("ka", "kap"), ("kh", "kaph"), ("pda", "pd"), ("hp", "hpar"),
-                        ("hr", "hrow"), ("rr", "rec_row")):
-            add(f"    {nm}_{ln} = {arr}[a{ln}]")
+    _lane_prologue(add, lanes, nw)
     add("    sl = t0 % L - 1  # ring slot of step k, advanced without a division per step")
     add("    for k in range(t0, t1):")
     add("        sl += 1\n        if sl == L:\n            sl = 0")
@@ -319,224 +326,6 @@ def get_kernel(groups, hetero: bool, nsig: int):
     spec.loader.exec_module(mod)  # eager signatures: compiles here, or loads numba's cache
     _KERNELS[fast] = mod
     return mod
-
-
-# ------------------------------------------------------------------------------ preparation
-if numba is not None:
-
-    @numba.njit(cache=True, nogil=True)
-    def _children(parent):
-        """Children of every agent in index order, as CSR: kids[start[u]:start[u + 1]]."""
-        N = parent.size
-        start = np.zeros(N + 1, np.int64)
-        for i in range(1, N):
-            start[parent[i] + 1] += 1
-        for i in range(N):
-            start[i + 1] += start[i]
-        fill = start[:-1].copy()
-        kids = np.empty(max(N - 1, 1), np.int64)
-        for i in range(1, N):
-            kids[fill[parent[i]]] = i
-            fill[parent[i]] += 1
-        return start, kids
-
-    @numba.njit(cache=True, nogil=True)
-    def _bfs(parent):
-        """Breadth-first order (levels in turn, siblings together, in their parents' order) and depths."""
-        N = parent.size
-        start, kids = _children(parent)
-        order = np.empty(N, np.int64)
-        depth = np.zeros(N, np.int64)
-        order[0] = 0
-        tail = 1
-        for head in range(N):
-            u = order[head]
-            for j in range(start[u], start[u + 1]):
-                c = kids[j]
-                depth[c] = depth[u] + 1
-                order[tail] = c
-                tail += 1
-        return order, depth[order], start[1:] - start[:-1]
-
-
-def schedule(tree, threads: int, width: int = PARALLEL_LEVEL_WIDTH, block_of=None, nchunk: int | None = None
-             ) -> Schedule:
-    """The breadth-first ("levels") :class:`Schedule`.
-
-    ``order`` is breadth-first (every level after the one above it, siblings together in their
-    parents' order); every parent has a ring row of its own. Segments cover positions: a wide
-    level is one parallel segment (cut into ``nchunk`` chunks, default 4 per thread),
-    consecutive narrow levels one serial run.
-    """
-    require_numba()
-    N = tree.n_agents
-    parent = np.ascontiguousarray(tree.parent, dtype=np.int64)
-    order, depth_o, nkids = _bfs(parent)
-    pos = np.empty(N, np.int64)
-    pos[order] = np.arange(N)
-    has_child = nkids[order] > 0
-    hrow = np.full(N, -1, np.int64)
-    nrows = int(np.count_nonzero(has_child))
-    hrow[has_child] = np.arange(nrows)
-    hpar = np.full(N, -1, np.int64)
-    if N > 1:
-        hpar[1:] = hrow[pos[parent[order[1:]]]]
-    counts = np.bincount(depth_o)
-    starts = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    if block_of is not None:  # long blocks: narrower levels are worth a parallel launch too
-        width = min(width, max(4 * threads, -(-PARALLEL_MIN_WORK // int(block_of(nrows)))))
-    wide = (counts >= width) if threads > 1 else np.zeros(counts.size, bool)
-    # a new segment starts at every wide level and at a narrow level that follows a wide one
-    new = wide.copy()
-    new[0] = True
-    new[1:] |= wide[:-1]
-    first = np.flatnonzero(new)
-    seg_lo = starts[first]
-    seg_hi = np.append(starts[first[1:]], N).astype(np.int64)
-    seg_par = wide[first].astype(np.bool_)
-    chunk_ptr, chunk_lo, chunk_hi = even_chunks(seg_lo, seg_hi, seg_par, max(1, 4 * threads) if nchunk is None
-                                                 else nchunk)
-    return Schedule(order, pos, hrow, hpar, nrows, seg_lo, seg_hi, seg_par, chunk_ptr, chunk_lo, chunk_hi,
-                    np.ones(N, np.bool_), "levels")
-
-
-def even_chunks(seg_lo, seg_hi, seg_par, nchunk: int):
-    """(chunk_ptr, chunk_lo, chunk_hi): every parallel segment cut into ``nchunk`` equal position ranges."""
-    ptr = [0]
-    lo, hi = [], []
-    for s in range(seg_lo.size):
-        if seg_par[s]:
-            n = int(seg_hi[s] - seg_lo[s])
-            for c in range(nchunk):
-                lo.append(int(seg_lo[s]) + (n * c) // nchunk)
-                hi.append(int(seg_lo[s]) + (n * (c + 1)) // nchunk)
-        ptr.append(len(lo))
-    return (np.asarray(ptr, np.int64), np.asarray(lo or [0], np.int64), np.asarray(hi or [0], np.int64))
-
-
-if numba is not None:
-
-    @numba.njit(cache=True, nogil=True)
-    def _preorder(start, kids, roots):
-        """Depth-first preorder of the subtrees under ``roots`` (children in index order), and sizes."""
-        N = start.size - 1
-        out = np.empty(N, np.int64)
-        sizes = np.zeros(roots.size, np.int64)
-        stack = np.empty(N, np.int64)
-        n = 0
-        for r in range(roots.size):
-            top = 0
-            stack[0] = roots[r]
-            first = n
-            while top >= 0:
-                u = stack[top]
-                top -= 1
-                out[n] = u
-                n += 1
-                for j in range(start[u + 1] - 1, start[u] - 1, -1):  # push in reverse: pop in index order
-                    top += 1
-                    stack[top] = kids[j]
-            sizes[r] = n - first
-        return out[:n], sizes
-
-
-def subtree_schedule(tree, threads: int, chunks_per_thread: int = 1) -> Schedule:
-    """Depth-first schedule whose rings are reused by depth, so they stay in cache.
-
-    The tree is split into a small *top* (run first, breadth-first, on one thread, every parent
-    with a ring of its own) and independent subtrees below it: starting from the root, the
-    largest subtree is opened up (its root joins the top, its children become subtrees) until
-    none holds more than N / (4 · chunks). The subtrees are dealt to ``chunks_per_thread · threads``
-    chunks, largest first onto the least loaded chunk, and the chunks run in parallel. Inside a
-    chunk agents go in depth-first preorder, so when an agent at depth d runs, every earlier agent
-    at depth d has finished its subtree and the chunk's ring for depth d can be reused: memory is
-    (top parents + chunks · depth) rings instead of one per parent.
-
-    Returns a :class:`Schedule` with ``mode = "subtrees"``.
-    """
-    import heapq
-
-    require_numba()
-    N = tree.n_agents
-    parent = np.ascontiguousarray(tree.parent, dtype=np.int64)
-    depth = np.asarray(tree.depths)
-    size = _subtree_sizes(parent)
-    nchunk = max(1, chunks_per_thread * threads)
-    target = max(N // (4 * nchunk), 1)
-    kid_start, kids_order = _children(parent)
-    heap = [(-int(size[0]), 0)]
-    top = []
-    while heap and -heap[0][0] > target and len(top) < MAX_TOP:
-        _, v = heapq.heappop(heap)
-        top.append(v)
-        for c in kids_order[kid_start[v]:kid_start[v + 1]]:
-            heapq.heappush(heap, (-int(size[c]), int(c)))
-    roots = np.asarray(sorted((v for _, v in heap), key=lambda v: -size[v]), np.int64)
-    # largest subtree first onto the least loaded chunk
-    load = [(0, c) for c in range(nchunk)]
-    assign = np.empty(roots.size, np.int64)
-    for i, r in enumerate(roots):
-        ld, c = heapq.heappop(load)
-        assign[i] = c
-        heapq.heappush(load, (ld + int(size[r]), c))
-    by_chunk = np.argsort(assign, kind="stable")
-    roots = roots[by_chunk]
-    assign = assign[by_chunk]
-    top = np.asarray(top, np.int64)
-    top = top[np.argsort(depth[top], kind="stable")] if top.size else top  # parents before children
-    if roots.size:
-        sub, sizes = _preorder(kid_start, kids_order, roots)
-    else:
-        sub, sizes = np.zeros(0, np.int64), np.zeros(0, np.int64)
-    order = np.concatenate([top, sub]).astype(np.int64)
-    pos = np.empty(N, np.int64)
-    pos[order] = np.arange(N)
-    base = top.size
-    csum = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-    used = np.unique(assign)
-    chunk_lo = np.asarray([base + csum[np.searchsorted(assign, c, "left")] for c in used], np.int64)
-    chunk_hi = np.asarray([base + csum[np.searchsorted(assign, c, "right")] for c in used], np.int64)
-    nkids = kid_start[1:] - kid_start[:-1]
-    hrow = np.full(N, -1, np.int64)
-    top_par = nkids[top] > 0 if top.size else np.zeros(0, bool)
-    n_top_rows = int(np.count_nonzero(top_par))
-    hrow[pos[top[top_par]]] = np.arange(n_top_rows)
-    dmin = int(depth[roots].min()) if roots.size else 0
-    per_chunk = max(int(depth.max()) - dmin + 1, 1) if N else 1
-    for ci in range(chunk_lo.size):
-        seg = order[chunk_lo[ci]:chunk_hi[ci]]
-        has = nkids[seg] > 0
-        hrow[chunk_lo[ci] + np.flatnonzero(has)] = n_top_rows + ci * per_chunk + (depth[seg[has]] - dmin)
-    nrows = n_top_rows + chunk_lo.size * per_chunk
-    hpar = np.full(N, -1, np.int64)
-    if N > 1:
-        par_o = parent[order]
-        has_par = par_o >= 0
-        hpar[has_par] = hrow[pos[par_o[has_par]]]
-    # two lanes in lockstep are safe unless the second overwrites the ring the first reads
-    pair_ok = np.ones(N, np.bool_)
-    if N > 1:
-        pair_ok[:-1] = ~((hrow[1:] >= 0) & (hrow[1:] == hpar[:-1]))
-    seg_lo = np.asarray([0, base], np.int64)
-    seg_hi = np.asarray([base, N], np.int64)
-    parallel = threads > 1 and chunk_lo.size > 1
-    seg_par = np.asarray([False, parallel], np.bool_)
-    chunk_ptr = np.asarray([0, 0, chunk_lo.size if parallel else 0], np.int64)
-    if not chunk_lo.size:
-        chunk_lo = chunk_hi = np.zeros(1, np.int64)
-    return Schedule(order, pos, hrow, hpar, nrows, seg_lo, seg_hi, seg_par, chunk_ptr, chunk_lo, chunk_hi, pair_ok,
-                    "subtrees")
-
-
-if numba is not None:
-
-    @numba.njit(cache=True, nogil=True)
-    def _subtree_sizes(parent):
-        """Agents in each agent's subtree (parent[i] < i, so one reverse sweep)."""
-        size = np.ones(parent.size, np.int64)
-        for i in range(parent.size - 1, 0, -1):
-            size[parent[i]] += size[i]
-        return size
 
 
 def _max_link_delay(tree) -> int:
