@@ -19,8 +19,18 @@ def test_run_json_and_out(tmp_path, capsys):
     code, o = run_cli("run", "paper-ex1-case3", "--json", "--out", str(out), capsys=capsys)
     assert code == 0
     d = json.loads(o.out)  # exactly one JSON object
-    for key in ("scenario", "agents", "steps", "protocol", "max_error_final", "errors_final", "synchronized",
-                "settling_step", "tolerance", "simulate_seconds"):
+    for key in (
+        "scenario",
+        "agents",
+        "steps",
+        "protocol",
+        "max_error_final",
+        "errors_final",
+        "synchronized",
+        "settling_step",
+        "tolerance",
+        "simulate_seconds",
+    ):
         assert key in d
     assert d["agents"] == 10 and d["synchronized"] is True and d["max_error_final"] < 1e-12
     z = np.load(out)
@@ -28,15 +38,16 @@ def test_run_json_and_out(tmp_path, capsys):
     labels = list(z["labels"])
     pd = dict(zip(labels, z["path_delays"]))
     for j, lab in enumerate(labels):
-        assert np.all(np.isnan(z["errors"][: pd[lab], j])) and not np.any(np.isnan(z["errors"][pd[lab]:, j]))
+        assert np.all(np.isnan(z["errors"][: pd[lab], j])) and not np.any(np.isnan(z["errors"][pd[lab] :, j]))
     assert z["states"].shape == (201, 10, 3)
     assert "paper-ex1-case3" in str(z["scenario"])
 
 
 def test_run_plot_steps_seed(tmp_path, capsys):
     png = tmp_path / "f.png"
-    code, o = run_cli("run", "paper-ex1-case1", "--plot", str(png), "--steps", "120", "--seed", "5", "--json",
-                      capsys=capsys)
+    code, o = run_cli(
+        "run", "paper-ex1-case1", "--plot", str(png), "--steps", "120", "--seed", "5", "--json", capsys=capsys
+    )
     assert code == 0 and png.stat().st_size > 10_000
     d = json.loads(o.out)
     assert d["steps"] == 120 and d["seed"] == 5
@@ -63,7 +74,7 @@ def test_design_check_examples_show(capsys):
     assert o.out.startswith('name = "paper-ex1-case1"')
 
 
-BASE = '''
+BASE = """
 name = "t"
 [exosystem]
 x0 = [0.3, 0.1, 0.1]
@@ -77,7 +88,7 @@ root_delay = 2
 edges = [ { parent = 1, child = 2, delay = 2, protocol_delay = 3 }, { parent = 1, child = 3, delay = 1 } ]
 [simulation]
 steps = 150
-'''
+"""
 
 
 def _variant(old, new):
@@ -89,15 +100,26 @@ BAD = [
     (_variant("steps = 150", "steps = 150\nstepz = 3"), r"simulation: unknown key\(s\) 'stepz'"),
     (_variant("[network]", "[network]\nfoo = 1"), r"network: unknown key\(s\) 'foo'"),
     (_variant("child = 3, delay = 1", "child = 2, delay = 1"), r"link 1 → 2 is listed twice"),
-    (_variant("{ parent = 1, child = 3, delay = 1 }", "{ parent = 1, child = 3, delay = 1 }, "
-              "{ parent = 2, child = 3, delay = 1 }"), r"node 3 has two parents \(1 and 2\)"),
+    (
+        _variant(
+            "{ parent = 1, child = 3, delay = 1 }",
+            "{ parent = 1, child = 3, delay = 1 }, { parent = 2, child = 3, delay = 1 }",
+        ),
+        r"node 3 has two parents \(1 and 2\)",
+    ),
     (_variant("child = 3, delay = 1", "child = 1, delay = 1"), r"self-loop at node 1"),
-    (_variant("{ parent = 1, child = 3, delay = 1 }", "{ parent = 3, child = 1, delay = 1 }"),
-     r"root: node 1 has a parent"),
-    (_variant("{ parent = 1, child = 3, delay = 1 }", "{ parent = 4, child = 3, delay = 1 }"),
-     r"unreachable"),
-    (_variant("{ parent = 1, child = 3, delay = 1 }", "{ parent = 2, child = 3, delay = 1 }, "
-              "{ parent = 3, child = 2, delay = 1 }"), r"two parents|cycle"),
+    (
+        _variant("{ parent = 1, child = 3, delay = 1 }", "{ parent = 3, child = 1, delay = 1 }"),
+        r"root: node 1 has a parent",
+    ),
+    (_variant("{ parent = 1, child = 3, delay = 1 }", "{ parent = 4, child = 3, delay = 1 }"), r"unreachable"),
+    (
+        _variant(
+            "{ parent = 1, child = 3, delay = 1 }",
+            "{ parent = 2, child = 3, delay = 1 }, { parent = 3, child = 2, delay = 1 }",
+        ),
+        r"two parents|cycle",
+    ),
     (_variant("child = 3, delay = 1", "child = 3, delay = -1"), r"delay .*link 1 → 3.* must be ≥ 0"),
     (_variant("child = 3, delay = 1", "child = 3, delay = 1.5"), r"delay .*link 1 → 3.* must be an integer"),
     (_variant("child = 3, delay = 1", "child = 3, delay = 1, weight = 0"), r"weight .*link 1 → 3.* positive"),
@@ -108,15 +130,19 @@ BAD = [
     (_variant("B = [[1.0], [1.0], [0.0]]", "B = [[0.0], [0.0], [0.0]]"), r"\(agent\.A, agent\.B\) is not stabil"),
     (_variant("C = [[1.0, 0.0, 1.0]]", "C = [[0.0, 0.0, 0.0]]"), r"\(agent\.A, agent\.C\) is not detectable"),
     (_variant("x0 = [0.3, 0.1, 0.1]", "x0 = [0.3, 0.1]"), r"exosystem\.x0 has 2 entries"),
-    (_variant("x0 = [0.3, 0.1, 0.1]", "x0 = [0.3, 0.1, 0.1]\nA = [[1.0, 0, 0], [0, 1, 0], [0, 0, 1]]"),
-     r"exosystem\.A differs from agent\.A"),
+    (
+        _variant("x0 = [0.3, 0.1, 0.1]", "x0 = [0.3, 0.1, 0.1]\nA = [[1.0, 0, 0], [0, 1, 0], [0, 0, 1]]"),
+        r"exosystem\.A differs from agent\.A",
+    ),
     (BASE + "[protocol]\nK = [[0.0, 0.0, 0.0]]\n", r"protocol\.K is not Schur stable: spectral radius"),
-    (BASE + "[protocol]\nkind = \"magic\"\n", r"protocol\.kind must be one of"),
-    (_variant("steps = 150", "steps = 150\ninitial = { \"9\" = [1.0, 2.0, 3.0] }"),
-     r"simulation\.initial: node '9' is not in the network"),
-    (_variant("steps = 150", "steps = 150\ninitial = { \"1\" = [1.0, 2.0] }"), r"simulation\.initial\['1'\]"),
+    (BASE + '[protocol]\nkind = "magic"\n', r"protocol\.kind must be one of"),
+    (
+        _variant("steps = 150", 'steps = 150\ninitial = { "9" = [1.0, 2.0, 3.0] }'),
+        r"simulation\.initial: node '9' is not in the network",
+    ),
+    (_variant("steps = 150", 'steps = 150\ninitial = { "1" = [1.0, 2.0] }'), r"simulation\.initial\['1'\]"),
     (_variant("steps = 150", "steps = -5"), r"simulation\.steps must be ≥ 0"),
-    (_variant("steps = 150", "steps = 150\nhistory = \"past\""), r"simulation\.history"),
+    (_variant("steps = 150", 'steps = 150\nhistory = "past"'), r"simulation\.history"),
     ("name = 'x'\n[agent\n", r"invalid TOML"),
     ('protocol = "abc"\n' + BASE, r"protocol must be a table"),
     (_variant("steps = 150", 'steps = 150\ninitial = { "1" = ["a", 1, 2] }'), r"simulation\.initial\['1'\]"),
@@ -124,8 +150,10 @@ BAD = [
     (_variant("child = 3, delay = 1", "child = 3, delay = 99999999999999999"), r"delay .*too large"),
     (_variant("parent = 1, child = 3", "parent = [1], child = 3"), r"edges\[1\]\.parent: node label must be"),
     (BASE + '[protocol]\nkind = ["a"]\n', r"protocol\.kind must be one of"),
-    (BASE + '[protocol]\nmethod = "place"\npoles_K = "x"\npoles_H = [0.1, 0.2, 0.3]\n',
-     r"protocol\.poles_K must be a list of numbers"),
+    (
+        BASE + '[protocol]\nmethod = "place"\npoles_K = "x"\npoles_H = [0.1, 0.2, 0.3]\n',
+        r"protocol\.poles_K must be a list of numbers",
+    ),
     (_variant("B = [[1.0], [1.0], [0.0]]", "B = [[true], [1.0], [0.0]]"), r"agent\.B must hold numbers, not booleans"),
     (_variant("steps = 150", "steps = 150\ntolerance = inf"), r"simulation\.tolerance"),
     (_variant("steps = 150", "steps = 150\ninitial_scale = inf"), r"simulation\.initial_scale"),
@@ -178,8 +206,9 @@ def test_out_is_written_whole_or_not_at_all(tmp_path, capsys, monkeypatch):
 
 
 def test_console_script_runs_as_module():
-    r = subprocess.run([sys.executable, "-m", "delaysync", "run", "paper-ex1-case2", "--json"], capture_output=True,
-                       text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "delaysync", "run", "paper-ex1-case2", "--json"], capture_output=True, text=True
+    )
     assert r.returncode == 0 and json.loads(r.stdout)["synchronized"]
 
 
@@ -187,10 +216,14 @@ def test_a_run_too_large_for_memory_is_refused_up_front(tmp_path, capsys):
     import time
 
     f = tmp_path / "huge.toml"
-    f.write_text(_variant("""root = 1
+    f.write_text(
+        _variant(
+            """root = 1
 root_delay = 2
 edges = [ { parent = 1, child = 2, delay = 2, protocol_delay = 3 }, { parent = 1, child = 3, delay = 1 } ]""",
-                          'generator = "path"\nagents = 1000000000\ndelay = [1, 10]'))
+            'generator = "path"\nagents = 1000000000\ndelay = [1, 10]',
+        )
+    )
     t0 = time.perf_counter()
     code, o = run_cli("run", str(f), capsys=capsys)
     assert code == 2 and "needs about" in o.err and "GiB" in o.err
@@ -199,8 +232,10 @@ edges = [ { parent = 1, child = 2, delay = 2, protocol_delay = 3 }, { parent = 1
 
 def test_h_is_refused_for_full_state_coupling(tmp_path, capsys):
     f = tmp_path / "fs.toml"
-    f.write_text(_variant("C = [[1.0, 0.0, 1.0]]", "C = [[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]]")
-                 + "[protocol]\nH = [[1.0], [0.0], [0.0]]\n")
+    f.write_text(
+        _variant("C = [[1.0, 0.0, 1.0]]", "C = [[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]]")
+        + "[protocol]\nH = [[1.0], [0.0], [0.0]]\n"
+    )
     code, o = run_cli("run", str(f), capsys=capsys)
     assert code == 2 and "full-state coupling (Protocol 1) has no observer" in o.err
 
@@ -229,3 +264,52 @@ def test_out_holds_the_resolved_run(tmp_path, capsys):
     import stat
 
     assert stat.S_IMODE(out.stat().st_mode) & 0o044  # readable like a normally created file
+
+
+@pytest.mark.parametrize("exc", [TypeError("unsupported operand"), RuntimeError("boom"), IndexError("index 3")])
+def test_a_bug_is_exit_3_one_line_and_the_traceback_only_with_debug(monkeypatch, capsys, exc):
+    from delaysync.io.scenario import Scenario
+
+    def broken(self):
+        raise exc
+
+    monkeypatch.setattr(Scenario, "design", broken)
+    code, o = run_cli("check", "paper-ex1-case1", "--json", capsys=capsys)
+    assert code == 3 and o.out == ""
+    err = o.err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert err.startswith("delaysync: internal error (") and type(exc).__name__ in err and "--debug" in err
+    for argv in (["check", "paper-ex1-case1", "--debug"], ["--debug", "check", "paper-ex1-case1"]):
+        code, o = run_cli(*argv, capsys=capsys)
+        assert code == 3 and "Traceback (most recent call last)" in o.err and "in broken" in o.err
+
+
+def test_bad_input_stays_exit_2_with_debug(capsys):
+    code, o = run_cli("run", "no-such-scenario", "--debug", capsys=capsys)
+    assert code == 2 and o.err.count("\n") == 1 and "Traceback" not in o.err
+
+
+@pytest.mark.parametrize(
+    "argv, option",
+    [
+        (["run", "paper-ex1-case1", "--steps", str(10**30)], "--steps"),
+        (["run", "paper-ex1-case1", "--seed", str(2**64)], "--seed"),
+        (["sweep", "sweep-homogeneous", "--trials", "3", "--rerun", str(10**30)], "--rerun"),
+        (["sweep", "sweep-homogeneous", "--trials", str(10**30)], "--trials"),
+    ],
+)
+def test_huge_integer_options_are_bad_input(capsys, argv, option):
+    code, o = run_cli(*argv, capsys=capsys)
+    assert code == 2 and o.err.count("\n") == 1 and option in o.err and "Traceback" not in o.err
+
+
+def test_an_unwritable_output_is_bad_input_naming_the_option(tmp_path, capsys, monkeypatch):
+    import delaysync.io.files as files
+
+    def no_space(*a, **k):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(files.tempfile, "mkstemp", no_space)
+    code, o = run_cli("run", "paper-ex1-case1", "--plot", str(tmp_path / "f.png"), capsys=capsys)
+    assert code == 2 and "--plot" in o.err and "No space left on device" in o.err
+    assert list(tmp_path.iterdir()) == []

@@ -101,22 +101,27 @@ def small():
 
 
 # ------------------------------------------------------------------ schema
-@pytest.mark.parametrize("text,needle", [
-    ('trials = 3\nbase = "paper-ex1-case3"\ntrails = 4\n', "'trails'"),
-    ('base = "paper-ex1-case3"\n[ranges]\nagent = [3, 5]\n', "'agent'"),
-    ('base = "paper-ex1-case3"\n[ranges]\ngenerator = ["path"]\n[ranges.path]\ndelays = 3\n', "'delays'"),
-    ('base = "paper-ex1-case3"\n[simulation]\nsteps = 3\n', "'steps'"),
-    ('base = "paper-ex1-case3"\n[ranges]\ngenerator = ["tree"]\n', "'tree'"),
-    ('base = "paper-ex1-case3"\n[ranges]\ndelay = [5, 2]\n', "ranges.delay"),
-    ('base = "paper-ex1-case3"\n[ranges]\nweight = [0, 2]\n', "ranges.weight"),
-    ('base = "paper-ex1-case3"\n[ranges]\ndelay = -1\n', "ranges.delay"),
-    ('base = "paper-ex1-case3"\n[ranges]\nmodels = "shuffle"\n', "ranges.models"),
-    ('base = "paper-ex1-case3"\ntrials = 0\n', "sweep.trials"),
-    ('base = "no-such-scenario"\n', "no-such-scenario"),
-    ('trials = 3\n', "agent model"),
-    ('base = "paper-ex1-case3"\n[agent]\nA = [[1.0, 0.0], [0.0, 1.0]]\nB = [[1.0], [0.0]]\nC = [[1.0, 0.0]]\n',
-     "exosystem"),
-])
+@pytest.mark.parametrize(
+    "text,needle",
+    [
+        ('trials = 3\nbase = "paper-ex1-case3"\ntrails = 4\n', "'trails'"),
+        ('base = "paper-ex1-case3"\n[ranges]\nagent = [3, 5]\n', "'agent'"),
+        ('base = "paper-ex1-case3"\n[ranges]\ngenerator = ["path"]\n[ranges.path]\ndelays = 3\n', "'delays'"),
+        ('base = "paper-ex1-case3"\n[simulation]\nsteps = 3\n', "'steps'"),
+        ('base = "paper-ex1-case3"\n[ranges]\ngenerator = ["tree"]\n', "'tree'"),
+        ('base = "paper-ex1-case3"\n[ranges]\ndelay = [5, 2]\n', "ranges.delay"),
+        ('base = "paper-ex1-case3"\n[ranges]\nweight = [0, 2]\n', "ranges.weight"),
+        ('base = "paper-ex1-case3"\n[ranges]\ndelay = -1\n', "ranges.delay"),
+        ('base = "paper-ex1-case3"\n[ranges]\nmodels = "shuffle"\n', "ranges.models"),
+        ('base = "paper-ex1-case3"\ntrials = 0\n', "sweep.trials"),
+        ('base = "no-such-scenario"\n', "no-such-scenario"),
+        ("trials = 3\n", "agent model"),
+        (
+            'base = "paper-ex1-case3"\n[agent]\nA = [[1.0, 0.0], [0.0, 1.0]]\nB = [[1.0], [0.0]]\nC = [[1.0, 0.0]]\n',
+            "exosystem",
+        ),
+    ],
+)
 def test_schema_errors_name_the_field(text, needle):
     with pytest.raises(DelaysyncError) as exc:
         parse_sweep(text)
@@ -126,8 +131,10 @@ def test_schema_errors_name_the_field(text, needle):
 def test_explicit_tables_without_base():
     sc = load_scenario("paper-ex1-case3")
     A, B, C = (sc.agent.A.tolist(), sc.agent.B.tolist(), sc.agent.C.tolist())
-    text = (f'name = "explicit"\ntrials = 2\n[agent]\nA = {A}\nB = {B}\nC = {C}\n'
-            f'[exosystem]\nx0 = [0.3, 0.1, 0.1]\n[ranges]\nagents = 5\ndelay = 3\n')
+    text = (
+        f'name = "explicit"\ntrials = 2\n[agent]\nA = {A}\nB = {B}\nC = {C}\n'
+        f"[exosystem]\nx0 = [0.3, 0.1, 0.1]\n[ranges]\nagents = 5\ndelay = 3\n"
+    )
     sw = parse_sweep(text)
     assert not sw.heterogeneous
     assert sw.scenario.design().kind == "partial-state"  # DARE gains, from the model alone
@@ -174,7 +181,7 @@ def test_horizon_covers_path_delays_and_extends(small):
     assert all(r.synchronized for r in rows)
     assert any(r.extensions > 0 for r in rows)
     for r in rows:
-        assert r.horizon == r.max_path_delay + 10 * 2 ** r.extensions
+        assert r.horizon == r.max_path_delay + 10 * 2**r.extensions
         assert r.settling_step >= r.max_path_delay
 
 
@@ -192,12 +199,31 @@ def _independent_final_error(scenario_path):
     labels = list(tree.labels)
     res = sc.simulate(proto, record=labels)
     x0 = {lab: res.states[0, r] for r, lab in enumerate(res.recorded_labels)}
-    edges = {tree.labels[i]: (tree.labels[int(tree.parent[i])], float(tree.weight[i]), int(tree.delay[i]),
-                              int(tree.protocol_delay[i])) for i in range(1, tree.n_agents)}
+    edges = {
+        tree.labels[i]: (
+            tree.labels[int(tree.parent[i])],
+            float(tree.weight[i]),
+            int(tree.delay[i]),
+            int(tree.protocol_delay[i]),
+        )
+        for i in range(1, tree.n_agents)
+    }
     root = tree.labels[0]
     A, C = sc.agent.A, sc.agent.C
-    x, xr = reference_simulation(edges, root, tree.root_delay, A, sc.agent.B, C, proto.K, proto.H,
-                                 sc.exosystem.x0, x0, sc.steps, history=sc.history)
+    x, xr = reference_simulation(
+        edges,
+        root,
+        tree.root_delay,
+        A,
+        sc.agent.B,
+        C,
+        proto.K,
+        proto.H,
+        sc.exosystem.x0,
+        x0,
+        sc.steps,
+        history=sc.history,
+    )
     kappa = {root: tree.root_delay}
     todo = list(edges)
     while todo:  # path delays by walking up to the root, not from the library's accumulation
@@ -271,16 +297,18 @@ def test_heterogeneous_sweep_and_rerun_scenario(tmp_path, dealing):
 
 # ------------------------------------------------------------------ resume after SIGKILL
 def test_resume_after_sigkill_loses_and_repeats_nothing(tmp_path):
-    text = SMALL.replace("trials = 10", "trials = 30").replace("batch = 3", "batch = 2") \
-                .replace("agents = [3, 60]", "agents = [150, 400]").replace('generator = ["random", "kary", '
-                                                                           '"path", "star"]', 'generator = "random"')
+    text = (
+        SMALL.replace("trials = 10", "trials = 30")
+        .replace("batch = 3", "batch = 2")
+        .replace("agents = [3, 60]", "agents = [150, 400]")
+        .replace('generator = ["random", "kary", "path", "star"]', 'generator = "random"')
+    )
     text = text.replace("[ranges.path]\nagents = [3, 8]\n", "")
     f = tmp_path / "k.toml"
     f.write_text(text)
     out = tmp_path / "k.csv"
     cmd = [sys.executable, "-m", "delaysync", "sweep", str(f), "--out", str(out), "--jobs", "1", "--quiet"]
-    proc = subprocess.Popen(cmd, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            start_new_session=True)
+    proc = subprocess.Popen(cmd, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
     killed_at = None
     t0 = time.time()
     while time.time() - t0 < 60:
@@ -374,8 +402,11 @@ def test_amplification_predicts_peak_growth_on_paths(small):
     amp = hop_amplification(proto, [0.5, 1.0, 2.0])
     assert amp.growth_rate > 1.5  # mismatched κ, κ̂ phases amplify per hop
     assert amp.growth_rate_equal_delays <= 1.0 + 1e-6
-    paths = parse_sweep(SMALL.replace('generator = ["random", "kary", "path", "star"]', 'generator = "path"')
-                        .replace("agents = [3, 8]", "agents = [2, 14]").replace("trials = 10", "trials = 14"))
+    paths = parse_sweep(
+        SMALL.replace('generator = ["random", "kary", "path", "star"]', 'generator = "path"')
+        .replace("agents = [3, 8]", "agents = [2, 14]")
+        .replace("trials = 10", "trials = 14")
+    )
     rows = [run_trial(Context(paths, proto), t) for t in range(14)]
     assert all(r.synchronized for r in rows)
     g = observed_growth(rows)

@@ -33,8 +33,9 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _debug_option(p: argparse.ArgumentParser, default) -> None:
-    p.add_argument("--debug", action="store_true", default=default,
-                   help="on an internal error (exit 3) print the traceback")
+    p.add_argument(
+        "--debug", action="store_true", default=default, help="on an internal error (exit 3) print the traceback"
+    )
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -108,12 +109,12 @@ def _progress_enabled(quiet: bool) -> bool:
     return (not quiet) and sys.stderr.isatty() and not os.environ.get("CI")
 
 
-
 def _cli_int(value, option: str, low: int = 0) -> int | None:
     """An integer option within [low, MAX_CLI_INT] (None stays None), else bad input naming it."""
     if value is not None and not low <= value <= MAX_CLI_INT:
-        raise DelaysyncError(f"{option} must be {'≥ ' + str(low) if value < low else f'at most {MAX_CLI_INT}'}; "
-                             f"got {value}")
+        raise DelaysyncError(
+            f"{option} must be {'≥ ' + str(low) if value < low else f'at most {MAX_CLI_INT}'}; got {value}"
+        )
     return value
 
 
@@ -140,8 +141,15 @@ def cmd_run(args) -> int:
     sc = load_scenario(args.scenario)
     protocol = sc.design()
     record = default_record(sc.tree) if (args.plot or args.out) else None
-    res = sc.simulate(protocol, steps=args.steps, seed=args.seed, record=record, record_errors=bool(args.out),
-                      progress=_progress_bar(_progress_enabled(args.quiet)), engine=args.engine)
+    res = sc.simulate(
+        protocol,
+        steps=args.steps,
+        seed=args.seed,
+        record=record,
+        record_errors=bool(args.out),
+        progress=_progress_bar(_progress_enabled(args.quiet)),
+        engine=args.engine,
+    )
     summary = _as_dict(res.summary())
     if args.out:
         write_npz_atomic(args.out, **run_arrays(res, sc, protocol, summary))
@@ -152,10 +160,14 @@ def cmd_run(args) -> int:
     if args.json:
         print(dumps_json(summary))
     else:
-        print(f"{sc.name}: {res.n_agents} agents, {res.steps} steps, protocol {res.protocol_kind} "
-              f"({res.engine} engine, {res.simulate_seconds:.3f} s)")
-        print(f"  max_i ||e_i(T)|| = {summary['max_error_final']}, transient peak {summary['transient_peak']}, "
-              f"settling step {res.settling_step}")
+        print(
+            f"{sc.name}: {res.n_agents} agents, {res.steps} steps, protocol {res.protocol_kind} "
+            f"({res.engine} engine, {res.simulate_seconds:.3f} s)"
+        )
+        print(
+            f"  max_i ||e_i(T)|| = {summary['max_error_final']}, transient peak {summary['transient_peak']}, "
+            f"settling step {res.settling_step}"
+        )
         print(f"  {res.message}")
         if args.plot:
             print(f"  figure written to {args.plot}")
@@ -174,8 +186,10 @@ def _print_heterogeneous_design(protocol) -> None:
     print(f"target model (uniform rank n_q = {t.n_q}):")
     print("  A =\n", t.A, "\n  B =\n", t.B, "\n  C =\n", t.C)
     for a, pre, ctrl in zip(protocol.models, protocol.precompensators, protocol.controllers_):
-        print(f"model {a.name}: pre-compensator of order {pre.A_h.shape[0]}, controller order {ctrl.nc}, "
-              f"infinite-zero orders {list(pre.orders)}, invariant zeros {np.round(pre.zeros, 6).tolist()}")
+        print(
+            f"model {a.name}: pre-compensator of order {pre.A_h.shape[0]}, controller order {ctrl.nc}, "
+            f"infinite-zero orders {list(pre.orders)}, invariant zeros {np.round(pre.zeros, 6).tolist()}"
+        )
         _print_matrices(pre, ("A_h", "B_h", "C_h", "D_h", "E_h"), "  ")
         _print_matrices(ctrl, ("Ac", "B1", "B2", "Bz", "Fc", "Hc"), "  ")
 
@@ -202,21 +216,29 @@ def cmd_design(args) -> int:
 
 def _print_certificate(sc, protocol, cert: dict) -> None:
     net = cert["network"]
-    print(f"{sc.name}: assumptions hold; network is a directed spanning tree of {net['agents']} agents "
-          f"(depth {net['depth']}, max path delay {net['max_path_delay']})")
+    print(
+        f"{sc.name}: assumptions hold; network is a directed spanning tree of {net['agents']} agents "
+        f"(depth {net['depth']}, max path delay {net['max_path_delay']})"
+    )
     print(f"  protocol: {protocol.kind}")
     a, b, c = ("Ar", "Br", "Cr") if protocol.heterogeneous else ("A", "B", "C")
     if protocol.heterogeneous:
-        print(f"  target model (Ar, Br, Cr): uniform rank n_q = {protocol.target.n_q}, "
-              f"{protocol.target.A.shape[0]} states")
+        print(
+            f"  target model (Ar, Br, Cr): uniform rank n_q = {protocol.target.n_q}, "
+            f"{protocol.target.A.shape[0]} states"
+        )
     print(f"  rho({a} - {b}K)           = {cert['rho_A_minus_BK']:.6g}  (< 1 required)")
     if "rho_A_minus_HC" in cert:
         print(f"  rho({a} - H{c})           = {cert['rho_A_minus_HC']:.6g}  (< 1 required)")
-    print(f"  max_i |dbar_ii| rho({a}) = {cert['max_dbar_ii_times_rho_A']:.6g}  (< 1 required; rho({a}) = "
-          f"{cert['rho_A']:.6g})")
+    print(
+        f"  max_i |dbar_ii| rho({a}) = {cert['max_dbar_ii_times_rho_A']:.6g}  (< 1 required; rho({a}) = "
+        f"{cert['rho_A']:.6g})"
+    )
     for m in cert.get("models", []):
-        print(f"  model {m['model']}: compensated agent matches the target (max |G - G_target| = "
-              f"{m['tf_deviation']:.2e}), hidden modes spectral radius {m['hidden_spectral_radius']:.6g}")
+        print(
+            f"  model {m['model']}: compensated agent matches the target (max |G - G_target| = "
+            f"{m['tf_deviation']:.2e}), hidden modes spectral radius {m['hidden_spectral_radius']:.6g}"
+        )
     rho = cert.get("rho_closed_loop_delay_free")
     if rho is not None:
         print(f"  rho(delay-free closed loop) = {rho:.6g}")
@@ -274,11 +296,15 @@ def _cmd_rerun(args, sw, protocol) -> int:
     if args.json:
         print(dumps_json(row))
     else:
-        print(f"{sw.name} trial {row.trial}: {row.generator} tree, N = {row.N}, depth {row.depth}, "
-              f"max path delay {row.max_path_delay}, horizon {row.horizon}")
-        print(f"  final error {row.final_error:.3g} (bound {row.bound:.3g}), transient peak "
-              f"{row.transient_peak:.3g}, settling step {row.settling_step}, "
-              f"{'synchronized' if row.synchronized else 'NOT synchronized'}")
+        print(
+            f"{sw.name} trial {row.trial}: {row.generator} tree, N = {row.N}, depth {row.depth}, "
+            f"max path delay {row.max_path_delay}, horizon {row.horizon}"
+        )
+        print(
+            f"  final error {row.final_error:.3g} (bound {row.bound:.3g}), transient peak "
+            f"{row.transient_peak:.3g}, settling step {row.settling_step}, "
+            f"{'synchronized' if row.synchronized else 'NOT synchronized'}"
+        )
         if args.write_scenario:
             print(f"  scenario written to {args.write_scenario}")
     return EXIT_OK if row.synchronized else EXIT_NOT_SYNC
@@ -294,19 +320,27 @@ def _sweep_progress(show: bool, t0: float):
 
 
 def _print_sweep(sw, s: dict, amp, wall: float, out: str, plot: str | None) -> None:
-    print(f"{sw.name}: {s['trials']} trials, {s['synchronized']} synchronized "
-          f"(pass rate {100 * (s['pass_rate'] or 0):.2f} %), {wall:.1f} s wall")
-    print(f"  worst final error {s['worst_error']} (trial {s['worst_trial']}, "
-          f"{s['worst_error_over_bound']} of its bound)")
+    print(
+        f"{sw.name}: {s['trials']} trials, {s['synchronized']} synchronized "
+        f"(pass rate {100 * (s['pass_rate'] or 0):.2f} %), {wall:.1f} s wall"
+    )
+    print(
+        f"  worst final error {s['worst_error']} (trial {s['worst_trial']}, {s['worst_error_over_bound']} of its bound)"
+    )
     if s["failed"]:
         print(f"  failed trials: {s['failed'][:20]}{' ...' if len(s['failed']) > 20 else ''}")
-    print(f"  largest N {s['max_agents']}, depth {s['max_depth']}, path delay "
-          f"{s['max_path_delay']}; {s['extended']} trial(s) needed a longer horizon")
+    print(
+        f"  largest N {s['max_agents']}, depth {s['max_depth']}, path delay "
+        f"{s['max_path_delay']}; {s['extended']} trial(s) needed a longer horizon"
+    )
     g = s["observed_growth_per_hop"]
-    print(f"  transient peak grows with depth: observed x{g:.3g} per hop; per-hop amplification of the "
-          f"designed protocol: H-inf norm {amp.hinf:.4g}, growth rate {amp.growth_rate:.4g} "
-          f"(c in [{amp.c_range[0]:.3g}, {amp.c_range[1]:.3g}])" if g else
-          f"  per-hop amplification: H-inf norm {amp.hinf:.4g}, growth rate {amp.growth_rate:.4g}")
+    print(
+        f"  transient peak grows with depth: observed x{g:.3g} per hop; per-hop amplification of the "
+        f"designed protocol: H-inf norm {amp.hinf:.4g}, growth rate {amp.growth_rate:.4g} "
+        f"(c in [{amp.c_range[0]:.3g}, {amp.c_range[1]:.3g}])"
+        if g
+        else f"  per-hop amplification: H-inf norm {amp.hinf:.4g}, growth rate {amp.growth_rate:.4g}"
+    )
     print(f"  results in {out}" + (f", figure in {plot}" if plot else ""))
 
 
@@ -328,16 +362,24 @@ def cmd_sweep(args) -> int:
     out = args.out or f"{sw.name}.csv"  # the name is a plain name (checked): NAME.csv stays in this folder
     before = len(read_table(check_output_path(out, (".csv",), "--out"))) if args.resume else 0
     show, t0 = _progress_enabled(args.quiet), time.perf_counter()
-    rows = run_sweep(sw, out, resume=args.resume, jobs=args.jobs, scheduler=args.scheduler,
-                     progress=_sweep_progress(show, t0), protocol=protocol)
+    rows = run_sweep(
+        sw,
+        out,
+        resume=args.resume,
+        jobs=args.jobs,
+        scheduler=args.scheduler,
+        progress=_sweep_progress(show, t0),
+        protocol=protocol,
+    )
     wall = time.perf_counter() - t0
     if show:
         sys.stderr.write("\n")
     amp = hop_amplification(protocol, np.linspace(*sw.weight_range(), 6))
     summary = summarize(sw, rows, amp)
     ran = len(rows) - before
-    summary.run.update(out=out, trials_run_now=ran, wall_seconds=wall,
-                       trials_per_second=ran / wall if wall > 0 else None)
+    summary.run.update(
+        out=out, trials_run_now=ran, wall_seconds=wall, trials_per_second=ran / wall if wall > 0 else None
+    )
     if args.plot:
         from .plotting import plot_sweep
 
@@ -350,8 +392,14 @@ def cmd_sweep(args) -> int:
     return EXIT_OK if not summary.failed else EXIT_NOT_SYNC
 
 
-COMMANDS = {"run": cmd_run, "design": cmd_design, "check": cmd_check, "examples": cmd_examples, "show": cmd_show,
-            "sweep": cmd_sweep}
+COMMANDS = {
+    "run": cmd_run,
+    "design": cmd_design,
+    "check": cmd_check,
+    "examples": cmd_examples,
+    "show": cmd_show,
+    "sweep": cmd_sweep,
+}
 
 
 def _one_line(exc: BaseException) -> str:
@@ -363,9 +411,11 @@ def _internal_error(exc: BaseException, debug: bool) -> int:
     """Exit 3: a bug, not bad input. One line asking for a report; the traceback with --debug."""
     if debug:
         traceback.print_exception(exc, file=sys.stderr)
-    sys.stderr.write(f"delaysync: internal error ({type(exc).__name__}: {_one_line(exc)}), please report it "
-                     f"to the delaysync maintainers with the command and its input files; "
-                     f"rerun with --debug for the traceback\n")
+    sys.stderr.write(
+        f"delaysync: internal error ({type(exc).__name__}: {_one_line(exc)}), please report it "
+        f"to the delaysync maintainers with the command and its input files; "
+        f"rerun with --debug for the traceback\n"
+    )
     return EXIT_INTERNAL
 
 

@@ -52,27 +52,45 @@ def draw_tree(tree, ax, max_nodes: int = 60) -> None:
     """Draw the tree with κ and κ̂ on every edge and the exosystem above the root."""
     N = tree.n_agents
     if N > max_nodes:
-        ax.text(0.5, 0.5, f"tree of {N} agents\n(depth {tree.depth}, max path delay {int(tree.path_delays.max())})",
-                ha="center", va="center", transform=ax.transAxes)
+        ax.text(
+            0.5,
+            0.5,
+            f"tree of {N} agents\n(depth {tree.depth}, max path delay {int(tree.path_delays.max())})",
+            ha="center",
+            va="center",
+            transform=ax.transAxes,
+        )
         ax.set_axis_off()
         return
     pos = tree_layout(tree)
     xs = np.array([p[0] for p in pos.values()])
     rx = float(pos[0][0])
     ax.annotate("", xy=pos[0], xytext=(rx, 1.0), arrowprops=dict(arrowstyle="->", color="0.3"))
-    ax.text(rx, 1.0, "r", ha="center", va="center", fontsize=9,
-            bbox=dict(boxstyle="round", fc="0.85", ec="0.3"))
+    ax.text(rx, 1.0, "r", ha="center", va="center", fontsize=9, bbox=dict(boxstyle="round", fc="0.85", ec="0.3"))
     ax.text(rx + 0.08, 0.5, f"κ={tree.root_delay}", fontsize=7, va="center")
     for i in range(1, N):
         j = int(tree.parent[i])
-        ax.annotate("", xy=pos[i], xytext=pos[j], arrowprops=dict(arrowstyle="->", color="0.3", shrinkA=8,
-                                                                 shrinkB=8))
+        ax.annotate("", xy=pos[i], xytext=pos[j], arrowprops=dict(arrowstyle="->", color="0.3", shrinkA=8, shrinkB=8))
         mx, my = (pos[i][0] + pos[j][0]) / 2, (pos[i][1] + pos[j][1]) / 2
-        ax.text(mx, my, f"κ={tree.delay[i]}\nκ̂={tree.protocol_delay[i]}", fontsize=6, ha="center", va="center",
-                bbox=dict(boxstyle="round,pad=0.1", fc="white", ec="none", alpha=0.8))
+        ax.text(
+            mx,
+            my,
+            f"κ={tree.delay[i]}\nκ̂={tree.protocol_delay[i]}",
+            fontsize=6,
+            ha="center",
+            va="center",
+            bbox=dict(boxstyle="round,pad=0.1", fc="white", ec="none", alpha=0.8),
+        )
     for i, (px, py) in pos.items():
-        ax.text(px, py, str(tree.labels[i]), ha="center", va="center", fontsize=8,
-                bbox=dict(boxstyle="circle", fc="#cfe3ff", ec="#1f4e99"))
+        ax.text(
+            px,
+            py,
+            str(tree.labels[i]),
+            ha="center",
+            va="center",
+            fontsize=8,
+            bbox=dict(boxstyle="circle", fc="#cfe3ff", ec="#1f4e99"),
+        )
     ax.set_xlim(xs.min() - 0.7, xs.max() + 0.7)
     ax.set_ylim(-tree.depth - 0.6, 1.4)
     ax.set_axis_off()
@@ -130,14 +148,17 @@ def plot_result(result, tree, title: str | None = None):
         ax.semilogy(k, np.maximum(errs[:, r], floor), color=colors[r], lw=0.9)
     ax.semilogy(k, np.maximum(result.max_error, floor), "k", lw=1.6, label="max over all agents")
     ax.axhline(result.bound, color="r", ls=":", lw=1, label="tolerance bound")
-    ax.set_title(r"$\|e_i(k)\|$, $e_i(k) = $" + (r"$x_i(k) - x_r(k-\kappa_{ir})$" if state
-                                                  else r"$y_i(k) - y_r(k-\kappa_{ir})$"), fontsize=9)
+    ax.set_title(
+        r"$\|e_i(k)\|$, $e_i(k) = $"
+        + (r"$x_i(k) - x_r(k-\kappa_{ir})$" if state else r"$y_i(k) - y_r(k-\kappa_{ir})$"),
+        fontsize=9,
+    )
     ax.set_xlabel("k")
     ax.legend(fontsize=7)
     fin = result.max_error[np.isfinite(result.max_error)]
     if fin.size:
         ax.set_ylim(max(min(fin.min(), result.bound) / 10, 1e-18), fin.max() * 10)
-    ax2 = fig.add_subplot(gs[rows // 2:, 1])
+    ax2 = fig.add_subplot(gs[rows // 2 :, 1])
     draw_tree(tree, ax2)
     fig.suptitle(title or f"{result.scenario_name or 'simulation'}: {result.message}", fontsize=10)
     return fig
@@ -151,13 +172,20 @@ def save_figure(fig, path, what: str = "--plot") -> None:
 
 def _sweep_columns(rows) -> dict:
     """The rows' columns as float arrays (None → NaN) for the sweep figure."""
+
     def col(get):
         return np.array([np.nan if get(r) is None else get(r) for r in rows], float)
 
-    return {"sync": np.array([r.synchronized for r in rows], bool), "depth": col(lambda r: r.depth),
-            "dmax": col(lambda r: max(r.max_delay, r.max_protocol_delay)), "settle": col(lambda r: r.settling_step),
-            "fe": col(lambda r: r.final_error), "N": col(lambda r: r.N), "peak": col(lambda r: r.transient_peak),
-            "scale": col(lambda r: r.initial_scale or 1.0)}
+    return {
+        "sync": np.array([r.synchronized for r in rows], bool),
+        "depth": col(lambda r: r.depth),
+        "dmax": col(lambda r: max(r.max_delay, r.max_protocol_delay)),
+        "settle": col(lambda r: r.settling_step),
+        "fe": col(lambda r: r.final_error),
+        "N": col(lambda r: r.N),
+        "peak": col(lambda r: r.transient_peak),
+        "scale": col(lambda r: r.initial_scale or 1.0),
+    }
 
 
 def _growth_lines(ax, rows, c: dict, growth_rate: float | None) -> None:
@@ -171,8 +199,13 @@ def _growth_lines(ax, rows, c: dict, growth_rate: float | None) -> None:
         ax.plot(d, base * g ** (d - depth.min()), "k--", lw=1, label=f"fit: ×{g:.3g} per hop")
     if growth_rate is not None:
         if growth_rate > 1:
-            ax.plot(d, base * growth_rate ** (d - depth.min()), "g:", lw=1.2,
-                    label=f"predicted growth rate ×{growth_rate:.3g} per hop")
+            ax.plot(
+                d,
+                base * growth_rate ** (d - depth.min()),
+                "g:",
+                lw=1.2,
+                label=f"predicted growth rate ×{growth_rate:.3g} per hop",
+            )
         ax.set_ylim(bottom=max(np.nanmin(peak) / 10, 1e-300), top=np.nanmax(peak) * 100)
 
 

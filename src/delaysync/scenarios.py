@@ -11,5 +11,15 @@ from .io.scenario import (
 )
 from .io.toml import builtin_files, check_keys, read_toml_source
 
-__all__ = ["Scenario", "build_scenario", "builtin_files", "builtin_names", "builtin_text", "check_keys",
-           "load_scenario", "parse_scenario", "read_scenario_text", "read_toml_source"]
+__all__ = [
+    "Scenario",
+    "build_scenario",
+    "builtin_files",
+    "builtin_names",
+    "builtin_text",
+    "check_keys",
+    "load_scenario",
+    "parse_scenario",
+    "read_scenario_text",
+    "read_toml_source",
+]

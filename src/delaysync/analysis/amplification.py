@@ -78,6 +78,7 @@ def _hinf(M, Nin, Cout, w: np.ndarray) -> tuple[float, float]:
     lo, hi = w[max(k - 1, 0)], w[min(k + 1, w.size - 1)]
     val, om = float(sv[k]), float(w[k])
     if hi > lo:
+
         def neg_gain(x):
             return -np.linalg.svd(freq_response(M, Nin, Cout, np.array([x]))[0], compute_uv=False)[0]
 
@@ -100,8 +101,9 @@ def _growth(G: np.ndarray, p: int, n_phase: int) -> tuple[float, float]:
     return rate, equal
 
 
-def hop_amplification(protocol, weights: Iterable[float] = (1.0,), n_freq: int = 1024,
-                      n_phase: int = 24) -> Amplification:
+def hop_amplification(
+    protocol, weights: Iterable[float] = (1.0,), n_freq: int = 1024, n_phase: int = 24
+) -> Amplification:
     """The per-hop amplification of the error cascade of a designed protocol.
 
     Parameters

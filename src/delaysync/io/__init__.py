@@ -22,8 +22,31 @@ from .scenario import (
 from .schema import ExosystemSpec, ModelSpec, NetworkSpec, ProtocolSpec, ScenarioSpec, SimulationSpec, SystemSpec
 from .toml import builtin_files, check_keys, dump_toml, parse_toml, read_toml_source
 
-__all__ = ["Scenario", "ScenarioSpec", "SystemSpec", "ModelSpec", "ExosystemSpec", "ProtocolSpec", "NetworkSpec",
-           "SimulationSpec", "load_scenario", "parse_scenario", "build_scenario", "read_scenario_text",
-           "builtin_names", "builtin_text", "builtin_files", "read_toml_source", "parse_toml", "check_keys",
-           "dump_toml", "dumps_json", "json_safe", "run_arrays", "write_npz_atomic", "atomic_write",
-           "atomic_write_text", "check_output_path"]
+__all__ = [
+    "Scenario",
+    "ScenarioSpec",
+    "SystemSpec",
+    "ModelSpec",
+    "ExosystemSpec",
+    "ProtocolSpec",
+    "NetworkSpec",
+    "SimulationSpec",
+    "load_scenario",
+    "parse_scenario",
+    "build_scenario",
+    "read_scenario_text",
+    "builtin_names",
+    "builtin_text",
+    "builtin_files",
+    "read_toml_source",
+    "parse_toml",
+    "check_keys",
+    "dump_toml",
+    "dumps_json",
+    "json_safe",
+    "run_arrays",
+    "write_npz_atomic",
+    "atomic_write",
+    "atomic_write_text",
+    "check_output_path",
+]

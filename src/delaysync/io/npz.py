@@ -28,17 +28,33 @@ def run_arrays(result, scenario, protocol, summary: dict) -> dict:
     """
     res, sc, tree = result, scenario, scenario.tree
     empty = np.zeros((res.steps + 1, 0, 0))
-    resolved = {"steps": res.steps, "seed": res.seed, "history": sc.history, "tolerance": sc.tolerance,
-                "initial_scale": sc.initial_scale, "engine": res.engine, "root_delay": tree.root_delay,
-                "protocol": protocol.to_dict()}
+    resolved = {
+        "steps": res.steps,
+        "seed": res.seed,
+        "history": sc.history,
+        "tolerance": sc.tolerance,
+        "initial_scale": sc.initial_scale,
+        "engine": res.engine,
+        "root_delay": tree.root_delay,
+        "protocol": protocol.to_dict(),
+    }
     return dict(
-        labels=np.array([str(lab) for lab in res.labels]), errors=res.errors, path_delays=np.asarray(res.path_delays),
-        max_error=res.max_error, errors_final=res.errors_final, reference=res.reference,
+        labels=np.array([str(lab) for lab in res.labels]),
+        errors=res.errors,
+        path_delays=np.asarray(res.path_delays),
+        max_error=res.max_error,
+        errors_final=res.errors_final,
+        reference=res.reference,
         recorded_labels=np.array([str(lab) for lab in res.recorded_labels]),
         states=res.states if res.states is not None else empty,
         outputs=res.outputs if res.outputs is not None else empty,
-        scenario=np.array(sc.text), seed=np.array(-1 if res.seed is None else res.seed),
-        parent=np.asarray(tree.parent), weight=np.asarray(tree.weight), delay=np.asarray(tree.delay),
-        protocol_delay=np.asarray(tree.protocol_delay), resolved=np.array(json.dumps(resolved, default=str)),
-        version=np.array(__version__), summary=np.array(json.dumps(json_safe(summary), allow_nan=False)),
+        scenario=np.array(sc.text),
+        seed=np.array(-1 if res.seed is None else res.seed),
+        parent=np.asarray(tree.parent),
+        weight=np.asarray(tree.weight),
+        delay=np.asarray(tree.delay),
+        protocol_delay=np.asarray(tree.protocol_delay),
+        resolved=np.array(json.dumps(resolved, default=str)),
+        version=np.array(__version__),
+        summary=np.array(json.dumps(json_safe(summary), allow_nan=False)),
     )

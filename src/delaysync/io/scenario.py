@@ -20,8 +20,15 @@ from .schema import NetworkSpec, ScenarioSpec
 from .toml import builtin_files, parse_toml, read_toml_source
 from .toml import builtin_text as _folder_text
 
-__all__ = ["Scenario", "builtin_names", "builtin_text", "build_scenario", "load_scenario", "parse_scenario",
-           "read_scenario_text"]
+__all__ = [
+    "Scenario",
+    "builtin_names",
+    "builtin_text",
+    "build_scenario",
+    "load_scenario",
+    "parse_scenario",
+    "read_scenario_text",
+]
 
 #: Largest delay or horizon the cheap memory pre-check trusts (beyond it the parsers report the value).
 _PRECHECK_MAX = 2**40
@@ -80,16 +87,39 @@ class Scenario:
     def agents_arg(self):
         return None if not self.heterogeneous else (self.models, self.model_index)
 
-    def simulate(self, protocol=None, *, steps: int | None = None, seed=None, record=None, record_errors=False,
-                 progress=None, memory_limit=None, engine="auto"):
+    def simulate(
+        self,
+        protocol=None,
+        *,
+        steps: int | None = None,
+        seed=None,
+        record=None,
+        record_errors=False,
+        progress=None,
+        memory_limit=None,
+        engine="auto",
+    ):
         """Design (unless given) and simulate; returns a :class:`~delaysync.simulation.SimulationResult`."""
         from ..simulation import simulate
 
         protocol = self.design() if protocol is None else protocol
-        res = simulate(self.tree, protocol, self.exosystem, self.steps if steps is None else steps,
-                       agents=self.agents_arg(), initial=self.initial, seed=self.seed if seed is None else seed,
-                       history=self.history, tolerance=self.tolerance, record=record, record_errors=record_errors,
-                       initial_scale=self.initial_scale, progress=progress, memory_limit=memory_limit, engine=engine)
+        res = simulate(
+            self.tree,
+            protocol,
+            self.exosystem,
+            self.steps if steps is None else steps,
+            agents=self.agents_arg(),
+            initial=self.initial,
+            seed=self.seed if seed is None else seed,
+            history=self.history,
+            tolerance=self.tolerance,
+            record=record,
+            record_errors=record_errors,
+            initial_scale=self.initial_scale,
+            progress=progress,
+            memory_limit=memory_limit,
+            engine=engine,
+        )
         res.scenario_name = self.name
         res.scenario_text = self.text
         return res
@@ -137,10 +167,24 @@ def build_scenario(spec: ScenarioSpec, text: str = "") -> Scenario:
     model_index = None if agent is not None else assign_models(tree, [m.labels for m in system.models])
     sim = spec.simulation
     initial = None if sim.initial is None else _resolve_initial(tree, sim.initial, agent, models, model_index)
-    return Scenario(name=spec.name, text=text, exosystem=exo, tree=tree, agent=agent, models=models,
-                    model_index=model_index, protocol_options=system.protocol.design_options(), steps=sim.steps,
-                    seed=sim.seed, history=sim.history, tolerance=sim.tolerance, initial=initial,
-                    initial_scale=sim.initial_scale, description=spec.description, spec=spec)
+    return Scenario(
+        name=spec.name,
+        text=text,
+        exosystem=exo,
+        tree=tree,
+        agent=agent,
+        models=models,
+        model_index=model_index,
+        protocol_options=system.protocol.design_options(),
+        steps=sim.steps,
+        seed=sim.seed,
+        history=sim.history,
+        tolerance=sim.tolerance,
+        initial=initial,
+        initial_scale=sim.initial_scale,
+        description=spec.description,
+        spec=spec,
+    )
 
 
 def _resolve_initial(tree, initial, agent, models, model_index) -> dict:
@@ -158,6 +202,7 @@ def _resolve_initial(tree, initial, agent, models, model_index) -> dict:
 
 def _largest(v, default):
     """The largest delay a generator can draw from ``v`` (an integer or [min, max]), or None when malformed."""
+
     def ok(x):
         return isinstance(x, int) and not isinstance(x, bool) and 0 <= x <= _PRECHECK_MAX
 
@@ -191,8 +236,13 @@ def build_network(net: NetworkSpec) -> Tree:
         seed = t.get("seed")
         if seed is not None:
             as_int(seed, "network.seed", low=0, error=ScenarioError)
-        kw = dict(delay=t.get("delay", 1), protocol_delay=t.get("protocol_delay"), root_delay=t.get("root_delay", 0),
-                  weight=t.get("weight", 1.0), seed=seed)
+        kw = dict(
+            delay=t.get("delay", 1),
+            protocol_delay=t.get("protocol_delay"),
+            root_delay=t.get("root_delay", 0),
+            weight=t.get("weight", 1.0),
+            seed=seed,
+        )
         if t["generator"] == "kary":
             kw["branching"] = as_int(t.get("branching", 2), "network.branching", low=1, error=ScenarioError)
         return generate(t["generator"], agents, **kw)
@@ -223,8 +273,9 @@ def assign_models(tree: Tree, model_labels: list) -> np.ndarray:
     free = np.flatnonzero(which < 0)
     if free.size:
         if not without:
-            raise ScenarioError(f"models: node {tree.labels[int(free[0])]!r} has no model "
-                                "(list it in some [[models]].labels)")
+            raise ScenarioError(
+                f"models: node {tree.labels[int(free[0])]!r} has no model (list it in some [[models]].labels)"
+            )
         order = free  # generated trees: the internal order is already the label order 1..N
         if not isinstance(tree.labels, range):
             labs = [tree.labels[i] for i in free]

@@ -19,15 +19,34 @@ from ..errors import ScenarioError
 from ..models import Agent, Exosystem
 from .toml import check_keys
 
-__all__ = ["ExosystemSpec", "ModelSpec", "NetworkSpec", "ProtocolSpec", "ScenarioSpec", "SimulationSpec",
-           "SystemSpec", "check_history", "check_tolerance"]
+__all__ = [
+    "ExosystemSpec",
+    "ModelSpec",
+    "NetworkSpec",
+    "ProtocolSpec",
+    "ScenarioSpec",
+    "SimulationSpec",
+    "SystemSpec",
+    "check_history",
+    "check_tolerance",
+]
 
 TOP_KEYS = {"name", "description", "exosystem", "agent", "models", "network", "protocol", "simulation"}
 EXO_KEYS = {"A", "C", "x0"}
 AGENT_KEYS = {"A", "B", "C"}
 MODEL_KEYS = {"A", "B", "C", "Cm", "labels", "name"}
-NET_KEYS = {"root", "root_delay", "edges", "generator", "agents", "branching", "delay", "protocol_delay",
-            "weight", "seed"}
+NET_KEYS = {
+    "root",
+    "root_delay",
+    "edges",
+    "generator",
+    "agents",
+    "branching",
+    "delay",
+    "protocol_delay",
+    "weight",
+    "seed",
+}
 PROTO_KEYS = {"kind", "K", "H", "method", "poles_K", "poles_H", "Q", "R", "Q_H", "R_H", "n_q", "target"}
 SIM_KEYS = {"steps", "seed", "history", "tolerance", "initial", "initial_scale"}
 KINDS = ("auto", "full-state", "partial-state", "heterogeneous")
@@ -72,8 +91,9 @@ class ModelSpec:
         name = _string(t["name"], f"{where}.name", error) if "name" in t else None
         labels = t.get("labels")
         if labels is not None:
-            if not isinstance(labels, list) or not all(isinstance(x, (int, str)) and not isinstance(x, bool)
-                                                       for x in labels):
+            if not isinstance(labels, list) or not all(
+                isinstance(x, (int, str)) and not isinstance(x, bool) for x in labels
+            ):
                 raise error(f"{where}.labels must be a list of node labels (integers or strings)")
             labels = tuple(labels)
         return cls(t["A"], t["B"], t["C"], t.get("Cm"), name, labels)
@@ -83,8 +103,14 @@ class ModelSpec:
         return Agent(self.A, self.B, self.C, self.Cm, name=self.name or default_name)
 
     def to_dict(self) -> dict:
-        d = {"name": self.name, "A": self.A, "B": self.B, "C": self.C, "Cm": self.Cm,
-             "labels": None if self.labels is None else list(self.labels)}
+        d = {
+            "name": self.name,
+            "A": self.A,
+            "B": self.B,
+            "C": self.C,
+            "Cm": self.Cm,
+            "labels": None if self.labels is None else list(self.labels),
+        }
         return {k: v for k, v in d.items() if v is not None}
 
 
@@ -224,8 +250,14 @@ class SimulationSpec:
         return cls(steps, seed, history, tol, initial, scale)
 
     def to_dict(self) -> dict:
-        d = {"steps": self.steps, "seed": self.seed, "history": self.history, "tolerance": self.tolerance,
-             "initial_scale": self.initial_scale, "initial": self.initial}
+        d = {
+            "steps": self.steps,
+            "seed": self.seed,
+            "history": self.history,
+            "tolerance": self.tolerance,
+            "initial_scale": self.initial_scale,
+            "initial": self.initial,
+        }
         return {k: v for k, v in d.items() if v is not None}
 
 
@@ -253,8 +285,9 @@ class SystemSpec:
         else:
             if not isinstance(d["models"], list) or not d["models"]:
                 raise error("models must be one or more [[models]] tables")
-            models = tuple(ModelSpec.from_table(m, f"models[{i}]", MODEL_KEYS, error)
-                           for i, m in enumerate(d["models"]))
+            models = tuple(
+                ModelSpec.from_table(m, f"models[{i}]", MODEL_KEYS, error) for i, m in enumerate(d["models"])
+            )
         exo = ExosystemSpec.from_table(d["exosystem"], error)
         return cls(exo, agent, models, ProtocolSpec.from_table(d.get("protocol", {}), error))
 

@@ -69,8 +69,9 @@ def check_keys(d, allowed, where: str, error: type = ScenarioError) -> None:
         raise error(f"{where} must be a table")
     unknown = sorted(set(d) - set(allowed), key=str)
     if unknown:
-        raise error(f"{where}: unknown key(s) {', '.join(repr(k) for k in unknown)} "
-                    f"(allowed: {', '.join(sorted(allowed))})")
+        raise error(
+            f"{where}: unknown key(s) {', '.join(repr(k) for k in unknown)} (allowed: {', '.join(sorted(allowed))})"
+        )
 
 
 def _plain(v):

@@ -19,10 +19,33 @@ from .summary import SweepSummary, observed_growth, summarize
 from .table import read_table, write_table
 from .trials import Context, TrialParams, horizon, run_trial, trial_params, trial_scenario_text, trial_seed_sequence
 
-__all__ = ["COLUMNS", "MAX_TRIALS", "Context", "Ranges", "Sweep", "SweepError", "SweepSummary", "TrialParams",
-           "TrialRow", "builtin_sweep_names", "design_once", "horizon", "load_sweep", "observed_growth", "parse_sweep",
-           "read_sweep_text", "read_table", "rerun_trial", "run_sweep", "run_trial", "summarize", "trial_params",
-           "trial_scenario_text", "trial_seed_sequence", "write_table"]
+__all__ = [
+    "COLUMNS",
+    "MAX_TRIALS",
+    "Context",
+    "Ranges",
+    "Sweep",
+    "SweepError",
+    "SweepSummary",
+    "TrialParams",
+    "TrialRow",
+    "builtin_sweep_names",
+    "design_once",
+    "horizon",
+    "load_sweep",
+    "observed_growth",
+    "parse_sweep",
+    "read_sweep_text",
+    "read_table",
+    "rerun_trial",
+    "run_sweep",
+    "run_trial",
+    "summarize",
+    "trial_params",
+    "trial_scenario_text",
+    "trial_seed_sequence",
+    "write_table",
+]
 
 _MOVED = {"hop_amplification": "delaysync.analysis.amplification", "plot_sweep": "delaysync.plotting"}
 

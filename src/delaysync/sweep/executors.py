@@ -64,8 +64,9 @@ def iter_dask(ctx: Context, batches: Iterable[list[int]], scheduler: str) -> Ite
         client.close()
 
 
-def run_batches(ctx: Context, batches: Iterable[list[int]], jobs: int = -1,
-                scheduler: str | None = None) -> Iterator[list[TrialRow]]:
+def run_batches(
+    ctx: Context, batches: Iterable[list[int]], jobs: int = -1, scheduler: str | None = None
+) -> Iterator[list[TrialRow]]:
     """The rows of every batch, from the executor that ``jobs``/``scheduler`` choose."""
     if scheduler:
         return iter_dask(ctx, batches, scheduler)

@@ -33,19 +33,31 @@ def _resumed_rows(sweep: Sweep, out: Path, meta: dict) -> dict[int, TrialRow]:
     """
     old = read_meta(out)
     if old.get("fingerprint") != meta["fingerprint"]:
-        raise SweepError(f"--resume: {str(out)!r} was written by a different sweep "
-                         f"({old.get('sweep')!r}, fingerprint {old.get('fingerprint')})")
+        raise SweepError(
+            f"--resume: {str(out)!r} was written by a different sweep "
+            f"({old.get('sweep')!r}, fingerprint {old.get('fingerprint')})"
+        )
     rows = read_table(out)
     beyond = [t for t in rows if t >= sweep.trials]
     if beyond:
-        raise SweepError(f"--trials: {str(out)!r} already holds trial {max(beyond)} (of {len(rows)} finished); "
-                         f"resuming with {sweep.trials} trials would drop {len(beyond)} of them: "
-                         f"give --trials {max(beyond) + 1} or more")
+        raise SweepError(
+            f"--trials: {str(out)!r} already holds trial {max(beyond)} (of {len(rows)} finished); "
+            f"resuming with {sweep.trials} trials would drop {len(beyond)} of them: "
+            f"give --trials {max(beyond) + 1} or more"
+        )
     return rows
 
 
-def run_sweep(sweep: Sweep, out: str | Path, *, resume: bool = False, jobs: int = -1, scheduler: str | None = None,
-              progress: Callable[[int, int], None] | None = None, protocol=None) -> list[TrialRow]:
+def run_sweep(
+    sweep: Sweep,
+    out: str | Path,
+    *,
+    resume: bool = False,
+    jobs: int = -1,
+    scheduler: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    protocol=None,
+) -> list[TrialRow]:
     """Run (or resume) a sweep, streaming rows to the table ``out``; returns all rows, by trial.
 
     Without ``resume`` an existing table is an error (nothing is overwritten). The trials still

@@ -47,18 +47,38 @@ from ..io.scenario import Scenario, build_scenario, read_scenario_text
 from ..io.schema import NetworkSpec, ScenarioSpec, SimulationSpec, SystemSpec, check_history, check_tolerance
 from ..io.toml import builtin_files, check_keys, parse_toml, read_toml_source
 
-__all__ = ["MAX_TRIALS", "Ranges", "Sweep", "SweepError", "builtin_sweep_names", "check_sweep_name", "load_sweep",
-           "parse_sweep", "read_sweep_text"]
+__all__ = [
+    "MAX_TRIALS",
+    "Ranges",
+    "Sweep",
+    "SweepError",
+    "builtin_sweep_names",
+    "check_sweep_name",
+    "load_sweep",
+    "parse_sweep",
+    "read_sweep_text",
+]
 
 
 class SweepError(ScenarioError):
     """A sweep file or sweep option is malformed (exit code 2 in the CLI)."""
 
 
-TOP_KEYS = {"name", "description", "base", "agent", "models", "exosystem", "protocol", "trials", "seed", "batch",
-            "ranges", "simulation"}
-RANGE_KEYS = {"agents", "log_uniform", "branching", "delay", "protocol_delay", "root_delay", "weight",
-              "initial_scale"}
+TOP_KEYS = {
+    "name",
+    "description",
+    "base",
+    "agent",
+    "models",
+    "exosystem",
+    "protocol",
+    "trials",
+    "seed",
+    "batch",
+    "ranges",
+    "simulation",
+}
+RANGE_KEYS = {"agents", "log_uniform", "branching", "delay", "protocol_delay", "root_delay", "weight", "initial_scale"}
 GENERATOR_NAMES = ("random", "path", "star", "kary")
 SIM_KEYS = {"tolerance", "history", "settle_base", "settle_per_depth", "max_extensions"}
 DEALING = ("cycle", "random")
@@ -118,9 +138,16 @@ class Sweep:
 
     def fingerprint(self) -> str:
         """Hash of everything that determines trial t's numbers (not the number of trials)."""
-        d = {"seed": self.seed, "generators": self.generators, "dealing": self.dealing, "tol": self.tolerance,
-             "history": self.history, "rule": [self.settle_base, self.settle_per_depth, self.max_extensions],
-             "ranges": {g: vars(r) for g, r in self.ranges.items()}, "template": self.template}
+        d = {
+            "seed": self.seed,
+            "generators": self.generators,
+            "dealing": self.dealing,
+            "tol": self.tolerance,
+            "history": self.history,
+            "rule": [self.settle_base, self.settle_per_depth, self.max_extensions],
+            "ranges": {g: vars(r) for g, r in self.ranges.items()},
+            "template": self.template,
+        }
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
     def weight_range(self) -> tuple[float, float]:
@@ -157,8 +184,10 @@ def check_sweep_name(name, where: str = "sweep.name") -> str:
     if not isinstance(name, str):
         raise SweepError(f"{where} must be a string")
     if name in ("", ".", "..") or any(ch in name for ch in ("/", "\\", "\0")):
-        raise SweepError(f"{where} must be a plain name (no '/', '\\\\', NUL, '.' or '..'): it names the "
-                         f"files NAME.csv in the working folder; got {name!r}")
+        raise SweepError(
+            f"{where} must be a plain name (no '/', '\\\\', NUL, '.' or '..'): it names the "
+            f"files NAME.csv in the working folder; got {name!r}"
+        )
     return name
 
 
@@ -254,8 +283,9 @@ def _system(d: dict) -> tuple[SystemSpec, dict]:
     if "exosystem" not in tpl:
         raise SweepError("sweep: missing [exosystem] (or base = SCENARIO)")
     if "models" in tpl and isinstance(tpl["models"], list):  # labels are ignored: a sweep deals its models
-        tpl["models"] = [{k: v for k, v in m.items() if k != "labels"} if isinstance(m, dict) else m
-                         for m in tpl["models"]]
+        tpl["models"] = [
+            {k: v for k, v in m.items() if k != "labels"} if isinstance(m, dict) else m for m in tpl["models"]
+        ]
     system = SystemSpec.from_dict(tpl, "sweep", SweepError)
     return system, base_sim
 
@@ -263,14 +293,17 @@ def _system(d: dict) -> tuple[SystemSpec, dict]:
 def _rule(sim: dict, base_sim: dict) -> dict:
     """The ``[simulation]`` options of a sweep: tolerance, history and the horizon rule."""
     check_keys(sim, SIM_KEYS, "simulation", SweepError)
-    out = {"tolerance": check_tolerance(sim.get("tolerance", base_sim.get("tolerance", 1e-6)),
-                                        "simulation.tolerance", SweepError),
-           "history": check_history(sim.get("history", base_sim.get("history", "zero")), "simulation.history",
-                                    SweepError)}
+    out = {
+        "tolerance": check_tolerance(
+            sim.get("tolerance", base_sim.get("tolerance", 1e-6)), "simulation.tolerance", SweepError
+        ),
+        "history": check_history(sim.get("history", base_sim.get("history", "zero")), "simulation.history", SweepError),
+    }
     for k, dflt in (("settle_base", 60), ("settle_per_depth", 25)):
         out[k] = as_float(sim.get(k, dflt), f"simulation.{k}", nonnegative=True, error=SweepError)
-    out["max_extensions"] = as_int(sim.get("max_extensions", 4), "simulation.max_extensions", low=0, high=64,
-                                   error=SweepError)
+    out["max_extensions"] = as_int(
+        sim.get("max_extensions", 4), "simulation.max_extensions", low=0, high=64, error=SweepError
+    )
     return out
 
 
@@ -294,8 +327,19 @@ def parse_sweep(text: str, default_name: str = "sweep", trials: int | None = Non
     for g, r in per.items():
         if r.log_uniform and r.agents[0] < 1:
             raise SweepError(f"ranges.{g}.agents: log-uniform N needs min ≥ 1")
-    sw = Sweep(name=name, description=desc, trials=n, seed=seed, batch=batch, generators=tuple(gens), ranges=per,
-               dealing=dealing, system=system, text=text, **_rule(d.get("simulation", {}), base_sim))
+    sw = Sweep(
+        name=name,
+        description=desc,
+        trials=n,
+        seed=seed,
+        batch=batch,
+        generators=tuple(gens),
+        ranges=per,
+        dealing=dealing,
+        system=system,
+        text=text,
+        **_rule(d.get("simulation", {}), base_sim),
+    )
     sw.scenario = build_scenario(template_spec(sw))  # the models, exosystem and protocol options, validated
     _precheck_memory(sw)
     return sw

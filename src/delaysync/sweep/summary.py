@@ -86,14 +86,22 @@ def summarize(sweep: Sweep, rows: Sequence[TrialRow], amplification: Amplificati
     worst = _worst(rows)
     finite_worst = worst is not None and _finite(worst.final_error)
     return SweepSummary(
-        sweep=sweep.name, trials=len(rows), trials_planned=sweep.trials, synchronized=len(rows) - len(failed),
-        pass_rate=(len(rows) - len(failed)) / len(rows) if rows else None, failed=failed,
+        sweep=sweep.name,
+        trials=len(rows),
+        trials_planned=sweep.trials,
+        synchronized=len(rows) - len(failed),
+        pass_rate=(len(rows) - len(failed)) / len(rows) if rows else None,
+        failed=failed,
         roundoff_limited=[r.trial for r in rows if r.roundoff_limited],
         worst_error=worst.final_error if finite_worst else None,
         worst_trial=None if worst is None else worst.trial,
         worst_error_over_bound=worst.final_error / worst.bound if finite_worst else None,
-        max_agents=max((r.N for r in rows), default=None), max_depth=max((r.depth for r in rows), default=None),
+        max_agents=max((r.N for r in rows), default=None),
+        max_depth=max((r.depth for r in rows), default=None),
         max_path_delay=max((r.max_path_delay for r in rows), default=None),
         max_transient_peak=max((r.transient_peak for r in rows), default=None),
-        extended=sum(1 for r in rows if r.extensions), trial_seconds=sum(r.seconds for r in rows),
-        observed_growth_per_hop=observed_growth(rows), hop_amplification=amplification)
+        extended=sum(1 for r in rows if r.extensions),
+        trial_seconds=sum(r.seconds for r in rows),
+        observed_growth_per_hop=observed_growth(rows),
+        hop_amplification=amplification,
+    )

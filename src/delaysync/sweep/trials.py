@@ -33,8 +33,19 @@ from ..network import generate
 from .row import TrialRow
 from .schema import Sweep, SweepError
 
-__all__ = ["Context", "TrialParams", "horizon", "iter_batches", "model_index", "run_trial", "trial_params",
-           "run_batch", "trial_scenario_text", "trial_seed_sequence", "trial_spec"]
+__all__ = [
+    "Context",
+    "TrialParams",
+    "horizon",
+    "iter_batches",
+    "model_index",
+    "run_trial",
+    "trial_params",
+    "run_batch",
+    "trial_scenario_text",
+    "trial_seed_sequence",
+    "trial_spec",
+]
 
 EPS = float(np.finfo(float).eps)
 MIN_MARGIN = 10  #: the settle margin is at least this many steps (so that doubling it extends the horizon)
@@ -88,9 +99,20 @@ def trial_params(sweep: Sweep, t: int) -> TrialParams:
     seed = int(rng.integers(0, 2**63 - 1))
     state_seed = int(rng.integers(0, 2**63 - 1))
     mseed = int(rng.integers(0, 2**63 - 1))
-    return TrialParams(t, g, N, b if g == "kary" else None, rd, float(scale), seed, state_seed,
-                       mseed if sweep.heterogeneous and sweep.dealing == "random" else None, r.delay,
-                       r.protocol_delay, r.weight)
+    return TrialParams(
+        t,
+        g,
+        N,
+        b if g == "kary" else None,
+        rd,
+        float(scale),
+        seed,
+        state_seed,
+        mseed if sweep.heterogeneous and sweep.dealing == "random" else None,
+        r.delay,
+        r.protocol_delay,
+        r.weight,
+    )
 
 
 def model_index(sweep: Sweep, p: TrialParams) -> np.ndarray | None:
@@ -117,11 +139,17 @@ def trial_spec(sweep: Sweep, p: TrialParams, steps: int) -> ScenarioSpec:
     system = sweep.system
     idx = model_index(sweep, p)
     if idx is not None and p.models_seed is not None:  # dealt at random: the scenario lists each model's agents
-        models = tuple(replace(m, labels=tuple(int(i) + 1 for i in np.flatnonzero(idx == k)))
-                       for k, m in enumerate(system.models))
+        models = tuple(
+            replace(m, labels=tuple(int(i) + 1 for i in np.flatnonzero(idx == k))) for k, m in enumerate(system.models)
+        )
         system = replace(system, models=models)
-    sim = SimulationSpec(steps=int(steps), seed=p.state_seed, history=sweep.history, tolerance=sweep.tolerance,
-                         initial_scale=p.initial_scale)
+    sim = SimulationSpec(
+        steps=int(steps),
+        seed=p.state_seed,
+        history=sweep.history,
+        tolerance=sweep.tolerance,
+        initial_scale=p.initial_scale,
+    )
     desc = f"trial {p.trial} of sweep {sweep.name!r} (seed {sweep.seed}), written by delaysync sweep --rerun"
     return ScenarioSpec(f"{sweep.name}-trial-{p.trial}", system, _network(p), sim, desc)
 
@@ -129,14 +157,16 @@ def trial_spec(sweep: Sweep, p: TrialParams, steps: int) -> ScenarioSpec:
 def trial_scenario_text(sweep: Sweep, t: int, steps: int) -> str:
     """Trial t as an ordinary scenario file (TOML text) with horizon ``steps``."""
     spec = trial_spec(sweep, trial_params(sweep, t), steps)
-    header = (f"[network]: generated exactly as trial {t} of the sweep: same generator, ranges and seed\n"
-              "[simulation]: steps = the trial's final horizon; seed = the trial's state_seed")
+    header = (
+        f"[network]: generated exactly as trial {t} of the sweep: same generator, ranges and seed\n"
+        "[simulation]: steps = the trial's final horizon; seed = the trial's state_seed"
+    )
     return dump_toml(spec.to_dict(), header=header)
 
 
 def horizon(sweep: Sweep, max_path_delay: int, depth: int, extension: int = 0) -> int:
     """The horizon rule: max κ_ir + max(settle_base + settle_per_depth·depth, 10)·2^extension."""
-    margin = max(sweep.settle_base + sweep.settle_per_depth * depth, MIN_MARGIN) * (2 ** extension)
+    margin = max(sweep.settle_base + sweep.settle_per_depth * depth, MIN_MARGIN) * (2**extension)
     return int(max_path_delay + math.ceil(margin))
 
 
@@ -169,22 +199,50 @@ def run_trial(ctx: Context, t: int) -> TrialRow:
     ext = 0
     while True:
         T = horizon(sw, pdmax, depth, ext)
-        res = simulate(tree, ctx.protocol, sw.scenario.exosystem, T, agents=agents, seed=p.state_seed,
-                       history=sw.history, tolerance=sw.tolerance, initial_scale=p.initial_scale)
+        res = simulate(
+            tree,
+            ctx.protocol,
+            sw.scenario.exosystem,
+            T,
+            agents=agents,
+            seed=p.state_seed,
+            history=sw.history,
+            tolerance=sw.tolerance,
+            initial_scale=p.initial_scale,
+        )
         fe, peak = res.max_error_final, res.transient_peak
-        roundoff = bool((not res.synchronized) and np.isfinite(fe) and np.isfinite(peak)
-                        and fe <= 100 * EPS * max(peak, 1.0))
+        roundoff = bool(
+            (not res.synchronized) and np.isfinite(fe) and np.isfinite(peak) and fe <= 100 * EPS * max(peak, 1.0)
+        )
         if res.synchronized or roundoff or ext >= sw.max_extensions or not np.isfinite(fe):
             break
         ext += 1
     w = tree.weight[1:] if tree.n_agents > 1 else np.array([np.nan])
     return TrialRow(
-        trial=t, seed=p.seed, state_seed=p.state_seed, generator=p.generator, N=tree.n_agents, depth=depth,
-        branching=p.branching, root_delay=p.root_delay, max_path_delay=pdmax, max_delay=int(tree.max_delay),
-        max_protocol_delay=int(tree.max_protocol_delay), min_weight=float(np.min(w)), max_weight=float(np.max(w)),
-        initial_scale=p.initial_scale, horizon=T, extensions=ext, final_error=float(fe), bound=float(res.bound),
-        transient_peak=float(peak), settling_step=res.settling_step, synchronized=bool(res.synchronized),
-        roundoff_limited=roundoff, seconds=time.perf_counter() - t0)
+        trial=t,
+        seed=p.seed,
+        state_seed=p.state_seed,
+        generator=p.generator,
+        N=tree.n_agents,
+        depth=depth,
+        branching=p.branching,
+        root_delay=p.root_delay,
+        max_path_delay=pdmax,
+        max_delay=int(tree.max_delay),
+        max_protocol_delay=int(tree.max_protocol_delay),
+        min_weight=float(np.min(w)),
+        max_weight=float(np.max(w)),
+        initial_scale=p.initial_scale,
+        horizon=T,
+        extensions=ext,
+        final_error=float(fe),
+        bound=float(res.bound),
+        transient_peak=float(peak),
+        settling_step=res.settling_step,
+        synchronized=bool(res.synchronized),
+        roundoff_limited=roundoff,
+        seconds=time.perf_counter() - t0,
+    )
 
 
 def run_batch(ctx: Context, ids: list[int]) -> list[TrialRow]:

@@ -1,0 +1,56 @@
+"""The built-in sweeps' outputs are those of delaysync 0.1 (the goldens in tests/golden/, made before 0.2's redesign).
+
+``sweep NAME --trials 20 --json`` and ``--rerun 7 --json --write-scenario`` for both built-in
+sweeps, compared key by key (floats to 1e-9 relative) apart from timings, the output path and
+the version; the written trial scenario is compared as parsed TOML (0.2 writes it with tomli-w,
+so the text layout differs, the values must not).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from delaysync.cli import main
+
+GOLDEN = Path(__file__).parent / "golden"
+IGNORED = {"out", "version", "seconds", "trial_seconds", "wall_seconds", "trials_per_second"}
+
+
+def _diff(old, new, path="") -> list[str]:
+    if isinstance(old, dict) and isinstance(new, dict):
+        out = [f"{path}.{k}: only in one" for k in set(old) ^ set(new) if k not in IGNORED]
+        for k in set(old) & set(new) - IGNORED:
+            out += _diff(old[k], new[k], f"{path}.{k}")
+        return out
+    if isinstance(old, list) and isinstance(new, list):
+        if len(old) != len(new):
+            return [f"{path}: {len(old)} vs {len(new)} entries"]
+        return [d for i, (a, b) in enumerate(zip(old, new)) for d in _diff(a, b, f"{path}[{i}]")]
+    if isinstance(old, float) and isinstance(new, (int, float)) and not isinstance(new, bool):
+        same = math.isclose(old, new, rel_tol=1e-9, abs_tol=1e-300) or (math.isnan(old) and math.isnan(new))
+        return [] if same else [f"{path}: {old!r} vs {new!r}"]
+    return [] if old == new else [f"{path}: {old!r} vs {new!r}"]
+
+
+@pytest.mark.parametrize("name", ["sweep-homogeneous", "sweep-heterogeneous"])
+def test_builtin_sweep_json_is_unchanged(tmp_path, capsys, name):
+    rc = main(["sweep", name, "--trials", "20", "--jobs", "1", "--json", "--out", str(tmp_path / "t.csv")])
+    new = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    assert _diff(json.loads((GOLDEN / f"{name}.json").read_text()), new) == []
+
+
+@pytest.mark.parametrize("name", ["sweep-homogeneous", "sweep-heterogeneous"])
+def test_builtin_sweep_rerun_and_trial_scenario_are_unchanged(tmp_path, capsys, name):
+    scen = tmp_path / "t7.toml"
+    rc = main(["sweep", name, "--trials", "20", "--rerun", "7", "--json", "--write-scenario", str(scen)])
+    new = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    assert _diff(json.loads((GOLDEN / f"rerun-{name}.json").read_text()), new) == []
+    old_toml = tomllib.loads((GOLDEN / f"rerun-{name}-t7.toml").read_text())
+    assert _diff(old_toml, tomllib.loads(scen.read_text())) == []
