@@ -322,7 +322,9 @@ def test_resume_after_sigkill_loses_and_repeats_nothing(tmp_path):
             break
         time.sleep(0.005)
     proc.wait(timeout=30)
-    assert killed_at is not None, proc.stderr.read().decode()
+    stderr = proc.stderr.read().decode()
+    proc.stderr.close()
+    assert killed_at is not None, stderr
     partial = _read_csv(out)
     assert 4 <= len(partial) < 30, "the sweep finished before it could be killed"
     assert proc.returncode == -signal.SIGKILL
