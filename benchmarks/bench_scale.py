@@ -32,9 +32,9 @@ from common import (  # noqa: E402
     tree_for,
 )
 
-from delaysync import engine_compiled as ec  # noqa: E402
 from delaysync import simulate  # noqa: E402
-from delaysync.simulation import make_groups  # noqa: E402
+from delaysync.closedloop import make_groups  # noqa: E402
+from delaysync.simulation.engines import compiled as ec  # noqa: E402
 
 GOAL_NAIVE, GOAL_CONTROL, GOAL_NS = 1000, 10_000, 8.0
 
@@ -82,8 +82,7 @@ def main(argv=None):
         if N <= 1000:
             X0 = initial_states(tree, protocol)
             ef, b, s = naive_equations_loop(tree, protocol, exo, T, X0)
-            assert np.allclose(ef, res.errors_final, rtol=1e-9, atol=1e-12 * max(1, res.transient_peak),
-                               equal_nan=True)
+            assert np.allclose(ef, res.errors_final, rtol=1e-9, atol=1e-12 * max(1, res.transient_peak), equal_nan=True)
             show("naive", N, b, s)
         if N <= 300 and not args.no_control:
             try:
@@ -92,8 +91,9 @@ def main(argv=None):
                 print("python-control is not installed: skipping that route (pip install 'delaysync[bench]')")
                 args.no_control = True
             else:
-                assert np.allclose(ef, res.errors_final, rtol=1e-9, atol=1e-9 * max(1, res.transient_peak),
-                                   equal_nan=True)
+                assert np.allclose(
+                    ef, res.errors_final, rtol=1e-9, atol=1e-9 * max(1, res.transient_peak), equal_nan=True
+                )
                 show("python-control", N, b, s)
 
     main_engine = engines[0]
@@ -103,30 +103,38 @@ def main(argv=None):
         nb, ns_ = data["naive"][1000]
         db, ds = data[main_engine][1000]
         summary["vs_naive_N1000"] = ns_ / ds
-        print(f"  {main_engine} vs naive loop, N = 1000: {ns_ / ds:,.0f}x  [{(nb + ns_) / (db + ds):,.0f}x]"
-              f"   goal >= {GOAL_NAIVE:,}x")
+        print(
+            f"  {main_engine} vs naive loop, N = 1000: {ns_ / ds:,.0f}x  [{(nb + ns_) / (db + ds):,.0f}x]"
+            f"   goal >= {GOAL_NAIVE:,}x"
+        )
     for N in sorted(data["python-control"]):
         cb, cs = data["python-control"][N]
         db, ds = data[main_engine][N]
         summary[f"vs_control_N{N}"] = cs / ds
-        print(f"  {main_engine} vs python-control, N = {N}: {cs / ds:,.0f}x  [{(cb + cs) / (db + ds):,.0f}x]"
-              + (f"   goal >= {GOAL_CONTROL:,}x" if N == 300 else ""))
+        print(
+            f"  {main_engine} vs python-control, N = {N}: {cs / ds:,.0f}x  [{(cb + cs) / (db + ds):,.0f}x]"
+            + (f"   goal >= {GOAL_CONTROL:,}x" if N == 300 else "")
+        )
 
     fb = flops_and_bytes(protocol, tree_for(sizes[-1]))
     bw = memory_bandwidth()
-    print(f"\nPer agent-step: {fb['flops']} flops (non-zero products and sums of the generated kernel);"
-          f" bytes moved: time-major sweep ~{fb['bytes_time_major']} B (bound {fb['bytes_time_major'] / bw * 1e9:.1f}"
-          f" ns at {bw / 1e9:.1f} GB/s copy bandwidth), compiled agent-major ~{fb['bytes_compiled']:.0f} B"
-          f" (rings of the {fb['parents']:.0%} agents with children + state per block; bound"
-          f" {fb['bytes_compiled'] / bw * 1e9:.1f} ns)")
+    print(
+        f"\nPer agent-step: {fb['flops']} flops (non-zero products and sums of the generated kernel);"
+        f" bytes moved: time-major sweep ~{fb['bytes_time_major']} B (bound {fb['bytes_time_major'] / bw * 1e9:.1f}"
+        f" ns at {bw / 1e9:.1f} GB/s copy bandwidth), compiled agent-major ~{fb['bytes_compiled']:.0f} B"
+        f" (rings of the {fb['parents']:.0%} agents with children + state per block; bound"
+        f" {fb['bytes_compiled'] / bw * 1e9:.1f} ns)"
+    )
     nmax = sizes[-1]
     if (main_engine, nmax) in results:
         r = results[(main_engine, nmax)]
         ns = r.simulate_seconds / (nmax * (T + 1)) * 1e9
         summary["ns_per_agent_step_max_n"] = ns
-        print(f"Achieved at N = {nmax:,}: {ns:.2f} ns per agent-step ({r.simulate_seconds:.2f} s,"
-              f" {fb['flops'] / ns:.1f} GFlop/s); time-major bound {fb['bytes_time_major'] / bw * 1e9:.1f} ns;"
-              f" goal <= {GOAL_NS} ns")
+        print(
+            f"Achieved at N = {nmax:,}: {ns:.2f} ns per agent-step ({r.simulate_seconds:.2f} s,"
+            f" {fb['flops'] / ns:.1f} GFlop/s); time-major bound {fb['bytes_time_major'] / bw * 1e9:.1f} ns;"
+            f" goal <= {GOAL_NS} ns"
+        )
 
     try:
         import matplotlib
@@ -155,8 +163,16 @@ def main(argv=None):
         pass
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({"data": {m: {str(n): v for n, v in d.items()} for m, d in data.items()},
-                       "summary": summary, "flops_bytes": fb, "bandwidth": bw}, fh, indent=1)
+            json.dump(
+                {
+                    "data": {m: {str(n): v for n, v in d.items()} for m, d in data.items()},
+                    "summary": summary,
+                    "flops_bytes": fb,
+                    "bandwidth": bw,
+                },
+                fh,
+                indent=1,
+            )
     return data, summary
 
 

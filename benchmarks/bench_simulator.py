@@ -20,8 +20,8 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import numpy as np  # noqa: E402
 from common import T_DEFAULT, example1, initial_states, naive_equations_loop, naive_loop, tree_for  # noqa: E402
 
-from delaysync import engine_compiled as ec  # noqa: E402
 from delaysync import simulate  # noqa: E402
+from delaysync.simulation.engines import compiled as ec  # noqa: E402
 
 NAIVE_MAX_AGENTS = 1000
 
@@ -36,10 +36,14 @@ def main(argv=None):
     agent, protocol, exo = example1()
     engines = ["numpy"] + (["compiled"] if ec.numba_available() else [])
     rows = []
-    print(f"Example 1 agent, Protocol 2, random recursive tree, delays 1-10, T = {T}; "
-          f"numba threads = {ec.n_threads() if ec.numba_available() else 0}")
-    print(f"{'N':>8} {'engine':>9} {'ns/agent-step':>14} {'naive (eq.) ns':>15} {'naive (gen.) ns':>16} "
-          f"{'ratio eq.':>10} {'ratio gen.':>11}")
+    print(
+        f"Example 1 agent, Protocol 2, random recursive tree, delays 1-10, T = {T}; "
+        f"numba threads = {ec.n_threads() if ec.numba_available() else 0}"
+    )
+    print(
+        f"{'N':>8} {'engine':>9} {'ns/agent-step':>14} {'naive (eq.) ns':>15} {'naive (gen.) ns':>16} "
+        f"{'ratio eq.':>10} {'ratio gen.':>11}"
+    )
     for N in args.sizes:
         tree = tree_for(N)
         X0 = initial_states(tree, protocol)
@@ -54,14 +58,27 @@ def main(argv=None):
                 res = simulate(tree, protocol, exo, T, engine=engine)
                 best = res.simulate_seconds if best is None else min(best, res.simulate_seconds)
             ns = best / (N * (T + 1)) * 1e9
-            ok = np.allclose(res.errors_final[:m], e_eq, rtol=1e-9, atol=1e-9 * max(1.0, res.transient_peak),
-                             equal_nan=True)
+            ok = np.allclose(
+                res.errors_final[:m], e_eq, rtol=1e-9, atol=1e-9 * max(1.0, res.transient_peak), equal_nan=True
+            )
             note = "" if m == N else f"  (naive: first {m} agents, extrapolated per agent-step)"
-            print(f"{N:>8} {engine:>9} {ns:>14.1f} {naive_eq:>15.0f} {naive_gen:>16.0f} {naive_eq / ns:>10.0f} "
-                  f"{naive_gen / ns:>11.0f}{note}{'' if ok else '  MISMATCH'}")
-            rows.append({"N": N, "engine": engine, "ns_per_agent_step": ns, "naive_equations_ns": naive_eq,
-                         "naive_generic_ns": naive_gen, "ratio_equations": naive_eq / ns,
-                         "ratio_generic": naive_gen / ns, "naive_agents": m, "agree": bool(ok)})
+            print(
+                f"{N:>8} {engine:>9} {ns:>14.1f} {naive_eq:>15.0f} {naive_gen:>16.0f} {naive_eq / ns:>10.0f} "
+                f"{naive_gen / ns:>11.0f}{note}{'' if ok else '  MISMATCH'}"
+            )
+            rows.append(
+                {
+                    "N": N,
+                    "engine": engine,
+                    "ns_per_agent_step": ns,
+                    "naive_equations_ns": naive_eq,
+                    "naive_generic_ns": naive_gen,
+                    "ratio_equations": naive_eq / ns,
+                    "ratio_generic": naive_gen / ns,
+                    "naive_agents": m,
+                    "agree": bool(ok),
+                }
+            )
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)

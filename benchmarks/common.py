@@ -9,16 +9,14 @@ import time
 
 import numpy as np
 
-from delaysync import Agent, Exosystem, design, random_tree
-from delaysync.simulation import _initial_states, make_groups
+from delaysync import Agent, Exosystem, design, examples, random_tree
+from delaysync.closedloop import local_loop, make_groups
+from delaysync.simulation import initial_states as _initial_states
 
-S3 = np.sqrt(3) / 2
-EX1_A = np.array([[0.5, 1, 1], [0, S3, -0.5], [0, 0.5, S3]])
-EX1_B = np.array([[1.0], [1.0], [0.0]])
-EX1_C = np.array([[1.0, 0, 1.0]])
-EX1_K = np.array([[0.0695, 1.7625, 1.2051]])
-EX1_H = np.array([[1.4327], [0.4143], [0.6993]])
-XR0 = [0.3, 0.1, 0.1]
+EX1_A, EX1_B, EX1_C, EX1_K, EX1_H = (
+    examples.matrix(M) for M in (examples.EX1_A, examples.EX1_B, examples.EX1_C, examples.EX1_K, examples.EX1_H)
+)
+XR0 = list(examples.XR0)
 T_DEFAULT = 200
 
 
@@ -35,13 +33,9 @@ def tree_for(N: int, seed: int = 1):
 
 def closed_loop_matrices(protocol):
     """(M, B̄, B̂, O): W⁺ = M W + B̄ ζ̄ + B̂ ζ̂, [y; ξ] = O W for W = [x; x_c]."""
-    a, k = protocol.agent, protocol.controller
-    n, nc = a.n, k.nc
-    M = np.block([[a.A, a.B @ k.Fc], [k.Bz @ a.Cm, k.Ac]])
-    Bbar = np.vstack([np.zeros((n, k.B1.shape[1])), k.B1])
-    Bhat = np.vstack([np.zeros((n, k.B2.shape[1])), k.B2])
-    O = np.block([[a.C, np.zeros((a.p, nc))], [np.zeros((k.n_shared, n)), k.Hc]])
-    return M, Bbar, Bhat, O
+    M, N, O = local_loop(protocol.agent, protocol.controller)
+    p = protocol.agent.p
+    return M, N[:, :p], N[:, p:], O
 
 
 def initial_states(tree, protocol, seed=0):
@@ -174,16 +168,16 @@ def control_route(tree, protocol, exo, steps, X0):
         """Registers for one channel; src_rows (dim, nx) gives the sender's value; returns the last register's slice."""
         nonlocal nxt
         first = nxt
-        A[first:first + dim, :] += src_rows
+        A[first : first + dim, :] += src_rows
         for j in range(1, length):
-            A[first + j * dim:first + (j + 1) * dim, first + (j - 1) * dim:first + j * dim] = np.eye(dim)
+            A[first + j * dim : first + (j + 1) * dim, first + (j - 1) * dim : first + j * dim] = np.eye(dim)
         nxt += dim * length
         return slice(first + (length - 1) * dim, first + length * dim)
 
     Oy, Ox = O[:p], O[p:]
     for i in range(N):
         w = slice(wofs[i], wofs[i] + nw)
-        x0[wofs[i]:wofs[i] + n] = X0[i]
+        x0[wofs[i] : wofs[i] + n] = X0[i]
         A[w, w] += M
         c = tree.coefficients[i]
         # ζ̄ = c (y_i − y_p(k − κ)),  ζ̂ = c (ξ_i − ξ_p(k − κ̂))
@@ -193,28 +187,32 @@ def control_route(tree, protocol, exo, steps, X0):
             src[:, :n] = exo.C
         else:
             j = tree.parent[i]
-            src[:, wofs[j]:wofs[j] + nw] = Oy
+            src[:, wofs[j] : wofs[j] + nw] = Oy
         sy = chain(src, p, int(kap[i]))
         A[w, sy] -= c * Bbar
         if i > 0:
             j = tree.parent[i]
             srx = np.zeros((nxi, nx))
-            srx[:, wofs[j]:wofs[j] + nw] = Ox
+            srx[:, wofs[j] : wofs[j] + nw] = Ox
             sx = chain(srx, nxi, int(kaph[i]))
             A[w, sx] -= c * Bhat
     # outputs: every agent's x and the reference x_r
     Cout = np.zeros((n * (N + 1), nx))
     Cout[:n, :n] = np.eye(n)
     for i in range(N):
-        Cout[n * (i + 1):n * (i + 2), wofs[i]:wofs[i] + n] = np.eye(n)
+        Cout[n * (i + 1) : n * (i + 2), wofs[i] : wofs[i] + n] = np.eye(n)
     sys = control.ss(A, np.zeros((nx, 1)), Cout, np.zeros((Cout.shape[0], 1)), True)
     t1 = time.perf_counter()
     res = control.forced_response(sys, T=np.arange(steps + 1), U=np.zeros((1, steps + 1)), X0=x0)
     Y = np.asarray(res.outputs)
     xr = Y[:n]
     pd = tree.path_delays
-    ef = np.array([np.linalg.norm(Y[n * (i + 1):n * (i + 2), steps] - xr[:, steps - pd[i]]) if pd[i] <= steps
-                   else np.nan for i in range(N)])
+    ef = np.array(
+        [
+            np.linalg.norm(Y[n * (i + 1) : n * (i + 2), steps] - xr[:, steps - pd[i]]) if pd[i] <= steps else np.nan
+            for i in range(N)
+        ]
+    )
     t2 = time.perf_counter()
     return ef, t1 - t0, t2 - t1
 
@@ -244,8 +242,13 @@ def flops_and_bytes(protocol, tree=None, block: int | None = None):
     B = 20 if block is None else block
     bytes_ = 8 * q * frac_parents + 8 * q * frac_parents + (2 * 8 * nw + 8 * 8) / B
     time_major = 190  # the issue's figure for any engine that sweeps all agents once per step
-    return {"flops": flops, "bytes_compiled": float(bytes_), "bytes_time_major": time_major, "parents": frac_parents,
-            "block": B}
+    return {
+        "flops": flops,
+        "bytes_compiled": float(bytes_),
+        "bytes_time_major": time_major,
+        "parents": frac_parents,
+        "block": B,
+    }
 
 
 def memory_bandwidth(nbytes: int = 512 * 2**20) -> float:

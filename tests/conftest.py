@@ -10,8 +10,9 @@ os.environ.setdefault("CI", "1")
 from delaysync import examples
 
 # the paper's Example 1 (delaysync.examples is the one copy of the paper's numbers)
-EX1_A, EX1_B, EX1_C, EX1_K, EX1_H = (examples.matrix(M) for M in (examples.EX1_A, examples.EX1_B, examples.EX1_C,
-                                                                   examples.EX1_K, examples.EX1_H))
+EX1_A, EX1_B, EX1_C, EX1_K, EX1_H = (
+    examples.matrix(M) for M in (examples.EX1_A, examples.EX1_B, examples.EX1_C, examples.EX1_K, examples.EX1_H)
+)
 
 
 @pytest.fixture
@@ -49,7 +50,7 @@ def random_assumption1_agent(rng, full_state=False):
     J = np.zeros((n, n))
     o = 0
     for b in blocks:
-        J[o:o + b.shape[0], o:o + b.shape[0]] = b
+        J[o : o + b.shape[0], o : o + b.shape[0]] = b
         o += b.shape[0]
     T = rng.standard_normal((n, n)) + 2 * np.eye(n)
     A = T @ J @ np.linalg.inv(T)

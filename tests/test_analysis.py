@@ -48,7 +48,7 @@ def test_closed_loop_matrix_is_the_papers_delay_free_loop(ex1_agent):
     w = np.concatenate([np.concatenate([x0[lab], np.zeros(6)]) for lab in tree.labels])
     for k in range(26):
         for i, lab in enumerate(tree.labels):
-            assert np.allclose(w[9 * i:9 * i + 3], x[lab][k], atol=1e-10 * max(1.0, np.abs(w).max()))
+            assert np.allclose(w[9 * i : 9 * i + 3], x[lab][k], atol=1e-10 * max(1.0, np.abs(w).max()))
         w = M @ w
 
 
@@ -67,15 +67,24 @@ def test_certificate_numbers_against_scipy_and_the_paper(ex1_agent):
     # d̄_ii = 1 − c_i = 2/(2 + a): root 1/2, weight 0.5 → 0.8, weight 4 → 1/3
     assert c.max_dbar_ii == pytest.approx(0.8) and c.max_dbar_ii_times_rho_A == pytest.approx(0.8)
     # delay-free, the loop is block triangular in a tree: its modes are those of each agent's own loop
-    modes = np.concatenate([sla.eigvals(protocol2_by_hand(A, B, C, proto.K, proto.H, ci)[0])
-                            for ci in (0.5, 0.5 / 2.5, 4 / 6)])
+    modes = np.concatenate(
+        [sla.eigvals(protocol2_by_hand(A, B, C, proto.K, proto.H, ci)[0]) for ci in (0.5, 0.5 / 2.5, 4 / 6)]
+    )
     assert c.rho_closed_loop_delay_free == pytest.approx(max(abs(modes)), rel=1e-9)
     # ... which are A − BK, A − HC and d̄_ii A (the paper's proof of Theorem 2)
     assert c.rho_closed_loop_delay_free == pytest.approx(max(rho_bk, rho_hc, 0.8), rel=1e-6)
     assert c.conditions_met
     d = c.to_dict()
-    assert list(d) == ["rho_A", "rho_A_minus_BK", "rho_A_minus_HC", "max_dbar_ii", "max_dbar_ii_times_rho_A",
-                       "rho_closed_loop_delay_free", "conditions_met", "network"]
+    assert list(d) == [
+        "rho_A",
+        "rho_A_minus_BK",
+        "rho_A_minus_HC",
+        "max_dbar_ii",
+        "max_dbar_ii_times_rho_A",
+        "rho_closed_loop_delay_free",
+        "conditions_met",
+        "network",
+    ]
     assert c["conditions_met"] is True and "rho_A_minus_HC" in c  # read like the 0.1 dict
     big = random_tree(300, seed=1)
     assert certify(big, proto).rho_closed_loop_delay_free is None  # dense check only for N ≤ 200

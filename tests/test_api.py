@@ -42,9 +42,13 @@ def test_agent_refuses_text_entries():
 
 def test_as_int_and_as_float():
     assert as_int(3, "steps", low=0) == 3 and as_int(3.0, "delay", low=0, integral_float=True) == 3
-    for bad, pattern in [(True, r"steps must be an integer ≥ 0; got True"), ("3", r"steps must be an integer ≥ 0"),
-                         (3.0, r"steps must be an integer ≥ 0; got 3\.0"), (-1, r"steps must be ≥ 0; got -1"),
-                         (2**64, r"steps = \d+ is too large \(beyond 64 bits\)")]:
+    for bad, pattern in [
+        (True, r"steps must be an integer ≥ 0; got True"),
+        ("3", r"steps must be an integer ≥ 0"),
+        (3.0, r"steps must be an integer ≥ 0; got 3\.0"),
+        (-1, r"steps must be ≥ 0; got -1"),
+        (2**64, r"steps = \d+ is too large \(beyond 64 bits\)"),
+    ]:
         with pytest.raises(DelaysyncError, match=pattern):
             as_int(bad, "steps", low=0)
     with pytest.raises(NetworkError, match=r"network\.agents must be a positive integer; got 0"):
@@ -100,8 +104,11 @@ def test_deprecated_names_warn_and_still_work():
 
     with pytest.warns(DeprecationWarning, match="HomogeneousProtocol"):
         assert design_pkg.Protocol is delaysync.HomogeneousProtocol
-    for old, new in [("delaysync.design_heterogeneous", "design_heterogeneous"), ("delaysync.heterogeneous", None),
-                     ("delaysync.structure", None)]:
+    for old, new in [
+        ("delaysync.design_heterogeneous", "design_heterogeneous"),
+        ("delaysync.heterogeneous", None),
+        ("delaysync.structure", None),
+    ]:
         sys.modules.pop(old, None)
         with pytest.warns(DeprecationWarning, match="deprecated"):
             mod = importlib.import_module(old)

@@ -10,10 +10,26 @@ from conftest import EX1_H, EX1_K, random_assumption1_agent
 
 
 def test_design_takes_agent_models_only(ex1_agent):
-    from delaysync import design_heterogeneous, random_tree
+    from delaysync import random_tree
+    from delaysync.design import design_heterogeneous
 
-    banned = {"tree", "network", "graph", "G", "N", "n", "n_agents", "agents", "delay", "delays", "kappa",
-              "protocol_delay", "root_delay", "weights", "edges"}
+    banned = {
+        "tree",
+        "network",
+        "graph",
+        "G",
+        "N",
+        "n",
+        "n_agents",
+        "agents",
+        "delay",
+        "delays",
+        "kappa",
+        "protocol_delay",
+        "root_delay",
+        "weights",
+        "edges",
+    }
     for fn in (design, design_heterogeneous):
         params = inspect.signature(fn).parameters
         assert not set(params) & banned, fn.__name__

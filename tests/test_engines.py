@@ -63,8 +63,9 @@ def ec(numba):
 
 def engine_input(tree, groups, X0, exo, T, history="zero", rec=(), record_errors=False, progress=None):
     xr = exo.trajectory(0, T + 1)
-    return EngineInput(tree, groups, X0, xr, xr @ exo.C.T, T, False, history, np.asarray(rec, np.int64),
-                       record_errors, progress)
+    return EngineInput(
+        tree, groups, X0, xr, xr @ exo.C.T, T, False, history, np.asarray(rec, np.int64), record_errors, progress
+    )
 
 
 @pytest.fixture
@@ -78,10 +79,19 @@ def exo1():
 def test_compiled_matches_numpy_random_trees(numba, ex1_protocol, exo1, seed, history):
     rng = np.random.default_rng(seed)
     N = int(rng.integers(2, 400))
-    tree = random_tree(N, delay=[0, 9], protocol_delay=[0, 6], root_delay=int(rng.integers(0, 4)),
-                       weight=[0.3, 3.0], seed=seed)
-    a, b = both(tree, ex1_protocol, exo1, int(rng.integers(1, 250)), seed=seed, history=history,
-                record=[tree.labels[i] for i in rng.choice(N, size=min(N, 5), replace=False)], record_errors=True)
+    tree = random_tree(
+        N, delay=[0, 9], protocol_delay=[0, 6], root_delay=int(rng.integers(0, 4)), weight=[0.3, 3.0], seed=seed
+    )
+    a, b = both(
+        tree,
+        ex1_protocol,
+        exo1,
+        int(rng.integers(1, 250)),
+        seed=seed,
+        history=history,
+        record=[tree.labels[i] for i in rng.choice(N, size=min(N, 5), replace=False)],
+        record_errors=True,
+    )
     assert_same(a, b)
 
 
@@ -114,12 +124,28 @@ def test_compiled_matches_reference_loop(numba, ex1_agent, ex1_protocol, history
     x0 = {lab: rng.standard_normal(3) for lab in tree.labels}
     xr0 = np.array([0.3, 0.1, 0.1])
     T = 80
-    res = simulate(tree, ex1_protocol, Exosystem.for_agent(ex1_agent, xr0), T, initial=x0, history=history,
-                   engine="compiled", record="all")
-    edges = {tree.labels[i]: (tree.labels[tree.parent[i]], float(tree.weight[i]), int(tree.delay[i]),
-                              int(tree.protocol_delay[i])) for i in range(1, tree.n_agents)}
-    x, xr = reference_simulation(edges, tree.labels[0], tree.root_delay, EX1_A, EX1_B, EX1_C, EX1_K, EX1_H, xr0, x0,
-                                 T, history=history)
+    res = simulate(
+        tree,
+        ex1_protocol,
+        Exosystem.for_agent(ex1_agent, xr0),
+        T,
+        initial=x0,
+        history=history,
+        engine="compiled",
+        record="all",
+    )
+    edges = {
+        tree.labels[i]: (
+            tree.labels[tree.parent[i]],
+            float(tree.weight[i]),
+            int(tree.delay[i]),
+            int(tree.protocol_delay[i]),
+        )
+        for i in range(1, tree.n_agents)
+    }
+    x, xr = reference_simulation(
+        edges, tree.labels[0], tree.root_delay, EX1_A, EX1_B, EX1_C, EX1_K, EX1_H, xr0, x0, T, history=history
+    )
     for i, lab in enumerate(tree.labels):
         traj = np.array(x[lab])
         assert close(traj, res.states[:, i, :])
@@ -137,8 +163,16 @@ def test_heterogeneous_groups(numba):
     N = 300
     tree = random_tree(N, delay=[0, 6], protocol_delay=[0, 4], root_delay=1, seed=3)
     which = np.random.default_rng(3).integers(0, len(sc.models), N)
-    a, b = both(tree, proto, sc.exosystem, 150, agents=(sc.models, which), record=[1, 2, 3, 50], record_errors=True,
-                history="initial")
+    a, b = both(
+        tree,
+        proto,
+        sc.exosystem,
+        150,
+        agents=(sc.models, which),
+        record=[1, 2, 3, 50],
+        record_errors=True,
+        history="initial",
+    )
     assert a.error_kind == "output"
     assert_same(a, b)
 
@@ -149,8 +183,10 @@ def test_blocking_gives_the_same_numbers(ec, ex1_protocol, exo1):
     groups = make_groups(tree, ex1_protocol)
     T = 97
     inp = engine_input(tree, groups, initial_states(tree, groups), exo1, T, "initial", [0, 7, 299], True)
-    runs = [ec.run(inp, history_budget=b, layout=lay)
-            for b, lay in ((1, "levels"), (300 * 4 * 8 * 20, "levels"), (None, "levels"), (None, "subtrees"))]
+    runs = [
+        ec.run(inp, history_budget=b, layout=lay)
+        for b, lay in ((1, "levels"), (300 * 4 * 8 * 20, "levels"), (None, "levels"), (None, "subtrees"))
+    ]
     assert runs[0].extra["block"] == 1 and 1 < runs[1].extra["block"] < T and runs[2].extra["block"] == T + 1
     assert runs[1].extra["block"] == ec.plan(tree, groups, T, 300 * 4 * 8 * 20)["block"]
     for r in runs[1:]:
@@ -225,8 +261,19 @@ def test_memory_estimate_bounds_the_measured_peak_and_refuses_below_it(engine, e
         pytest.importorskip("numba")
     tree = random_tree(4000, delay=[1, 20], protocol_delay=[1, 15], seed=0)
     T, rec = 150, [1, 2, 3]
-    need = estimate_memory(tree.n_agents, T, 3, 6, 1, 3, int(tree.delay.max()), int(tree.protocol_delay.max()),
-                           record_errors=True, n_recorded=len(rec), engine=engine)
+    need = estimate_memory(
+        tree.n_agents,
+        T,
+        3,
+        6,
+        1,
+        3,
+        int(tree.delay.max()),
+        int(tree.protocol_delay.max()),
+        record_errors=True,
+        n_recorded=len(rec),
+        engine=engine,
+    )
 
     def run(limit):
         return simulate(tree, ex1_protocol, exo1, T, record=rec, record_errors=True, engine=engine, memory_limit=limit)
@@ -301,6 +348,7 @@ def test_subtree_and_level_schedules_agree_with_numpy(ec, ex1_protocol, exo1, sh
         assert np.max(np.abs(np.where(both_nan, 0, out.errors - ref.errors))) <= 1e-12 * scale
 
 
+@pytest.mark.slow
 def test_subtree_schedule_keeps_rings_small_and_balanced(ec):
     tree = random_tree(200_000, delay=[1, 10], seed=5)
     sc = ec.subtree_schedule(tree, 2)

@@ -28,11 +28,19 @@ def rot(t: float) -> np.ndarray:
 EX2_EXO = Exosystem([[0, 1, 0], [0, 0, 1], [1, -1, 1]], [[1, 0, 0]], [1.0, 0.0, 0.0])
 
 EX2_AGENTS = {
-    "1,6": Agent([[0, 0, 1, 0], [0, 0, 0, 1], [0, 2, 1, 1], [1, 1, 1, 0]], [[0, 0], [0, 0], [1, 0], [0, 1]],
-                 [[0, 0, 1, 0]], name="agents[1]"),
+    "1,6": Agent(
+        [[0, 0, 1, 0], [0, 0, 0, 1], [0, 2, 1, 1], [1, 1, 1, 0]],
+        [[0, 0], [0, 0], [1, 0], [0, 1]],
+        [[0, 0, 1, 0]],
+        name="agents[1]",
+    ),
     "2,7": Agent([[0, 1, 0], [0, 0, 1], [0, 0, 0]], [[0], [0], [1]], [[1, 0, 0]], name="agents[2]"),
-    "3,4,8,9": Agent([[0, 0, 0, 1, 0], [0, 1, -1, 0, 1], [0, 1, 0, 0, 0], [0, 0, 1, 0, 0], [1, 1, 0, 0, 1]],
-                     [[0, 0], [1, 0], [0, 0], [0, 0], [0, 1]], [[0, 0, 1, 0, 0]], name="agents[3]"),
+    "3,4,8,9": Agent(
+        [[0, 0, 0, 1, 0], [0, 1, -1, 0, 1], [0, 1, 0, 0, 0], [0, 0, 1, 0, 0], [1, 1, 0, 0, 1]],
+        [[0, 0], [1, 0], [0, 0], [0, 0], [0, 1]],
+        [[0, 0, 1, 0, 0]],
+        name="agents[3]",
+    ),
     "5,10": Agent([[0, 1, 0], [0, 0, 1], [-2, 1, 0]], [[0], [0], [1]], [[1, 0, 0]], name="agents[5]"),
 }
 EX2_EXPECTED = {"1,6": ((1,), [0.0]), "2,7": ((3,), []), "3,4,8,9": ((2,), [0.0, 0.0]), "5,10": ((3,), [])}
@@ -40,10 +48,14 @@ EX2_EXPECTED = {"1,6": ((1,), [0.0]), "2,7": ((3,), []), "3,4,8,9": ((2,), [0.0,
 EXOSYSTEMS = {
     "example2": EX2_EXO,
     "oscillator": Exosystem(rot(np.sqrt(2.0)), [[1.0, 0.0]], [1.0, 0.5]),
-    "ramp+sinusoid": Exosystem(sla.block_diag([[1.0, 1.0], [0.0, 1.0]], rot(1.0)), [[1.0, 0.0, 1.0, 0.0]],
-                               [0.0, 1.0, 1.0, 0.0]),
-    "two-output": Exosystem(sla.block_diag(rot(0.7), [[1.0, 1.0], [0.0, 1.0]], [[-1.0]]),
-                            [[1, 0, 1, 0, 0], [0, 1, 0, 0, 1]], [1.0, -1.0, 0.5, 0.2, 1.0]),
+    "ramp+sinusoid": Exosystem(
+        sla.block_diag([[1.0, 1.0], [0.0, 1.0]], rot(1.0)), [[1.0, 0.0, 1.0, 0.0]], [0.0, 1.0, 1.0, 0.0]
+    ),
+    "two-output": Exosystem(
+        sla.block_diag(rot(0.7), [[1.0, 1.0], [0.0, 1.0]], [[-1.0]]),
+        [[1, 0, 1, 0, 0], [0, 1, 0, 0, 1]],
+        [1.0, -1.0, 0.5, 0.2, 1.0],
+    ),
     "rank-deficient C": Exosystem([[0, 1, 0], [0, 0, 1], [1, -1, 1]], [[1, 0, 0], [2, 0, 0]], [1.0, 2.0, 3.0]),
     "two oscillators": Exosystem(sla.block_diag(rot(0.3), rot(2.0)), [[1, 0, 0, 0], [0, 0, 1, 0]], np.ones(4)),
 }
@@ -235,19 +247,51 @@ def test_example2_precompensators(key):
         (mixed_order_agent(), "two-output"),
         (mixed_order_agent(), "two oscillators"),
         (random_min_phase_agent(np.random.default_rng(11), 5, 2, 2, "mimo5"), "two-output"),
-        (Agent(np.random.default_rng(12).standard_normal((4, 4)), np.random.default_rng(13).standard_normal((4, 3)),
-               np.random.default_rng(14).standard_normal((2, 4)), name="fat"), "two-output"),
-        (Agent(np.random.default_rng(15).standard_normal((5, 5)), np.random.default_rng(16).standard_normal((5, 3)),
-               np.random.default_rng(17).standard_normal((1, 5)), name="fat-siso"), "ramp+sinusoid"),
+        (
+            Agent(
+                np.random.default_rng(12).standard_normal((4, 4)),
+                np.random.default_rng(13).standard_normal((4, 3)),
+                np.random.default_rng(14).standard_normal((2, 4)),
+                name="fat",
+            ),
+            "two-output",
+        ),
+        (
+            Agent(
+                np.random.default_rng(15).standard_normal((5, 5)),
+                np.random.default_rng(16).standard_normal((5, 3)),
+                np.random.default_rng(17).standard_normal((1, 5)),
+                name="fat-siso",
+            ),
+            "ramp+sinusoid",
+        ),
         (siso_zero_agent(0.5), "example2"),
         (siso_zero_agent(-0.8), "ramp+sinusoid"),
         (siso_zero_agent(0.5, Cm=[[-0.5, 1.0, 0.0]]), "oscillator"),
-        (Agent(EX2_AGENTS["1,6"].A, EX2_AGENTS["1,6"].B, EX2_AGENTS["1,6"].C, Cm=[[1, 0, 0, 0], [0, 0, 1, 0]],
-               name="partial"), "example2"),
+        (
+            Agent(
+                EX2_AGENTS["1,6"].A,
+                EX2_AGENTS["1,6"].B,
+                EX2_AGENTS["1,6"].C,
+                Cm=[[1, 0, 0, 0], [0, 0, 1, 0]],
+                name="partial",
+            ),
+            "example2",
+        ),
         (mixed_order_agent(), "rank-deficient C"),
     ],
-    ids=["mimo-orders-1-2", "mimo-two-osc", "mimo-random", "non-square-3x2", "non-square-3x1", "stable-zero",
-         "stable-zero-ramp", "output-measurement", "partial-measurement", "rank-deficient-target"],
+    ids=[
+        "mimo-orders-1-2",
+        "mimo-two-osc",
+        "mimo-random",
+        "non-square-3x2",
+        "non-square-3x1",
+        "stable-zero",
+        "stable-zero-ramp",
+        "output-measurement",
+        "partial-measurement",
+        "rank-deficient-target",
+    ],
 )
 def test_precompensator_cases(agent, exo):
     target = remodel_exosystem(EXOSYSTEMS[exo], max_infinite_zero_order([agent]))
@@ -312,24 +356,33 @@ def test_reject_wrong_output_count(ex2_target):
 def test_reject_not_right_invertible():
     target = remodel_exosystem(EXOSYSTEMS["two-output"], 3)
     agent = Agent([[0, 1, 0], [0, 0, 1], [0, 0, 0]], [[0], [0], [1]], [[1, 0, 0], [0, 1, 0]], name="thin")
-    with pytest.raises(DesignError, match=r"thin: requirement R2 failed: the agent is not right-invertible \(normal "
-                                          r"rank 1 < 2 outputs\)"):
+    with pytest.raises(
+        DesignError,
+        match=r"thin: requirement R2 failed: the agent is not right-invertible \(normal "
+        r"rank 1 < 2 outputs\)",
+    ):
         design_precompensator(agent, target)
 
 
 def test_reject_n_q_too_small():
     target = remodel_exosystem(EXOSYSTEMS["oscillator"], 1)
     assert target.n_q == 2
-    with pytest.raises(DesignError, match=r"agents\[2\]: requirement R3 failed: .*order is 3 > n_q = 2; re-run Step 1 "
-                                          r"with n_q ≥ 3"):
+    with pytest.raises(
+        DesignError,
+        match=r"agents\[2\]: requirement R3 failed: .*order is 3 > n_q = 2; re-run Step 1 "
+        r"with n_q ≥ 3",
+    ):
         design_precompensator(EX2_AGENTS["2,7"], target)
 
 
 def test_reject_undetectable_measurement():
     target = remodel_exosystem(EXOSYSTEMS["oscillator"], 2)
     agent = Agent([[1.5, 1.0], [0.0, 0.0]], [[0.0], [1.0]], [[1.0, 0.0]], Cm=[[0.0, 1.0]], name="blind")
-    with pytest.raises(DesignError, match=r"blind: requirement R5 failed: \(blind\.Cm, blind\.A\) is not detectable, "
-                                          r"mode\(s\) 1\.5\+0j"):
+    with pytest.raises(
+        DesignError,
+        match=r"blind: requirement R5 failed: \(blind\.Cm, blind\.A\) is not detectable, "
+        r"mode\(s\) 1\.5\+0j",
+    ):
         design_precompensator(agent, target)
     # the same agent measuring its output is fine
     ok = Agent(agent.A, agent.B, agent.C, Cm=[[1.0, 0.0]], name="ok")
@@ -351,8 +404,13 @@ def test_protocol_3_generic_form_is_the_papers_equations():
     """x_c = (ξ, x̂, χ): pre-compensator (eq. (pre_con)) driven by v = −Kχ, and Protocol 2 on the target."""
     from delaysync import design_heterogeneous, examples
 
-    proto = design_heterogeneous(examples.example2_models(), examples.example2_exosystem(),
-                                 target=examples.EX2_TARGET, K=examples.EX2_K, H=examples.EX2_H)
+    proto = design_heterogeneous(
+        examples.example2_models(),
+        examples.example2_exosystem(),
+        target=examples.EX2_TARGET,
+        K=examples.EX2_K,
+        H=examples.EX2_H,
+    )
     Ar, Br, Cr = (np.array(examples.EX2_TARGET[k], float) for k in ("A", "B", "C"))
     K, H = np.array(examples.EX2_K), np.array(examples.EX2_H)
     assert np.array_equal(proto.K, K) and np.array_equal(proto.H, H)
@@ -381,15 +439,30 @@ CHAIN_A = [[0, 1, 0], [0, 0, 1], [1, -1, 1]]
     "A, B, C, exo, pattern",
     [
         ([[0, 1, 0], [0, 0, 1]], [[0], [1]], [[1, 0, 0]], EXO1, r"matrix protocol\.target\.A must be square"),
-        (CHAIN_A, [[0], [0], [1]], [[1, 0, 0], [0, 1, 0]], EXO1,
-         r"protocol\.target\.C has 2 outputs; the exosystem has 1"),
+        (
+            CHAIN_A,
+            [[0], [0], [1]],
+            [[1, 0, 0], [0, 1, 0]],
+            EXO1,
+            r"protocol\.target\.C has 2 outputs; the exosystem has 1",
+        ),
         (CHAIN_A, [[0, 0], [0, 0], [1, 0]], [[1, 0, 0]], EXO1, r"protocol\.target\.B must have 1 columns"),
         (CHAIN_A, [[0], [0], [0]], [[1, 0, 0]], EXO1, r"must be invertible of uniform rank n_q with p·n_q states"),
         (CHAIN_A, [[1], [0], [0]], [[1, 0, 0]], EXO1, r"must be invertible of uniform rank n_q with p·n_q states"),
-        ([[0, 1, 0], [0, 0, 1], [0.5, 0, 0]], [[0], [0], [1]], [[1, 0, 0]], EXO1,
-         r"does not generate the exosystem's output"),
-        (np.eye(2), [[1, 1], [1, 1]], np.eye(2), Exosystem(np.eye(2), np.eye(2), [1, 1]),
-         r"not of uniform rank: the first non-zero Markov parameter C A\^t B is singular"),
+        (
+            [[0, 1, 0], [0, 0, 1], [0.5, 0, 0]],
+            [[0], [0], [1]],
+            [[1, 0, 0]],
+            EXO1,
+            r"does not generate the exosystem's output",
+        ),
+        (
+            np.eye(2),
+            [[1, 1], [1, 1]],
+            np.eye(2),
+            Exosystem(np.eye(2), np.eye(2), [1, 1]),
+            r"not of uniform rank: the first non-zero Markov parameter C A\^t B is singular",
+        ),
         (CHAIN_A, [[0], [0], ["1"]], [[1, 0, 0]], EXO1, r"matrix protocol\.target\.B must hold numbers, not strings"),
     ],
 )

@@ -21,7 +21,7 @@ def blkdiag(*Ms):
     out = np.zeros((n, m))
     i = j = 0
     for M in Ms:
-        out[i:i + M.shape[0], j:j + M.shape[1]] = M
+        out[i : i + M.shape[0], j : j + M.shape[1]] = M
         i, j = i + M.shape[0], j + M.shape[1]
     return out
 
@@ -32,29 +32,42 @@ J1 = np.array([[1.0, 1.0], [0.0, 1.0]])
 def pool_siso():
     """Single-output models with different structure."""
     chain3 = Agent([[0, 1, 0], [0, 0, 1], [0, 0, 0]], [[0], [0], [1]], [[1, 0, 0]], name="chain3")  # order 3
-    paper_a = Agent([[0, 0, 1, 0], [0, 0, 0, 1], [0, 2, 1, 1], [1, 1, 1, 0]], [[0, 0], [0, 0], [1, 0], [0, 1]],
-                    [[0, 0, 1, 0]], name="order1-zero0")  # order 1, zero at 0, m > p
+    paper_a = Agent(
+        [[0, 0, 1, 0], [0, 0, 0, 1], [0, 2, 1, 1], [1, 1, 1, 0]],
+        [[0, 0], [0, 0], [1, 0], [0, 1]],
+        [[0, 0, 1, 0]],
+        name="order1-zero0",
+    )  # order 1, zero at 0, m > p
     Ac = np.array([[0, 1, 0], [0, 0, 1], [0.2, -0.5, 1.1]])
     zero = Agent(Ac, [[0], [0], [1]], [[-0.5, 1, 0]], name="stable-zero")  # zero at 0.5, order 2
-    nonsq = Agent([[1.2, 0.3, 0], [0, 0.7, 1], [0.4, 0, -0.6]], [[1, 0], [0, 1], [1, 1]], [[1, 0, 0]],
-                  name="nonsquare-unstable")  # m = 2 > p = 1, an open-loop pole at ~1.2
-    partial = Agent([[1, 1, 0], [0, 1, 1], [0, 0, 0.5]], [[0], [0], [1]], [[1, 0, 0]], Cm=[[1, 0, 0]],
-                    name="partial-measurement")  # z = first state only
+    nonsq = Agent(
+        [[1.2, 0.3, 0], [0, 0.7, 1], [0.4, 0, -0.6]], [[1, 0], [0, 1], [1, 1]], [[1, 0, 0]], name="nonsquare-unstable"
+    )  # m = 2 > p = 1, an open-loop pole at ~1.2
+    partial = Agent(
+        [[1, 1, 0], [0, 1, 1], [0, 0, 0.5]], [[0], [0], [1]], [[1, 0, 0]], Cm=[[1, 0, 0]], name="partial-measurement"
+    )  # z = first state only
     return [chain3, paper_a, zero, nonsq, partial]
 
 
 def pool_mimo():
     """Two-output models."""
-    dint = Agent(blkdiag(J1, J1), blkdiag(np.array([[0], [1.0]]), np.array([[0], [1.0]])),
-                 blkdiag(np.array([[1.0, 0]]), np.array([[1.0, 0]])), name="two-double-integrators")
+    dint = Agent(
+        blkdiag(J1, J1),
+        blkdiag(np.array([[0], [1.0]]), np.array([[0], [1.0]])),
+        blkdiag(np.array([[1.0, 0]]), np.array([[1.0, 0]])),
+        name="two-double-integrators",
+    )
     dint_partial = Agent(dint.A, dint.B, dint.C, Cm=dint.C, name="two-double-integrators-Cm=C")
     rng = np.random.default_rng(5)
     A = rng.standard_normal((4, 4))
     A *= 0.95 / max(abs(np.linalg.eigvals(A)))
     nonsq = Agent(A, rng.standard_normal((4, 3)), rng.standard_normal((2, 4)), name="mimo-m3-p2")
-    mixed = Agent(blkdiag(np.array([[0, 1, 0], [0, 0, 1], [0, 0, 0]]), np.array([[0.5]])),
-                  blkdiag(np.array([[0], [0], [1.0]]), np.array([[1.0]])),
-                  blkdiag(np.array([[1.0, 0, 0]]), np.array([[1.0]])), name="orders-3-and-1")
+    mixed = Agent(
+        blkdiag(np.array([[0, 1, 0], [0, 0, 1], [0, 0, 0]]), np.array([[0.5]])),
+        blkdiag(np.array([[0], [0], [1.0]]), np.array([[1.0]])),
+        blkdiag(np.array([[1.0, 0, 0]]), np.array([[1.0]])),
+        name="orders-3-and-1",
+    )
     return [dint, dint_partial, nonsq, mixed]
 
 
@@ -62,10 +75,11 @@ EXOSYSTEMS = {
     "paper-ex2": (Exosystem([[0, 1, 0], [0, 0, 1], [1, -1, 1]], [[1, 0, 0]], [0.3, 0.1, 0.1]), pool_siso),
     "irrational-oscillator": (Exosystem(rot(np.sqrt(2)), [[1.0, 0.0]], [1.0, 0.5]), pool_siso),
     "ramp-plus-sinusoid": (Exosystem(blkdiag(J1, rot(1.0)), [[1.0, 0, 1.0, 0]], [0.2, 0.05, 1.0, 0.0]), pool_siso),
-    "two-outputs": (Exosystem(blkdiag(rot(0.7), J1), [[1.0, 0, 0, 0], [0, 0, 1.0, 0]], [1.0, 0, 0.3, 0.02]),
-                    pool_mimo),
-    "rank-deficient-Cr": (Exosystem(blkdiag(rot(np.sqrt(3)), J1), [[1.0, 0, 1.0, 0], [2.0, 0, 2.0, 0]],
-                                    [1.0, 0.2, 0.1, 0.01]), pool_mimo),
+    "two-outputs": (Exosystem(blkdiag(rot(0.7), J1), [[1.0, 0, 0, 0], [0, 0, 1.0, 0]], [1.0, 0, 0.3, 0.02]), pool_mimo),
+    "rank-deficient-Cr": (
+        Exosystem(blkdiag(rot(np.sqrt(3)), J1), [[1.0, 0, 1.0, 0], [2.0, 0, 2.0, 0]], [1.0, 0.2, 0.1, 0.01]),
+        pool_mimo,
+    ),
 }
 
 
@@ -74,16 +88,17 @@ def test_random_trees_over_a_model_pool_synchronize(name):
     exo, pool = EXOSYSTEMS[name]
     models = pool()
     protocol = design_heterogeneous(models, exo)  # before any network exists
-    for ver in protocol.verify():
-        assert ver["tf_deviation"] < 1e-8 and ver["hidden_spectral_radius"] < 1
+    for ver in protocol.check_models():
+        assert ver.tf_deviation < 1e-8 and ver.hidden_spectral_radius < 1
     for trial in range(3):
         seed = 100 * trial + len(name)
         rng = np.random.default_rng(seed)
         N = int(rng.integers(5, 60))
-        tree = random_tree(N, delay=[0, 15], protocol_delay=[0, 15], root_delay=int(rng.integers(0, 10)),
-                           weight=[0.5, 2.0], seed=seed)
+        tree = random_tree(
+            N, delay=[0, 15], protocol_delay=[0, 15], root_delay=int(rng.integers(0, 10)), weight=[0.5, 2.0], seed=seed
+        )
         which = rng.integers(0, len(models), N)
-        which[: len(models)] = np.arange(len(models))[: N]  # every model appears
+        which[: len(models)] = np.arange(len(models))[:N]  # every model appears
         T = int(tree.path_delays.max()) + 250 + 40 * tree.depth
         res = simulate(tree, protocol, exo, T, agents=(models, which), seed=seed, initial_scale=0.5)
         assert res.error_kind == "output"
@@ -153,20 +168,32 @@ edges = [ {{ parent = 1, child = 2, delay = 1 }} ]
 """
 
 
-CHAIN = 'A = [[0.0, 1.0], [0.0, 0.0]]\nB = [[0.0], [1.0]]'
+CHAIN = "A = [[0.0, 1.0], [0.0, 0.0]]\nB = [[0.0], [1.0]]"
 
 
-@pytest.mark.parametrize("models, exo, pattern", [
-    (f"[[models]]\n{CHAIN}\nC = [[-2.0, 1.0]]\n", None, r"R4 failed.*minimum phase.*2\+0j.*no pre-compensator"),
-    (f"[[models]]\n{CHAIN}\nC = [[1.0, 1.0]]\n", None, r"R4 failed.*-1\+0j"),
-    (f"[[models]]\n{CHAIN}\nC = [[1.0, 0.0], [0.0, 1.0]]\n", None, r"2 outputs; the exosystem has 1"),
-    ("[[models]]\nA = [[1.0, 0.0], [0.0, 0.5]]\nB = [[1.0], [0.0]]\nC = [[1.0, 1.0]]\nCm = [[0.0, 1.0]]\n", None,
-     r"R5|detectable"),
-    (f"[[models]]\n{CHAIN}\nC = [[1.0, 0.0]]\n", "A = [[1.5]]\nC = [[1.0]]\nx0 = [1.0]",
-     r"exosystem\.A has eigenvalues outside"),
-    (f"[[models]]\n{CHAIN}\nC = [[1.0, 0.0]]\n", "A = [[1.0, 0.0], [0.0, -1.0]]\nC = [[1.0, 0.0]]\nx0 = [1.0, 1.0]",
-     r"not observable"),
-])
+@pytest.mark.parametrize(
+    "models, exo, pattern",
+    [
+        (f"[[models]]\n{CHAIN}\nC = [[-2.0, 1.0]]\n", None, r"R4 failed.*minimum phase.*2\+0j.*no pre-compensator"),
+        (f"[[models]]\n{CHAIN}\nC = [[1.0, 1.0]]\n", None, r"R4 failed.*-1\+0j"),
+        (f"[[models]]\n{CHAIN}\nC = [[1.0, 0.0], [0.0, 1.0]]\n", None, r"2 outputs; the exosystem has 1"),
+        (
+            "[[models]]\nA = [[1.0, 0.0], [0.0, 0.5]]\nB = [[1.0], [0.0]]\nC = [[1.0, 1.0]]\nCm = [[0.0, 1.0]]\n",
+            None,
+            r"R5|detectable",
+        ),
+        (
+            f"[[models]]\n{CHAIN}\nC = [[1.0, 0.0]]\n",
+            "A = [[1.5]]\nC = [[1.0]]\nx0 = [1.0]",
+            r"exosystem\.A has eigenvalues outside",
+        ),
+        (
+            f"[[models]]\n{CHAIN}\nC = [[1.0, 0.0]]\n",
+            "A = [[1.0, 0.0], [0.0, -1.0]]\nC = [[1.0, 0.0]]\nx0 = [1.0, 1.0]",
+            r"not observable",
+        ),
+    ],
+)
 def test_rejections_exit_2_with_the_requirement(tmp_path, capsys, models, exo, pattern):
     import re
 
@@ -178,8 +205,10 @@ def test_rejections_exit_2_with_the_requirement(tmp_path, capsys, models, exo, p
 
 
 def test_non_right_invertible_agent_is_rejected(tmp_path, capsys):
-    models = "[[models]]\nA = [[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]]\nB = [[0.0], [0.0], [1.0]]\n" \
-             "C = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]\n"
+    models = (
+        "[[models]]\nA = [[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]]\nB = [[0.0], [0.0], [1.0]]\n"
+        "C = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]\n"
+    )
     exo = "A = [[1.0, 0.0], [0.0, 1.0]]\nC = [[1.0, 0.0], [0.0, 1.0]]\nx0 = [1.0, 2.0]"
     f = tmp_path / "s.toml"
     f.write_text(_hetero_scenario(models, exo))

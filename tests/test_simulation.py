@@ -4,6 +4,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from delaysync import Agent, Exosystem, Tree, design, random_tree, simulate
+from delaysync.models import spectral_radius
 from delaysync.scenarios import load_scenario
 
 from conftest import EX1_A, random_assumption1_agent
@@ -32,8 +33,9 @@ def test_agrees_with_an_independent_per_agent_loop(history, full, ex1_agent):
     x0 = {lab: rng.standard_normal(3) for lab in tree.labels}
     T = 60
     xr0 = [0.3, 0.1, 0.1]
-    res = simulate(tree, proto, Exosystem.for_agent(agent, xr0), T, initial=x0, history=history, record="all",
-                   record_errors=True)
+    res = simulate(
+        tree, proto, Exosystem.for_agent(agent, xr0), T, initial=x0, history=history, record="all", record_errors=True
+    )
     x, xr = reference_simulation(edges, 1, 2, agent.A, agent.B, agent.C, proto.K, proto.H, xr0, x0, T, history)
     pd = dict(zip(tree.labels, tree.path_delays))
     for r, lab in enumerate(res.recorded_labels):
@@ -60,10 +62,16 @@ def _delay_case(data):
 def test_one_design_synchronizes_random_trees_with_random_delays(data):
     agent, N, maxd, seed = _delay_case(data)
     proto = design(agent)  # made before any network exists
-    tree = random_tree(N, delay=[0, maxd], protocol_delay=[0, maxd], root_delay=int(seed % (maxd + 1)),
-                       weight=[0.5, 3.0], seed=seed)
+    tree = random_tree(
+        N, delay=[0, maxd], protocol_delay=[0, maxd], root_delay=int(seed % (maxd + 1)), weight=[0.5, 3.0], seed=seed
+    )
     ex = Exosystem.for_agent(agent, np.random.default_rng(seed + 1).standard_normal(agent.n))
-    T = int(tree.path_delays.max()) + 150 + 40 * tree.depth
+    # the slowest delay-free mode is that of A − BK, A − HC or d̄_ii A (d̄_ii ≤ 0.8 for weights ≥ 0.5): run long
+    # enough for it to decay by e^-30, plus the path delays and a margin per hop
+    rho = max(spectral_radius(agent.A - agent.B @ proto.K), 0.8)
+    if proto.H is not None:
+        rho = max(rho, spectral_radius(agent.A - proto.H @ agent.C))
+    T = int(tree.path_delays.max()) + 40 * tree.depth + 150 + int(30 / -np.log(rho))
     res = simulate(tree, proto, ex, T, seed=seed, tolerance=1e-6)
     assert res.synchronized, (res.message, tree.depth, res.max_error_final, res.bound)
 
@@ -103,8 +111,7 @@ def test_default_memory_does_not_grow_with_N_times_T(ex1_protocol, ex1_agent):
     a = estimate_memory(1000, 100, 3, 6, 1, 3, 10, 10)
     b = estimate_memory(1000, 100_000, 3, 6, 1, 3, 10, 10)
     assert b - a < 100_000 * 100  # only the O(T) reference grows with T
-    res = simulate(random_tree(50, delay=[1, 3], seed=1), ex1_protocol, Exosystem.for_agent(ex1_agent, [1, 0, 0]),
-                   100)
+    res = simulate(random_tree(50, delay=[1, 3], seed=1), ex1_protocol, Exosystem.for_agent(ex1_agent, [1, 0, 0]), 100)
     assert res.errors is None and res.states is None and res.max_error.shape == (101,)
 
 

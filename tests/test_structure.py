@@ -287,7 +287,7 @@ def structured_square(rng, n, m):
     A, B, C = random_system(rng, n, m, m)
     if n > m:
         B[: n - m] = 0
-        C[:, n - m:] = 0
+        C[:, n - m :] = 0
     Q = orth(rng, n)
     return Q @ A @ Q.T, Q @ B, C @ Q.T
 
@@ -406,8 +406,9 @@ def test_agreement_with_slycot_ab08nd():
         kind = kinds[trial % 5]
         n, m, p = int(rng.integers(1, 8)), int(rng.integers(1, 4)), int(rng.integers(1, 4))
         if kind == "sparse integer":
-            A, B, C = (rng.integers(-1, 2, shape) * (rng.random(shape) < 0.4) + 0.0
-                       for shape in ((n, n), (n, m), (p, n)))
+            A, B, C = (
+                rng.integers(-1, 2, shape) * (rng.random(shape) < 0.4) + 0.0 for shape in ((n, n), (n, m), (p, n))
+            )
         else:
             if kind == "square":
                 p = m

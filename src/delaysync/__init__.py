@@ -28,11 +28,36 @@ from .network import Tree, generate, kary_tree, path_tree, random_tree, star_tre
 from .simulation import SimulationResult, simulate
 
 __all__ = [
-    "__version__", "Agent", "Exosystem", "Tree", "HomogeneousProtocol", "HeterogeneousProtocol", "DesignedProtocol",
-    "GenericController", "design", "design_heterogeneous", "simulate", "SimulationResult", "random_tree",
-    "path_tree", "star_tree", "kary_tree", "generate", "local_loop", "make_groups", "certify", "Certificate",
-    "Verdict", "load_scenario", "plot_result", "DelaysyncError", "ModelError", "NetworkError", "DesignError",
-    "ScenarioError", "MemoryEstimateError",
+    "__version__",
+    "Agent",
+    "Exosystem",
+    "Tree",
+    "HomogeneousProtocol",
+    "HeterogeneousProtocol",
+    "DesignedProtocol",
+    "GenericController",
+    "design",
+    "design_heterogeneous",
+    "simulate",
+    "SimulationResult",
+    "random_tree",
+    "path_tree",
+    "star_tree",
+    "kary_tree",
+    "generate",
+    "local_loop",
+    "make_groups",
+    "certify",
+    "Certificate",
+    "Verdict",
+    "load_scenario",
+    "plot_result",
+    "DelaysyncError",
+    "ModelError",
+    "NetworkError",
+    "DesignError",
+    "ScenarioError",
+    "MemoryEstimateError",
 ]
 
 # names whose modules pull in TOML parsing or matplotlib: imported on first use
@@ -41,8 +66,9 @@ _LAZY = {"load_scenario": "scenarios", "plot_result": "plotting"}
 
 def __getattr__(name):
     if name == "Protocol":
-        warnings.warn("delaysync.Protocol is deprecated; use delaysync.HomogeneousProtocol", DeprecationWarning,
-                      stacklevel=2)
+        warnings.warn(
+            "delaysync.Protocol is deprecated; use delaysync.HomogeneousProtocol", DeprecationWarning, stacklevel=2
+        )
         return HomogeneousProtocol
     if name in _LAZY:
         import importlib

@@ -64,8 +64,9 @@ def _to_float_array(value, what: str, error: type[DelaysyncError]) -> np.ndarray
         return None
 
 
-def as_matrix(value, name: str, *, rows: int | None = None, cols: int | None = None,
-              error: type[DelaysyncError] = ModelError) -> np.ndarray:
+def as_matrix(
+    value, name: str, *, rows: int | None = None, cols: int | None = None, error: type[DelaysyncError] = ModelError
+) -> np.ndarray:
     """A finite 2-D float array from ``value``, or ``error`` naming the matrix ``name``.
 
     A scalar counts as a 1×1 matrix; a flat list counts as one row when ``cols`` says so.
@@ -111,8 +112,15 @@ def _range_text(low) -> str:
     return "an integer" if low is None else f"an integer ≥ {low}"
 
 
-def as_int(value, name: str, *, low: int | None = None, high: int | None = None, integral_float: bool = False,
-           error: type[DelaysyncError] = DelaysyncError) -> int:
+def as_int(
+    value,
+    name: str,
+    *,
+    low: int | None = None,
+    high: int | None = None,
+    integral_float: bool = False,
+    error: type[DelaysyncError] = DelaysyncError,
+) -> int:
     """A Python int from ``value`` with ``low ≤ value ≤ high``, or ``error`` naming ``name``.
 
     Booleans and strings are refused; a float with an integral value (``3.0``) is accepted only
@@ -135,8 +143,9 @@ def as_int(value, name: str, *, low: int | None = None, high: int | None = None,
     return value_int
 
 
-def as_float(value, name: str, *, positive: bool = False, nonnegative: bool = False,
-             error: type[DelaysyncError] = DelaysyncError) -> float:
+def as_float(
+    value, name: str, *, positive: bool = False, nonnegative: bool = False, error: type[DelaysyncError] = DelaysyncError
+) -> float:
     """A finite Python float from ``value`` (optionally > 0 or ≥ 0), or ``error`` naming ``name``."""
     want = "a positive number" if positive else ("a number ≥ 0" if nonnegative else "a number")
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):

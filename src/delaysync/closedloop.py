@@ -30,8 +30,7 @@ import numpy as np
 from .errors import ModelError
 from .models import Agent
 
-__all__ = ["Group", "make_groups", "coupling_coefficients", "coefficients", "dbar", "local_loop",
-           "closed_loop_matrix"]
+__all__ = ["Group", "make_groups", "coupling_coefficients", "coefficients", "dbar", "local_loop", "closed_loop_matrix"]
 
 
 @dataclass
@@ -126,7 +125,7 @@ def closed_loop_matrix(tree, groups) -> np.ndarray:
         j = int(tree.parent[i])
         if j >= 0:
             Oj = local_loop(*model[j])[2]
-            M[o:e, offs[j]:offs[j + 1]] -= c[i] * Ni @ Oj
+            M[o:e, offs[j] : offs[j + 1]] -= c[i] * Ni @ Oj
     return M
 
 

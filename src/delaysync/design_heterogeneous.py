@@ -4,6 +4,7 @@
 import from ``delaysync`` or ``delaysync.design`` instead.
 """
 
+import inspect
 import sys
 import types
 import warnings
@@ -13,8 +14,11 @@ from .design.target import target_from_matrices
 
 __all__ = ["design_heterogeneous", "HeterogeneousProtocol", "heterogeneous_controller", "target_from_matrices"]
 
-warnings.warn("delaysync.design_heterogeneous is deprecated; import design_heterogeneous from delaysync.design",
-              DeprecationWarning, stacklevel=2)
+warnings.warn(
+    "delaysync.design_heterogeneous is deprecated; import design_heterogeneous from delaysync.design",
+    DeprecationWarning,
+    stacklevel=2,
+)
 
 
 class _CallableModule(types.ModuleType):
@@ -24,4 +28,5 @@ class _CallableModule(types.ModuleType):
         return design_heterogeneous(*args, **kwargs)
 
 
+__signature__ = inspect.signature(design_heterogeneous)
 sys.modules[__name__].__class__ = _CallableModule

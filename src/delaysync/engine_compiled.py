@@ -9,6 +9,9 @@ import warnings
 
 from .simulation.engines import compiled as _compiled
 
-warnings.warn("delaysync.engine_compiled is deprecated; use delaysync.simulation.engines.compiled",
-              DeprecationWarning, stacklevel=2)
+warnings.warn(
+    "delaysync.engine_compiled is deprecated; use delaysync.simulation.engines.compiled",
+    DeprecationWarning,
+    stacklevel=2,
+)
 sys.modules[__name__] = _compiled

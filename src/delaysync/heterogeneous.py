@@ -11,7 +11,14 @@ from .design.precompensator import (
 )
 from .design.target import Target, remodel_exosystem
 
-__all__ = ["Target", "Precompensator", "remodel_exosystem", "design_precompensator", "verify_precompensator",
-           "max_infinite_zero_order", "MATCH_TOL"]
+__all__ = [
+    "Target",
+    "Precompensator",
+    "remodel_exosystem",
+    "design_precompensator",
+    "verify_precompensator",
+    "max_infinite_zero_order",
+    "MATCH_TOL",
+]
 
 warnings.warn("delaysync.heterogeneous is deprecated; import from delaysync.design", DeprecationWarning, stacklevel=2)

@@ -377,9 +377,9 @@ def vstar(A, B, C, tol: float | None = None) -> np.ndarray:
     Z = np.eye(n)
     while True:
         U, s, _ = _svd_full(np.hstack([Z, B]))
-        Q = U[:, _rank(s, tol):]
+        Q = U[:, _rank(s, tol) :]
         _, sN, Vt = _svd_full(np.vstack([C, Q.T @ A]))
-        Znew = Vt[_rank(sN, tol):].T
+        Znew = Vt[_rank(sN, tol) :].T
         if Znew.shape[1] >= Z.shape[1]:
             return Znew
         Z = Znew
@@ -426,7 +426,7 @@ def stabilizing_friend(A, B, C, tol: float | None = None) -> tuple[np.ndarray, n
     sol = sla.lstsq(M, A @ Z, cond=None)[0]
     F0, Th0 = sol[:d], sol[d:]
     _, s, Vt = _svd_full(M)
-    N = Vt[_rank(s, tol):].T
+    N = Vt[_rank(s, tol) :].T
     N1, N2 = N[:d], N[d:]
     Tc, _ = _krylov_ranks(F0, N1, tol)
     W = np.zeros((N.shape[1], d))

@@ -179,9 +179,7 @@ class Agent:
             )
         bad = unobservable_unstable_modes(self.A, self.C)
         if bad:
-            raise ModelError(
-                f"({nm}.A, {nm}.C) is not detectable: mode(s) {_fmt_eigs(bad)} are not seen by {nm}.C"
-            )
+            raise ModelError(f"({nm}.A, {nm}.C) is not detectable: mode(s) {_fmt_eigs(bad)} are not seen by {nm}.C")
 
     def to_dict(self) -> dict:
         return {"A": self.A.tolist(), "B": self.B.tolist(), "C": self.C.tolist(), "Cm": self.Cm.tolist()}

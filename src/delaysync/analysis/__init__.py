@@ -9,5 +9,13 @@ from ..closedloop import closed_loop_matrix
 from .certificate import Certificate, certify
 from .verdict import Verdict, error_bound, is_synchronized, settling_step, verdict
 
-__all__ = ["Verdict", "verdict", "error_bound", "is_synchronized", "settling_step", "Certificate", "certify",
-           "closed_loop_matrix"]
+__all__ = [
+    "Verdict",
+    "verdict",
+    "error_bound",
+    "is_synchronized",
+    "settling_step",
+    "Certificate",
+    "certify",
+    "closed_loop_matrix",
+]

@@ -54,9 +54,13 @@ class Certificate:
 
     def to_dict(self) -> dict:
         out = self.design.to_dict()
-        out.update(max_dbar_ii=self.max_dbar_ii, max_dbar_ii_times_rho_A=self.max_dbar_ii_times_rho_A,
-                   rho_closed_loop_delay_free=self.rho_closed_loop_delay_free, conditions_met=self.conditions_met,
-                   network=dict(self.network))
+        out.update(
+            max_dbar_ii=self.max_dbar_ii,
+            max_dbar_ii_times_rho_A=self.max_dbar_ii_times_rho_A,
+            rho_closed_loop_delay_free=self.rho_closed_loop_delay_free,
+            conditions_met=self.conditions_met,
+            network=dict(self.network),
+        )
         return out
 
     # read-only mapping access, as the 0.1 dict
@@ -101,5 +105,6 @@ def certify(tree, protocol, agents=None, dense_limit: int = DENSE_LIMIT) -> Cert
     if tree.n_agents <= dense_limit:
         rho_cl = spectral_radius(closed_loop_matrix(tree, make_groups(tree, protocol, agents)))
     max_dbar_rho = float(np.max(dii) * design.rho_A)
-    return Certificate(design, max_dii, max_dbar_rho, rho_cl, _conditions_met(design, max_dbar_rho, rho_cl),
-                       tree.summary())
+    return Certificate(
+        design, max_dii, max_dbar_rho, rho_cl, _conditions_met(design, max_dbar_rho, rho_cl), tree.summary()
+    )

@@ -71,25 +71,37 @@ class Verdict:
     message: str
 
     def to_dict(self) -> dict:
-        return {"synchronized": self.synchronized, "settling_step": self.settling_step, "tolerance": self.tolerance,
-                "error_bound": self.bound, "transient_peak": self.transient_peak, "message": self.message}
+        return {
+            "synchronized": self.synchronized,
+            "settling_step": self.settling_step,
+            "tolerance": self.tolerance,
+            "error_bound": self.bound,
+            "transient_peak": self.transient_peak,
+            "message": self.message,
+        }
 
 
-def _message(steps: int, first_complete: int, bound: float, errors_final: np.ndarray, sync: bool,
-             settle: int | None) -> str:
+def _message(
+    steps: int, first_complete: int, bound: float, errors_final: np.ndarray, sync: bool, settle: int | None
+) -> str:
     if first_complete > steps:
-        return (f"the horizon T = {steps} is shorter than the longest path delay {first_complete}: "
-                "some agents have no error yet")
+        return (
+            f"the horizon T = {steps} is shorter than the longest path delay {first_complete}: "
+            "some agents have no error yet"
+        )
     if not np.isfinite(bound) or not np.all(np.isfinite(errors_final)):
-        return ("not synchronized: the run overflowed double precision (non-finite reference or errors); "
-                "scale down exosystem.x0 or the initial states")
+        return (
+            "not synchronized: the run overflowed double precision (non-finite reference or errors); "
+            "scale down exosystem.x0 or the initial states"
+        )
     if sync:
         return f"synchronized: max_i ||e_i(T)|| <= {bound:.3g} from step {settle} on"
     return f"not synchronized: max_i ||e_i(T)|| = {np.nanmax(errors_final):.3g} > {bound:.3g}"
 
 
-def verdict(errors_final: np.ndarray, max_error: np.ndarray, reference: np.ndarray, tolerance: float,
-            path_delays: np.ndarray) -> Verdict:
+def verdict(
+    errors_final: np.ndarray, max_error: np.ndarray, reference: np.ndarray, tolerance: float, path_delays: np.ndarray
+) -> Verdict:
     """Judge a run from its per-agent final errors, per-step maximum error and undelayed reference.
 
     Parameters

@@ -19,17 +19,37 @@ from .precompensator import Precompensator, design_precompensator, max_infinite_
 from .target import Target, remodel_exosystem, target_from_matrices
 
 __all__ = [
-    "design", "design_heterogeneous", "GenericController", "DesignedProtocol", "DesignCertificate",
-    "HomogeneousProtocol", "HeterogeneousProtocol", "ModelCheck", "Target", "Precompensator",
-    "remodel_exosystem", "target_from_matrices", "design_precompensator", "verify_precompensator",
-    "max_infinite_zero_order", "full_state_controller", "partial_state_controller", "heterogeneous_controller",
-    "dare_gain", "observer_gain", "place_gain", "gain_K", "gain_H", "check_schur",
+    "design",
+    "design_heterogeneous",
+    "GenericController",
+    "DesignedProtocol",
+    "DesignCertificate",
+    "HomogeneousProtocol",
+    "HeterogeneousProtocol",
+    "ModelCheck",
+    "Target",
+    "Precompensator",
+    "remodel_exosystem",
+    "target_from_matrices",
+    "design_precompensator",
+    "verify_precompensator",
+    "max_infinite_zero_order",
+    "full_state_controller",
+    "partial_state_controller",
+    "heterogeneous_controller",
+    "dare_gain",
+    "observer_gain",
+    "place_gain",
+    "gain_K",
+    "gain_H",
+    "check_schur",
 ]
 
 
 def __getattr__(name):
     if name == "Protocol":
-        warnings.warn("delaysync.design.Protocol is deprecated; use HomogeneousProtocol", DeprecationWarning,
-                      stacklevel=2)
+        warnings.warn(
+            "delaysync.design.Protocol is deprecated; use HomogeneousProtocol", DeprecationWarning, stacklevel=2
+        )
         return HomogeneousProtocol
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

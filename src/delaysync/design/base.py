@@ -75,8 +75,9 @@ class DesignCertificate:
 
     @classmethod
     def of(cls, A, B, C, K, H, models=None) -> DesignCertificate:
-        return cls(spectral_radius(A), spectral_radius(A - B @ K),
-                   None if H is None else spectral_radius(A - H @ C), models)
+        return cls(
+            spectral_radius(A), spectral_radius(A - B @ K), None if H is None else spectral_radius(A - H @ C), models
+        )
 
     def to_dict(self) -> dict:
         out = {"rho_A": self.rho_A, "rho_A_minus_BK": self.rho_A_minus_BK}

@@ -14,8 +14,16 @@ from .._validate import as_matrix
 from ..errors import DesignError
 from ..models import spectral_radius
 
-__all__ = ["SCHUR_MARGIN", "dare_gain", "observer_gain", "place_gain", "check_schur", "gain_K", "gain_H",
-           "gains_method"]
+__all__ = [
+    "SCHUR_MARGIN",
+    "dare_gain",
+    "observer_gain",
+    "place_gain",
+    "check_schur",
+    "gain_K",
+    "gain_H",
+    "gains_method",
+]
 
 SCHUR_MARGIN = 1.0 - 1e-9
 

@@ -48,11 +48,13 @@ def heterogeneous_controller(pre, target, K: np.ndarray, H: np.ndarray) -> Gener
     q = pre.B_h.shape[1]
     m = pre.C_h.shape[0]
     Z = np.zeros
-    Ac = np.block([
-        [pre.A_h, Z((nh, nt)), -pre.E_h @ K],
-        [Z((nt, nh)), Ar - H @ Cr, Z((nt, nt))],
-        [Z((nt, nh)), Ar, Ar - Br @ K],
-    ])
+    Ac = np.block(
+        [
+            [pre.A_h, Z((nh, nt)), -pre.E_h @ K],
+            [Z((nt, nh)), Ar - H @ Cr, Z((nt, nt))],
+            [Z((nt, nh)), Ar, Ar - Br @ K],
+        ]
+    )
     B1 = np.vstack([Z((nh, p)), H, Z((nt, p))])
     B2 = np.vstack([Z((nh, nt)), -Br @ K, -Ar])
     Bz = np.vstack([pre.B_h, Z((2 * nt, q))])
@@ -70,8 +72,11 @@ class ModelCheck:
     hidden_spectral_radius: float
 
     def to_dict(self) -> dict:
-        return {"model": self.model, "tf_deviation": self.tf_deviation,
-                "hidden_spectral_radius": self.hidden_spectral_radius}
+        return {
+            "model": self.model,
+            "tf_deviation": self.tf_deviation,
+            "hidden_spectral_radius": self.hidden_spectral_radius,
+        }
 
 
 @dataclass(frozen=True)
@@ -105,8 +110,9 @@ class HeterogeneousProtocol(DesignedProtocol):
 
     def verify(self) -> list[dict]:
         """Deprecated: :meth:`check_models` as a list of dicts."""
-        warnings.warn("HeterogeneousProtocol.verify() is deprecated; use check_models()", DeprecationWarning,
-                      stacklevel=2)
+        warnings.warn(
+            "HeterogeneousProtocol.verify() is deprecated; use check_models()", DeprecationWarning, stacklevel=2
+        )
         return [m.to_dict() for m in self.check_models()]
 
     def design_certificate(self) -> DesignCertificate:
@@ -137,9 +143,22 @@ class HeterogeneousProtocol(DesignedProtocol):
         }
 
 
-def design_heterogeneous(models, exosystem: Exosystem, *, K=None, H=None, n_q: int | None = None, target=None,
-                         method: str = "dare", Q=None, R=None, Q_H=None, R_H=None, poles_K=None,
-                         poles_H=None) -> HeterogeneousProtocol:
+def design_heterogeneous(
+    models,
+    exosystem: Exosystem,
+    *,
+    K=None,
+    H=None,
+    n_q: int | None = None,
+    target=None,
+    method: str = "dare",
+    Q=None,
+    R=None,
+    Q_H=None,
+    R_H=None,
+    poles_K=None,
+    poles_H=None,
+) -> HeterogeneousProtocol:
     """Design Protocol 3 from the agent models and the exosystem alone.
 
     Parameters
@@ -178,6 +197,13 @@ def design_heterogeneous(models, exosystem: Exosystem, *, K=None, H=None, n_q: i
     H, how_H = gain_H(tgt.A, tgt.C, H, method, poles_H, Q_H, R_H, "Ǎ_r − H Č_r")
     pres = tuple(design_precompensator(a, tgt) for a in uniq)
     ctrls = tuple(heterogeneous_controller(pre, tgt, K, H) for pre in pres)
-    return HeterogeneousProtocol(target=tgt, K=K, H=H, models=tuple(uniq), precompensators=pres,
-                                 controllers_=ctrls, method=gains_method(how, how_H),
-                                 info={"gains": {"K": how, "H": how_H}})
+    return HeterogeneousProtocol(
+        target=tgt,
+        K=K,
+        H=H,
+        models=tuple(uniq),
+        precompensators=pres,
+        controllers_=ctrls,
+        method=gains_method(how, how_H),
+        info={"gains": {"K": how, "H": how_H}},
+    )

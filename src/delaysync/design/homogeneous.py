@@ -81,9 +81,7 @@ class HomogeneousProtocol(DesignedProtocol):
 def full_state_controller(A, B, K) -> GenericController:
     """Protocol 1 in generic form: χ⁺ = (A − BK)χ + Aζ̄ − Aζ̂, u = −Kχ, ξ = χ."""
     n = A.shape[0]
-    return GenericController(
-        Ac=A - B @ K, B1=A.copy(), B2=-A, Bz=np.zeros((n, n)), Fc=-K, Hc=np.eye(n)
-    )
+    return GenericController(Ac=A - B @ K, B1=A.copy(), B2=-A, Bz=np.zeros((n, n)), Fc=-K, Hc=np.eye(n))
 
 
 def partial_state_controller(A, B, C, K, H) -> GenericController:
@@ -101,8 +99,20 @@ def partial_state_controller(A, B, C, K, H) -> GenericController:
     return GenericController(Ac=Ac, B1=B1, B2=B2, Bz=np.zeros((2 * n, n)), Fc=Fc, Hc=Hc)
 
 
-def design(agent: Agent, kind: str = "auto", *, K=None, H=None, method: str = "dare", poles_K=None,
-           poles_H=None, Q=None, R=None, Q_H=None, R_H=None) -> HomogeneousProtocol:
+def design(
+    agent: Agent,
+    kind: str = "auto",
+    *,
+    K=None,
+    H=None,
+    method: str = "dare",
+    poles_K=None,
+    poles_H=None,
+    Q=None,
+    R=None,
+    Q_H=None,
+    R_H=None,
+) -> HomogeneousProtocol:
     """Design Protocol 1 or 2 for identical agents (A, B, C) — from the agent model only.
 
     Parameters
@@ -131,8 +141,10 @@ def design(agent: Agent, kind: str = "auto", *, K=None, H=None, method: str = "d
     scale-free.
     """
     if not isinstance(agent, Agent):
-        raise DesignError(f"design() takes an Agent (the model alone), not {type(agent).__name__}: "
-                          "networks, sizes and delays are not part of a design")
+        raise DesignError(
+            f"design() takes an Agent (the model alone), not {type(agent).__name__}: "
+            "networks, sizes and delays are not part of a design"
+        )
     agent.check_homogeneous()
     if kind == "auto":
         kind = "full-state" if agent.full_state else "partial-state"
@@ -148,6 +160,7 @@ def design(agent: Agent, kind: str = "auto", *, K=None, H=None, method: str = "d
         Kg, how = gain_K(agent.A, agent.B, K, method, poles_K, Q, R)
         Hg, how_H = gain_H(agent.A, agent.C, H, method, poles_H, Q_H, R_H)
         ctrl = partial_state_controller(agent.A, agent.B, agent.C, Kg, Hg)
-        return HomogeneousProtocol("partial-state", agent, Kg, Hg, ctrl, gains_method(how, how_H),
-                        info={"gains": {"K": how, "H": how_H}})
+        return HomogeneousProtocol(
+            "partial-state", agent, Kg, Hg, ctrl, gains_method(how, how_H), info={"gains": {"K": how, "H": how_H}}
+        )
     raise DesignError(f"protocol.kind: unknown kind {kind!r}; choose 'auto', 'full-state' or 'partial-state'")

@@ -40,8 +40,7 @@ from ..models import (
 from .gains import dare_gain
 from .target import Target
 
-__all__ = ["Precompensator", "design_precompensator", "verify_precompensator", "max_infinite_zero_order",
-           "MATCH_TOL"]
+__all__ = ["Precompensator", "design_precompensator", "verify_precompensator", "max_infinite_zero_order", "MATCH_TOL"]
 
 #: Relative residual accepted for the model-matching equations of Step 2.
 MATCH_TOL = 1e-8
@@ -120,22 +119,22 @@ def _model_matching(A, B, C, Z, Ac, Bc, Cc):
     M = np.zeros((rows1 + rows2 + rows3, off[-1]))
     b = np.zeros(M.shape[0])
     # A Π + B Γ − Π Ǎ − Z G = 0
-    M[:rows1, off[0]:off[1]] = np.kron(IN, A) - np.kron(Ac.T, In)
-    M[:rows1, off[1]:off[2]] = np.kron(IN, B)
-    M[:rows1, off[2]:off[3]] = -np.kron(IN, Z)
+    M[:rows1, off[0] : off[1]] = np.kron(IN, A) - np.kron(Ac.T, In)
+    M[:rows1, off[1] : off[2]] = np.kron(IN, B)
+    M[:rows1, off[2] : off[3]] = -np.kron(IN, Z)
     # C Π = Č
-    M[rows1:rows1 + rows2, off[0]:off[1]] = np.kron(IN, C)
-    b[rows1:rows1 + rows2] = Cc.reshape(-1, order="F")
+    M[rows1 : rows1 + rows2, off[0] : off[1]] = np.kron(IN, C)
+    b[rows1 : rows1 + rows2] = Cc.reshape(-1, order="F")
     # B Δ − Π B̌ − Z Hz = 0
     r3 = rows1 + rows2
-    M[r3:, off[0]:off[1]] = -np.kron(Bc.T, In)
-    M[r3:, off[3]:off[4]] = np.kron(Ip, B)
-    M[r3:, off[4]:off[5]] = -np.kron(Ip, Z)
+    M[r3:, off[0] : off[1]] = -np.kron(Bc.T, In)
+    M[r3:, off[3] : off[4]] = np.kron(Ip, B)
+    M[r3:, off[4] : off[5]] = -np.kron(Ip, Z)
     x = sla.lstsq(M, b, cond=1e-12)[0]
     rel = float(np.linalg.norm(M @ x - b) / max(np.linalg.norm(b), 1e-300))
 
     def part(i, shape):
-        return x[off[i]:off[i + 1]].reshape(shape, order="F")
+        return x[off[i] : off[i + 1]].reshape(shape, order="F")
 
     return part(0, (n, N)), part(1, (m, N)), part(2, (d, N)), part(3, (m, p)), part(4, (d, p)), rel
 
@@ -235,14 +234,29 @@ def design_precompensator(agent: Agent, target: Target, tol: float | None = None
     Ch = np.hstack([Gam - K @ Pi, Theta - K @ Z, K])
     Ah = np.zeros((N + d + n, N + d + n))
     Ah[:N, :N] = target.A
-    Ah[N:N + d, :N] = G
-    Ah[N:N + d, N:N + d] = F
-    Ah[N + d:, N + d:] = A - L @ Cm
-    Ah[N + d:, :] += B @ Ch
+    Ah[N : N + d, :N] = G
+    Ah[N : N + d, N : N + d] = F
+    Ah[N + d :, N + d :] = A - L @ Cm
+    Ah[N + d :, :] += B @ Ch
     Bh = np.vstack([np.zeros((N + d, Cm.shape[0])), L])
     Eh = np.vstack([target.B, Hz, B @ Delta])
-    mats = dict(A_h=Ah, B_h=Bh, C_h=Ch, D_h=Delta, E_h=Eh, K=K, L=L, Pi=Pi, Gamma=Gam, Z=Z, F=F, Theta=Theta,
-                G=G, Delta=Delta.copy(), Hz=Hz)
+    mats = dict(
+        A_h=Ah,
+        B_h=Bh,
+        C_h=Ch,
+        D_h=Delta,
+        E_h=Eh,
+        K=K,
+        L=L,
+        Pi=Pi,
+        Gamma=Gam,
+        Z=Z,
+        F=F,
+        Theta=Theta,
+        G=G,
+        Delta=Delta.copy(),
+        Hz=Hz,
+    )
     for M in mats.values():
         M.setflags(write=False)
     zeros.setflags(write=False)
@@ -281,13 +295,13 @@ def _omega_form(A, B, C, Cm, target: Target, pre: Precompensator):
     n2 = 2 * n
     IN, I2 = np.eye(N), np.eye(n2)
     Mw = np.zeros((N * n2 + p * n2, N * n2 + p * n2))
-    Mw[:N * n2, :N * n2] = np.kron(I2, target.A) - np.kron(As.T, IN)
-    Mw[:N * n2, N * n2:] = np.kron(I2, target.B)
-    Mw[N * n2:, :N * n2] = np.kron(I2, target.C)
+    Mw[: N * n2, : N * n2] = np.kron(I2, target.A) - np.kron(As.T, IN)
+    Mw[: N * n2, N * n2 :] = np.kron(I2, target.B)
+    Mw[N * n2 :, : N * n2] = np.kron(I2, target.C)
     bw = np.concatenate([np.zeros(N * n2), np.hstack([C, np.zeros_like(C)]).reshape(-1, order="F")])
     sol = sla.lstsq(Mw, bw)[0]
-    Pi_w = sol[:N * n2].reshape((N, n2), order="F")
-    Gam_w = sol[N * n2:].reshape((p, n2), order="F")
+    Pi_w = sol[: N * n2].reshape((N, n2), order="F")
+    Gam_w = sol[N * n2 :].reshape((p, n2), order="F")
     omega_res = float(np.linalg.norm(Mw @ sol - bw))
     return As, Pi_w, Gam_w, omega_res
 
@@ -304,8 +318,7 @@ def _tf_deviation(Acl, Bcl, Ccl, target: Target, n_points: int, seed: int) -> fl
     return dev
 
 
-def verify_precompensator(agent: Agent, target: Target, pre: Precompensator, n_points: int = 20,
-                          seed: int = 0) -> dict:
+def verify_precompensator(agent: Agent, target: Target, pre: Precompensator, n_points: int = 20, seed: int = 0) -> dict:
     """Check the compensated agent numerically (HETEROGENEOUS.md §C.5).
 
     Parameters
@@ -339,13 +352,13 @@ def verify_precompensator(agent: Agent, target: Target, pre: Precompensator, n_p
     # coordinates w = (x_m, x_z, e, ε) = T (x, x_m, x_z, x̂)
     I_n = np.eye(n)
     T = np.zeros((n + nx, n + nx))
-    T[:N, n:n + N] = np.eye(N)
-    T[N:N + d, n + N:n + N + d] = np.eye(d)
-    T[N + d:N + d + n, :n] = I_n
-    T[N + d:N + d + n, n:n + N] = -pre.Pi
-    T[N + d:N + d + n, n + N:n + N + d] = -pre.Z
-    T[N + d + n:, :n] = -I_n
-    T[N + d + n:, n + N + d:] = I_n
+    T[:N, n : n + N] = np.eye(N)
+    T[N : N + d, n + N : n + N + d] = np.eye(d)
+    T[N + d : N + d + n, :n] = I_n
+    T[N + d : N + d + n, n : n + N] = -pre.Pi
+    T[N + d : N + d + n, n + N : n + N + d] = -pre.Z
+    T[N + d + n :, :n] = -I_n
+    T[N + d + n :, n + N + d :] = I_n
     Aw = T @ Acl @ np.linalg.inv(T)
     Bw = T @ Bcl
     top = N + d
@@ -365,6 +378,13 @@ def verify_precompensator(agent: Agent, target: Target, pre: Precompensator, n_p
         "tf_deviation": dev,
         "hidden_spectral_radius": hidden_rho,
         "decoupling": decoupling,
-        "closed_loop": {"A": Acl, "B": Bcl, "C": Ccl, "A_s": As, "Pi_omega": Pi_w, "Gamma_omega": Gam_w,
-                        "omega_residual": omega_res},
+        "closed_loop": {
+            "A": Acl,
+            "B": Bcl,
+            "C": Ccl,
+            "A_s": As,
+            "Pi_omega": Pi_w,
+            "Gamma_omega": Gam_w,
+            "omega_residual": omega_res,
+        },
     }

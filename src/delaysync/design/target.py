@@ -210,8 +210,6 @@ def remodel_exosystem(exosystem: Exosystem, n_ag: int = 1, n_q: int | None = Non
     return Target(Ac, Bc, Cc, n_q, Pi, x0, tuple(mu), cond)
 
 
-
-
 def target_from_matrices(A, B, C, exosystem: Exosystem):
     """Accept a user-given target (Ǎ_r, B̌_r, Č_r) of Lemma 1 (paper eq. (exo-2)), e.g. the paper's Example 2.
 
@@ -237,8 +235,9 @@ def target_from_matrices(A, B, C, exosystem: Exosystem):
         CM = C @ M
         if np.linalg.norm(CM) > 1e-12 * max(1.0, np.linalg.norm(C) * np.linalg.norm(M)):
             if np.linalg.matrix_rank(CM) < p:
-                raise DesignError("protocol.target is not of uniform rank: the first non-zero Markov parameter "
-                                  "C A^t B is singular")
+                raise DesignError(
+                    "protocol.target is not of uniform rank: the first non-zero Markov parameter C A^t B is singular"
+                )
             n_q = t + 1
             break
         M = A @ M
@@ -253,5 +252,13 @@ def target_from_matrices(A, B, C, exosystem: Exosystem):
     if np.linalg.norm(lhs @ sol - rhs) > 1e-8 * max(1.0, np.linalg.norm(rhs)):
         raise DesignError("protocol.target does not generate the exosystem's output (no Π with ǍΠ = ΠA_r, ČΠ = C_r)")
     Pi = sol.reshape(nt, r, order="F")
-    return Target(A=A, B=B, C=C, n_q=n_q, Pi=Pi, x0=Pi @ exosystem.x0,
-                  observability_indices=tuple(observability_indices(Cr, Ar)), cond_Pi=float(np.linalg.cond(Pi)))
+    return Target(
+        A=A,
+        B=B,
+        C=C,
+        n_q=n_q,
+        Pi=Pi,
+        x0=Pi @ exosystem.x0,
+        observability_indices=tuple(observability_indices(Cr, Ar)),
+        cond_Pi=float(np.linalg.cond(Pi)),
+    )

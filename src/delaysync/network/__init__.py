@@ -9,8 +9,20 @@ from .convert import EXOSYSTEM, MAX_DELAY, to_networkx
 from .generators import GENERATORS, generate, kary_tree, path_tree, random_tree, star_tree
 from .tree import Tree
 
-__all__ = ["Tree", "generate", "random_tree", "path_tree", "star_tree", "kary_tree", "GENERATORS", "EXOSYSTEM",
-           "MAX_DELAY", "from_edges", "from_networkx", "to_networkx"]
+__all__ = [
+    "Tree",
+    "generate",
+    "random_tree",
+    "path_tree",
+    "star_tree",
+    "kary_tree",
+    "GENERATORS",
+    "EXOSYSTEM",
+    "MAX_DELAY",
+    "from_edges",
+    "from_networkx",
+    "to_networkx",
+]
 
 from_edges = Tree.from_edges
 from_networkx = Tree.from_networkx

@@ -13,8 +13,16 @@ import numpy as np
 from .._validate import as_float, as_int
 from ..errors import NetworkError
 
-__all__ = ["MAX_DELAY", "EXOSYSTEM", "check_delay", "check_weight", "parse_edges", "networkx_edges", "tree_arrays",
-           "to_networkx"]
+__all__ = [
+    "MAX_DELAY",
+    "EXOSYSTEM",
+    "check_delay",
+    "check_weight",
+    "parse_edges",
+    "networkx_edges",
+    "tree_arrays",
+    "to_networkx",
+]
 
 MAX_DELAY = 2**40  #: larger delays are refused (int64 path sums stay exact; no horizon reaches them)
 EXOSYSTEM = -1  #: parent index of the root: the exosystem (node 0 of the paper's extended graph)
@@ -72,8 +80,13 @@ def _parse_edge(e, k: int) -> tuple:
     if p == c:
         raise NetworkError(f"{where}: self-loop at node {p!r}")
     link = f"(link {p!r} → {c!r})"
-    return (p, c, check_weight(w, f"{where}.weight {link}"), check_delay(kappa, f"{where}.delay {link}"),
-            check_delay(kappa_hat, f"{where}.protocol_delay {link}"))
+    return (
+        p,
+        c,
+        check_weight(w, f"{where}.weight {link}"),
+        check_delay(kappa, f"{where}.delay {link}"),
+        check_delay(kappa_hat, f"{where}.protocol_delay {link}"),
+    )
 
 
 def parse_edges(edges: Iterable) -> list[tuple]:
@@ -102,8 +115,7 @@ def _find_root(all_nodes: dict, parent_of: dict, root):
         others = [n for n in roots if n != root]
         if others:
             raise NetworkError(
-                f"network: node(s) {others[:5]!r} have no parent and are unreachable from root {root!r} "
-                "(two roots?)"
+                f"network: node(s) {others[:5]!r} have no parent and are unreachable from root {root!r} (two roots?)"
             )
         return root
     if len(roots) > 1:

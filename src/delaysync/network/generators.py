@@ -91,8 +91,9 @@ def star_tree(n: int, *, delay=0, protocol_delay=None, root_delay: int = 0, weig
     return _finish(parent, delay, protocol_delay, root_delay, weight, seed)
 
 
-def kary_tree(n: int, branching: int = 2, *, delay=0, protocol_delay=None, root_delay: int = 0, weight=1.0,
-              seed=None) -> Tree:
+def kary_tree(
+    n: int, branching: int = 2, *, delay=0, protocol_delay=None, root_delay: int = 0, weight=1.0, seed=None
+) -> Tree:
     """Complete k-ary tree in breadth-first order: parent of i is (i − 1) // k (0-based)."""
     n = _check_n(n)
     branching = as_int(branching, "network.branching", low=1, error=NetworkError)
@@ -109,8 +110,9 @@ def generate(generator: str, agents: int, **kw) -> Tree:
     try:
         fn = GENERATORS[generator]
     except (KeyError, TypeError):
-        raise NetworkError(f"network.generator: unknown generator {generator!r}; choose from {sorted(GENERATORS)}") \
-            from None
+        raise NetworkError(
+            f"network.generator: unknown generator {generator!r}; choose from {sorted(GENERATORS)}"
+        ) from None
     if generator != "kary":
         kw.pop("branching", None)
     return fn(agents, **kw)

@@ -163,8 +163,13 @@ class Tree:
     def edges(self) -> list[tuple]:
         """(parent label, child label, weight, delay, protocol_delay) for every link."""
         return [
-            (self.labels[self.parent[i]], self.labels[i], float(self.weight[i]), int(self.delay[i]),
-             int(self.protocol_delay[i]))
+            (
+                self.labels[self.parent[i]],
+                self.labels[i],
+                float(self.weight[i]),
+                int(self.delay[i]),
+                int(self.protocol_delay[i]),
+            )
             for i in range(1, self.n_agents)
         ]
 
@@ -204,8 +209,16 @@ class Tree:
         return cls(*convert.tree_arrays(convert.parse_edges(edges), root, root_delay, nodes))
 
     @classmethod
-    def from_networkx(cls, G, root=None, *, weight: str = "weight", delay: str = "delay",
-                      protocol_delay: str = "protocol_delay", root_delay: int | None = None) -> Tree:
+    def from_networkx(
+        cls,
+        G,
+        root=None,
+        *,
+        weight: str = "weight",
+        delay: str = "delay",
+        protocol_delay: str = "protocol_delay",
+        root_delay: int | None = None,
+    ) -> Tree:
         """Build a tree from a networkx DiGraph whose edges point parent → child.
 
         Edge attributes named by ``weight``, ``delay`` and ``protocol_delay`` give a_ij, κ and κ̂
@@ -218,8 +231,9 @@ class Tree:
         return cls(*convert.tree_arrays(parsed, root, root_delay, list(G.nodes)))
 
     @classmethod
-    def from_parents(cls, parent, weight=None, delay=None, protocol_delay=None, root_delay: int = 0,
-                     labels: Sequence | None = None) -> Tree:
+    def from_parents(
+        cls, parent, weight=None, delay=None, protocol_delay=None, root_delay: int = 0, labels: Sequence | None = None
+    ) -> Tree:
         """Fast constructor from a parent array with parent[i] < i (parent[0] = -1): generators use it."""
         parent = np.asarray(parent, dtype=np.int64)
         N = parent.size

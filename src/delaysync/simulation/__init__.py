@@ -17,6 +17,18 @@ from .memory import (
 from .result import SimulationResult
 from .run import DEFAULT_RECORD_LIMIT, default_record, initial_states, simulate
 
-__all__ = ["simulate", "SimulationResult", "default_record", "initial_states", "make_groups", "Group",
-           "check_scenario_memory", "estimate_memory", "estimate_scenario_memory", "available_memory", "ENGINES",
-           "DEFAULT_RECORD_LIMIT", "TREE_BYTES_PER_AGENT"]
+__all__ = [
+    "simulate",
+    "SimulationResult",
+    "default_record",
+    "initial_states",
+    "make_groups",
+    "Group",
+    "check_scenario_memory",
+    "estimate_memory",
+    "estimate_scenario_memory",
+    "available_memory",
+    "ENGINES",
+    "DEFAULT_RECORD_LIMIT",
+    "TREE_BYTES_PER_AGENT",
+]

@@ -8,8 +8,14 @@ from ..errors import MemoryEstimateError
 from . import engines
 from .engines import MemorySpec
 
-__all__ = ["available_memory", "estimate_memory", "estimate_scenario_memory", "check_scenario_memory",
-           "memory_error", "TREE_BYTES_PER_AGENT"]
+__all__ = [
+    "available_memory",
+    "estimate_memory",
+    "estimate_scenario_memory",
+    "check_scenario_memory",
+    "memory_error",
+    "TREE_BYTES_PER_AGENT",
+]
 
 #: bytes per agent to build a generated tree (parent, weights, delays, labels, path delays, temporaries)
 TREE_BYTES_PER_AGENT = 200
@@ -30,17 +36,26 @@ def available_memory() -> int:
         return 1 << 60
 
 
-def estimate_memory(N: int, steps: int, n_state: int, n_ctrl: int, p: int, n_shared: int, max_delay: int,
-                    max_protocol_delay: int, record_errors: bool = False, n_recorded: int = 0,
-                    engine: str = "numpy") -> int:
+def estimate_memory(
+    N: int,
+    steps: int,
+    n_state: int,
+    n_ctrl: int,
+    p: int,
+    n_shared: int,
+    max_delay: int,
+    max_protocol_delay: int,
+    record_errors: bool = False,
+    n_recorded: int = 0,
+    engine: str = "numpy",
+) -> int:
     """Peak bytes of a run of the given engine (buffers, states, temporaries, network arrays, recordings).
 
     ``engine="numpy"``: the time-major engine (ring buffers of max delay + 1 steps for all agents).
     ``engine="compiled"``: the agent-major engine at its smallest block (rings of max delay + 1
     steps for the agents with children); it grows its block only into memory that is free.
     """
-    spec = MemorySpec(N, steps, n_state, n_ctrl, p, n_shared, max_delay, max_protocol_delay, record_errors,
-                      n_recorded)
+    spec = MemorySpec(N, steps, n_state, n_ctrl, p, n_shared, max_delay, max_protocol_delay, record_errors, n_recorded)
     return engines.estimate_memory(engine, spec)
 
 
@@ -50,8 +65,17 @@ def memory_error(need: int, limit: int, what: str = "the run") -> MemoryEstimate
     )
 
 
-def estimate_scenario_memory(N: int, steps: int, n_state: int, p: int, max_delay: int, max_protocol_delay: int,
-                             n_ctrl: int | None = None, n_shared: int | None = None, engine: str = "auto") -> int:
+def estimate_scenario_memory(
+    N: int,
+    steps: int,
+    n_state: int,
+    p: int,
+    max_delay: int,
+    max_protocol_delay: int,
+    n_ctrl: int | None = None,
+    n_shared: int | None = None,
+    engine: str = "auto",
+) -> int:
     """Peak bytes of building a generated tree of N agents and simulating it, before anything is built.
 
     For a scenario loader: the controller sizes default to Protocol 2's (n_c = 2n, ξ of size n),
@@ -71,8 +95,16 @@ def estimate_scenario_memory(N: int, steps: int, n_state: int, p: int, max_delay
     return int(TREE_BYTES_PER_AGENT * N + run)
 
 
-def check_scenario_memory(N: int, steps: int, n_state: int, p: int, max_delay: int, max_protocol_delay: int,
-                          memory_limit: int | None = None, **kw) -> int:
+def check_scenario_memory(
+    N: int,
+    steps: int,
+    n_state: int,
+    p: int,
+    max_delay: int,
+    max_protocol_delay: int,
+    memory_limit: int | None = None,
+    **kw,
+) -> int:
     """Raise :class:`MemoryEstimateError` (with the estimate) if a generated scenario cannot fit; else its bytes.
 
     Cheap (no allocation): call it before generating the tree, e.g. for ``agents = 10**9``.

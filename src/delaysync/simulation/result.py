@@ -68,8 +68,9 @@ class SimulationResult:
     @property
     def verdict(self) -> Verdict:
         """The run's verdict as one typed value."""
-        return Verdict(self.synchronized, self.settling_step, self.bound, self.tolerance, self.transient_peak,
-                       self.message)
+        return Verdict(
+            self.synchronized, self.settling_step, self.bound, self.tolerance, self.transient_peak, self.message
+        )
 
     @property
     def n_agents(self) -> int:

@@ -85,10 +85,18 @@ def _record_indices(tree: Tree, record) -> np.ndarray:
 
 
 def _memory_spec(tree: Tree, groups: list[Group], steps: int, record_errors: bool, n_rec: int):
-    return engines.MemorySpec(tree.n_agents, steps, max(g.agent.n for g in groups),
-                              max(g.controller.nc for g in groups), groups[0].agent.p,
-                              groups[0].controller.n_shared, int(tree.delay.max()), int(tree.protocol_delay.max()),
-                              record_errors, n_rec)
+    return engines.MemorySpec(
+        tree.n_agents,
+        steps,
+        max(g.agent.n for g in groups),
+        max(g.controller.nc for g in groups),
+        groups[0].agent.p,
+        groups[0].controller.n_shared,
+        int(tree.delay.max()),
+        int(tree.protocol_delay.max()),
+        record_errors,
+        n_rec,
+    )
 
 
 def _choose_engine(engine: str, spec, limit: int) -> tuple[str, dict]:
@@ -142,10 +150,24 @@ def _check_outputs(groups: list[Group], exosystem: Exosystem, hetero: bool) -> N
             raise ModelError(f"{g.agent.name}.C has {g.agent.p} outputs; the exosystem has {exosystem.p}")
 
 
-def simulate(tree: Tree, protocol, exosystem: Exosystem, steps: int, *, agents=None, initial=None, seed=0,
-             history: str = "zero", tolerance: float = 1e-6, record=None, record_errors: bool = False,
-             initial_scale: float = 1.0, progress: Callable[[int, int], None] | None = None,
-             memory_limit: int | None = None, engine: str = "auto") -> SimulationResult:
+def simulate(
+    tree: Tree,
+    protocol,
+    exosystem: Exosystem,
+    steps: int,
+    *,
+    agents=None,
+    initial=None,
+    seed=0,
+    history: str = "zero",
+    tolerance: float = 1e-6,
+    record=None,
+    record_errors: bool = False,
+    initial_scale: float = 1.0,
+    progress: Callable[[int, int], None] | None = None,
+    memory_limit: int | None = None,
+    engine: str = "auto",
+) -> SimulationResult:
     """Simulate the delayed closed loop for ``steps`` steps.
 
     Parameters
@@ -192,18 +214,35 @@ def simulate(tree: Tree, protocol, exosystem: Exosystem, steps: int, *, agents=N
     secs = time.perf_counter() - t0 - out.setup_seconds  # allocating the engine's buffers is start-up
     v = verdict(out.errors_final, out.max_error, inp.reference, opt.tolerance, tree.path_delays)
     return SimulationResult(
-        labels=tree.labels, path_delays=tree.path_delays, steps=opt.steps, error_kind="output" if hetero else "state",
-        errors_final=out.errors_final, max_error=out.max_error, reference=inp.reference, reference_output=yr,
-        tolerance=v.tolerance, bound=v.bound, synchronized=v.synchronized, settling_step=v.settling_step,
-        transient_peak=v.transient_peak, simulate_seconds=secs, seed=opt.seed, protocol_kind=protocol.kind,
-        message=v.message, errors=out.errors, recorded_labels=tuple(tree.labels[i] for i in rec_idx),
-        states=out.states, outputs=out.outputs, engine=out.engine, extra={"setup_seconds": out.setup_seconds},
+        labels=tree.labels,
+        path_delays=tree.path_delays,
+        steps=opt.steps,
+        error_kind="output" if hetero else "state",
+        errors_final=out.errors_final,
+        max_error=out.max_error,
+        reference=inp.reference,
+        reference_output=yr,
+        tolerance=v.tolerance,
+        bound=v.bound,
+        synchronized=v.synchronized,
+        settling_step=v.settling_step,
+        transient_peak=v.transient_peak,
+        simulate_seconds=secs,
+        seed=opt.seed,
+        protocol_kind=protocol.kind,
+        message=v.message,
+        errors=out.errors,
+        recorded_labels=tuple(tree.labels[i] for i in rec_idx),
+        states=out.states,
+        outputs=out.outputs,
+        engine=out.engine,
+        extra={"setup_seconds": out.setup_seconds},
     )
 
 
 def default_record(tree: Tree, limit: int = DEFAULT_RECORD_LIMIT) -> Sequence | str:
-    """"all" for small networks, else the root and a handful of the deepest agents."""
+    """ "all" for small networks, else the root and a handful of the deepest agents."""
     if tree.n_agents <= limit:
         return "all"
-    deepest = np.argsort(tree.path_delays)[-(limit - 1):]
+    deepest = np.argsort(tree.path_delays)[-(limit - 1) :]
     return [tree.labels[0]] + [tree.labels[i] for i in deepest if i != 0]

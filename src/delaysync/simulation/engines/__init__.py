@@ -18,8 +18,17 @@ from ...errors import DelaysyncError
 from . import compiled_memory, numpy_engine
 from .base import EngineInput, EngineOutput, MemorySpec, Schedule
 
-__all__ = ["ENGINES", "EngineInput", "EngineOutput", "MemorySpec", "Schedule", "get_engine", "estimate_memory",
-           "compiled_available", "AUTO_MIN_AGENT_STEPS"]
+__all__ = [
+    "ENGINES",
+    "EngineInput",
+    "EngineOutput",
+    "MemorySpec",
+    "Schedule",
+    "get_engine",
+    "estimate_memory",
+    "compiled_available",
+    "AUTO_MIN_AGENT_STEPS",
+]
 
 #: the choices of ``simulate(engine=...)``
 ENGINES = ("auto", "numpy", "compiled")

@@ -9,8 +9,15 @@ from __future__ import annotations
 
 from .base import MemorySpec
 
-__all__ = ["DEFAULT_HISTORY_BUDGET", "MAX_BLOCK", "history_rows_bound", "fixed_bytes", "ring_bytes", "choose_block",
-           "estimate_memory"]
+__all__ = [
+    "DEFAULT_HISTORY_BUDGET",
+    "MAX_BLOCK",
+    "history_rows_bound",
+    "fixed_bytes",
+    "ring_bytes",
+    "choose_block",
+    "estimate_memory",
+]
 
 #: default cap on the bytes of the per-agent output rings (the block length B follows from it)
 DEFAULT_HISTORY_BUDGET = 1024 * 2**20
@@ -23,8 +30,9 @@ def history_rows_bound(N: int) -> int:
     return max(N - 1, 0)
 
 
-def fixed_bytes(N: int, steps: int, nw: int, q: int, n_state: int, p: int, record_errors: bool = False,
-                n_recorded: int = 0) -> int:
+def fixed_bytes(
+    N: int, steps: int, nw: int, q: int, n_state: int, p: int, record_errors: bool = False, n_recorded: int = 0
+) -> int:
     """Bytes the compiled engine needs besides the output rings."""
     per_agent = 8 * nw + 8 * 18 + 8 * n_state  # state W; per-agent index/parameter arrays; initial states
     rec = 8 * (2 * (steps + 1) * (N if record_errors else 0) + (steps + 1) * n_recorded * (n_state + p + 1))
@@ -52,5 +60,8 @@ def estimate_memory(s: MemorySpec) -> int:
     """Peak bytes at the engine's smallest block (it grows its block only into memory that is free)."""
     D = max(int(s.max_delay), int(s.max_protocol_delay))
     q = s.p + s.n_shared
-    return int(fixed_bytes(s.N, s.steps, s.n_state + s.n_ctrl, q, s.n_state, s.p, s.record_errors, s.n_recorded)
-               + ring_bytes(history_rows_bound(s.N), q, D + 1) + 8 * 12 * s.N)
+    return int(
+        fixed_bytes(s.N, s.steps, s.n_state + s.n_ctrl, q, s.n_state, s.p, s.record_errors, s.n_recorded)
+        + ring_bytes(history_rows_bound(s.N), q, D + 1)
+        + 8 * 12 * s.N
+    )

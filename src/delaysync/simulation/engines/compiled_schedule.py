@@ -66,8 +66,9 @@ if numba is not None:
         return order, depth[order], start[1:] - start[:-1]
 
 
-def schedule(tree, threads: int, width: int = PARALLEL_LEVEL_WIDTH, block_of=None, nchunk: int | None = None
-             ) -> Schedule:
+def schedule(
+    tree, threads: int, width: int = PARALLEL_LEVEL_WIDTH, block_of=None, nchunk: int | None = None
+) -> Schedule:
     """The breadth-first ("levels") :class:`Schedule`.
 
     ``order`` is breadth-first (every level after the one above it, siblings together in their
@@ -100,10 +101,24 @@ def schedule(tree, threads: int, width: int = PARALLEL_LEVEL_WIDTH, block_of=Non
     seg_lo = starts[first]
     seg_hi = np.append(starts[first[1:]], N).astype(np.int64)
     seg_par = wide[first].astype(np.bool_)
-    chunk_ptr, chunk_lo, chunk_hi = even_chunks(seg_lo, seg_hi, seg_par, max(1, 4 * threads) if nchunk is None
-                                                 else nchunk)
-    return Schedule(order, pos, hrow, hpar, nrows, seg_lo, seg_hi, seg_par, chunk_ptr, chunk_lo, chunk_hi,
-                    np.ones(N, np.bool_), "levels")
+    chunk_ptr, chunk_lo, chunk_hi = even_chunks(
+        seg_lo, seg_hi, seg_par, max(1, 4 * threads) if nchunk is None else nchunk
+    )
+    return Schedule(
+        order,
+        pos,
+        hrow,
+        hpar,
+        nrows,
+        seg_lo,
+        seg_hi,
+        seg_par,
+        chunk_ptr,
+        chunk_lo,
+        chunk_hi,
+        np.ones(N, np.bool_),
+        "levels",
+    )
 
 
 def even_chunks(seg_lo, seg_hi, seg_par, nchunk: int):
@@ -172,7 +187,7 @@ def subtree_schedule(tree, threads: int, chunks_per_thread: int = 1) -> Schedule
     while heap and -heap[0][0] > target and len(top) < MAX_TOP:
         _, v = heapq.heappop(heap)
         top.append(v)
-        for c in kids_order[kid_start[v]:kid_start[v + 1]]:
+        for c in kids_order[kid_start[v] : kid_start[v + 1]]:
             heapq.heappush(heap, (-int(size[c]), int(c)))
     roots = np.asarray(sorted((v for _, v in heap), key=lambda v: -size[v]), np.int64)
     # largest subtree first onto the least loaded chunk
@@ -207,7 +222,7 @@ def subtree_schedule(tree, threads: int, chunks_per_thread: int = 1) -> Schedule
     dmin = int(depth[roots].min()) if roots.size else 0
     per_chunk = max(int(depth.max()) - dmin + 1, 1) if N else 1
     for ci in range(chunk_lo.size):
-        seg = order[chunk_lo[ci]:chunk_hi[ci]]
+        seg = order[chunk_lo[ci] : chunk_hi[ci]]
         has = nkids[seg] > 0
         hrow[chunk_lo[ci] + np.flatnonzero(has)] = n_top_rows + ci * per_chunk + (depth[seg[has]] - dmin)
     nrows = n_top_rows + chunk_lo.size * per_chunk
@@ -227,8 +242,9 @@ def subtree_schedule(tree, threads: int, chunks_per_thread: int = 1) -> Schedule
     chunk_ptr = np.asarray([0, 0, chunk_lo.size if parallel else 0], np.int64)
     if not chunk_lo.size:
         chunk_lo = chunk_hi = np.zeros(1, np.int64)
-    return Schedule(order, pos, hrow, hpar, nrows, seg_lo, seg_hi, seg_par, chunk_ptr, chunk_lo, chunk_hi, pair_ok,
-                    "subtrees")
+    return Schedule(
+        order, pos, hrow, hpar, nrows, seg_lo, seg_hi, seg_par, chunk_ptr, chunk_lo, chunk_hi, pair_ok, "subtrees"
+    )
 
 
 if numba is not None:

@@ -150,16 +150,16 @@ def run(inp: EngineInput) -> EngineOutput:
     diff, sq = np.empty((refT.shape[0], N)), np.empty(N)
     for k in range(steps + 1):
         for gi, (w, m) in enumerate(zip(W, mats)):
-            np.matmul(m[3], w, out=yxi[:, bounds[gi]:bounds[gi + 1]])
+            np.matmul(m[3], w, out=yxi[:, bounds[gi] : bounds[gi + 1]])
         y, xi = yxi[:p], yxi[p:]
         sy, sx = (k % Ly) * Nn, (k % Lx) * Nn
         if k == 0 and inp.history == "initial":
             for s in range(Ly):
-                Yb[:, s * Nn + 1:(s + 1) * Nn] = y
+                Yb[:, s * Nn + 1 : (s + 1) * Nn] = y
                 Yb[:, s * Nn] = yrT[:, 0]
-        Yb[:, sy + 1:sy + Nn] = y
+        Yb[:, sy + 1 : sy + Nn] = y
         Yb[:, sy] = yrT[:, k]
-        Xb[:, sx + 1:sx + Nn] = xi
+        Xb[:, sx + 1 : sx + Nn] = xi
         Xb[:, sx] = 0.0
         nrm = _error_norms(k, y if inp.hetero else W[0][:n0], refT, pd, pd_max, diff, sq, max_error)
         rec.record(k, nrm, y, W)
