@@ -2,10 +2,12 @@
 
 Every error caused by bad input derives from :class:`DelaysyncError`, itself a
 ``ValueError``, and carries a one-line message that names the offending field,
-matrix or node, so the CLI can print it without a traceback (SPEC §6).
+matrix or node, so the CLI can print it without a traceback (exit code 2).
 """
 
 from __future__ import annotations
+
+__all__ = ["DelaysyncError", "ModelError", "NetworkError", "DesignError", "ScenarioError", "MemoryEstimateError"]
 
 
 class DelaysyncError(ValueError):

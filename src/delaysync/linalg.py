@@ -6,7 +6,7 @@ Every function works on the state-space data of
 
 with n states, m inputs and p outputs (D = 0 when omitted), and uses only orthogonal
 transformations (SVD, QZ) with a single absolute rank tolerance ``tol`` so that successive
-rank decisions agree with each other (HETEROGENEOUS.md §A). No Markov-parameter (Toeplitz)
+rank decisions agree with each other. No Markov-parameter (Toeplitz)
 ranks and no symbolic algebra are used: both fail on badly scaled models.
 
 =====================================  ==========================================
@@ -133,7 +133,7 @@ def _svd_full(M: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _structure_reduce(A, B, C, D, tol):
-    """Orthogonal structure algorithm (HETEROGENEOUS.md §A.1).
+    """Orthogonal structure algorithm (Silverman; Emami-Naeini and Van Dooren, Automatica 18, 1982).
 
     Returns the reduced system (A, B, C, D), whose D has full row rank, and the list
     ``rhos`` with rhos[k] = ρ_k = number of infinite zeros of order ≤ k.

@@ -19,6 +19,18 @@ from ._validate import as_matrix, as_vector
 from .errors import ModelError
 from .linalg import design_tolerance, observability_indices
 
+__all__ = [
+    "Agent",
+    "Exosystem",
+    "as_matrix",
+    "as_vector",
+    "outside_unit_disc",
+    "spectral_radius",
+    "uncontrollable_unstable_modes",
+    "unobservable_unstable_modes",
+    "UNIT_TOL",
+]
+
 #: Eigenvalues with modulus above ``1 + UNIT_TOL`` count as outside the closed unit disc.
 UNIT_TOL = 1e-9
 
@@ -219,7 +231,7 @@ class Exosystem:
         return cls(agent.A, agent.C, x0)
 
     def check_matches(self, agent: Agent) -> None:
-        """Homogeneous MAS: the exosystem must use the agents' A and C (SPEC §2)."""
+        """Homogeneous MAS: the exosystem must use the agents' A and C (paper eq. (exo))."""
         if self.A.shape != agent.A.shape or not np.allclose(self.A, agent.A, rtol=0, atol=1e-12):
             raise ModelError(f"matrix {self.name}.A differs from agent.A (identical agents track x_r(k+1) = A x_r)")
         if self.C.shape != agent.C.shape or not np.allclose(self.C, agent.C, rtol=0, atol=1e-12):

@@ -48,7 +48,7 @@ MATCH_TOL = 1e-8
 
 @dataclass(frozen=True, eq=False)
 class Precompensator:
-    """Pre-compensator for one agent (HETEROGENEOUS.md §C.4), ξ = (x_m, x_z, x̂).
+    """Pre-compensator for one agent (paper eq. (pre_con)), ξ = (x_m, x_z, x̂).
 
     ``ξ⁺ = A_h ξ + B_h z + E_h v`` and ``u = C_h ξ + D_h v``, where x_m (p n_q) runs a copy of
     the target model, x_z (dim V*) runs the friend dynamics and x̂ (n) is an observer of the
@@ -107,7 +107,7 @@ def max_infinite_zero_order(agents: Iterable[Agent]) -> int:
 
 
 def _model_matching(A, B, C, Z, Ac, Bc, Cc):
-    """Minimum-norm least-squares solution of the model-matching equations (§C.2)."""
+    """Minimum-norm least-squares solution of AΠ + BΓ = ΠǍ + ZG, CΠ = Č, BΔ = ΠB̌ + ZH_z (Step 2)."""
     n, m = B.shape
     d = Z.shape[1]
     N, p = Bc.shape
@@ -264,7 +264,7 @@ def design_precompensator(agent: Agent, target: Target, tol: float | None = None
 
 
 # ----------------------------------------------------------------------------------------------
-# verification (§C.5)
+# verification
 # ----------------------------------------------------------------------------------------------
 
 
@@ -319,7 +319,7 @@ def _tf_deviation(Acl, Bcl, Ccl, target: Target, n_points: int, seed: int) -> fl
 
 
 def verify_precompensator(agent: Agent, target: Target, pre: Precompensator, n_points: int = 20, seed: int = 0) -> dict:
-    """Check the compensated agent numerically (HETEROGENEOUS.md §C.5).
+    """Check the compensated agent numerically: it must behave as the target model (paper eq. (sys_homo)).
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""Memory estimates and refusals made before anything large is allocated (SPEC §6)."""
+"""Memory estimates and refusals made before anything large is allocated."""
 
 from __future__ import annotations
 

@@ -88,7 +88,7 @@ class SimulationResult:
         return self.errors[:, i]
 
     def summary(self, errors_limit: int = 10_000) -> dict:
-        """The JSON summary of ``delaysync run --json`` (SPEC §5)."""
+        """The JSON summary of ``delaysync run --json``."""
         out = {
             "scenario": self.scenario_name,
             "agents": self.n_agents,
