@@ -452,3 +452,16 @@ def test_sweep_runs_without_joblib(tmp_path, monkeypatch):
     sw = load_sweep("sweep-homogeneous", trials=3)
     rows = run_sweep(sw, tmp_path / "t.csv", jobs=-1)
     assert sorted(r.trial for r in rows) == [0, 1, 2] and all(r.synchronized for r in rows)
+
+
+def test_names_moved_out_of_sweep_still_resolve_with_a_deprecation_warning():
+    import delaysync.sweep as sweep_pkg
+    from delaysync import plotting
+    from delaysync.analysis import amplification
+
+    with pytest.warns(DeprecationWarning, match="analysis.amplification"):
+        assert sweep_pkg.hop_amplification is amplification.hop_amplification
+    with pytest.warns(DeprecationWarning, match="plotting"):
+        assert sweep_pkg.plot_sweep is plotting.plot_sweep
+    with pytest.raises(AttributeError):
+        sweep_pkg.no_such_name  # noqa: B018
