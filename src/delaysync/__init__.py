@@ -51,7 +51,15 @@ __all__ = [
     "Certificate",
     "Verdict",
     "load_scenario",
+    "Scenario",
+    "load_sweep",
+    "run_sweep",
+    "TrialRow",
+    "SweepSummary",
+    "Amplification",
+    "hop_amplification",
     "plot_result",
+    "plot_sweep",
     "DelaysyncError",
     "ModelError",
     "NetworkError",
@@ -61,7 +69,18 @@ __all__ = [
 ]
 
 # names whose modules pull in TOML parsing or matplotlib: imported on first use
-_LAZY = {"load_scenario": "scenarios", "plot_result": "plotting"}
+_LAZY = {
+    "load_scenario": "io",
+    "Scenario": "io",
+    "load_sweep": "sweep",
+    "run_sweep": "sweep",
+    "TrialRow": "sweep",
+    "SweepSummary": "sweep",
+    "Amplification": "analysis.amplification",
+    "hop_amplification": "analysis.amplification",
+    "plot_result": "plotting",
+    "plot_sweep": "plotting",
+}
 
 
 def __getattr__(name):
