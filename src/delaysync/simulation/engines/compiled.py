@@ -28,12 +28,7 @@ went through (its transient peak), well inside 1e-12.
 from __future__ import annotations
 
 import hashlib
-import importlib.util
-import os
-import sys
-import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -57,6 +52,7 @@ from .compiled_schedule import (  # noqa: F401 - part of this engine's interface
     schedule,
     subtree_schedule,
 )
+from .kernel_cache import KERNEL_DIR_ENV, kernel_dir, load_module  # noqa: F401 - kernel_dir is public
 
 NAME = "compiled"
 
@@ -280,23 +276,6 @@ _KERNELS: dict = {}
 _SOURCE_VERSION = 3  #: bump when the generated code changes shape
 
 
-def kernel_dir() -> Path:
-    """Where generated kernels (and numba's cache of them) live: $DELAYSYNC_KERNEL_DIR or ~/.cache/delaysync."""
-    cands = []
-    if os.environ.get("DELAYSYNC_KERNEL_DIR"):
-        cands.append(Path(os.environ["DELAYSYNC_KERNEL_DIR"]))
-    cands.append(Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "delaysync" / "kernels")
-    cands.append(Path(tempfile.gettempdir()) / f"delaysync-kernels-{os.getuid() if hasattr(os, 'getuid') else 0}")
-    for d in cands:
-        try:
-            d.mkdir(parents=True, exist_ok=True)
-            if os.access(d, os.W_OK):
-                return d
-        except OSError:
-            continue
-    raise DelaysyncError("compiled engine: no writable folder for generated kernels (set DELAYSYNC_KERNEL_DIR)")
-
-
 def get_kernel(groups, hetero: bool, nsig: int):
     """The compiled module for these models (generated, written and compiled/loaded once per process)."""
     require_numba()
@@ -313,17 +292,8 @@ def get_kernel(groups, hetero: bool, nsig: int):
         return mod
     src = kernel_source(groups, hetero, nsig)
     key = hashlib.sha1((src + numba.__version__).encode()).hexdigest()[:20]
-    path = kernel_dir() / f"dsk_{key}.py"
-    if not path.exists():
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-        with os.fdopen(fd, "w") as fh:
-            fh.write(src)
-        os.replace(tmp, path)
-    name = f"_delaysync_kernel_{key}"
-    spec = importlib.util.spec_from_file_location(name, path)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[name] = mod
-    spec.loader.exec_module(mod)  # eager signatures: compiles here, or loads numba's cache
+    # the source run is the one just generated, never the file's contents (kernel_cache)
+    mod = load_module(src, f"dsk_{key}.py", f"_delaysync_kernel_{key}")
     _KERNELS[fast] = mod
     return mod
 
