@@ -1,0 +1,218 @@
+"""Sphinx configuration of the delaysync documentation.
+
+Build (what CI runs, see README.md):
+
+    pip install ".[docs]" && sphinx-build -W --keep-going -b html docs docs/_build/html
+
+Three things here are generated so they cannot drift from the code:
+
+* ``api/_public.rst`` — the API index, one autosummary entry per name of ``delaysync.__all__``;
+* the CLI reference — rendered by sphinx-argparse from the parser that ``delaysync.cli`` builds
+  (see ``_ext/delaysync_cli_doc.py`` for the function name it relies on);
+* the gallery and the tutorials — sphinx-gallery runs every script at build time.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+import zlib
+from pathlib import Path
+
+import delaysync
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE / "_ext"))
+os.environ.setdefault("MPLBACKEND", "Agg")
+os.environ.setdefault("CI", "1")  # no progress bars in the executed examples
+
+project = "delaysync"
+author = "the delaysync authors"
+copyright = f"{time.strftime('%Y')}, {author}"
+release = delaysync.__version__
+version = ".".join(release.split(".")[:2])
+
+extensions = [
+    "sphinx.ext.autodoc",
+    "sphinx.ext.autosummary",
+    "sphinx.ext.intersphinx",
+    "sphinx.ext.mathjax",
+    "sphinx.ext.viewcode",
+    "numpydoc",
+    "sphinx_gallery.gen_gallery",
+    "sphinxarg.ext",
+]
+
+templates_path = ["_templates"]
+exclude_patterns = [
+    "_build",
+    "api/_public.rst",
+    "**/README.txt",
+    "auto_*/*.ipynb",
+    "auto_*/*.py",
+    "auto_*/*.zip",
+    "auto_*/*.md5",
+    "auto_*/*.json",
+]
+root_doc = "index"
+nitpicky = False
+default_role = "math"  # `x_i` in prose is math, as in the paper
+
+# ---------------------------------------------------------------- HTML
+html_theme = "pydata_sphinx_theme"
+html_title = f"delaysync {release}"
+html_static_path = ["_static"]
+html_css_files = ["delaysync.css"]
+html_theme_options = {
+    "navigation_with_keys": False,
+    "show_toc_level": 2,
+    "header_links_before_dropdown": 7,
+    "navbar_align": "left",
+    "footer_start": ["copyright"],
+    "footer_end": ["sphinx-version"],
+}
+html_sidebars = {"index": []}
+html_show_sourcelink = False
+
+# ---------------------------------------------------------------- autodoc / numpydoc
+autosummary_generate = ["api/_public.rst"]
+autosummary_imported_members = True
+autodoc_default_options = {"member-order": "bysource"}
+autodoc_typehints = "none"  # numpydoc's Parameters sections carry the types
+numpydoc_show_class_members = False
+numpydoc_class_members_toctree = False
+numpydoc_xref_param_type = False
+
+# ---------------------------------------------------------------- intersphinx
+# Decision (CI may be offline): every project lists its online inventory first and then an
+# empty local inventory. Online, links resolve as usual; offline, Sphinx falls back to the
+# empty file and reports the unreachable site at INFO level, so `-W` does not fail and the
+# references render as plain text. DELAYSYNC_DOCS_OFFLINE=1 skips the network altogether
+# (no connection attempts, no timeouts).
+_EMPTY_INV = HERE / "_build" / "_empty-objects.inv"
+
+
+def _write_empty_inventory(path: Path) -> str:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    header = (
+        b"# Sphinx inventory version 2\n# Project: none\n# Version: 0\n"
+        b"# The remainder of this file is compressed using zlib.\n"
+    )
+    path.write_bytes(header + zlib.compress(b""))
+    return str(path)
+
+
+_ONLINE = {
+    "python": "https://docs.python.org/3/",
+    "numpy": "https://numpy.org/doc/stable/",
+    "scipy": "https://docs.scipy.org/doc/scipy/",
+    "networkx": "https://networkx.org/documentation/stable/",
+    "matplotlib": "https://matplotlib.org/stable/",
+    "control": "https://python-control.readthedocs.io/en/latest/",
+    "joblib": "https://joblib.readthedocs.io/en/stable/",
+    "distributed": "https://distributed.dask.org/en/stable/",
+}
+if os.environ.get("DELAYSYNC_DOCS_OFFLINE"):
+    intersphinx_mapping = {}
+else:
+    _empty = _write_empty_inventory(_EMPTY_INV)
+    intersphinx_mapping = {name: (url, (None, _empty)) for name, url in _ONLINE.items()}
+intersphinx_timeout = 5
+
+# ---------------------------------------------------------------- the API index from __all__
+# Sections of the API page; a public name missing here lands in "Other names", so a name added
+# to delaysync.__all__ appears in the index without anyone editing the docs.
+API_SECTIONS = [
+    ("Models", "Agents (Assumption 1/2) and the exosystem.", ["Agent", "Exosystem"]),
+    (
+        "Networks",
+        "Directed spanning trees with per-link delays κ, κ̂ and the root delay κ_1r.",
+        ["Tree", "random_tree", "path_tree", "star_tree", "kary_tree", "generate"],
+    ),
+    (
+        "Design",
+        "Protocols 1–3 from the agent model(s) alone.",
+        [
+            "design",
+            "design_heterogeneous",
+            "Protocol",
+            "HomogeneousProtocol",
+            "HeterogeneousProtocol",
+            "GenericController",
+        ],
+    ),
+    (
+        "Simulation and verification",
+        "The delayed closed loop, the verdict and the certificate.",
+        ["simulate", "SimulationResult", "certify"],
+    ),
+    (
+        "Scenarios and figures",
+        "TOML scenarios and figures of the paper's kind.",
+        ["load_scenario", "Scenario", "plot_result"],
+    ),
+    (
+        "Errors",
+        "Every error a user can cause is a DelaysyncError with a one-line message.",
+        ["DelaysyncError", "ModelError", "NetworkError", "DesignError", "ScenarioError", "MemoryEstimateError"],
+    ),
+    ("Version", "", ["__version__"]),
+]
+
+
+def public_names() -> list[str]:
+    return list(dict.fromkeys(delaysync.__all__))
+
+
+def api_index_rst(names: list[str]) -> str:
+    placed: set[str] = set()
+    out = []
+    for title, blurb, members in API_SECTIONS + [("Other names", "", names)]:
+        members = [m for m in members if m in names and m not in placed]
+        if not members:
+            continue
+        placed.update(members)
+        out += [title, "-" * len(title), ""]
+        if blurb:
+            out += [blurb, ""]
+        out += [".. autosummary::", "   :toctree: generated", "   :nosignatures:", ""]
+        out += [f"   {m}" for m in members] + [""]
+    return "\n".join(out)
+
+
+def _write_if_changed(path: Path, text: str) -> None:
+    if not path.exists() or path.read_text(encoding="utf-8") != text:
+        path.write_text(text, encoding="utf-8")
+
+
+_write_if_changed(HERE / "api" / "_public.rst", api_index_rst(public_names()))
+# the stub for __version__ would be an autodata of a str; give it a page of its own words
+autosummary_context = {"delaysync_version": release}
+
+# ---------------------------------------------------------------- sphinx-gallery
+from delaysync_scrapers import figure_scraper  # noqa: E402
+from sphinx_gallery.sorting import FileNameSortKey  # noqa: E402
+
+sphinx_gallery_conf = {
+    "examples_dirs": ["../examples", "tutorials"],
+    "gallery_dirs": ["auto_examples", "auto_tutorials"],
+    "filename_pattern": r"/plot_",
+    "within_subsection_order": FileNameSortKey,
+    "image_scrapers": ("matplotlib", figure_scraper),
+    "reset_modules": ("matplotlib", "seaborn"),
+    "download_all_examples": False,
+    "remove_config_comments": True,
+    "show_memory": False,
+    "min_reported_time": 1,
+    "abort_on_example_error": True,
+    "only_warn_on_example_error": False,
+    "matplotlib_animations": False,
+    "write_computation_times": True,
+    "reference_url": {"delaysync": None},
+    "doc_module": ("delaysync",),
+    "backreferences_dir": None,
+    "plot_gallery": "True",
+}
+
+suppress_warnings: list[str] = []

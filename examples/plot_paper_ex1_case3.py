@@ -1,0 +1,42 @@
+r"""
+paper-ex1-case3: ten identical agents, depth four
+=================================================
+
+Example 1, case III: ten agents on the tree 1 → 2, 2 → 3, 2 → 4, 3 → 5, 3 → 6, 4 → 7,
+4 → 8, 5 → 9, 5 → 10 with the paper's delays (the omitted :math:`\kappa_{42}` and
+:math:`\hat\kappa_{21}` filled from the same link's other delay), and again the protocol of
+case I. The agents at depth four start to move only once the reference has travelled
+:math:`\kappa_{ir}` steps down their path.
+
+The figure shows each state component of every agent with the reference
+(dashed), the errors :math:`\|e_i(k)\|` on a log scale, and the tree with both delays
+(:math:`\kappa`, :math:`\hat\kappa`) on every edge. The same run from the command line::
+
+    delaysync run paper-ex1-case3 --plot paper-ex1-case3.png
+"""
+
+# %%
+# Load the built-in scenario and design its protocol. The design sees the agent model(s)
+# only; the tree and its delays are used by the simulation alone.
+from delaysync.analysis import certify  # API: ds.certify after the restructure
+from delaysync.plotting import plot_result  # API: ds.plot_result after the restructure
+from delaysync.scenarios import load_scenario  # API: ds.load_scenario after the restructure
+
+sc = load_scenario("paper-ex1-case3")
+protocol = sc.design()
+print(sc.description)
+print("K =", protocol.K.round(4).tolist())
+print("H =", protocol.H.round(4).tolist())
+
+# %%
+# The network: path delays :math:`\kappa_{ir}` and the certificate of ``delaysync check``.
+print(dict(zip(sc.tree.labels, sc.tree.path_delays.tolist())))
+cert = certify(sc.tree, protocol, sc.agents_arg())
+radii = ("rho_A_minus_BK", "rho_A_minus_HC", "max_dbar_ii_times_rho_A", "rho_closed_loop_delay_free")
+print({k: round(cert[k], 4) for k in radii}, "conditions met:", cert["conditions_met"])
+
+# %%
+# Simulate, recording every agent, and draw the figure.
+res = sc.simulate(protocol, record="all")
+print(res.message)
+fig = plot_result(res, sc.tree, title=f"paper-ex1-case3: {res.message}")
