@@ -15,6 +15,7 @@ Three things here are generated so they cannot drift from the code:
 from __future__ import annotations
 
 import os
+import re
 import sys
 import time
 import zlib
@@ -167,7 +168,7 @@ def public_names() -> list[str]:
 
 def api_index_rst(names: list[str]) -> str:
     placed: set[str] = set()
-    out = []
+    out = [".. currentmodule:: delaysync", ""]
     for title, blurb, members in API_SECTIONS + [("Other names", "", names)]:
         members = [m for m in members if m in names and m not in placed]
         if not members:
@@ -191,15 +192,13 @@ _write_if_changed(HERE / "api" / "_public.rst", api_index_rst(public_names()))
 autosummary_context = {"delaysync_version": release}
 
 # ---------------------------------------------------------------- sphinx-gallery
-from delaysync_scrapers import figure_scraper  # noqa: E402
-from sphinx_gallery.sorting import FileNameSortKey  # noqa: E402
-
 sphinx_gallery_conf = {
     "examples_dirs": ["../examples", "tutorials"],
     "gallery_dirs": ["auto_examples", "auto_tutorials"],
     "filename_pattern": r"/plot_",
-    "within_subsection_order": FileNameSortKey,
-    "image_scrapers": ("matplotlib", figure_scraper),
+    "within_subsection_order": "FileNameSortKey",
+    # names, not objects, so that Sphinx can pickle the configuration
+    "image_scrapers": ("matplotlib", "delaysync_scrapers"),
     "reset_modules": ("matplotlib", "seaborn"),
     "download_all_examples": False,
     "remove_config_comments": True,
@@ -216,3 +215,18 @@ sphinx_gallery_conf = {
 }
 
 suppress_warnings: list[str] = []
+
+# ---------------------------------------------------------------- docstring hygiene
+# Docstrings write absolute values and norms as in the paper, |λ| and ‖e‖. In reStructuredText
+# |λ| is a substitution reference, so escape every |word| that is not a defined substitution.
+_SUBSTITUTION = re.compile(r"(?<![\\|])\|(?=\S)([^|\n`]*?\S)\|(?![|_\w])")
+
+
+def _escape_bars(app, what, name, obj, options, lines):
+    for i, line in enumerate(lines):
+        if "|" in line and not line.lstrip().startswith(("|", "+")):
+            lines[i] = _SUBSTITUTION.sub(r"\\|\1\\|", line)
+
+
+def setup(app):
+    app.connect("autodoc-process-docstring", _escape_bars)

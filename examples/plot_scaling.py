@@ -32,10 +32,7 @@ for N in sizes:
     wall = time.perf_counter() - t0
     seconds.append(res.simulate_seconds)
     ns_per_step.append(1e9 * res.simulate_seconds / (N * T))
-    print(
-        f"N = {N:6d}: simulate {res.simulate_seconds:.3f} s (wall {wall:.3f} s), "
-        f"{ns_per_step[-1]:7.1f} ns per agent-step, synchronized: {res.synchronized}"
-    )
+    print(f"N = {N:6d}: simulate {res.simulate_seconds:.3f} s (wall {wall:.3f} s), {ns_per_step[-1]:7.1f} ns per agent-step")
 
 # %%
 fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10, 4), layout="constrained")
@@ -49,6 +46,9 @@ for ax in (ax0, ax1):
 ax0.legend()
 
 # %%
-# Small networks pay a fixed cost per step (Python overhead); from a few thousand agents on the
-# cost per agent-step is flat. On this project's 2-core machine the compiled engine runs at
-# about 5–9 ns per agent-step up to N = 10⁶ (README, "Performance").
+# Small networks pay a fixed cost per step (Python overhead), which larger ones amortise; the
+# numbers above were measured when this page was built, on whatever machine built it, and vary
+# between runs. The horizon here is a timing horizon: deep trees need more steps to settle (the
+# sweep's rule is :math:`T = \max_i \kappa_{ir} + 60 + 25\cdot\text{depth}`). On this project's 2-core
+# machine the compiled engine runs at about 5–9 ns per agent-step up to N = 10⁶ (README,
+# "Performance").

@@ -45,3 +45,8 @@ def figure_scraper(block, block_vars, gallery_conf, **kwargs):
             setattr(fig, _SEEN_ATTR, True)
             paths.append(path)
     return figure_rst(paths, gallery_conf["src_dir"])
+
+
+def _get_sg_image_scraper():
+    """The hook by which sphinx-gallery finds this scraper from the module's name."""
+    return figure_scraper
