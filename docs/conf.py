@@ -57,6 +57,11 @@ exclude_patterns = [
     "auto_*/*.json",
 ]
 root_doc = "index"
+# MathJax comes from its CDN, as for numpy's and scipy's docs. To read the pages offline, point
+# DELAYSYNC_DOCS_MATHJAX at a local copy, e.g. Debian's libjs-mathjax (MathJax 2):
+# file:///usr/share/javascript/mathjax/MathJax.js?config=TeX-AMS-MML_HTMLorMML
+if os.environ.get("DELAYSYNC_DOCS_MATHJAX"):
+    mathjax_path = os.environ["DELAYSYNC_DOCS_MATHJAX"]
 nitpicky = False
 default_role = "math"  # `x_i` in prose is math, as in the paper
 
@@ -73,7 +78,22 @@ html_theme_options = {
     "footer_start": ["copyright"],
     "footer_end": ["sphinx-version"],
 }
-html_sidebars = {"index": []}
+# Executed pages show code and wide figures: their on-page contents move to the left sidebar,
+# so that the article gets the width of the right one.
+html_sidebars = {
+    "index": [],
+    "cli/index": [],
+    "auto_tutorials/*": ["sidebar-nav-bs", "page-toc"],
+    "auto_examples/*": ["sidebar-nav-bs", "page-toc"],
+}
+html_theme_options["secondary_sidebar_items"] = {
+    "index": [],
+    "theory/*": ["page-toc"],
+    "cli/*": ["page-toc"],
+    "api/**": ["page-toc"],
+    "auto_tutorials/*": [],
+    "auto_examples/*": [],
+}
 html_show_sourcelink = False
 
 # ---------------------------------------------------------------- autodoc / numpydoc
@@ -156,7 +176,14 @@ API_SECTIONS = [
     (
         "Errors",
         "Every error a user can cause is a DelaysyncError with a one-line message.",
-        ["DelaysyncError", "ModelError", "NetworkError", "DesignError", "ScenarioError", "MemoryEstimateError"],
+        [
+            "DelaysyncError",
+            "ModelError",
+            "NetworkError",
+            "DesignError",
+            "ScenarioError",
+            "MemoryEstimateError",
+        ],
     ),
     ("Version", "", ["__version__"]),
 ]
@@ -228,5 +255,16 @@ def _escape_bars(app, what, name, obj, options, lines):
             lines[i] = _SUBSTITUTION.sub(r"\\|\1\\|", line)
 
 
+# Dataclass fields with a leading underscore (caches) are not API: keep them out of signatures.
+_PRIVATE_PARAM = re.compile(r",\s*_\w+(?:\s*=\s*[^,)]*)?(?=[,)])")
+
+
+def _drop_private_params(app, what, name, obj, options, signature, return_annotation):
+    if signature and "_" in signature:
+        signature = _PRIVATE_PARAM.sub("", signature)
+    return signature, return_annotation
+
+
 def setup(app):
     app.connect("autodoc-process-docstring", _escape_bars)
+    app.connect("autodoc-process-signature", _drop_private_params)

@@ -25,7 +25,9 @@ def parser() -> argparse.ArgumentParser:
         if callable(fn):
             p = fn()
             if not isinstance(p, argparse.ArgumentParser):
-                raise TypeError(f"delaysync.cli.{name}() must return an argparse.ArgumentParser, got {type(p)!r}")
+                raise TypeError(
+                    f"delaysync.cli.{name}() must return an argparse.ArgumentParser, got {type(p)!r}"
+                )
             p.prog = "delaysync"
             return p
     raise AttributeError(

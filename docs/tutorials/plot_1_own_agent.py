@@ -17,7 +17,7 @@ import numpy as np
 from scipy.signal import cont2discrete
 
 import delaysync as ds
-from delaysync.plotting import plot_result  # API: ds.plot_result after the restructure
+from delaysync.plotting import plot_result  # API: ds.plot_result
 
 w0, dt = 1.0, 0.2
 Ac = np.array([[0.0, 1.0], [-(w0**2), 0.0]])
@@ -26,7 +26,12 @@ C = np.array([[1.0, 0.0]])
 A, B, *_ = cont2discrete((Ac, Bc, C, np.zeros((1, 1))), dt, method="zoh")
 
 agent = ds.Agent(A, B, C, name="oscillator")
-print("eigenvalues of A:", np.linalg.eigvals(agent.A).round(4), "moduli", np.abs(np.linalg.eigvals(agent.A)).round(12))
+print(
+    "eigenvalues of A:",
+    np.linalg.eigvals(agent.A).round(4),
+    "moduli",
+    np.abs(np.linalg.eigvals(agent.A)).round(12),
+)
 
 # %%
 # Design: from the model alone
@@ -36,7 +41,10 @@ print("eigenvalues of A:", np.linalg.eigvals(agent.A).round(4), "moduli", np.abs
 # coupling); the gains come from the Riccati equation with :math:`Q = I, R = I`.
 protocol = ds.design(agent)
 print(protocol.kind, "| K =", protocol.K.round(4), "| H^T =", protocol.H.T.round(4))
-print("certificate (graph-free part):", {k: round(v, 4) for k, v in protocol.certificate().items()})
+print(
+    "certificate (graph-free part):",
+    {k: round(v, 4) for k, v in protocol.certificate().items()},
+)
 
 # %%
 # The protocol in the generic form :math:`(A_c, B_1, B_2, B_z, F_c, H_c)` of the paper's problem
@@ -96,7 +104,19 @@ fig = plot_result(res, tree, title="50 sampled oscillators, Protocol 2")
 # %%
 # The summary that ``delaysync run --json`` prints is available as a dict:
 summary = res.summary()
-print({k: summary[k] for k in ("agents", "steps", "protocol", "synchronized", "settling_step", "max_error_final")})
+print(
+    {
+        k: summary[k]
+        for k in (
+            "agents",
+            "steps",
+            "protocol",
+            "synchronized",
+            "settling_step",
+            "max_error_final",
+        )
+    }
+)
 
 # %%
 # The same scenario as a file

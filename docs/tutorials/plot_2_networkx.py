@@ -15,7 +15,7 @@ import networkx as nx
 import numpy as np
 
 import delaysync as ds
-from delaysync.plotting import plot_result  # API: ds.plot_result after the restructure
+from delaysync.plotting import plot_result  # API: ds.plot_result
 
 G = nx.DiGraph()
 G.add_edge("leader", "north", delay=2, protocol_delay=2)
@@ -80,7 +80,9 @@ mesh.add_edges_from((0, j) for j in range(1, 30) if not nx.has_path(mesh, 0, j))
 for *_, d in mesh.edges(data=True):
     d["delay"] = int(rng.integers(1, 8))
     d["protocol_delay"] = int(rng.integers(1, 8))
-mesh.remove_edges_from([(u, 0) for u in list(mesh.predecessors(0))])  # node 0 hears the exosystem
+mesh.remove_edges_from(
+    [(u, 0) for u in list(mesh.predecessors(0))]
+)  # node 0 hears the exosystem
 arb = nx.minimum_spanning_arborescence(mesh, attr="delay", preserve_attrs=True)
 tree_mesh = ds.Tree.from_networkx(arb, root=0, root_delay=1)
 print(

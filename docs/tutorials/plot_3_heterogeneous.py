@@ -17,8 +17,10 @@ message says and what to change.
 import numpy as np
 
 import delaysync as ds
-from delaysync.design_heterogeneous import design_heterogeneous  # API: ds.design_heterogeneous later
-from delaysync.plotting import plot_result  # API: ds.plot_result after the restructure
+from delaysync.design_heterogeneous import (
+    design_heterogeneous,
+)  # API: ds.design_heterogeneous?
+from delaysync.plotting import plot_result  # API: ds.plot_result
 
 th = 0.15
 Ar = np.array([[np.cos(th), np.sin(th), 0], [-np.sin(th), np.cos(th), 0], [0, 0, 1.0]])
@@ -38,13 +40,23 @@ dbl = np.array([[1.0, 1.0], [0.0, 1.0]])
 Z2 = np.zeros((2, 2))
 carts_C = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])
 carts = ds.Agent(
-    np.block([[dbl, Z2], [Z2, dbl]]), np.kron(np.eye(2), [[0.0], [1.0]]), carts_C, Cm=carts_C, name="carts"
+    np.block([[dbl, Z2], [Z2, dbl]]),
+    np.kron(np.eye(2), [[0.0], [1.0]]),
+    carts_C,
+    Cm=carts_C,
+    name="carts",
 )
 actuated = ds.Agent(
-    [[1.1, 0.2, 0.0], [0.0, 0.9, 0.1], [0.0, 0.0, 1.0]], np.eye(3), [[1.0, 0, 0], [0, 1.0, 0]], name="actuated"
+    [[1.1, 0.2, 0.0], [0.0, 0.9, 0.1], [0.0, 0.0, 1.0]],
+    np.eye(3),
+    [[1.0, 0, 0], [0, 1.0, 0]],
+    name="actuated",
 )
 chain = ds.Agent(
-    [[0.5, 0, 0], [0, 0, 1.0], [0, 0, 0.2]], [[1.0, 0], [0, 0], [0, 1.0]], [[1.0, 0, 0], [0, 1.0, 0]], name="chain"
+    [[0.5, 0, 0], [0, 0, 1.0], [0, 0, 0.2]],
+    [[1.0, 0], [0, 0], [0, 1.0]],
+    [[1.0, 0, 0], [0, 1.0, 0]],
+    name="chain",
 )
 models = [carts, actuated, chain]
 
@@ -56,11 +68,15 @@ models = [carts, actuated, chain]
 # exosystem's observability indices.
 protocol = design_heterogeneous(models, exo)
 tgt = protocol.target
-print(f"target model: n_q = {tgt.n_q}, {tgt.A.shape[0]} states, observability indices {tgt.observability_indices}")
+print(
+    f"target model: n_q = {tgt.n_q}, {tgt.A.shape[0]} states, "
+    f"observability indices {tgt.observability_indices}"
+)
 print("eigenvalues of the target A:", np.round(np.linalg.eigvals(tgt.A), 4))
 for model, pre in zip(protocol.models, protocol.precompensators):
     print(
-        f"{model.name:9s} infinite-zero orders {pre.orders}, invariant zeros {np.round(pre.zeros, 4).tolist()}, "
+        f"{model.name:9s} infinite-zero orders {pre.orders}, "
+        f"invariant zeros {np.round(pre.zeros, 4).tolist()}, "
         f"pre-compensator states {pre.A_h.shape[0]}"
     )
 
@@ -77,7 +93,15 @@ for row in protocol.verify():
 # simulator which model each agent (in the tree's internal order) has.
 tree = ds.random_tree(60, delay=[1, 6], protocol_delay=[1, 6], root_delay=2, seed=5)
 model_index = np.arange(tree.n_agents) % len(models)
-res = ds.simulate(tree, protocol, exo, steps=500, agents=(models, model_index), record=[1, 2, 3, 30, 60], seed=0)
+res = ds.simulate(
+    tree,
+    protocol,
+    exo,
+    steps=500,
+    agents=(models, model_index),
+    record=[1, 2, 3, 30, 60],
+    seed=0,
+)
 print(res.message)
 fig = plot_result(res, tree, title="three MIMO agent types, Protocol 3")
 
@@ -130,10 +154,15 @@ refusal(models, exo, n_q=1)
 # %%
 # **Local measurement not detectable** (Assumption 2, item 3): this cart measures only its
 # velocities, so the positions — modes at 1 — are invisible to its observer.
-blind = ds.Agent(carts.A, carts.B, carts.C, Cm=[[0, 1.0, 0, 0], [0, 0, 0, 1.0]], name="blind-carts")
+blind = ds.Agent(
+    carts.A, carts.B, carts.C, Cm=[[0, 1.0, 0, 0], [0, 0, 0, 1.0]], name="blind-carts"
+)
 refusal([blind], exo)
 
 # %%
 # **Exosystem** (Assumption 3): not observable, or a mode outside the unit disc.
-refusal(models, ds.Exosystem(Ar, [[1.0, 0, 0], [0, 1.0, 0]], x0=[1.0, 0, 0.5], name="exo-unobservable"))
+refusal(
+    models,
+    ds.Exosystem(Ar, [[1.0, 0, 0], [0, 1.0, 0]], x0=[1.0, 0, 0.5], name="exo-unobservable"),
+)
 refusal(models, ds.Exosystem(1.02 * Ar, Cr, x0=[1.0, 0, 0.5], name="exo-growing"))

@@ -22,7 +22,7 @@ import time
 import numpy as np
 
 import delaysync as ds
-from delaysync.plotting import plot_result  # API: ds.plot_result after the restructure
+from delaysync.plotting import plot_result  # API: ds.plot_result
 
 N = 20_000  # the page is built with 20 000 agents; the tutorial is about N = 1_000_000
 
@@ -34,7 +34,8 @@ exo = ds.Exosystem.for_agent(agent, x0=[0.3, 0.1, 0.1])
 t0 = time.perf_counter()
 tree = ds.random_tree(N, delay=[1, 10], protocol_delay=[1, 10], root_delay=2, seed=1)
 print(
-    f"tree of {tree.n_agents} agents built in {time.perf_counter() - t0:.2f} s: depth {tree.depth}, "
+    f"tree of {tree.n_agents} agents built in {time.perf_counter() - t0:.2f} s: "
+    f"depth {tree.depth}, "
     f"max path delay {tree.path_delays.max()}"
 )
 
@@ -61,7 +62,12 @@ print(
     f"({1e9 * res.simulate_seconds / (N * T):.1f} ns per agent-step)"
 )
 print(res.message)
-print("agents with final error above 1e-9:", int(np.sum(res.errors_final > 1e-9)), "of", res.n_agents)
+print(
+    "agents with final error above 1e-9:",
+    int(np.sum(res.errors_final > 1e-9)),
+    "of",
+    res.n_agents,
+)
 
 # %%
 # For trees this large the figure summarises the tree instead of drawing it.

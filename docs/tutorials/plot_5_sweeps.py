@@ -30,8 +30,14 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 
-from delaysync.scenarios import load_scenario  # API: ds.load_scenario after the restructure
-from delaysync.sweep import load_sweep, plot_sweep, rerun_trial, run_sweep, summarize  # API: may move
+from delaysync.scenarios import load_scenario  # API: ds.load_scenario
+from delaysync.sweep import (
+    load_sweep,
+    plot_sweep,
+    rerun_trial,
+    run_sweep,
+    summarize,
+)  # API: may move
 
 work = Path(tempfile.mkdtemp(prefix="delaysync-sweep-"))
 sweep_file = work / "small-sweep.toml"
@@ -75,15 +81,31 @@ def rows_in(table):
 # wait until a few batches are in the table, and kill the whole process group with SIGKILL —
 # no chance to clean up, as after a crash or a pre-empted cluster job.
 table = work / "small-sweep.csv"
-cmd = [sys.executable, "-m", "delaysync", "sweep", str(sweep_file), "--out", str(table), "--jobs", "2", "--quiet"]
-proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+cmd = [
+    sys.executable,
+    "-m",
+    "delaysync",
+    "sweep",
+    str(sweep_file),
+    "--out",
+    str(table),
+    "--jobs",
+    "2",
+    "--quiet",
+]
+proc = subprocess.Popen(
+    cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True
+)
 deadline = time.monotonic() + 120
 while rows_in(table) < 12 and proc.poll() is None and time.monotonic() < deadline:
     time.sleep(0.05)
 if proc.poll() is None:
     os.killpg(proc.pid, signal.SIGKILL)
 proc.wait()
-print(f"killed with return code {proc.returncode}; the table holds {rows_in(table)} complete trials of 120")
+print(
+    f"killed with return code {proc.returncode}; "
+    f"the table holds {rows_in(table)} complete trials of 120"
+)
 
 # %%
 # Resume: ``--resume`` checks that the table belongs to the same sweep (a fingerprint in
@@ -104,9 +126,13 @@ from distributed import LocalCluster  # noqa: E402
 
 sw = load_sweep(sweep_file)
 protocol = sw.scenario.design()  # once, from the model alone
-with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=":0") as cluster:
+with LocalCluster(
+    n_workers=2, threads_per_worker=1, processes=False, dashboard_address=":0"
+) as cluster:
     print("cluster at", cluster.scheduler_address)
-    rows = run_sweep(sw, work / "dask.csv", scheduler=cluster.scheduler_address, protocol=protocol)
+    rows = run_sweep(
+        sw, work / "dask.csv", scheduler=cluster.scheduler_address, protocol=protocol
+    )
 
 # %%
 # The Dask rows are the joblib rows: the same seeds give the same trees, delays and states, so
@@ -115,10 +141,16 @@ with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_
 
 def table_rows(path):
     with open(path, newline="", encoding="utf-8") as fh:
-        return {r["trial"]: {k: v for k, v in r.items() if k != "seconds"} for r in csv.DictReader(fh)}
+        return {
+            r["trial"]: {k: v for k, v in r.items() if k != "seconds"}
+            for r in csv.DictReader(fh)
+        }
 
 
-print("joblib table == Dask table (all columns but 'seconds'):", table_rows(table) == table_rows(work / "dask.csv"))
+print(
+    "joblib table == Dask table (all columns but 'seconds'):",
+    table_rows(table) == table_rows(work / "dask.csv"),
+)
 
 # %%
 # Reading the summary
@@ -141,13 +173,23 @@ for key in (
     "observed_growth_per_hop",
 ):
     print(f"{key:24s} {summary[key]}")
-print("predicted growth rate per hop:", round(amp["growth_rate"], 3), "| H∞ norm:", round(amp["hinf"], 3))
+print(
+    "predicted growth rate per hop:",
+    round(amp["growth_rate"], 3),
+    "| H∞ norm:",
+    round(amp["hinf"], 3),
+)
 
 # %%
 # The sweep's figure: settling step against depth × max delay, final error against
 # :math:`N`, transient peak against depth with the fitted and the predicted growth.
 png = work / "small-sweep.png"
-plot_sweep(rows, png, amp, title=f"small-sweep: {summary['synchronized']}/{summary['trials']} synchronized")
+plot_sweep(
+    rows,
+    png,
+    amp,
+    title=f"small-sweep: {summary['synchronized']}/{summary['trials']} synchronized",
+)
 fig, ax = plt.subplots(figsize=(16, 4.8), layout="constrained")
 ax.imshow(plt.imread(png))
 ax.set_axis_off()

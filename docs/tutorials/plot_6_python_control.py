@@ -19,7 +19,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import delaysync as ds
-from delaysync.sweep import hop_amplification  # API: may move with the sweep package
+from delaysync.sweep import hop_amplification  # API: may move
 
 s = np.sqrt(3) / 2
 A = np.array([[0.5, 1, 1], [0, s, -0.5], [0, 0.5, s]])
@@ -31,7 +31,14 @@ K, H = protocol.K, protocol.H
 
 ctrl = protocol.to_statespace()  # dt=True: discrete time, unit sampling period
 n, m, p, nc = agent.n, agent.m, agent.p, protocol.controller.nc
-print(ctrl.ninputs, "inputs (ζ̄: p, ζ̂: n, z: n) ->", ctrl.noutputs, "outputs (u: m, ξ: n);", ctrl.nstates, "states")
+print(
+    ctrl.ninputs,
+    "inputs (ζ̄: p, ζ̂: n, z: n) ->",
+    ctrl.noutputs,
+    "outputs (u: m, ξ: n);",
+    ctrl.nstates,
+    "states",
+)
 
 
 # %%
@@ -51,14 +58,24 @@ ctrl = control.ss(
     name="ctrl",
 )
 plant = control.ss(
-    A, B, np.vstack([C, np.eye(n)]), 0, True, inputs=names("u", m), outputs=names("y", p) + names("z", n), name="agent"
+    A,
+    B,
+    np.vstack([C, np.eye(n)]),
+    0,
+    True,
+    inputs=names("u", m),
+    outputs=names("y", p) + names("z", n),
+    name="agent",
 )
 
 
 def interface(c):
     """What the network delivers to the root: ζ̄ = c (y − r), ζ̂ = c ξ (the exosystem shares ξ = 0)."""
     D = np.block(
-        [[c * np.eye(p), np.zeros((p, n)), -c * np.eye(p)], [np.zeros((n, p)), c * np.eye(n), np.zeros((n, p))]]
+        [
+            [c * np.eye(p), np.zeros((p, n)), -c * np.eye(p)],
+            [np.zeros((n, p)), c * np.eye(n), np.zeros((n, p))],
+        ]
     )
     return control.ss(
         [],
@@ -78,13 +95,17 @@ def interface(c):
 # The root has :math:`c_1 = 1/2`. Its closed loop (agent + controller + the network interface)
 # should have exactly the eigenvalues of :math:`A - BK`, :math:`\bar d_{11} A = \tfrac12 A` and
 # :math:`A - HC` (:ref:`certificate-statement`), computed here with numpy alone.
-root = control.interconnect([plant, ctrl, interface(0.5)], inplist=names("r", p), outlist=names("y", p) + names("u", m))
+root = control.interconnect(
+    [plant, ctrl, interface(0.5)], inplist=names("r", p), outlist=names("y", p) + names("u", m)
+)
 poles = np.sort_complex(root.poles())
 theory = np.sort_complex(
-    np.concatenate([np.linalg.eigvals(A - B @ K), np.linalg.eigvals(0.5 * A), np.linalg.eigvals(A - H @ C)])
+    np.concatenate(
+        [np.linalg.eigvals(A - B @ K), np.linalg.eigvals(0.5 * A), np.linalg.eigvals(A - H @ C)]
+    )
 )
 print("max |pole - theory| =", np.max(np.abs(poles - theory)))
-print("largest |pole| =", np.abs(poles).max().round(6), "(= max(ρ(A−BK), ρ(A)/2, ρ(A−HC)))")
+print("largest |pole| =", np.abs(poles).max().round(6), "= max(ρ(A−BK), ρ(A)/2, ρ(A−HC))")
 
 # %%
 # A time response against delaysync's simulator
@@ -102,9 +123,13 @@ k = np.arange(T + 1)
 xr = np.array([np.linalg.matrix_power(A, j) @ exo.x0 for j in range(T + 1)])
 r = np.zeros((p, T + 1))
 r[:, kappa:] = (xr[: T + 1 - kappa] @ C.T).T
-resp = control.forced_response(root, T=k, U=r, X0=np.concatenate([x0, np.zeros(nc)]), return_x=True)
+resp = control.forced_response(
+    root, T=k, U=r, X0=np.concatenate([x0, np.zeros(nc)]), return_x=True
+)
 x_control = resp.states[:n].T
-print("max |x(python-control) - x(delaysync)| =", np.abs(x_control - res.states[:, 0, :n]).max())
+print(
+    "max |x(python-control) - x(delaysync)| =", np.abs(x_control - res.states[:, 0, :n]).max()
+)
 
 fig, ax = plt.subplots(figsize=(8, 3.5), layout="constrained")
 for i in range(n):
@@ -141,11 +166,13 @@ child_net = control.ss(
     name="network",
 )
 hop = control.interconnect(
-    [plant, ctrl, child_net], inplist=names("yp", p) + names("xip", n), outlist=names("y", p) + names("xi", n)
+    [plant, ctrl, child_net],
+    inplist=names("yp", p) + names("xip", n),
+    outlist=names("y", p) + names("xi", n),
 )
 hinf_control = control.norm(hop, p="inf")
 hinf_delaysync = hop_amplification(protocol, weights=[1.0])["hinf"]
-print(f"H∞ norm of one hop: python-control {hinf_control:.6g}, delaysync {hinf_delaysync:.6g}")
+print(f"one hop, H∞: python-control {hinf_control:.6g}, delaysync {hinf_delaysync:.6g}")
 
 # %%
 # The exported controller in the paper's notation, ready to be implemented on an agent:

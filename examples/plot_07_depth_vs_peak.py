@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import delaysync as ds
-from delaysync.sweep import hop_amplification  # API: may move with the sweep package
+from delaysync.sweep import hop_amplification  # API: may move
 
 s = np.sqrt(3) / 2
 A = [[0.5, 1, 1], [0, s, -0.5], [0, 0.5, s]]
@@ -28,7 +28,9 @@ print(f"depth {tree.depth}, max path delay {tree.path_delays.max()}")
 
 # %%
 # Simulate long enough for the deepest agent to settle, keeping every agent's error.
-res = ds.simulate(tree, protocol, exo, steps=int(tree.path_delays.max()) + 600, record_errors=True, seed=0)
+res = ds.simulate(
+    tree, protocol, exo, steps=int(tree.path_delays.max()) + 600, record_errors=True, seed=0
+)
 print(res.message)
 peak = np.nanmax(res.errors, axis=0)  # per agent, over k ≥ κ_ir
 
@@ -38,7 +40,10 @@ peak = np.nanmax(res.errors, axis=0)  # per agent, over k ≥ κ_ir
 amp = hop_amplification(protocol, weights=[1.0])
 gamma = amp["growth_rate"]
 equal = amp["growth_rate_equal_delays"]
-print(f"per-hop: H∞ norm {amp['hinf']:.3g}, growth rate γ = {gamma:.3g}, with κ = κ̂ on every link: {equal:.3g}")
+print(
+    f"per-hop: H∞ norm {amp['hinf']:.3g}, growth rate γ = {gamma:.3g}, "
+    f"with κ = κ̂ on every link: {equal:.3g}"
+)
 
 depth = tree.depths
 envelope = np.array([peak[depth == d].max() for d in range(tree.depth + 1)])
@@ -46,9 +51,24 @@ d = np.arange(tree.depth + 1)
 slope = np.exp(np.polyfit(d[1:], np.log(envelope[1:]), 1)[0])
 
 fig, ax = plt.subplots(figsize=(7, 4.5), layout="constrained")
-ax.scatter(depth + np.random.default_rng(0).uniform(-0.15, 0.15, depth.size), peak, s=4, alpha=0.4, label="agents")
+ax.scatter(
+    depth + np.random.default_rng(0).uniform(-0.15, 0.15, depth.size),
+    peak,
+    s=4,
+    alpha=0.4,
+    label="agents",
+)
 ax.semilogy(d, envelope, "k.-", label=f"largest peak per depth (fit: ×{slope:.2g} per hop)")
-ax.semilogy(d, envelope[1] * gamma ** (d - 1.0), "g--", label=f"predicted growth γ = {gamma:.2g} per hop")
-ax.set(xlabel="depth of the agent", ylabel=r"$\max_k \|e_i(k)\|$", title="transient peak grows with depth")
+ax.semilogy(
+    d,
+    envelope[1] * gamma ** (d - 1.0),
+    "g--",
+    label=f"predicted growth γ = {gamma:.2g} per hop",
+)
+ax.set(
+    xlabel="depth of the agent",
+    ylabel=r"$\max_k \|e_i(k)\|$",
+    title="transient peak grows with depth",
+)
 ax.legend()
 ax.grid(True, alpha=0.3)

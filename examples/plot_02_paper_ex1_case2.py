@@ -19,9 +19,9 @@ The figure shows each state component of every agent with the reference
 # %%
 # Load the built-in scenario and design its protocol. The design sees the agent model(s)
 # only; the tree and its delays are used by the simulation alone.
-from delaysync.analysis import certify  # API: ds.certify after the restructure
-from delaysync.plotting import plot_result  # API: ds.plot_result after the restructure
-from delaysync.scenarios import load_scenario  # API: ds.load_scenario after the restructure
+from delaysync.analysis import certify  # API: ds.certify
+from delaysync.plotting import plot_result  # API: ds.plot_result
+from delaysync.scenarios import load_scenario  # API: ds.load_scenario
 
 sc = load_scenario("paper-ex1-case2")
 protocol = sc.design()
@@ -33,8 +33,14 @@ print("H =", protocol.H.round(4).tolist())
 # The network: path delays :math:`\kappa_{ir}` and the certificate of ``delaysync check``.
 print(dict(zip(sc.tree.labels, sc.tree.path_delays.tolist())))
 cert = certify(sc.tree, protocol, sc.agents_arg())
-radii = ("rho_A_minus_BK", "rho_A_minus_HC", "max_dbar_ii_times_rho_A", "rho_closed_loop_delay_free")
-print({k: round(cert[k], 4) for k in radii}, "conditions met:", cert["conditions_met"])
+for key in (
+    "rho_A_minus_BK",
+    "rho_A_minus_HC",
+    "max_dbar_ii_times_rho_A",
+    "rho_closed_loop_delay_free",
+):
+    print(f"{key:28s} {cert[key]:.4g}  (< 1 required)")
+print("conditions met:", cert["conditions_met"])
 
 # %%
 # Simulate, recording every agent, and draw the figure.

@@ -32,7 +32,10 @@ for N in sizes:
     wall = time.perf_counter() - t0
     seconds.append(res.simulate_seconds)
     ns_per_step.append(1e9 * res.simulate_seconds / (N * T))
-    print(f"N = {N:6d}: simulate {res.simulate_seconds:.3f} s (wall {wall:.3f} s), {ns_per_step[-1]:7.1f} ns per agent-step")
+    print(
+        f"N = {N:6d}: simulate {res.simulate_seconds:.3f} s (wall {wall:.3f} s), "
+        f"{ns_per_step[-1]:7.1f} ns per agent-step"
+    )
 
 # %%
 fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10, 4), layout="constrained")
@@ -40,7 +43,12 @@ ax0.loglog(sizes, seconds, "o-")
 ax0.loglog(sizes, seconds[-1] * np.array(sizes) / sizes[-1], "k:", label="∝ N")
 ax0.set(xlabel="N (agents)", ylabel="seconds", title=f"simulate time, T = {T}")
 ax1.semilogx(sizes, ns_per_step, "o-")
-ax1.set(xlabel="N (agents)", ylabel="ns per agent-step", title="cost per agent-step (numpy engine)", ylim=(0, None))
+ax1.set(
+    xlabel="N (agents)",
+    ylabel="ns per agent-step",
+    title="cost per agent-step (numpy engine)",
+    ylim=(0, None),
+)
 for ax in (ax0, ax1):
     ax.grid(True, alpha=0.3, which="both")
 ax0.legend()

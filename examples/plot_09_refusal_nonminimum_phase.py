@@ -14,9 +14,13 @@ function :math:`(z - b)/z^2`, so its invariant zero is :math:`b`.
 
 # %%
 import delaysync as ds
-from delaysync.design_heterogeneous import design_heterogeneous  # API: ds.design_heterogeneous later
+from delaysync.design_heterogeneous import (
+    design_heterogeneous,
+)  # API: ds.design_heterogeneous?
 
-exo = ds.Exosystem([[0, 1, 0], [0, 0, 1], [1, -1, 1]], [[1, 0, 0]], x0=[0.3, 0.1, 0.1])  # Example 2's
+exo = ds.Exosystem(
+    [[0, 1, 0], [0, 0, 1], [1, -1, 1]], [[1, 0, 0]], x0=[0.3, 0.1, 0.1]
+)  # Example 2's
 
 
 def agent_with_zero(b):
@@ -33,7 +37,9 @@ except ds.DesignError as err:
 # %%
 # The same in a network with other, harmless models: the whole design is refused, because one
 # model cannot be compensated. The command line reports it in one line and exits with code 2.
-example2_triple_integrator = ds.Agent([[0, 1, 0], [0, 0, 1], [0, 0, 0]], [[0], [0], [1]], [[1, 0, 0]], name="type-b")
+example2_triple_integrator = ds.Agent(
+    [[0, 1, 0], [0, 0, 1], [0, 0, 0]], [[0], [0], [1]], [[1, 0, 0]], name="type-b"
+)
 try:
     design_heterogeneous([example2_triple_integrator, agent_with_zero(-1.0)], exo)
 except ds.DesignError as err:
@@ -44,6 +50,12 @@ except ds.DesignError as err:
 # records the zero it had to keep as a hidden (decaying) mode.
 protocol = design_heterogeneous([example2_triple_integrator, agent_with_zero(0.5)], exo)
 for pre, model in zip(protocol.precompensators, protocol.models):
-    print(model.name, "infinite-zero orders", pre.orders, "invariant zeros", pre.zeros.round(6).tolist())
+    print(
+        model.name,
+        "infinite-zero orders",
+        pre.orders,
+        "invariant zeros",
+        pre.zeros.round(6).tolist(),
+    )
 for row in protocol.verify():
     print(row)
