@@ -53,7 +53,7 @@ fig = plot_result(res, tree, title="a networkx tree with named agents")
 # What is not a directed spanning tree is refused
 # -----------------------------------------------
 # The theory needs one path from the exosystem to every agent (:ref:`theory-delays`). A node
-# with two parents, a cycle or an unreachable node is an error that names the node:
+# with two parents, a cycle or an unreachable node is an error that names the node(s):
 G2 = G.copy()
 G2.add_edge("south", "north-west", delay=1)  # a second parent
 try:
@@ -62,9 +62,16 @@ except ds.NetworkError as err:
     print("NetworkError:", err)
 
 G3 = G.copy()
-G3.add_edge("north-east", "north", delay=1)  # a cycle
+G3.add_edges_from([("relay-1", "relay-2"), ("relay-2", "relay-1")])  # a cycle off the tree
 try:
     ds.Tree.from_networkx(G3)
+except ds.NetworkError as err:
+    print("NetworkError:", err)
+
+G4 = G.copy()
+G4.add_node("lonely")  # no link at all: a second root
+try:
+    ds.Tree.from_networkx(G4, root="leader")
 except ds.NetworkError as err:
     print("NetworkError:", err)
 

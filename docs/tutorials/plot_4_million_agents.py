@@ -15,8 +15,8 @@ runs it with** :math:`N = 20\,000` — change ``N`` and run it yourself.
 # --------
 # Set ``N = 1_000_000`` for the full run. With the compiled engine (``pip install
 # "delaysync[fast]"``, numba) it takes about 1–1.5 s of simulation for :math:`T = 200` on a
-# 2-core machine, with a peak memory of about 0.45 GB; without numba the numpy engine takes
-# about 2 minutes.
+# 2-core machine, with a peak memory of about 0.45 GB; without numba the numpy engine needs
+# about 25 s (≈ 110–120 ns per agent-step, README "Performance").
 import time
 
 import numpy as np
