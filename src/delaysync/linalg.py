@@ -20,6 +20,7 @@ invariant (finite) zeros               :func:`invariant_zeros`
 observability indices of (C, A)        :func:`observability_indices`, :func:`is_observable`
 V* (output-nulling controlled inv.)    :func:`vstar`
 stabilising friend on V*               :func:`stabilizing_friend`
+multiple eigenvalues (Jordan clusters) :func:`eigenvalue_clusters`
 =====================================  ==========================================
 
 Algorithms
@@ -43,7 +44,9 @@ from ._validate import as_matrix
 from .errors import DesignError, ModelError
 
 __all__ = [
+    "CLUSTER_FACTOR",
     "InfiniteZeroStructure",
+    "eigenvalue_clusters",
     "design_tolerance",
     "infinite_zero_structure",
     "normal_rank",
@@ -441,3 +444,66 @@ def stabilizing_friend(A, B, C, tol: float | None = None) -> tuple[np.ndarray, n
         Wc = -np.linalg.solve(np.eye(k) + Nc.T @ P @ Nc, Nc.T @ P @ Fc)
         W = Wc @ Tc.T
     return Z, F0 + N1 @ W, Th0 + N2 @ W
+
+
+# ----------------------------------------------------------------------------------------------
+# multiple eigenvalues from computed ones
+# ----------------------------------------------------------------------------------------------
+
+#: Backward-error factor of :func:`eigenvalue_clusters`: computed eigenvalues are exact for some
+#: A + E with ‖E‖ ≲ CLUSTER_FACTOR · n · ε · ‖A‖ (measured ≤ 4 · ε · ‖A‖ on Jordan blocks up to 4×4
+#: under similarity transforms of condition up to 100; the factor leaves a margin of 25 · n).
+CLUSTER_FACTOR = 100.0
+
+
+def _coefficients_small(mu: np.ndarray, tau: float, scale: float) -> bool:
+    """Whether ∏ (x − μ_k) = x^m + c_1 x^{m−1} + … + c_m has |c_j| ≤ τ · scale^{j−1} for every j ≥ 2."""
+    c = np.poly(mu)[2:]
+    return bool(np.all(np.abs(c) <= tau * scale ** np.arange(1, mu.size)))
+
+
+def eigenvalue_clusters(A) -> list[np.ndarray]:
+    """The computed eigenvalues of A grouped into the multiple eigenvalues they come from.
+
+    A Jordan block of size m at λ computes as m eigenvalues on a ring of radius ≈ (ε‖A‖)^{1/m}
+    around λ (1 ± 1.5e-8 for [[1, 1], [0, 1]]), so the computed moduli alone say nothing about
+    |λ| ≤ 1. Deciding by a fixed distance (delaysync 0.1 merged eigenvalues closer than 1e-4) also
+    swallows true instability: diag(1.00004, 0.99996) has ρ = 1.00004. Here m computed eigenvalues
+    λ_k form one cluster only when they are what a perturbation of backward size
+    τ = CLUSTER_FACTOR · n · ε · s (s = max(1, ‖A‖₂)) of a single m-fold eigenvalue produces: with
+    μ_k = λ_k − mean(λ), the polynomial ∏ (x − μ_k) must be x^m + O(τ s^{j−1}) coefficient by
+    coefficient (for an m-fold eigenvalue every coefficient but the leading one is a sum of
+    principal minors of a perturbed nilpotent matrix, each carrying a factor of E). A ring around
+    λ passes; two simple eigenvalues 1 ± δ pass only for δ ≲ √τ ≈ 2e-7 · s (they are then also
+    eigenvalues of a matrix within τ of a Jordan block), three coincident and one distant one fail.
+    The mean of a cluster (the trace of A restricted to its invariant subspace, divided by m) is
+    accurate to ~ε‖A‖ even for a Jordan block, so it stands for the cluster's eigenvalue.
+
+    Clusters are grown greedily: from the unassigned eigenvalue of largest modulus, the largest m
+    for which it and its m − 1 nearest unassigned neighbours pass the test.
+
+    Returns
+    -------
+    list of complex ndarray
+        The clusters (each a 1-D array of computed eigenvalues), singletons included.
+    """
+    A = np.asarray(A, dtype=float)
+    eigs = np.linalg.eigvals(A).astype(complex) if A.size else np.zeros(0, complex)
+    n = eigs.size
+    scale = max(1.0, float(np.linalg.norm(A, 2))) if n else 1.0
+    tau = CLUSTER_FACTOR * n * np.finfo(float).eps * scale
+    left = list(np.argsort(-np.abs(eigs), kind="stable"))
+    clusters = []
+    while left:
+        seed = left[0]
+        near = sorted(left, key=lambda k: abs(eigs[k] - eigs[seed]))
+        chosen = near[:1]
+        for m in range(len(near), 1, -1):
+            members = eigs[near[:m]]
+            mu = members - members.mean()
+            if np.max(np.abs(mu)) <= 2.0 * scale * (tau / scale) ** (1.0 / m) and _coefficients_small(mu, tau, scale):
+                chosen = near[:m]
+                break
+        clusters.append(eigs[chosen])
+        left = [k for k in left if k not in chosen]
+    return clusters

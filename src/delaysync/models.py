@@ -17,7 +17,7 @@ import numpy as np
 
 from ._validate import as_matrix, as_vector
 from .errors import ModelError
-from .linalg import design_tolerance, observability_indices
+from .linalg import CLUSTER_FACTOR, design_tolerance, eigenvalue_clusters, observability_indices
 
 __all__ = [
     "Agent",
@@ -36,30 +36,25 @@ UNIT_TOL = 1e-9
 
 
 def outside_unit_disc(A: np.ndarray, tol: float = UNIT_TOL) -> np.ndarray:
-    """Eigenvalues of A outside the closed unit disc, robust to defective eigenvalues.
+    """Eigenvalues of A outside the closed unit disc, judged by structure (Assumption 1: |λ| ≤ 1).
 
-    A k×k Jordan block at λ computes as a ring of eigenvalues of radius ~ eps^(1/k) around λ, so a
-    Jordan block at 1 seems to poke out of the disc. The mean of such a cluster is accurate, so
-    clusters (the transitive closure of "within 1e-4") are judged by the modulus of their mean.
+    The computed eigenvalues are grouped into the multiple eigenvalues they come from by
+    :func:`~delaysync.linalg.eigenvalue_clusters` (a Jordan block at 1 computes as a ring
+    1 ± 1.5e-8 that is not evidence of instability; two simple eigenvalues 1.00004 and 0.99996
+    are not a ring). Each cluster stands for one eigenvalue, its mean, accurate to ~ε‖A‖, and is
+    outside when that mean has modulus above 1 + max(tol, backward error). Returns the means of
+    the clusters outside, one entry per eigenvalue (repeated for a multiple one), so a message
+    can give their true moduli (1.000000002 for A = [[1.000000002]]).
     """
-    eigs = np.linalg.eigvals(np.asarray(A, float)).astype(complex)
+    A = np.asarray(A, float)
+    n = A.shape[0] if A.ndim == 2 else 0
+    scale = max(1.0, float(np.linalg.norm(A, 2))) if A.size else 1.0
+    tol = max(float(tol), CLUSTER_FACTOR * max(n, 1) * np.finfo(float).eps * scale)
     out = []
-    done = np.zeros(eigs.size, bool)
-    for i in range(eigs.size):
-        if done[i]:
-            continue
-        members = [i]
-        done[i] = True
-        grew = True
-        while grew:
-            grew = False
-            for j in np.flatnonzero(~done):
-                if np.min(np.abs(eigs[members] - eigs[j])) < 1e-4:
-                    members.append(j)
-                    done[j] = True
-                    grew = True
-        if abs(np.mean(eigs[members])) > 1 + tol:
-            out.extend(eigs[members])
+    for members in eigenvalue_clusters(A):
+        lam = complex(np.mean(members))
+        if abs(lam) > 1 + tol:
+            out.extend([lam] * members.size)
     return np.array(out, complex)
 
 
@@ -94,8 +89,19 @@ def unobservable_unstable_modes(A, C) -> list[complex]:
     return _unstable_modes_controllable(np.asarray(A, float).T, np.asarray(C, float).T)
 
 
-def _fmt_eigs(eigs) -> str:
-    return ", ".join(f"{complex(e).real:.4g}{complex(e).imag:+.4g}j" for e in eigs)
+def _fmt_eigs(eigs, digits: int = 4) -> str:
+    return ", ".join(f"{complex(e).real:.{digits}g}{complex(e).imag:+.{digits}g}j" for e in eigs)
+
+
+def _outside_message(nm: str, out: np.ndarray) -> str:
+    """The eigenvalues outside the disc with enough digits to tell them from 1 (1.000000002, not 1)."""
+    rho = float(np.max(np.abs(out)))
+    digits = max(6, min(17, 2 - int(np.floor(np.log10(max(rho - 1.0, 1e-17))))))
+    uniq = list(dict.fromkeys(complex(e) for e in out))
+    return (
+        f"matrix {nm}.A has eigenvalues outside the closed unit disc ({_fmt_eigs(uniq, digits)}; "
+        f"max |λ| = {rho:.{digits}g})"
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -180,10 +186,7 @@ class Agent:
         nm = self.name
         out = outside_unit_disc(self.A)
         if out.size:
-            raise ModelError(
-                f"matrix {nm}.A has eigenvalues outside the closed unit disc ({_fmt_eigs(out)}; "
-                f"max |λ| = {np.max(np.abs(out)):.6g}), violating Assumption 1"
-            )
+            raise ModelError(f"{_outside_message(nm, out)}, violating Assumption 1")
         bad = uncontrollable_unstable_modes(self.A, self.B)
         if bad:
             raise ModelError(
@@ -245,10 +248,7 @@ class Exosystem:
         nm = self.name
         out = outside_unit_disc(self.A)
         if out.size:
-            raise ModelError(
-                f"matrix {nm}.A has eigenvalues outside the closed unit disc ({_fmt_eigs(out)}; "
-                f"max |λ| = {np.max(np.abs(out)):.6g}): the reference would diverge"
-            )
+            raise ModelError(f"{_outside_message(nm, out)}: the reference would diverge")
         r = self.n
         obs = observability_indices(self.C, self.A, design_tolerance(self.A, np.zeros((r, 0)), self.C))
         if sum(obs) != r:
