@@ -70,9 +70,10 @@ def test_certificate_numbers_against_scipy_and_the_paper(ex1_agent):
     modes = np.concatenate(
         [sla.eigvals(protocol2_by_hand(A, B, C, proto.K, proto.H, ci)[0]) for ci in (0.5, 0.5 / 2.5, 4 / 6)]
     )
-    assert c.rho_closed_loop_delay_free == pytest.approx(max(abs(modes)), rel=1e-9)
+    assert c.rho_network == pytest.approx(max(abs(modes)), rel=1e-9)
     # ... which are A − BK, A − HC and d̄_ii A (the paper's proof of Theorem 2)
-    assert c.rho_closed_loop_delay_free == pytest.approx(max(rho_bk, rho_hc, 0.8), rel=1e-6)
+    assert c.rho_network == pytest.approx(max(rho_bk, rho_hc, 0.8), rel=1e-9)
+    assert c.distinct_local_loops == 3
     assert c.conditions_met
     d = c.to_dict()
     assert list(d) == [
@@ -81,13 +82,15 @@ def test_certificate_numbers_against_scipy_and_the_paper(ex1_agent):
         "rho_A_minus_HC",
         "max_dbar_ii",
         "max_dbar_ii_times_rho_A",
-        "rho_closed_loop_delay_free",
+        "rho_network",
+        "distinct_local_loops",
         "conditions_met",
         "network",
     ]
     assert c["conditions_met"] is True and "rho_A_minus_HC" in c  # read like the 0.1 dict
-    big = random_tree(300, seed=1)
-    assert certify(big, proto).rho_closed_loop_delay_free is None  # dense check only for N ≤ 200
+    big = random_tree(300, seed=1)  # exact for any N (0.1 formed a dense matrix for N ≤ 200 only)
+    assert certify(big, proto).rho_network == pytest.approx(max(rho_bk, rho_hc, 2 / 3), rel=1e-9)  # c = 1/3
+    assert "rho_closed_loop_delay_free" not in certify(big, proto).to_dict()
 
 
 def test_simulation_verdict_is_typed(ex1_agent):

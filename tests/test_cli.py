@@ -65,7 +65,7 @@ def test_design_check_examples_show(capsys):
     assert np.allclose(d["K"], [[0.0695, 1.7625, 1.2051]])
     code, o = run_cli("check", "paper-ex1-case3", "--json", capsys=capsys)
     d = json.loads(o.out)
-    assert code == 0 and d["conditions_met"] and d["rho_A_minus_BK"] < 1 and d["rho_closed_loop_delay_free"] < 1
+    assert code == 0 and d["conditions_met"] and d["rho_A_minus_BK"] < 1 and d["rho_network"] < 1
     code, o = run_cli("check", "paper-ex1-case3", capsys=capsys)
     assert "rho(A - BK)" in o.out and "certificate" in o.out
     code, o = run_cli("examples", capsys=capsys)

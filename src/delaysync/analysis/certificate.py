@@ -3,22 +3,27 @@
 Theorems 1–3 of the paper need A − BK and A − HC Schur (from the design alone; on the target
 model for Protocol 3, plus every pre-compensator matching it) and, for the network, the
 condition of eq. (cond-matrix): max_i |d̄_ii| · ρ(A) < 1 with d̄_ii = 1 − c_i the diagonal of
-D̄ (eq. (bar-D)). For small networks the spectral radius of the whole delay-free closed loop is
-reported as an independent check.
+D̄ (eq. (bar-D)). On top, ``rho_network`` is the exact spectral radius of the delayed closed
+loop's error dynamics on this network, for any N and any delays: parent-first they are block
+lower-triangular, so their spectrum is the union of the distinct local loops M(model, c_i)
+(:func:`delaysync.analysis.cascade.rho_network`). It replaces the dense delay-free matrix of
+delaysync 0.1 (formed for N ≤ 200 only, and off by ~1e-4 on paper-ex1-case3: repeated local
+loops along the tree form Jordan chains whose eigenvalues a dense solver perturbs like ε^(1/d)).
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..closedloop import closed_loop_matrix, coefficients, make_groups
-from ..models import spectral_radius
+from ..closedloop import coefficients, make_groups
+from .cascade import CascadeCertificate, rho_network
 
 __all__ = ["Certificate", "certify", "DENSE_LIMIT"]
 
-DENSE_LIMIT = 200  #: the dense delay-free closed loop is formed only up to this many agents
+DENSE_LIMIT = 200  #: deprecated: the dense delay-free closed loop is no longer formed (``rho_network`` is exact)
 
 
 @dataclass(frozen=True)
@@ -32,9 +37,17 @@ class Certificate:
     design: object  #: the DesignCertificate of the protocol
     max_dbar_ii: float
     max_dbar_ii_times_rho_A: float
-    rho_closed_loop_delay_free: float | None
+    cascade: CascadeCertificate  #: ρ_network and the distinct local loops
     conditions_met: bool
     network: dict
+
+    @property
+    def rho_network(self) -> float:
+        return self.cascade.rho_network
+
+    @property
+    def distinct_local_loops(self) -> int:
+        return self.cascade.distinct_local_loops
 
     @property
     def rho_A(self) -> float:
@@ -57,7 +70,8 @@ class Certificate:
         out.update(
             max_dbar_ii=self.max_dbar_ii,
             max_dbar_ii_times_rho_A=self.max_dbar_ii_times_rho_A,
-            rho_closed_loop_delay_free=self.rho_closed_loop_delay_free,
+            rho_network=self.rho_network,
+            distinct_local_loops=self.distinct_local_loops,
             conditions_met=self.conditions_met,
             network=dict(self.network),
         )
@@ -77,16 +91,14 @@ class Certificate:
         return self.to_dict().keys()
 
 
-def _conditions_met(design, max_dbar_rho: float, rho_cl: float | None) -> bool:
-    ok = design.rho_A_minus_BK < 1 and (design.rho_A_minus_HC or 0.0) < 1 and max_dbar_rho < 1
-    if rho_cl is not None:
-        ok = ok and rho_cl < 1
+def _conditions_met(design, max_dbar_rho: float, rho_net: float) -> bool:
+    ok = design.rho_A_minus_BK < 1 and (design.rho_A_minus_HC or 0.0) < 1 and max_dbar_rho < 1 and rho_net < 1
     for m in design.models or ():
         ok = ok and m.tf_deviation < 1e-6 and m.hidden_spectral_radius < 1
     return bool(ok)
 
 
-def certify(tree, protocol, agents=None, dense_limit: int = DENSE_LIMIT) -> Certificate:
+def certify(tree, protocol, agents=None, dense_limit: int | None = None) -> Certificate:
     """The certificate of a designed protocol on a network.
 
     Parameters
@@ -95,16 +107,20 @@ def certify(tree, protocol, agents=None, dense_limit: int = DENSE_LIMIT) -> Cert
     protocol : HomogeneousProtocol or HeterogeneousProtocol
     agents : optional
         Heterogeneous: the agents' models, as for :func:`delaysync.simulate`.
-    dense_limit : int
-        Largest N for which ρ of the dense delay-free closed loop is computed (else None).
+    dense_limit : None
+        Deprecated and ignored (0.1 formed the dense delay-free closed loop up to this N;
+        ``rho_network`` is exact for every N).
     """
+    if dense_limit is not None:
+        warnings.warn(
+            "certify(dense_limit=...) is deprecated and ignored: rho_network is exact for any N",
+            DeprecationWarning,
+            stacklevel=2,
+        )
     design = protocol.design_certificate()
     dii = np.abs(1.0 - coefficients(tree))
     max_dii = float(np.max(dii))
-    rho_cl = None
-    if tree.n_agents <= dense_limit:
-        rho_cl = spectral_radius(closed_loop_matrix(tree, make_groups(tree, protocol, agents)))
+    cascade = rho_network(tree, make_groups(tree, protocol, agents))
     max_dbar_rho = float(np.max(dii) * design.rho_A)
-    return Certificate(
-        design, max_dii, max_dbar_rho, rho_cl, _conditions_met(design, max_dbar_rho, rho_cl), tree.summary()
-    )
+    ok = _conditions_met(design, max_dbar_rho, cascade.rho_network)
+    return Certificate(design, max_dii, max_dbar_rho, cascade, ok, tree.summary())

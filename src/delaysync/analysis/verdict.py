@@ -2,17 +2,35 @@
 
 e_i(k) = x_i(k) − x_r(k − κ_ir) (homogeneous, state; paper eq. (delayed-reg-sync)) or
 y_i(k) − y_r(k − κ_ir) (heterogeneous, output; eq. (delayed-reg-sync-y)), defined for
-k ≥ κ_ir. A finite run is judged synchronized when max_i ‖e_i(T)‖ ≤ tolerance ·
-(1 + max_k ‖reference(k)‖), the numerical stand-in for the paper's limit e_i(k) → 0.
+k ≥ κ_ir. The bound is tolerance · (1 + max_k ‖reference(k)‖), the numerical stand-in for the
+paper's limit e_i(k) → 0. A finite run is judged **synchronized** only when no longer run can
+overturn it (:func:`verdict_from_errors`): every agent has an error, the bound holds from the
+settling step to T, and it has held for a settling window after the information horizon — the
+last step at which a signal reaches an agent for the first time
+(:mod:`delaysync.analysis.horizon`). One :class:`Verdict` type carries every outcome.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Verdict", "verdict", "error_bound", "is_synchronized", "settling_step"]
+from .horizon import ROUNDOFF_FACTOR, HorizonInfo, roundoff_floor, settling_window
+
+__all__ = [
+    "Verdict",
+    "verdict",
+    "verdict_from_errors",
+    "error_bound",
+    "is_synchronized",
+    "settling_step",
+    "STATUSES",
+]
+
+#: Every value of :attr:`Verdict.status`.
+STATUSES = ("synchronized", "roundoff", "horizon_short", "not_settled", "above_bound", "no_error_yet", "overflow")
 
 
 def error_bound(tolerance: float, reference: np.ndarray) -> float:
@@ -22,7 +40,7 @@ def error_bound(tolerance: float, reference: np.ndarray) -> float:
 
 
 def is_synchronized(errors_final: np.ndarray, bound: float) -> bool:
-    """Every agent has an error at T (κ_ir ≤ T) and max_i ‖e_i(T)‖ ≤ bound."""
+    """Every agent has an error at T (κ_ir ≤ T) and max_i ‖e_i(T)‖ ≤ bound (the bound alone, no horizon)."""
     if errors_final.size == 0 or not np.all(np.isfinite(errors_final)) or not np.isfinite(bound):
         return False
     return bool(np.max(errors_final) <= bound)
@@ -52,15 +70,30 @@ class Verdict:
     Attributes
     ----------
     synchronized : bool
+        Only True when a longer run cannot overturn it (status "synchronized").
     settling_step : int or None
-        First step from which max_i ‖e_i(k)‖ ≤ bound holds to the end (never before max κ_ir).
+        First step from which max_i ‖e_i(k)‖ ≤ bound holds to the end (never before max κ_ir);
+        None unless synchronized.
     bound : float
         tolerance · (1 + max_k ‖reference(k)‖).
     tolerance : float
     transient_peak : float
         max_k max_i ‖e_i(k)‖ (NaN when no agent has an error yet).
     message : str
-        The sentence printed by ``delaysync run``.
+        The sentence printed by ``delaysync run``: why, and what horizon would do.
+    status : str
+        One of :data:`STATUSES`: "synchronized"; "roundoff" (the bound lies below the float64
+        floor ≈ 100·ε·peak: synchronized to round-off, exit code 1); "horizon_short" (T ends
+        before the information horizon plus the settling window); "not_settled" (the bound has
+        not held for the window yet); "above_bound"; "no_error_yet" (T < max κ_ir); "overflow".
+    steps_needed : int or None
+        A horizon at which the verdict can be given, when the run was too short.
+    window : int
+        The settling window (steps the bound must hold after the information horizon).
+    information_horizon : int or None
+        H = max_i H_i (None when judged without the tree, by the bound alone).
+    roundoff_floor : float
+        ≈ 100·ε·max(peak, 1), the smallest error float64 resolves after this transient.
     """
 
     synchronized: bool
@@ -69,6 +102,16 @@ class Verdict:
     tolerance: float
     transient_peak: float
     message: str
+    status: str = ""
+    steps_needed: int | None = None
+    window: int = 0
+    information_horizon: int | None = None
+    roundoff_floor: float = float("nan")
+
+    @property
+    def exit_code(self) -> int:
+        """0 synchronized, 1 not (also for "synchronized to round-off")."""
+        return 0 if self.synchronized else 1
 
     def to_dict(self) -> dict:
         return {
@@ -78,29 +121,168 @@ class Verdict:
             "error_bound": self.bound,
             "transient_peak": self.transient_peak,
             "message": self.message,
+            "status": self.status,
+            "steps_needed": self.steps_needed,
+            "settling_window": self.window,
+            "information_horizon": self.information_horizon,
+            "roundoff_floor": self.roundoff_floor,
         }
 
 
-def _message(
-    steps: int, first_complete: int, bound: float, errors_final: np.ndarray, sync: bool, settle: int | None
-) -> str:
+def _first_settled(ok: np.ndarray) -> int | None:
+    """First k with ok[k:] all True (None when ok[-1] is False)."""
+    if ok.size == 0 or not ok[-1]:
+        return None
+    bad = np.flatnonzero(~ok)
+    return int(bad[-1]) + 1 if bad.size else 0
+
+
+def _peak(e: np.ndarray) -> float:
+    with np.errstate(all="ignore"):
+        return float(np.nanmax(e)) if np.any(~np.isnan(e)) else float("nan")
+
+
+def _bound_ok(e: np.ndarray, bound: float) -> np.ndarray:
+    with np.errstate(invalid="ignore"):
+        return np.asarray(e <= bound)
+
+
+def _horizon_short_message(horizon: HorizonInfo, T: int, w: int, steps: int) -> str:
+    H = int(horizon.horizon)
+    late = "delivers" if H > T else "delivered"
+    return (
+        f"not synchronized: {horizon.describe().replace(' delivers ', f' {late} ')}, "
+        f"{'after' if H > T else 'within'} the horizon T = {T}, and the bound must then hold for {w} steps "
+        f"to rule out a later jump; run at least {steps} steps"
+    )
+
+
+def _roundoff_message(floor: float, peak: float, bound: float, final: float) -> str:
+    return (
+        f"synchronized to round-off: floor ≈ {floor:.3g} ({ROUNDOFF_FACTOR:g}·ε·peak, peak {peak:.3g}) "
+        f"is above the bound {bound:.3g}; max_i ||e_i(T)|| = {final:.3g}. float64 cannot reach the "
+        "bound: a tolerance giving a bound above the floor can"
+    )
+
+
+def verdict_from_errors(
+    max_error,
+    bound: float,
+    horizon: HorizonInfo,
+    window: int,
+    *,
+    floor: float | None = None,
+    tolerance: float = float("nan"),
+) -> Verdict:
+    """The verdict of a run from its per-step maximal error (a pure function).
+
+    Parameters
+    ----------
+    max_error : array_like (T+1,)
+        max_i ‖e_i(k)‖ over the agents that have an error at k (NaN when none).
+    bound : float
+        tolerance · (1 + max_k ‖reference(k)‖).
+    horizon : HorizonInfo
+        From :func:`delaysync.analysis.horizon.information_horizon`.
+    window : int
+        From :func:`delaysync.analysis.horizon.settling_window`.
+    floor : float, optional
+        Round-off floor; default :func:`~delaysync.analysis.horizon.roundoff_floor` of the peak.
+    tolerance : float, optional
+        Recorded in the verdict only.
+
+    Returns
+    -------
+    Verdict
+        Synchronized when T ≥ max κ_ir, the bound holds from the settling step s to T and
+        T ≥ max(s, H) + window.
+    """
+    e = np.asarray(max_error, dtype=float)
+    T, H, first, w = e.size - 1, int(horizon.horizon), int(horizon.max_path_delay), int(window)
+    need = max(H, first) + w
+    peak = _peak(e)
+    floor = roundoff_floor(peak) if floor is None else float(floor)
+
+    def out(sync, status, settle, steps, msg):
+        return Verdict(sync, settle, float(bound), float(tolerance), peak, msg, status, steps, w, H, floor)
+
+    if first > T:
+        return out(
+            False,
+            "no_error_yet",
+            None,
+            need,
+            f"the horizon T = {T} is shorter than the longest path delay {first}: some agents have no error "
+            f"yet; run at least {need} steps",
+        )
+    tail = e[first:]
+    if not np.isfinite(bound) or not np.all(np.isfinite(tail)):
+        return out(
+            False,
+            "overflow",
+            None,
+            None,
+            "not synchronized: the run overflowed double precision (non-finite reference or errors); "
+            "scale down exosystem.x0 or the initial states",
+        )
+    s = _first_settled(_bound_ok(tail, bound))
+    s = None if s is None else s + first
+    final = float(tail[-1])
+    if T < H + w:
+        steps = max(need, (H if s is None else max(s, H)) + w)
+        return out(False, "horizon_short", None, steps, _horizon_short_message(horizon, T, w, steps))
+    if s is None:
+        if floor > bound and final <= floor:
+            return out(False, "roundoff", None, None, _roundoff_message(floor, peak, bound, final))
+        return out(False, "above_bound", None, None, f"not synchronized: max_i ||e_i(T)|| = {final:.3g} > {bound:.3g}")
+    start = max(s, H)
+    if T < start + w:
+        return out(
+            False,
+            "not_settled",
+            None,
+            start + w,
+            f"not synchronized yet: the bound has held only since k = {s} (it must hold {w} steps after the "
+            f"information horizon {H}); run at least {start + w} steps",
+        )
+    return out(True, "synchronized", s, None, f"synchronized: max_i ||e_i(T)|| <= {bound:.3g} from step {s} on")
+
+
+def _plain_verdict(errors_final, max_error, bound, tolerance, first_complete) -> Verdict:
+    """The bound alone at T (no information horizon): the rule of delaysync 0.1."""
+    steps = max_error.size - 1
+    sync = is_synchronized(errors_final, bound)
+    settle = settling_step(max_error, bound, first_complete) if sync else None
+    peak = _peak(max_error)
     if first_complete > steps:
-        return (
+        status = "no_error_yet"
+        msg = (
             f"the horizon T = {steps} is shorter than the longest path delay {first_complete}: "
             "some agents have no error yet"
         )
-    if not np.isfinite(bound) or not np.all(np.isfinite(errors_final)):
-        return (
+    elif not np.isfinite(bound) or not np.all(np.isfinite(errors_final)):
+        status = "overflow"
+        msg = (
             "not synchronized: the run overflowed double precision (non-finite reference or errors); "
             "scale down exosystem.x0 or the initial states"
         )
-    if sync:
-        return f"synchronized: max_i ||e_i(T)|| <= {bound:.3g} from step {settle} on"
-    return f"not synchronized: max_i ||e_i(T)|| = {np.nanmax(errors_final):.3g} > {bound:.3g}"
+    elif sync:
+        status, msg = "synchronized", f"synchronized: max_i ||e_i(T)|| <= {bound:.3g} from step {settle} on"
+    else:
+        status = "above_bound"
+        msg = f"not synchronized: max_i ||e_i(T)|| = {np.nanmax(errors_final):.3g} > {bound:.3g}"
+    return Verdict(sync, settle, bound, float(tolerance), peak, msg, status, roundoff_floor=roundoff_floor(peak))
 
 
 def verdict(
-    errors_final: np.ndarray, max_error: np.ndarray, reference: np.ndarray, tolerance: float, path_delays: np.ndarray
+    errors_final: np.ndarray,
+    max_error: np.ndarray,
+    reference: np.ndarray,
+    tolerance: float,
+    path_delays: np.ndarray,
+    *,
+    horizon: HorizonInfo | None = None,
+    rho: float | None = None,
 ) -> Verdict:
     """Judge a run from its per-agent final errors, per-step maximum error and undelayed reference.
 
@@ -115,14 +297,18 @@ def verdict(
     tolerance : float
     path_delays : ndarray (N,)
         κ_ir.
+    horizon : HorizonInfo, optional
+        The network's information horizon: with it the verdict is the one no longer run can
+        overturn (:func:`verdict_from_errors`, what :func:`delaysync.simulate` uses); without
+        it the bound alone at T is judged (the 0.1 rule, kept for callers without a tree).
+    rho : float, optional
+        ρ_network, for the settling window (:func:`~delaysync.analysis.horizon.settling_window`).
     """
-    steps = max_error.size - 1
     with np.errstate(all="ignore"):
         bound = error_bound(tolerance, reference)
     first_complete = int(np.max(path_delays))
-    sync = is_synchronized(errors_final, bound)
-    settle = settling_step(max_error, bound, first_complete) if sync else None
-    with np.errstate(all="ignore"):
-        peak = float(np.nanmax(max_error)) if np.any(~np.isnan(max_error)) else float("nan")
-    msg = _message(steps, first_complete, bound, errors_final, sync, settle)
-    return Verdict(sync, settle, bound, float(tolerance), peak, msg)
+    if horizon is None:
+        return _plain_verdict(errors_final, max_error, bound, tolerance, first_complete)
+    peak = _peak(max_error)
+    window = settling_window(rho, peak, bound, horizon.depth) if math.isfinite(bound) else settling_window(None, 0, 0)
+    return verdict_from_errors(max_error, bound, horizon, window, tolerance=tolerance)
