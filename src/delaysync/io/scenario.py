@@ -16,6 +16,7 @@ from .._validate import as_int, as_vector
 from ..errors import ScenarioError
 from ..models import Agent, Exosystem
 from ..network import Tree, generate
+from ..simulation.links import Links
 from .schema import NetworkSpec, ScenarioSpec
 from .toml import builtin_files, parse_toml, read_toml_source
 from .toml import builtin_text as _folder_text
@@ -71,6 +72,7 @@ class Scenario:
     initial_scale: float = 1.0
     description: str = ""
     spec: ScenarioSpec | None = field(default=None, repr=False)
+    links: Links | None = None  #: non-ideal links of the ``[links]`` table (None: ideal)
 
     @property
     def heterogeneous(self) -> bool:
@@ -119,6 +121,7 @@ class Scenario:
             progress=progress,
             memory_limit=memory_limit,
             engine=engine,
+            links=self.links,
         )
         res.scenario_name = self.name
         res.scenario_text = self.text
@@ -184,6 +187,7 @@ def build_scenario(spec: ScenarioSpec, text: str = "") -> Scenario:
         initial_scale=sim.initial_scale,
         description=spec.description,
         spec=spec,
+        links=spec.links,
     )
 
 

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from .._validate import as_float, as_int, as_matrix
 from ..errors import ScenarioError
 from ..models import Agent, Exosystem
+from ..simulation.links import Links
 from .toml import check_keys
 
 __all__ = [
@@ -31,7 +32,7 @@ __all__ = [
     "check_tolerance",
 ]
 
-TOP_KEYS = {"name", "description", "exosystem", "agent", "models", "network", "protocol", "simulation"}
+TOP_KEYS = {"name", "description", "exosystem", "agent", "models", "network", "protocol", "simulation", "links"}
 EXO_KEYS = {"A", "C", "x0"}
 AGENT_KEYS = {"A", "B", "C"}
 MODEL_KEYS = {"A", "B", "C", "Cm", "labels", "name"}
@@ -315,6 +316,7 @@ class ScenarioSpec:
     network: NetworkSpec
     simulation: SimulationSpec = field(default_factory=SimulationSpec)
     description: str = ""
+    links: Links | None = None  #: the optional ``[links]`` table (non-ideal links)
 
     @classmethod
     def from_dict(cls, d: dict, default_name: str = "scenario", error: type = ScenarioError) -> ScenarioSpec:
@@ -326,7 +328,8 @@ class ScenarioSpec:
         network = NetworkSpec.from_table(d["network"], error)
         simulation = SimulationSpec.from_table(d.get("simulation", {}), error)
         desc = _string(d.get("description", ""), "description", error)
-        return cls(name, system, network, simulation, desc)
+        links = Links.from_table(d["links"], "links", error) if "links" in d else None
+        return cls(name, system, network, simulation, desc, links)
 
     def to_dict(self) -> dict:
         """The scenario as a TOML table, in the order of the built-in files."""
@@ -340,4 +343,6 @@ class ScenarioSpec:
         if "protocol" in sys_d:
             d["protocol"] = sys_d["protocol"]
         d["simulation"] = self.simulation.to_dict()
+        if self.links is not None:
+            d["links"] = self.links.to_dict()
         return d

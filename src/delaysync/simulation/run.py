@@ -5,8 +5,7 @@ so the root and every other agent go through one code path (paper eqs. (zetabar2
 Delayed signals come from ring buffers of length max(κ)+1 and max(κ̂)+1, so memory is
 O(N · max delay), never O(N · T) unless trajectories are asked for. :func:`simulate` checks the
 options, pairs agents with their controllers, picks an engine from the registry within the
-memory available, runs it and judges the run (:func:`delaysync.analysis.verdict`) against the
-network's information horizon and ρ_network, so that no longer run can overturn the verdict.
+memory available, runs it and judges the run (:func:`delaysync.analysis.verdict`).
 """
 
 from __future__ import annotations
@@ -19,14 +18,13 @@ import numpy as np
 
 from .._validate import as_float, as_int, as_vector
 from ..analysis import verdict
-from ..analysis.cascade import CascadeCertificate, hop_gain, rho_network
-from ..analysis.horizon import HorizonInfo, Prediction, information_horizon, predict
 from ..closedloop import Group, make_groups
 from ..errors import DelaysyncError, ModelError
 from ..models import Exosystem
 from ..network import Tree
 from . import engines, memory
 from .engines import EngineInput, EngineOutput, compiled_memory
+from .links import Links, error_floor
 from .result import SimulationResult
 
 __all__ = ["simulate", "initial_states", "default_record", "DEFAULT_RECORD_LIMIT"]
@@ -87,7 +85,8 @@ def _record_indices(tree: Tree, record) -> np.ndarray:
     return np.array([_find_label(tree, lab, "record") for lab in record], dtype=np.int64)
 
 
-def _memory_spec(tree: Tree, groups: list[Group], steps: int, record_errors: bool, n_rec: int):
+def _memory_spec(tree: Tree, groups: list[Group], steps: int, record_errors: bool, n_rec: int, jitter: int = 0):
+    """The run's sizes; non-ideal links keep ``jitter`` (their hi) more samples in every ring."""
     return engines.MemorySpec(
         tree.n_agents,
         steps,
@@ -95,8 +94,8 @@ def _memory_spec(tree: Tree, groups: list[Group], steps: int, record_errors: boo
         max(g.controller.nc for g in groups),
         groups[0].agent.p,
         groups[0].controller.n_shared,
-        int(tree.delay.max()),
-        int(tree.protocol_delay.max()),
+        int(tree.delay.max()) + jitter,
+        int(tree.protocol_delay.max()) + jitter,
         record_errors,
         n_rec,
     )
@@ -120,9 +119,14 @@ def _choose_engine(engine: str, spec, limit: int) -> tuple[str, dict]:
     return engine, need
 
 
-def _compiled_options(groups, hetero: bool, nsig: int, spec, need: int, limit: int) -> dict:
+def _engine_module(name: str, links: Links | None):
+    """The engine module: the ideal one, or its variant for non-ideal links."""
+    return engines.get_engine(name) if links is None or links.ideal else engines.get_links_engine(name)
+
+
+def _compiled_options(groups, hetero: bool, nsig: int, spec, need: int, limit: int, links=None) -> dict:
     """Build the kernels (start-up, not timed) and the ring budget left by ``limit``."""
-    ec = engines.get_engine("compiled")
+    ec = _engine_module("compiled", links)
     ec.prepare(groups, hetero, nsig)
     D = max(spec.max_delay, spec.max_protocol_delay)
     rings = compiled_memory.ring_bytes(compiled_memory.history_rows_bound(spec.N), spec.p + spec.n_shared, 1 + D)
@@ -133,7 +137,8 @@ def _run_engine(name: str, requested: str, inp: EngineInput, spec, need: dict, l
     options = {}
     if name == "compiled":
         try:
-            options = _compiled_options(inp.groups, inp.hetero, inp.reference.shape[1], spec, need["compiled"], limit)
+            nsig = inp.reference.shape[1]
+            options = _compiled_options(inp.groups, inp.hetero, nsig, spec, need["compiled"], limit, inp.links)
         except DelaysyncError:
             raise
         except Exception as exc:  # pragma: no cover - a broken numba install
@@ -141,7 +146,7 @@ def _run_engine(name: str, requested: str, inp: EngineInput, spec, need: dict, l
                 raise DelaysyncError(f"engine 'compiled' could not build its kernels: {exc}") from exc
             name = "numpy"  # the compiled path is optional: numpy gives the same numbers
     with np.errstate(all="ignore"):  # overflow shows up as a non-finite error and a clear verdict
-        return engines.get_engine(name).run(inp, **options)
+        return _engine_module(name, inp.links).run(inp, **options)
 
 
 def _check_outputs(groups: list[Group], exosystem: Exosystem, hetero: bool) -> None:
@@ -151,72 +156,6 @@ def _check_outputs(groups: list[Group], exosystem: Exosystem, hetero: bool) -> N
     for g in groups:
         if g.agent.p != (exosystem.p if hetero else p):
             raise ModelError(f"{g.agent.name}.C has {g.agent.p} outputs; the exosystem has {exosystem.p}")
-
-
-@dataclass(frozen=True)
-class _Judged:
-    verdict: object
-    horizon: HorizonInfo
-    cascade: CascadeCertificate
-    prediction: Prediction | None
-
-
-def _prediction(tree, groups, cascade, horizon: HorizonInfo, max_error: np.ndarray, bound: float):
-    """The certificate's prediction of the settling step and transient (None when ρ ∉ (0, 1) or no error yet)."""
-    rho = cascade.rho_network
-    early = max_error[: horizon.max_path_delay + 1]
-    if not (0.0 < rho < 1.0 and np.isfinite(bound) and bound > 0 and np.any(np.isfinite(early))):
-        return None
-    e0 = float(np.nanmax(early))
-    if not (np.isfinite(e0) and e0 > 0):
-        return None
-    g = groups[cascade.worst_model]
-    gain = hop_gain(g.agent, g.controller, cascade.worst_coefficient)
-    return predict(rho, horizon.depth, horizon.horizon, bound, e0, gain, horizon.max_path_delay)
-
-
-def _judge(tree: Tree, groups: list[Group], out: EngineOutput, reference: np.ndarray, tolerance: float) -> _Judged:
-    """The verdict against the information horizon and the settling window from ρ_network."""
-    hinfo = information_horizon(tree)
-    cascade = rho_network(tree, groups)
-    v = verdict(
-        out.errors_final, out.max_error, reference, tolerance, tree.path_delays, horizon=hinfo, rho=cascade.rho_network
-    )
-    return _Judged(v, hinfo, cascade, _prediction(tree, groups, cascade, hinfo, out.max_error, v.bound))
-
-
-def _make_result(tree, protocol, opt, inp: EngineInput, out: EngineOutput, j: _Judged, secs, rec_idx, yr):
-    """The SimulationResult of a judged run."""
-    v = j.verdict
-    return SimulationResult(
-        labels=tree.labels,
-        path_delays=tree.path_delays,
-        steps=opt.steps,
-        error_kind="output" if inp.hetero else "state",
-        errors_final=out.errors_final,
-        max_error=out.max_error,
-        reference=inp.reference,
-        reference_output=yr,
-        tolerance=v.tolerance,
-        bound=v.bound,
-        synchronized=v.synchronized,
-        settling_step=v.settling_step,
-        transient_peak=v.transient_peak,
-        simulate_seconds=secs,
-        seed=opt.seed,
-        protocol_kind=protocol.kind,
-        message=v.message,
-        errors=out.errors,
-        recorded_labels=tuple(tree.labels[i] for i in rec_idx),
-        states=out.states,
-        outputs=out.outputs,
-        engine=out.engine,
-        extra={"setup_seconds": out.setup_seconds},
-        verdict=v,
-        horizon_info=j.horizon,
-        rho_network=j.cascade.rho_network,
-        prediction=j.prediction,
-    )
 
 
 def simulate(
@@ -236,6 +175,7 @@ def simulate(
     progress: Callable[[int, int], None] | None = None,
     memory_limit: int | None = None,
     engine: str = "auto",
+    links=None,
 ) -> SimulationResult:
     """Simulate the delayed closed loop for ``steps`` steps.
 
@@ -264,25 +204,78 @@ def simulate(
     memory_limit : int, optional
         Bytes the run may use (default: the memory available now).
     engine : {"auto", "numpy", "compiled"}
+    links : Links or dict, optional
+        Non-ideal links (jitter, loss; :mod:`delaysync.simulation.links`): adds ``error_floor`` and
+        ``best_lag_error``. Zero jitter and loss run the ideal path, bitwise.
     """
     opt = _check_options(steps, seed, history, tolerance)
+    lk = None if links is None else Links.from_table(links)
     groups = make_groups(tree, protocol, agents)
     hetero = protocol.heterogeneous
     _check_outputs(groups, exosystem, hetero)
     rec_idx = _record_indices(tree, record)
-    spec = _memory_spec(tree, groups, opt.steps, record_errors, rec_idx.size)
+    spec = _memory_spec(tree, groups, opt.steps, record_errors, rec_idx.size, 0 if lk is None else lk.hi)
     limit = memory.available_memory() if memory_limit is None else memory_limit
     name, need = _choose_engine(engine, spec, limit)
     X0 = initial_states(tree, groups, initial, opt.seed, initial_scale)
     with np.errstate(all="ignore"):  # x_r(k), y_r(k) for k = 0..T, computed once (O(T), not O(N·T))
         xr = exosystem.trajectory(0, opt.steps + 1)
         yr = xr @ exosystem.C.T
-    inp = EngineInput(tree, groups, X0, xr, yr, opt.steps, hetero, opt.history, rec_idx, record_errors, progress)
+    inp = EngineInput(tree, groups, X0, xr, yr, opt.steps, hetero, opt.history, rec_idx, record_errors, progress, lk)
     t0 = time.perf_counter()
     out = _run_engine(name, engine, inp, spec, need, limit)
     secs = time.perf_counter() - t0 - out.setup_seconds  # allocating the engine's buffers is start-up
-    j = _judge(tree, groups, out, inp.reference, opt.tolerance)
-    return _make_result(tree, protocol, opt, inp, out, j, secs, rec_idx, yr)
+    v = verdict(out.errors_final, out.max_error, inp.reference, opt.tolerance, tree.path_delays)
+    res = SimulationResult(
+        labels=tree.labels,
+        path_delays=tree.path_delays,
+        steps=opt.steps,
+        error_kind="output" if hetero else "state",
+        errors_final=out.errors_final,
+        max_error=out.max_error,
+        reference=inp.reference,
+        reference_output=yr,
+        tolerance=v.tolerance,
+        bound=v.bound,
+        synchronized=v.synchronized,
+        settling_step=v.settling_step,
+        transient_peak=v.transient_peak,
+        simulate_seconds=secs,
+        seed=opt.seed,
+        protocol_kind=protocol.kind,
+        message=v.message,
+        errors=out.errors,
+        recorded_labels=tuple(tree.labels[i] for i in rec_idx),
+        states=out.states,
+        outputs=out.outputs,
+        engine=out.engine,
+        extra={"setup_seconds": out.setup_seconds},
+    )
+    return res if lk is None else _with_links(res, lk, out)
+
+
+def _with_links(res: SimulationResult, links: Links, out: EngineOutput) -> SimulationResult:
+    """Add ``error_floor``, ``best_lag_error`` (the max over agents at T) and the links table to the result.
+
+    On non-ideal links an unsynchronized run's message gives the floor rather than a plain "not synchronized".
+    """
+    best = out.extra.pop("best_lag_errors", None)
+    best = res.errors_final if best is None else best  # ideal links: the window is the nominal lag alone
+    floor = error_floor(res.max_error)
+    worst = float(np.nanmax(best)) if np.any(np.isfinite(best)) else float("nan")
+    res.error_floor, res.best_lag_errors = floor, np.asarray(best)
+    res.extra.update(error_floor=_finite(floor), best_lag_error=_finite(worst), links=links.to_dict())
+    if not links.ideal and not res.synchronized and np.isfinite(floor):
+        res.message = (
+            f"non-ideal links (jitter {list(links.jitter)}, loss {links.loss:g}): steady-state error floor "
+            f"{floor:.3g} (max over the last quarter), best-lag error at T {worst:.3g}, bound {res.bound:.3g}"
+        )
+    return res
+
+
+def _finite(v: float) -> float | None:
+    return float(v) if np.isfinite(v) else None
+
 
 
 def default_record(tree: Tree, limit: int = DEFAULT_RECORD_LIMIT) -> Sequence | str:

@@ -25,6 +25,7 @@ __all__ = [
     "MemorySpec",
     "Schedule",
     "get_engine",
+    "get_links_engine",
     "estimate_memory",
     "compiled_available",
     "AUTO_MIN_AGENT_STEPS",
@@ -36,6 +37,8 @@ ENGINES = ("auto", "numpy", "compiled")
 AUTO_MIN_AGENT_STEPS = 2_000_000
 
 _MODULES = {"numpy": f"{__name__}.numpy_engine", "compiled": f"{__name__}.compiled"}
+#: the same engines on non-ideal links (jitter, loss): separate modules, the ideal paths stay untouched
+_LINK_MODULES = {"numpy": f"{__name__}.numpy_links", "compiled": f"{__name__}.compiled_links"}
 _ESTIMATORS = {"numpy": numpy_engine.estimate_memory, "compiled": compiled_memory.estimate_memory}
 
 
@@ -44,6 +47,13 @@ def get_engine(name: str) -> ModuleType:
     if name not in _MODULES:
         raise DelaysyncError(f"simulation.engine must be one of {', '.join(ENGINES)}; got {name!r}")
     return importlib.import_module(_MODULES[name])
+
+
+def get_links_engine(name: str) -> ModuleType:
+    """The engine ``name`` for non-ideal links (:mod:`delaysync.simulation.links`); same interface."""
+    if name not in _LINK_MODULES:
+        raise DelaysyncError(f"simulation.engine must be one of {', '.join(ENGINES)}; got {name!r}")
+    return importlib.import_module(_LINK_MODULES[name])
 
 
 def estimate_memory(name: str, spec: MemorySpec) -> int:

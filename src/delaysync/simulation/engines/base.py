@@ -32,6 +32,8 @@ class EngineInput:
         Internal indices whose trajectories are recorded.
     record_errors : bool
     progress : callable(k, T) or None
+    links : Links or None
+        Non-ideal links (:mod:`delaysync.simulation.links`); None or ideal links take the ideal path.
     """
 
     tree: object
@@ -45,6 +47,7 @@ class EngineInput:
     rec_idx: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     record_errors: bool = False
     progress: Callable[[int, int], None] | None = None
+    links: object = None
 
     @property
     def reference(self) -> np.ndarray:

@@ -1,0 +1,118 @@
+"""The time-major numpy engine on non-ideal links (jitter, loss; :mod:`delaysync.simulation.links`).
+
+The same loop as :mod:`.numpy_engine` (whose helpers it uses), except for what a receiver reads:
+per link and channel a *held sample* (its send step and value) replaces the gather at k − κ.
+At step k the candidates are the samples s = k − κ − d, d = lo .. hi (older ones arrived earlier
+and were accepted or superseded then); the newest one that has arrived (δ(s) ≤ d) and was not
+lost replaces the held one if it is newer. The rings hold κ + hi + 1 samples. Draws come from
+:func:`~delaysync.simulation.links.draws_array`, the vectorised :func:`link_draws`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..links import Links, best_lag_errors, draws_array, link_keys
+from .base import EngineInput, EngineOutput
+from .numpy_engine import _advance, _error_norms, _group_matrices, _initial_W, _layout, _Recorder
+
+__all__ = ["NAME", "run"]
+
+NAME = "numpy"
+
+
+class _Channel:
+    """One channel of every link: nominal delays, draw keys, ring buffer and held samples."""
+
+    def __init__(self, kap: np.ndarray, keys: np.ndarray, hi: int, dim: int, Nn: int):
+        self.kap, self.keys = kap, keys
+        self.L = int(kap.max()) + hi + 1 if kap.size else hi + 1
+        self.Nn = Nn
+        self.buf = np.zeros((dim, self.L * Nn))  # node j at slot s sits in column s·Nn + j (node 0 = exosystem)
+        self.held_s = np.full(kap.size, -1, np.int64)
+        self.held = np.zeros((dim, kap.size))
+
+    def write(self, k: int, own: np.ndarray, exo) -> None:
+        s = (k % self.L) * self.Nn
+        self.buf[:, s + 1 : s + self.Nn] = own
+        self.buf[:, s] = exo
+
+    def hold_initial(self, par_node: np.ndarray) -> None:
+        """history = "initial": before any arrival the receiver holds the sender's value at step 0."""
+        self.held[:] = self.buf[:, par_node]
+
+    def receive(self, k: int, links: Links, par_node: np.ndarray) -> np.ndarray:
+        """The held values after the arrivals of step k (newest arrived sample wins)."""
+        base = k - self.kap
+        best = np.full(self.kap.size, -1, np.int64)
+        for d in range(links.hi, links.lo - 1, -1):  # the smallest d that arrived wins: the largest s
+            s = base - d
+            ok = (s >= 0) & (s > self.held_s)
+            if not ok.any():
+                continue
+            delta, lost = draws_array(links, self.keys, np.maximum(s, 0))
+            ok &= (delta <= d) & ~lost
+            best = np.where(ok, s, best)
+        idx = np.flatnonzero(best >= 0)
+        if idx.size:
+            s_new = best[idx]
+            self.held[:, idx] = self.buf[:, (s_new % self.L) * self.Nn + par_node[idx]]
+            self.held_s[idx] = s_new
+        return self.held
+
+
+def run(inp: EngineInput) -> EngineOutput:
+    """Run the closed loop on the links ``inp.links``; as :func:`.numpy_engine.run` plus ``best_lag_error``."""
+    tree, groups, steps, links = inp.tree, inp.groups, inp.steps, inp.links
+    N = tree.n_agents
+    perm, pos, par_node, bounds = _layout(tree, groups)
+    p, nxi = groups[0].agent.p, groups[0].controller.n_shared
+    c = tree.coefficients[perm][None, :]
+    pd = tree.path_delays[perm]
+    pd_max = int(pd.max())
+    keys = link_keys(links.seed, perm)  # link i is the link into internal agent i
+    chy = _Channel(tree.delay[perm], keys[:, 0], links.hi, p, N + 1)
+    chx = _Channel(tree.protocol_delay[perm], keys[:, 1], links.hi, nxi, N + 1)
+    mats = [_group_matrices(g) for g in groups]
+    W = _initial_W(groups, inp.X0)
+    Wn, tmp = [np.empty_like(w) for w in W], [np.empty_like(w) for w in W]
+    yxi = np.empty((p + nxi, N))
+    zbar, zhat = np.empty((p, N)), np.empty((nxi, N))
+    refT = np.ascontiguousarray(inp.reference.T)
+    yrT = np.ascontiguousarray(inp.yr.T)
+    rec = _Recorder(inp, pos, bounds, p)
+    max_error = np.full(steps + 1, np.nan)
+    n0 = groups[0].agent.n
+    tick = max(1, steps // 100)
+    diff, sq = np.empty((refT.shape[0], N)), np.empty(N)
+    for k in range(steps + 1):
+        for gi, (w, m) in enumerate(zip(W, mats)):
+            np.matmul(m[3], w, out=yxi[:, bounds[gi] : bounds[gi + 1]])
+        y, xi = yxi[:p], yxi[p:]
+        chy.write(k, y, yrT[:, k])
+        chx.write(k, xi, 0.0)
+        if k == 0 and inp.history == "initial":
+            chy.hold_initial(par_node)
+            chx.hold_initial(par_node)
+        sig = y if inp.hetero else W[0][:n0]
+        nrm = _error_norms(k, sig, refT, pd, pd_max, diff, sq, max_error)
+        rec.record(k, nrm, y, W)
+        if k == steps:
+            errors_final = nrm[pos].copy()
+            sig_T = np.ascontiguousarray(sig[:, pos].T)
+            break
+        np.subtract(y, chy.receive(k, links, par_node), out=zbar)
+        zbar *= c
+        np.subtract(xi, chx.receive(k, links, par_node), out=zhat)
+        zhat *= c
+        _advance(W, Wn, mats, tmp, bounds, zbar, zhat)
+        W, Wn = Wn, W
+        if inp.progress is not None and k % tick == 0:
+            inp.progress(k, steps)
+    if inp.progress is not None:
+        inp.progress(steps, steps)
+    best = best_lag_errors(sig_T, inp.reference, tree.path_delays, tree.depths, links.lo, links.hi)
+    extra = {"best_lag_errors": best}
+    return EngineOutput(
+        errors_final, max_error, NAME, errors=rec.errors, states=rec.states, outputs=rec.outputs, extra=extra
+    )
