@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._version import __version__
-from ..analysis import Verdict
+from ..analysis import HorizonInfo, Prediction, Verdict, roundoff_floor
 from ..errors import DelaysyncError
 
 __all__ = ["SimulationResult"]
@@ -36,6 +36,15 @@ class SimulationResult:
         ‖e_i(k)‖ for every agent and step (NaN where k < κ_ir), only when asked for.
     recorded_labels, states, outputs
         Recorded trajectories (states padded with NaN to the largest n) for the labels asked for.
+    verdict : Verdict
+        The whole verdict (status, settling window, steps needed, round-off floor); built from
+        the plain fields when not given.
+    horizon_info : HorizonInfo or None
+        The information horizon of the network: which channel of which agent delivers last.
+    rho_network : float or None
+        The exact spectral radius of the delayed closed loop's error dynamics on this network.
+    prediction : Prediction or None
+        What the certificate predicts for this run (settling step, transient bound).
     """
 
     labels: tuple
@@ -68,13 +77,38 @@ class SimulationResult:
     #: min over the jitter window's lags ℓ of ‖e_i(T)‖ against ref(T − ℓ) (:mod:`delaysync.simulation.links`)
     error_floor: float | None = None
     best_lag_errors: np.ndarray | None = None
+    verdict: Verdict | None = None
+    horizon_info: HorizonInfo | None = None
+    rho_network: float | None = None
+    prediction: Prediction | None = None
+
+    def __post_init__(self):
+        if self.verdict is None:  # a result built by hand (0.1 style): its verdict from its fields
+            status = "synchronized" if self.synchronized else ""
+            self.verdict = Verdict(
+                self.synchronized,
+                self.settling_step,
+                self.bound,
+                self.tolerance,
+                self.transient_peak,
+                self.message,
+                status,
+                roundoff_floor=roundoff_floor(self.transient_peak),
+            )
 
     @property
-    def verdict(self) -> Verdict:
-        """The run's verdict as one typed value."""
-        return Verdict(
-            self.synchronized, self.settling_step, self.bound, self.tolerance, self.transient_peak, self.message
-        )
+    def information_horizon(self) -> int | None:
+        """H = max_i H_i: the last step at which an agent receives a signal for the first time."""
+        return None if self.horizon_info is None else self.horizon_info.horizon
+
+    @property
+    def roundoff_floor(self) -> float:
+        """≈ 100·ε·max(peak, 1): the smallest error float64 resolves after this run's transient."""
+        return self.verdict.roundoff_floor
+
+    @property
+    def settling_window(self) -> int:
+        return self.verdict.window
 
     @property
     def n_agents(self) -> int:
@@ -115,7 +149,20 @@ class SimulationResult:
         if self.n_agents <= errors_limit:
             out["errors_final"] = {str(lab): _num(v) for lab, v in zip(self.labels, self.errors_final)}
         out.update(self.extra)
+        out.update(self._horizon_summary())
         return out
+
+    def _horizon_summary(self) -> dict:
+        """SPEC §7: the information horizon, round-off floor, verdict and the certificate's prediction."""
+        p = self.prediction
+        return {
+            "information_horizon": self.information_horizon,
+            "settling_window": self.settling_window,
+            "roundoff_floor": _num(self.roundoff_floor),
+            "verdict": self.verdict.status,
+            "rho_network": None if self.rho_network is None else _num(self.rho_network),
+            "predicted_settling_step": None if p is None else p.settling_step,
+        }
 
 
 def _num(v) -> float | None:

@@ -5,7 +5,8 @@ so the root and every other agent go through one code path (paper eqs. (zetabar2
 Delayed signals come from ring buffers of length max(κ)+1 and max(κ̂)+1, so memory is
 O(N · max delay), never O(N · T) unless trajectories are asked for. :func:`simulate` checks the
 options, pairs agents with their controllers, picks an engine from the registry within the
-memory available, runs it and judges the run (:func:`delaysync.analysis.verdict`).
+memory available, runs it and judges the run (:func:`delaysync.analysis.verdict`) against the
+network's information horizon and ρ_network, so that no longer run can overturn the verdict.
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ import numpy as np
 
 from .._validate import as_float, as_int, as_vector
 from ..analysis import verdict
+from ..analysis.cascade import CascadeCertificate, hop_gain, rho_network
+from ..analysis.horizon import HorizonInfo, Prediction, information_horizon, predict
 from ..closedloop import Group, make_groups
 from ..errors import DelaysyncError, ModelError
 from ..models import Exosystem
@@ -158,6 +161,72 @@ def _check_outputs(groups: list[Group], exosystem: Exosystem, hetero: bool) -> N
             raise ModelError(f"{g.agent.name}.C has {g.agent.p} outputs; the exosystem has {exosystem.p}")
 
 
+@dataclass(frozen=True)
+class _Judged:
+    verdict: object
+    horizon: HorizonInfo
+    cascade: CascadeCertificate
+    prediction: Prediction | None
+
+
+def _prediction(tree, groups, cascade, horizon: HorizonInfo, max_error: np.ndarray, bound: float):
+    """The certificate's prediction of the settling step and transient (None when ρ ∉ (0, 1) or no error yet)."""
+    rho = cascade.rho_network
+    early = max_error[: horizon.max_path_delay + 1]
+    if not (0.0 < rho < 1.0 and np.isfinite(bound) and bound > 0 and np.any(np.isfinite(early))):
+        return None
+    e0 = float(np.nanmax(early))
+    if not (np.isfinite(e0) and e0 > 0):
+        return None
+    g = groups[cascade.worst_model]
+    gain = hop_gain(g.agent, g.controller, cascade.worst_coefficient)
+    return predict(rho, horizon.depth, horizon.horizon, bound, e0, gain, horizon.max_path_delay)
+
+
+def _judge(tree: Tree, groups: list[Group], out: EngineOutput, reference: np.ndarray, tolerance: float) -> _Judged:
+    """The verdict against the information horizon and the settling window from ρ_network."""
+    hinfo = information_horizon(tree)
+    cascade = rho_network(tree, groups)
+    v = verdict(
+        out.errors_final, out.max_error, reference, tolerance, tree.path_delays, horizon=hinfo, rho=cascade.rho_network
+    )
+    return _Judged(v, hinfo, cascade, _prediction(tree, groups, cascade, hinfo, out.max_error, v.bound))
+
+
+def _make_result(tree, protocol, opt, inp: EngineInput, out: EngineOutput, j: _Judged, secs, rec_idx, yr):
+    """The SimulationResult of a judged run."""
+    v = j.verdict
+    return SimulationResult(
+        labels=tree.labels,
+        path_delays=tree.path_delays,
+        steps=opt.steps,
+        error_kind="output" if inp.hetero else "state",
+        errors_final=out.errors_final,
+        max_error=out.max_error,
+        reference=inp.reference,
+        reference_output=yr,
+        tolerance=v.tolerance,
+        bound=v.bound,
+        synchronized=v.synchronized,
+        settling_step=v.settling_step,
+        transient_peak=v.transient_peak,
+        simulate_seconds=secs,
+        seed=opt.seed,
+        protocol_kind=protocol.kind,
+        message=v.message,
+        errors=out.errors,
+        recorded_labels=tuple(tree.labels[i] for i in rec_idx),
+        states=out.states,
+        outputs=out.outputs,
+        engine=out.engine,
+        extra={"setup_seconds": out.setup_seconds},
+        verdict=v,
+        horizon_info=j.horizon,
+        rho_network=j.cascade.rho_network,
+        prediction=j.prediction,
+    )
+
+
 def simulate(
     tree: Tree,
     protocol,
@@ -225,32 +294,8 @@ def simulate(
     t0 = time.perf_counter()
     out = _run_engine(name, engine, inp, spec, need, limit)
     secs = time.perf_counter() - t0 - out.setup_seconds  # allocating the engine's buffers is start-up
-    v = verdict(out.errors_final, out.max_error, inp.reference, opt.tolerance, tree.path_delays)
-    res = SimulationResult(
-        labels=tree.labels,
-        path_delays=tree.path_delays,
-        steps=opt.steps,
-        error_kind="output" if hetero else "state",
-        errors_final=out.errors_final,
-        max_error=out.max_error,
-        reference=inp.reference,
-        reference_output=yr,
-        tolerance=v.tolerance,
-        bound=v.bound,
-        synchronized=v.synchronized,
-        settling_step=v.settling_step,
-        transient_peak=v.transient_peak,
-        simulate_seconds=secs,
-        seed=opt.seed,
-        protocol_kind=protocol.kind,
-        message=v.message,
-        errors=out.errors,
-        recorded_labels=tuple(tree.labels[i] for i in rec_idx),
-        states=out.states,
-        outputs=out.outputs,
-        engine=out.engine,
-        extra={"setup_seconds": out.setup_seconds},
-    )
+    j = _judge(tree, groups, out, inp.reference, opt.tolerance)
+    res = _make_result(tree, protocol, opt, inp, out, j, secs, rec_idx, yr)
     return res if lk is None else _with_links(res, lk, out)
 
 
@@ -275,7 +320,6 @@ def _with_links(res: SimulationResult, links: Links, out: EngineOutput) -> Simul
 
 def _finite(v: float) -> float | None:
     return float(v) if np.isfinite(v) else None
-
 
 
 def default_record(tree: Tree, limit: int = DEFAULT_RECORD_LIMIT) -> Sequence | str:
