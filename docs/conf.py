@@ -145,7 +145,7 @@ intersphinx_timeout = 5
 # Sections of the API page; a public name missing here lands in "Other names", so a name added
 # to delaysync.__all__ appears in the index without anyone editing the docs.
 API_SECTIONS = [
-    ("Models", "Agents (Assumption 1/2) and the exosystem.", ["Agent", "Exosystem"]),
+    ("Models", "Agents (eqs. (1) and (37)) and the exosystem (eq. (2)).", ["Agent", "Exosystem"]),
     (
         "Networks",
         "Directed spanning trees with per-link delays κ, κ̂ and the root delay κ_1r.",
@@ -153,26 +153,32 @@ API_SECTIONS = [
     ),
     (
         "Design",
-        "Protocols 1–3 from the agent model(s) alone.",
+        "Protocols 1–3 from the agent model(s) alone, returned in the generic form (13).",
         [
             "design",
             "design_heterogeneous",
-            "Protocol",
             "HomogeneousProtocol",
             "HeterogeneousProtocol",
+            "DesignedProtocol",
             "GenericController",
         ],
     ),
     (
-        "Simulation and verification",
-        "The delayed closed loop, the verdict and the certificate.",
-        ["simulate", "SimulationResult", "certify"],
+        "Closed loop",
+        "One agent closed with its protocol, and the groups of agents that share a local loop.",
+        ["local_loop", "make_groups"],
     ),
     (
-        "Scenarios and figures",
-        "TOML scenarios and figures of the paper's kind.",
-        ["load_scenario", "Scenario", "plot_result"],
+        "Simulation and verification",
+        "The delayed closed loop, the verdict, the certificate and the per-hop amplification.",
+        ["simulate", "SimulationResult", "Verdict", "certify", "Certificate", "hop_amplification", "Amplification"],
     ),
+    (
+        "Scenarios and sweeps",
+        "TOML scenarios and sweeps of random trials (the files of ``delaysync run`` and ``delaysync sweep``).",
+        ["load_scenario", "Scenario", "load_sweep", "run_sweep", "TrialRow", "SweepSummary"],
+    ),
+    ("Figures", "Figures of the paper's kind, and the sweep's figure.", ["plot_result", "plot_sweep"]),
     (
         "Errors",
         "Every error a user can cause is a DelaysyncError with a one-line message.",

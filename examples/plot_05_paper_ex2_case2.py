@@ -16,11 +16,9 @@ The figure shows each output component of every agent with the reference
 # %%
 # Load the built-in scenario and design its protocol. The design sees the agent model(s)
 # and the exosystem only; the tree and its delays are used by the simulation alone.
-from delaysync.analysis import certify  # API: ds.certify
-from delaysync.plotting import plot_result  # API: ds.plot_result
-from delaysync.scenarios import load_scenario  # API: ds.load_scenario
+import delaysync as ds
 
-sc = load_scenario("paper-ex2-case2")
+sc = ds.load_scenario("paper-ex2-case2")
 protocol = sc.design()
 print(sc.description)
 print("K =", protocol.K.round(4).tolist())
@@ -28,20 +26,17 @@ print("H =", protocol.H.round(4).tolist())
 print("target: n_q =", protocol.target.n_q, ", A =", protocol.target.A.tolist())
 
 # %%
-# The network: path delays :math:`\kappa_{ir}` and the certificate of ``delaysync check``.
+# The network: path delays :math:`\kappa_{ir}` and the certificate of ``delaysync check``
+# (:func:`delaysync.certify`; ``rho_network`` is the spectral radius of the whole delayed
+# error cascade, :ref:`theory-certificate`).
 print(dict(zip(sc.tree.labels, sc.tree.path_delays.tolist())))
-cert = certify(sc.tree, protocol, sc.agents_arg())
-for key in (
-    "rho_A_minus_BK",
-    "rho_A_minus_HC",
-    "max_dbar_ii_times_rho_A",
-    "rho_closed_loop_delay_free",
-):
-    print(f"{key:28s} {cert[key]:.4g}  (< 1 required)")
-print("conditions met:", cert["conditions_met"])
+cert = ds.certify(sc.tree, protocol, sc.agents_arg())
+for name in ("rho_A_minus_BK", "rho_A_minus_HC", "max_dbar_ii_times_rho_A", "rho_network"):
+    print(f"{name:24s} {getattr(cert, name):.4g}  (< 1 required)")
+print("conditions met:", cert.conditions_met)
 
 # %%
 # Simulate, recording every agent, and draw the figure.
 res = sc.simulate(protocol, record="all")
 print(res.message)
-fig = plot_result(res, sc.tree, title=f"paper-ex2-case2: {res.message}")
+fig = ds.plot_result(res, sc.tree, title=f"paper-ex2-case2: {res.message}")

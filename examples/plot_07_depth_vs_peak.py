@@ -15,7 +15,6 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import delaysync as ds
-from delaysync.sweep import hop_amplification  # API: may move
 
 s = np.sqrt(3) / 2
 A = [[0.5, 1, 1], [0, s, -0.5], [0, 0.5, s]]
@@ -37,11 +36,11 @@ peak = np.nanmax(res.errors, axis=0)  # per agent, over k ≥ κ_ir
 # %%
 # The prediction: γ is the largest spectral radius of one hop's transfer matrix over the
 # frequency and the relative phase of the two channels (unit weights: c = 1/3).
-amp = hop_amplification(protocol, weights=[1.0])
-gamma = amp["growth_rate"]
-equal = amp["growth_rate_equal_delays"]
+amp = ds.hop_amplification(protocol, weights=[1.0])
+gamma = amp.growth_rate
+equal = amp.growth_rate_equal_delays
 print(
-    f"per-hop: H∞ norm {amp['hinf']:.3g}, growth rate γ = {gamma:.3g}, "
+    f"per-hop: H∞ norm {amp.hinf:.3g}, growth rate γ = {gamma:.3g}, "
     f"with κ = κ̂ on every link: {equal:.3g}"
 )
 

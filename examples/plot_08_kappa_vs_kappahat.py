@@ -15,17 +15,16 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import delaysync as ds
-from delaysync.sweep import hop_amplification  # API: may move
 
 s = np.sqrt(3) / 2
 agent = ds.Agent([[0.5, 1, 1], [0, s, -0.5], [0, 0.5, s]], [[1], [1], [0]], [[1, 0, 1]])
 protocol = ds.design(agent, K=[[0.0695, 1.7625, 1.2051]], H=[[1.4327], [0.4143], [0.6993]])
 exo = ds.Exosystem.for_agent(agent, x0=[0.3, 0.1, 0.1])
 
-amp = hop_amplification(protocol, weights=[1.0])
+amp = ds.hop_amplification(protocol, weights=[1.0])
 print(
-    f"predicted per-hop growth: κ ≠ κ̂ up to {amp['growth_rate']:.3g}, "
-    f"κ = κ̂ {amp['growth_rate_equal_delays']:.3g}"
+    f"predicted per-hop growth: κ ≠ κ̂ up to {amp.growth_rate:.3g}, "
+    f"κ = κ̂ {amp.growth_rate_equal_delays:.3g}"
 )
 
 # %%

@@ -14,9 +14,6 @@ function :math:`(z - b)/z^2`, so its invariant zero is :math:`b`.
 
 # %%
 import delaysync as ds
-from delaysync.design_heterogeneous import (
-    design_heterogeneous,
-)  # API: ds.design_heterogeneous?
 
 exo = ds.Exosystem(
     [[0, 1, 0], [0, 0, 1], [1, -1, 1]], [[1, 0, 0]], x0=[0.3, 0.1, 0.1]
@@ -30,7 +27,7 @@ def agent_with_zero(b):
 # %%
 # A zero at 2: refused, with the reason.
 try:
-    design_heterogeneous([agent_with_zero(2.0)], exo)
+    ds.design_heterogeneous([agent_with_zero(2.0)], exo)
 except ds.DesignError as err:
     print(f"{type(err).__name__}: {err}")
 
@@ -41,14 +38,14 @@ example2_triple_integrator = ds.Agent(
     [[0, 1, 0], [0, 0, 1], [0, 0, 0]], [[0], [0], [1]], [[1, 0, 0]], name="type-b"
 )
 try:
-    design_heterogeneous([example2_triple_integrator, agent_with_zero(-1.0)], exo)
+    ds.design_heterogeneous([example2_triple_integrator, agent_with_zero(-1.0)], exo)
 except ds.DesignError as err:
     print(f"{type(err).__name__}: {err}")
 
 # %%
 # A zero at 0.5 is inside the unit disc: the design goes through, and the pre-compensator
 # records the zero it had to keep as a hidden (decaying) mode.
-protocol = design_heterogeneous([example2_triple_integrator, agent_with_zero(0.5)], exo)
+protocol = ds.design_heterogeneous([example2_triple_integrator, agent_with_zero(0.5)], exo)
 for pre, model in zip(protocol.precompensators, protocol.models):
     print(
         model.name,
@@ -57,5 +54,8 @@ for pre, model in zip(protocol.precompensators, protocol.models):
         "invariant zeros",
         pre.zeros.round(6).tolist(),
     )
-for row in protocol.verify():
-    print(row)
+for check in protocol.check_models():
+    print(
+        f"{check.model}: max |G_compensated - G_target| = {check.tf_deviation:.1e}, "
+        f"hidden modes rho = {check.hidden_spectral_radius:.3g}"
+    )

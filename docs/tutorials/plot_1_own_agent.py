@@ -17,7 +17,6 @@ import numpy as np
 from scipy.signal import cont2discrete
 
 import delaysync as ds
-from delaysync.plotting import plot_result  # API: ds.plot_result
 
 w0, dt = 1.0, 0.2
 Ac = np.array([[0.0, 1.0], [-(w0**2), 0.0]])
@@ -99,7 +98,7 @@ print("settling step", res.settling_step, "| transient peak", round(res.transien
 # The figure: each state component of the recorded agents with the reference (dashed), the
 # errors :math:`\|e_i(k)\| = \|x_i(k) - x_r(k - \kappa_{ir})\|` on a log scale, and the tree (too
 # large to draw with its delays here, so it is summarised).
-fig = plot_result(res, tree, title="50 sampled oscillators, Protocol 2")
+fig = ds.plot_result(res, tree, title="50 sampled oscillators, Protocol 2")
 
 # %%
 # The summary that ``delaysync run --json`` prints is available as a dict:

@@ -15,7 +15,6 @@ import networkx as nx
 import numpy as np
 
 import delaysync as ds
-from delaysync.plotting import plot_result  # API: ds.plot_result
 
 G = nx.DiGraph()
 G.add_edge("leader", "north", delay=2, protocol_delay=2)
@@ -47,7 +46,7 @@ protocol = ds.design(agent, K=[[0.0695, 1.7625, 1.2051]], H=[[1.4327], [0.4143],
 exo = ds.Exosystem.for_agent(agent, x0=[0.3, 0.1, 0.1])
 res = ds.simulate(tree, protocol, exo, steps=150, record="all", seed=1)
 print(res.message)
-fig = plot_result(res, tree, title="a networkx tree with named agents")
+fig = ds.plot_result(res, tree, title="a networkx tree with named agents")
 
 # %%
 # What is not a directed spanning tree is refused

@@ -17,10 +17,6 @@ message says and what to change.
 import numpy as np
 
 import delaysync as ds
-from delaysync.design_heterogeneous import (
-    design_heterogeneous,
-)  # API: ds.design_heterogeneous?
-from delaysync.plotting import plot_result  # API: ds.plot_result
 
 th = 0.15
 Ar = np.array([[np.cos(th), np.sin(th), 0], [-np.sin(th), np.cos(th), 0], [0, 0, 1.0]])
@@ -66,7 +62,7 @@ models = [carts, actuated, chain]
 # The design takes the distinct models and the exosystem — nothing about the network. Step 1
 # chooses the uniform rank :math:`n_q` from the models' largest infinite-zero order and the
 # exosystem's observability indices.
-protocol = design_heterogeneous(models, exo)
+protocol = ds.design_heterogeneous(models, exo)
 tgt = protocol.target
 print(
     f"target model: n_q = {tgt.n_q}, {tgt.A.shape[0]} states, "
@@ -81,10 +77,13 @@ for model, pre in zip(protocol.models, protocol.precompensators):
     )
 
 # %%
-# ``verify()`` checks Step 2's claim for every model: the compensated agent's transfer matrix
+# ``check_models()`` checks Step 2's claim for every model: the compensated agent's transfer matrix
 # from :math:`v` to :math:`y` equals the target's, and the modes it hides are Schur.
-for row in protocol.verify():
-    print(row)
+for check in protocol.check_models():
+    print(
+        f"{check.model:9s} max |G_compensated - G_target| = {check.tf_deviation:.1e}, "
+        f"hidden modes rho = {check.hidden_spectral_radius:.3g}"
+    )
 
 # %%
 # Simulate on a random tree
@@ -103,7 +102,7 @@ res = ds.simulate(
     seed=0,
 )
 print(res.message)
-fig = plot_result(res, tree, title="three MIMO agent types, Protocol 3")
+fig = ds.plot_result(res, tree, title="three MIMO agent types, Protocol 3")
 
 # %%
 # Reading a refusal
@@ -116,7 +115,7 @@ fig = plot_result(res, tree, title="three MIMO agent types, Protocol 3")
 
 def refusal(models, exo, **kw):
     try:
-        design_heterogeneous(models, exo, **kw)
+        ds.design_heterogeneous(models, exo, **kw)
     except ds.DelaysyncError as err:
         print(f"{type(err).__name__}: {err}")
 

@@ -22,7 +22,6 @@ import time
 import numpy as np
 
 import delaysync as ds
-from delaysync.plotting import plot_result  # API: ds.plot_result
 
 N = 20_000  # the page is built with 20 000 agents; the tutorial is about N = 1_000_000
 
@@ -71,7 +70,7 @@ print(
 
 # %%
 # For trees this large the figure summarises the tree instead of drawing it.
-fig = plot_result(res, tree, title=f"{N} agents on a random recursive tree")
+fig = ds.plot_result(res, tree, title=f"{N} agents on a random recursive tree")
 
 # %%
 # From the command line

@@ -28,16 +28,9 @@ import tempfile
 import time
 from pathlib import Path
 
-import matplotlib.pyplot as plt
-
-from delaysync.scenarios import load_scenario  # API: ds.load_scenario
-from delaysync.sweep import (
-    load_sweep,
-    plot_sweep,
-    rerun_trial,
-    run_sweep,
-    summarize,
-)  # API: may move
+import delaysync as ds
+from delaysync.plotting import sweep_figure
+from delaysync.sweep import rerun_trial, summarize
 
 work = Path(tempfile.mkdtemp(prefix="delaysync-sweep-"))
 sweep_file = work / "small-sweep.toml"
@@ -117,20 +110,20 @@ print("exit code", done.returncode, "| rows now:", rows_in(table))
 # %%
 # The same in Python, on a local Dask cluster
 # -------------------------------------------
-# :func:`run_sweep` takes ``scheduler=ADDRESS`` (the CLI's ``--scheduler``) to send the batches
+# :func:`delaysync.run_sweep` takes ``scheduler=ADDRESS`` (the CLI's ``--scheduler``) to send the batches
 # to a Dask distributed cluster (extra ``dask``). A local cluster with two in-process workers
 # stands in for a real one here; for a remote cluster pass its ``tcp://host:8786`` address. (A
 # local cluster of worker *processes* works too, inside the usual
 # ``if __name__ == "__main__":`` guard that multiprocessing needs.)
 from distributed import LocalCluster  # noqa: E402
 
-sw = load_sweep(sweep_file)
+sw = ds.load_sweep(sweep_file)
 protocol = sw.scenario.design()  # once, from the model alone
 with LocalCluster(
     n_workers=2, threads_per_worker=1, processes=False, dashboard_address=":0"
 ) as cluster:
     print("cluster at", cluster.scheduler_address)
-    rows = run_sweep(
+    rows = ds.run_sweep(
         sw, work / "dask.csv", scheduler=cluster.scheduler_address, protocol=protocol
     )
 
@@ -158,9 +151,7 @@ print(
 # ``hop_amplification`` is the per-hop gain of the designed protocol (:ref:`theory-transients`)
 # over the weights' range; ``observed_growth_per_hop`` is the growth of the largest transient
 # peak with depth that the trials showed.
-from delaysync.sweep import hop_amplification  # noqa: E402  # API: may move
-
-amp = hop_amplification(protocol, [0.5, 1.0, 2.0])
+amp = ds.hop_amplification(protocol, [0.5, 1.0, 2.0])
 summary = summarize(sw, rows, amp)
 for key in (
     "trials",
@@ -172,27 +163,22 @@ for key in (
     "worst_error_over_bound",
     "observed_growth_per_hop",
 ):
-    print(f"{key:24s} {summary[key]}")
+    print(f"{key:24s} {getattr(summary, key)}")
 print(
     "predicted growth rate per hop:",
-    round(amp["growth_rate"], 3),
+    round(amp.growth_rate, 3),
     "| H∞ norm:",
-    round(amp["hinf"], 3),
+    round(amp.hinf, 3),
 )
 
 # %%
 # The sweep's figure: settling step against depth × max delay, final error against
 # :math:`N`, transient peak against depth with the fitted and the predicted growth.
-png = work / "small-sweep.png"
-plot_sweep(
-    rows,
-    png,
-    amp,
-    title=f"small-sweep: {summary['synchronized']}/{summary['trials']} synchronized",
-)
-fig, ax = plt.subplots(figsize=(16, 4.8), layout="constrained")
-ax.imshow(plt.imread(png))
-ax.set_axis_off()
+# ``ds.plot_sweep(rows, "small-sweep.png", amp)`` writes it to a file (the CLI's ``--plot``);
+# :func:`delaysync.plotting.sweep_figure` returns the figure itself.
+title = f"small-sweep: {summary.synchronized}/{summary.trials} synchronized"
+ds.plot_sweep(rows, work / "small-sweep.png", amp, title=title)
+fig = sweep_figure(rows, amp, title=title)
 
 # %%
 # Re-run one trial alone
@@ -202,8 +188,8 @@ ax.set_axis_off()
 # for number:
 row, text = rerun_trial(sw, 17, protocol)
 (work / "trial17.toml").write_text(text, encoding="utf-8")
-res = load_scenario(work / "trial17.toml").simulate()
+res = ds.load_scenario(work / "trial17.toml").simulate()
 print(
-    f"trial 17: {row['generator']} tree, N = {row['N']}, final error {row['final_error']:.3e}; "
+    f"trial 17: {row.generator} tree, N = {row.N}, final error {row.final_error:.3e}; "
     f"as a scenario: {res.max_error_final:.3e}"
 )

@@ -19,7 +19,6 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import delaysync as ds
-from delaysync.sweep import hop_amplification  # API: may move
 
 s = np.sqrt(3) / 2
 A = np.array([[0.5, 1, 1], [0, s, -0.5], [0, 0.5, s]])
@@ -171,7 +170,7 @@ hop = control.interconnect(
     outlist=names("y", p) + names("xi", n),
 )
 hinf_control = control.norm(hop, p="inf")
-hinf_delaysync = hop_amplification(protocol, weights=[1.0])["hinf"]
+hinf_delaysync = ds.hop_amplification(protocol, weights=[1.0]).hinf
 print(f"one hop, H∞: python-control {hinf_control:.6g}, delaysync {hinf_delaysync:.6g}")
 
 # %%
