@@ -145,7 +145,11 @@ intersphinx_timeout = 5
 # Sections of the API page; a public name missing here lands in "Other names", so a name added
 # to delaysync.__all__ appears in the index without anyone editing the docs.
 API_SECTIONS = [
-    ("Models", "Agents (eqs. (1) and (37)) and the exosystem (eq. (2)).", ["Agent", "Exosystem"]),
+    (
+        "Models",
+        "Agents (eqs. (1) and (37)) and the exosystem (eqs. (5) and (42)).",
+        ["Agent", "Exosystem"],
+    ),
     (
         "Networks",
         "Directed spanning trees with per-link delays κ, κ̂ and the root delay κ_1r.",
@@ -171,14 +175,26 @@ API_SECTIONS = [
     (
         "Simulation and verification",
         "The delayed closed loop, the verdict, the certificate and the per-hop amplification.",
-        ["simulate", "SimulationResult", "Verdict", "certify", "Certificate", "hop_amplification", "Amplification"],
+        [
+            "simulate",
+            "SimulationResult",
+            "Verdict",
+            "certify",
+            "Certificate",
+            "hop_amplification",
+            "Amplification",
+        ],
     ),
     (
         "Scenarios and sweeps",
         "TOML scenarios and sweeps of random trials (the files of ``delaysync run`` and ``delaysync sweep``).",
         ["load_scenario", "Scenario", "load_sweep", "run_sweep", "TrialRow", "SweepSummary"],
     ),
-    ("Figures", "Figures of the paper's kind, and the sweep's figure.", ["plot_result", "plot_sweep"]),
+    (
+        "Figures",
+        "Figures of the paper's kind, and the sweep's figure.",
+        ["plot_result", "plot_sweep"],
+    ),
     (
         "Errors",
         "Every error a user can cause is a DelaysyncError with a one-line message.",
