@@ -8,6 +8,9 @@ large sweep is never built in memory.
 
 from __future__ import annotations
 
+import os
+import threading
+import time
 from collections.abc import Iterable, Iterator
 from itertools import islice
 
@@ -15,10 +18,44 @@ from .row import TrialRow
 from .schema import SweepError
 from .trials import Context, run_batch
 
-__all__ = ["iter_dask", "iter_joblib", "iter_sequential", "run_batches"]
+__all__ = ["iter_dask", "iter_joblib", "iter_sequential", "run_batches", "watch_parent"]
 
 #: Batches in flight per worker (joblib's pre-dispatch, Dask's submission window).
 IN_FLIGHT_PER_WORKER = 4
+
+#: Seconds an idle joblib (loky) worker waits for work before it exits (loky's default is 300).
+WORKER_IDLE_TIMEOUT = 10
+
+#: Seconds between two looks of a worker at its parent (see :func:`watch_parent`).
+PARENT_POLL = 0.5
+
+_watched: int | None = None
+
+
+def watch_parent(parent: int, poll: float = PARENT_POLL) -> None:
+    """In a worker process: exit at once when the process ``parent`` is gone (issue 10, item 10).
+
+    A SIGKILLed sweep cannot shut its loky workers down, and they would keep running their batch,
+    then wait for loky's idle timeout, holding the terminal's pipes. A daemon thread compares
+    ``os.getppid()`` (which changes to a reaper when the parent dies) with ``parent``; it is
+    started once per worker, and never in the parent itself (sequential runs).
+    """
+    global _watched
+    if parent == os.getpid() or _watched == parent:
+        return
+    _watched = parent
+
+    def _loop() -> None:
+        while os.getppid() == parent:
+            time.sleep(poll)
+        os._exit(1)
+
+    threading.Thread(target=_loop, name="delaysync-parent-watch", daemon=True).start()
+
+
+def _guarded_batch(parent: int, ctx: Context, batch: list[int]) -> list[TrialRow]:
+    watch_parent(parent)
+    return run_batch(ctx, batch)
 
 
 def iter_sequential(ctx: Context, batches: Iterable[list[int]]) -> Iterator[list[TrialRow]]:
@@ -37,8 +74,15 @@ def iter_joblib(ctx: Context, batches: Iterable[list[int]], jobs: int) -> Iterat
     if jobs == 1:
         yield from iter_sequential(ctx, batches)
         return
-    par = Parallel(n_jobs=jobs, return_as="generator_unordered", pre_dispatch=f"{IN_FLIGHT_PER_WORKER}*n_jobs")
-    yield from par(delayed(run_batch)(ctx, b) for b in batches)
+    par = Parallel(
+        n_jobs=jobs,
+        backend="loky",
+        return_as="generator_unordered",
+        pre_dispatch=f"{IN_FLIGHT_PER_WORKER}*n_jobs",
+        idle_worker_timeout=WORKER_IDLE_TIMEOUT,
+    )
+    parent = os.getpid()
+    yield from par(delayed(_guarded_batch)(parent, ctx, b) for b in batches)
 
 
 def iter_dask(ctx: Context, batches: Iterable[list[int]], scheduler: str) -> Iterator[list[TrialRow]]:
