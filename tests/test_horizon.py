@@ -220,6 +220,11 @@ def trees(draw):
 @given(tree=trees(), T=st.integers(10, 200), seed=st.integers(0, 2**16), history=st.sampled_from(["zero", "initial"]))
 def test_a_synchronized_verdict_survives_a_four_times_longer_run(tree, T, seed, history):
     res = simulate(tree, PROTOCOL, EXO, 4 * T, seed=seed, history=history, engine="numpy")
+    direct = simulate(tree, PROTOCOL, EXO, T, seed=seed, history=history, engine="numpy")  # simulate's own verdict
+    prefix = _verdict(tree, res, T)
+    assert (direct.verdict.status, direct.settling_step) == (prefix.status, prefix.settling_step)
+    if direct.synchronized:
+        assert res.synchronized and res.settling_step == direct.settling_step
     for t in (T, (3 * T) // 2, 2 * T):  # three horizons from one run: a causal run's prefix is the shorter run
         short = _verdict(tree, res, t)
         event(short.status)

@@ -66,6 +66,11 @@ def _scenario_commands(sub) -> None:
     c = sub.add_parser("check", help="validate and print the certificate")
     c.add_argument("scenario")
     c.add_argument("--json", action="store_true")
+    c.add_argument(
+        "--all-networks",
+        action="store_true",
+        help="also certify the design for every tree: rho(M(c)) < 1 for every coefficient c in (0, 1)",
+    )
     sub.add_parser("examples", help="list the built-in scenarios")
     s = sub.add_parser("show", help="print a built-in scenario's TOML")
     s.add_argument("name")
@@ -168,12 +173,29 @@ def cmd_run(args) -> int:
             f"  max_i ||e_i(T)|| = {summary['max_error_final']}, transient peak {summary['transient_peak']}, "
             f"settling step {res.settling_step}"
         )
+        _print_prediction(res)
         print(f"  {res.message}")
         if args.plot:
             print(f"  figure written to {args.plot}")
         if args.out:
             print(f"  results written to {args.out}")
     return EXIT_OK if res.synchronized else EXIT_NOT_SYNC
+
+
+def _print_prediction(res) -> None:
+    """Predicted (from rho_network, the per-hop gain and the information horizon) vs observed."""
+    h, p = res.horizon_info, res.prediction
+    if h is not None:
+        print(
+            f"  information horizon H = {h.horizon} ({h.describe()}); settling window {res.settling_window} steps; "
+            f"rho_network = {res.rho_network:.6g}"
+        )
+    if p is not None:
+        print(
+            f"  predicted: settling step {p.settling_step}, transient peak <= {p.transient_bound:.3g} "
+            f"(initial error x hop gain^depth {p.depth}); observed: settling step {res.settling_step}, "
+            f"transient peak {res.transient_peak:.3g}"
+        )
 
 
 def _print_matrices(obj, names, indent: str = "") -> None:
@@ -239,12 +261,39 @@ def _print_certificate(sc, protocol, cert: dict) -> None:
             f"  model {m['model']}: compensated agent matches the target (max |G - G_target| = "
             f"{m['tf_deviation']:.2e}), hidden modes spectral radius {m['hidden_spectral_radius']:.6g}"
         )
-    rho = cert.get("rho_closed_loop_delay_free")
-    if rho is not None:
-        print(f"  rho(delay-free closed loop) = {rho:.6g}")
-    else:
-        print("  rho(delay-free closed loop): skipped (N > 200)")
+    print(
+        f"  rho_network = {cert['rho_network']:.6g}  (< 1 required: exact spectral radius of the delayed closed "
+        f"loop on this network, the union of its {cert['distinct_local_loops']} distinct local loop(s))"
+    )
     print("  certificate: " + ("all conditions of the theorem are met" if cert["conditions_met"] else "FAILED"))
+
+
+def _print_all_networks(a: dict) -> None:
+    """The all-networks certificate in words, with the c -> 0 limit explained."""
+    how = "in closed form: each loop separates, rho(M(c)) = max(rho(F), (1 - c) rho(G))"
+    how = how if a["closed_form"] else "on the grid, refined near the maxima"
+    print(
+        f"  every tree: rho(M(c)) over c in [{a['c_min']:.0e}, 1 - {1 - a['c_max']:.0e}] ({a['points']} points, "
+        f"checked {how})"
+    )
+    print(
+        f"    max over (0, 1)   = {a['rho_max']:.6g} at c = {a['c_at_max']:.3g};  "
+        f"max over (0, 1/2] = {a['rho_max_half']:.6g} at c = {a['c_at_max_half']:.3g};  rho(M(1/2)) = "
+        f"{a['rho_at_half']:.6g};  rho(M(1)) = {a['rho_limit_c1']:.6g}"
+    )
+    print(
+        f"    c -> 0: rho(M(c)) -> rho(M(0)) = {a['rho_limit_c0']:.6g} (the loop with the network cut keeps A's "
+        f"unit-circle modes), about 1 - {a['slope_c0']:.3g}·c: the supremum 1 is never attained, so tiny "
+        "weights converge slowly but never destabilise"
+    )
+    verdict = "rho(M(c)) < 1 on the whole range: the design is certified for every tree, any N, any delays"
+    if not a["all_below_one"]:
+        verdict = f"FAILED: rho(M(c)) >= 1 from c = {a['first_violation']:.4g} (weight {_weight(a['first_violation'])})"
+    print(f"    {verdict}")
+
+
+def _weight(c: float) -> str:
+    return "inf" if c >= 1 else f"{2 * c / (1 - c):.4g}"  # c = a/(2 + a)
 
 
 def cmd_check(args) -> int:
@@ -254,11 +303,19 @@ def cmd_check(args) -> int:
     sc = load_scenario(args.scenario)
     protocol = sc.design()
     cert = _as_dict(certify(sc.tree, protocol, sc.agents_arg()))
+    ok = cert["conditions_met"]
+    if args.all_networks:
+        from .analysis.cascade import all_networks_certificate
+
+        cert["all_networks"] = all_networks_certificate(protocol).to_dict()
+        ok = ok and cert["all_networks"]["all_below_one"]
     if args.json:
         print(dumps_json({"scenario": sc.name, "protocol": protocol.kind, **cert}))
     else:
         _print_certificate(sc, protocol, cert)
-    return EXIT_OK if cert["conditions_met"] else EXIT_NOT_SYNC
+        if args.all_networks:
+            _print_all_networks(cert["all_networks"])
+    return EXIT_OK if ok else EXIT_NOT_SYNC
 
 
 def cmd_examples(args) -> int:
