@@ -64,8 +64,40 @@ def _check_n(n) -> int:
 def random_tree(n: int, *, delay=0, protocol_delay=None, root_delay: int = 0, weight=1.0, seed=None) -> Tree:
     """Random recursive tree: agent i (i ≥ 2) picks its parent uniformly among agents 1..i−1.
 
-    ``delay``/``protocol_delay``/``weight`` are constants or ``[min, max]`` drawn per link
-    (``protocol_delay=None`` copies ``delay``); labels are 1..n; ``seed`` as in numpy.
+    Its depth grows logarithmically with n (about e·ln n for large n).
+
+    Parameters
+    ----------
+    n : int
+        Number of agents N ≥ 1.
+    delay : int or [min, max]
+        Output-channel delay κ_ij of every link: a constant, or integers drawn uniformly per link.
+    protocol_delay : int or [min, max], optional
+        Protocol-channel delay κ̂_ij, the same way; None copies each link's κ.
+    root_delay : int
+        κ_1r, the delay of the exosystem → root channel.
+    weight : float or [min, max]
+        Link weight a_ij > 0: a constant, or drawn uniformly per link.
+    seed : None, int or numpy.random.Generator
+        Seed of the draws, as for :func:`numpy.random.default_rng`.
+
+    Returns
+    -------
+    Tree
+        Labels 1..n, agent 1 the root.
+
+    Raises
+    ------
+    NetworkError
+        If n < 1, a delay is not an integer ≥ 0, a weight is not positive, or a range is
+        not ``[min, max]`` with min ≤ max.
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> tree = ds.random_tree(1000, delay=[1, 10], seed=1)
+    >>> tree.n_agents, tree.depth, tree.max_delay
+    (1000, 14, 10)
     """
     n = _check_n(n)
     rng = np.random.default_rng(seed)
@@ -77,14 +109,74 @@ def random_tree(n: int, *, delay=0, protocol_delay=None, root_delay: int = 0, we
 
 
 def path_tree(n: int, *, delay=0, protocol_delay=None, root_delay: int = 0, weight=1.0, seed=None) -> Tree:
-    """The path 1 → 2 → … → n."""
+    """The path 1 → 2 → … → n (depth n − 1, the deepest tree of n agents).
+
+    Parameters
+    ----------
+    n : int
+        Number of agents N ≥ 1.
+    delay : int or [min, max]
+        Output-channel delay κ_ij of every link: a constant, or integers drawn uniformly per link.
+    protocol_delay : int or [min, max], optional
+        Protocol-channel delay κ̂_ij, the same way; None copies each link's κ.
+    root_delay : int
+        κ_1r, the delay of the exosystem → root channel.
+    weight : float or [min, max]
+        Link weight a_ij > 0: a constant, or drawn uniformly per link.
+    seed : None, int or numpy.random.Generator
+        Seed of the draws, as for :func:`numpy.random.default_rng`.
+
+    Returns
+    -------
+    Tree
+        Labels 1..n, agent 1 the root.
+
+    Raises
+    ------
+    NetworkError
+        If n < 1, a delay is not an integer ≥ 0, a weight is not positive, or a range is
+        not ``[min, max]`` with min ≤ max.
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> ds.path_tree(4, delay=2, protocol_delay=1, root_delay=3).path_delays  # κ_ir
+    array([3, 5, 7, 9])
+    """
     n = _check_n(n)
     parent = np.arange(-1, n - 1, dtype=np.int64)
     return _finish(parent, delay, protocol_delay, root_delay, weight, seed)
 
 
 def star_tree(n: int, *, delay=0, protocol_delay=None, root_delay: int = 0, weight=1.0, seed=None) -> Tree:
-    """Agent 1 is the parent of every other agent."""
+    """The star: agent 1 is the parent of every other agent (depth 1).
+
+    Parameters
+    ----------
+    n : int
+        Number of agents N ≥ 1.
+    delay : int or [min, max]
+        Output-channel delay κ_ij of every link: a constant, or integers drawn uniformly per link.
+    protocol_delay : int or [min, max], optional
+        Protocol-channel delay κ̂_ij, the same way; None copies each link's κ.
+    root_delay : int
+        κ_1r, the delay of the exosystem → root channel.
+    weight : float or [min, max]
+        Link weight a_ij > 0: a constant, or drawn uniformly per link.
+    seed : None, int or numpy.random.Generator
+        Seed of the draws, as for :func:`numpy.random.default_rng`.
+
+    Returns
+    -------
+    Tree
+        Labels 1..n, agent 1 the root.
+
+    Raises
+    ------
+    NetworkError
+        If n < 1, a delay is not an integer ≥ 0, a weight is not positive, or a range is
+        not ``[min, max]`` with min ≤ max.
+    """
     n = _check_n(n)
     parent = np.zeros(n, np.int64)
     parent[0] = EXOSYSTEM
@@ -94,7 +186,42 @@ def star_tree(n: int, *, delay=0, protocol_delay=None, root_delay: int = 0, weig
 def kary_tree(
     n: int, branching: int = 2, *, delay=0, protocol_delay=None, root_delay: int = 0, weight=1.0, seed=None
 ) -> Tree:
-    """Complete k-ary tree in breadth-first order: parent of i is (i − 1) // k (0-based)."""
+    """Complete k-ary tree in breadth-first order: the parent of i is (i − 1) // k (0-based).
+
+    Parameters
+    ----------
+    n : int
+        Number of agents N ≥ 1.
+    branching : int
+        k ≥ 1, the number of children of every inner agent (k = 1 is the path).
+    delay : int or [min, max]
+        Output-channel delay κ_ij of every link: a constant, or integers drawn uniformly per link.
+    protocol_delay : int or [min, max], optional
+        Protocol-channel delay κ̂_ij, the same way; None copies each link's κ.
+    root_delay : int
+        κ_1r, the delay of the exosystem → root channel.
+    weight : float or [min, max]
+        Link weight a_ij > 0: a constant, or drawn uniformly per link.
+    seed : None, int or numpy.random.Generator
+        Seed of the draws, as for :func:`numpy.random.default_rng`.
+
+    Returns
+    -------
+    Tree
+        Labels 1..n, agent 1 the root.
+
+    Raises
+    ------
+    NetworkError
+        If n < 1, a delay is not an integer ≥ 0, a weight is not positive, or a range is
+        not ``[min, max]`` with min ≤ max.
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> ds.kary_tree(7, branching=2).depths
+    array([0, 1, 1, 2, 2, 2, 2])
+    """
     n = _check_n(n)
     branching = as_int(branching, "network.branching", low=1, error=NetworkError)
     parent = (np.arange(n, dtype=np.int64) - 1) // branching
@@ -106,7 +233,26 @@ GENERATORS = {"random": random_tree, "path": path_tree, "star": star_tree, "kary
 
 
 def generate(generator: str, agents: int, **kw) -> Tree:
-    """Dispatch to a generator by name (``random``, ``path``, ``star``, ``kary``)."""
+    """A generated tree by the generator's name, as the ``[network]`` table of a scenario writes it.
+
+    Parameters
+    ----------
+    generator : {"random", "path", "star", "kary"}
+        Which of :func:`random_tree`, :func:`path_tree`, :func:`star_tree`, :func:`kary_tree`.
+    agents : int
+        Number of agents N.
+    **kw
+        The generator's keyword arguments (``branching`` is dropped for all but ``kary``).
+
+    Returns
+    -------
+    Tree
+
+    Raises
+    ------
+    NetworkError
+        For an unknown generator name, or whatever the generator refuses.
+    """
     try:
         fn = GENERATORS[generator]
     except (KeyError, TypeError):

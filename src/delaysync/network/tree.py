@@ -39,6 +39,11 @@ class Tree:
     (:func:`~delaysync.network.random_tree`, :func:`~delaysync.network.path_tree`, ...);
     they validate the input. Arrays are indexed in parent-before-child order.
 
+    Parameters
+    ----------
+    labels, parent, weight, delay, protocol_delay
+        The attributes below; the constructor does not validate them (use the class methods).
+
     Attributes
     ----------
     labels : tuple or range
@@ -48,6 +53,24 @@ class Tree:
     weight, delay, protocol_delay : ndarray
         Weight a_ij, output delay κ_ij and protocol delay κ̂_ij of each agent's incoming link
         (for the root: weight 1, κ_1r, and an unused protocol delay of 0).
+
+    See Also
+    --------
+    delaysync.random_tree, delaysync.path_tree, delaysync.star_tree, delaysync.kary_tree
+
+    Examples
+    --------
+    The tree of the paper's Example 1, case I: 1 → 2 with κ = 3, κ̂ = 2, 1 → 3 with κ = κ̂ = 2,
+    and the root hearing the exosystem with κ_1r = 2:
+
+    >>> import delaysync as ds
+    >>> tree = ds.Tree.from_edges([(1, 2, 1.0, 3, 2), (1, 3, 1.0, 2)], root=1, root_delay=2)
+    >>> tree.path_delays  # κ_ir
+    array([2, 5, 4])
+    >>> tree.coefficients  # c_i = 1 − d̄_ii of D̄, eq. (9)
+    array([0.5       , 0.33333333, 0.33333333])
+    >>> tree.edges()
+    [(1, 2, 1.0, 3, 2), (1, 3, 1.0, 2, 2)]
     """
 
     labels: tuple
@@ -63,6 +86,7 @@ class Tree:
     # ------------------------------------------------------------------ basics
     @property
     def n_agents(self) -> int:
+        """N, the number of agents."""
         return len(self.parent)
 
     def __len__(self) -> int:
@@ -70,6 +94,7 @@ class Tree:
 
     @property
     def root(self) -> Hashable:
+        """Label of the root, the agent that hears the exosystem."""
         return self.labels[0]
 
     @property
@@ -103,29 +128,72 @@ class Tree:
         return i
 
     def index(self, label) -> int:
-        """Internal index of ``label`` (exact match); :class:`NetworkError` if it is not a node."""
+        """Internal (parent-first) index of an agent, by its exact label.
+
+        Parameters
+        ----------
+        label : hashable
+            The agent's label as given to the constructor (generated trees: 1..N).
+
+        Returns
+        -------
+        int
+            Position of the agent in the tree's arrays (0 is the root).
+
+        Raises
+        ------
+        NetworkError
+            If ``label`` is not a node of the tree.
+
+        See Also
+        --------
+        find : the same lookup that also accepts labels written as text, and never raises.
+        """
         i = self._lookup(label, as_text=False)
         if i is None:
             raise NetworkError(f"node {label!r} is not in the network")
         return i
 
     def find(self, key) -> int | None:
-        """Internal index of a label also when it is written as text (``"3"`` for 3, as in a TOML key); else None.
+        """Internal index of a label, also when it is written as text (``"3"`` for 3, as in a TOML key).
 
         Unlike :meth:`index` it never raises: callers name the field in their own error.
+
+        Parameters
+        ----------
+        key : hashable
+            A label, or its text (``str(label)``).
+
+        Returns
+        -------
+        int or None
+            The internal index, or None when no agent has that label.
+
+        Examples
+        --------
+        >>> import delaysync as ds
+        >>> tree = ds.path_tree(3)
+        >>> tree.index(3), tree.find("3"), tree.find("x")
+        (2, 2, None)
         """
         return self._lookup(key, as_text=True)
 
     # ------------------------------------------------------------ derived arrays
     @cached_property
     def coefficients(self) -> np.ndarray:
-        """c_i = 1 − d̄_ii: 1/2 for the root, a/(2 + a) for a child with parent weight a (paper eq. (5))."""
+        """c_i = 1 − d̄_ii: 1/2 for the root, a/(2 + a) for a child with parent weight a (D̄ of eq. (9))."""
         from ..closedloop import coefficients
 
         return coefficients(self)
 
     def dbar(self) -> np.ndarray:
-        """The dense N×N matrix D̄ = I − (2I + D_in)⁻¹ L̄ (for small N: certificates, tests)."""
+        """The dense N×N matrix D̄ = I − (2I + D_in)⁻¹ L̄ of eq. (9) (for small N: certificates, tests).
+
+        Returns
+        -------
+        ndarray, shape (N, N)
+            Row i holds d̄_ij in internal order; the diagonal is 1 − c_i.
+        """
         from ..closedloop import dbar
 
         return dbar(self)
@@ -158,6 +226,7 @@ class Tree:
 
     @property
     def depth(self) -> int:
+        """Number of links on the longest root path (0 for a single agent)."""
         return int(self.depths.max()) if self.n_agents else 0
 
     def edges(self) -> list[tuple]:
@@ -174,10 +243,30 @@ class Tree:
         ]
 
     def to_networkx(self, *, weight: str = "weight", delay: str = "delay", protocol_delay: str = "protocol_delay"):
-        """A networkx DiGraph with the link attributes under the given names (see :func:`convert.to_networkx`)."""
+        """The tree as a networkx DiGraph (labels kept, edges parent → child).
+
+        Parameters
+        ----------
+        weight, delay, protocol_delay : str
+            Edge attribute names under which a_ij, κ_ij and κ̂_ij are stored.
+
+        Returns
+        -------
+        networkx.DiGraph
+            With ``G.graph["root"]`` and ``G.graph["root_delay"]`` (κ_1r) set, so that
+            :meth:`from_networkx` gives the tree back.
+        """
         return convert.to_networkx(self, weight, delay, protocol_delay)
 
     def summary(self) -> dict:
+        """The ``network`` entry of ``check --json``: N, root, κ_1r, depth, largest κ_ir, κ and κ̂.
+
+        Returns
+        -------
+        dict
+            Keys ``agents``, ``root``, ``root_delay``, ``depth``, ``max_path_delay``,
+            ``max_delay``, ``max_protocol_delay``.
+        """
         return {
             "agents": self.n_agents,
             "root": _jsonable(self.root),
@@ -205,6 +294,16 @@ class Tree:
             κ_1r.
         nodes : iterable, optional
             All agents; a listed node without a link is reported as unreachable.
+
+        Returns
+        -------
+        Tree
+
+        Raises
+        ------
+        NetworkError
+            For a cycle, a second root, an unreachable node, a node with two parents, a
+            non-positive weight or a delay that is not an integer ≥ 0 (the message names it).
         """
         return cls(*convert.tree_arrays(convert.parse_edges(edges), root, root_delay, nodes))
 
@@ -221,9 +320,38 @@ class Tree:
     ) -> Tree:
         """Build a tree from a networkx DiGraph whose edges point parent → child.
 
-        Edge attributes named by ``weight``, ``delay`` and ``protocol_delay`` give a_ij, κ and κ̂
-        (defaults 1.0, 0, and κ). ``root`` and ``root_delay`` default to ``G.graph["root"]`` and
-        ``G.graph["root_delay"]`` (else inferred and 0). Node labels are kept.
+        Parameters
+        ----------
+        G : networkx.DiGraph
+            The network; node labels are kept. It must be a directed spanning tree (use
+            :func:`networkx.minimum_spanning_arborescence` to extract one from a denser graph).
+        root : label, optional
+            The root; default ``G.graph["root"]``, else the one node without a parent.
+        weight, delay, protocol_delay : str
+            Names of the edge attributes that hold a_ij (default 1.0), κ_ij (default 0) and
+            κ̂_ij (default: the link's κ).
+        root_delay : int, optional
+            κ_1r; default ``G.graph["root_delay"]``, else 0.
+
+        Returns
+        -------
+        Tree
+
+        Raises
+        ------
+        NetworkError
+            If ``G`` is not a directed spanning tree or an attribute is invalid.
+
+        Examples
+        --------
+        >>> import networkx as nx
+        >>> import delaysync as ds
+        >>> G = nx.DiGraph()
+        >>> G.add_edge("a", "b", delay=2)
+        >>> G.add_edge("a", "c", delay=1, protocol_delay=3)
+        >>> tree = ds.Tree.from_networkx(G, root_delay=1)
+        >>> tree.labels, tree.path_delays
+        (('a', 'b', 'c'), array([1, 3, 2]))
         """
         parsed = convert.networkx_edges(G, weight, delay, protocol_delay)
         root = G.graph.get("root") if root is None else root
@@ -234,7 +362,30 @@ class Tree:
     def from_parents(
         cls, parent, weight=None, delay=None, protocol_delay=None, root_delay: int = 0, labels: Sequence | None = None
     ) -> Tree:
-        """Fast constructor from a parent array with parent[i] < i (parent[0] = -1): generators use it."""
+        """Fast constructor from a parent array with parent[i] < i (parent[0] = -1); the generators use it.
+
+        Parameters
+        ----------
+        parent : array_like of int, shape (N,)
+            Internal index of each agent's parent, parents first: parent[0] = -1 (the exosystem)
+            and 0 ≤ parent[i] < i.
+        weight, delay, protocol_delay : array_like, shape (N,), optional
+            a_ij, κ_ij and κ̂_ij of each agent's incoming link (entry 0 is ignored); defaults 1.0,
+            0 and ``delay``.
+        root_delay : int
+            κ_1r.
+        labels : sequence, optional
+            Labels in the same order; default 1..N.
+
+        Returns
+        -------
+        Tree
+
+        Raises
+        ------
+        NetworkError
+            If the parent array is not parent-first or a weight or delay is out of range.
+        """
         parent = np.asarray(parent, dtype=np.int64)
         N = parent.size
         if N == 0:
