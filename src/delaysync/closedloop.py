@@ -1,7 +1,7 @@
 """The closed loop of agents, protocols and links: groups, c_i, D̄ and the one local-loop assembly.
 
-For agent i with parent j (the exosystem for the root) the protocol receives (paper eq. (6),
-with the tree's D̄ = I − (2I + D_in)⁻¹ L̄)::
+For agent i with parent j (the exosystem for the root) the protocol receives (paper eqs. (8)
+and (10), with the tree's D̄ = I − (2I + D_in)⁻¹ L̄ of eq. (9))::
 
     ζ̄_i(k) = c_i (y_i(k) − y_j(k − κ_ij)),     ζ̂_i(k) = c_i (ξ_i(k) − ξ_j(k − κ̂_ij)),
 
@@ -35,7 +35,17 @@ __all__ = ["Group", "make_groups", "coupling_coefficients", "coefficients", "dba
 
 @dataclass
 class Group:
-    """Agents sharing one model and one controller; ``index`` are internal (tree) indices, sorted."""
+    """Agents sharing one model and one controller.
+
+    Attributes
+    ----------
+    agent : Agent
+        The model.
+    controller : GenericController
+        Its protocol in the generic form (13).
+    index : ndarray of int
+        Internal (tree) indices of the agents, sorted.
+    """
 
     agent: Agent
     controller: object
@@ -45,6 +55,18 @@ class Group:
 def coupling_coefficients(weight: np.ndarray) -> np.ndarray:
     """c_i = 1 − d̄_ii from the parent-link weights a_ij (index 0 is the root: c = 1/2).
 
+    Parameters
+    ----------
+    weight : array_like, shape (N,)
+        a_ij of each agent's incoming link, internal order (entry 0, the root's, is ignored).
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        c_i = a_ij/(2 + a_ij), and 1/2 for the root.
+
+    Notes
+    -----
     Row i of (2I + D_in)⁻¹ L̄ is a_ij/(2 + a_ij) (e_i − e_j) in a tree, where every agent has one
     in-neighbour (the root's is the exosystem with weight 1), so d̄_ii = 2/(2 + a_ij).
     """
@@ -55,14 +77,34 @@ def coupling_coefficients(weight: np.ndarray) -> np.ndarray:
 
 
 def coefficients(tree) -> np.ndarray:
-    """c_i for every agent of ``tree`` in its internal order (read-only array)."""
+    """c_i = 1 − d̄_ii (D̄ of eq. (9)) for every agent of ``tree``, in its internal order.
+
+    Parameters
+    ----------
+    tree : Tree
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        Read-only.
+    """
     c = coupling_coefficients(tree.weight)
     c.setflags(write=False)
     return c
 
 
 def dbar(tree) -> np.ndarray:
-    """The dense N×N matrix D̄ = I − (2I + D_in)⁻¹ L̄ (paper eq. (5); for small N: certificates, tests)."""
+    """The dense N×N matrix D̄ = I − (2I + D_in)⁻¹ L̄ of eq. (9) (for small N: certificates, tests).
+
+    Parameters
+    ----------
+    tree : Tree
+
+    Returns
+    -------
+    ndarray, shape (N, N)
+        Diagonal 1 − c_i, entry (i, parent of i) c_i, zero elsewhere.
+    """
     N = tree.n_agents
     c = coefficients(tree)
     D = np.zeros((N, N))
@@ -89,6 +131,28 @@ def local_loop(agent: Agent, controller, c: float = 0.0) -> tuple[np.ndarray, np
     M_c, N, O : ndarray
         M_c = M + c N O with M = [[A, B F_c], [B_z C^m, A_c]], N = [[0, 0], [B_1, B_2]] and
         O = diag(C, H_c): then W⁺ = M_c W − c N (y, ξ)_parent(delayed) and (y, ξ) = O W.
+
+    Notes
+    -----
+    With the parent's signals set to the synchronized motion, M_c is the agent's diagonal block
+    of the error dynamics, eqs. (25) and (34) of the paper: for Protocols 1 and 2 its spectrum is
+    that of A − BK, A − HC (Protocol 2) and d̄_ii A = (1 − c) A.
+
+    Examples
+    --------
+    The paper's Example 1 with its gains, a child with unit weight (c = 1/3): ρ(A) = 1, so the
+    local loop's spectral radius is d̄_ii ρ(A) = 2/3.
+
+    >>> import numpy as np
+    >>> import delaysync as ds
+    >>> from delaysync.examples import EX1_H, EX1_K, example1_agent
+    >>> agent = example1_agent()
+    >>> protocol = ds.design(agent, K=EX1_K, H=EX1_H)
+    >>> M_c, N, O = ds.local_loop(agent, protocol.controller, c=1 / 3)
+    >>> M_c.shape, N.shape, O.shape
+    ((9, 9), (9, 4), (4, 9))
+    >>> round(max(abs(np.linalg.eigvals(M_c))), 4)
+    0.6667
     """
     n, nc, p = agent.n, controller.Ac.shape[0], agent.p
     nxi = controller.Hc.shape[0]
@@ -103,9 +167,20 @@ def local_loop(agent: Agent, controller, c: float = 0.0) -> tuple[np.ndarray, np
 def closed_loop_matrix(tree, groups) -> np.ndarray:
     """The full delay-free closed-loop matrix with the reference removed (dense; small N).
 
-    ``groups`` is a list of :class:`Group` (or of (agent, controller, indices) triples). State
-    order: for each agent (internal order) its x_i then x_c,i. With all delays zero and y_r = 0
-    this is the matrix whose Schur stability the paper's proofs establish first.
+    Parameters
+    ----------
+    tree : Tree
+    groups : list of Group, or of (agent, controller, indices) triples
+        As from :func:`make_groups`.
+
+    Returns
+    -------
+    ndarray
+        State order: for each agent (internal order) its x_i then x_c,i. With all delays zero
+        and y_r = 0 this is the matrix whose Schur stability the paper's proofs establish first
+        (the delay-free case of conditions (21) and (31)); it is block lower-triangular
+        parent-first, with the local loops
+        of :func:`local_loop` on the diagonal.
     """
     N = tree.n_agents
     model: list = [None] * N
@@ -161,6 +236,26 @@ def make_groups(tree, protocol, agents=None) -> list[Group]:
     agents : optional
         None or an Agent (identical agents: the protocol's model), a mapping label → Agent, or a
         pair (models, model_index) with model_index[i] the model of internal agent i.
+
+    Returns
+    -------
+    list of Group
+        One group per distinct (model, controller) pair, with the sorted internal indices of its
+        agents; identical agents give one group.
+
+    Raises
+    ------
+    ModelError
+        If a label has no model or a non-Agent, ``model_index`` has the wrong length, the agent
+        model differs from the protocol's, or heterogeneous agents come without models.
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> from delaysync.examples import example1_agent
+    >>> protocol = ds.design(example1_agent())
+    >>> [g.index.tolist() for g in ds.make_groups(ds.path_tree(4), protocol)]
+    [[0, 1, 2, 3]]
     """
     N = tree.n_agents
     if not protocol.heterogeneous:
