@@ -1,8 +1,9 @@
-"""Scenario files (TOML, SPEC §5): load, validate strictly, resolve into models, tree and options.
+"""Scenario files (TOML): load, validate strictly, resolve into models, tree and options.
 
 A scenario names the agent model(s), the exosystem, the network and the protocol options.
 Unknown keys are errors (a typo must never be ignored). The built-in scenarios are TOML files
-shipped in ``delaysync/builtin/scenarios/`` and run by name.
+shipped in ``delaysync/builtin/scenarios/`` and run by name (``delaysync show NAME`` prints one
+with every key, the file format's best reference).
 """
 
 from __future__ import annotations
@@ -36,25 +37,113 @@ _PRECHECK_MAX = 2**40
 
 
 def builtin_names() -> list[str]:
-    """Names of the built-in scenarios."""
+    """Names of the built-in scenarios (``delaysync examples``).
+
+    Returns
+    -------
+    list of str
+        ``paper-ex1-case1`` … ``paper-ex2-case3``, sorted.
+    """
     return builtin_files("scenarios")
 
 
 def builtin_text(name: str) -> str:
-    """The TOML text of a built-in scenario."""
+    """The TOML text of a built-in scenario (``delaysync show NAME``).
+
+    Parameters
+    ----------
+    name : str
+        One of :func:`builtin_names`.
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    ScenarioError
+        If there is no built-in scenario of that name.
+    """
     if name not in builtin_names():
         raise ScenarioError(f"scenario: no built-in scenario {name!r}; see 'delaysync examples'")
     return _folder_text("scenarios", name)
 
 
 def read_scenario_text(source: str | Path) -> tuple[str, str]:
-    """(text, default name) for a path or a built-in name."""
+    """The TOML text of a scenario file or a built-in scenario, and the name it defaults to.
+
+    Parameters
+    ----------
+    source : str or pathlib.Path
+        A path to a TOML file, or a built-in name.
+
+    Returns
+    -------
+    text, default_name : str
+        The file's text and its stem (or the built-in name).
+
+    Raises
+    ------
+    ScenarioError
+        If the file cannot be read or the name is unknown.
+    """
     return read_toml_source(source, "scenarios", "scenario", ScenarioError, "see 'delaysync examples'")
 
 
 @dataclass
 class Scenario:
-    """A resolved scenario: models, exosystem, network and options."""
+    """A resolved scenario: models, exosystem, network and options, ready to design and simulate.
+
+    Made by :func:`load_scenario` (or :func:`parse_scenario`); every field was validated there.
+
+    Attributes
+    ----------
+    name : str
+        The scenario's name (file stem or built-in name, unless the file sets ``name``).
+    text : str
+        The TOML text it was read from (kept in ``--out`` files, so a run can be reproduced).
+    exosystem : Exosystem
+        x_r(k+1) = A x_r(k) (eq. (5)) or the heterogeneous exosystem (A_r, C_r).
+    tree : Tree
+        The network with its delays κ, κ̂ and κ_1r.
+    agent : Agent or None
+        The identical agents' model (eq. (1)); None for heterogeneous agents.
+    models : list of Agent
+        The distinct introspective models (eq. (37)) of a heterogeneous scenario.
+    model_index : ndarray of int or None
+        Model of each agent, in the tree's internal order (heterogeneous only).
+    protocol_options : dict
+        The ``[protocol]`` table: ``kind`` and the design options of :func:`delaysync.design`
+        or :func:`delaysync.design_heterogeneous`.
+    steps : int
+        Horizon T of a run.
+    seed : int or None
+        Seed of the random initial states.
+    history : str
+        What the delayed channels hold before k = 0: ``"zero"`` or ``"initial"`` (the initial
+        values held constant).
+    tolerance : float
+        Relative tolerance of the synchronization verdict.
+    initial : dict or None
+        Explicit initial states by label (the others are drawn).
+    initial_scale : float
+        Scale of the drawn initial states.
+    description : str
+        Free text from the file.
+    spec : ScenarioSpec or None
+        The typed tables as read.
+    links : Links or None
+        Non-ideal links of the ``[links]`` table (None: ideal links).
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> sc = ds.load_scenario("paper-ex1-case1")
+    >>> sc.kind, sc.tree.n_agents, sc.tree.path_delays.tolist()
+    ('partial-state', 3, [2, 5, 4])
+    >>> sc.simulate().synchronized
+    True
+    """
 
     name: str
     text: str
@@ -76,17 +165,38 @@ class Scenario:
 
     @property
     def heterogeneous(self) -> bool:
+        """True for non-identical agents (``[[models]]``, Protocol 3)."""
         return self.agent is None
 
     @property
     def kind(self) -> str:
+        """The ``[protocol] kind`` asked for (``"auto"`` unless the file sets it)."""
         return self.protocol_options.get("kind", "auto")
 
     def design(self):
-        """Design the protocol from the agent model(s) (and, heterogeneous, the exosystem) only."""
+        """Design the protocol from the agent model(s) (and, heterogeneous, the exosystem) only.
+
+        The tree and its delays are not used: the protocols are scale-free.
+
+        Returns
+        -------
+        HomogeneousProtocol or HeterogeneousProtocol
+
+        Raises
+        ------
+        DesignError, ModelError, ScenarioError
+            If the design is refused (the message names the model and the requirement).
+        """
         return design_protocol(self.agent, self.models, self.exosystem, self.protocol_options)
 
     def agents_arg(self):
+        """The ``agents`` argument of :func:`delaysync.simulate` and :func:`delaysync.certify`.
+
+        Returns
+        -------
+        None or tuple
+            None for identical agents, ``(models, model_index)`` for heterogeneous ones.
+        """
         return None if not self.heterogeneous else (self.models, self.model_index)
 
     def simulate(
@@ -101,7 +211,29 @@ class Scenario:
         memory_limit=None,
         engine="auto",
     ):
-        """Design (unless given) and simulate; returns a :class:`~delaysync.simulation.SimulationResult`."""
+        """Design the protocol (unless given) and simulate the scenario.
+
+        Parameters
+        ----------
+        protocol : HomogeneousProtocol or HeterogeneousProtocol, optional
+            A designed protocol; default :meth:`design`.
+        steps : int, optional
+            Horizon T; default the scenario's ``steps``.
+        seed : int, optional
+            Seed of the initial states; default the scenario's ``seed``.
+        record, record_errors, progress, memory_limit, engine
+            As for :func:`delaysync.simulate`.
+
+        Returns
+        -------
+        SimulationResult
+            With ``scenario_name`` and ``scenario_text`` set.
+
+        Raises
+        ------
+        DelaysyncError
+            If the design is refused or the run does not fit in memory.
+        """
         from ..simulation import simulate
 
         protocol = self.design() if protocol is None else protocol
@@ -129,7 +261,27 @@ class Scenario:
 
 
 def design_protocol(agent: Agent | None, models: list[Agent], exosystem: Exosystem, options: dict):
-    """Protocol 1/2 for one ``agent``, Protocol 3 for heterogeneous ``models``, from the ``[protocol]`` options."""
+    """Protocol 1/2 for one ``agent``, Protocol 3 for heterogeneous ``models``, from the ``[protocol]`` options.
+
+    Parameters
+    ----------
+    agent : Agent or None
+        The identical agents' model, or None for heterogeneous agents.
+    models : list of Agent
+        The distinct models (heterogeneous).
+    exosystem : Exosystem
+    options : dict
+        The ``[protocol]`` table.
+
+    Returns
+    -------
+    HomogeneousProtocol or HeterogeneousProtocol
+
+    Raises
+    ------
+    ScenarioError
+        If ``kind`` or an option does not fit the agents.
+    """
     from ..design import design, design_heterogeneous
 
     opts = dict(options)
@@ -147,24 +299,76 @@ def design_protocol(agent: Agent | None, models: list[Agent], exosystem: Exosyst
 
 
 def load_scenario(source: str | Path) -> Scenario:
-    """Load a scenario from a TOML file path or a built-in name."""
+    """Load a scenario from a TOML file path or a built-in name.
+
+    Parameters
+    ----------
+    source : str or pathlib.Path
+        A TOML file, or a built-in name (``delaysync examples`` lists them).
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError, ModelError, NetworkError
+        For a missing file, invalid TOML, an unknown key or a bad value; the one-line message
+        names the field.
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> sc = ds.load_scenario("paper-ex2-case1")
+    >>> sc.heterogeneous, [m.name for m in sc.models]
+    (True, ['type-a', 'type-b', 'type-c'])
+    """
     text, default_name = read_scenario_text(source)
     return parse_scenario(text, default_name)
 
 
 def parse_scenario(text: str, default_name: str = "scenario") -> Scenario:
-    """Parse and validate scenario TOML text."""
+    """Parse and validate scenario TOML text.
+
+    Parameters
+    ----------
+    text : str
+        The TOML text.
+    default_name : str
+        The scenario's name unless the text sets ``name``.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError, ModelError, NetworkError
+        As :func:`load_scenario`.
+    """
     spec = ScenarioSpec.from_dict(parse_toml(text, "scenario"), default_name)
     return build_scenario(spec, text)
 
 
 def build_scenario(spec: ScenarioSpec, text: str = "") -> Scenario:
-    """Resolve a typed scenario: build the models, the exosystem and the tree, assign models to agents."""
+    """Resolve a typed scenario: build the models, the exosystem and the tree, assign models to agents.
+
+    Parameters
+    ----------
+    spec : ScenarioSpec
+        The validated tables.
+    text : str
+        The TOML text, kept in the result.
+
+    Returns
+    -------
+    Scenario
+    """
     system = spec.system
     agent = system.agent.agent("agent") if system.agent is not None else None
     models = [m.agent(f"models[{i}]") for i, m in enumerate(system.models)]
     exo = system.exosystem.build(agent)
-    # a generated network is sized first: refuse before allocating (SPEC §6)
+    # a generated network is sized first: refuse before allocating
     _precheck_memory(spec.network, spec.simulation.steps, agent, models)
     tree = build_network(spec.network)
     model_index = None if agent is not None else assign_models(tree, [m.labels for m in system.models])
@@ -233,7 +437,16 @@ def _precheck_memory(net: NetworkSpec, steps: int, agent, models) -> None:
 
 
 def build_network(net: NetworkSpec) -> Tree:
-    """The tree of a ``[network]`` table: generated (SPEC §5 generators) or from explicit edges."""
+    """The tree of a ``[network]`` table: generated (:func:`delaysync.generate`) or from explicit edges.
+
+    Parameters
+    ----------
+    net : NetworkSpec
+
+    Returns
+    -------
+    Tree
+    """
     t = net.table
     if net.generated:
         agents = as_int(t["agents"], "network.agents", low=1, error=ScenarioError)
@@ -263,6 +476,22 @@ def assign_models(tree: Tree, model_labels: list) -> np.ndarray:
 
     Models with ``labels`` take those nodes; the models without labels are dealt in turn to the
     remaining agents, in label order (integers before strings).
+
+    Parameters
+    ----------
+    tree : Tree
+    model_labels : list
+        Per ``[[models]]`` table, its ``labels`` list or None.
+
+    Returns
+    -------
+    ndarray of int
+        Model index of each agent, internal order.
+
+    Raises
+    ------
+    ScenarioError
+        If a label is not a node, is claimed twice, or an agent is left without a model.
     """
     which = np.full(tree.n_agents, -1, dtype=np.int64)
     without = [i for i, labs in enumerate(model_labels) if labs is None]
