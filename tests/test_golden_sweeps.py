@@ -4,6 +4,12 @@
 sweeps, compared key by key (floats to 1e-9 relative) apart from timings, the output path and
 the version; the written trial scenario is compared as parsed TOML (0.2 writes it with tomli-w,
 so the text layout differs, the values must not).
+
+Regenerated deliberately for issue 9: the horizon rule starts from the information horizon
+instead of max κ_ir, so trial horizons, final errors, extensions and the worst trial changed
+(20 homogeneous trials: extended 4 → 1, worst error 6.4e-9 → 3.2e-11; heterogeneous: extended
+3 → 9, worst error 1.0e-6 (0.77 of its bound) → 9.2e-13), and rows gained the columns
+``information_horizon`` and ``verdict``; every other number was checked unchanged.
 """
 
 from __future__ import annotations

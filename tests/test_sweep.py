@@ -20,7 +20,7 @@ from delaysync.analysis.amplification import freq_response, hop_amplification, h
 from delaysync.cli import main
 from delaysync.errors import DelaysyncError
 from delaysync.plotting import plot_sweep
-from delaysync.scenarios import load_scenario
+from delaysync.scenarios import load_scenario, parse_scenario
 from delaysync.sweep import (
     COLUMNS,
     Context,
@@ -32,6 +32,7 @@ from delaysync.sweep import (
     run_trial,
     summarize,
     trial_params,
+    trial_scenario_text,
     trial_seed_sequence,
 )
 
@@ -174,15 +175,24 @@ def test_trial_seeds_come_from_seedsequence_spawn(small):
 def test_horizon_covers_path_delays_and_extends(small):
     sw, proto = small
     row = run_trial(Context(sw, proto), 1)
-    assert row.horizon >= row.max_path_delay + 60 + 25 * row.depth
+    assert row.horizon >= row.information_horizon + 60 + 25 * row.depth
+    # H from its definition, by a plain walk up the trial's tree: κ_1r + Σ max(κ, κ̂) along the path
+    tree = parse_scenario(trial_scenario_text(sw, 1, row.horizon)).tree  # the trial as an ordinary scenario
+    H = 0
+    for i in range(tree.n_agents):
+        h, j = 0, i
+        while j > 0:
+            h, j = h + max(int(tree.delay[j]), int(tree.protocol_delay[j])), int(tree.parent[j])
+        H = max(H, h + int(tree.root_delay))
+    assert row.information_horizon == H >= row.max_path_delay
     # a rule with (almost) no settle margin: trials are extended until they synchronize
     tight = parse_sweep(SMALL + "[simulation]\nsettle_base = 0\nsettle_per_depth = 0\nmax_extensions = 8\n")
     rows = [run_trial(Context(tight, proto), t) for t in range(4)]
     assert all(r.synchronized for r in rows)
     assert any(r.extensions > 0 for r in rows)
     for r in rows:
-        assert r.horizon == r.max_path_delay + 10 * 2**r.extensions
-        assert r.settling_step >= r.max_path_delay
+        assert r.horizon >= r.information_horizon + 10 * 2**r.extensions  # or the verdict's steps_needed
+        assert r.settling_step >= r.max_path_delay and r.verdict == "synchronized"
 
 
 # ------------------------------------------------------------------ run, rerun, scenario round trip

@@ -13,7 +13,9 @@ class TrialRow:
 
     ``final_error`` is max_i ‖e_i(T)‖ at the final horizon T, ``bound`` the tolerance bound it is
     compared with, ``transient_peak`` max over k and i of ‖e_i(k)‖; ``settling_step`` is None when
-    the bound was never met. Mapping-style access (``row["N"]``) is kept for code written against
+    the bound was never met; ``information_horizon`` is H (the horizon rule starts from it) and
+    ``verdict`` the run's :attr:`delaysync.analysis.Verdict.status`. Mapping-style access
+    (``row["N"]``) is kept for code written against
     the dict rows of delaysync 0.1.
     """
 
@@ -26,6 +28,7 @@ class TrialRow:
     branching: int | None
     root_delay: int
     max_path_delay: int
+    information_horizon: int
     max_delay: int
     max_protocol_delay: int
     min_weight: float
@@ -38,6 +41,7 @@ class TrialRow:
     transient_peak: float
     settling_step: int | None
     synchronized: bool
+    verdict: str
     roundoff_limited: bool
     seconds: float
 

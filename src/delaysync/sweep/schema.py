@@ -145,6 +145,7 @@ class Sweep:
             "tol": self.tolerance,
             "history": self.history,
             "rule": [self.settle_base, self.settle_per_depth, self.max_extensions],
+            "horizon_from": "information_horizon",  # 0.2 started from max κ_ir: its tables do not resume
             "ranges": {g: vars(r) for g, r in self.ranges.items()},
             "template": self.template,
         }

@@ -9,13 +9,19 @@ Per-trial numbers
     ``delaysync run`` reproduces number for number.
 
 Horizon rule
-    T = max path delay κ_ir + max(settle_base + settle_per_depth · depth, 10). Before max κ_ir some
-    agent has no error yet, so the horizon always covers every path delay; the margin covers the
-    settling of the error cascade, which takes longer the deeper the tree (the transient grows
-    per hop, see :func:`delaysync.analysis.amplification.hop_amplification`). If a trial is not
-    synchronized at T, the margin is doubled and the trial re-run, up to ``max_extensions``
-    times. No extension is tried when the final error is at the double-precision round-off floor
-    of the transient (final error ≤ 100·ε·peak, column ``roundoff_limited``).
+    T = H + max(settle_base + settle_per_depth · depth, 10), with H the information horizon
+    (:func:`delaysync.analysis.horizon.information_horizon`: the last step at which a signal
+    reaches an agent for the first time, through either channel along its whole path; H ≥ max
+    κ_ir). Before H a later first arrival can still overturn any verdict, so the horizon always
+    covers it; the margin covers the settling of the error cascade, which takes longer the deeper
+    the tree (the transient grows per hop, see
+    :func:`delaysync.analysis.amplification.hop_amplification`), and must hold the settling window
+    of the verdict. If a trial is not synchronized at T, the margin is doubled — and T raised to
+    the verdict's ``steps_needed`` when that is larger — and the trial re-run, up to
+    ``max_extensions`` times. No extension is tried when the verdict is "synchronized to
+    round-off" (the bound lies below the float64 floor ≈ 100·ε·peak, column ``roundoff_limited``).
+    Up to delaysync 0.2 the rule started from max κ_ir instead of H, which cut trials short
+    whenever κ̂ > κ on a path.
 """
 
 from __future__ import annotations
@@ -27,6 +33,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..analysis.horizon import information_horizon
 from ..io.schema import NetworkSpec, ScenarioSpec, SimulationSpec
 from ..io.toml import dump_toml
 from ..network import generate
@@ -164,10 +171,10 @@ def trial_scenario_text(sweep: Sweep, t: int, steps: int) -> str:
     return dump_toml(spec.to_dict(), header=header)
 
 
-def horizon(sweep: Sweep, max_path_delay: int, depth: int, extension: int = 0) -> int:
-    """The horizon rule: max κ_ir + max(settle_base + settle_per_depth·depth, 10)·2^extension."""
+def horizon(sweep: Sweep, information_horizon: int, depth: int, extension: int = 0) -> int:
+    """The horizon rule: H + max(settle_base + settle_per_depth·depth, 10)·2^extension (H: information horizon)."""
     margin = max(sweep.settle_base + sweep.settle_per_depth * depth, MIN_MARGIN) * (2**extension)
-    return int(max_path_delay + math.ceil(margin))
+    return int(information_horizon + math.ceil(margin))
 
 
 @dataclass
@@ -196,9 +203,10 @@ def run_trial(ctx: Context, t: int) -> TrialRow:
     idx = model_index(sw, p)
     agents = None if idx is None else (sw.scenario.models, idx)
     pdmax, depth = int(tree.path_delays.max()), int(tree.depth)
-    ext = 0
+    H = information_horizon(tree).horizon
+    ext, needed = 0, 0
     while True:
-        T = horizon(sw, pdmax, depth, ext)
+        T = max(horizon(sw, H, depth, ext), needed)
         res = simulate(
             tree,
             ctx.protocol,
@@ -211,12 +219,10 @@ def run_trial(ctx: Context, t: int) -> TrialRow:
             initial_scale=p.initial_scale,
         )
         fe, peak = res.max_error_final, res.transient_peak
-        roundoff = bool(
-            (not res.synchronized) and np.isfinite(fe) and np.isfinite(peak) and fe <= 100 * EPS * max(peak, 1.0)
-        )
+        roundoff = res.verdict.status == "roundoff"
         if res.synchronized or roundoff or ext >= sw.max_extensions or not np.isfinite(fe):
             break
-        ext += 1
+        ext, needed = ext + 1, res.verdict.steps_needed or 0
     w = tree.weight[1:] if tree.n_agents > 1 else np.array([np.nan])
     return TrialRow(
         trial=t,
@@ -228,6 +234,7 @@ def run_trial(ctx: Context, t: int) -> TrialRow:
         branching=p.branching,
         root_delay=p.root_delay,
         max_path_delay=pdmax,
+        information_horizon=H,
         max_delay=int(tree.max_delay),
         max_protocol_delay=int(tree.max_protocol_delay),
         min_weight=float(np.min(w)),
@@ -240,6 +247,7 @@ def run_trial(ctx: Context, t: int) -> TrialRow:
         transient_peak=float(peak),
         settling_step=res.settling_step,
         synchronized=bool(res.synchronized),
+        verdict=res.verdict.status,
         roundoff_limited=roundoff,
         seconds=time.perf_counter() - t0,
     )
