@@ -16,7 +16,17 @@ __all__ = ["design_once", "rerun_trial", "run_sweep"]
 
 
 def design_once(sweep: Sweep):
-    """The protocol, designed from the models (and, heterogeneous, the exosystem) alone."""
+    """The sweep's protocol, designed once from the models (and, heterogeneous, the exosystem) alone.
+
+    Parameters
+    ----------
+    sweep : Sweep
+
+    Returns
+    -------
+    HomogeneousProtocol or HeterogeneousProtocol
+        The same protocol serves every trial, whatever its tree, N and delays.
+    """
     return sweep.scenario.design()
 
 
@@ -58,10 +68,41 @@ def run_sweep(
     progress: Callable[[int, int], None] | None = None,
     protocol=None,
 ) -> list[TrialRow]:
-    """Run (or resume) a sweep, streaming rows to the table ``out``; returns all rows, by trial.
+    """Run (or resume) a sweep, streaming rows to the table ``out``.
 
-    Without ``resume`` an existing table is an error (nothing is overwritten). The trials still
-    to do are generated lazily, batch by batch.
+    The protocol is designed once (unless given); every trial then draws its tree, delays,
+    weights and initial states from its own seed and simulates that protocol. The table is
+    rewritten atomically after every batch, so a killed sweep loses no finished trial.
+
+    Parameters
+    ----------
+    sweep : Sweep
+        From :func:`delaysync.load_sweep`.
+    out : str or pathlib.Path
+        The results table (``.csv``); its fingerprint goes to ``OUT.meta.json``.
+    resume : bool
+        Continue an existing table of the same sweep (only the missing trials run). Without it an
+        existing table is an error: nothing is overwritten.
+    jobs : int
+        Local worker processes (joblib, extra ``parallel``); -1: all cores, 1: sequential.
+    scheduler : str, optional
+        Address of a Dask distributed scheduler (extra ``dask``), e.g. ``tcp://host:8786``;
+        overrides ``jobs``.
+    progress : callable, optional
+        ``progress(done, total)`` after every batch.
+    protocol : designed protocol, optional
+        Use this protocol instead of designing it from the sweep's models.
+
+    Returns
+    -------
+    list of TrialRow
+        Every row of the table (resumed and new), ordered by trial.
+
+    Raises
+    ------
+    SweepError
+        For an invalid ``out`` or ``jobs``, an existing table without ``resume``, or a table that
+        belongs to another sweep.
     """
     _check_jobs(jobs)
     out = Path(out)
@@ -91,7 +132,29 @@ def run_sweep(
 
 
 def rerun_trial(sweep: Sweep, t: int, protocol=None) -> tuple[TrialRow, str]:
-    """Re-run trial t alone: (row, the trial as an ordinary scenario file with its final horizon)."""
+    """Re-run one trial alone (``delaysync sweep --rerun T``).
+
+    Parameters
+    ----------
+    sweep : Sweep
+    t : int
+        The trial, 0 ≤ t < ``sweep.trials``.
+    protocol : designed protocol, optional
+        Default: :func:`design_once`.
+
+    Returns
+    -------
+    row : TrialRow
+        The same numbers as the trial's row in the table.
+    scenario : str
+        The trial as an ordinary scenario file (TOML) with its final horizon: ``delaysync run``
+        on it reproduces the trial.
+
+    Raises
+    ------
+    SweepError
+        If ``t`` is not a trial of the sweep.
+    """
     if isinstance(t, bool) or not isinstance(t, int) or t < 0:
         raise SweepError(f"--rerun: trial must be an integer ≥ 0; got {t!r}")
     if t >= sweep.trials:

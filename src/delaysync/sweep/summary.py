@@ -15,10 +15,20 @@ __all__ = ["SweepSummary", "observed_growth", "summarize"]
 
 
 def observed_growth(rows: Sequence[TrialRow]) -> float | None:
-    """exp(slope) of log(max over trials of peak / initial_scale, at each depth) against depth, or None.
+    """The growth of the transient peak per hop that a sweep's trials showed.
 
     The peak scales with the initial states, so it is divided by the trial's ``initial_scale``
     before the upper envelope per depth is fitted by least squares.
+
+    Parameters
+    ----------
+    rows : sequence of TrialRow
+
+    Returns
+    -------
+    float or None
+        exp(slope) of log(max over trials of peak / initial_scale, at each depth) against depth;
+        None with fewer than two depths.
     """
     env: dict[int, float] = {}
     for r in rows:
@@ -34,11 +44,41 @@ def observed_growth(rows: Sequence[TrialRow]) -> float | None:
 
 @dataclass
 class SweepSummary:
-    """The summary of a sweep's rows; ``to_dict()`` gives the JSON of ``delaysync sweep --json``.
+    """The summary of a sweep's rows; :meth:`to_dict` gives the JSON of ``delaysync sweep --json``.
 
     ``worst_*`` name the trial with the largest final error relative to its bound (a trial whose
-    final error is not finite is the worst, with ``worst_error`` None). The run fields (``out``
-    and after) are filled in by the command line.
+    final error is not finite is the worst, with ``worst_error`` None). Made by
+    :func:`~delaysync.sweep.summarize`.
+
+    Attributes
+    ----------
+    sweep : str
+        The sweep's name.
+    trials, trials_planned : int
+        Rows summarized, and trials in the sweep file.
+    synchronized : int
+        Trials whose final error met the bound.
+    pass_rate : float or None
+        synchronized / trials.
+    failed, roundoff_limited : list of int
+        Trials that did not synchronize; trials whose error stopped at the round-off floor.
+    worst_error, worst_trial, worst_error_over_bound : float, int, float or None
+        The worst trial (largest final error relative to its bound) and its numbers.
+    max_agents, max_depth, max_path_delay : int or None
+        Largest N, depth and κ_ir drawn.
+    max_transient_peak : float or None
+        Largest max_k,i ‖e_i(k)‖.
+    extended : int
+        Trials whose horizon was extended.
+    trial_seconds : float
+        Time spent in the trials.
+    observed_growth_per_hop : float or None
+        :func:`~delaysync.sweep.observed_growth`.
+    hop_amplification : Amplification or None
+        The predicted per-hop amplification (:func:`delaysync.hop_amplification`).
+    run : dict
+        Filled in by the command line: ``out``, ``trials_run_now``, ``wall_seconds``,
+        ``trials_per_second``, ``plot``.
     """
 
     sweep: str
@@ -62,6 +102,13 @@ class SweepSummary:
     run: dict = field(default_factory=dict)  # out, trials_run_now, wall_seconds, trials_per_second, plot
 
     def to_dict(self) -> dict:
+        """The summary as ``delaysync sweep --json`` prints it.
+
+        Returns
+        -------
+        dict
+            The fields, ``hop_amplification`` as :meth:`Amplification.to_dict`, then the ``run`` fields.
+        """
         d = {k: getattr(self, k) for k in self.__dataclass_fields__ if k not in ("hop_amplification", "run")}
         if self.hop_amplification is not None:
             d["hop_amplification"] = self.hop_amplification.to_dict()
@@ -81,7 +128,20 @@ def _worst(rows: Sequence[TrialRow]) -> TrialRow | None:
 
 
 def summarize(sweep: Sweep, rows: Sequence[TrialRow], amplification: Amplification | None = None) -> SweepSummary:
-    """The sweep summary of ``rows`` (typed; ``to_dict()`` is what ``--json`` prints)."""
+    """The summary of a sweep's rows (``to_dict()`` is what ``delaysync sweep --json`` prints).
+
+    Parameters
+    ----------
+    sweep : Sweep
+    rows : sequence of TrialRow
+        As returned by :func:`delaysync.run_sweep`.
+    amplification : Amplification, optional
+        The predicted per-hop amplification, reported next to the observed growth.
+
+    Returns
+    -------
+    SweepSummary
+    """
     failed = [r.trial for r in rows if not r.synchronized]
     worst = _worst(rows)
     finite_worst = worst is not None and _finite(worst.final_error)
