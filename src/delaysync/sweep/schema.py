@@ -167,12 +167,46 @@ def builtin_sweep_names() -> list[str]:
 
 
 def read_sweep_text(source) -> tuple[str, str]:
-    """(text, default name) of a sweep file path or a built-in sweep name."""
+    """The text of a sweep file or a built-in sweep, and the name it defaults to.
+
+    Parameters
+    ----------
+    source : str or pathlib.Path
+
+    Returns
+    -------
+    text, default_name : str
+    """
     return read_toml_source(source, "sweeps", "sweep", SweepError, ", ".join(builtin_sweep_names()) or "none")
 
 
 def load_sweep(source, trials: int | None = None) -> Sweep:
-    """Load a sweep from a TOML path or a built-in name (``sweep-homogeneous``, ``sweep-heterogeneous``)."""
+    """Load a sweep from a TOML path or a built-in name (``sweep-homogeneous``, ``sweep-heterogeneous``).
+
+    Parameters
+    ----------
+    source : str or pathlib.Path
+        A sweep file, or a built-in name (``delaysync show sweep-homogeneous`` prints one with
+        every key).
+    trials : int, optional
+        Overrides the file's number of trials (the CLI's ``--trials``).
+
+    Returns
+    -------
+    Sweep
+
+    Raises
+    ------
+    SweepError
+        For a missing file, invalid TOML, an unknown key or a bad value (the message names it).
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> sweep = ds.load_sweep("sweep-homogeneous", trials=5)
+    >>> sweep.trials, sweep.generators
+    (5, ('random', 'kary', 'star', 'path'))
+    """
     text, default = read_sweep_text(source)
     return parse_sweep(text, default, trials=trials)
 
@@ -311,7 +345,21 @@ def _rule(sim: dict, base_sim: dict) -> dict:
 def parse_sweep(text: str, default_name: str = "sweep", trials: int | None = None) -> Sweep:
     """Parse and validate sweep TOML text (strict: unknown keys are errors).
 
-    ``trials`` (``--trials``) overrides the file's number of trials.
+    Parameters
+    ----------
+    text : str
+    default_name : str
+        The sweep's name unless the text sets ``name``.
+    trials : int, optional
+        Overrides the file's number of trials (``--trials``).
+
+    Returns
+    -------
+    Sweep
+
+    Raises
+    ------
+    SweepError
     """
     d = parse_toml(text, "sweep", SweepError)
     check_keys(d, TOP_KEYS, "sweep", SweepError)
