@@ -17,6 +17,38 @@ class TrialRow:
     ``verdict`` the run's :attr:`delaysync.analysis.Verdict.status`. Mapping-style access
     (``row["N"]``) is kept for code written against
     the dict rows of delaysync 0.1.
+
+    Attributes
+    ----------
+    trial, seed, state_seed : int
+        The trial, the seed of its draws and of its initial states (from
+        :class:`numpy.random.SeedSequence`, so any trial can be re-run alone).
+    generator : str
+        The tree generator drawn (``random``, ``kary``, ``star``, ``path``).
+    N, depth : int
+        Number of agents and depth of the tree.
+    branching : int or None
+        k of a ``kary`` tree.
+    root_delay, max_path_delay, max_delay, max_protocol_delay : int
+        κ_1r, max_i κ_ir, and the largest κ and κ̂ over the links.
+    information_horizon : int
+        H, the step after which every agent has heard the exosystem.
+    min_weight, max_weight : float
+        Range of the drawn weights a_ij.
+    initial_scale : float
+        Scale of the initial states.
+    horizon, extensions : int
+        Final horizon T and how often it was extended.
+    final_error, bound, transient_peak : float
+        max_i ‖e_i(T)‖, the bound it is compared with, and max_k,i ‖e_i(k)‖.
+    settling_step : int or None
+        First step from which the error stays within the bound.
+    synchronized, roundoff_limited : bool
+        The verdict, and whether the error stopped at the round-off floor.
+    verdict : str
+        The verdict's status.
+    seconds : float
+        Time of the trial.
     """
 
     trial: int
@@ -58,7 +90,22 @@ class TrialRow:
 
     @classmethod
     def from_csv(cls, row: dict[str, str]) -> TrialRow:
-        """A row read back from the table (``ValueError`` when a cell is malformed)."""
+        """A row read back from the table.
+
+        Parameters
+        ----------
+        row : dict of str to str
+            One row of :class:`csv.DictReader` on the table.
+
+        Returns
+        -------
+        TrialRow
+
+        Raises
+        ------
+        ValueError
+            When a cell is malformed.
+        """
         return cls(**{c: _parse(_KIND[c], row[c]) for c in COLUMNS})
 
 
