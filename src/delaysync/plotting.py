@@ -23,7 +23,19 @@ def _figure(**kw):
 
 
 def tree_layout(tree, max_nodes: int = 400) -> dict:
-    """Layered positions (x, −depth) with parents centred over their children (internal indices)."""
+    """Layered positions (x, −depth) with parents centred over their children.
+
+    Parameters
+    ----------
+    tree : Tree
+    max_nodes : int
+        Only the first ``max_nodes`` agents (internal order) are placed.
+
+    Returns
+    -------
+    dict
+        Internal index → (x, −depth).
+    """
     N = min(tree.n_agents, max_nodes)
     parent = tree.parent[:N]
     children: list[list[int]] = [[] for _ in range(N)]
@@ -49,7 +61,16 @@ def tree_layout(tree, max_nodes: int = 400) -> dict:
 
 
 def draw_tree(tree, ax, max_nodes: int = 60) -> None:
-    """Draw the tree with κ and κ̂ on every edge and the exosystem above the root."""
+    """Draw the tree with κ and κ̂ on every edge and the exosystem above the root.
+
+    Parameters
+    ----------
+    tree : Tree
+    ax : matplotlib.axes.Axes
+        Where to draw.
+    max_nodes : int
+        A larger tree is summarized in one line of text instead (N, depth, max κ_ir).
+    """
     N = tree.n_agents
     if N > max_nodes:
         ax.text(
@@ -98,7 +119,20 @@ def draw_tree(tree, ax, max_nodes: int = 60) -> None:
 
 
 def recorded_errors(result, tree) -> np.ndarray:
-    """‖e_i(k)‖ for the recorded agents from their trajectories (NaN where k < κ_ir)."""
+    """‖e_i(k)‖ for the recorded agents, from their trajectories.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run with recorded agents.
+    tree : Tree
+        Its network (for κ_ir).
+
+    Returns
+    -------
+    ndarray, shape (T + 1, recorded agents)
+        e_i(k) = x_i(k) − x_r(k − κ_ir) (or the outputs'), NaN where k < κ_ir.
+    """
     T = result.steps
     R = len(result.recorded_labels)
     out = np.full((T + 1, R), np.nan)
@@ -116,7 +150,34 @@ def recorded_errors(result, tree) -> np.ndarray:
 
 
 def plot_result(result, tree, title: str | None = None):
-    """One figure: every recorded agent's components with the reference, the errors, the tree."""
+    """The figure of a run, of the paper's kind: trajectories with the reference, errors, the tree.
+
+    Left, one panel per state (or output) component: every recorded agent's trajectory and the
+    reference x_r (dashed). Right, ‖e_i(k)‖ on a log scale with the tolerance bound, and the tree
+    with κ and κ̂ on every edge.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run that recorded agents (``record=`` of :func:`delaysync.simulate`).
+    tree : Tree
+        The network it ran on.
+    title : str, optional
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Not attached to pyplot (no ``plt.show()``); save it with ``fig.savefig``.
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> sc = ds.load_scenario("paper-ex1-case1")
+    >>> fig = ds.plot_result(sc.simulate(record="all"), sc.tree, title="paper-ex1-case1")
+    >>> len(fig.axes)
+    5
+    """
     state = result.error_kind == "state"
     comps = result.reference.shape[1]
     fig = _figure(figsize=(12, max(6.0, 2.2 * comps + 1)), layout="constrained")
@@ -165,7 +226,16 @@ def plot_result(result, tree, title: str | None = None):
 
 
 def save_figure(fig, path, what: str = "--plot") -> None:
-    """Write a figure atomically (temporary file, then rename): whole or not at all."""
+    """Write a figure atomically (temporary file, then rename): whole or not at all.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    path : str or pathlib.Path
+        The format follows the suffix (``.png``, ``.pdf``, ``.svg``).
+    what : str
+        The option named in an error message.
+    """
     fmt = Path(path).suffix.lstrip(".").lower() or "png"
     atomic_write(path, lambda tmp: fig.savefig(tmp, format=fmt, dpi=110), what=what)
 
@@ -210,11 +280,21 @@ def _growth_lines(ax, rows, c: dict, growth_rate: float | None) -> None:
 
 
 def sweep_figure(rows, amplification=None, title: str = ""):
-    """Three panels: settling step vs depth × max delay, final error vs N, transient peak vs depth (log).
+    """The sweep's figure: settling step vs depth × max delay, final error vs N, peak vs depth.
 
-    ``rows`` are :class:`~delaysync.sweep.TrialRow`; ``amplification`` an
-    :class:`~delaysync.analysis.amplification.Amplification` (or its dict), whose growth rate is
-    drawn over the observed peaks.
+    Parameters
+    ----------
+    rows : sequence of TrialRow
+        As returned by :func:`delaysync.run_sweep`.
+    amplification : Amplification or dict, optional
+        The predicted per-hop amplification; its growth rate is drawn over the observed peaks
+        (third panel, log scale) next to the least-squares fit.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     c = _sweep_columns(rows)
     sync = c["sync"]
@@ -245,5 +325,21 @@ def sweep_figure(rows, amplification=None, title: str = ""):
 
 
 def plot_sweep(rows, path, amplification=None, title: str = "") -> None:
-    """Write the sweep figure (:func:`sweep_figure`) to ``path`` (PNG, PDF, SVG), whole or not at all."""
+    """Write the sweep figure (:func:`sweep_figure`) to a file, whole or not at all (``sweep --plot``).
+
+    Parameters
+    ----------
+    rows : sequence of TrialRow
+    path : str or pathlib.Path
+        PNG, PDF or SVG, by suffix.
+    amplification : Amplification or dict, optional
+        As for :func:`sweep_figure`.
+    title : str
+        Figure title.
+
+    Raises
+    ------
+    DelaysyncError
+        If the file cannot be written (nothing is left behind).
+    """
     save_figure(sweep_figure(rows, amplification, title), path)
