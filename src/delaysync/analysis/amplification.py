@@ -1,7 +1,7 @@
 """The per-hop amplification of the error cascade down a tree, for a designed protocol.
 
-For agent i with parent j and coefficient c = a_ij/(2 + a_ij) (c_i = 1 − d̄_ii of the paper's
-eq. (5)), in deviation from the synchronized motion, the agent closed with its protocol in the
+For agent i with parent j and coefficient c = a_ij/(2 + a_ij) (c_i = 1 − d̄_ii of D̄, the paper's
+eq. (9)), in deviation from the synchronized motion, the agent closed with its protocol in the
 generic form is (see :func:`delaysync.closedloop.local_loop`, W_i = (x_i, x_c,i))::
 
     W_i(k+1) = M_c W_i(k) − c N [ y_j(k − κ_ij) ; ξ_j(k − κ̂_ij) ],     (y_i, ξ_i) = O W_i,
@@ -41,6 +41,10 @@ class Amplification:
         The same with κ = κ̂ on every link (φ = 0).
     c_range : tuple of float
         The smallest and largest c considered.
+
+    See Also
+    --------
+    hop_amplification : computes it.
     """
 
     hinf: float
@@ -51,20 +55,52 @@ class Amplification:
     c_range: tuple[float, float]
 
     def to_dict(self) -> dict:
-        """The numbers under the JSON keys of ``sweep --json``'s ``hop_amplification``."""
+        """The numbers under the JSON keys of ``sweep --json``'s ``hop_amplification``.
+
+        Returns
+        -------
+        dict
+            The fields by name, ``c_range`` as a list.
+        """
         d = asdict(self)
         d["c_range"] = list(self.c_range)
         return d
 
 
 def hop_system(agent, controller, c: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(M_c, −c N, O): one agent and its protocol driven by its parent's (y, ξ) signals."""
+    """One hop as a state-space system: the agent and its protocol driven by its parent's (y, ξ).
+
+    Parameters
+    ----------
+    agent : Agent
+    controller : GenericController
+    c : float
+        The agent's coefficient c_i = 1 − d̄_ii.
+
+    Returns
+    -------
+    M_c, N_in, O : ndarray
+        W⁺ = M_c W + N_in (y, ξ)_parent, (y, ξ) = O W, with (M_c, N, O) from
+        :func:`delaysync.local_loop` and N_in = −c N.
+    """
     M_c, N, O = local_loop(agent, controller, c)
     return M_c, -c * N, O
 
 
 def freq_response(M: np.ndarray, Nin: np.ndarray, Cout: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Cout (e^{jω} I − M)⁻¹ Nin for every ω of ``w`` (shape (len(w), outputs, inputs))."""
+    """The frequency response Cout (e^{jω} I − M)⁻¹ Nin on a grid.
+
+    Parameters
+    ----------
+    M, Nin, Cout : ndarray
+        A discrete-time system (no feedthrough).
+    w : ndarray
+        Frequencies ω in rad/sample.
+
+    Returns
+    -------
+    ndarray, shape (len(w), outputs, inputs)
+    """
     Z = np.exp(1j * w)[:, None, None] * np.eye(M.shape[0]) - M
     return Cout @ np.linalg.solve(Z, np.broadcast_to(Nin, (w.size,) + Nin.shape))
 
@@ -116,6 +152,31 @@ def hop_amplification(
         Grid points of ω in [0, π] (the H∞ maximum is refined by scipy's bounded search).
     n_phase : int
         Relative phases φ tried for the growth rate.
+
+    Returns
+    -------
+    Amplification
+        The H∞ norm of one hop and the growth rates, maximised over the protocol's models and
+        the c of ``weights``.
+
+    Notes
+    -----
+    A hop is G_c(z) D(z), the child's transfer matrix from its parent's (y, ξ) to its own, with
+    the delays D(z) = diag(z^{−κ} I, z^{−κ̂} I). The error cascade is stable for any delays
+    (the certificate); this is the size of its transients, which grow like γ^depth. With
+    κ = κ̂ on a link the two channels arrive together and the growth nearly disappears.
+
+    Examples
+    --------
+    The paper's Example 1 with its gains and unit weights (c = 1/3): unequal delays may grow the
+    transient 2.56 times per hop, equal ones hardly at all.
+
+    >>> import delaysync as ds
+    >>> from delaysync.examples import EX1_H, EX1_K, example1_agent
+    >>> protocol = ds.design(example1_agent(), K=EX1_K, H=EX1_H)
+    >>> amp = ds.hop_amplification(protocol, weights=[1.0])
+    >>> round(amp.growth_rate, 2), round(amp.growth_rate_equal_delays, 2), round(amp.hinf, 2)
+    (2.56, 1.0, 12.95)
     """
     cs = sorted({float(a) / (2.0 + float(a)) for a in weights})
     hinf, hinf_c, hinf_om, rate, equal = 0.0, None, None, 0.0, 0.0
