@@ -23,7 +23,35 @@ __all__ = ["GenericController", "DesignedProtocol", "DesignCertificate"]
 
 @dataclass(frozen=True)
 class GenericController:
-    """A linear protocol in the generic form (A_c, B_1, B_2, B_z, F_c, H_c)."""
+    """A linear protocol in the generic form (13) of the paper, (A_c, B_1, B_2, B_z, F_c, H_c).
+
+    x_c(k+1) = A_c x_c(k) + B_1 ζ̄(k) + B_2 ζ̂(k) + B_z z(k), u = F_c x_c, ξ = H_c x_c; the paper
+    writes B_c1, B_c2 for B_1, B_2. Protocols 1–3 (eqs. (14), (28), (47)) are all of this form.
+
+    Attributes
+    ----------
+    Ac : ndarray, shape (n_c, n_c)
+    B1 : ndarray, shape (n_c, p)
+        Input matrix of ζ̄, the output-channel information (8).
+    B2 : ndarray, shape (n_c, n_ξ)
+        Input matrix of ζ̂, the protocol-channel information (10).
+    Bz : ndarray, shape (n_c, q)
+        Input matrix of the local measurement z = C^m x (zero for Protocols 1 and 2).
+    Fc : ndarray, shape (m, n_c)
+        u = F_c x_c.
+    Hc : ndarray, shape (n_ξ, n_c)
+        ξ = H_c x_c, the variable shared on the protocol channel.
+
+    Examples
+    --------
+    Protocol 2 for the paper's Example 1: x_c = (x̂, χ), six states, and ξ = χ of dimension 3.
+
+    >>> import delaysync as ds
+    >>> from delaysync.examples import EX1_H, EX1_K, example1_agent
+    >>> ctrl = ds.design(example1_agent(), K=EX1_K, H=EX1_H).controller
+    >>> ctrl.nc, ctrl.n_shared
+    (6, 3)
+    """
 
     Ac: np.ndarray
     B1: np.ndarray
@@ -43,12 +71,33 @@ class GenericController:
         return self.Hc.shape[0]
 
     def to_dict(self) -> dict:
+        """The matrices as nested lists (the ``generic`` entry of ``design --json``).
+
+        Returns
+        -------
+        dict
+            Keys ``Ac``, ``B1``, ``B2``, ``Bz``, ``Fc``, ``Hc``.
+        """
         return {k: getattr(self, k).tolist() for k in ("Ac", "B1", "B2", "Bz", "Fc", "Hc")}
 
     def to_statespace(self, dt: float | bool = True):
-        """A python-control ``StateSpace`` with inputs (ζ̄, ζ̂, z) and outputs (u, ξ).
+        """The protocol as a python-control ``StateSpace`` with inputs (ζ̄, ζ̂, z) and outputs (u, ξ).
 
-        Requires the optional ``control`` package (``pip install delaysync[control]``).
+        Parameters
+        ----------
+        dt : float or True
+            Sampling period; True (the default) is a discrete-time system with an unspecified
+            period, as in the paper.
+
+        Returns
+        -------
+        control.StateSpace
+            (A_c, [B_1 B_2 B_z], [F_c; H_c], 0).
+
+        Raises
+        ------
+        ImportError
+            Without the optional ``control`` package (``pip install 'delaysync[control]'``).
         """
         try:
             import control
@@ -63,9 +112,16 @@ class GenericController:
 class DesignCertificate:
     """The graph- and delay-free part of the theorem's conditions, from the design alone.
 
-    ``rho_A`` is ρ(A) (ρ(Ǎ_r) for Protocol 3), ``rho_A_minus_BK`` and ``rho_A_minus_HC`` the
-    spectral radii of A − BK and A − HC (on the target model for Protocol 3; None for Protocol
-    1, which has no H); ``models`` the per-model checks of Protocol 3's pre-compensators.
+    Attributes
+    ----------
+    rho_A : float
+        ρ(A) (ρ(Ǎ_r) for Protocol 3).
+    rho_A_minus_BK : float
+        ρ(A − BK) (on the target model for Protocol 3); Theorems 1–3 need it < 1.
+    rho_A_minus_HC : float or None
+        ρ(A − HC); None for Protocol 1, which has no H.
+    models : tuple of ModelCheck or None
+        The per-model checks of Protocol 3's pre-compensators (Step 2, eqs. (43)–(45)).
     """
 
     rho_A: float
@@ -75,11 +131,31 @@ class DesignCertificate:
 
     @classmethod
     def of(cls, A, B, C, K, H, models=None) -> DesignCertificate:
+        """The certificate of gains K, H on the model (A, B, C).
+
+        Parameters
+        ----------
+        A, B, C : ndarray
+            The agent (Protocols 1–2) or target (Protocol 3) model.
+        K : ndarray
+        H : ndarray or None
+        models : tuple of ModelCheck, optional
+
+        Returns
+        -------
+        DesignCertificate
+        """
         return cls(
             spectral_radius(A), spectral_radius(A - B @ K), None if H is None else spectral_radius(A - H @ C), models
         )
 
     def to_dict(self) -> dict:
+        """The numbers under the JSON keys of ``check --json`` (``rho_A_minus_HC`` only when there is an H).
+
+        Returns
+        -------
+        dict
+        """
         out = {"rho_A": self.rho_A, "rho_A_minus_BK": self.rho_A_minus_BK}
         if self.rho_A_minus_HC is not None:
             out["rho_A_minus_HC"] = self.rho_A_minus_HC
@@ -105,24 +181,59 @@ class DesignedProtocol:
 
     @property
     def heterogeneous(self) -> bool:
+        """True for Protocol 3 (one controller per agent model)."""
         return False
 
     def controllers(self) -> list[tuple[Agent, GenericController]]:
-        """(agent model, its protocol in generic form) for every model of the design."""
+        """Every model of the design with its protocol in the generic form (13).
+
+        Returns
+        -------
+        list of (Agent, GenericController)
+            One pair for identical agents (the agent may be None when the protocol was built
+            from gains without a model), one per model for Protocol 3.
+        """
         raise NotImplementedError
 
     def controller_for(self, agent: Agent) -> GenericController:
-        """The generic form designed for ``agent``'s model."""
+        """The generic form designed for ``agent``'s model.
+
+        Parameters
+        ----------
+        agent : Agent
+            Compared by its matrices (:meth:`Agent.same_model`), not by name.
+
+        Returns
+        -------
+        GenericController
+
+        Raises
+        ------
+        ModelError
+            If the model was not part of the design.
+        """
         for a, c in self.controllers():
             if a.same_model(agent):
                 return c
         raise ModelError(f"{agent.name}: this model was not part of the design (design with every model)")
 
     def design_certificate(self) -> DesignCertificate:
+        """ρ(A), ρ(A − BK), ρ(A − HC) (and Protocol 3's per-model checks), from the design alone.
+
+        Returns
+        -------
+        DesignCertificate
+        """
         raise NotImplementedError
 
     def certificate(self) -> dict:
-        """The design certificate as a dict (the ``certificate`` entry of :meth:`to_dict`)."""
+        """The design certificate as a dict (the ``certificate`` entry of :meth:`to_dict`).
+
+        Returns
+        -------
+        dict
+            :meth:`DesignCertificate.to_dict` of :meth:`design_certificate`.
+        """
         return self.design_certificate().to_dict()
 
     @property
@@ -131,7 +242,24 @@ class DesignedProtocol:
         return self.info.get("gains", {})
 
     def to_dict(self) -> dict:
+        """Everything ``delaysync design --json`` prints: kind, method, gains, the generic form, certificate.
+
+        Returns
+        -------
+        dict
+        """
         raise NotImplementedError
 
     def to_json(self, **kw) -> str:
+        """:meth:`to_dict` as JSON text.
+
+        Parameters
+        ----------
+        **kw
+            Passed to :func:`json.dumps` (``indent=2``, ...).
+
+        Returns
+        -------
+        str
+        """
         return json.dumps(self.to_dict(), **kw)

@@ -43,6 +43,12 @@ class HomogeneousProtocol(DesignedProtocol):
         The same protocol in the generic form, used by the simulator.
     method : str
         ``"dare"``, ``"place"`` or ``"given"`` (e.g. ``"K given, H dare"`` when they differ).
+    info : dict
+        How each gain was obtained, under ``"gains"``.
+
+    See Also
+    --------
+    design : makes it.
     """
 
     kind: str
@@ -54,14 +60,32 @@ class HomogeneousProtocol(DesignedProtocol):
     info: dict = field(default_factory=dict)
 
     def controllers(self) -> list[tuple[Agent, GenericController]]:
+        """The one pair (agent model, its protocol in the generic form (13)).
+
+        Returns
+        -------
+        list of (Agent, GenericController)
+        """
         return [(self.agent, self.controller)]
 
     def design_certificate(self) -> DesignCertificate:
-        """ρ(A), ρ(A − BK) and (Protocol 2) ρ(A − HC): the graph- and delay-free conditions."""
+        """ρ(A), ρ(A − BK) and (Protocol 2) ρ(A − HC): the graph- and delay-free conditions.
+
+        Returns
+        -------
+        DesignCertificate
+        """
         a = self.agent
         return DesignCertificate.of(a.A, a.B, a.C, self.K, self.H)
 
     def to_dict(self) -> dict:
+        """What ``delaysync design --json`` prints.
+
+        Returns
+        -------
+        dict
+            Keys ``kind``, ``method``, ``gains``, ``K``, ``H``, ``generic``, ``certificate``.
+        """
         return {
             "kind": self.kind,
             "method": self.method,
@@ -73,21 +97,55 @@ class HomogeneousProtocol(DesignedProtocol):
         }
 
     def to_statespace(self, dt: float | bool = True):
-        """The protocol as a python-control StateSpace (inputs ζ̄, ζ̂, z; outputs u, ξ)."""
+        """The protocol as a python-control StateSpace (inputs ζ̄, ζ̂, z; outputs u, ξ).
+
+        Parameters
+        ----------
+        dt : float or True
+            Sampling period (True: discrete time, unspecified period).
+
+        Returns
+        -------
+        control.StateSpace
+            See :meth:`GenericController.to_statespace`.
+        """
         return self.controller.to_statespace(dt)
 
 
 # ------------------------------------------------------------- protocols
 def full_state_controller(A, B, K) -> GenericController:
-    """Protocol 1 in generic form: χ⁺ = (A − BK)χ + Aζ̄ − Aζ̂, u = −Kχ, ξ = χ."""
+    """Protocol 1, eq. (14), in the generic form: χ⁺ = (A − BK)χ + Aζ̄ − Aζ̂, u = −Kχ, ξ = χ.
+
+    Parameters
+    ----------
+    A, B : ndarray
+        The agent model (C = I).
+    K : ndarray
+        A − BK Schur.
+
+    Returns
+    -------
+    GenericController
+    """
     n = A.shape[0]
     return GenericController(Ac=A - B @ K, B1=A.copy(), B2=-A, Bz=np.zeros((n, n)), Fc=-K, Hc=np.eye(n))
 
 
 def partial_state_controller(A, B, C, K, H) -> GenericController:
-    """Protocol 2 in generic form, x_c = (x̂, χ).
+    """Protocol 2, eq. (28), in the generic form, x_c = (x̂, χ).
 
     x̂⁺ = (A − HC)x̂ − BKζ̂ + Hζ̄;  χ⁺ = Ax̂ + (A − BK)χ − Aζ̂;  u = −Kχ;  ξ = χ.
+
+    Parameters
+    ----------
+    A, B, C : ndarray
+        The agent model.
+    K, H : ndarray
+        A − BK and A − HC Schur.
+
+    Returns
+    -------
+    GenericController
     """
     n = A.shape[0]
     Z = np.zeros((n, n))
@@ -135,10 +193,39 @@ def design(
     HomogeneousProtocol
         With its generic form in ``.controller``.
 
+    Raises
+    ------
+    ModelError
+        If the agent violates Assumption 1 (eigenvalues outside the closed unit disc, (A, B) not
+        stabilizable or (C, A) not detectable).
+    DesignError
+        If a given gain does not make A − BK or A − HC Schur, a Riccati equation fails, the
+        ``kind`` does not fit the agent, or ``agent`` is not an :class:`Agent`.
+
     Notes
     -----
     The signature admits no network, N or delay on purpose: that is what makes the protocol
     scale-free.
+
+    Examples
+    --------
+    A sampled double integrator measured in position, with the gains placed:
+
+    >>> import numpy as np
+    >>> import delaysync as ds
+    >>> agent = ds.Agent([[1.0, 1.0], [0.0, 1.0]], [[0.0], [1.0]], [[1.0, 0.0]])
+    >>> protocol = ds.design(agent, method="place", poles_K=[0.3, 0.4], poles_H=[0.1, 0.2])
+    >>> protocol.kind, protocol.method
+    ('partial-state', 'place')
+    >>> np.sort(np.linalg.eigvals(agent.A - agent.B @ protocol.K)).round(6)
+    array([0.3, 0.4])
+
+    A given gain is checked, and refused when A − BK is not Schur:
+
+    >>> ds.design(agent, K=[[0.0, 0.0]])
+    Traceback (most recent call last):
+    ...
+    delaysync.errors.DesignError: A − BK with the given protocol.K is not Schur stable: spectral radius 1 ≥ 1
     """
     if not isinstance(agent, Agent):
         raise DesignError(
