@@ -147,10 +147,28 @@ def local_loops(agent, controller, *, separation: bool = True) -> LocalLoops:
     """
     M, N, O = (np.asarray(m, dtype=float) for m in local_loop(agent, controller))
     NO = N @ O
-    sep = _separation(M, NO) if separation else None
+    if not separation:
+        return LocalLoops(M, NO, None, None)
+    # keyed by the matrices' bytes, not the objects: a sweep re-checks one design per trial otherwise
+    key = (M.shape, M.tobytes(), NO.tobytes())
+    sep = _SEPARATIONS.get(key, False)
+    if sep is False:
+        sep = _SEPARATIONS[key] = _read_only(_separation(M, NO))
+        if len(_SEPARATIONS) > _CACHE_SIZE:
+            _SEPARATIONS.pop(next(iter(_SEPARATIONS)))
     if sep is None:
         return LocalLoops(M, NO, None, None)
     return LocalLoops(M, NO, sep[0], sep[1])
+
+
+def _read_only(sep):
+    for a in sep or ():
+        a.setflags(write=False)
+    return sep
+
+
+_SEPARATIONS: dict = {}  #: (F, G) or None per loop, by content (oldest dropped first)
+_CACHE_SIZE = 256
 
 
 def _as_groups(groups) -> list[tuple]:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -44,7 +46,8 @@ class SimulationResult:
     rho_network : float or None
         The exact spectral radius of the delayed closed loop's error dynamics on this network.
     prediction : Prediction or None
-        What the certificate predicts for this run (settling step, transient bound).
+        What the certificate predicts for this run (settling step, transient bound); computed on
+        first access from ``prediction_source`` (the per-hop gain costs a frequency sweep).
     """
 
     labels: tuple
@@ -80,7 +83,7 @@ class SimulationResult:
     verdict: Verdict | None = None
     horizon_info: HorizonInfo | None = None
     rho_network: float | None = None
-    prediction: Prediction | None = None
+    prediction_source: Callable[[], Prediction | None] | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self):
         if self.verdict is None:  # a result built by hand (0.1 style): its verdict from its fields
@@ -95,6 +98,10 @@ class SimulationResult:
                 status,
                 roundoff_floor=roundoff_floor(self.transient_peak),
             )
+
+    @functools.cached_property
+    def prediction(self) -> Prediction | None:
+        return None if self.prediction_source is None else self.prediction_source()
 
     @property
     def information_horizon(self) -> int | None:

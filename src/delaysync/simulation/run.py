@@ -11,6 +11,7 @@ network's information horizon and ρ_network, so that no longer run can overturn
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -166,10 +167,10 @@ class _Judged:
     verdict: object
     horizon: HorizonInfo
     cascade: CascadeCertificate
-    prediction: Prediction | None
+    prediction: Callable[[], Prediction | None]  #: computed when asked for (a sweep never asks)
 
 
-def _prediction(tree, groups, cascade, horizon: HorizonInfo, max_error: np.ndarray, bound: float):
+def _prediction(groups, cascade, horizon: HorizonInfo, max_error: np.ndarray, bound: float) -> Prediction | None:
     """The certificate's prediction of the settling step and transient (None when ρ ∉ (0, 1) or no error yet)."""
     rho = cascade.rho_network
     early = max_error[: horizon.max_path_delay + 1]
@@ -190,7 +191,7 @@ def _judge(tree: Tree, groups: list[Group], out: EngineOutput, reference: np.nda
     v = verdict(
         out.errors_final, out.max_error, reference, tolerance, tree.path_delays, horizon=hinfo, rho=cascade.rho_network
     )
-    return _Judged(v, hinfo, cascade, _prediction(tree, groups, cascade, hinfo, out.max_error, v.bound))
+    return _Judged(v, hinfo, cascade, functools.partial(_prediction, groups, cascade, hinfo, out.max_error, v.bound))
 
 
 def _make_result(tree, protocol, opt, inp: EngineInput, out: EngineOutput, j: _Judged, secs, rec_idx, yr):
@@ -223,7 +224,7 @@ def _make_result(tree, protocol, opt, inp: EngineInput, out: EngineOutput, j: _J
         verdict=v,
         horizon_info=j.horizon,
         rho_network=j.cascade.rho_network,
-        prediction=j.prediction,
+        prediction_source=j.prediction,
     )
 
 
