@@ -3,7 +3,7 @@
 Step 1 (:mod:`.target`) remodels the exosystem into a target (Ǎ_r, B̌_r, Č_r) of uniform rank
 n_q; Step 2 (:mod:`.precompensator`) designs one pre-compensator per distinct agent model so the
 compensated agent behaves as the target (up to a decaying ρ_i); Steps 3–4 put Protocol 2's
-collaborative part on top, on the target model (paper eqs. (pscp2), (pscp2final)). Inputs: the
+collaborative part on top, on the target model (paper eqs. (46) and (47)). Inputs: the
 agent models and the exosystem only — never the network.
 
 =================  ==============================  ========================================
@@ -35,11 +35,24 @@ __all__ = ["HeterogeneousProtocol", "ModelCheck", "design_heterogeneous", "heter
 
 
 def heterogeneous_controller(pre, target, K: np.ndarray, H: np.ndarray) -> GenericController:
-    """Step 4 (paper eq. (pscp2final)): pre-compensator and Protocol 2 on the target, in generic form.
+    """Step 4 (paper eq. (47)): pre-compensator and Protocol 2 on the target, in generic form.
 
     x_c = (ξ, x̂, χ) with ξ the pre-compensator state; the shared variable is χ. With v = −Kχ,
     ξ⁺ = A_h ξ + B_h z − E_h K χ, x̂⁺ = (Ǎ_r − HČ_r)x̂ − B̌_r K ζ̂ + H ζ̄, χ⁺ = Ǎ_r x̂ + (Ǎ_r − B̌_r K)χ − Ǎ_r ζ̂
     and u = C_h ξ − D_h K χ.
+
+    Parameters
+    ----------
+    pre : Precompensator
+        Step 2's pre-compensator (43) of the agent's model.
+    target : Target
+        Step 1's target model (42).
+    K, H : ndarray
+        Ǎ_r − B̌_r K and Ǎ_r − H Č_r Schur.
+
+    Returns
+    -------
+    GenericController
     """
     Ar, Br, Cr = target.A, target.B, target.C
     nh = pre.A_h.shape[0]
@@ -65,13 +78,31 @@ def heterogeneous_controller(pre, target, K: np.ndarray, H: np.ndarray) -> Gener
 
 @dataclass(frozen=True)
 class ModelCheck:
-    """Step 2 verified for one model: max |G_compensated − G_target| and the hidden-mode spectral radius."""
+    """Step 2 verified for one model (eqs. (43)–(45)).
+
+    Attributes
+    ----------
+    model : str
+        The model's name.
+    tf_deviation : float
+        max |G_compensated − G_target| at random points of the complex plane: the compensated
+        agent's transfer matrix from v to y against Č_r (zI − Ǎ_r)⁻¹ B̌_r (about 1e-12 when
+        the model matching holds).
+    hidden_spectral_radius : float
+        ρ_i, the spectral radius of the modes hidden from v → y (A_{i,s} of eq. (45)); must be < 1.
+    """
 
     model: str
     tf_deviation: float
     hidden_spectral_radius: float
 
     def to_dict(self) -> dict:
+        """The check under the JSON keys of ``check --json``'s ``models`` entries.
+
+        Returns
+        -------
+        dict
+        """
         return {
             "model": self.model,
             "tf_deviation": self.tf_deviation,
@@ -81,7 +112,31 @@ class ModelCheck:
 
 @dataclass(frozen=True)
 class HeterogeneousProtocol(DesignedProtocol):
-    """A designed Protocol 3: target model, gains K and H, one pre-compensator per model."""
+    """A designed Protocol 3: target model, gains K and H, one pre-compensator per model.
+
+    Attributes
+    ----------
+    target : Target
+        The remodelled exosystem (Ǎ_r, B̌_r, Č_r) of uniform rank n_q (Step 1, eq. (42)).
+    K, H : ndarray
+        Gains on the target model: Ǎ_r − B̌_r K and Ǎ_r − H Č_r Schur (Step 3).
+    models : tuple of Agent
+        The distinct agent models of the design.
+    precompensators : tuple of Precompensator
+        One per model (Step 2, eq. (43)).
+    controllers_ : tuple of GenericController
+        One per model: pre-compensator and collaborative protocol, eq. (47), in the generic form.
+    method : str
+        How the gains were obtained.
+    info : dict
+        Per gain, how it was obtained.
+    kind : str
+        ``"heterogeneous"``.
+
+    See Also
+    --------
+    design_heterogeneous : makes it.
+    """
 
     target: Target
     K: np.ndarray
@@ -95,13 +150,36 @@ class HeterogeneousProtocol(DesignedProtocol):
 
     @property
     def heterogeneous(self) -> bool:
+        """True."""
         return True
 
     def controllers(self) -> list[tuple[Agent, GenericController]]:
+        """Every model with its controller in the generic form (13).
+
+        Returns
+        -------
+        list of (Agent, GenericController)
+        """
         return list(zip(self.models, self.controllers_))
 
     def check_models(self) -> tuple[ModelCheck, ...]:
-        """Per model: transfer-function deviation from the target and hidden-mode spectral radius."""
+        """Step 2's claim checked for every model: it behaves as the target, up to decaying modes.
+
+        Returns
+        -------
+        tuple of ModelCheck
+            Per model, the transfer-matrix deviation from the target and ρ_i of its hidden modes.
+
+        Examples
+        --------
+        The paper's Example 2, four agent models:
+
+        >>> import delaysync as ds
+        >>> from delaysync.examples import example2_exosystem, example2_models
+        >>> protocol = ds.design_heterogeneous(example2_models(), example2_exosystem())
+        >>> [(c.model, c.tf_deviation < 1e-9, c.hidden_spectral_radius < 1) for c in protocol.check_models()]
+        [('type-a', True, True), ('type-b', True, True), ('type-c', True, True), ('type-d', True, True)]
+        """
         out = []
         for a, pre in zip(self.models, self.precompensators):
             v = verify_precompensator(a, self.target, pre)
@@ -116,7 +194,12 @@ class HeterogeneousProtocol(DesignedProtocol):
         return [m.to_dict() for m in self.check_models()]
 
     def design_certificate(self) -> DesignCertificate:
-        """ρ(Ǎ_r), ρ(Ǎ_r − B̌_r K), ρ(Ǎ_r − H Č_r) and the per-model checks of Step 2."""
+        """ρ(Ǎ_r), ρ(Ǎ_r − B̌_r K), ρ(Ǎ_r − H Č_r) and the per-model checks of Step 2.
+
+        Returns
+        -------
+        DesignCertificate
+        """
         t = self.target
         return DesignCertificate.of(t.A, t.B, t.C, self.K, self.H, self.check_models())
 
@@ -130,6 +213,15 @@ class HeterogeneousProtocol(DesignedProtocol):
         }
 
     def to_dict(self) -> dict:
+        """What ``delaysync design --json`` prints for Protocol 3.
+
+        Returns
+        -------
+        dict
+            Keys ``kind``, ``method``, ``gains``, ``target``, ``K``, ``H``, ``models`` (per model
+            its pre-compensator, infinite-zero orders, invariant zeros and generic form) and
+            ``certificate``.
+        """
         t = self.target
         return {
             "kind": self.kind,
@@ -173,6 +265,46 @@ def design_heterogeneous(
         Uniform rank of the target; default max(largest infinite-zero order, observability indices).
     target : mapping with A, B, C, optional
         A given target (Ǎ_r, B̌_r, Č_r), e.g. the paper's; checked, not remodelled.
+    method : {"dare", "place"}
+        How missing gains are computed.
+    Q, R, Q_H, R_H : array_like, optional
+        Riccati weights for K and for H.
+    poles_K, poles_H : array_like, optional
+        Eigenvalues of Ǎ_r − B̌_r K and Ǎ_r − H Č_r for ``method="place"``.
+
+    Returns
+    -------
+    HeterogeneousProtocol
+
+    Raises
+    ------
+    ModelError
+        If a model or the exosystem violates Assumptions 2–3: wrong number of outputs, not
+        right-invertible, (C^m, A) not detectable, exosystem not observable or with a mode
+        outside the unit disc.
+    DesignError
+        If a model has an invariant zero on or outside the unit circle (not minimum phase: its
+        pre-compensator would have to cancel it), ``n_q`` is too small, a given target or gain
+        is invalid, or a model is not an :class:`Agent`.
+
+    Notes
+    -----
+    Steps 1–4 of the paper: remodel the exosystem into a target of uniform rank n_q (42), one
+    pre-compensator (43) per model making it behave as the target (44)–(45), then Protocol 2's
+    collaborative part on the target (46), combined per model into the generic form (47).
+    Nothing here depends on the network, N or the delays.
+
+    Examples
+    --------
+    A zero outside the unit circle cannot be compensated:
+
+    >>> import delaysync as ds
+    >>> exo = ds.Exosystem([[0, 1, 0], [0, 0, 1], [1, -1, 1]], [[1, 0, 0]], x0=[0.3, 0.1, 0.1])
+    >>> agent = ds.Agent([[0, 1], [0, 0]], [[0], [1]], [[-2, 1]], name="zero-at-2")
+    >>> ds.design_heterogeneous([agent], exo)
+    Traceback (most recent call last):
+    ...
+    delaysync.errors.DesignError: zero-at-2: requirement R4 failed: the agent is not minimum phase, ...
     """
     uniq: list[Agent] = []
     for a in models:
