@@ -11,6 +11,7 @@ from __future__ import annotations
 import doctest
 import importlib
 import pkgutil
+import warnings
 
 import numpy as np
 import pytest
@@ -29,8 +30,15 @@ def _module_names() -> list[str]:
     return sorted(names)
 
 
+def _import(name: str):
+    # the 0.1 module names kept as shims (structure, scenarios, ...) warn on import, by design
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        return importlib.import_module(name)
+
+
 def _tests(name: str) -> list[doctest.DocTest]:
-    module = importlib.import_module(name)
+    module = _import(name)
     finder = doctest.DocTestFinder(exclude_empty=True)
     # only docstrings defined in this module: a re-export is tested where it is defined
     return [t for t in finder.find(module, name) if t.examples and _defined_in(t, module)]
@@ -57,9 +65,6 @@ def test_docstring_examples(name, numpy_legacy_print):
     assert res.failed == 0, f"{res.failed} of {res.attempted} docstring examples failed in {name} (output above)"
 
 
-# The docstring pass after the package restructure adds the examples; remove this marker then
-# (strict: the test reports XPASS as a failure once the examples exist, so it cannot be forgotten).
-@pytest.mark.xfail(strict=True, reason="docstring Examples sections are added in the final docstring pass")
 def test_enough_docstring_examples():
     total = sum(len(_tests(name)) for name in _module_names())  # docstrings with an Examples section
     assert total >= MIN_EXAMPLES, f"{total} docstrings with examples in the package; issue 13 asks for ≥ {MIN_EXAMPLES}"
