@@ -139,9 +139,9 @@ def cmd_run(args) -> int:
 
     _cli_int(args.steps, "--steps")
     _cli_int(args.seed, "--seed")
-    if args.plot:
+    if args.plot is not None:  # '' included: an empty name is an error, not "no figure"
         _check_plot_path(args.plot)
-    if args.out:
+    if args.out is not None:
         check_output_path(args.out, (".npz",), "--out")
     sc = load_scenario(args.scenario)
     protocol = sc.design()
@@ -346,7 +346,9 @@ def cmd_show(args) -> int:
 def _cmd_rerun(args, sw, protocol) -> int:
     from .sweep.run import rerun_trial
 
-    target = check_output_path(args.write_scenario, (".toml",), "--write-scenario") if args.write_scenario else None
+    target = None
+    if args.write_scenario is not None:
+        target = check_output_path(args.write_scenario, (".toml",), "--write-scenario")
     row, text = rerun_trial(sw, _cli_int(args.rerun, "--rerun"), protocol)
     if target is not None:
         atomic_write_text(target, text, what="--write-scenario")
@@ -408,15 +410,18 @@ def cmd_sweep(args) -> int:
     from .sweep.summary import summarize
     from .sweep.table import read_table
 
-    if args.plot:
+    if args.plot is not None:
         _check_plot_path(args.plot)
+    if args.out is not None:
+        check_output_path(args.out, (".csv",), "--out")
     if args.write_scenario is not None and args.rerun is None:
         raise DelaysyncError("--write-scenario needs --rerun TRIAL")
     sw = load_sweep(args.sweep, trials=args.trials)
     protocol = sw.scenario.design()
     if args.rerun is not None:
         return _cmd_rerun(args, sw, protocol)
-    out = args.out or f"{sw.name}.csv"  # the name is a plain name (checked): NAME.csv stays in this folder
+    # the name is a plain name (checked): NAME.csv stays in this folder
+    out = args.out if args.out is not None else f"{sw.name}.csv"
     before = len(read_table(check_output_path(out, (".csv",), "--out"))) if args.resume else 0
     show, t0 = _progress_enabled(args.quiet), time.perf_counter()
     rows = run_sweep(
