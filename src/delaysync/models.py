@@ -106,7 +106,7 @@ def _outside_message(nm: str, out: np.ndarray) -> str:
 
 @dataclass(frozen=True, eq=False)
 class Agent:
-    """A discrete-time agent x(k+1) = A x + B u, y = C x, z = C^m x.
+    """A discrete-time agent x(k+1) = A x + B u, y = C x, z = C^m x (eqs. (1), (37) and (38)).
 
     Parameters
     ----------
@@ -119,6 +119,23 @@ class Agent:
 
     Shapes and finiteness are checked on construction; the paper's assumptions are checked by
     :meth:`check_homogeneous` (Assumption 1) or by the heterogeneous design (Assumption 2).
+
+    Raises
+    ------
+    ModelError
+        For a matrix that is not a finite 2-D array of numbers, or shapes that do not fit
+        (the message names the matrix).
+
+    Examples
+    --------
+    The agent of the paper's Example 1:
+
+    >>> import numpy as np
+    >>> import delaysync as ds
+    >>> s = np.sqrt(3) / 2
+    >>> agent = ds.Agent([[0.5, 1, 1], [0, s, -0.5], [0, 0.5, s]], [[1], [1], [0]], [[1, 0, 1]])
+    >>> agent.n, agent.m, agent.p, agent.full_state
+    (3, 1, 1, False)
     """
 
     A: np.ndarray
@@ -169,7 +186,17 @@ class Agent:
         return self.p == self.n and np.array_equal(self.C, np.eye(self.n))
 
     def same_model(self, other: Agent) -> bool:
-        """True when both agents have identical matrices (they then share one design)."""
+        """True when both agents have identical matrices (they then share one design).
+
+        Parameters
+        ----------
+        other : Agent
+
+        Returns
+        -------
+        bool
+            The names are not compared.
+        """
         return self._key == other._key
 
     def __hash__(self):
@@ -197,12 +224,40 @@ class Agent:
             raise ModelError(f"({nm}.A, {nm}.C) is not detectable: mode(s) {_fmt_eigs(bad)} are not seen by {nm}.C")
 
     def to_dict(self) -> dict:
+        """The matrices as nested lists.
+
+        Returns
+        -------
+        dict
+            Keys ``A``, ``B``, ``C``, ``Cm``.
+        """
         return {"A": self.A.tolist(), "B": self.B.tolist(), "C": self.C.tolist(), "Cm": self.Cm.tolist()}
 
 
 @dataclass(frozen=True, eq=False)
 class Exosystem:
-    """The reference generator x_r(k+1) = A_r x_r, y_r = C_r x_r, x_r(0) = x0."""
+    """The reference generator x_r(k+1) = A_r x_r, y_r = C_r x_r, x_r(0) = x0.
+
+    Eq. (5) of the paper: for identical agents with their own (A, C) (:meth:`for_agent`); for
+    heterogeneous agents with matrices (A_r, C_r) of its own, which must satisfy Assumption 3
+    (:meth:`check_heterogeneous`).
+
+    Parameters
+    ----------
+    A : array_like, shape (r, r)
+        A_r.
+    C : array_like, shape (p, r)
+        C_r.
+    x0 : array_like, shape (r,)
+        x_r(0).
+    name : str
+        Used in error messages.
+
+    Raises
+    ------
+    ModelError
+        For a matrix that is not a finite array of numbers or shapes that do not fit.
+    """
 
     A: np.ndarray
     C: np.ndarray
@@ -222,19 +277,52 @@ class Exosystem:
 
     @property
     def n(self) -> int:
+        """State dimension r."""
         return self.A.shape[0]
 
     @property
     def p(self) -> int:
+        """Output dimension p."""
         return self.C.shape[0]
 
     @classmethod
     def for_agent(cls, agent: Agent, x0) -> Exosystem:
-        """The homogeneous exosystem (paper eq. (exo)): the agents' own A and C."""
+        """The homogeneous exosystem, eq. (5): the agents' own A and C.
+
+        Parameters
+        ----------
+        agent : Agent
+        x0 : array_like, shape (n,)
+            x_r(0).
+
+        Returns
+        -------
+        Exosystem
+
+        Examples
+        --------
+        >>> import delaysync as ds
+        >>> from delaysync.examples import example1_agent
+        >>> exo = ds.Exosystem.for_agent(example1_agent(), x0=[0.3, 0.1, 0.1])
+        >>> exo.trajectory(0, 3).round(4)  # x_r(0), x_r(1), x_r(2)
+        array([[ 0.3   ,  0.1   ,  0.1   ],
+               [ 0.35  ,  0.0366,  0.1366],
+               [ 0.3482, -0.0366,  0.1366]])
+        """
         return cls(agent.A, agent.C, x0)
 
     def check_matches(self, agent: Agent) -> None:
-        """Homogeneous MAS: the exosystem must use the agents' A and C (paper eq. (exo))."""
+        """Homogeneous MAS: the exosystem must use the agents' A and C (eq. (5)).
+
+        Parameters
+        ----------
+        agent : Agent
+
+        Raises
+        ------
+        ModelError
+            If A or C differ from the agent's.
+        """
         if self.A.shape != agent.A.shape or not np.allclose(self.A, agent.A, rtol=0, atol=1e-12):
             raise ModelError(f"matrix {self.name}.A differs from agent.A (identical agents track x_r(k+1) = A x_r)")
         if self.C.shape != agent.C.shape or not np.allclose(self.C, agent.C, rtol=0, atol=1e-12):
@@ -243,7 +331,15 @@ class Exosystem:
     def check_heterogeneous(self) -> tuple[int, ...]:
         """Assumption 3 (relaxed to |λ| ≤ 1): eigenvalues in the closed unit disc, (C_r, A_r) observable.
 
-        Returns the observability indices of (C_r, A_r) (Step 1 of Protocol 3 needs them).
+        Returns
+        -------
+        tuple of int
+            The observability indices of (C_r, A_r) (Step 1 of Protocol 3 needs them).
+
+        Raises
+        ------
+        ModelError
+            If a mode lies outside the closed unit disc or (C_r, A_r) is not observable.
         """
         nm = self.name
         out = outside_unit_disc(self.A)
@@ -259,7 +355,19 @@ class Exosystem:
         return tuple(obs)
 
     def trajectory(self, start: int, stop: int) -> np.ndarray:
-        """States x_r(k) for k = start .. stop-1 (start ≥ 0), shape (stop-start, n)."""
+        """The reference states x_r(k) for k = start, …, stop − 1.
+
+        Parameters
+        ----------
+        start : int
+            First step, ≥ 0.
+        stop : int
+            One past the last step.
+
+        Returns
+        -------
+        ndarray, shape (stop − start, n)
+        """
         out = np.empty((max(stop - start, 0), self.n))
         x = self.x0.copy()
         for _ in range(start):
@@ -270,4 +378,11 @@ class Exosystem:
         return out
 
     def to_dict(self) -> dict:
+        """The matrices and x0 as nested lists.
+
+        Returns
+        -------
+        dict
+            Keys ``A``, ``C``, ``x0``.
+        """
         return {"A": self.A.tolist(), "C": self.C.tolist(), "x0": self.x0.tolist()}
