@@ -2,8 +2,8 @@
 
 Theorems 1–3 of the paper need A − BK and A − HC Schur (from the design alone; on the target
 model for Protocol 3, plus every pre-compensator matching it) and, for the network, the
-condition of eq. (cond-matrix): max_i |d̄_ii| · ρ(A) < 1 with d̄_ii = 1 − c_i the diagonal of
-D̄ (eq. (bar-D)). On top, ``rho_network`` is the exact spectral radius of the delayed closed
+condition behind eqs. (22) and (32): max_i |d̄_ii| · ρ(A) < 1 with d̄_ii = 1 − c_i the diagonal of
+D̄ (eq. (9)). On top, ``rho_network`` is the exact spectral radius of the delayed closed
 loop's error dynamics on this network, for any N and any delays: parent-first they are block
 lower-triangular, so their spectrum is the union of the distinct local loops M(model, c_i)
 (:func:`delaysync.analysis.cascade.rho_network`). It replaces the dense delay-free matrix of
@@ -32,6 +32,27 @@ class Certificate:
 
     For backward compatibility (``certify`` returned a dict up to 0.1) it can also be read like
     that dict: ``cert["conditions_met"]``, ``"rho_A_minus_HC" in cert``, ``cert.get(...)``.
+
+    Attributes
+    ----------
+    design : DesignCertificate
+        ρ(A), ρ(A − BK), ρ(A − HC) and Protocol 3's per-model checks: the design's part.
+    max_dbar_ii : float
+        max_i |d̄_ii| = max_i (1 − c_i) over the agents of this network.
+    max_dbar_ii_times_rho_A : float
+        max_i |d̄_ii| · ρ(A) (ρ(Ǎ_r) for Protocol 3); < 1 on every tree, since
+        d̄_ii = 2/(2 + a_ij) < 1 and ρ(A) ≤ 1.
+    cascade : CascadeCertificate
+        ``rho_network``, the exact spectral radius of the delayed error dynamics on this network
+        for any delays, and the number of distinct local loops it took.
+    conditions_met : bool
+        Every condition below 1 (and every pre-compensator matching its target).
+    network : dict
+        :meth:`Tree.summary` of the network.
+
+    See Also
+    --------
+    certify : makes it.
     """
 
     design: object  #: the DesignCertificate of the protocol
@@ -85,6 +106,19 @@ class Certificate:
         return key in self.to_dict()
 
     def get(self, key, default=None):
+        """``to_dict().get(key, default)``, as on the dict of delaysync 0.1.
+
+        Parameters
+        ----------
+        key : str
+            A key of :meth:`to_dict`.
+        default : object
+            Returned when the key is absent (``rho_A_minus_HC`` for Protocol 1).
+
+        Returns
+        -------
+        object
+        """
         return self.to_dict().get(key, default)
 
     def keys(self):
@@ -110,6 +144,36 @@ def certify(tree, protocol, agents=None, dense_limit: int | None = None) -> Cert
     dense_limit : None
         Deprecated and ignored (0.1 formed the dense delay-free closed loop up to this N;
         ``rho_network`` is exact for every N).
+
+    Returns
+    -------
+    Certificate
+        ``to_dict()`` is the certificate that ``delaysync check --json`` prints.
+
+    Raises
+    ------
+    ModelError
+        If ``agents`` does not give every agent a model of the design.
+
+    Notes
+    -----
+    The theorems' conditions are graph- and delay-free: A − BK and A − HC Schur and
+    max_i d̄_ii ρ(A) < 1. ``rho_network`` checks the whole delayed error cascade of this
+    network: parent-first it is block lower-triangular, so its spectral radius is the largest
+    over the distinct local loops (:func:`delaysync.local_loop` with c = c_i), independent of
+    the delays (:ref:`theory-certificate`).
+
+    Examples
+    --------
+    The paper's Example 1, case III (ten agents):
+
+    >>> import delaysync as ds
+    >>> sc = ds.load_scenario("paper-ex1-case3")
+    >>> cert = ds.certify(sc.tree, sc.design())
+    >>> cert.conditions_met, round(cert.rho_network, 4), cert.distinct_local_loops
+    (True, 0.6667, 2)
+    >>> round(cert.rho_A_minus_BK, 4), round(cert.rho_A_minus_HC, 4)
+    (0.3002, 0.5)
     """
     if dense_limit is not None:
         warnings.warn(
