@@ -126,14 +126,41 @@ class SimulationResult:
         return float(np.nanmax(self.errors_final)) if np.any(~np.isnan(self.errors_final)) else float("nan")
 
     def error_of(self, label) -> np.ndarray:
-        """‖e_i(k)‖ for one recorded label (requires ``errors`` to be recorded)."""
+        """‖e_i(k)‖ of one agent over the run.
+
+        Parameters
+        ----------
+        label : hashable
+            The agent's label.
+
+        Returns
+        -------
+        ndarray, shape (T + 1,)
+            NaN where k < κ_ir.
+
+        Raises
+        ------
+        DelaysyncError
+            If the run did not record the errors (``simulate(..., record_errors=True)``).
+        """
         if self.errors is None:
             raise DelaysyncError("errors were not recorded: simulate(..., record_errors=True)")
         i = _label_position(self.labels, label)
         return self.errors[:, i]
 
     def summary(self, errors_limit: int = 10_000) -> dict:
-        """The JSON summary of ``delaysync run --json``."""
+        """The JSON summary of ``delaysync run --json``.
+
+        Parameters
+        ----------
+        errors_limit : int
+            ``errors_final`` (per agent) is included only for networks of at most this many agents.
+
+        Returns
+        -------
+        dict
+            Scenario, N, T, protocol, final and peak errors, the verdict and the horizon's numbers.
+        """
         out = {
             "scenario": self.scenario_name,
             "agents": self.n_agents,
