@@ -1,4 +1,4 @@
-"""The ``delaysync`` command line (SPEC §5, §7).
+"""The ``delaysync`` command line: run, design, check, examples, show, sweep.
 
 Exit codes: 0 success; 1 ran but did not synchronize; 2 bad input (a
 :class:`~delaysync.errors.DelaysyncError`: one line on stderr naming the field); 3 an internal
@@ -38,7 +38,17 @@ def _debug_option(p: argparse.ArgumentParser, default) -> None:
     )
 
 
-def _parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of the ``delaysync`` command with all its subcommands.
+
+    The documentation's CLI reference is rendered from it (sphinx-argparse), so it cannot drift
+    from what ``delaysync`` accepts.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        Its errors print one line and exit with code 2.
+    """
     p = _Parser(prog="delaysync", description="Scale-free delayed regulated synchronization of discrete-time MAS.")
     p.add_argument("--version", action="version", version=f"delaysync {__version__}")
     _debug_option(p, False)
@@ -50,22 +60,30 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+_parser = build_parser  # the name of delaysync 0.1
+
+
 def _scenario_commands(sub) -> None:
     r = sub.add_parser("run", help="simulate a scenario (file or built-in name)")
-    r.add_argument("scenario")
-    r.add_argument("--steps", type=int)
-    r.add_argument("--seed", type=int)
+    r.add_argument("scenario", help="a scenario TOML file, or a built-in name (see 'delaysync examples')")
+    r.add_argument("--steps", type=int, help="horizon T (default: the scenario's steps)")
+    r.add_argument("--seed", type=int, help="seed of the random initial states (default: the scenario's seed)")
     r.add_argument("--plot", metavar="FILE", help="write the figure (PNG, PDF, SVG)")
     r.add_argument("--json", action="store_true", help="print one JSON object")
     r.add_argument("--out", metavar="FILE", help="write results (.npz), whole or not at all")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
-    r.add_argument("--engine", choices=["auto", "numpy", "compiled"], default="auto")
+    r.add_argument(
+        "--engine",
+        choices=["auto", "numpy", "compiled"],
+        default="auto",
+        help="simulation engine: numpy, compiled (numba, extra 'fast'), or auto (compiled for large runs if available)",
+    )
     d = sub.add_parser("design", help="print the designed protocol")
-    d.add_argument("scenario")
-    d.add_argument("--json", action="store_true")
+    d.add_argument("scenario", help="a scenario TOML file, or a built-in name")
+    d.add_argument("--json", action="store_true", help="print gains, target, pre-compensators and generic form as JSON")
     c = sub.add_parser("check", help="validate and print the certificate")
-    c.add_argument("scenario")
-    c.add_argument("--json", action="store_true")
+    c.add_argument("scenario", help="a scenario TOML file, or a built-in name")
+    c.add_argument("--json", action="store_true", help="print the certificate as one JSON object")
     c.add_argument(
         "--all-networks",
         action="store_true",
@@ -73,12 +91,12 @@ def _scenario_commands(sub) -> None:
     )
     sub.add_parser("examples", help="list the built-in scenarios")
     s = sub.add_parser("show", help="print a built-in scenario's TOML")
-    s.add_argument("name")
+    s.add_argument("name", help="a built-in scenario or sweep name")
 
 
 def _sweep_command(sub) -> None:
     w = sub.add_parser("sweep", help="run many random trials of one designed protocol (file or built-in name)")
-    w.add_argument("sweep")
+    w.add_argument("sweep", help="a sweep TOML file, or a built-in name (sweep-homogeneous, sweep-heterogeneous)")
     w.add_argument("--trials", type=int, help="override the number of trials")
     w.add_argument("--out", metavar="FILE.csv", help="results table (default: NAME.csv)")
     w.add_argument("--resume", action="store_true", help="continue the table given by --out")
@@ -483,7 +501,7 @@ def _internal_error(exc: BaseException, debug: bool) -> int:
 
 def main(argv=None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
-    args = _parser().parse_args(argv)
+    args = build_parser().parse_args(argv)
     try:
         return COMMANDS[args.command](args)
     except DelaysyncError as exc:
