@@ -6,8 +6,8 @@ It relies on one documented function of :mod:`delaysync.cli`:
 ``build_parser() -> argparse.ArgumentParser``
     the parser of the ``delaysync`` command with all its subcommands.
 
-Until the CLI exposes that name, the private ``_parser`` of v0.1 is used. Anything else is a
-build error that says what is missing (a silently empty CLI page would be worse).
+(``_parser``, its name in delaysync 0.1, is accepted too). Anything else is a build error that
+says what is missing (a silently empty CLI page would be worse).
 """
 
 from __future__ import annotations

@@ -93,7 +93,7 @@ def interface(c):
 # -----------------------------------------
 # The root has :math:`c_1 = 1/2`. Its closed loop (agent + controller + the network interface)
 # should have exactly the eigenvalues of :math:`A - BK`, :math:`\bar d_{11} A = \tfrac12 A` and
-# :math:`A - HC` (:ref:`certificate-statement`), computed here with numpy alone.
+# :math:`A - HC` (:ref:`cascade-proof`), computed here with numpy alone.
 root = control.interconnect(
     [plant, ctrl, interface(0.5)], inplist=names("r", p), outlist=names("y", p) + names("u", m)
 )
