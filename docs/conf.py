@@ -103,7 +103,33 @@ autodoc_default_options = {"member-order": "bysource"}
 autodoc_typehints = "none"  # numpydoc's Parameters sections carry the types
 numpydoc_show_class_members = False
 numpydoc_class_members_toctree = False
-numpydoc_xref_param_type = False
+# Types in Parameters/Returns link to their pages: delaysync's own names by their short name,
+# the rest through intersphinx (plain text when offline); words like "optional" stay words.
+numpydoc_xref_param_type = True
+_OWN = [name for name in delaysync.__all__ if name[0].isupper()]
+# numpydoc's defaults send "sequence", "array_like", "bool", ... to glossary terms and
+# labels, which warn when the inventories are offline, and spell builtins "python:int";
+# object references fall back to plain text instead.
+_BUILTINS = "bool int float complex str bytes tuple list dict set object type range slice None True False"
+numpydoc_xref_aliases = {name: f"delaysync.{name}" for name in _OWN}
+numpydoc_xref_aliases.update({t: t for t in _BUILTINS.split()})
+numpydoc_xref_aliases.update(
+    {
+        "ndarray": "numpy.ndarray",
+        "array_like": "numpy.typing.ArrayLike",
+        "sequence": "collections.abc.Sequence",
+        "iterable": "collections.abc.Iterable",
+        "mapping": "collections.abc.Mapping",
+        "callable": "collections.abc.Callable",
+        "hashable": "collections.abc.Hashable",
+        "dict-like": "dict",
+        "file-like": "io.IOBase",
+        "Generator": "numpy.random.Generator",
+        "Figure": "matplotlib.figure.Figure",
+        "DiGraph": "networkx.DiGraph",
+    }
+)
+numpydoc_xref_ignore = set("optional or of default shape to with and the a an any".split())
 
 # ---------------------------------------------------------------- intersphinx
 # Decision (CI may be offline): every project lists its online inventory first and then an

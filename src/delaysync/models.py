@@ -133,7 +133,8 @@ class Agent:
     >>> import numpy as np
     >>> import delaysync as ds
     >>> s = np.sqrt(3) / 2
-    >>> agent = ds.Agent([[0.5, 1, 1], [0, s, -0.5], [0, 0.5, s]], [[1], [1], [0]], [[1, 0, 1]])
+    >>> A = [[0.5, 1, 1], [0, s, -0.5], [0, 0.5, s]]
+    >>> agent = ds.Agent(A, [[1], [1], [0]], [[1, 0, 1]])
     >>> agent.n, agent.m, agent.p, agent.full_state
     (3, 1, 1, False)
     """

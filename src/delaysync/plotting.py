@@ -174,7 +174,8 @@ def plot_result(result, tree, title: str | None = None):
     --------
     >>> import delaysync as ds
     >>> sc = ds.load_scenario("paper-ex1-case1")
-    >>> fig = ds.plot_result(sc.simulate(record="all"), sc.tree, title="paper-ex1-case1")
+    >>> result = sc.simulate(record="all")
+    >>> fig = ds.plot_result(result, sc.tree, title="paper-ex1-case1")
     >>> len(fig.axes)
     5
     """

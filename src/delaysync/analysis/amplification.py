@@ -175,8 +175,10 @@ def hop_amplification(
     >>> from delaysync.examples import EX1_H, EX1_K, example1_agent
     >>> protocol = ds.design(example1_agent(), K=EX1_K, H=EX1_H)
     >>> amp = ds.hop_amplification(protocol, weights=[1.0])
-    >>> round(amp.growth_rate, 2), round(amp.growth_rate_equal_delays, 2), round(amp.hinf, 2)
-    (2.56, 1.0, 12.95)
+    >>> round(amp.growth_rate, 2), round(amp.growth_rate_equal_delays, 2)
+    (2.56, 1.0)
+    >>> round(amp.hinf, 2)  # sup over ω of σ_max(G_c(e^{jω}))
+    12.95
     """
     cs = sorted({float(a) / (2.0 + float(a)) for a in weights})
     hinf, hinf_c, hinf_om, rate, equal = 0.0, None, None, 0.0, 0.0

@@ -177,8 +177,12 @@ class HeterogeneousProtocol(DesignedProtocol):
         >>> import delaysync as ds
         >>> from delaysync.examples import example2_exosystem, example2_models
         >>> protocol = ds.design_heterogeneous(example2_models(), example2_exosystem())
-        >>> [(c.model, c.tf_deviation < 1e-9, c.hidden_spectral_radius < 1) for c in protocol.check_models()]
-        [('type-a', True, True), ('type-b', True, True), ('type-c', True, True), ('type-d', True, True)]
+        >>> for c in protocol.check_models():
+        ...     print(c.model, c.tf_deviation < 1e-9, c.hidden_spectral_radius < 1)
+        type-a True True
+        type-b True True
+        type-c True True
+        type-d True True
         """
         out = []
         for a, pre in zip(self.models, self.precompensators):
@@ -299,7 +303,8 @@ def design_heterogeneous(
     A zero outside the unit circle cannot be compensated:
 
     >>> import delaysync as ds
-    >>> exo = ds.Exosystem([[0, 1, 0], [0, 0, 1], [1, -1, 1]], [[1, 0, 0]], x0=[0.3, 0.1, 0.1])
+    >>> A_r = [[0, 1, 0], [0, 0, 1], [1, -1, 1]]  # the paper's Example 2
+    >>> exo = ds.Exosystem(A_r, [[1, 0, 0]], x0=[0.3, 0.1, 0.1])
     >>> agent = ds.Agent([[0, 1], [0, 0]], [[0], [1]], [[-2, 1]], name="zero-at-2")
     >>> ds.design_heterogeneous([agent], exo)
     Traceback (most recent call last):

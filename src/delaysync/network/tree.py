@@ -36,7 +36,7 @@ class Tree:
     """A directed spanning tree whose every link carries its own delays.
 
     Use the constructors :meth:`from_edges`, :meth:`from_networkx` or the generators
-    (:func:`~delaysync.network.random_tree`, :func:`~delaysync.network.path_tree`, ...);
+    (:func:`~delaysync.random_tree`, :func:`~delaysync.path_tree`, ...);
     they validate the input. Arrays are indexed in parent-before-child order.
 
     Parameters
@@ -64,7 +64,8 @@ class Tree:
     and the root hearing the exosystem with κ_1r = 2:
 
     >>> import delaysync as ds
-    >>> tree = ds.Tree.from_edges([(1, 2, 1.0, 3, 2), (1, 3, 1.0, 2)], root=1, root_delay=2)
+    >>> edges = [(1, 2, 1.0, 3, 2), (1, 3, 1.0, 2)]  # (parent, child, a_ij, κ, κ̂)
+    >>> tree = ds.Tree.from_edges(edges, root=1, root_delay=2)
     >>> tree.path_delays  # κ_ir
     array([2, 5, 4])
     >>> tree.coefficients  # c_i = 1 − d̄_ii of D̄, eq. (9)
