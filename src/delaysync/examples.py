@@ -1,8 +1,8 @@
 """The paper's numerical examples, as data: matrices, gains, targets and initial conditions.
 
-Example 1 (homogeneous MAS, Protocol 2): the agent (A, B, C) of eq. (agent) with the gains K
+Example 1 (homogeneous MAS, Protocol 2): the agent (A, B, C) of eq. (1) with the gains K
 and H printed in the paper. Example 2 (heterogeneous introspective MAS, Protocol 3): four agent
-models (types a–d) of eq. (hete_sys), the exosystem (A_r, C_r), the target model of Step 1 and
+models (types a–d) of eq. (37), the exosystem (A_r, C_r), the target model of Step 1 and
 the gains K and H printed in the paper. Matrices are nested tuples (immutable); the functions
 build fresh models from them.
 """
@@ -85,7 +85,7 @@ def example1_agent() -> Agent:
 
 
 def example1_exosystem(x0=XR0) -> Exosystem:
-    """Example 1's exosystem: the agent's own A and C (eq. (exo)), x_r(0) = ``x0``."""
+    """Example 1's exosystem: the agent's own A and C (eq. (5)), x_r(0) = ``x0``."""
     return Exosystem(EX1_A, EX1_C, x0)
 
 

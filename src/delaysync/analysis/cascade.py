@@ -1,11 +1,11 @@
 """The exact certificate of the delayed closed loop on any tree: the union of the local loops.
 
-Written per agent (paper eq. (6) on a tree), with W_i = (x_i, x_c,i), the loop of agent i is
+Written per agent (paper eqs. (8) and (10) on a tree), with W_i = (x_i, x_c,i), the loop of agent i is
 
     W_i(k+1) = (M + c_i N O) W_i(k) − c_i N (y_p(i)(k − κ_i), ξ_p(i)(k − κ̂_i)),
 
-with (M, N, O) from :func:`delaysync.closedloop.local_loop` (the paper's equations (3)–(4) for
-Protocols 1–3 in the generic form). Parent-first, a delay only ever sits on the coupling to the
+with (M, N, O) from :func:`delaysync.closedloop.local_loop` (Protocols 1–3, eqs. (14), (28) and (47) of
+the paper, in the generic form (13)). Parent-first, a delay only ever sits on the coupling to the
 parent, so the delayed error dynamics are block lower-triangular: their spectrum is the union of
 the local loops M(model, c_i) = M + c_i N O over the distinct (model, c_i), plus zeros from the
 delay lines (the documentation's page on the certificate has the proof). This module computes

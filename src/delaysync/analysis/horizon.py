@@ -1,8 +1,8 @@
-"""The information horizon, the settling window, the round-off floor and predictions (SPEC §7).
+"""The information horizon, the settling window, the round-off floor and predictions.
 
 Why a verdict needs an information horizon
 ------------------------------------------
-Agent i hears its parent p through two delayed channels (paper eq. (6) on a tree),
+Agent i hears its parent p through two delayed channels (paper eqs. (8) and (10) on a tree),
 
     ζ̄_i(k) = c_i (y_i(k) − y_p(k − κ_i)),    ζ̂_i(k) = c_i (ξ_i(k) − ξ_p(k − κ̂_i)).
 
@@ -25,7 +25,7 @@ The verdict (:func:`delaysync.analysis.verdict.verdict_from_errors`)
 -------------------------------------------------------------------
 A run over k = 0..T is synchronized when
 
-* every agent has an error (T ≥ max κ_ir: e_i(k) of eq. (delayed-reg-sync) starts at k = κ_ir),
+* every agent has an error (T ≥ max κ_ir: e_i(k) of eq. (12) starts at k = κ_ir),
 * the bound max_i ‖e_i(k)‖ ≤ tolerance·(1 + max ‖ref‖) holds from the settling step s to T, and
 * it has held for a settling window after the information horizon: T ≥ max(s, H) + w.
 

@@ -1,7 +1,7 @@
 """Delayed-regulation errors and the synchronization verdict of a run.
 
-e_i(k) = x_i(k) − x_r(k − κ_ir) (homogeneous, state; paper eq. (delayed-reg-sync)) or
-y_i(k) − y_r(k − κ_ir) (heterogeneous, output; eq. (delayed-reg-sync-y)), defined for
+e_i(k) = x_i(k) − x_r(k − κ_ir) (homogeneous, state; paper eq. (12)) or
+y_i(k) − y_r(k − κ_ir) (heterogeneous, output; eq. (40)), defined for
 k ≥ κ_ir. The bound is tolerance · (1 + max_k ‖reference(k)‖), the numerical stand-in for the
 paper's limit e_i(k) → 0. A finite run is judged **synchronized** only when no longer run can
 overturn it (:func:`verdict_from_errors`): every agent has an error, the bound holds from the

@@ -1,4 +1,4 @@
-"""Protocol 3, Step 2: one pre-compensator per agent model (paper eq. (pre_con)).
+"""Protocol 3, Step 2: one pre-compensator per agent model (paper eq. (43)).
 
 For each agent a pre-compensator
 
@@ -48,7 +48,7 @@ MATCH_TOL = 1e-8
 
 @dataclass(frozen=True, eq=False)
 class Precompensator:
-    """Pre-compensator for one agent (paper eq. (pre_con)), ξ = (x_m, x_z, x̂).
+    """Pre-compensator for one agent (paper eq. (43)), ξ = (x_m, x_z, x̂).
 
     ``ξ⁺ = A_h ξ + B_h z + E_h v`` and ``u = C_h ξ + D_h v``, where x_m (p n_q) runs a copy of
     the target model, x_z (dim V*) runs the friend dynamics and x̂ (n) is an observer of the
@@ -288,7 +288,7 @@ def _sample_points(rng, n_points: int, avoid: np.ndarray) -> list[complex]:
 
 
 def _omega_form(A, B, C, Cm, target: Target, pre: Precompensator):
-    """The paper's ω-form (eq. (sys-rho)): A_s and (Π_ω, Γ_ω) with ǍΠ_ω + B̌Γ_ω = Π_ωA_s, ČΠ_ω = [C 0]."""
+    """The paper's ω-form (eq. (45)): A_s and (Π_ω, Γ_ω) with ǍΠ_ω + B̌Γ_ω = Π_ωA_s, ČΠ_ω = [C 0]."""
     n, N = A.shape[0], target.n
     As = np.block([[A + B @ pre.K, B @ pre.K], [np.zeros((n, n)), A - pre.L @ Cm]])
     p = target.p
@@ -319,7 +319,7 @@ def _tf_deviation(Acl, Bcl, Ccl, target: Target, n_points: int, seed: int) -> fl
 
 
 def verify_precompensator(agent: Agent, target: Target, pre: Precompensator, n_points: int = 20, seed: int = 0) -> dict:
-    """Check the compensated agent numerically: it must behave as the target model (paper eq. (sys_homo)).
+    """Check the compensated agent numerically: it must behave as the target model (paper eq. (44)).
 
     Parameters
     ----------

@@ -1,6 +1,6 @@
 """Protocol 3, Step 1: the target model (Ǎ_r, B̌_r, Č_r) that replaces the exosystem.
 
-Lemma 1 of the paper (eq. (exo-2)): an exosystem (A_r, C_r) with (C_r, A_r) observable can be
+Lemma 1 of the paper (eq. (42)): an exosystem (A_r, C_r) with (C_r, A_r) observable can be
 remodelled into x̌_r(k+1) = Ǎ_r x̌_r(k), y_r = Č_r x̌_r, where (Ǎ_r, B̌_r, Č_r) is invertible, of
 uniform rank n_q ≥ n_ag and without invariant zeros. :func:`remodel_exosystem` builds it;
 :func:`target_from_matrices` checks a given one.
@@ -211,7 +211,7 @@ def remodel_exosystem(exosystem: Exosystem, n_ag: int = 1, n_q: int | None = Non
 
 
 def target_from_matrices(A, B, C, exosystem: Exosystem):
-    """Accept a user-given target (Ǎ_r, B̌_r, Č_r) of Lemma 1 (paper eq. (exo-2)), e.g. the paper's Example 2.
+    """Accept a user-given target (Ǎ_r, B̌_r, Č_r) of Lemma 1 (paper eq. (42)), e.g. the paper's Example 2.
 
     It must be square (p inputs, p outputs, like the exosystem), of uniform rank n_q with p·n_q
     states (the first non-zero Markov parameter Č Ǎᵗ B̌ invertible), and generate the

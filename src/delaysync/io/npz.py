@@ -1,4 +1,4 @@
-"""The ``--out`` results file of ``delaysync run`` (.npz, SPEC §5), written whole or not at all."""
+"""The ``--out`` results file of ``delaysync run`` (.npz), written whole or not at all."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """The one typed schema of the tables a scenario file holds, shared by scenarios and sweeps.
 
-Each table of a scenario file (SPEC §5) is a frozen dataclass with ``from_table`` (strict:
+Each table of a scenario file is a frozen dataclass with ``from_table`` (strict:
 unknown keys and wrong types are errors naming the field) and ``to_dict`` (the table as TOML
 writes it). Matrices are kept as written (lists of rows) so that a table read and written again
 is the same table; they become arrays where the models are built (:meth:`ModelSpec.agent`).
@@ -147,7 +147,7 @@ class ExosystemSpec:
 
 @dataclass(frozen=True)
 class ProtocolSpec:
-    """The ``[protocol]`` table: the kind and the design options (SPEC §5), as written."""
+    """The ``[protocol]`` table: the kind and the design options, as written."""
 
     options: dict = field(default_factory=dict)
 

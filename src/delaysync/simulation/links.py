@@ -12,7 +12,7 @@ little more, or lost, and the receiver holds the newest sample it has::
 Semantics
 ---------
 * A sample sent at step s over a link with nominal delay κ (κ for y on the output channel of
-  eq. (zetabar2), κ̂ for ξ on the protocol channel) arrives at step s + κ + δ(s), unless it is lost.
+  eq. (8), κ̂ for ξ on the protocol channel) arrives at step s + κ + δ(s), unless it is lost.
 * At step k the receiver uses the newest sample that has arrived (largest s with
   s + κ + δ(s) ≤ k and not lost); an older sample arriving later is ignored, and a lost one never
   arrives, so the receiver keeps its last accepted value through a burst of losses.

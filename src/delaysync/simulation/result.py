@@ -187,7 +187,7 @@ class SimulationResult:
         return out
 
     def _horizon_summary(self) -> dict:
-        """SPEC §7: the information horizon, round-off floor, verdict and the certificate's prediction."""
+        """The information horizon, round-off floor, verdict and the certificate's prediction."""
         p = self.prediction
         return {
             "information_horizon": self.information_horizon,
