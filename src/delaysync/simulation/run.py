@@ -256,7 +256,7 @@ def simulate(
     protocol : HomogeneousProtocol or HeterogeneousProtocol
         Designed beforehand from the agent models alone.
     exosystem : Exosystem
-        The reference generator (homogeneous: the agents' own A and C, paper eq. (exo)).
+        The reference generator (homogeneous: the agents' own A and C, paper eq. (5)).
     steps : int
         Horizon T; k = 0 .. T.
     agents : optional
