@@ -89,8 +89,15 @@ def _record_indices(tree: Tree, record) -> np.ndarray:
     return np.array([_find_label(tree, lab, "record") for lab in record], dtype=np.int64)
 
 
-def _memory_spec(tree: Tree, groups: list[Group], steps: int, record_errors: bool, n_rec: int, jitter: int = 0):
-    """The run's sizes; non-ideal links keep ``jitter`` (their hi) more samples in every ring."""
+def _memory_spec(
+    tree: Tree, groups: list[Group], steps: int, record_errors: bool, n_rec: int, jitter: int = 0, root_ring=False
+):
+    """The run's sizes; non-ideal links keep ``jitter`` (their hi) more samples in every ring.
+
+    The ideal engines look the root's input y_r(k − κ_1r) up in the exosystem's trajectory, so
+    κ_1r sizes no ring (``root_ring=False``); the engines for non-ideal links still ring it.
+    """
+    first = 0 if root_ring else 1
     return engines.MemorySpec(
         tree.n_agents,
         steps,
@@ -98,8 +105,8 @@ def _memory_spec(tree: Tree, groups: list[Group], steps: int, record_errors: boo
         max(g.controller.nc for g in groups),
         groups[0].agent.p,
         groups[0].controller.n_shared,
-        int(tree.delay.max()) + jitter,
-        int(tree.protocol_delay.max()) + jitter,
+        int(tree.delay[first:].max(initial=0)) + jitter,
+        int(tree.protocol_delay[first:].max(initial=0)) + jitter,
         record_errors,
         n_rec,
     )
@@ -284,7 +291,8 @@ def simulate(
     hetero = protocol.heterogeneous
     _check_outputs(groups, exosystem, hetero)
     rec_idx = _record_indices(tree, record)
-    spec = _memory_spec(tree, groups, opt.steps, record_errors, rec_idx.size, 0 if lk is None else lk.hi)
+    ideal = lk is None or lk.ideal
+    spec = _memory_spec(tree, groups, opt.steps, record_errors, rec_idx.size, 0 if ideal else lk.hi, not ideal)
     limit = memory.available_memory() if memory_limit is None else memory_limit
     name, need = _choose_engine(engine, spec, limit)
     X0 = initial_states(tree, groups, initial, opt.seed, initial_scale)

@@ -299,7 +299,8 @@ def get_kernel(groups, hetero: bool, nsig: int):
 
 
 def _max_link_delay(tree) -> int:
-    return max(tree.max_delay, tree.max_protocol_delay)
+    """Longest delay kept in a ring: the root reads y_r(k − κ_1r) from the trajectory (no ring of κ_1r)."""
+    return max(int(tree.delay[1:].max(initial=0)), int(tree.protocol_delay[1:].max(initial=0)))
 
 
 def plan(tree, groups, steps: int, history_budget: int | None = None):

@@ -41,8 +41,30 @@ def _delay_tables(kap, par_node, L, Nn):
     return (((slots - kap[None, :]) % L) * Nn + par_node[None, :]).astype(dtype)
 
 
+def _without_root(kap: np.ndarray, root: int) -> np.ndarray:
+    """Ring delays: the root's channel (κ_1r) is left out, so κ_1r = 10⁸ costs no ring of 10⁸ slots."""
+    out = kap.copy()
+    out[root] = 0
+    return out
+
+
+def _root_input(out: np.ndarray, yrT: np.ndarray, j: int, history: str) -> None:
+    """The root hears y_r(k − κ_1r), looked up in the exosystem's trajectory (before k = κ_1r: y_r(0)
+    with history "initial", else 0), into ``out``; its ξ from the exosystem is 0 (the ring's node 0)."""
+    if j >= 0:
+        out[:] = yrT[:, j]
+    elif history == "initial":
+        out[:] = yrT[:, 0]
+    else:
+        out[:] = 0.0
+
+
 def estimate_memory(s: MemorySpec) -> int:
-    """Peak bytes: ring buffers of max delay + 1 steps for all agents, states, temporaries, recordings."""
+    """Peak bytes: ring buffers of max delay + 1 steps for all agents, states, temporaries, recordings.
+
+    ``s.max_delay``/``s.max_protocol_delay`` are those of the rings: the root's delay κ_1r is not
+    among them (its input is a lookup in the exosystem's trajectory, counted in ``ref``).
+    """
     buffers = (s.max_delay + 1) * (s.N + 1) * s.p + (s.max_protocol_delay + 1) * (s.N + 1) * s.n_shared
     per_agent = 3 * (s.n_state + s.n_ctrl + s.p + s.n_shared) + 6 * (s.p + s.n_shared) + 4 * max(s.n_state, s.p) + 4
     rec = (s.steps + 1) * (s.N if s.record_errors else 0) + (s.steps + 1) * s.n_recorded * (s.n_state + s.p)
@@ -129,9 +151,11 @@ def run(inp: EngineInput) -> EngineOutput:
     c = tree.coefficients[perm][None, :]
     kap, kaph, pd = tree.delay[perm], tree.protocol_delay[perm], tree.path_delays[perm]
     pd_max = int(pd.max())
-    Ly, Lx, Nn = int(kap.max()) + 1, int(kaph.max()) + 1, N + 1
-    tab_y = _delay_tables(kap, par_node, Ly, Nn)
-    tab_x = _delay_tables(kaph, par_node, Lx, Nn)
+    root, kr = int(pos[0]), tree.root_delay
+    kap_ring, kaph_ring = _without_root(kap, root), _without_root(kaph, root)
+    Ly, Lx, Nn = int(kap_ring.max()) + 1, int(kaph_ring.max()) + 1, N + 1
+    tab_y = _delay_tables(kap_ring, par_node, Ly, Nn)
+    tab_x = _delay_tables(kaph_ring, par_node, Lx, Nn)
     mats = [_group_matrices(g) for g in groups]
     W = _initial_W(groups, inp.X0)
     Wn = [np.empty_like(w) for w in W]
@@ -167,6 +191,7 @@ def run(inp: EngineInput) -> EngineOutput:
             errors_final = nrm[pos].copy()
             break
         np.take(Yb, tab_y[k % Ly], axis=1, out=ypar)
+        _root_input(ypar[:, root], yrT, k - kr, inp.history)
         np.take(Xb, tab_x[k % Lx], axis=1, out=xipar)
         np.subtract(y, ypar, out=zbar)
         zbar *= c
