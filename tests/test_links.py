@@ -110,9 +110,31 @@ def test_random_jitter_and_loss_match_the_independent_loop(engine, history):
 
 
 @pytest.mark.parametrize("engine", _engines())
-def test_a_long_loss_burst_keeps_the_last_accepted_sample(engine):
+@pytest.mark.parametrize("table", [{"jitter": [0, 1], "loss": 0.9, "seed": 2}, {"loss": 0.5, "seed": 8}])
+def test_a_long_loss_burst_keeps_the_last_accepted_sample(engine, table):
     sc, p, x0, T = _case3(120)
-    _check_against_reference(sc, p, x0, T, {"jitter": [0, 1], "loss": 0.9, "seed": 2}, engine)
+    _check_against_reference(sc, p, x0, T, table, engine)
+
+
+@pytest.mark.parametrize("engine", _engines())
+def test_a_wide_jitter_window_and_time_blocks(engine):
+    """hi − lo + 1 = 12 > 8 pending slots (the compiled kernel's array variant), short time blocks."""
+    sc, p, x0, T = _case3(100)
+    table = {"jitter": [2, 13], "loss": 0.2, "seed": 4}
+    _check_against_reference(sc, p, x0, T, table, engine)
+    if engine == "compiled":
+        from delaysync.simulation.engines import compiled_links
+        from delaysync.simulation.engines.base import EngineInput
+
+        a = ds.simulate(sc.tree, p, sc.exosystem, T, initial=x0, links=table, engine="numpy", record_errors=True)
+        groups = ds.make_groups(sc.tree, p)
+        X0 = [np.array([x0[lab] for lab in sc.tree.labels])]
+        xr = sc.exosystem.trajectory(0, T + 1)
+        inp = EngineInput(sc.tree, groups, X0, xr, xr @ sc.exosystem.C.T, T, False, "zero", record_errors=True,
+                          links=Links.from_table(table))  # fmt: skip
+        out = compiled_links.run(inp, layout="levels", history_budget=1)  # the smallest blocks
+        assert out.extra["schedule"] == "levels" and out.extra["block"] < T
+        assert np.nanmax(np.abs(out.errors - a.errors)) <= 1e-12 * max(1.0, a.transient_peak)
 
 
 def test_pattern_by_hand_on_one_link():

@@ -138,7 +138,7 @@ def _engine_module(name: str, links: Links | None):
 def _compiled_options(groups, hetero: bool, nsig: int, spec, need: int, limit: int, links=None) -> dict:
     """Build the kernels (start-up, not timed) and the ring budget left by ``limit``."""
     ec = _engine_module("compiled", links)
-    ec.prepare(groups, hetero, nsig)
+    ec.prepare(groups, hetero, nsig, *([] if links is None or links.ideal else [links]))
     D = max(spec.max_delay, spec.max_protocol_delay)
     rings = compiled_memory.ring_bytes(compiled_memory.history_rows_bound(spec.N), spec.p + spec.n_shared, 1 + D)
     return {"history_budget": int(min(compiled_memory.DEFAULT_HISTORY_BUDGET, max(0, (limit - (need - rings)) // 2)))}
