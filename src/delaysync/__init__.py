@@ -17,6 +17,7 @@ from .closedloop import local_loop, make_groups
 from .design import (
     DesignedProtocol,
     GenericController,
+    GenericProtocol,
     HeterogeneousProtocol,
     HomogeneousProtocol,
     design,
@@ -36,6 +37,7 @@ __all__ = [
     "HeterogeneousProtocol",
     "DesignedProtocol",
     "GenericController",
+    "GenericProtocol",
     "design",
     "design_heterogeneous",
     "simulate",

@@ -244,7 +244,8 @@ def cmd_design(args) -> int:
         return EXIT_OK
     np.set_printoptions(precision=5, suppress=True, linewidth=110)
     print(f"{sc.name}: protocol {protocol.kind} (gains: {protocol.method})")
-    print("K =\n", np.asarray(protocol.K))
+    if protocol.K is not None:  # a generic protocol (kind = "generic") has no K, H
+        print("K =\n", np.asarray(protocol.K))
     if protocol.H is not None:
         print("H =\n", np.asarray(protocol.H))
     if protocol.heterogeneous:
@@ -267,7 +268,8 @@ def _print_certificate(sc, protocol, cert: dict) -> None:
             f"  target model (Ar, Br, Cr): uniform rank n_q = {protocol.target.n_q}, "
             f"{protocol.target.A.shape[0]} states"
         )
-    print(f"  rho({a} - {b}K)           = {cert['rho_A_minus_BK']:.6g}  (< 1 required)")
+    if cert["rho_A_minus_BK"] is not None:  # None: a generic protocol (no K, H), certified by rho_network
+        print(f"  rho({a} - {b}K)           = {cert['rho_A_minus_BK']:.6g}  (< 1 required)")
     if "rho_A_minus_HC" in cert:
         print(f"  rho({a} - H{c})           = {cert['rho_A_minus_HC']:.6g}  (< 1 required)")
     print(

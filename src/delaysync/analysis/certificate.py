@@ -126,7 +126,8 @@ class Certificate:
 
 
 def _conditions_met(design, max_dbar_rho: float, rho_net: float) -> bool:
-    ok = design.rho_A_minus_BK < 1 and (design.rho_A_minus_HC or 0.0) < 1 and max_dbar_rho < 1 and rho_net < 1
+    # a generic protocol (kind = "generic") has no K, H: its certificate is rho_network alone
+    ok = (design.rho_A_minus_BK or 0.0) < 1 and (design.rho_A_minus_HC or 0.0) < 1 and max_dbar_rho < 1 and rho_net < 1
     for m in design.models or ():
         ok = ok and m.tf_deviation < 1e-6 and m.hidden_spectral_radius < 1
     return bool(ok)

@@ -13,6 +13,7 @@ import warnings
 
 from .base import DesignCertificate, DesignedProtocol, GenericController
 from .gains import check_schur, dare_gain, gain_H, gain_K, observer_gain, place_gain
+from .generic import GENERIC_MATRICES, GenericProtocol, generic_protocol
 from .heterogeneous import HeterogeneousProtocol, ModelCheck, design_heterogeneous, heterogeneous_controller
 from .homogeneous import HomogeneousProtocol, design, full_state_controller, partial_state_controller
 from .precompensator import Precompensator, design_precompensator, max_infinite_zero_order, verify_precompensator
@@ -22,6 +23,9 @@ __all__ = [
     "design",
     "design_heterogeneous",
     "GenericController",
+    "GenericProtocol",
+    "generic_protocol",
+    "GENERIC_MATRICES",
     "DesignedProtocol",
     "DesignCertificate",
     "HomogeneousProtocol",

@@ -286,6 +286,8 @@ def design_protocol(agent: Agent | None, models: list[Agent], exosystem: Exosyst
 
     opts = dict(options)
     kind = opts.pop("kind", "auto")
+    if kind == "generic":
+        return _generic(agent, opts)
     if agent is None:
         if kind not in ("auto", "heterogeneous"):
             raise ScenarioError(f"protocol.kind: {kind!r} needs a single [agent]; [[models]] need 'heterogeneous'")
@@ -296,6 +298,15 @@ def design_protocol(agent: Agent | None, models: list[Agent], exosystem: Exosyst
         if key in opts:
             raise ScenarioError(f"protocol.{key} applies to heterogeneous scenarios only")
     return design(agent, kind, **opts)
+
+
+def _generic(agent: Agent | None, opts: dict):
+    """``kind = "generic"``: the given matrices, checked against the agent (identical agents only)."""
+    from ..design import generic_protocol
+
+    if agent is None:
+        raise ScenarioError("protocol.kind: 'generic' needs a single [agent] (identical agents)")
+    return generic_protocol(agent, opts["Ac"], opts["B1"], opts["Fc"], opts["Hc"], opts.get("B2"), opts.get("Bz"))
 
 
 def load_scenario(source: str | Path) -> Scenario:

@@ -49,8 +49,9 @@ NET_KEYS = {
     "seed",
 }
 PROTO_KEYS = {"kind", "K", "H", "method", "poles_K", "poles_H", "Q", "R", "Q_H", "R_H", "n_q", "target"}
+GENERIC_KEYS = {"kind", "Ac", "B1", "B2", "Bz", "Fc", "Hc"}  #: kind = "generic": the matrices as given
 SIM_KEYS = {"steps", "seed", "history", "tolerance", "initial", "initial_scale"}
-KINDS = ("auto", "full-state", "partial-state", "heterogeneous")
+KINDS = ("auto", "full-state", "partial-state", "heterogeneous", "generic")
 HISTORIES = ("zero", "initial")
 
 
@@ -153,8 +154,14 @@ class ProtocolSpec:
 
     @classmethod
     def from_table(cls, t, error: type = ScenarioError) -> ProtocolSpec:
+        kind = t.get("kind", "auto") if isinstance(t, dict) else None
+        if kind == "generic":
+            check_keys(t, GENERIC_KEYS, "protocol", error)
+            for k in ("Ac", "B1", "Fc", "Hc"):
+                if k not in t:
+                    raise error(f"protocol.{k} is missing (kind = 'generic' takes Ac, B1, B2, Bz, Fc, Hc)")
+            return cls(dict(t))
         check_keys(t, PROTO_KEYS, "protocol", error)
-        kind = t.get("kind", "auto")
         if not isinstance(kind, str) or kind not in KINDS:
             raise error(f"protocol.kind must be one of {sorted(KINDS)}; got {kind!r}")
         if "method" in t and t["method"] not in ("dare", "place"):
