@@ -13,7 +13,17 @@ import numpy as np
 from .io.files import atomic_write
 from .sweep.summary import observed_growth
 
-__all__ = ["draw_tree", "plot_result", "plot_sweep", "recorded_errors", "save_figure", "sweep_figure", "tree_layout"]
+__all__ = [
+    "draw_tree",
+    "links_figure",
+    "plot_links",
+    "plot_result",
+    "plot_sweep",
+    "recorded_errors",
+    "save_figure",
+    "sweep_figure",
+    "tree_layout",
+]
 
 
 def _figure(**kw):
@@ -344,3 +354,42 @@ def plot_sweep(rows, path, amplification=None, title: str = "") -> None:
         If the file cannot be written (nothing is left behind).
     """
     save_figure(sweep_figure(rows, amplification, title), path)
+
+
+def links_figure(rows_by_protocol: dict, title: str = ""):
+    """Error floor against the loss rate and against the jitter bound, one colour per protocol.
+
+    Parameters
+    ----------
+    rows_by_protocol : dict
+        Protocol name → the :class:`~delaysync.sweep.TrialRow` rows of a sweep on non-ideal links
+        (``sweep-links``, ``sweep-links-classic``: columns ``loss``, ``jitter``, ``error_floor``).
+    title : str
+    """
+    fig = _figure(figsize=(11, 4.2))
+    axes = fig.subplots(1, 2)
+    for (name, rows), color in zip(rows_by_protocol.items(), ("C0", "C3", "C2", "C1")):
+        rows = [r for r in rows if r.loss is not None and r.error_floor is not None and np.isfinite(r.error_floor)]
+        loss = np.array([r.loss for r in rows])
+        jit = np.array([r.jitter for r in rows])
+        floor = np.array([max(r.error_floor, 1e-300) for r in rows])
+        axes[0].scatter(loss, floor, s=14, color=color, alpha=0.7, label=name)
+        axes[1].scatter(jit + (0.08 if color == "C3" else -0.08), floor, s=14, color=color, alpha=0.7, label=name)
+        for J in np.unique(jit):
+            axes[1].plot([J - 0.3, J + 0.3], [np.median(floor[jit == J])] * 2, color=color, lw=2)
+    for ax, xl in zip(axes, ("loss rate", "jitter bound J (extra delay 0..J steps)")):
+        ax.set_yscale("log")
+        ax.set_xlabel(xl)
+        ax.set_ylabel("error floor  max_{k ≥ 3T/4} max_i ||e_i(k)||")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend()
+    axes[1].set_title("bars: median per J")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def plot_links(rows_by_protocol: dict, path, title: str = "") -> None:
+    """:func:`links_figure`, written to ``path`` whole or not at all."""
+    save_figure(links_figure(rows_by_protocol, title), path)

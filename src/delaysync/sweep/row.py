@@ -76,13 +76,21 @@ class TrialRow:
     verdict: str
     roundoff_limited: bool
     seconds: float
+    #: sweeps with ``loss``/``jitter`` ranges: the trial's links and its steady-state error floor
+    loss: float | None = None
+    jitter: int | None = None
+    error_floor: float | None = None
 
     def __getitem__(self, key: str):
         return getattr(self, key)
 
     def to_dict(self) -> dict:
-        """The row as JSON keys (``sweep --rerun --json``), in column order."""
-        return asdict(self)
+        """The row as JSON keys (``sweep --rerun --json``), in column order (no link keys for ideal links)."""
+        d = asdict(self)
+        if self.loss is None:
+            for k in LINK_COLUMNS:
+                d.pop(k)
+        return d
 
     def to_csv(self) -> dict[str, str]:
         """The row as the table's strings: ``""`` for None, ``true``/``false``, ``repr`` of floats."""
@@ -106,7 +114,7 @@ class TrialRow:
         ValueError
             When a cell is malformed.
         """
-        return cls(**{c: _parse(_KIND[c], row[c]) for c in COLUMNS})
+        return cls(**{c: _parse(_KIND[c], row[c]) for c in COLUMNS if c in row or c not in LINK_COLUMNS})
 
 
 def _kind(annotation: str) -> str:
@@ -115,6 +123,8 @@ def _kind(annotation: str) -> str:
 
 #: Columns of the results table, in order.
 COLUMNS = tuple(f.name for f in fields(TrialRow))
+#: columns a table written before non-ideal links lacks (read back as None)
+LINK_COLUMNS = ("loss", "jitter", "error_floor")
 _KIND = {f.name: _kind(str(f.type)) for f in fields(TrialRow)}
 
 

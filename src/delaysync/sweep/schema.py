@@ -78,7 +78,18 @@ TOP_KEYS = {
     "ranges",
     "simulation",
 }
-RANGE_KEYS = {"agents", "log_uniform", "branching", "delay", "protocol_delay", "root_delay", "weight", "initial_scale"}
+RANGE_KEYS = {
+    "agents",
+    "log_uniform",
+    "branching",
+    "delay",
+    "protocol_delay",
+    "root_delay",
+    "weight",
+    "initial_scale",
+    "loss",
+    "jitter",
+}
 GENERATOR_NAMES = ("random", "path", "star", "kary")
 SIM_KEYS = {"tolerance", "history", "settle_base", "settle_per_depth", "max_extensions"}
 DEALING = ("cycle", "random")
@@ -100,6 +111,16 @@ class Ranges:
     root_delay: tuple[int, int] = (0, 0)
     weight: object = 1.0
     initial_scale: tuple[float, float] = (1.0, 1.0)
+    #: non-ideal links per trial: loss rate uniform in [min, max], jitter [0, J] with J an integer in [min, max]
+    loss: tuple[float, float] = (0.0, 0.0)
+    jitter: tuple[int, int] = (0, 0)
+
+    def fingerprint_dict(self) -> dict:
+        """The ranges as hashed by :meth:`Sweep.fingerprint`; ideal links leave it as it was before links."""
+        d = dict(vars(self))
+        if self.loss == (0.0, 0.0) and self.jitter == (0, 0):
+            d.pop("loss"), d.pop("jitter")
+        return d
 
 
 @dataclass
@@ -146,7 +167,7 @@ class Sweep:
             "history": self.history,
             "rule": [self.settle_base, self.settle_per_depth, self.max_extensions],
             "horizon_from": "information_horizon",  # 0.2 started from max κ_ir: its tables do not resume
-            "ranges": {g: vars(r) for g, r in self.ranges.items()},
+            "ranges": {g: r.fingerprint_dict() for g, r in self.ranges.items()},
             "template": self.template,
         }
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
@@ -265,6 +286,12 @@ def _parse_ranges(d: dict, where: str, into: Ranges) -> Ranges:
         r.weight = lo if not isinstance(d["weight"], list) else [lo, hi]
     if "initial_scale" in d:
         r.initial_scale = _float_range(d["initial_scale"], f"{where}.initial_scale", False)
+    if "loss" in d:
+        r.loss = _float_range(d["loss"], f"{where}.loss", False)
+        if not r.loss[1] < 1.0:
+            raise SweepError(f"{where}.loss must be in [0, 1) (a probability below 1); got {d['loss']!r}")
+    if "jitter" in d:
+        r.jitter = _int_range(d["jitter"], f"{where}.jitter", 0)
     return r
 
 

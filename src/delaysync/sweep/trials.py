@@ -37,6 +37,7 @@ from ..analysis.horizon import information_horizon
 from ..io.schema import NetworkSpec, ScenarioSpec, SimulationSpec
 from ..io.toml import dump_toml
 from ..network import generate
+from ..simulation.links import Links
 from .row import TrialRow
 from .schema import Sweep, SweepError
 
@@ -74,6 +75,15 @@ class TrialParams:
     delay: object
     protocol_delay: object
     weight: object
+    loss: float = 0.0  #: the trial's link loss rate (0: ideal links)
+    jitter: int = 0  #: the trial's links jitter [0, jitter]
+
+    @property
+    def links(self) -> dict | None:
+        """The trial's ``[links]`` table (seeded by the trial's seed), or None for ideal links."""
+        if self.loss == 0.0 and self.jitter == 0:
+            return None
+        return {"jitter": [0, self.jitter], "loss": self.loss, "seed": self.seed}
 
 
 def trial_seed_sequence(sweep: Sweep, t: int) -> np.random.SeedSequence:
@@ -106,6 +116,7 @@ def trial_params(sweep: Sweep, t: int) -> TrialParams:
     seed = int(rng.integers(0, 2**63 - 1))
     state_seed = int(rng.integers(0, 2**63 - 1))
     mseed = int(rng.integers(0, 2**63 - 1))
+    loss, jitter = _draw_links(rng, r)  # drawn last: the draws before keep their values
     return TrialParams(
         t,
         g,
@@ -119,7 +130,17 @@ def trial_params(sweep: Sweep, t: int) -> TrialParams:
         r.delay,
         r.protocol_delay,
         r.weight,
+        loss,
+        jitter,
     )
+
+
+def _draw_links(rng: np.random.Generator, r) -> tuple[float, int]:
+    """(loss, jitter) of a trial; nothing is drawn for ideal links (older sweeps' streams are unchanged)."""
+    if r.loss == (0.0, 0.0) and r.jitter == (0, 0):
+        return 0.0, 0
+    lo, hi = r.loss
+    return float(lo + rng.random() * (hi - lo)), int(rng.integers(r.jitter[0], r.jitter[1] + 1))
 
 
 def model_index(sweep: Sweep, p: TrialParams) -> np.ndarray | None:
@@ -158,7 +179,8 @@ def trial_spec(sweep: Sweep, p: TrialParams, steps: int) -> ScenarioSpec:
         initial_scale=p.initial_scale,
     )
     desc = f"trial {p.trial} of sweep {sweep.name!r} (seed {sweep.seed}), written by delaysync sweep --rerun"
-    return ScenarioSpec(f"{sweep.name}-trial-{p.trial}", system, _network(p), sim, desc)
+    links = None if p.links is None else Links.from_table(p.links)
+    return ScenarioSpec(f"{sweep.name}-trial-{p.trial}", system, _network(p), sim, desc, links)
 
 
 def trial_scenario_text(sweep: Sweep, t: int, steps: int) -> str:
@@ -217,10 +239,12 @@ def run_trial(ctx: Context, t: int) -> TrialRow:
             history=sw.history,
             tolerance=sw.tolerance,
             initial_scale=p.initial_scale,
+            links=p.links,
         )
         fe, peak = res.max_error_final, res.transient_peak
         roundoff = res.verdict.status == "roundoff"
-        if res.synchronized or roundoff or ext >= sw.max_extensions or not np.isfinite(fe):
+        # on non-ideal links the floor is the result: a longer horizon would not remove it
+        if res.synchronized or roundoff or ext >= sw.max_extensions or not np.isfinite(fe) or p.links:
             break
         ext, needed = ext + 1, res.verdict.steps_needed or 0
     w = tree.weight[1:] if tree.n_agents > 1 else np.array([np.nan])
@@ -250,6 +274,7 @@ def run_trial(ctx: Context, t: int) -> TrialRow:
         verdict=res.verdict.status,
         roundoff_limited=roundoff,
         seconds=time.perf_counter() - t0,
+        **({} if p.links is None else {"loss": p.loss, "jitter": p.jitter, "error_floor": res.error_floor}),
     )
 
 
