@@ -16,9 +16,13 @@ import numpy as np
 
 from .errors import DelaysyncError, ModelError
 
-__all__ = ["as_matrix", "as_vector", "as_int", "as_float", "as_bool"]
+__all__ = ["MAX_ENTRY", "as_matrix", "as_vector", "as_int", "as_float", "as_bool"]
 
 _INT64 = 2**63
+
+#: Largest modulus of a matrix entry: a product of three such entries is still finite, so a model's
+#: analysis and design (norms, Schur forms, Riccati equations) do not overflow on a finite input.
+MAX_ENTRY = 1e100
 
 
 def _bad_leaf(value) -> str | None:
@@ -69,7 +73,8 @@ def as_matrix(
 ) -> np.ndarray:
     """A finite 2-D float array from ``value``, or ``error`` naming the matrix ``name``.
 
-    A scalar counts as a 1×1 matrix; a flat list counts as one row when ``cols`` says so.
+    A scalar counts as a 1×1 matrix; a flat list counts as one row when ``cols`` says so. Entries
+    beyond ±:data:`MAX_ENTRY` are refused (a model with them overflows double precision).
     """
     what = f"matrix {name}"
     arr = _to_float_array(value, what, error)
@@ -85,6 +90,8 @@ def as_matrix(
         raise error(f"{what} is empty")
     if not np.all(np.isfinite(arr)):
         raise error(f"{what} has non-finite entries (NaN or inf)")
+    if np.max(np.abs(arr)) > MAX_ENTRY:
+        raise error(f"{what} has entries beyond ±{MAX_ENTRY:g} (max |entry| = {np.max(np.abs(arr)):.3g})")
     if rows is not None and arr.shape[0] != rows:
         raise error(f"{what} has {arr.shape[0]} rows, expected {rows} (shape {arr.shape})")
     if cols is not None and arr.shape[1] != cols:

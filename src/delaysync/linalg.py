@@ -45,6 +45,7 @@ from .errors import DesignError, ModelError
 
 __all__ = [
     "CLUSTER_FACTOR",
+    "MEAN_FACTOR",
     "InfiniteZeroStructure",
     "eigenvalue_clusters",
     "design_tolerance",
@@ -455,11 +456,14 @@ def stabilizing_friend(A, B, C, tol: float | None = None) -> tuple[np.ndarray, n
 #: under similarity transforms of condition up to 100; the factor leaves a margin of 25 · n).
 CLUSTER_FACTOR = 100.0
 
+#: The mean of a cluster (and a simple eigenvalue) is accurate to MEAN_FACTOR · ε · ‖A‖
+#: (measured ≤ 10 · ε · ‖A‖ on the same matrices).
+MEAN_FACTOR = 16.0
 
-def _coefficients_small(mu: np.ndarray, tau: float, scale: float) -> bool:
-    """Whether ∏ (x − μ_k) = x^m + c_1 x^{m−1} + … + c_m has |c_j| ≤ τ · scale^{j−1} for every j ≥ 2."""
-    c = np.poly(mu)[2:]
-    return bool(np.all(np.abs(c) <= tau * scale ** np.arange(1, mu.size)))
+
+def _coefficients_small(mu: np.ndarray, eta: float) -> bool:
+    """Whether ∏ (x − μ_k) = x^m + c_1 x^{m−1} + … + c_m has |c_j| ≤ η for every j ≥ 2 (μ scaled by ‖A‖)."""
+    return bool(np.all(np.abs(np.poly(mu)[2:]) <= eta))
 
 
 def eigenvalue_clusters(A) -> list[np.ndarray]:
@@ -491,7 +495,7 @@ def eigenvalue_clusters(A) -> list[np.ndarray]:
     eigs = np.linalg.eigvals(A).astype(complex) if A.size else np.zeros(0, complex)
     n = eigs.size
     scale = max(1.0, float(np.linalg.norm(A, 2))) if n else 1.0
-    tau = CLUSTER_FACTOR * n * np.finfo(float).eps * scale
+    eta = CLUSTER_FACTOR * n * np.finfo(float).eps  # τ / s: the test runs on μ / s (no overflow for huge A)
     left = list(np.argsort(-np.abs(eigs), kind="stable"))
     clusters = []
     while left:
@@ -500,8 +504,8 @@ def eigenvalue_clusters(A) -> list[np.ndarray]:
         chosen = near[:1]
         for m in range(len(near), 1, -1):
             members = eigs[near[:m]]
-            mu = members - members.mean()
-            if np.max(np.abs(mu)) <= 2.0 * scale * (tau / scale) ** (1.0 / m) and _coefficients_small(mu, tau, scale):
+            mu = (members - members.mean()) / scale
+            if np.max(np.abs(mu)) <= 2.0 * eta ** (1.0 / m) and _coefficients_small(mu, eta):
                 chosen = near[:m]
                 break
         clusters.append(eigs[chosen])

@@ -17,7 +17,7 @@ import numpy as np
 
 from ._validate import as_matrix, as_vector
 from .errors import ModelError
-from .linalg import CLUSTER_FACTOR, design_tolerance, eigenvalue_clusters, observability_indices
+from .linalg import MEAN_FACTOR, design_tolerance, eigenvalue_clusters, observability_indices
 
 __all__ = [
     "Agent",
@@ -47,9 +47,8 @@ def outside_unit_disc(A: np.ndarray, tol: float = UNIT_TOL) -> np.ndarray:
     can give their true moduli (1.000000002 for A = [[1.000000002]]).
     """
     A = np.asarray(A, float)
-    n = A.shape[0] if A.ndim == 2 else 0
     scale = max(1.0, float(np.linalg.norm(A, 2))) if A.size else 1.0
-    tol = max(float(tol), CLUSTER_FACTOR * max(n, 1) * np.finfo(float).eps * scale)
+    tol = max(float(tol), MEAN_FACTOR * np.finfo(float).eps * scale)
     out = []
     for members in eigenvalue_clusters(A):
         lam = complex(np.mean(members))

@@ -17,6 +17,7 @@ from .._validate import as_int, as_vector
 from ..errors import ScenarioError
 from ..models import Agent, Exosystem
 from ..network import Tree, generate
+from ..network.generators import MAX_AGENTS
 from ..simulation.links import Links
 from .schema import NetworkSpec, ScenarioSpec
 from .toml import builtin_files, parse_toml, read_toml_source
@@ -434,8 +435,8 @@ def _largest(v, default):
 def _precheck_memory(net: NetworkSpec, steps: int, agent, models) -> None:
     """For a generated network, compare the memory estimate with what is available, cheaply."""
     N = net.table.get("agents")
-    if not net.generated or isinstance(N, bool) or not isinstance(N, int) or N < 1:
-        return  # the generator reports a malformed size
+    if not net.generated or isinstance(N, bool) or not isinstance(N, int) or not 1 <= N <= MAX_AGENTS:
+        return  # the generator reports a malformed size, naming network.agents
     kap = _largest(net.table.get("delay"), 1)
     kaph = None if kap is None else _largest(net.table.get("protocol_delay"), kap)
     if kaph is None:

@@ -49,6 +49,17 @@ def _check_label(lab, what: str) -> None:
         raise NetworkError(f"{what}: node label must be hashable (an integer or a string); got {lab!r}") from None
 
 
+def _check_distinct_text(labels) -> None:
+    """Labels must stay distinct as text: 1 and "1" are one key in JSON output and in a TOML file."""
+    seen: dict = {}
+    for lab in labels:
+        other = seen.setdefault(str(lab), lab)
+        if other is not lab and other != lab:
+            raise NetworkError(
+                f"network: node labels {other!r} and {lab!r} are the same as text (JSON keys, TOML tables); rename one"
+            )
+
+
 def _edge_fields(e, where: str) -> tuple:
     """(parent, child, weight, κ, κ̂) of one link as given, defaults filled in (κ̂ defaults to κ and back)."""
     if isinstance(e, Mapping):
@@ -174,6 +185,7 @@ def tree_arrays(parsed: list[tuple], root=None, root_delay=0, nodes=None) -> tup
         if root is None:
             raise NetworkError("network: no agents (give root and edges)")
         all_nodes[root] = None
+    _check_distinct_text(all_nodes)
     root = _find_root(all_nodes, parent_of, root)
     order = _breadth_first(root, children, all_nodes)
     index = {lab: i for i, lab in enumerate(order)}

@@ -57,8 +57,12 @@ def _finish(parent: np.ndarray, delay, protocol_delay, root_delay, weight, seed)
     return Tree.from_parents(parent, w, kappa, kappa_hat, root_delay=root_delay)
 
 
+#: Largest generated network (a bound on the number, before any memory estimate).
+MAX_AGENTS = 2**40
+
+
 def _check_n(n) -> int:
-    return as_int(n, "network.agents", low=1, error=NetworkError)
+    return as_int(n, "network.agents", low=1, high=MAX_AGENTS, error=NetworkError)
 
 
 def random_tree(n: int, *, delay=0, protocol_delay=None, root_delay: int = 0, weight=1.0, seed=None) -> Tree:

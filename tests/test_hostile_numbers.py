@@ -1,0 +1,133 @@
+"""Issue 10, items 3 and 6: every number goes through one checker that names its field.
+
+On delaysync 0.1 integers beyond int64 gave tracebacks or exit 1 (IndexError, OverflowError),
+`B = [["1"]]` ran, a weight that is no number gave a numpy TypeError as its message, and labels
+1 and "1" made two agents share one JSON key.
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from importlib import resources
+
+import pytest
+import tomli_w
+
+from delaysync.cli import main
+
+BIG = [2**64, 10**30, -(2**63) - 1]
+
+
+def _builtin(kind: str, name: str) -> dict:
+    return tomllib.loads((resources.files("delaysync") / "builtin" / kind / f"{name}.toml").read_text())
+
+
+def _set(doc, path, value):
+    cur = doc
+    for p in path[:-1]:
+        cur = cur[p]
+    cur[path[-1]] = value
+
+
+def _generated(doc: dict) -> dict:
+    doc["network"] = {"generator": "kary", "agents": 7, "branching": 2, "delay": 1, "root_delay": 1}
+    return doc
+
+
+def _one_line(err: str, field: str) -> None:
+    assert err.count("\n") == 1 and err.startswith("delaysync: error: ") and "Traceback" not in err, err
+    assert field in err, err
+
+
+SCENARIO_FIELDS = [
+    ("paper-ex1-case1", ("agent", "A", 0, 0), "agent.A", "run"),
+    ("paper-ex1-case1", ("agent", "B", 0, 0), "agent.B", "check"),
+    ("paper-ex1-case1", ("exosystem", "x0", 0), "exosystem.x0", "run"),
+    ("paper-ex1-case1", ("network", "edges", 0, "delay"), "network.edges[0].delay", "run"),
+    ("paper-ex1-case1", ("network", "edges", 0, "weight"), "network.edges[0].weight", "run"),
+    ("paper-ex1-case1", ("network", "root_delay"), "network.root_delay", "run"),
+    ("paper-ex1-case1", ("simulation", "tolerance"), "simulation.tolerance", "run"),
+    ("paper-ex1-case1", ("simulation", "steps"), "simulation.steps", "run"),
+    ("paper-ex1-case1", ("protocol", "K", 0, 0), "protocol.K", "design"),
+    ("gen", ("network", "agents"), "network.agents", "run"),
+    ("gen", ("network", "branching"), "network.branching", "run"),
+    ("paper-ex1-case3", ("simulation", "initial_scale"), "simulation.initial_scale", "run"),
+    ("paper-ex2-case1", ("protocol", "n_q"), "protocol.n_q", "design"),
+]
+
+
+def _scenario(name: str) -> dict:
+    return _generated(_builtin("scenarios", "paper-ex1-case1")) if name == "gen" else _builtin("scenarios", name)
+
+
+@pytest.mark.parametrize("value", BIG + ["1", "x", [1.0]], ids=["2^64", "1e30", "-2^63-1", "str1", "strx", "list"])
+@pytest.mark.parametrize(("name", "path", "field", "cmd"), SCENARIO_FIELDS, ids=[f[2] for f in SCENARIO_FIELDS])
+def test_a_hostile_number_is_one_line_naming_its_field(tmp_path, capsys, name, path, field, cmd, value):
+    doc = _scenario(name)
+    if value == 10**30 and field in ("simulation.tolerance", "network.edges[0].weight", "simulation.initial_scale"):
+        pytest.skip("a float field: 1e30 is a valid (if odd) float")
+    _set(doc, path, value)
+    f = tmp_path / "s.toml"
+    f.write_text(tomli_w.dumps(doc))
+    args = [cmd, str(f), "--json"] + (["--engine", "numpy", "--quiet"] if cmd == "run" else [])
+    code = main(args)
+    out, err = capsys.readouterr()
+    if field in ("simulation.tolerance", "network.edges[0].weight", "simulation.initial_scale") and value == 2**64:
+        assert code in (0, 1) and json.loads(out), err  # 1.8e19 is a valid positive float
+        return
+    assert code == 2, (code, out[:200], err)
+    _one_line(err, field)
+
+
+SWEEP_FIELDS = ["agents", "branching", "root_delay", "delay", "initial_scale"]
+
+
+@pytest.mark.parametrize("value", [2**64, 10**30, "1"], ids=["2^64", "1e30", "str1"])
+@pytest.mark.parametrize("key", SWEEP_FIELDS)
+def test_sweep_ranges_refuse_hostile_numbers(tmp_path, capsys, key, value):
+    doc = _builtin("sweeps", "sweep-homogeneous")
+    doc["trials"] = 2
+    if key == "initial_scale" and value != "1":
+        pytest.skip("a float range: 1.8e19 is a valid scale (the run overflows, reported as null)")
+    doc["ranges"][key] = [doc["ranges"][key][0], value]
+    f = tmp_path / "w.toml"
+    f.write_text(tomli_w.dumps(doc))
+    assert main(["sweep", str(f), "--json", "--jobs", "1", "--quiet", "--out", str(tmp_path / "t.csv")]) == 2
+    _one_line(capsys.readouterr().err, f"ranges.{key}")
+
+
+@pytest.mark.parametrize("steps", [str(2**64), str(10**30)])
+def test_cli_integers_beyond_int64_are_refused(capsys, steps):
+    assert main(["run", "paper-ex1-case1", "--steps", steps, "--json"]) == 2
+    _one_line(capsys.readouterr().err, "--steps")
+
+
+@pytest.mark.parametrize("value", [[["1"]], [["1.0"]], [[" 2 "]]])
+def test_string_numerals_are_not_matrix_entries(tmp_path, capsys, value):
+    doc = _builtin("scenarios", "paper-ex1-case1")
+    doc["agent"]["B"] = value + [[1.0], [0.0]]  # B is 3×1: one string row among numbers
+    f = tmp_path / "s.toml"
+    f.write_text(tomli_w.dumps(doc))
+    assert main(["run", str(f), "--json", "--engine", "numpy", "--quiet"]) == 2
+    _one_line(capsys.readouterr().err, "agent.B")
+
+
+def test_labels_that_are_equal_as_text_are_refused(tmp_path, capsys):
+    doc = _builtin("scenarios", "paper-ex1-case1")
+    doc["network"]["edges"] = [{"parent": 1, "child": 2, "delay": 3}, {"parent": 1, "child": "1", "delay": 2}]
+    f = tmp_path / "s.toml"
+    f.write_text(tomli_w.dumps(doc))
+    assert main(["run", str(f), "--json", "--engine", "numpy", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    _one_line(err, "network")
+    assert "1 and '1'" in err
+
+
+def test_the_python_api_refuses_colliding_labels_too():
+    from delaysync import Tree
+    from delaysync.errors import NetworkError
+
+    with pytest.raises(NetworkError, match="same as text"):
+        Tree.from_edges([(1, 2), (2, "2")], root=1)
+    Tree.from_edges([(1, 2), (2, "b")], root=1)  # mixed types are fine while distinct as text
