@@ -222,6 +222,7 @@ def test_engine_selection(ex1_protocol, exo1, monkeypatch):
     from delaysync.simulation.engines import compiled as ec  # importable without numba
 
     tree = random_tree(30, delay=[1, 3], seed=1)
+    monkeypatch.setattr(engines, "compiled_loaded", lambda: False)  # a fresh process: no kernels loaded yet
     assert simulate(tree, ex1_protocol, exo1, 20).engine == "numpy"  # small runs stay on numpy
     with pytest.raises(DelaysyncError, match="engine must be one of"):
         simulate(tree, ex1_protocol, exo1, 20, engine="gpu")
@@ -237,6 +238,17 @@ def test_auto_picks_compiled_for_large_runs(ec, ex1_protocol, exo1, monkeypatch)
 
     monkeypatch.setattr(engines, "AUTO_MIN_AGENT_STEPS", 1000)
     tree = random_tree(100, delay=[1, 3], seed=1)
+    assert simulate(tree, ex1_protocol, exo1, 20).engine == "compiled"
+
+
+def test_auto_picks_compiled_for_every_run_once_loaded(ec, ex1_protocol, exo1, monkeypatch):
+    from delaysync.simulation import engines
+
+    tree = random_tree(30, delay=[1, 3], seed=1)
+    monkeypatch.setattr(engines, "compiled_loaded", lambda: False)
+    assert simulate(tree, ex1_protocol, exo1, 20).engine == "numpy"
+    monkeypatch.setattr(engines, "compiled_loaded", lambda: True)  # a sweep's later trials
+    assert engines.AUTO_MIN_AGENT_STEPS_LOADED == 0
     assert simulate(tree, ex1_protocol, exo1, 20).engine == "compiled"
 
 

@@ -17,6 +17,15 @@ SCENARIOS = [f"paper-ex{e}-case{c}" for e in (1, 2) for c in (1, 2, 3)]
 IGNORED = {"simulate_seconds", "setup_seconds", "version"}
 
 
+@pytest.fixture(autouse=True)
+def fresh_process(monkeypatch):
+    """`delaysync run` starts a fresh process: no compiled kernels loaded yet, whatever earlier tests ran
+    (once they are loaded, ``engine="auto"`` takes the compiled engine for runs of any size)."""
+    from delaysync.simulation import engines
+
+    monkeypatch.setattr(engines, "compiled_loaded", lambda: False)
+
+
 def assert_close(want, got, where="") -> None:
     if isinstance(want, dict):
         assert isinstance(got, dict) and set(want) - IGNORED == set(got) - IGNORED, (where, set(want) ^ set(got))

@@ -11,6 +11,7 @@ import numpy as np
 from .._version import __version__
 from ..analysis import HorizonInfo, Prediction, Verdict, roundoff_floor
 from ..errors import DelaysyncError
+from .engines.base import EngineState
 
 __all__ = ["SimulationResult"]
 
@@ -84,6 +85,8 @@ class SimulationResult:
     horizon_info: HorizonInfo | None = None
     rho_network: float | None = None
     prediction_source: Callable[[], Prediction | None] | None = field(default=None, repr=False, compare=False)
+    #: the engine's state at T (``simulate(keep_state=True)``): ``simulate(resume_from=...)`` continues from it
+    engine_state: EngineState | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self):
         if self.verdict is None:  # a result built by hand (0.1 style): its verdict from its fields

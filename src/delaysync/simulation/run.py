@@ -112,16 +112,26 @@ def _memory_spec(
     )
 
 
-def _choose_engine(engine: str, spec, limit: int) -> tuple[str, dict]:
-    """The engine to run within ``limit`` bytes, and the estimates; numba is looked for only if needed."""
+def _choose_engine(engine: str, spec, limit: int, state=None) -> tuple[str, dict]:
+    """The engine to run within ``limit`` bytes, and the estimates; numba is looked for only if needed.
+
+    A continued run (``state``) takes the engine of the run it continues (engines differ in the last bit).
+    """
     if engine not in engines.ENGINES:
         raise DelaysyncError(f"simulation.engine must be one of {', '.join(engines.ENGINES)}; got {engine!r}")
+    if state is not None:
+        if engine not in ("auto", state.engine):
+            raise DelaysyncError(f"resume_from: the run was made by the {state.engine} engine, not {engine!r}")
+        engine = state.engine
     if engine == "compiled":
         engines.get_engine("compiled").require_numba()
     need = {e: engines.estimate_memory(e, spec) for e in ("numpy", "compiled")}
     if engine == "auto":
-        # compiled when numba is there and the run is long enough to amortise loading the kernels
-        big = spec.N * (spec.steps + 1) >= engines.AUTO_MIN_AGENT_STEPS
+        # compiled when numba is there and the run is long enough to amortise loading the kernels (none
+        # to amortise once they are loaded in this process, a sweep's later trials)
+        loaded = engines.compiled_loaded()
+        least = engines.AUTO_MIN_AGENT_STEPS_LOADED if loaded else engines.AUTO_MIN_AGENT_STEPS
+        big = spec.N * (spec.steps + 1) >= least
         engine = "compiled" if (big or need["numpy"] > limit) and engines.compiled_available() else "numpy"
         if engine == "compiled" and need["compiled"] > limit and need["numpy"] <= limit:
             engine = "numpy"
@@ -253,6 +263,8 @@ def simulate(
     memory_limit: int | None = None,
     engine: str = "auto",
     links=None,
+    keep_state: bool = False,
+    resume_from=None,
 ) -> SimulationResult:
     """Simulate the delayed closed loop for ``steps`` steps.
 
@@ -284,6 +296,14 @@ def simulate(
     links : Links or dict, optional
         Non-ideal links (jitter, loss; :mod:`delaysync.simulation.links`): adds ``error_floor`` and
         ``best_lag_error``. Zero jitter and loss run the ideal path, bitwise.
+    keep_state : bool
+        Keep the engine's state at T in ``result.engine_state`` (O(N · max delay) memory), so that
+        a longer horizon can continue from it instead of starting again from k = 0.
+    resume_from : EngineState, optional
+        ``engine_state`` of an earlier run of the same network, protocol, exosystem, seed and
+        history with a shorter horizon: this run continues it from its last step to ``steps``, with
+        the same engine, and gives bit for bit what one run to ``steps`` gives (initial states are
+        the state's; recordings are refused, they would cover only the continued steps).
     """
     opt = _check_options(steps, seed, history, tolerance)
     lk = None if links is None else Links.from_table(links)
@@ -292,20 +312,39 @@ def simulate(
     _check_outputs(groups, exosystem, hetero)
     rec_idx = _record_indices(tree, record)
     ideal = lk is None or lk.ideal
+    _check_resume(resume_from, opt.steps, ideal, record_errors or rec_idx.size > 0, keep_state)
     spec = _memory_spec(tree, groups, opt.steps, record_errors, rec_idx.size, 0 if ideal else lk.hi, not ideal)
     limit = memory.available_memory() if memory_limit is None else memory_limit
-    name, need = _choose_engine(engine, spec, limit)
-    X0 = initial_states(tree, groups, initial, opt.seed, initial_scale)
+    name, need = _choose_engine(engine, spec, limit, resume_from)
+    X0 = initial_states(tree, groups, initial, opt.seed, initial_scale) if resume_from is None else None
     with np.errstate(all="ignore"):  # x_r(k), y_r(k) for k = 0..T, computed once (O(T), not O(N·T))
         xr = exosystem.trajectory(0, opt.steps + 1)
         yr = xr @ exosystem.C.T
-    inp = EngineInput(tree, groups, X0, xr, yr, opt.steps, hetero, opt.history, rec_idx, record_errors, progress, lk)
+    inp = EngineInput(
+        tree, groups, X0, xr, yr, opt.steps, hetero, opt.history, rec_idx, record_errors, progress, lk,
+        resume_from, bool(keep_state),
+    )  # fmt: skip
     t0 = time.perf_counter()
     out = _run_engine(name, engine, inp, spec, need, limit)
     secs = time.perf_counter() - t0 - out.setup_seconds  # allocating the engine's buffers is start-up
     j = _judge(tree, groups, out, inp.reference, opt.tolerance)
     res = _make_result(tree, protocol, opt, inp, out, j, secs, rec_idx, yr)
+    res.engine_state = out.state
     return res if lk is None else _with_links(res, lk, out)
+
+
+def _check_resume(state, steps: int, ideal: bool, records: bool, keep: bool) -> None:
+    """Refuse what a continuation cannot do: another horizon order, links, recordings."""
+    if (keep or state is not None) and not ideal:
+        raise DelaysyncError("keep_state/resume_from: continuing a run is for ideal links only")
+    if state is None:
+        return
+    if not isinstance(state, engines.EngineState):
+        raise DelaysyncError(f"resume_from must be a result's engine_state; got {type(state).__name__}")
+    if not state.step < steps:
+        raise DelaysyncError(f"resume_from: simulation.steps ({steps}) must exceed the state's step ({state.step})")
+    if records:
+        raise DelaysyncError("resume_from: recordings (record, record_errors) would cover only the continued steps")
 
 
 def _with_links(res: SimulationResult, links: Links, out: EngineOutput) -> SimulationResult:

@@ -16,12 +16,13 @@ from types import ModuleType
 
 from ...errors import DelaysyncError
 from . import compiled_memory, numpy_engine
-from .base import EngineInput, EngineOutput, MemorySpec, Schedule
+from .base import EngineInput, EngineOutput, EngineState, MemorySpec, Schedule
 
 __all__ = [
     "ENGINES",
     "EngineInput",
     "EngineOutput",
+    "EngineState",
     "MemorySpec",
     "Schedule",
     "get_engine",
@@ -29,12 +30,20 @@ __all__ = [
     "estimate_memory",
     "compiled_available",
     "AUTO_MIN_AGENT_STEPS",
+    "AUTO_MIN_AGENT_STEPS_LOADED",
+    "compiled_loaded",
 ]
 
 #: the choices of ``simulate(engine=...)``
 ENGINES = ("auto", "numpy", "compiled")
-#: below this many agent-steps ``engine="auto"`` keeps the numpy engine (JIT start-up would dominate)
-AUTO_MIN_AGENT_STEPS = 2_000_000
+#: below this many agent-steps N·(T + 1) ``engine="auto"`` keeps the numpy engine. Measured by
+#: benchmarks/bench_crossover.py (2-core VM, Example 1, T = 50..1000): with its kernels loaded the
+#: compiled engine is faster at every size (1.6x at N·T = 150, 6-20x from 10^4 up), but a fresh
+#: process first spends ~0.2 s loading the cached kernels and helpers, which one run amortises
+#: only from N·(T + 1) ≈ 2.5-3·10^6 (numpy ≈ 80-90 ns per agent-step there, compiled ≈ 5-10).
+AUTO_MIN_AGENT_STEPS = 3_000_000
+#: the same crossover once compiled kernels are loaded in the process (a sweep's trials): none
+AUTO_MIN_AGENT_STEPS_LOADED = 0
 
 _MODULES = {"numpy": f"{__name__}.numpy_engine", "compiled": f"{__name__}.compiled"}
 #: the same engines on non-ideal links (jitter, loss): separate modules, the ideal paths stay untouched
@@ -59,6 +68,12 @@ def get_links_engine(name: str) -> ModuleType:
 def estimate_memory(name: str, spec: MemorySpec) -> int:
     """Peak bytes of a run of engine ``name`` (no engine module beyond its estimator is imported)."""
     return int(_ESTIMATORS[name](spec))
+
+
+def compiled_loaded() -> bool:
+    """Whether this process has loaded compiled kernels already (so the next run pays no start-up)."""
+    mod = sys.modules.get(_MODULES["compiled"])
+    return mod is not None and mod.kernels_loaded()
 
 
 def compiled_available() -> bool:

@@ -7,7 +7,45 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["EngineInput", "EngineOutput", "MemorySpec", "Schedule"]
+__all__ = ["EngineInput", "EngineOutput", "EngineState", "MemorySpec", "Schedule"]
+
+
+@dataclass(frozen=True)
+class EngineState:
+    """Where a run stopped: enough to continue it to a longer horizon, bit for bit.
+
+    Memory is O(N · D) (D the longest link delay), not O(N · T): the agents' states at the last
+    step and the last D outputs of every agent with children, which is all that later steps read.
+
+    Attributes
+    ----------
+    step : int
+        The run's horizon T; ``W`` holds the stacked agent and controller states [x_i(T), x_c,i(T)].
+        A continuation starts at k0 = T (recomputing step T's outputs and errors, the same bits).
+    W : ndarray, shape (N, max(n + n_c))
+        Per agent in the tree's internal order, zero-padded.
+    parents : ndarray of int
+        The agents with children (internal indices, increasing).
+    history : ndarray, shape (len(parents), D, q)
+        Their (y_i, ξ_i) of steps T − D .. T − 1 (before step 0: what the history rule gives,
+        y_i(0) for "initial", 0 for "zero"), q = p + n_shared.
+    max_error : ndarray, shape (T + 1,)
+        The per-step maximum error of steps 0 .. T (a continuation keeps steps 0 .. T − 1).
+    engine : str
+        The engine that ran (a continuation runs the same one: engines differ in the last bit).
+    """
+
+    step: int
+    W: np.ndarray
+    parents: np.ndarray
+    history: np.ndarray
+    max_error: np.ndarray
+    engine: str
+
+    @property
+    def max_delay(self) -> int:
+        """D: the slots of history kept per parent."""
+        return int(self.history.shape[1])
 
 
 @dataclass(frozen=True)
@@ -34,6 +72,10 @@ class EngineInput:
     progress : callable(k, T) or None
     links : Links or None
         Non-ideal links (:mod:`delaysync.simulation.links`); None or ideal links take the ideal path.
+    state : EngineState or None
+        Continue this run from its last step (``X0`` is then not used) instead of starting at k = 0.
+    keep_state : bool
+        Return the :class:`EngineState` reached at T (``EngineOutput.state``).
     """
 
     tree: object
@@ -48,6 +90,8 @@ class EngineInput:
     record_errors: bool = False
     progress: Callable[[int, int], None] | None = None
     links: object = None
+    state: EngineState | None = None
+    keep_state: bool = False
 
     @property
     def reference(self) -> np.ndarray:
@@ -60,7 +104,7 @@ class EngineOutput:
     """What an engine returns; arrays over agents are in the tree's internal order.
 
     ``extra`` holds engine-specific facts (the compiled engine's ``block``, ``ring_bytes``,
-    ``threads``, ``schedule``).
+    ``threads``, ``schedule``). ``state`` is the :class:`EngineState` at T when it was asked for.
     """
 
     errors_final: np.ndarray
@@ -71,6 +115,7 @@ class EngineOutput:
     outputs: np.ndarray | None = None
     setup_seconds: float = 0.0
     extra: dict = field(default_factory=dict)
+    state: EngineState | None = None
 
 
 @dataclass(frozen=True)

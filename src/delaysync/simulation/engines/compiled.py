@@ -13,16 +13,24 @@ interleaved to hide the latency of their sums (see :func:`kernel_source`). Two s
 * **levels** (:func:`schedule`): breadth-first, level by level (wide levels split over threads),
   every agent with children keeping a ring of its last L = D + B outputs (D the largest link
   delay), B chosen from a memory budget. Used for deep chains (a path of 10⁴ agents over 2·10⁵
-  steps), where per-depth rings over the whole horizon would not fit.
+  steps), where per-depth rings over the whole horizon would not fit. A serial run of levels
+  (a chain) is *pipelined* on two threads (:mod:`.compiled_pipeline`): the first half of the
+  agents runs block b + 1 while the second runs block b.
+
+With ``DELAYSYNC_KERNEL`` at "auto" (the default) a run whose whole-horizon rings fit goes to the
+lane kernels of :mod:`.compiled_lanes` instead (8 agents of one model in lock-step, packed
+instructions); "scalar" keeps the kernels described here, for comparisons in one process.
 
 Either way memory is O(rings · (D + B)), never O(N · T). Summary errors (per-agent final error
-and the per-step maximum over agents) are reduced as the run goes.
+and the per-step maximum over agents) are reduced as the run goes. A run can return the state it
+reached (:class:`~.base.EngineState`) and a later run continue from it, bit for bit as one long
+run: the lane kernels and the levels schedule support it (the subtree schedule reuses its rings).
 
-numba is optional (``pip install delaysync[fast]``): :func:`numba_available` tells whether this
-engine can run; the time-major numpy engine gives the same numbers (to rounding) without it.
-Arithmetic is IEEE double without reassociation (numba fastmath off except fused multiply-add
-contraction), so the two engines agree to rounding: ~1e-15 relative to the largest value the run
-went through (its transient peak), well inside 1e-12.
+numba is a core dependency; without it (:mod:`.compiled_common`) :func:`numba_available` is
+False and ``engine="auto"`` runs the numpy engine. Every fused multiply-add is written out, so all
+compiled kernels (scalar, lanes, pipelined) give the same bits, and they agree with the numpy
+engine to rounding: ~1e-15 relative to the largest value the run went through (its transient
+peak), well inside 1e-12.
 """
 
 from __future__ import annotations
@@ -34,7 +42,22 @@ import numpy as np
 
 from ...closedloop import local_loop
 from ...errors import DelaysyncError
-from .base import EngineInput, EngineOutput, Schedule
+from . import compiled_lanes
+from .base import EngineInput, EngineOutput, EngineState, Schedule
+from .compiled_common import (  # noqa: F401 - part of this engine's interface
+    FASTMATH,
+    FMA_IMPORT,
+    KERNELS,
+    NUMBA_ERROR,
+    fma,
+    kernel_choice,
+    model_hash,
+    numba,
+)
+from .compiled_common import lin as _lin
+from .compiled_common import max_link_delay as _max_link_delay
+from .compiled_common import own as _own
+from .compiled_common import recordings as _recordings
 from .compiled_memory import (  # noqa: F401 - part of this engine's interface
     DEFAULT_HISTORY_BUDGET,
     MAX_BLOCK,
@@ -43,6 +66,13 @@ from .compiled_memory import (  # noqa: F401 - part of this engine's interface
     fixed_bytes,
     history_rows_bound,
     ring_bytes,
+)
+from .compiled_pipeline import (  # noqa: F401 - part of this engine's interface
+    PIPELINE_MIN_AGENTS,
+    PIPELINE_MIN_BLOCKS,
+    PIPELINE_SLACK,
+    pipeline_split,
+    run_pipelined,
 )
 from .compiled_schedule import (  # noqa: F401 - part of this engine's interface
     MAX_TOP,
@@ -55,19 +85,9 @@ from .compiled_schedule import (  # noqa: F401 - part of this engine's interface
 from .kernel_cache import KERNEL_DIR_ENV, kernel_dir, load_module  # noqa: F401 - kernel_dir is public
 
 NAME = "compiled"
-
-try:  # pragma: no cover - depends on the environment
-    import numba
-
-    _NUMBA_ERROR = None
-except Exception as exc:  # pragma: no cover - depends on the environment
-    numba = None
-    _NUMBA_ERROR = exc
-
-#: numba fastmath flags of the per-agent kernels: only 'contract' (a·b + c may become one fused
-#: multiply-add, rounded once); no reassociation, no NaN/inf assumptions, so the order of every
-#: sum is the one written and results agree with the numpy engine to rounding (~1e-15 relative)
-FASTMATH = {"contract"}
+_NUMBA_ERROR = NUMBA_ERROR
+#: the processing orders ``run(layout=...)`` accepts
+LAYOUTS = ("auto", "lanes", "subtrees", "levels")
 
 
 def numba_available() -> bool:
@@ -78,7 +98,7 @@ def numba_available() -> bool:
 def require_numba() -> None:
     if numba is None:
         raise DelaysyncError(
-            "engine 'compiled' needs numba, which is not installed (pip install 'delaysync[fast]'); "
+            "engine 'compiled' needs numba, which could not be imported (pip install numba); "
             f"use engine='numpy' or 'auto' ({type(_NUMBA_ERROR).__name__}: {_NUMBA_ERROR})"
         )
 
@@ -93,40 +113,57 @@ def n_threads() -> int:
 # registers; the module is written once per set of models to a cache folder and compiled by
 # numba with cache=True, so later runs load the machine code instead of compiling it.
 
-_ARR = {"i1": "int64[::1]", "f1": "float64[::1]", "f2": "float64[:, ::1]", "f3": "float64[:, :, ::1]",
-        "b1": "boolean[::1]"}
-_ADV_ARGS = [("a", "int64"), ("t0", "int64"), ("t1", "int64"), ("T", "int64"), ("L", "int64"),
-             ("init_hist", "boolean"), ("W", "f2"), ("hist", "f3"), ("ref", "f2"), ("yr", "f2"), ("cvec", "f1"),
-             ("kap", "i1"), ("kaph", "i1"), ("pd", "i1"), ("hpar", "i1"), ("hrow", "i1"), ("cm", "f2"),
-             ("crow", "int64"), ("ef", "f1"), ("errors", "f2"), ("rec_row", "i1"), ("states", "f3"),
-             ("outputs", "f3")]
-_RUN_ARGS = [("t0", "int64"), ("t1", "int64"), ("T", "int64"), ("L", "int64"), ("init_hist", "boolean"),
-             ("seg_lo", "i1"), ("seg_hi", "i1"), ("seg_par", "b1"), ("chunk_ptr", "i1"), ("chunk_lo", "i1"),
-             ("chunk_hi", "i1"), ("pair_ok", "b1"), ("gid", "i1")] + [x for x in _ADV_ARGS[6:] if x[0] != "crow"]
+_ARR = {
+    "i1": "int64[::1]",
+    "f1": "float64[::1]",
+    "f2": "float64[:, ::1]",
+    "f3": "float64[:, :, ::1]",
+    "b1": "boolean[::1]",
+}
+_ADV_ARGS = [
+    ("a", "int64"),
+    ("t0", "int64"),
+    ("t1", "int64"),
+    ("T", "int64"),
+    ("L", "int64"),
+    ("init_hist", "boolean"),
+    ("W", "f2"),
+    ("hist", "f3"),
+    ("ref", "f2"),
+    ("yr", "f2"),
+    ("cvec", "f1"),
+    ("kap", "i1"),
+    ("kaph", "i1"),
+    ("pd", "i1"),
+    ("hpar", "i1"),
+    ("hrow", "i1"),
+    ("cm", "f2"),
+    ("crow", "int64"),
+    ("ef", "f1"),
+    ("errors", "f2"),
+    ("rec_row", "i1"),
+    ("states", "f3"),
+    ("outputs", "f3"),
+]
+_RUN_ARGS = [
+    ("t0", "int64"),
+    ("t1", "int64"),
+    ("T", "int64"),
+    ("L", "int64"),
+    ("init_hist", "boolean"),
+    ("seg_lo", "i1"),
+    ("seg_hi", "i1"),
+    ("seg_par", "b1"),
+    ("chunk_ptr", "i1"),
+    ("chunk_lo", "i1"),
+    ("chunk_hi", "i1"),
+    ("pair_ok", "b1"),
+    ("gid", "i1"),
+] + [x for x in _ADV_ARGS[6:] if x[0] != "crow"]
 
 
 def _sig(args, extra=()) -> str:
     return "void(" + ", ".join(_ARR.get(t, t) for t in list(extra) + [t for _, t in args]) + ")"
-
-
-def _lin(row, names) -> str:
-    """Left-to-right sum of the non-zero terms coefficient · name, with exact float literals."""
-    terms = []
-    for v, nm in zip(row, names):
-        v = float(v)
-        if v == 0.0:
-            continue
-        if v == 1.0:
-            t, neg = nm, False
-        elif v == -1.0:
-            t, neg = nm, True
-        else:
-            t, neg = f"{abs(v)!r} * {nm}", v < 0
-        if not terms:
-            terms.append(f"-{t}" if neg else t)
-        else:
-            terms.append(f" - {t}" if neg else f" + {t}")
-    return "".join(terms) if terms else "0.0"
 
 
 def _lane_prologue(add, lanes: int, nw: int) -> None:
@@ -135,8 +172,15 @@ def _lane_prologue(add, lanes: int, nw: int) -> None:
         add(f"    a{ln} = a + {ln}")
         for i in range(nw):
             add(f"    w{i}_{ln} = W[a{ln}, {i}]")
-        for nm, arr in (("ca", "cvec"), ("ka", "kap"), ("kh", "kaph"), ("pda", "pd"), ("hp", "hpar"),
-                        ("hr", "hrow"), ("rr", "rec_row")):
+        for nm, arr in (
+            ("ca", "cvec"),
+            ("ka", "kap"),
+            ("kh", "kaph"),
+            ("pda", "pd"),
+            ("hp", "hpar"),
+            ("hr", "hrow"),
+            ("rr", "rec_row"),
+        ):
             add(f"    {nm}_{ln} = {arr}[a{ln}]")
 
 
@@ -174,7 +218,7 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, lanes: int) -> str:
         sig = [f"w{i}_{ln}" for i in range(nsig)] if err_state else [f"o{i}_{ln}" for i in range(nsig)]
         add(f"        if k >= pda_{ln}:\n            jr = k - pda_{ln}\n            e = 0.0")
         for r in range(nsig):
-            add(f"            d = {sig[r]} - ref[jr, {r}]\n            e += d * d")
+            add(f"            d = {sig[r]} - ref[jr, {r}]\n            e = fma(d, d, e)")
         add("            e = np.sqrt(e)\n            if e > cm[crow, k - t0]:\n                cm[crow, k - t0] = e")
         add(f"            if k == T:\n                ef[a{ln}] = e")
         add(f"            if rec_err:\n                errors[k, a{ln}] = e")
@@ -216,8 +260,11 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, lanes: int) -> str:
             add(f"        h{r}_{ln} = (o{p + r}_{ln} - x{r}_{ln}) * ca_{ln}")
     for r in range(nw):
         for ln in range(lanes):
-            un = [f"w{i}_{ln}" for i in range(nw)] + [f"z{i}_{ln}" for i in range(p)] + \
-                 [f"h{i}_{ln}" for i in range(nxi)]
+            un = (
+                [f"w{i}_{ln}" for i in range(nw)]
+                + [f"z{i}_{ln}" for i in range(p)]
+                + [f"h{i}_{ln}" for i in range(nxi)]
+            )
             add(f"        n{r}_{ln} = {_lin(U[r], un)}")
     for ln in range(lanes):
         for r in range(nw):
@@ -231,8 +278,8 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, lanes: int) -> str:
 def kernel_source(groups, hetero: bool, nsig: int) -> str:
     """The generated module: ``adv1_g``/``adv2_g`` per group, dispatchers and the block driver ``run_block``."""
     G = len(groups)
-    parts = ["# generated by delaysync.engine_compiled: do not edit", "import numpy as np",
-             "from numba import njit, prange", ""]
+    parts = ["# generated by delaysync.simulation.engines.compiled: do not edit", "import numpy as np",
+             "from numba import njit, prange", FMA_IMPORT, ""]  # fmt: skip
     for gi, g in enumerate(groups):
         for lanes in (1, 2):
             parts.append(_group_source(gi, g, not hetero, nsig, lanes))
@@ -244,12 +291,17 @@ def kernel_source(groups, hetero: bool, nsig: int) -> str:
             parts.append(f"    {'if' if gi == 0 else 'elif'} g == {gi}:\n        adv{lanes}_{gi}({adv_names})")
         parts.append("")
     run_names = ", ".join(nm for nm, _ in _RUN_ARGS)
-    rr_args = [("a0", "int64"), ("a1", "int64"), ("crow", "int64")] + _ADV_ARGS[1:6] + \
-        [("pair_ok", "b1"), ("gid", "i1")] + [x for x in _ADV_ARGS[6:] if x[0] != "crow"]
+    rr_args = (
+        [("a0", "int64"), ("a1", "int64"), ("crow", "int64")]
+        + _ADV_ARGS[1:6]
+        + [("pair_ok", "b1"), ("gid", "i1")]
+        + [x for x in _ADV_ARGS[6:] if x[0] != "crow"]
+    )
     rr_names = ", ".join(nm for nm, _ in rr_args[3:])
     parts.append(f"@njit({_sig(rr_args)!r}, cache=True, nogil=True)")
     parts.append(f"def run_range({', '.join(nm for nm, _ in rr_args)}):")
-    parts.append("""    a = a0
+    parts.append(
+        """    a = a0
     while a < a1:
         if a + 1 < a1 and gid[a + 1] == gid[a] and pair_ok[a]:
             dispatch2(gid[a], CALL)
@@ -257,36 +309,37 @@ def kernel_source(groups, hetero: bool, nsig: int) -> str:
         else:
             dispatch1(gid[a], CALL)
             a += 1
-""".replace("CALL", adv_names))
+""".replace("CALL", adv_names)
+    )
     parts.append(f"@njit({_sig(_RUN_ARGS)!r}, cache=True, parallel=True, nogil=True)")
     parts.append(f"def run_block({run_names}):")
     rest = rr_names
-    parts.append("""    for s in range(seg_lo.size):
+    parts.append(
+        """    for s in range(seg_lo.size):
         if seg_par[s]:
             c0 = chunk_ptr[s]
             for c in prange(chunk_ptr[s + 1] - c0):
                 run_range(chunk_lo[c0 + c], chunk_hi[c0 + c], c, REST)
         else:
             run_range(seg_lo[s], seg_hi[s], 0, REST)
-""".replace("REST", rest))
+""".replace("REST", rest)
+    )
     return "\n".join(parts)
 
 
 _KERNELS: dict = {}
-_SOURCE_VERSION = 3  #: bump when the generated code changes shape
+_SOURCE_VERSION = 4  #: bump when the generated code changes shape
+
+
+def kernels_loaded() -> bool:
+    """Whether any scalar kernel module is loaded in this process."""
+    return bool(_KERNELS)
 
 
 def get_kernel(groups, hetero: bool, nsig: int):
     """The compiled module for these models (generated, written and compiled/loaded once per process)."""
     require_numba()
-    h = hashlib.sha1(f"{bool(hetero)} {int(nsig)} {numba.__version__} {_SOURCE_VERSION}".encode())
-    for g in groups:
-        for m in (g.agent.A, g.agent.B, g.agent.C, g.agent.Cm, g.controller.Ac, g.controller.B1, g.controller.B2,
-                  g.controller.Bz, g.controller.Fc, g.controller.Hc):
-            m = np.ascontiguousarray(m, dtype=np.float64)
-            h.update(repr(m.shape).encode())
-            h.update(m.tobytes())
-    fast = h.hexdigest()
+    fast = model_hash(f"{bool(hetero)} {int(nsig)} {numba.__version__} {_SOURCE_VERSION}", groups)
     mod = _KERNELS.get(fast)
     if mod is not None:
         return mod
@@ -298,11 +351,6 @@ def get_kernel(groups, hetero: bool, nsig: int):
     return mod
 
 
-def _max_link_delay(tree) -> int:
-    """Longest delay kept in a ring: the root reads y_r(k − κ_1r) from the trajectory (no ring of κ_1r)."""
-    return max(int(tree.delay[1:].max(initial=0)), int(tree.protocol_delay[1:].max(initial=0)))
-
-
 def plan(tree, groups, steps: int, history_budget: int | None = None):
     """Block length and ring sizes the run would use (for estimates and tests)."""
     q = groups[0].agent.p + groups[0].controller.n_shared
@@ -310,8 +358,13 @@ def plan(tree, groups, steps: int, history_budget: int | None = None):
     nrows = int(np.count_nonzero(np.bincount(tree.parent[1:], minlength=tree.n_agents))) if tree.n_agents > 1 else 0
     budget = DEFAULT_HISTORY_BUDGET if history_budget is None else int(history_budget)
     B = choose_block(steps, D, nrows, q, budget)
-    return {"block": B, "ring_length": D + B, "ring_rows": nrows, "ring_bytes": ring_bytes(nrows, q, D + B),
-            "max_link_delay": D}
+    return {
+        "block": B,
+        "ring_length": D + B,
+        "ring_rows": nrows,
+        "ring_bytes": ring_bytes(nrows, q, D + B),
+        "max_link_delay": D,
+    }
 
 
 def prepare(groups, hetero: bool, nsig: int | None = None) -> float:
@@ -324,13 +377,9 @@ def prepare(groups, hetero: bool, nsig: int | None = None) -> float:
     if nsig is None:
         nsig = groups[0].agent.p if hetero else groups[0].agent.n
     get_kernel(groups, hetero, nsig)
+    if kernel_choice() != "scalar":
+        compiled_lanes.get_kernel(groups, hetero, nsig)
     return time.perf_counter() - t
-
-
-def _own(x, dtype) -> np.ndarray:
-    """A writable, C-contiguous copy-if-needed (numba's eager signatures take no read-only arrays)."""
-    x = np.ascontiguousarray(x, dtype=dtype)
-    return x if x.flags.writeable else x.copy()
 
 
 def _pick_schedule(tree, threads: int, T: int, D: int, q: int, budget: int, layout: str) -> Schedule:
@@ -355,79 +404,182 @@ def _check_groups(inp: EngineInput, nsig: int) -> tuple[int, int]:
     return p, q
 
 
-def _recordings(inp: EngineInput, pos, T: int, N: int, p: int):
-    """(errors, rec_row, states, outputs) buffers, in processing order where per agent."""
-    n_rec = int(inp.rec_idx.size)
-    errors = np.full((T + 1, N), np.nan) if inp.record_errors else np.zeros((0, 0))
-    rec_row = np.full(N, -1, np.int64)
-    if n_rec:
-        if np.unique(inp.rec_idx).size != n_rec:
-            raise DelaysyncError("compiled engine: recorded agents must be distinct")
-        rec_row[pos[inp.rec_idx]] = np.arange(n_rec)
-    n_max = max(g.agent.n for g in inp.groups)
-    states = np.full((T + 1, n_rec, n_max), np.nan) if n_rec else np.zeros((0, 0, 0))
-    outputs = np.empty((T + 1, n_rec, p)) if n_rec else np.zeros((0, 0, 0))
-    return errors, rec_row, states, outputs
+def _start(inp: EngineInput, T: int, nwmax: int) -> tuple[int, np.ndarray]:
+    """(k0, W): the first step and the stacked states (N, nwmax) in internal order, from X0 or the state."""
+    st, N = inp.state, inp.tree.n_agents
+    if st is None:
+        W = np.zeros((N, nwmax))
+        for g, x0 in zip(inp.groups, inp.X0):
+            W[g.index, : g.agent.n] = x0
+        return 0, W
+    if st.engine != NAME:
+        raise DelaysyncError(f"compiled engine: cannot continue a run of the {st.engine} engine (rounding differs)")
+    kids = np.bincount(inp.tree.parent[1:], minlength=N) if N > 1 else np.zeros(N, np.int64)
+    if (not 0 <= st.step < T or st.W.shape != (N, nwmax) or st.max_delay != _max_link_delay(inp.tree)
+            or not np.array_equal(st.parents, np.flatnonzero(kids))):  # fmt: skip
+        raise DelaysyncError(f"compiled engine: the state (step {st.step}) does not continue this run to T = {T}")
+    return int(st.step), _own(st.W, np.float64).copy()
 
 
-def run(inp: EngineInput, *, history_budget: int | None = None, threads: int | None = None,
-        layout: str = "auto") -> EngineOutput:
-    """The compiled, agent-major engine; same results as the numpy engine (to rounding).
+def _merged_max_error(inp: EngineInput, m: np.ndarray, k0: int) -> np.ndarray:
+    """Per-step maximum error: this run's from k0 on (−1: no agent had one), the state's before k0."""
+    out = np.where(m >= 0.0, m, np.nan)
+    if k0:
+        out[:k0] = inp.state.max_error[:k0]
+    return out
 
-    ``extra`` of the result: ``block`` (time-block length B), ``ring_bytes``, ``threads`` and
-    ``schedule`` (``"subtrees"`` or ``"levels"``).
-    """
-    require_numba()
+
+def _ring_slots(k0: int, D: int, L: int) -> tuple[np.ndarray, np.ndarray]:
+    """Steps k0 − D .. k0 − 1 that exist (≥ 0), their index among them and their ring slot (step mod L)."""
+    steps = np.arange(k0 - D, k0)
+    ok = steps >= 0
+    return np.flatnonzero(ok), steps[ok] % L
+
+
+def _load_history(hist, sc: Schedule, inp: EngineInput, k0: int, D: int, L: int) -> None:
+    """The levels rings of a continued run: every parent's outputs of steps k0 − D .. k0 − 1 (those ≥ 0)."""
+    rows = sc.hrow[sc.pos[inp.state.parents]]
+    j, slots = _ring_slots(k0, D, L)
+    hist[rows[:, None], slots[None, :]] = inp.state.history[:, j]
+
+
+def _saved_history(hist, sc: Schedule, parents, T: int, D: int, L: int, initial: bool) -> np.ndarray:
+    """Every parent's outputs of steps T − D .. T − 1 from the levels rings (before step 0: the history rule)."""
+    rows = sc.hrow[sc.pos[parents]]
+    out = np.zeros((parents.size, D, hist.shape[2]))
+    j, slots = _ring_slots(T, D, L)
+    out[:, j] = hist[rows[:, None], slots[None, :]]
+    if initial and j.size < D:  # step 0 is still in the ring (T < D ≤ L)
+        out[:, : D - j.size] = hist[rows, 0][:, None, :]
+    return out
+
+
+def _pipelined_block(sc: Schedule, layout: str, kernel: str, threads: int, N: int, T: int, k0: int, B: int):
+    """The block of a pipelined chain (a serial levels run over two threads), or None when not pipelined."""
+    if sc.mode != "levels" or layout != "auto" or kernel == "scalar" or threads < 2 or bool(np.any(sc.seg_par)):
+        return None
+    Bp = max(1, B // (PIPELINE_SLACK + 1))
+    if N < PIPELINE_MIN_AGENTS or -(-(T + 1 - k0) // Bp) < PIPELINE_MIN_BLOCKS:
+        return None
+    return Bp
+
+
+def _run_scalar(inp: EngineInput, W0, k0: int, threads: int, budget: int, layout: str, kernel: str) -> EngineOutput:
+    """The one- and two-agent kernels over the subtree or levels schedule (pipelined for a chain)."""
     tree, groups, progress = inp.tree, inp.groups, inp.progress
-    N = tree.n_agents
-    T = int(inp.steps)
+    N, T = tree.n_agents, int(inp.steps)
     ref = _own(inp.reference, np.float64)
     nsig = ref.shape[1]
     p, q = _check_groups(inp, nsig)
     kern = get_kernel(groups, inp.hetero, nsig)
-    nwmax = max(g.agent.n + g.controller.nc for g in groups)
-    threads = n_threads() if threads is None else max(1, int(threads))
     D = _max_link_delay(tree)
-    budget = DEFAULT_HISTORY_BUDGET if history_budget is None else int(history_budget)
+    stateful = inp.state is not None or inp.keep_state
+    if stateful and layout == "subtrees":
+        raise DelaysyncError("compiled engine: a run that keeps or continues a state needs layout 'auto' or 'levels'")
     t_setup = time.perf_counter()  # scheduling and buffers are start-up, reported apart from the run
-    sc = _pick_schedule(tree, threads, T, D, q, budget, layout)
+    sc = _pick_schedule(tree, threads, T - k0, D, q, budget, "levels" if stateful else layout)
     nchunk = max(4 * threads, int(sc.chunk_lo.size)) if sc.mode == "subtrees" else max(1, 4 * threads)
     # every per-agent array is laid out in processing order, so a block streams through memory
     gid = np.empty(N, np.int64)
-    W = np.zeros((N, nwmax))
-    for gi, (g, x0) in enumerate(zip(groups, inp.X0)):
-        where = sc.pos[g.index]
-        gid[where] = gi
-        W[where, : g.agent.n] = x0
-    B = T + 1 if sc.mode == "subtrees" else choose_block(T, D, sc.nrows, q, budget)
-    L = D + B
+    for gi, g in enumerate(groups):
+        gid[sc.pos[g.index]] = gi
+    W = W0[sc.order]
+    B = T + 1 if sc.mode == "subtrees" else choose_block(T - k0, D, sc.nrows, q, budget)
+    Bp = _pipelined_block(sc, layout, kernel, threads, N, T, k0, B)
+    L = D + B if Bp is None else D + (PIPELINE_SLACK + 1) * Bp
+    B = B if Bp is None else Bp
     hist = np.empty((max(sc.nrows, 1), L, q))
     hist.fill(0.0)  # fault the pages in now: on a VM first touch costs ~1-3 s/GB, start-up rather than simulation
+    if inp.state is not None:
+        _load_history(hist, sc, inp, k0, D, L)
     order = sc.order
-    cvec = _own(tree.coefficients[order], np.float64)
-    kap = _own(tree.delay[order], np.int64)
-    kaph = _own(tree.protocol_delay[order], np.int64)
-    pd = _own(tree.path_delays[order], np.int64)
+    per = [_own(a[order], dt) for a, dt in ((tree.coefficients, np.float64), (tree.delay, np.int64),
+           (tree.protocol_delay, np.int64), (tree.path_delays, np.int64))]  # fmt: skip
     yr_c = _own(inp.yr, np.float64)
     ef = np.full(N, np.nan)
     errors, rec_row, states, outputs = _recordings(inp, sc.pos, T, N, p)
-    chunk_max = np.empty((nchunk, B))
-    max_error = np.full(T + 1, np.nan)
     init_hist = inp.history == "initial"
     setup_seconds = time.perf_counter() - t_setup
-    for t0 in range(0, T + 1, B):
+    if Bp is not None:
+        args = (T, L, init_hist, sc.pair_ok, gid, W, hist, ref, yr_c, *per, sc.hpar, sc.hrow)
+        m = run_pipelined(kern.run_range, pipeline_split(gid, groups), N, T, B, args,
+                          (ef, errors, rec_row, states, outputs), progress, slack=PIPELINE_SLACK, k0=k0)  # fmt: skip
+    else:
+        m = _run_blocks(kern, sc, k0, T, L, B, nchunk, init_hist, gid, W, hist, ref, yr_c, per,
+                        (ef, errors, rec_row, states, outputs), progress)  # fmt: skip
+    if progress is not None:
+        progress(T, T)
+    W0[order] = W
+    state = None
+    if inp.keep_state:
+        parents = np.flatnonzero(sc.hrow[sc.pos] >= 0)
+        hs = _saved_history(hist, sc, parents, T, D, L, init_hist)
+        state = EngineState(T, W0, parents, hs, _merged_max_error(inp, m, k0), NAME)
+    return EngineOutput(ef[sc.pos], _merged_max_error(inp, m, k0), NAME,
+                        errors=errors[:, sc.pos] if inp.record_errors else None,
+                        states=states if inp.rec_idx.size else None, outputs=outputs if inp.rec_idx.size else None,
+                        setup_seconds=setup_seconds, state=state,
+                        extra={"block": B, "ring_bytes": int(hist.nbytes), "threads": threads,
+                               "schedule": sc.mode + (" pipelined" if Bp is not None else "")})  # fmt: skip
+
+
+def _run_blocks(kern, sc: Schedule, k0, T, L, B, nchunk, init_hist, gid, W, hist, ref, yr_c, per, outs, progress):
+    """Time blocks [t0, t0 + B) from k0, every block through the whole schedule; the per-step maximum error."""
+    chunk_max = np.empty((nchunk, B))
+    m = np.full(T + 1, -1.0)
+    for t0 in range(k0, T + 1, B):
         t1 = min(T + 1, t0 + B)
         chunk_max.fill(-1.0)
         kern.run_block(t0, t1, T, L, init_hist, sc.seg_lo, sc.seg_hi, sc.seg_par, sc.chunk_ptr, sc.chunk_lo,
-                       sc.chunk_hi, sc.pair_ok, gid, W, hist, ref, yr_c,
-                       cvec, kap, kaph, pd, sc.hpar, sc.hrow, chunk_max, ef, errors, rec_row, states, outputs)
-        m = chunk_max[:, : t1 - t0].max(axis=0)
-        max_error[t0:t1] = np.where(m >= 0.0, m, np.nan)
+                       sc.chunk_hi, sc.pair_ok, gid, W, hist, ref, yr_c, *per, sc.hpar, sc.hrow, chunk_max,
+                       *outs)  # fmt: skip
+        m[t0:t1] = chunk_max[:, : t1 - t0].max(axis=0)
         if progress is not None and t1 <= T:
             progress(t1 - 1, T)
-    if progress is not None:
-        progress(T, T)
-    return EngineOutput(ef[sc.pos], max_error, NAME, errors=errors[:, sc.pos] if inp.record_errors else None,
-                        states=states if inp.rec_idx.size else None, outputs=outputs if inp.rec_idx.size else None,
-                        setup_seconds=setup_seconds,
-                        extra={"block": B, "ring_bytes": int(hist.nbytes), "threads": threads, "schedule": sc.mode})
+    return m
+
+
+def _lanes_output(inp: EngineInput, out: dict, W, k0: int, threads: int) -> EngineOutput:
+    """The EngineOutput of a lane-kernel run (arrays already in internal order)."""
+    T = int(inp.steps)
+    if inp.progress is not None:
+        inp.progress(T, T)
+    max_error = _merged_max_error(inp, out["max_error_raw"], k0)
+    state = None
+    if inp.keep_state:
+        state = EngineState(T, W, out["parents"], out["history"], max_error, NAME)
+    rec = bool(inp.rec_idx.size)
+    return EngineOutput(out["errors_final"], max_error, NAME, errors=out["errors"] if inp.record_errors else None,
+                        states=out["states"] if rec else None, outputs=out["outputs"] if rec else None,
+                        setup_seconds=out["setup_seconds"], state=state,
+                        extra={"block": T + 1 - k0, "ring_bytes": out["ring_bytes"], "threads": threads,
+                               "schedule": "lanes", "lane_fill": out["lane_fill"]})  # fmt: skip
+
+
+def run(inp: EngineInput, *, history_budget: int | None = None, threads: int | None = None,
+        layout: str = "auto") -> EngineOutput:  # fmt: skip
+    """The compiled, agent-major engine; same results as the numpy engine (to rounding).
+
+    ``layout``: "auto" (lanes where the whole horizon's rings fit and the batches fill, else the
+    scalar kernel's subtrees or levels), "lanes", "subtrees" or "levels". ``extra`` of the result:
+    ``block`` (time-block length B), ``ring_bytes``, ``threads``, ``schedule`` ("lanes",
+    "subtrees", "levels" or "levels pipelined") and, for lanes, ``lane_fill``.
+    """
+    require_numba()
+    if layout not in LAYOUTS:
+        raise DelaysyncError(f"compiled engine: layout must be one of {', '.join(map(repr, LAYOUTS))}; got {layout!r}")
+    T = int(inp.steps)
+    _check_groups(inp, inp.reference.shape[1])
+    threads = n_threads() if threads is None else max(1, int(threads))
+    budget = DEFAULT_HISTORY_BUDGET if history_budget is None else int(history_budget)
+    k0, W = _start(inp, T, max(g.agent.n + g.controller.nc for g in inp.groups))
+    kernel = kernel_choice()
+    if layout == "lanes" or (kernel != "scalar" and layout == "auto"):
+        forced = layout == "lanes" or kernel == "simd"
+        sv_in = None if inp.state is None else inp.state.history
+        out = compiled_lanes.run_lanes(inp, W, k0, sv_in, inp.keep_state, threads=threads, history_budget=budget,
+                                       min_fill=0.0 if forced else compiled_lanes.MIN_FILL)  # fmt: skip
+        if out is not None:
+            return _lanes_output(inp, out, W, k0, threads)
+        layout = "auto"  # the rings of the whole horizon do not fit, or the lanes would stay empty: time blocks
+    return _run_scalar(inp, W, k0, threads, budget, layout, kernel)

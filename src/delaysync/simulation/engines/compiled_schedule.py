@@ -13,11 +13,7 @@ import heapq
 import numpy as np
 
 from .base import Schedule
-
-try:  # pragma: no cover - depends on the environment
-    import numba
-except Exception:  # pragma: no cover - depends on the environment
-    numba = None
+from .compiled_common import numba  # None without numba (or with DELAYSYNC_DISABLE_NUMBA)
 
 __all__ = ["schedule", "subtree_schedule", "even_chunks", "PARALLEL_LEVEL_WIDTH", "MAX_TOP", "PARALLEL_MIN_WORK"]
 

@@ -10,7 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 from ...closedloop import local_loop
-from .base import EngineInput, EngineOutput, MemorySpec
+from ...errors import DelaysyncError
+from .base import EngineInput, EngineOutput, EngineState, MemorySpec
 
 __all__ = ["NAME", "run", "estimate_memory"]
 
@@ -137,6 +138,65 @@ def _initial_W(groups, X0) -> list[np.ndarray]:
     return W
 
 
+def _start_W(inp: EngineInput) -> list[np.ndarray]:
+    """Per group the stacked states (dim, group size): from X0, or from the state a run continues."""
+    if inp.state is None:
+        return _initial_W(inp.groups, inp.X0)
+    return [np.ascontiguousarray(inp.state.W[g.index, : g.agent.n + g.controller.nc].T) for g in inp.groups]
+
+
+def _start_step(inp: EngineInput, D: int) -> int:
+    """k0: 0, or the step of the state this run continues (checked against the run)."""
+    st = inp.state
+    if st is None:
+        return 0
+    N, nwmax = inp.tree.n_agents, max(g.agent.n + g.controller.nc for g in inp.groups)
+    if st.engine != NAME:
+        raise DelaysyncError(f"numpy engine: cannot continue a run of the {st.engine} engine (rounding differs)")
+    if not 0 <= st.step < inp.steps or st.W.shape != (N, nwmax) or st.max_delay != D:
+        raise DelaysyncError(f"numpy engine: the state (step {st.step}) does not continue this run to T = {inp.steps}")
+    return int(st.step)
+
+
+def _ring_steps(k0: int, D: int, L: int):
+    """Steps k0 − D .. k0 − 1 the ring of length L still holds (the last L − 1 before k0), with their index."""
+    steps = np.arange(k0 - D, k0)
+    keep = steps > k0 - L
+    return np.flatnonzero(keep), steps[keep]
+
+
+def _load_rings(Yb, Xb, inp: EngineInput, pos, k0: int, D: int, Ly: int, Lx: int, Nn: int) -> None:
+    """A continued run's rings: the parents' (y, ξ) and y_r of the steps before k0 that are still read."""
+    st, p = inp.state, Yb.shape[0]
+    nodes = pos[st.parents] + 1
+    for buf, L, lo, hi, exo in ((Yb, Ly, 0, p, True), (Xb, Lx, p, st.history.shape[2], False)):
+        for j, s in zip(*_ring_steps(k0, D, L)):
+            col = (s % L) * Nn
+            buf[:, col + nodes] = st.history[:, j, lo:hi].T
+            if exo and (s >= 0 or inp.history == "initial"):
+                buf[:, col] = inp.yr[max(s, 0)]
+            elif exo:
+                buf[:, col] = 0.0
+
+
+def _final_state(inp: EngineInput, W, Yb, Xb, pos, D: int, Ly: int, Lx: int, Nn: int, max_error) -> EngineState:
+    """The state at T: stacked agent states and the parents' last D outputs that the rings still hold."""
+    tree, groups, T = inp.tree, inp.groups, inp.steps
+    N = tree.n_agents
+    Wst = np.zeros((N, max(g.agent.n + g.controller.nc for g in groups)))
+    for g, w in zip(groups, W):
+        Wst[g.index, : w.shape[0]] = w.T
+    kids = np.bincount(tree.parent[1:], minlength=N) if N > 1 else np.zeros(N, np.int64)
+    parents = np.flatnonzero(kids)
+    p = Yb.shape[0]
+    hist = np.zeros((parents.size, D, p + Xb.shape[0]))
+    nodes = pos[parents] + 1
+    for buf, L, lo in ((Yb, Ly, 0), (Xb, Lx, p)):
+        for j, s in zip(*_ring_steps(T, D, L)):
+            hist[:, j, lo : lo + buf.shape[0]] = buf[:, (s % L) * Nn + nodes].T
+    return EngineState(int(T), Wst, parents, hist, max_error.copy(), NAME)
+
+
 def run(inp: EngineInput) -> EngineOutput:
     """Run the closed loop; per-agent final errors, per-step max error and recordings.
 
@@ -157,7 +217,9 @@ def run(inp: EngineInput) -> EngineOutput:
     tab_y = _delay_tables(kap_ring, par_node, Ly, Nn)
     tab_x = _delay_tables(kaph_ring, par_node, Lx, Nn)
     mats = [_group_matrices(g) for g in groups]
-    W = _initial_W(groups, inp.X0)
+    D = max(Ly, Lx) - 1
+    k0 = _start_step(inp, D)
+    W = _start_W(inp)
     Wn = [np.empty_like(w) for w in W]
     tmp = [np.empty_like(w) for w in W]
     yxi = np.empty((p + nxi, N))
@@ -169,10 +231,13 @@ def run(inp: EngineInput) -> EngineOutput:
     yrT = np.ascontiguousarray(inp.yr.T)
     rec = _Recorder(inp, pos, bounds, p)
     max_error = np.full(steps + 1, np.nan)
+    if k0:
+        max_error[:k0] = inp.state.max_error[:k0]
+        _load_rings(Yb, Xb, inp, pos, k0, D, Ly, Lx, Nn)
     n0 = groups[0].agent.n  # identical agents (state errors) form one group
     tick = max(1, steps // 100)
     diff, sq = np.empty((refT.shape[0], N)), np.empty(N)
-    for k in range(steps + 1):
+    for k in range(k0, steps + 1):
         for gi, (w, m) in enumerate(zip(W, mats)):
             np.matmul(m[3], w, out=yxi[:, bounds[gi] : bounds[gi + 1]])
         y, xi = yxi[:p], yxi[p:]
@@ -203,4 +268,7 @@ def run(inp: EngineInput) -> EngineOutput:
             inp.progress(k, steps)
     if inp.progress is not None:
         inp.progress(steps, steps)
-    return EngineOutput(errors_final, max_error, NAME, errors=rec.errors, states=rec.states, outputs=rec.outputs)
+    state = _final_state(inp, W, Yb, Xb, pos, D, Ly, Lx, Nn, max_error) if inp.keep_state else None
+    return EngineOutput(
+        errors_final, max_error, NAME, errors=rec.errors, states=rec.states, outputs=rec.outputs, state=state
+    )

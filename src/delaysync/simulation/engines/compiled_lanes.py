@@ -1,0 +1,379 @@
+"""Lane kernels of the compiled engine: up to ``LANES`` agents of one model advance in lock-step (SIMD).
+
+The scalar agent-major kernel (:mod:`.compiled`) runs one or two agents at a time with their
+states in registers: its ≈ 110 flops per agent-step run at the scalar FMA peak. Here a *batch*
+of up to :data:`~.compiled_lanes_schedule.LANES` agents of the same model, none the parent of
+another, runs the whole horizon together. Every per-step quantity of the batch is a row of
+``lanes`` contiguous doubles in one scratch array, and each piece of the update is a loop over
+the lanes that LLVM turns into packed (vfmadd…pd ymm) instructions; only the ring reads and
+writes (one parent and one own ring per lane) are per lane.
+
+Each lane computes exactly the expressions of the scalar kernel in the same order — the same
+left-to-right sums of the same non-zero constants, each fused multiply-add explicit
+(:mod:`.compiled_common`) — so the two kernels agree bit for bit.
+
+A ring holds an agent's (y, ξ) over the run, D slots of history first (slot r + D is step
+k0 + r); the exosystem's y_r, read by the root with its delay κ_1r, has a region of its own after
+the agents' rings. A run may continue an earlier one (:class:`~.base.EngineState`): it starts at
+k0 = the state's step, with the D slots before k0 loaded from the state, and a run asked to keep
+its state copies each parent's last D slots out when the parent has finished.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ...errors import DelaysyncError
+from .compiled_common import FASTMATH, FMA_IMPORT, lin, max_link_delay, model_hash, numba, own, recordings
+from .compiled_lanes_schedule import LANES, lane_schedule
+from .compiled_memory import DEFAULT_HISTORY_BUDGET
+from .kernel_cache import load_module
+
+__all__ = ["LANES", "MIN_FILL", "get_kernel", "lanes_source", "run_lanes"]
+
+#: below this mean number of occupied lanes ``kernel="auto"`` keeps the scalar kernel (chains)
+MIN_FILL = 3.0
+
+_ARR = {"i1": "int64[::1]", "f1": "float64[::1]", "f2": "float64[:, ::1]", "f3": "float64[:, :, ::1]"}
+_ADV_ARGS = [("b", "int64"), ("T", "int64"), ("k0", "int64"), ("D", "int64"), ("init_hist", "boolean"),
+             ("cont", "boolean"), ("seq", "i1"), ("bat_ptr", "i1"), ("W", "f2"), ("hist", "f1"), ("ref", "f1"),
+             ("cvec", "f1"), ("ybase", "i1"), ("xbase", "i1"), ("pd", "i1"), ("row", "i1"), ("srow", "i1"),
+             ("sv_in", "f1"), ("sv_out", "f1"), ("crow", "int64"), ("cm", "f2"), ("ef", "f1"), ("errors", "f2"),
+             ("rec_row", "i1"), ("states", "f3"), ("outputs", "f3"), ("S", "f1"), ("I", "i1")]  # fmt: skip
+_RUN_ARGS = (
+    [("top_b0", "int64"), ("top_b1", "int64"), ("cb_lo", "i1"), ("cb_hi", "i1"), ("bat_g", "i1")]
+    + [x for x in _ADV_ARGS if x[0] not in ("b", "crow", "S", "I")]
+    + [("lanes", "int64")]
+)
+SCRATCH_ROWS = 64  #: rows of ``lanes`` doubles in a kernel's scratch (checked by :func:`_layout`)
+#: rows of ``lanes`` integers: 0 agent, 1 own ring offset (−1: none), 2 path delay · nsig, 3/4 start of
+#: the y/ξ read at relative step 0, 5 first step with an error (T + 1: never, padding), 6 record row,
+#: 7 offset of the saved history (−1: none)
+INT_ROWS = 8
+_SOURCE_VERSION = 7  #: bump when the generated code changes shape
+
+
+def _sig(args) -> str:
+    return "void(" + ", ".join(_ARR.get(t, t) for _, t in args) + ")"
+
+
+def _layout(nw: int, q: int, p: int, nxi: int, nsig: int) -> tuple[dict, int]:
+    """Row offsets (in rows) of the scratch quantities; the gathered ones twice (double buffer)."""
+    rows = [("w", nw), ("o", q), ("e", 1), ("em", 1), ("act", 1), ("ca", 1), ("g", 2 * (p + nxi + nsig))]
+    off, at = {}, 0
+    for nm, cnt in rows:
+        off[nm] = at
+        at += cnt
+    return off, at
+
+
+class _Gen:
+    """Text of one group's lane kernel: scratch addressing and the pieces of :func:`_group_source`."""
+
+    def __init__(self, g, err_state: bool, nsig: int, lanes: int):
+        from ...closedloop import local_loop
+
+        a, k = g.agent, g.controller
+        self.n, self.p, self.nxi = a.n, a.p, k.n_shared
+        self.nw, self.q, self.nsig, self.lanes, self.err_state = a.n + k.nc, a.p + k.n_shared, nsig, lanes, err_state
+        M, Nin, self.O = local_loop(a, k)
+        self.U = np.hstack([M, Nin])
+        self.off, size = _layout(self.nw, self.q, self.p, self.nxi, nsig)
+        if size > SCRATCH_ROWS:
+            raise DelaysyncError(f"compiled engine: lane kernels hold at most {SCRATCH_ROWS} scratch rows; need {size}")
+        self.half = (self.q + nsig) * lanes  # one buffer of gathered rows: y, ξ of the parent, reference
+        self.out: list[str] = []
+
+    def add(self, text: str, ind: int = 0) -> None:
+        self.out.extend(" " * ind + ln for ln in text.split("\n"))
+
+    def S(self, nm: str, r: int = 0, buf: str = "") -> str:
+        return f"S[{buf}{(self.off[nm] + r) * self.lanes} + l]"
+
+    def G(self, r: int, buf: str) -> str:  # gathered row r (0..p-1: y, p..q-1: ξ, q..: reference)
+        return self.S("g", r, buf)
+
+    def I(self, row: int) -> str:  # noqa: E743 - the integer rows of the kernel's I
+        return f"I[{row * self.lanes} + l]"
+
+    def gather(self, buf: str, kk: str, rr: str, ind: int) -> None:
+        """Scalar loop filling the gather rows for step ``kk`` (relative step ``rr``)."""
+        q, p = self.q, self.p
+        lines = [f"for l in range({self.lanes}):", f"    jr = {kk} * {self.nsig} - {self.I(2)}",
+                 "    if jr < 0:", "        jr = 0", f"    sy = {self.I(3)} + {rr} * {q}",
+                 f"    sx = {self.I(4)} + {rr} * {q}"]  # fmt: skip
+        lines += [f"    {self.G(r, buf)} = hist[u8(sy + {r})]" for r in range(p)]
+        lines += [f"    {self.G(p + r, buf)} = hist[u8(sx + {p + r})]" for r in range(self.nxi)]
+        lines += [f"    {self.G(q + r, buf)} = ref[u8(jr + {r})]" for r in range(self.nsig)]
+        self.add("\n".join(lines), ind)
+
+    def prologue(self) -> None:
+        """Each lane's agent, integer rows and parameters; the state; the saved history of a continued run."""
+        L, q, S, I = self.lanes, self.q, self.S, self.I
+        self.add(f"""    p0 = bat_ptr[b]
+    m = bat_ptr[b + 1] - p0
+    R = (D + T - k0 + 1) * {q}
+    rec_err = errors.shape[0] > 0
+    any_rec = False
+    for l in range({L}):
+        a = seq[p0 + min(l, m - 1)]  # padding lanes repeat the last agent; their results are dropped
+        {I(0)} = a
+        {I(1)} = row[a] * R if (l < m and row[a] >= 0) else -1
+        {I(2)} = pd[a] * {self.nsig}
+        {I(3)} = ybase[a]
+        {I(4)} = xbase[a]
+        {I(5)} = pd[a] if l < m else T + 1
+        {S("act")} = float({I(5)})
+        {I(6)} = rec_row[a] if l < m else -1
+        {I(7)} = srow[a] * D * {q} if (l < m and row[a] >= 0 and srow[a] >= 0) else -1
+        any_rec = any_rec or {I(6)} >= 0
+        {S("ca")} = cvec[a]""")
+        for i in range(self.nw):
+            self.add(f"        {S('w', i)} = W[a, {i}]")
+        self.add(f"""    if cont:  # the D slots before k0 from the state
+        for l in range(m):
+            j = {I(1)}
+            s = {I(7)}
+            if j >= 0 and s >= 0:
+                for t in range(D * {q}):
+                    hist[u8(j + t)] = sv_in[u8(s + t)]""")
+
+    def step_io(self) -> None:
+        """Step k: own ring write (history 'initial' fill at k = 0), recordings, next step's gathers."""
+        q, S, I = self.q, self.S, self.I
+        self.add(f"        s = (k - k0 + D) * {q}\n        for l in range({self.lanes}):\n            j = {I(1)}")
+        self.add("            if j >= 0:")
+        for r in range(q):
+            self.add(f"                hist[u8(j + s + {r})] = {S('o', r)}")
+        self.add("        if k == 0 and init_hist and not cont:  # 'initial': the slots before step 0 hold step 0's")
+        self.add(f"            for l in range({self.lanes}):\n                j = {I(1)}\n                if j >= 0:")
+        self.add(f"                    for t in range(D):\n                        for r in range({q}):")
+        self.add(f"                            hist[u8(j + t * {q} + r)] = hist[u8(j + s + r)]")
+        self.add(f"        if any_rec:\n            for l in range(m):\n                j = {I(6)}")
+        self.add("                if j >= 0:")
+        for i in range(self.n):
+            self.add(f"                    states[k, j, {i}] = {S('w', i)}")
+        for i in range(self.p):
+            self.add(f"                    outputs[k, j, {i}] = {S('o', i)}")
+        self.add("        if k < T:  # next step's gathers: parent's (y, ξ) κ and κ̂ steps ago, reference delayed")
+        self.gather("nxt + ", "(k + 1)", "(k + 1 - k0)", 12)
+        self.add("        else:  # the state reached at T (a continuation starts from it)")
+        self.add("            for l in range(m):")
+        for i in range(self.nw):
+            self.add(f"                W[{I(0)}, {i}] = {S('w', i)}")
+
+    def update(self) -> None:
+        """Error norm, then W⁺ = M W + N (ζ̄, ζ̂) with ζ̄ = c (y − y_parent), ζ̂ = c (ξ − ξ_parent), packed."""
+        S, G, nw, p, q = self.S, self.G, self.nw, self.p, self.q
+        self.add(f"        for l in range({self.lanes}):\n            ca = {S('ca')}")
+        for i in range(nw):
+            self.add(f"            w{i} = {S('w', i)}")
+        self.add("            e = 0.0")
+        for r in range(self.nsig):
+            sig = f"w{r}" if self.err_state else S("o", r)
+            self.add(f"            d = {sig} - {G(q + r, 'cur + ')}\n            e = fma(d, d, e)")
+        self.add(f"            e = np.sqrt(e)\n            {S('e')} = e")
+        self.add(f"            {S('em')} = e if kf >= {S('act')} else -1.0  # −1: no error yet, or a padding lane")
+        for r in range(p):
+            self.add(f"            z{r} = ({S('o', r)} - {G(r, 'cur + ')}) * ca")
+        for r in range(self.nxi):
+            self.add(f"            h{r} = ({S('o', p + r)} - {G(p + r, 'cur + ')}) * ca")
+        un = [f"w{i}" for i in range(nw)] + [f"z{i}" for i in range(p)] + [f"h{i}" for i in range(self.nxi)]
+        for r in range(nw):
+            self.add(f"            n{r} = {lin(self.U[r], un)}")
+        for r in range(nw):
+            self.add(f"            {S('w', r)} = n{r}")
+        for r in range(q):
+            self.add(f"            {S('o', r)} = {lin(self.O[r], [f'n{i}' for i in range(nw)])}")
+
+    def epilogue(self) -> None:
+        """The batch's largest error this step, final and recorded errors; after the run, the saved history."""
+        S, I = self.S, self.I
+        self.add(f"""        mx = cm[crow, k]
+        for l in range({self.lanes}):
+            e = {S("em")}
+            mx = e if e > mx else mx
+        cm[crow, k] = mx
+        if rec_err or k == T:
+            for l in range(m):
+                if k >= {I(5)}:
+                    if k == T:
+                        ef[{I(0)}] = {S("e")}
+                    if rec_err:
+                        errors[k, {I(0)}] = {S("e")}
+    if sv_out.size > 0:  # steps T − D .. T − 1 of every parent, for a continuation from T
+        for l in range(m):
+            j = {I(1)}
+            s = {I(7)}
+            if j >= 0 and s >= 0:
+                for t in range(D * {self.q}):
+                    sv_out[u8(s + t)] = hist[u8(j + (T - k0) * {self.q} + t)]""")
+
+
+def _group_source(gi: int, g, err_state: bool, nsig: int, lanes: int) -> str:
+    """``sadv_{gi}``: batch ``b`` (agents of group gi) over steps k0..T.
+
+    Scratch ``S`` holds one row of ``lanes`` doubles per quantity (state W, outputs o, error,
+    coefficient, and the gathered parent values and reference); a loop ``for l in range(lanes)``
+    touching only S has no aliasing to rule out, so LLVM packs it. The gathers for step k + 1 go
+    into the other half of a double buffer during step k, so the packed loads of step k + 1 read
+    stores long retired (no failed store forwarding on the critical path).
+    """
+    gen = _Gen(g, err_state, nsig, lanes)
+    gen.add(f"@njit({_sig(_ADV_ARGS)!r}, cache=True, nogil=True, fastmath={FASTMATH!r})")
+    gen.add(f"def sadv_{gi}(" + ", ".join(nm for nm, _ in _ADV_ARGS) + "):")
+    gen.prologue()
+    gen.gather("", "k0", "0", 4)
+    # outputs (y, ξ) = O W of step k0; later steps' come with the state update, in the packed loop
+    gen.add(f"    for l in range({lanes}):")
+    for i in range(gen.nw):
+        gen.add(f"        w{i} = {gen.S('w', i)}")
+    for r in range(gen.q):
+        gen.add(f"        {gen.S('o', r)} = {lin(gen.O[r], [f'w{i}' for i in range(gen.nw)])}")
+    gen.add("    for k in range(k0, T + 1):")
+    gen.add(f"        cur = ((k - k0) & 1) * {gen.half}\n        nxt = {gen.half} - cur\n        kf = float(k)")
+    gen.step_io()
+    gen.update()
+    gen.epilogue()
+    return "\n".join(gen.out) + "\n"
+
+
+def lanes_source(groups, hetero: bool, nsig: int, lanes: int = LANES) -> str:
+    """The generated module: ``sadv_g`` per group, ``sdispatch`` and the parallel driver ``run_lanes``."""
+    parts = ["# generated by delaysync.simulation.engines.compiled_lanes: do not edit", "import numpy as np",
+             "from numba import njit, prange", "from numpy import uint64 as u8", FMA_IMPORT, ""]  # fmt: skip
+    for gi, g in enumerate(groups):
+        parts.append(_group_source(gi, g, not hetero, nsig, lanes))
+    names = ", ".join(nm for nm, _ in _ADV_ARGS)
+    parts.append(f"@njit({_sig([('g', 'int64')] + _ADV_ARGS)!r}, cache=True, nogil=True)")
+    parts.append(f"def sdispatch(g, {names}):")
+    for gi in range(len(groups)):
+        parts.append(f"    {'if' if gi == 0 else 'elif'} g == {gi}:\n        sadv_{gi}({names})")
+    parts.append("")
+    call = names.replace("b, ", "bb, ", 1).replace("crow", "cc")
+    parts.append(f"@njit({_sig(_RUN_ARGS)!r}, cache=True, parallel=True, nogil=True)")
+    parts.append(f"def run_lanes({', '.join(nm for nm, _ in _RUN_ARGS)}):")
+    parts.append(f"""    S = np.empty({SCRATCH_ROWS} * lanes)
+    I = np.empty({INT_ROWS} * lanes, np.int64)
+    for bb in range(top_b0, top_b1):
+        cc = 0
+        sdispatch(bat_g[bb], {call})
+    for c in prange(cb_lo.size):
+        S = np.empty({SCRATCH_ROWS} * lanes)
+        I = np.empty({INT_ROWS} * lanes, np.int64)
+        cc = c
+        for bb in range(cb_lo[c], cb_hi[c]):
+            sdispatch(bat_g[bb], {call})
+""")
+    return "\n".join(parts)
+
+
+_KERNELS: dict = {}
+
+
+def get_kernel(groups, hetero: bool, nsig: int, lanes: int = LANES):
+    """The lane-kernel module for these models (generated and compiled/loaded once per process)."""
+    fast = model_hash(f"lanes {_SOURCE_VERSION} {lanes} {bool(hetero)} {int(nsig)} {numba.__version__}", groups)
+    mod = _KERNELS.get(fast)
+    if mod is None:
+        import hashlib
+
+        src = lanes_source(groups, hetero, nsig, lanes)
+        key = hashlib.sha1((src + numba.__version__).encode()).hexdigest()[:20]
+        mod = _KERNELS[fast] = load_module(src, f"dss_{key}.py", f"_delaysync_lanes_kernel_{key}")
+    return mod
+
+
+def _read_bases(tree, row, R: int, D: int, q: int, T: int, k0: int, exo_at: int):
+    """Where each agent's y and ξ reads of relative step 0 start in ``hist``, and the exosystem region's D0.
+
+    A non-root agent reads its parent's ring κ (κ̂) slots before its own step; the root reads the
+    exosystem's region, whose κ_1r is clipped at T + 1 (every read before step 0 then: a constant).
+    """
+    N = tree.n_agents
+    kap = np.minimum(np.asarray(tree.delay, np.int64), T + 1)
+    kaph = np.minimum(np.asarray(tree.protocol_delay, np.int64), T + 1)
+    ybase, xbase = np.empty(N, np.int64), np.empty(N, np.int64)
+    if N > 1:
+        prow = row[tree.parent[1:]] * R
+        ybase[1:] = prow + (D - kap[1:]) * q
+        xbase[1:] = prow + (D - kaph[1:]) * q
+    D0 = int(max(kap[0], kaph[0]))
+    ybase[0] = exo_at + (D0 - kap[0]) * q
+    xbase[0] = exo_at + (D0 - kaph[0]) * q
+    return ybase, xbase, D0
+
+
+def _exo_region(yr, D0: int, T: int, k0: int, q: int, initial: bool) -> np.ndarray:
+    """Steps k0 − D0 .. T of (y_r, ξ = 0); before step 0 y_r(0) (history 'initial') or 0."""
+    steps = np.arange(k0 - D0, T + 1)
+    ex = np.zeros((steps.size, q))
+    p = yr.shape[1]
+    ex[:, :p] = yr[np.maximum(steps, 0)]
+    if not initial:
+        ex[steps < 0, :p] = 0.0
+    return ex.ravel()
+
+
+def _state_rows(tree, row) -> tuple[np.ndarray, np.ndarray]:
+    """The agents with children (internal order) and each agent's rank among them (−1: a leaf)."""
+    parents = np.flatnonzero(row >= 0)
+    srow = np.full(tree.n_agents, -1, np.int64)
+    srow[parents] = np.arange(parents.size)
+    return parents, srow
+
+
+def run_lanes(inp, W, k0: int, sv_in, keep: bool, *, threads: int, lanes: int = LANES,
+              history_budget: int | None = None, min_fill: float = 0.0):  # fmt: skip
+    """The lane kernels on ``inp`` from step ``k0`` with agent states ``W`` (internal order, updated to x(T)).
+
+    ``sv_in`` is a continued run's saved history (parents in internal order, D slots each), else
+    None. Returns None (the caller takes the scalar kernel) when the rings would exceed
+    ``history_budget`` or the batches would be mostly padding (mean fill below ``min_fill``);
+    else a dict of the run's arrays: ``errors_final``, ``max_error`` (steps k0..T meaningful),
+    ``errors``, ``states``, ``outputs``, ``ring_bytes``, ``lane_fill``, ``setup_seconds`` and, with
+    ``keep``, ``parents``/``history`` (steps T − D .. T − 1 of every agent with children).
+    """
+    tree, groups = inp.tree, inp.groups
+    N, T = tree.n_agents, int(inp.steps)
+    ref = own(inp.reference, np.float64)
+    nsig, p = ref.shape[1], groups[0].agent.p
+    q = p + groups[0].controller.n_shared
+    kern = get_kernel(groups, inp.hetero, nsig, lanes)
+    D = max_link_delay(tree)
+    budget = DEFAULT_HISTORY_BUDGET if history_budget is None else int(history_budget)
+    t_setup = time.perf_counter()
+    gid = np.empty(N, np.int64)
+    for gi, g in enumerate(groups):
+        gid[g.index] = gi
+    sch = lane_schedule(tree, gid, threads, lanes)
+    R = (D + T - k0 + 1) * q
+    if 8 * R * sch["n_rows"] > budget or sch["fill"] < min_fill:
+        return None  # rings too large (time blocks), or mostly empty lanes (chains): the scalar kernel
+    row = sch["row"]
+    exo_at = sch["n_rows"] * R
+    ybase, xbase, D0 = _read_bases(tree, row, R, D, q, T, k0, exo_at)
+    init_hist = inp.history == "initial"
+    hist = np.concatenate([np.zeros(exo_at), _exo_region(own(inp.yr, np.float64), D0, T, k0, q, init_hist)])
+    parents, srow = _state_rows(tree, row)
+    sv_out = np.zeros(parents.size * D * q if keep else 0)
+    cont = sv_in is not None
+    sv_in = own(sv_in, np.float64).ravel() if cont else np.zeros(0)
+    ef = np.full(N, np.nan)
+    errors, rec_row, states, outputs = recordings(inp, np.arange(N), T, N, p)
+    cb_lo, cb_hi = sch["cb_lo"], sch["cb_hi"]
+    cm = np.full((max(cb_lo.size, 1), T + 1), -1.0)
+    setup_seconds = time.perf_counter() - t_setup
+    t0, t1 = sch["top_batches"]
+    kern.run_lanes(t0, t1, cb_lo, cb_hi, sch["bat_g"], T, k0, D, init_hist, cont, sch["seq"], sch["bat_ptr"], W, hist,
+                   ref.ravel(), own(tree.coefficients, np.float64), ybase, xbase, own(tree.path_delays, np.int64),
+                   row, srow, sv_in, sv_out, cm, ef, errors, rec_row, states, outputs, lanes)  # fmt: skip
+    m = cm.max(axis=0)
+    out = {"errors_final": ef, "max_error_raw": m, "errors": errors, "states": states,
+           "outputs": outputs, "ring_bytes": int(hist.nbytes), "lane_fill": sch["fill"],
+           "setup_seconds": setup_seconds}  # fmt: skip
+    if keep:
+        out.update(parents=parents, history=sv_out.reshape(parents.size, D, q))
+    return out

@@ -1,0 +1,156 @@
+"""Batches of the lane kernels (:mod:`.compiled_lanes`): which agents run together, which ring each writes.
+
+Per model a stack of *ready* agents (parent done); the fullest stack gives the next batch of up
+to ``lanes`` agents, popped from the top so the walk stays depth-first and few rings are alive at
+a time. A ring holds an agent's (y, ξ) over the whole horizon and goes back to a free list once
+all the agent's children have run, so the rings in use stay few and in cache. Independent
+subtrees (the split of :func:`.compiled_schedule.subtree_schedule`) are phases of their own, run
+in parallel, one pool of rings each.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import compiled_schedule as _cs  # its numba helpers exist only with numba
+from .compiled_common import numba
+
+__all__ = ["LANES", "lane_schedule"]
+
+#: agents per batch: two AVX2 registers (or one AVX-512 register) of doubles per quantity
+LANES = 8
+
+if numba is not None:
+
+    @numba.njit(cache=True, nogil=True)
+    def _lane_batches(agents, seeds, parent, kid_start, kids, gid, G, lanes, member, permanent, row, rem, row_base):
+        """Batches of up to ``lanes`` ready agents of one model, and ring rows from a free list.
+
+        ``agents`` are this phase's agents (``member[a]``), ``seeds`` those whose parent ran
+        before the phase. Returns (seq, bat_n, bat_g, row, n_rows): the agents in batch order, each
+        batch's size and model, and fills ``row[a]`` (from ``row_base`` on) for every phase agent with
+        children; ``rem`` counts children still to run. With ``permanent`` rows are never reused (the
+        top of the tree, read by later phases); n_rows is the number of rows taken.
+        """
+        cnt = np.zeros(G + 1, np.int64)
+        for a in agents:
+            cnt[gid[a] + 1] += 1
+        for g in range(G):
+            cnt[g + 1] += cnt[g]
+        stack = np.empty(max(agents.size, 1), np.int64)
+        top = np.zeros(G, np.int64)
+        for a in seeds:
+            g = gid[a]
+            stack[cnt[g] + top[g]] = a
+            top[g] += 1
+        nmax = agents.size
+        seq = np.empty(max(nmax, 1), np.int64)
+        bat_n = np.empty(max(nmax, 1), np.int64)
+        bat_g = np.empty(max(nmax, 1), np.int64)
+        free = np.empty(max(agents.size, 1), np.int64)
+        nfree = 0
+        n_rows = 0
+        nb = 0
+        done = 0
+        release = np.empty(lanes, np.int64)
+        while done < agents.size:
+            g = 0
+            for h in range(1, G):
+                if top[h] > top[g]:
+                    g = h
+            m = min(lanes, top[g])
+            top[g] -= m
+            base = cnt[g] + top[g]
+            for l in range(m):
+                seq[done + l] = stack[base + l]
+            bat_n[nb] = m
+            bat_g[nb] = g
+            nb += 1
+            nrel = 0
+            for l in range(m):
+                a = seq[done + l]
+                nk = kid_start[a + 1] - kid_start[a]
+                if nk > 0:
+                    if nfree > 0:
+                        nfree -= 1
+                        row[a] = free[nfree]
+                    else:
+                        row[a] = row_base + n_rows
+                        n_rows += 1
+                    rem[a] = nk
+                pa = parent[a]
+                if not permanent and pa >= 0 and member[pa]:
+                    rem[pa] -= 1
+                    if rem[pa] == 0:
+                        release[nrel] = row[pa]
+                        nrel += 1
+            for j in range(nrel):  # after this batch's own rows: a ring is never read and written at once
+                free[nfree] = release[j]
+                nfree += 1
+            for l in range(m):
+                a = seq[done + l]
+                for j in range(kid_start[a], kid_start[a + 1]):
+                    c = kids[j]
+                    if member[c]:
+                        h = gid[c]
+                        stack[cnt[h] + top[h]] = c
+                        top[h] += 1
+            done += m
+        return seq[: agents.size], bat_n[:nb].copy(), bat_g[:nb].copy(), n_rows
+
+
+def lane_schedule(tree, gid, threads: int, lanes: int = LANES) -> dict:
+    """Batches and ring rows: the top of the tree first (one thread), then subtree chunks in parallel.
+
+    The top's ring rows come first, then one pool per chunk. Returns a dict
+    with ``seq`` (agents in batch order), ``bat_ptr`` (batch b is ``seq[bat_ptr[b]:bat_ptr[b + 1]]``),
+    ``bat_n``, ``bat_g`` (its model), ``top_batches``, ``cb_lo``/``cb_hi`` (each chunk's
+    batch range), ``row`` (own ring row of every agent, −1 for a leaf), ``n_rows``, ``fill``
+    (mean occupied lanes).
+    """
+    N = tree.n_agents
+    parent = np.ascontiguousarray(tree.parent, dtype=np.int64)
+    G = int(gid.max()) + 1 if N else 1
+    sub = _cs.subtree_schedule(tree, threads, chunks_per_thread=1)
+    order, seg_hi, chunk_lo, chunk_hi = sub.order, sub.seg_hi, sub.chunk_lo, sub.chunk_hi
+    del sub  # its per-agent rows and positions are not needed here: free them before the batches
+    kid_start, kids = _cs._children(parent)
+    base = int(seg_hi[0])
+    # the top first (serial), then every non-empty chunk of subtrees (parallel)
+    phases = [order[:base]] + [order[lo:hi] for lo, hi in zip(chunk_lo, chunk_hi) if hi > lo and N > base]
+    if sum(ph.size for ph in phases) != N:  # the split left agents out: one serial phase after the top
+        phases = [order[:base], order[base:]]
+    row = np.full(N, -1, np.int64)
+    rem = np.zeros(N, np.int64)
+    member = np.zeros(N, np.bool_)
+    n_rows = 0
+    ba, bn, bg, bounds = [], [], [], []
+    nb = 0
+    for i, agents in enumerate(phases):
+        agents = np.ascontiguousarray(agents, dtype=np.int64)
+        member[:] = False
+        member[agents] = True
+        par = parent[agents]
+        seeds = agents[(par < 0) | ~member[np.maximum(par, 0)]]
+        a_, n_, g_, nr = _lane_batches(
+            agents, seeds, parent, kid_start, kids, gid, G, lanes, member, i == 0, row, rem, n_rows
+        )
+        n_rows += int(nr)
+        ba.append(a_)
+        bn.append(n_)
+        bg.append(g_)
+        bounds.append((nb, nb + n_.size))
+        nb += n_.size
+    bat_n = np.concatenate(bn).astype(np.int64)
+    return {
+        "seq": np.ascontiguousarray(np.concatenate(ba), dtype=np.int64),
+        "bat_ptr": np.concatenate([[0], np.cumsum(bat_n)]).astype(np.int64),
+        "bat_n": bat_n,
+        "bat_g": np.concatenate(bg).astype(np.int64),
+        "top_batches": bounds[0],
+        "cb_lo": np.asarray([b[0] for b in bounds[1:]] or [0], np.int64)[: max(len(bounds) - 1, 0)],
+        "cb_hi": np.asarray([b[1] for b in bounds[1:]] or [0], np.int64)[: max(len(bounds) - 1, 0)],
+        "row": row,
+        "n_rows": n_rows,
+        "fill": float(bat_n.mean()) if bat_n.size else 0.0,
+    }

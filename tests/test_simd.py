@@ -1,0 +1,254 @@
+"""Lane (SIMD) kernels and the pipelined deep-chain schedule against the scalar kernel (bit for bit),
+the numpy engine (to 1e-12) and an independent check of the batch schedule; the numpy fallback."""
+
+import os
+import platform
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from delaysync import Agent, Exosystem, Tree, design, random_tree
+from delaysync.closedloop import make_groups
+from delaysync.network import kary_tree, path_tree, star_tree
+from delaysync.simulation import initial_states
+from delaysync.simulation.engines import EngineInput, numpy_engine
+
+from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K
+
+ROOT = Path(__file__).resolve().parents[1]
+KEYS = ("errors_final", "max_error", "errors", "states", "outputs")
+
+
+@pytest.fixture(scope="module")
+def ec():
+    pytest.importorskip("numba")
+    from delaysync.simulation.engines import compiled
+
+    return compiled
+
+
+@pytest.fixture
+def ex1():
+    protocol = design(Agent(EX1_A, EX1_B, EX1_C), K=EX1_K, H=EX1_H)
+    return protocol, Exosystem(EX1_A, EX1_C, [0.3, 0.1, 0.1])
+
+
+def hetero_case(n_agents: int, seed: int):
+    """The four Example 2 models of benchmarks/million_hetero.toml on a smaller random tree."""
+    from delaysync.scenarios import parse_scenario
+
+    text = (ROOT / "benchmarks" / "million_hetero.toml").read_text()
+    text = text.replace("agents = 1000000", f"agents = {n_agents}").replace("seed = 1", f"seed = {seed}")
+    return parse_scenario(text)
+
+
+def inputs(tree, protocol, exo, T, agents=None, seed=0):
+    groups = make_groups(tree, protocol, agents)
+    X0 = initial_states(tree, groups, None, seed, 1.0)
+    xr = exo.trajectory(0, T + 1)
+    return groups, X0, xr, xr @ exo.C.T
+
+
+def engine_input(tree, groups, X0, xr, yr, T, hetero, history, rec, record_errors):
+    return EngineInput(tree, groups, X0, xr, yr, T, hetero, history, np.asarray(rec, np.int64), record_errors)
+
+
+def run(ec, monkeypatch, kernel, *args, **kw):
+    monkeypatch.setenv("DELAYSYNC_KERNEL", kernel)
+    return ec.run(engine_input(*args), **kw)
+
+
+def assert_bitwise(a, b):
+    for key in KEYS:
+        x, y = getattr(a, key), getattr(b, key)
+        assert (x is None) == (y is None), key
+        if x is not None:
+            assert np.array_equal(x, y, equal_nan=True), key
+
+
+def assert_close_to_numpy(args, out):
+    ref = numpy_engine.run(engine_input(*args))
+    scale = max(1.0, float(np.nanmax(np.abs(ref.max_error), initial=0.0)))
+    for key in ("errors_final", "max_error", "errors"):
+        x, y = getattr(ref, key), getattr(out, key)
+        assert np.array_equal(np.isnan(x), np.isnan(y)), key
+        m = ~np.isnan(x)
+        assert np.all(np.abs(x[m] - y[m]) <= 1e-12 * np.maximum(scale, np.abs(x[m]))), key
+
+
+# ------------------------------------------------------------------ lanes against the scalar kernel
+TREES = {
+    "random": lambda s: random_tree(
+        1237 + 17 * s, delay=[0, 9], protocol_delay=[0, 6], root_delay=s % 4, weight=[0.3, 3.0], seed=s
+    ),
+    "star": lambda s: star_tree(203, delay=[0, 4], protocol_delay=[0, 4], root_delay=11, seed=s),  # κ_1r > links
+    "kary": lambda s: kary_tree(1093, 3, delay=[1, 5], protocol_delay=[0, 3], seed=s),  # 3 siblings, 8 lanes
+    "spine": lambda s: Tree.from_edges(
+        [(i, i + 1, 1.0, (i * 7) % 4, (i * 3) % 4) for i in range(1, 120)]
+        + [(i, 1000 + i, 1.0, (i * 5) % 4, (i * 2) % 4) for i in range(1, 120)],
+        root_delay=2,
+    ),
+}
+
+
+@pytest.mark.parametrize("shape", sorted(TREES))
+@pytest.mark.parametrize("history", ["zero", "initial"])
+def test_lanes_bitwise_equal_to_scalar_homogeneous(ec, ex1, monkeypatch, shape, history):
+    protocol, exo = ex1
+    tree = TREES[shape](3)
+    T = 131
+    groups, X0, xr, yr = inputs(tree, protocol, exo, T)
+    rec = np.unique(np.r_[0, tree.n_agents - 1, np.arange(1, tree.n_agents, 97)])
+    args = (tree, groups, X0, xr, yr, T, False, history, rec, True)
+    a = run(ec, monkeypatch, "scalar", *args, threads=2)
+    b = run(ec, monkeypatch, "auto", *args, threads=2, layout="lanes")
+    assert a.extra["schedule"] in ("subtrees", "levels") and b.extra["schedule"] == "lanes"
+    assert_bitwise(a, b)
+    assert_close_to_numpy(args, b)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_lanes_bitwise_equal_to_scalar_heterogeneous(ec, monkeypatch, seed):
+    sc = hetero_case(777 + 101 * seed, seed)
+    protocol = sc.design()
+    T = 90
+    groups, X0, xr, yr = inputs(sc.tree, protocol, sc.exosystem, T, sc.agents_arg(), seed)
+    assert len(groups) == 4
+    rec = np.array([0, 5, sc.tree.n_agents - 1])
+    args = (sc.tree, groups, X0, xr, yr, T, True, "initial" if seed % 2 else "zero", rec, True)
+    a = run(ec, monkeypatch, "scalar", *args)
+    b = run(ec, monkeypatch, "simd", *args)
+    assert b.extra["schedule"] == "lanes"
+    assert_bitwise(a, b)
+    assert_close_to_numpy(args, b)
+
+
+def test_lanes_single_thread_and_tiny_trees(ec, ex1, monkeypatch):
+    protocol, exo = ex1
+    for N in (1, 2, 7, 9):
+        tree = random_tree(N, delay=[0, 3], root_delay=1, seed=N)
+        groups, X0, xr, yr = inputs(tree, protocol, exo, 40)
+        args = (tree, groups, X0, xr, yr, 40, False, "zero", np.arange(N), True)
+        a = run(ec, monkeypatch, "scalar", *args, threads=1)
+        b = run(ec, monkeypatch, "simd", *args, threads=1)
+        assert b.extra["schedule"] == "lanes"
+        assert_bitwise(a, b)
+
+
+def test_lane_schedule_is_valid(ec):
+    """Independent check: every agent once, parent in an earlier batch, one model per batch, and a
+    ring row never held by two agents whose lifetimes (own batch to last child's) overlap."""
+    from delaysync.simulation.engines import compiled_lanes_schedule as es
+
+    tree = random_tree(5000, delay=[1, 3], seed=7)
+    rng = np.random.default_rng(0)
+    gid = rng.integers(0, 3, tree.n_agents)
+    sch = es.lane_schedule(tree, gid, threads=2)
+    batch_of = np.full(tree.n_agents, -1)
+    assert np.array_equal(np.diff(sch["bat_ptr"]), sch["bat_n"]) and sch["bat_ptr"][-1] == tree.n_agents
+    for b, m in enumerate(sch["bat_n"]):
+        assert 1 <= m <= es.LANES
+        real = sch["seq"][sch["bat_ptr"][b] : sch["bat_ptr"][b + 1]]
+        assert np.all(batch_of[real] == -1)
+        batch_of[real] = b
+        assert np.all(gid[real] == sch["bat_g"][b])
+    assert np.all(batch_of >= 0)
+    par = tree.parent[1:]
+    assert np.all(batch_of[par] < batch_of[1:])
+    assert sch["fill"] > 6  # three models, 5000 agents: nearly full batches
+    kids_last = np.full(tree.n_agents, -1)
+    np.maximum.at(kids_last, par, batch_of[1:])
+    chunk = np.zeros(len(sch["bat_n"]), int)
+    for c, (lo, hi) in enumerate(zip(sch["cb_lo"], sch["cb_hi"])):
+        chunk[lo:hi] = c + 1
+    owners = {}
+    for a in np.flatnonzero(kids_last >= 0):
+        owners.setdefault(int(sch["row"][a]), []).append((batch_of[a], kids_last[a], chunk[batch_of[a]]))
+    assert set(owners) == set(range(sch["n_rows"]))  # rows 0 .. n_rows - 1, each used
+    for spans in owners.values():
+        assert len({c for _, _, c in spans}) == 1  # one pool per chunk
+        spans.sort()
+        for (_, e0, _), (s1, _, _) in zip(spans, spans[1:]):
+            assert s1 > e0  # reused only after the last reader's batch
+    assert np.all(sch["row"][par] >= 0)  # every parent has a ring
+
+
+def test_lane_kernel_is_packed(tmp_path):
+    """The generated lane kernel compiles to packed FMA on an AVX2 machine (fresh caches: inspect_asm)."""
+    if platform.machine() not in ("x86_64", "AMD64") or "avx2" not in Path("/proc/cpuinfo").read_text():
+        pytest.skip("packed-FMA check is for x86-64 with AVX2")
+    pytest.importorskip("numba")
+    code = """
+import re, sys
+sys.path.insert(0, {tests!r})
+from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K
+from delaysync import Agent, design, random_tree
+from delaysync.closedloop import make_groups
+from delaysync.simulation.engines import compiled_lanes
+groups = make_groups(random_tree(3), design(Agent(EX1_A, EX1_B, EX1_C), K=EX1_K, H=EX1_H))
+f = compiled_lanes.get_kernel(groups, False, 3).sadv_0
+asm = f.inspect_asm(f.signatures[0])
+print(len(re.findall(r"vfn?madd\\d+pd\\s+%[yz]mm", asm)), len(re.findall(r"vfn?madd\\d+sd", asm)))
+""".format(tests=str(ROOT / "tests"))
+    env = dict(os.environ, DELAYSYNC_KERNEL_DIR=str(tmp_path / "k"), NUMBA_CACHE_DIR=str(tmp_path / "c"))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    packed, scalar = map(int, out.stdout.split())
+    assert packed >= 20 and packed > scalar
+
+
+# ------------------------------------------------------------------------------- deep chains
+@pytest.mark.parametrize("history", ["zero", "initial"])
+def test_pipelined_chain_bitwise_equal_to_serial(ec, ex1, monkeypatch, history):
+    protocol, exo = ex1
+    tree = path_tree(300, delay=[0, 5], protocol_delay=[0, 4], root_delay=1, seed=2)
+    T = 700
+    groups, X0, xr, yr = inputs(tree, protocol, exo, T)
+    args = (tree, groups, X0, xr, yr, T, False, history, np.array([0, 149, 150, 299]), True)
+    budget = tree.n_agents * 4 * 8 * 60  # rings of 60 slots: many time blocks
+    a = run(ec, monkeypatch, "scalar", *args, threads=2, history_budget=budget)
+    b = run(ec, monkeypatch, "auto", *args, threads=2, history_budget=budget)
+    assert a.extra["schedule"] == "levels" and b.extra["schedule"] == "levels pipelined"
+    assert b.extra["block"] < a.extra["block"] and b.extra["ring_bytes"] <= a.extra["ring_bytes"]
+    assert_bitwise(a, b)
+
+
+def test_pipeline_split_balances_work(ec):
+    from types import SimpleNamespace
+
+    g = [SimpleNamespace(agent=SimpleNamespace(n=n), controller=SimpleNamespace(nc=nc)) for n, nc in ((1, 1), (3, 3))]
+    gid = np.array([0] * 60 + [1] * 20)  # costs 2 and 6: halves of 120 + 120
+    assert abs(ec.pipeline_split(gid, g) - 60) <= 1
+
+
+def test_kernel_choice_rejects_unknown(ec, monkeypatch):
+    monkeypatch.setenv("DELAYSYNC_KERNEL", "vector")
+    with pytest.raises(Exception, match="DELAYSYNC_KERNEL"):
+        ec.kernel_choice()
+
+
+# ------------------------------------------------------------------------------ numpy fallback
+def test_numpy_fallback_when_numba_is_disabled():
+    code = """
+import sys
+sys.path.insert(0, {tests!r})
+from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K
+from delaysync import Agent, DelaysyncError, Exosystem, design, random_tree, simulate
+p = design(Agent(EX1_A, EX1_B, EX1_C), K=EX1_K, H=EX1_H)
+e = Exosystem(EX1_A, EX1_C, [0.3, 0.1, 0.1])
+t = random_tree(3000, delay=[1, 3], seed=1)
+print(simulate(t, p, e, 1200).engine, simulate(t, p, e, 20).engine)
+try:
+    simulate(t, p, e, 20, engine="compiled")
+except DelaysyncError as exc:
+    print("refused:", exc)
+""".format(tests=str(ROOT / "tests"))
+    env = dict(os.environ, DELAYSYNC_DISABLE_NUMBA="1")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    lines = out.stdout.splitlines()
+    assert lines[0] == "numpy numpy"  # 3.6·10^6 agent-steps would run compiled with numba
+    assert lines[1].startswith("refused:") and "numba" in lines[1]
+    notes = [ln for ln in out.stderr.splitlines() if "numba" in ln]
+    assert len(notes) == 1 and "numpy engine" in notes[0] and "DELAYSYNC_DISABLE_NUMBA" in notes[0]
