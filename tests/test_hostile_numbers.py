@@ -131,3 +131,25 @@ def test_the_python_api_refuses_colliding_labels_too():
     with pytest.raises(NetworkError, match="same as text"):
         Tree.from_edges([(1, 2), (2, "2")], root=1)
     Tree.from_edges([(1, 2), (2, "b")], root=1)  # mixed types are fine while distinct as text
+
+
+@pytest.mark.parametrize("key", ["settle_base", "settle_per_depth"])
+def test_a_horizon_rule_beyond_any_run_is_refused(tmp_path, capsys, key):
+    """Found by tests/test_fuzz.py: settle_per_depth = 1e308 made the horizon inf (OverflowError, exit 3)."""
+    doc = _builtin("sweeps", "sweep-homogeneous")
+    doc["trials"] = 2
+    doc["simulation"][key] = 1e308
+    f = tmp_path / "w.toml"
+    f.write_text(tomli_w.dumps(doc))
+    assert main(["sweep", str(f), "--json", "--jobs", "1", "--quiet", "--out", str(tmp_path / "t.csv")]) == 2
+    _one_line(capsys.readouterr().err, f"simulation.{key}")
+
+
+def test_a_matrix_entry_whose_products_overflow_is_refused(tmp_path, capsys):
+    """Found by tests/test_fuzz.py: protocol.target.A = 1e308 overflowed in a norm (RuntimeWarning, exit 3)."""
+    doc = _builtin("scenarios", "paper-ex2-case1")
+    doc["protocol"]["target"]["A"][0][1] = 1e308
+    f = tmp_path / "s.toml"
+    f.write_text(tomli_w.dumps(doc))
+    assert main(["run", str(f), "--json", "--engine", "numpy", "--quiet"]) == 2
+    _one_line(capsys.readouterr().err, "protocol.target.A")

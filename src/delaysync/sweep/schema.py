@@ -97,6 +97,7 @@ DEALING = ("cycle", "random")
 MAX_TRIALS = 10**7
 #: Largest integer in a range (agents, branching, delays): the generators' delay bound, far below int64.
 MAX_RANGE_INT = 2**40
+MAX_SETTLE = 1e12  #: bound of settle_base and settle_per_depth (a horizon beyond any run, still an int64)
 
 
 @dataclass
@@ -363,6 +364,8 @@ def _rule(sim: dict, base_sim: dict) -> dict:
     }
     for k, dflt in (("settle_base", 60), ("settle_per_depth", 25)):
         out[k] = as_float(sim.get(k, dflt), f"simulation.{k}", nonnegative=True, error=SweepError)
+        if out[k] > MAX_SETTLE:  # the horizon H + base + per_depth·depth must stay an int64 step count
+            raise SweepError(f"simulation.{k} = {out[k]!r} is too large (at most {MAX_SETTLE:g} steps)")
     out["max_extensions"] = as_int(
         sim.get("max_extensions", 4), "simulation.max_extensions", low=0, high=64, error=SweepError
     )

@@ -1,0 +1,165 @@
+"""Property-based fuzzing of the command line: hostile scenario and sweep files.
+
+Each example mutates one leaf (or table) of a built-in scenario or sweep with a hostile value and
+runs ``run``/``check``/``design`` (scenarios) or ``sweep`` (sweeps) in-process. The contract
+(SPEC §5, §7): exit code in {0, 1, 2}; exit 2 -> exactly one line on stderr, ``delaysync: error:``,
+naming the mutated field (or its table), never a traceback; exit 0/1 with --json -> one valid JSON
+object on stdout.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import os
+import re
+import signal
+import tomllib
+
+import pytest
+import tomli_w
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from delaysync.cli import main
+
+#: Examples per test in the suite (bounded: ~1 minute in all); DELAYSYNC_FUZZ_EXAMPLES=5000 for a campaign.
+EXAMPLES = int(os.environ.get("DELAYSYNC_FUZZ_EXAMPLES", "0")) or None
+
+SCENARIOS = ["paper-ex1-case1", "paper-ex1-case2", "paper-ex2-case1", "paper-ex2-case2"]
+HOSTILE = [
+    0, -1, 1, 2, 2**63, -(2**63) - 1, 10**30, 1e308, 1e300, -1e300, float("nan"), float("inf"), float("-inf"),
+    0.5, -0.5, 1e-300, True, False, "", "1", "x", "../../etc", "\x7f", [], [[]], [1, 2], [[1e308, 1]], [["1"]],
+    {"a": 1}, [0, -1], [5, 2], 10**7,
+]
+
+
+def _builtin(name: str) -> dict:
+    from importlib import resources
+
+    for folder in ("scenarios", "sweeps"):
+        p = resources.files("delaysync") / "builtin" / folder / f"{name}.toml"
+        if p.is_file():
+            return tomllib.loads(p.read_text())
+    raise LookupError(name)
+
+
+def _leaves(obj, path=()):
+    """Every (path, value) in a TOML document, tables and arrays included."""
+    yield path, obj
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            yield from _leaves(v, path + (k,))
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            yield from _leaves(v, path + (i,))
+
+
+def _set(doc, path, value):
+    cur = doc
+    for p in path[:-1]:
+        cur = cur[p]
+    cur[path[-1]] = value
+
+
+class _Slow(BaseException):
+    """Raised by the alarm; a BaseException, so the CLI's internal-error handler does not take it."""
+
+
+def _alarm(signum, frame):
+    raise _Slow
+
+
+def _run(argv, seconds: int = 20) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    old = signal.signal(signal.SIGALRM, _alarm)
+    signal.alarm(seconds)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main(argv)
+            except SystemExit as exc:
+                code = exc.code
+    except _Slow:
+        raise AssertionError(f"{argv} ran over {seconds} s") from None
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+    return code, out.getvalue(), err.getvalue()
+
+
+def _vocabulary(doc) -> set[str]:
+    """Words an error message may name a field by: every key of the document, model names, node words."""
+    words = {"agent", "node", "label", "edge", "tree", "model", "--steps", "--trials", "scenario", "toml"}
+    for path, value in _leaves(doc):
+        words |= {p.lower() for p in path if isinstance(p, str)}
+        if path and path[-1] == "name" and isinstance(value, str):
+            words.add(value.lower())
+    return words
+
+
+def _check(code, out, err, doc, json_expected=True):
+    assert code in (0, 1, 2), (code, err[-2000:])
+    assert "Traceback" not in err, err[-2000:]
+    if code == 2:
+        lines = err.strip().splitlines()
+        assert len(lines) == 1, err
+        assert lines[0].startswith("delaysync: error:"), err
+        msg = lines[0].lower()
+        assert any(re.search(rf"(?<![\w-]){re.escape(n)}(?![\w-])", msg) for n in _vocabulary(doc)), err
+    elif json_expected:
+        json.loads(out)
+
+
+@settings(max_examples=EXAMPLES or 150, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
+@given(data=st.data())
+def test_mutated_scenarios(tmp_path_factory, data):
+    name = data.draw(st.sampled_from(SCENARIOS))
+    doc = _builtin(name)
+    paths = [p for p, _ in _leaves(doc) if p and p[0] not in ("name", "description")]
+    path = data.draw(st.sampled_from(paths))
+    value = data.draw(st.sampled_from(HOSTILE))
+    if path[:2] == ("simulation", "steps") and isinstance(value, int) and 10**5 < value < 2**63:
+        value = 10**5  # a legitimate long run, not a hostile one: keep the example fast
+    original = tomllib.loads(tomli_w.dumps(doc))
+    _set(doc, path, value)
+    f = tmp_path_factory.mktemp("fz") / "s.toml"
+    try:
+        f.write_text(tomli_w.dumps(doc))
+    except (TypeError, ValueError):  # the value has no TOML form (nan in a table key, …)
+        return
+    cmd = data.draw(st.sampled_from(["run", "check", "design"]))
+    code, out, err = _run([cmd, str(f), "--json"] + (["--engine", "numpy", "--quiet"] if cmd == "run" else []))
+    _check(code, out, err, original)
+
+
+SWEEPS = ["sweep-homogeneous", "sweep-heterogeneous"]
+
+
+@settings(max_examples=EXAMPLES or 40, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
+@given(data=st.data())
+def test_mutated_sweeps(tmp_path_factory, data):
+    name = data.draw(st.sampled_from(SWEEPS))
+    doc = _builtin(name)
+    doc["trials"] = 2
+    # small trials keep each example fast; a mutation may make them large again
+    doc["ranges"]["agents"] = [3, 40]
+    doc["ranges"].get("path", {}).pop("agents", None)
+    paths = [p for p, _ in _leaves(doc) if p and p[0] not in ("description",)]
+    path = data.draw(st.sampled_from(paths))
+    value = data.draw(st.sampled_from(HOSTILE))
+    if path[-1] == "trials" and isinstance(value, int) and 50 < value < 2**63:
+        value = 50
+    if path[:1] in (("ranges",), ("simulation",)) and type(value) is int and 10**4 < value < 2**63:
+        value = 10**3  # delays, sizes or horizons of 10⁷ are legitimate long sweeps, not hostile ones
+    original = tomllib.loads(tomli_w.dumps(doc))
+    _set(doc, path, value)
+    folder = tmp_path_factory.mktemp("fzs")
+    f = folder / "w.toml"
+    try:
+        f.write_text(tomli_w.dumps(doc))
+    except (TypeError, ValueError):
+        return
+    code, out, err = _run(["sweep", str(f), "--json", "--jobs", "1", "--quiet", "--out", str(folder / "t.csv")], 60)
+    _check(code, out, err, original)
