@@ -138,7 +138,8 @@ def test_lanes_single_thread_and_tiny_trees(ec, ex1, monkeypatch):
         assert_bitwise(a, b)
 
 
-def test_lane_schedule_is_valid(ec):
+@pytest.mark.parametrize("threads", [1, 2])
+def test_lane_schedule_is_valid(ec, threads):
     """Independent check: every agent once, parent in an earlier batch, one model per batch, and a
     ring row never held by two agents whose lifetimes (own batch to last child's) overlap."""
     from delaysync.simulation.engines import compiled_lanes_schedule as es
@@ -146,7 +147,7 @@ def test_lane_schedule_is_valid(ec):
     tree = random_tree(5000, delay=[1, 3], seed=7)
     rng = np.random.default_rng(0)
     gid = rng.integers(0, 3, tree.n_agents)
-    sch = es.lane_schedule(tree, gid, threads=2)
+    sch = es.lane_schedule(tree, gid, threads=threads)
     batch_of = np.full(tree.n_agents, -1)
     assert np.array_equal(np.diff(sch["bat_ptr"]), sch["bat_n"]) and sch["bat_ptr"][-1] == tree.n_agents
     for b, m in enumerate(sch["bat_n"]):

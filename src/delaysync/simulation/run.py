@@ -317,9 +317,7 @@ def simulate(
     limit = memory.available_memory() if memory_limit is None else memory_limit
     name, need = _choose_engine(engine, spec, limit, resume_from)
     X0 = initial_states(tree, groups, initial, opt.seed, initial_scale) if resume_from is None else None
-    with np.errstate(all="ignore"):  # x_r(k), y_r(k) for k = 0..T, computed once (O(T), not O(N·T))
-        xr = exosystem.trajectory(0, opt.steps + 1)
-        yr = xr @ exosystem.C.T
+    xr, yr = _reference(exosystem, opt.steps)
     inp = EngineInput(
         tree, groups, X0, xr, yr, opt.steps, hetero, opt.history, rec_idx, record_errors, progress, lk,
         resume_from, bool(keep_state),
@@ -331,6 +329,39 @@ def simulate(
     res = _make_result(tree, protocol, opt, inp, out, j, secs, rec_idx, yr)
     res.engine_state = out.state
     return res if lk is None else _with_links(res, lk, out)
+
+
+def _outputs(C: np.ndarray, xr: np.ndarray) -> np.ndarray:
+    """C x_r(k) for every k, each sum left to right (no blocked matrix product, whose rounding depends on sizes)."""
+    yr = np.zeros((xr.shape[0], C.shape[0]))
+    for j in range(C.shape[0]):
+        for i in range(C.shape[1]):
+            if C[j, i] != 0.0:
+                yr[:, j] += C[j, i] * xr[:, i]
+    return yr
+
+
+#: the longest x_r, y_r computed per exosystem (a sweep's trials share one; trajectories are prefixes)
+_REFERENCES: dict = {}
+
+
+def _reference(exosystem: Exosystem, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """x_r(k), y_r(k) for k = 0..T, computed once (O(T), not O(N·T)) and reused by later runs.
+
+    :meth:`Exosystem.trajectory` iterates x_r(k + 1) = A x_r(k) from x_r(0), so a shorter horizon's
+    trajectory is a prefix of a longer one's, bit for bit; y_r = C x_r is summed elementwise in a
+    fixed order, so each y_r(k) is the same bits whatever the length it was computed with.
+    """
+    key = (exosystem.A.tobytes(), exosystem.C.tobytes(), np.asarray(exosystem.x0, float).tobytes(), exosystem.A.shape)
+    have = _REFERENCES.get(key)
+    if have is None or have[0].shape[0] < steps + 1:
+        with np.errstate(all="ignore"):
+            xr = exosystem.trajectory(0, max(steps + 1, 2 * (0 if have is None else have[0].shape[0])))
+            have = (xr, _outputs(exosystem.C, xr))
+        if len(_REFERENCES) >= 8:
+            _REFERENCES.clear()
+        _REFERENCES[key] = have
+    return have[0][: steps + 1].copy(), have[1][: steps + 1].copy()
 
 
 def _check_resume(state, steps: int, ideal: bool, records: bool, keep: bool) -> None:

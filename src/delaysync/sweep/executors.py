@@ -16,7 +16,7 @@ from itertools import islice
 
 from .row import TrialRow
 from .schema import SweepError
-from .trials import Context, run_batch
+from .trials import Context, prepare_worker, run_batch
 
 __all__ = ["iter_dask", "iter_joblib", "iter_sequential", "run_batches", "watch_parent"]
 
@@ -53,8 +53,19 @@ def watch_parent(parent: int, poll: float = PARENT_POLL) -> None:
     threading.Thread(target=_loop, name="delaysync-parent-watch", daemon=True).start()
 
 
+def one_thread_per_worker() -> None:
+    """In a worker process: compiled kernels on one thread (the workers already fill the cores)."""
+    import sys
+
+    numba = sys.modules.get("numba")
+    if numba is not None and numba.get_num_threads() != 1:
+        numba.set_num_threads(1)
+
+
 def _guarded_batch(parent: int, ctx: Context, batch: list[int]) -> list[TrialRow]:
     watch_parent(parent)
+    prepare_worker(ctx)  # imports numba and loads the kernels (once per process), then one thread each
+    one_thread_per_worker()
     return run_batch(ctx, batch)
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from pathlib import Path
 
@@ -10,7 +11,7 @@ from .executors import run_batches
 from .row import TrialRow
 from .schema import Sweep, SweepError
 from .table import read_meta, read_table, write_meta, write_table
-from .trials import Context, iter_batches, run_trial, trial_scenario_text
+from .trials import Context, iter_guided_batches, run_trial, trial_scenario_text
 
 __all__ = ["design_once", "rerun_trial", "run_sweep"]
 
@@ -28,6 +29,14 @@ def design_once(sweep: Sweep):
         The same protocol serves every trial, whatever its tree, N and delays.
     """
     return sweep.scenario.design()
+
+
+def _workers(jobs: int, scheduler: str | None) -> int:
+    """How many batches run at once: joblib's count for ``jobs`` (−1 all cores, −2 all but one, …)."""
+    if scheduler:
+        return 8  # unknown cluster size: batches stay at the sweep's size until the tail
+    cores = os.cpu_count() or 1
+    return max(1, jobs if jobs > 0 else cores + 1 + jobs)
 
 
 def _check_jobs(jobs) -> None:
@@ -109,22 +118,24 @@ def run_sweep(
     check_output_path(out, (".csv",), "--out", SweepError)
     meta = {"sweep": sweep.name, "fingerprint": sweep.fingerprint(), "seed": sweep.seed}
     rows: dict[int, TrialRow] = {}
+    lines: dict[int, str] = {}  # formatted CSV lines: each row is formatted once, not at every rewrite
     if out.exists():
         if not resume:
             raise SweepError(f"--out: {str(out)!r} exists; add --resume to continue it or choose another file")
         rows = _resumed_rows(sweep, out, meta)
     else:
         write_meta(out, meta)
-        write_table(out, rows)
+        write_table(out, rows, lines)
     protocol = design_once(sweep) if protocol is None else protocol
     finished = set(rows)
     todo = (t for t in range(sweep.trials) if t not in finished)
     done = len(finished)
     if progress:
         progress(done, sweep.trials)
-    for res in run_batches(Context(sweep, protocol), iter_batches(todo, sweep.batch), jobs, scheduler):
+    batches = iter_guided_batches(todo, sweep.trials - done, sweep.batch, _workers(jobs, scheduler))
+    for res in run_batches(Context(sweep, protocol), batches, jobs, scheduler):
         rows.update((r.trial, r) for r in res)
-        write_table(out, rows)
+        write_table(out, rows, lines)
         done += len(res)
         if progress:
             progress(done, sweep.trials)

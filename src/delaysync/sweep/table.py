@@ -40,14 +40,30 @@ def read_meta(path: Path) -> dict:
     return meta
 
 
-def write_table(path: Path, rows: dict[int, TrialRow]) -> None:
-    """Rewrite the whole table atomically, rows in trial order; Parquet too when pyarrow exists."""
+def _csv_lines(rows, ids) -> list[str]:
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
-    w.writeheader()
-    for t in sorted(rows):
+    out = []
+    for t in ids:
         w.writerow(rows[t].to_csv())
-    atomic_write_text(path, buf.getvalue(), what="--out")
+        out.append(buf.getvalue())
+        buf.seek(0)
+        buf.truncate()
+    return out
+
+
+def write_table(path: Path, rows: dict[int, TrialRow], lines: dict[int, str] | None = None) -> None:
+    """Rewrite the whole table atomically, rows in trial order; Parquet too when pyarrow exists.
+
+    ``lines`` caches each trial's formatted CSV line between calls (a sweep rewrites the table
+    after every batch: formatting only the new rows keeps that O(new rows) in Python, not
+    O(all rows)); a row must not change once it is in the cache.
+    """
+    lines = {} if lines is None else lines
+    new = [t for t in rows if t not in lines]
+    lines.update(zip(new, _csv_lines(rows, new)))
+    text = ",".join(COLUMNS) + "\n" + "".join(lines[t] for t in sorted(rows))
+    atomic_write_text(path, text, what="--out")
     try:
         import pyarrow as pa
         import pyarrow.parquet as pq

@@ -30,6 +30,7 @@ import math
 import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, replace
+from itertools import islice
 
 import numpy as np
 
@@ -46,7 +47,9 @@ __all__ = [
     "TrialParams",
     "horizon",
     "iter_batches",
+    "iter_guided_batches",
     "model_index",
+    "prepare_worker",
     "run_trial",
     "trial_params",
     "run_batch",
@@ -207,6 +210,36 @@ class Context:
     protocol: object
 
 
+#: sweeps (by fingerprint) whose compiled kernels this process has loaded
+_PREPARED: set[str] = set()
+
+
+def prepare_worker(ctx: Context) -> bool:
+    """Load the compiled kernels of the sweep's models once per process (True if they are loaded).
+
+    Kernels depend on the models alone, not on a trial's tree, so one load serves every trial; once
+    loaded, ``engine="auto"`` runs every trial on the compiled engine, whatever its size
+    (:data:`delaysync.simulation.engines.AUTO_MIN_AGENT_STEPS_LOADED`).
+    """
+    from ..closedloop import make_groups
+    from ..network import path_tree
+    from ..simulation import engines
+
+    key = ctx.sweep.fingerprint()
+    if key in _PREPARED:
+        return True
+    if not engines.compiled_available():
+        return False
+    sw = ctx.sweep
+    n = max(2, sw.n_models if sw.heterogeneous else 1)
+    agents = (sw.scenario.models, np.arange(n, dtype=np.int64) % sw.n_models) if sw.heterogeneous else None
+    groups = make_groups(path_tree(n), ctx.protocol, agents)
+    hetero = bool(ctx.protocol.heterogeneous)
+    engines.get_engine("compiled").prepare(groups, hetero)
+    _PREPARED.add(key)
+    return True
+
+
 def _tree(p: TrialParams):
     kw = dict(delay=p.delay, protocol_delay=p.protocol_delay, root_delay=p.root_delay, weight=p.weight, seed=p.seed)
     if p.branching is not None:
@@ -226,9 +259,11 @@ def run_trial(ctx: Context, t: int) -> TrialRow:
     agents = None if idx is None else (sw.scenario.models, idx)
     pdmax, depth = int(tree.path_delays.max()), int(tree.depth)
     H = information_horizon(tree).horizon
-    ext, needed = 0, 0
+    ext, needed, state = 0, 0, None
     while True:
         T = max(horizon(sw, H, depth, ext), needed)
+        # an extension continues from the state reached (bit for bit one run to T), never from k = 0
+        resume = state if state is not None and state.step < T else None
         res = simulate(
             tree,
             ctx.protocol,
@@ -240,7 +275,10 @@ def run_trial(ctx: Context, t: int) -> TrialRow:
             tolerance=sw.tolerance,
             initial_scale=p.initial_scale,
             links=p.links,
+            keep_state=p.links is None,
+            resume_from=resume,
         )
+        state = res.engine_state
         fe, peak = res.max_error_final, res.transient_peak
         roundoff = res.verdict.status == "roundoff"
         # on non-ideal links the floor is the result: a longer horizon would not remove it
@@ -279,8 +317,27 @@ def run_trial(ctx: Context, t: int) -> TrialRow:
 
 
 def run_batch(ctx: Context, ids: list[int]) -> list[TrialRow]:
-    """The rows of the trials ``ids`` (one work unit)."""
+    """The rows of the trials ``ids`` (one work unit); the sweep's kernels are loaded first, once per process."""
+    prepare_worker(ctx)
     return [run_trial(ctx, t) for t in ids]
+
+
+def iter_guided_batches(ids: Iterable[int], n: int, size: int, workers: int) -> Iterator[list[int]]:
+    """Batches of at most ``size`` of the ``n`` trial ids ``ids``, shrinking towards the end (lazily drawn).
+
+    Trials differ in cost by orders of magnitude (N from 3 to 10⁴), so equal batches leave a core
+    idle while the other finishes the last one. Each batch takes at most 1/(4·workers) of what
+    is left (guided self-scheduling): full batches while much is left, single trials at the very end.
+    """
+    it = iter(ids)
+    left = int(n)
+    while True:
+        k = max(1, min(int(size), left // (4 * max(1, workers))))
+        batch = list(islice(it, k))
+        if not batch:
+            return
+        left -= len(batch)
+        yield batch
 
 
 def iter_batches(ids: Iterable[int], size: int) -> Iterator[list[int]]:

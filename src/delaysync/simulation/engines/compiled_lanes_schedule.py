@@ -99,8 +99,21 @@ if numba is not None:
         return seq[: agents.size], bat_n[:nb].copy(), bat_g[:nb].copy(), n_rows
 
 
+def _phases(tree, threads: int) -> list[np.ndarray]:
+    """The top of the tree (serial), then every non-empty chunk of independent subtrees (parallel)."""
+    N = tree.n_agents
+    sub = _cs.subtree_schedule(tree, threads, chunks_per_thread=1)
+    order, base = sub.order, int(sub.seg_hi[0])
+    phases = [order[:base]] + [order[lo:hi] for lo, hi in zip(sub.chunk_lo, sub.chunk_hi) if hi > lo and N > base]
+    if sum(ph.size for ph in phases) != N:  # the split left agents out: one serial phase after the top
+        phases = [order[:base], order[base:]]
+    return phases
+
+
 def lane_schedule(tree, gid, threads: int, lanes: int = LANES) -> dict:
     """Batches and ring rows: the top of the tree first (one thread), then subtree chunks in parallel.
+
+    On one thread the whole tree is one phase (no split to compute, every ring reused).
 
     The top's ring rows come first, then one pool per chunk. Returns a dict
     with ``seq`` (agents in batch order), ``bat_ptr`` (batch b is ``seq[bat_ptr[b]:bat_ptr[b + 1]]``),
@@ -111,21 +124,15 @@ def lane_schedule(tree, gid, threads: int, lanes: int = LANES) -> dict:
     N = tree.n_agents
     parent = np.ascontiguousarray(tree.parent, dtype=np.int64)
     G = int(gid.max()) + 1 if N else 1
-    sub = _cs.subtree_schedule(tree, threads, chunks_per_thread=1)
-    order, seg_hi, chunk_lo, chunk_hi = sub.order, sub.seg_hi, sub.chunk_lo, sub.chunk_hi
-    del sub  # its per-agent rows and positions are not needed here: free them before the batches
     kid_start, kids = _cs._children(parent)
-    base = int(seg_hi[0])
-    # the top first (serial), then every non-empty chunk of subtrees (parallel)
-    phases = [order[:base]] + [order[lo:hi] for lo, hi in zip(chunk_lo, chunk_hi) if hi > lo and N > base]
-    if sum(ph.size for ph in phases) != N:  # the split left agents out: one serial phase after the top
-        phases = [order[:base], order[base:]]
+    phases = _phases(tree, threads) if threads > 1 else [np.arange(N, dtype=np.int64)]
     row = np.full(N, -1, np.int64)
     rem = np.zeros(N, np.int64)
     member = np.zeros(N, np.bool_)
     n_rows = 0
     ba, bn, bg, bounds = [], [], [], []
     nb = 0
+    many = len(phases) > 1  # the top's rows are read by later phases: never reused
     for i, agents in enumerate(phases):
         agents = np.ascontiguousarray(agents, dtype=np.int64)
         member[:] = False
@@ -133,7 +140,7 @@ def lane_schedule(tree, gid, threads: int, lanes: int = LANES) -> dict:
         par = parent[agents]
         seeds = agents[(par < 0) | ~member[np.maximum(par, 0)]]
         a_, n_, g_, nr = _lane_batches(
-            agents, seeds, parent, kid_start, kids, gid, G, lanes, member, i == 0, row, rem, n_rows
+            agents, seeds, parent, kid_start, kids, gid, G, lanes, member, many and i == 0, row, rem, n_rows
         )
         n_rows += int(nr)
         ba.append(a_)
