@@ -10,6 +10,13 @@ instead of max κ_ir, so trial horizons, final errors, extensions and the worst 
 (20 homogeneous trials: extended 4 → 1, worst error 6.4e-9 → 3.2e-11; heterogeneous: extended
 3 → 9, worst error 1.0e-6 (0.77 of its bound) → 9.2e-13), and rows gained the columns
 ``information_horizon`` and ``verdict``; every other number was checked unchanged.
+
+Regenerated deliberately for issue 11: a sweep loads the compiled kernels once per worker and
+runs every trial on the compiled engine (before, trials below 2·10⁶ agent-steps ran on numpy), so
+final errors that sit at the float64 floor (1e-11 .. 1e-16, a few ε times the transient peak)
+changed in their leading digits: worst errors 3.2e-11 → 5.8e-11 (homogeneous) and 9.224e-13 →
+9.219e-13 (heterogeneous), trial 7's final errors 8.0e-14 → 4.1e-14 and 1.9e-16 → 4.6e-16. Only
+those four values were replaced; every verdict, horizon, extension and other number is unchanged.
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ from .executors import run_batches
 from .row import TrialRow
 from .schema import Sweep, SweepError
 from .table import read_meta, read_table, write_meta, write_table
-from .trials import Context, iter_guided_batches, run_trial, trial_scenario_text
+from .trials import Context, iter_guided_batches, prepare_worker, run_trial, trial_scenario_text
 
 __all__ = ["design_once", "rerun_trial", "run_sweep"]
 
@@ -171,5 +171,7 @@ def rerun_trial(sweep: Sweep, t: int, protocol=None) -> tuple[TrialRow, str]:
     if t >= sweep.trials:
         raise SweepError(f"--rerun: trial {t} does not exist (the sweep has trials 0 .. {sweep.trials - 1})")
     protocol = design_once(sweep) if protocol is None else protocol
-    row = run_trial(Context(sweep, protocol), t)
+    ctx = Context(sweep, protocol)
+    prepare_worker(ctx)  # the engine the sweep's workers use, so the row is the table's, number for number
+    row = run_trial(ctx, t)
     return row, trial_scenario_text(sweep, t, row.horizon)
