@@ -239,6 +239,33 @@ class HeterogeneousProtocol(DesignedProtocol):
         }
 
 
+def _distinct_models(models, exosystem: Exosystem) -> list[Agent]:
+    """The distinct models, in order of first appearance, each with as many outputs as y_r (R1)."""
+    uniq: list[Agent] = []
+    for a in models:
+        if not isinstance(a, Agent):
+            raise DesignError(f"design_heterogeneous() takes Agent models and an Exosystem; got {type(a).__name__}")
+        if not any(a.same_model(b) for b in uniq):
+            uniq.append(a)
+    if not uniq:
+        raise ModelError("models: at least one agent model is needed")
+    for a in uniq:
+        if a.p != exosystem.p:
+            raise ModelError(f"{a.name}.C has {a.p} outputs; the exosystem has {exosystem.p} (requirement R1)")
+    return uniq
+
+
+def _target(uniq: list[Agent], exosystem: Exosystem, target, n_q: int | None):
+    """Step 1: the given target (checked) or the exosystem remodelled to uniform rank n_q (42)."""
+    if target is None:
+        return remodel_exosystem(exosystem, n_ag=max_infinite_zero_order(uniq), n_q=n_q)
+    exosystem.check_heterogeneous()  # (remodel_exosystem checks it itself)
+    tgt = target_from_matrices(target["A"], target["B"], target["C"], exosystem)
+    if n_q is not None and n_q != tgt.n_q:
+        raise DesignError(f"protocol.n_q = {n_q} but the given target has uniform rank {tgt.n_q}")
+    return tgt
+
+
 def design_heterogeneous(
     models,
     exosystem: Exosystem,
@@ -311,25 +338,8 @@ def design_heterogeneous(
     ...
     delaysync.errors.DesignError: zero-at-2: requirement R4 failed: the agent is not minimum phase, ...
     """
-    uniq: list[Agent] = []
-    for a in models:
-        if not isinstance(a, Agent):
-            raise DesignError(f"design_heterogeneous() takes Agent models and an Exosystem; got {type(a).__name__}")
-        if not any(a.same_model(b) for b in uniq):
-            uniq.append(a)
-    if not uniq:
-        raise ModelError("models: at least one agent model is needed")
-    for a in uniq:
-        if a.p != exosystem.p:
-            raise ModelError(f"{a.name}.C has {a.p} outputs; the exosystem has {exosystem.p} (requirement R1)")
-    if target is not None:
-        exosystem.check_heterogeneous()  # (remodel_exosystem checks it itself)
-        tgt = target_from_matrices(target["A"], target["B"], target["C"], exosystem)
-        if n_q is not None and n_q != tgt.n_q:
-            raise DesignError(f"protocol.n_q = {n_q} but the given target has uniform rank {tgt.n_q}")
-    else:
-        n_ag = max_infinite_zero_order(uniq)
-        tgt = remodel_exosystem(exosystem, n_ag=n_ag, n_q=n_q)
+    uniq = _distinct_models(models, exosystem)
+    tgt = _target(uniq, exosystem, target, n_q)
     K, how = gain_K(tgt.A, tgt.B, K, method, poles_K, Q, R, "Ǎ_r − B̌_r K")
     H, how_H = gain_H(tgt.A, tgt.C, H, method, poles_H, Q_H, R_H, "Ǎ_r − H Č_r")
     pres = tuple(design_precompensator(a, tgt) for a in uniq)
