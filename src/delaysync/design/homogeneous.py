@@ -157,6 +157,17 @@ def partial_state_controller(A, B, C, K, H) -> GenericController:
     return GenericController(Ac=Ac, B1=B1, B2=B2, Bz=np.zeros((2 * n, n)), Fc=Fc, Hc=Hc)
 
 
+def _design_full_state(agent: Agent, K, method, poles_K, Q, R, observer_given: bool) -> HomogeneousProtocol:
+    """Protocol 1 (14): full-state coupling, C = I, no observer."""
+    if not agent.full_state:
+        raise DesignError("protocol.kind: full-state coupling needs C = I (use 'partial-state')")
+    if observer_given:
+        raise DesignError("protocol.H: full-state coupling (Protocol 1) has no observer; remove H")
+    Kg, how = gain_K(agent.A, agent.B, K, method, poles_K, Q, R)
+    ctrl = full_state_controller(agent.A, agent.B, Kg)
+    return HomogeneousProtocol("full-state", agent, Kg, None, ctrl, how, info={"gains": {"K": how}})
+
+
 def design(
     agent: Agent,
     kind: str = "auto",
@@ -236,13 +247,9 @@ def design(
     if kind == "auto":
         kind = "full-state" if agent.full_state else "partial-state"
     if kind == "full-state":
-        if not agent.full_state:
-            raise DesignError("protocol.kind: full-state coupling needs C = I (use 'partial-state')")
-        if H is not None or poles_H is not None or Q_H is not None or R_H is not None:
-            raise DesignError("protocol.H: full-state coupling (Protocol 1) has no observer; remove H")
-        Kg, how = gain_K(agent.A, agent.B, K, method, poles_K, Q, R)
-        ctrl = full_state_controller(agent.A, agent.B, Kg)
-        return HomogeneousProtocol("full-state", agent, Kg, None, ctrl, how, info={"gains": {"K": how}})
+        return _design_full_state(
+            agent, K, method, poles_K, Q, R, H is not None or poles_H is not None or Q_H is not None or R_H is not None
+        )
     if kind == "partial-state":
         Kg, how = gain_K(agent.A, agent.B, K, method, poles_K, Q, R)
         Hg, how_H = gain_H(agent.A, agent.C, H, method, poles_H, Q_H, R_H)
