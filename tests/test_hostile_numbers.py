@@ -153,3 +153,14 @@ def test_a_matrix_entry_whose_products_overflow_is_refused(tmp_path, capsys):
     f.write_text(tomli_w.dumps(doc))
     assert main(["run", str(f), "--json", "--engine", "numpy", "--quiet"]) == 2
     _one_line(capsys.readouterr().err, "protocol.target.A")
+
+
+def test_an_entry_near_the_underflow_limit_designs_without_a_warning(tmp_path, capsys):
+    """Found by tests/test_fuzz.py: models[0].A = 1e-300 broke scipy's DARE balancing (cast warning, exit 3)."""
+    doc = _builtin("scenarios", "paper-ex2-case1")
+    doc["models"][0]["A"][1][3] = 1e-300
+    f = tmp_path / "s.toml"
+    f.write_text(tomli_w.dumps(doc))
+    code = main(["run", str(f), "--json", "--engine", "numpy", "--quiet"])  # warnings are errors in the tests
+    out, err = capsys.readouterr()
+    assert code == 0 and json.loads(out)["synchronized"], err

@@ -40,10 +40,24 @@ def dare_gain(A, B, Q=None, R=None, what: str = "protocol.K") -> np.ndarray:
     Q = np.eye(n) if Q is None else as_matrix(Q, f"{field}.{qn}", rows=n, cols=n, error=DesignError)
     R = np.eye(m) if R is None else as_matrix(R, f"{field}.{rn}", rows=m, cols=m, error=DesignError)
     try:
-        P = sla.solve_discrete_are(A, B, Q, R)
-        return np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+        P = _solve_dare(A, B, Q, R)
+        K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise DesignError(f"{what}: the Riccati equation has no stabilising solution ({exc})") from None
+    if not np.all(np.isfinite(K)):
+        raise DesignError(f"{what}: the Riccati equation has no finite solution (badly scaled model)")
+    return K
+
+
+def _solve_dare(A, B, Q, R) -> np.ndarray:
+    """scipy's DARE solver; without its balancing when that breaks down (entries near the underflow
+    limit, such as 1e-300, give non-finite balancing scales and a cast warning)."""
+    try:
+        with np.errstate(over="raise", invalid="raise", divide="raise"):
+            return sla.solve_discrete_are(A, B, Q, R)
+    except FloatingPointError:
+        with np.errstate(all="ignore"):
+            return sla.solve_discrete_are(A, B, Q, R, balanced=False)
 
 
 def observer_gain(A, C, Q=None, R=None, what: str = "protocol.H") -> np.ndarray:
