@@ -216,15 +216,20 @@ def best_lag_errors(sig_T, ref, path_delays, depths, lo: int, hi: int) -> np.nda
     T = ref.shape[0] - 1
     hops = np.asarray(depths, dtype=np.int64) + 1
     first = np.asarray(path_delays, dtype=np.int64) + hops * lo
-    last = np.asarray(path_delays, dtype=np.int64) + hops * hi
+    last = np.minimum(np.asarray(path_delays, dtype=np.int64) + hops * hi, T)
     best = np.full(sig_T.shape[0], np.inf)
     if sig_T.shape[0] == 0:
         return best
-    for lag in range(int(first.min()), min(int(last.max()), T) + 1):
-        on = (first <= lag) & (lag <= last)
-        if not on.any():
-            continue
-        d = np.linalg.norm(sig_T[on] - ref[T - lag][None, :], axis=1)
-        best[on] = np.minimum(best[on], d)
+    # offset j into each agent's own window, agents with the widest windows first: at offset j
+    # the agents still in their window are a prefix (work ∝ the windows' total width, not N × all lags)
+    by_width = np.argsort(first - last, kind="stable")
+    width = (last - first + 1)[by_width]
+    sig, first = sig_T[by_width], first[by_width]
+    out = np.full(by_width.size, np.inf)
+    for j in range(max(int(width[0]), 0)):
+        n = int(np.searchsorted(-width, -j, side="left"))  # width > j for the first n
+        d = np.linalg.norm(sig[:n] - ref[T - (first[:n] + j)], axis=1)
+        out[:n] = np.minimum(out[:n], d)
+    best[by_width] = out
     best[~np.isfinite(best)] = np.nan
     return best

@@ -10,7 +10,16 @@ step, no search; a block starting at t0 files again the candidates drawn before 
 from t0 on. δ(s) and lost(s) are the splitmix64 hash of
 :func:`~delaysync.simulation.links.link_draws`, computed in the kernel from a per-link key, so
 nothing per sample is stored. Rings hold D + hi + B samples (D the largest nominal delay, B the
-time block). One agent at a time (no two-lane interleaving).
+time block). One agent at a time.
+
+A block spanning the whole run (t0 = 0, t1 = T + 1, as the subtree schedule gives; L > T + 1)
+takes another path, ``lfast``: the ring then keeps the parent's whole run at slot = step, so the
+held sample is found by index instead of carried. Before its update loop an agent draws all its
+samples (loops free of the state, which the compiler pipelines) and files each under its arrival
+step; in the loop a running maximum over those gives the newest sample arrived, read from the
+parent's ring as the ideal kernel reads its delayed sample, and two agents go in lock-step as the
+ideal kernel's lanes. The root (fed by y_r) keeps ``ladv``. ``best_lag`` is
+:func:`~delaysync.simulation.links.best_lag_errors` compiled (it cost as much as the run itself).
 """
 
 from __future__ import annotations
@@ -22,7 +31,7 @@ import time
 import numpy as np
 
 from ...closedloop import local_loop
-from ..links import Links, best_lag_errors, link_keys
+from ..links import Links, link_keys
 from .base import EngineInput, EngineOutput
 from .compiled import (
     DEFAULT_HISTORY_BUDGET,
@@ -44,7 +53,7 @@ from .kernel_cache import load_module
 __all__ = ["NAME", "run", "prepare", "kernel_source", "estimate_memory", "numba_available", "require_numba"]
 
 NAME = "compiled"
-_SOURCE_VERSION = 7  # 7: explicit fma (compiled_common)
+_SOURCE_VERSION = 8  # 8: whole-run blocks read the held sample by index (lfast)
 #: jitter windows up to this wide keep their pending samples in registers (else in a small array)
 MAX_REGISTER_SLOTS = 8  #: bump when the generated code changes shape
 
@@ -74,6 +83,22 @@ def mix(z):
     z = (z ^ (z >> U30)) * MIX1
     z = (z ^ (z >> U27)) * MIX2
     return z ^ (z >> U31)
+
+
+@njit("void(float64[:, ::1], float64[:, ::1], int64[::1], int64[::1], float64[::1])", cache=True, nogil=True)
+def best_lag(sig, ref, first, last, out):
+    T = ref.shape[0] - 1
+    for i in range(sig.shape[0]):
+        b = np.inf
+        for lag in range(first[i], last[i] + 1):
+            e = 0.0
+            for c in range(sig.shape[1]):
+                d = sig[i, c] - ref[T - lag, c]
+                e += d * d
+            e = np.sqrt(e)
+            if b == b and not e >= b:  # the smaller, NaN sticking (as np.minimum)
+                b = e
+        out[i] = b if np.isfinite(b) else np.nan
 """
 
 
@@ -235,23 +260,150 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, width: int) -> str:
     return "\n".join(out) + "\n"
 
 
+def _index_pass(add, ln: int, ch: int, kap: str, key: str) -> None:
+    """Lane ``ln``, channel ``ch`` of a whole-run block: ``ix[3·ln + ch, k]`` = the ring slot of the newest
+    sample arrived by step k (row 3·ln + 2 is scratch).
+
+    The draws do not depend on the state, so they run ahead of the update as loops the compiler
+    can pipeline: arrival steps first (lost or too late: the spare step T + 1), then each sample
+    filed under its arrival step (later, i.e. newer, samples overwrite), then a running maximum
+    over k: the newest sample with s + κ + δ(s) ≤ k. No sample yet: slot L − 1, never written (zeros),
+    or sample 0 (the sender's value at step 0) under ``history = "initial"``."""
+    row, tmp, m = 3 * ln + ch, 3 * ln + 2, f"m{ch}_{ln}"
+    add(f"    n = T - {kap} - lo\n    if n < 0:\n        n = 0")
+    add("    if npat > 0:\n        for s in range(n):")
+    add(f"            h = mix({key} + np.uint64(s + 1) * GOLD)\n            ar = s + {kap} + pat[s % npat]")
+    add("            ok = np.int64(((h >> U32) >= thr) & (ar < T))")
+    add(f"            ix[{tmp}, s] = ar * ok + (T + 1) * (1 - ok)")
+    add("    else:\n        for s in range(n):")
+    add(f"            h = mix({key} + np.uint64(s + 1) * GOLD)")
+    add(f"            ar = s + {kap} + lo + np.int64(((h & M32) * span) >> U32)")
+    add("            ok = np.int64(((h >> U32) >= thr) & (ar < T))")
+    add(f"            ix[{tmp}, s] = ar * ok + (T + 1) * (1 - ok)")
+    add(f"    for s in range(n):\n        ix[{row}, ix[{tmp}, s]] = s")
+    add(f"    {m} = np.int64(0) if init_hist else np.int64(-1)")
+
+
+def _held_slot(add, ln: int, ch: int, var: str) -> None:
+    """Step k of the update loop: the running maximum of :func:`_index_pass` (integer work beside the
+    latency-bound float chain) and the ring slot it names; the row goes back to −1 for the next agent."""
+    row, m = 3 * ln + ch, f"m{ch}_{ln}"
+    add(f"        {m} = max({m}, ix[{row}, k])\n        ix[{row}, k] = -1\n        {var} = {m} + L * np.int64({m} < 0)")
+
+
+def _fast_source(gi: int, g, err_state: bool, nsig: int, lanes: int) -> str:
+    """``lfast{lanes}_{gi}``: non-root agents a .. a+lanes−1 of group gi over a whole-run block (t0 = 0,
+    t1 = T + 1, L > T + 1), in lock-step as the ideal kernel's lanes (hiding each agent's chain of adds).
+
+    The ring then holds the parent's whole run at slot = step, so the held sample need not be
+    carried: it is read at the slot :func:`_index_pass` found, as the ideal kernel reads its
+    delayed sample, and the update loop has no draws and no selects in it (same numbers as
+    ``ladv_{gi}``, where the blend ``x·1 + y·0`` gives x)."""
+    a, k = g.agent, g.controller
+    n, p, nxi = a.n, a.p, k.n_shared
+    nw = n + k.nc
+    M, Nin, O = local_loop(a, k)
+    U = np.hstack([M, Nin])
+    q = p + nxi
+    out = []
+    add = out.append
+    add(f"@njit({_sig(_ADV + [('ix', 'i2')])!r}, cache=True, nogil=True, fastmath={FASTMATH!r})")
+    add(f"def lfast{lanes}_{gi}(" + ", ".join(nm for nm, _ in _ADV) + ", ix):")
+    add("    rec_err = errors.shape[0] > 0\n    npat = pat.size\n    span = np.uint64(hi - lo + 1)")
+    for ln in range(lanes):
+        add(f"    a{ln} = a + {ln}")
+        for i in range(nw):
+            add(f"    w{i}_{ln} = W[a{ln}, {i}]")
+        for nm, arr in (("ca", "cvec"), ("ka", "kap"), ("kh", "kaph"), ("pda", "pd"), ("hp", "hpar"),
+                        ("hr", "hrow"), ("rr", "rec_row")):  # fmt: skip
+            add(f"    {nm}_{ln} = {arr}[a{ln}]")
+        _index_pass(add, ln, 0, f"ka_{ln}", f"keys[a{ln}, 0]")
+        _index_pass(add, ln, 1, f"kh_{ln}", f"keys[a{ln}, 1]")
+    add("    for k in range(T + 1):")
+    for ln in range(lanes):
+        w = [f"w{i}_{ln}" for i in range(nw)]
+        for r in range(q):
+            add(f"        o{r}_{ln} = {_lin(O[r], w)}")
+    for ln in range(lanes):  # every lane stores before any lane reads: lane 1 may be lane 0's child
+        add(f"        if hr_{ln} >= 0:")
+        for r in range(q):
+            add(f"            hist[hr_{ln}, k, {r}] = o{r}_{ln}")
+    for ln in range(lanes):
+        w = [f"w{i}_{ln}" for i in range(nw)]
+        sig = w[:nsig] if err_state else [f"o{i}_{ln}" for i in range(nsig)]
+        add(f"        if k >= pda_{ln}:\n            jr = k - pda_{ln}\n            e = 0.0")
+        for r in range(nsig):
+            add(f"            d = {sig[r]} - ref[jr, {r}]\n            e += d * d")
+        add("            e = np.sqrt(e)\n            if e > cm[crow, k]:\n                cm[crow, k] = e")
+        add(f"            if k == T:\n                ef[a{ln}] = e")
+        add(f"            if rec_err:\n                errors[k, a{ln}] = e")
+        add(f"        if rr_{ln} >= 0:")
+        for i in range(n):
+            add(f"            states[k, rr_{ln}, {i}] = w{i}_{ln}")
+        for i in range(p):
+            add(f"            outputs[k, rr_{ln}, {i}] = o{i}_{ln}")
+    add("        if k == T:\n            break")
+    for ln in range(lanes):
+        _held_slot(add, ln, 0, "jy")
+        _held_slot(add, ln, 1, "jx")
+        for r in range(q):
+            add(f"        z{r}_{ln} = (o{r}_{ln} - hist[hp_{ln}, {'jy' if r < p else 'jx'}, {r}]) * ca_{ln}")
+    for r in range(nw):
+        for ln in range(lanes):
+            un = [f"w{i}_{ln}" for i in range(nw)] + [f"z{i}_{ln}" for i in range(q)]
+            add(f"        n{r}_{ln} = {_lin(U[r], un)}")
+    for ln in range(lanes):
+        for r in range(nw):
+            add(f"        w{r}_{ln} = n{r}_{ln}")
+    for ln in range(lanes):  # the state reached, and the held samples as ladv would leave them
+        for i in range(nw):
+            add(f"    W[a{ln}, {i}] = w{i}_{ln}")
+        add(f"    held_s[a{ln}, 0] = m0_{ln}\n    held_s[a{ln}, 1] = m1_{ln}")
+        add(f"    jy = m0_{ln} + L * np.int64(m0_{ln} < 0)\n    jx = m1_{ln} + L * np.int64(m1_{ln} < 0)")
+        for r in range(q):
+            add(f"    held[a{ln}, {r}] = hist[hp_{ln}, {'jy' if r < p else 'jx'}, {r}]")
+    return "\n".join(out) + "\n"
+
+
 def kernel_source(groups, hetero: bool, nsig: int, width: int = 1) -> str:
     """The generated module: ``ladv_g`` per group, a dispatcher, ``run_range`` and the block driver ``run_block``."""
     parts = [_HEADER]
     for gi, g in enumerate(groups):
         parts.append(_group_source(gi, g, not hetero, nsig, width))
+        for lanes in (1, 2):
+            parts.append(_fast_source(gi, g, not hetero, nsig, lanes))
     adv = ", ".join(nm for nm, _ in _ADV)
-    parts.append(f"@njit({_sig(_ADV, ['int64'])!r}, cache=True, nogil=True)")
-    parts.append(f"def dispatch(g, {adv}):")
+    parts.append(f"@njit({_sig(_ADV + [('ix', 'i2')], ['int64'])!r}, cache=True, nogil=True)")
+    parts.append(f"def dispatch(g, {adv}, ix):")
     for gi in range(len(groups)):
         parts.append(f"    {'if' if gi == 0 else 'elif'} g == {gi}:\n        ladv_{gi}({adv})")
-    rr = [("a0", "int64"), ("a1", "int64"), ("crow", "int64"), ("gid", "i1")] + _SHARED
+    for lanes in (1, 2):
+        parts.append(f"\n@njit({_sig(_ADV + [('ix', 'i2')], ['int64'])!r}, cache=True, nogil=True)")
+        parts.append(f"def dispatch_fast{lanes}(g, {adv}, ix):")
+        for gi in range(len(groups)):
+            parts.append(f"    {'if' if gi == 0 else 'elif'} g == {gi}:\n        lfast{lanes}_{gi}({adv}, ix)")
+    rr = [("a0", "int64"), ("a1", "int64"), ("crow", "int64"), ("pair_ok", "b1"), ("gid", "i1")] + _SHARED
     shared = ", ".join(nm for nm, _ in _SHARED)
     parts.append(f"\n@njit({_sig(rr)!r}, cache=True, nogil=True)")
     parts.append(f"def run_range({', '.join(nm for nm, _ in rr)}):")
-    parts.append(f"    for a in range(a0, a1):\n        dispatch(gid[a], {adv})\n")
+    # a whole-run block keeps the parent's whole run in the ring (slot = step; slot L − 1 is never written)
+    # lfast's scratch: rows 3l, 3l + 1 back at -1 after each agent, row 3l + 2 arrival steps
+    parts.append(f"""    ix = np.full((6, T + 2), -1, np.int64)
+    whole = t0 == 0 and t1 == T + 1 and L > T + 1
+    a = a0
+    while a < a1:
+        if not whole or hpar[a] < 0:
+            dispatch(gid[a], {adv}, ix)
+            a += 1
+        elif a + 1 < a1 and gid[a + 1] == gid[a] and pair_ok[a] and hpar[a + 1] >= 0:
+            dispatch_fast2(gid[a], {adv}, ix)
+            a += 2
+        else:
+            dispatch_fast1(gid[a], {adv}, ix)
+            a += 1
+""")
     blk = [("seg_lo", "i1"), ("seg_hi", "i1"), ("seg_par", "b1"), ("chunk_ptr", "i1"), ("chunk_lo", "i1"),
-           ("chunk_hi", "i1"), ("gid", "i1")] + _SHARED  # fmt: skip
+           ("chunk_hi", "i1"), ("pair_ok", "b1"), ("gid", "i1")] + _SHARED  # fmt: skip
     parts.append(f"@njit({_sig(blk)!r}, cache=True, parallel=True, nogil=True)")
     parts.append(f"def run_block({', '.join(nm for nm, _ in blk)}):")
     parts.append(
@@ -259,9 +411,9 @@ def kernel_source(groups, hetero: bool, nsig: int, width: int = 1) -> str:
         if seg_par[s]:
             c0 = chunk_ptr[s]
             for c in prange(chunk_ptr[s + 1] - c0):
-                run_range(chunk_lo[c0 + c], chunk_hi[c0 + c], c, gid, REST)
+                run_range(chunk_lo[c0 + c], chunk_hi[c0 + c], c, pair_ok, gid, REST)
         else:
-            run_range(seg_lo[s], seg_hi[s], 0, gid, REST)
+            run_range(seg_lo[s], seg_hi[s], 0, pair_ok, gid, REST)
 """.replace("REST", shared)
     )
     return "\n".join(parts)
@@ -295,6 +447,17 @@ def prepare(groups, hetero: bool, nsig: int | None = None, links: Links | None =
         nsig = groups[0].agent.p if hetero else groups[0].agent.n
     get_kernel(groups, hetero, nsig, _width(links))
     return time.perf_counter() - t
+
+
+def _best_lag_errors(kern, sig_T: np.ndarray, ref: np.ndarray, tree, links: Links) -> np.ndarray:
+    """:func:`~delaysync.simulation.links.best_lag_errors` compiled (one pass over each agent's own window)."""
+    hops = np.asarray(tree.depths, dtype=np.int64) + 1
+    pdl = np.asarray(tree.path_delays, dtype=np.int64)
+    T = ref.shape[0] - 1
+    out = np.empty(sig_T.shape[0])
+    kern.best_lag(np.ascontiguousarray(sig_T, np.float64), _own(ref, np.float64), pdl + hops * links.lo,
+                  np.minimum(pdl + hops * links.hi, T), out)  # fmt: skip
+    return out
 
 
 def _final_signal(inp: EngineInput, W: np.ndarray, pos: np.ndarray) -> np.ndarray:
@@ -346,7 +509,7 @@ def run(inp: EngineInput, *, history_budget: int | None = None, threads: int | N
     for t0 in range(0, T + 1, B):
         t1 = min(T + 1, t0 + B)
         chunk_max.fill(-1.0)
-        kern.run_block(sc.seg_lo, sc.seg_hi, sc.seg_par, sc.chunk_ptr, sc.chunk_lo, sc.chunk_hi, gid,
+        kern.run_block(sc.seg_lo, sc.seg_hi, sc.seg_par, sc.chunk_ptr, sc.chunk_lo, sc.chunk_hi, sc.pair_ok, gid,
                        t0, t1, T, L, inp.history == "initial", W, hist, ref, _own(inp.yr, np.float64), *per_agent,
                        sc.hpar, sc.hrow, chunk_max, ef, errors, rec_row, states, outputs, keys, held_s, held,
                        links.lo, links.hi, wn, thr, pat)  # fmt: skip
@@ -354,8 +517,7 @@ def run(inp: EngineInput, *, history_budget: int | None = None, threads: int | N
         max_error[t0:t1] = np.where(m >= 0.0, m, np.nan)
         if progress is not None:
             progress(min(t1 - 1, T), T)
-    best = best_lag_errors(_final_signal(inp, W, sc.pos), inp.reference, tree.path_delays, tree.depths, links.lo,
-                           links.hi)  # fmt: skip
+    best = _best_lag_errors(kern, _final_signal(inp, W, sc.pos), inp.reference, tree, links)
     return EngineOutput(ef[sc.pos], max_error, NAME, errors=errors[:, sc.pos] if inp.record_errors else None,
                         states=states if inp.rec_idx.size else None, outputs=outputs if inp.rec_idx.size else None,
                         setup_seconds=setup_seconds, extra={"best_lag_errors": best, "block": B, "threads": threads,
