@@ -7,7 +7,14 @@ delaysync[bench]``). Example 1 agent, Protocol 2, random recursive trees, delays
 Writes a log-log plot (default benchmarks/bench_scale.png) and prints the per-agent-step flop
 count and bytes moved, and the achieved ns per agent-step against the memory-bandwidth bound.
 
-    python benchmarks/bench_scale.py [--max-n 1000000] [--plot FILE] [--json FILE] [--no-control]
+Issue 11: for N ≥ 1 000 the compiled engine runs both kernel families in this process,
+alternately (``DELAYSYNC_KERNEL`` = "scalar", the one- and two-agent kernels, and "auto", the
+lane kernels), and prints ns per agent-step, achieved GFlop/s and their ratio against the compute
+bound of this machine (the cores in use × 2 FMA units × 4 doubles × 2 flops at the nominal clock,
+and a quarter of that for scalar FMA); the roofline-style figure (achieved GFlop/s against N,
+both kernels, both peaks) goes to ``--roofline`` (default benchmarks/bench_scale_roofline.png).
+
+    python benchmarks/bench_scale.py [--max-n 1000000] [--plot FILE] [--roofline FILE] [--json FILE] [--no-control]
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import numpy as np  # noqa: E402
+from bench_simd import clock_hz, time_both  # noqa: E402
 from common import (  # noqa: E402
     T_DEFAULT,
     control_route,
@@ -36,7 +44,62 @@ from delaysync import simulate  # noqa: E402
 from delaysync.closedloop import make_groups  # noqa: E402
 from delaysync.simulation.engines import compiled as ec  # noqa: E402
 
-GOAL_NAIVE, GOAL_CONTROL, GOAL_NS = 1000, 10_000, 8.0
+GOAL_NAIVE, GOAL_CONTROL, GOAL_NS, GOAL_LANES_NS = 1000, 10_000, 8.0, 2.5
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def kernel_roofline(sizes, protocol, exo, T, repeat, plot) -> dict:
+    """Scalar and lane kernels in this process: ns per agent-step, GFlop/s against the compute bound."""
+    threads = ec.n_threads()
+    fb = flops_and_bytes(protocol, tree_for(min(sizes[-1], 100_000)))
+    hz, cores = clock_hz(), min(threads, os.cpu_count() or 1)
+    peak_packed = cores * 2 * 4 * 2 * hz  # cores × 2 FMA units × 4 doubles × 2 flops
+    peak_scalar = peak_packed / 4
+    print(
+        f"\nKernels ({threads} numba threads): {fb['flops']} flops per agent-step; bytes: ring write + parent"
+        f" read ~{16 * 4 * fb['parents']:.0f} B ({fb['parents']:.0%} agents with children, q = 4), reference 24 B"
+        f" (in cache). Compute bound at {hz / 1e9:.2f} GHz, {cores} core(s): packed FMA {peak_packed / 1e9:.0f}"
+        f" GFlop/s = {fb['flops'] / peak_packed * 1e9:.2f} ns per agent-step, scalar FMA {peak_scalar / 1e9:.0f}"
+        f" GFlop/s = {fb['flops'] / peak_scalar * 1e9:.2f} ns"
+    )
+    roof, out = {"scalar": [], "auto": []}, {}
+    for N in sizes:
+        tree = tree_for(N)
+        t = time_both(lambda tree=tree: simulate(tree, protocol, exo, T, engine="compiled"), repeat)
+        ns = {k: t[k][0] / (N * (T + 1)) * 1e9 for k in t}
+        for k in roof:
+            roof[k].append(fb["flops"] / ns[k])
+        out[N] = ns
+        goal = f"   goal <= {GOAL_LANES_NS} ns" if N == 1_000_000 else ""
+        share = roof["auto"][-1] * 1e9 / peak_packed
+        print(
+            f"  N = {N:>9,}: scalar {ns['scalar']:6.2f} ns ({roof['scalar'][-1]:5.1f} GFlop/s)   lanes"
+            f" {ns['auto']:6.2f} ns ({roof['auto'][-1]:5.1f} GFlop/s, {share:.0%} of packed peak)"
+            f"   ratio {ns['scalar'] / ns['auto']:.2f}{goal}",
+            flush=True,
+        )
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(6.4, 4.2))
+        ax.semilogx(sizes, roof["scalar"], "o-", label="scalar kernel (DELAYSYNC_KERNEL=scalar)")
+        ax.semilogx(sizes, roof["auto"], "s-", label=f"lane kernel ({threads} threads)")
+        ax.axhline(peak_packed / 1e9, ls="--", c="k", lw=1, label=f"packed FMA peak ({cores} cores)")
+        ax.axhline(peak_scalar / 1e9, ls=":", c="k", lw=1, label=f"scalar FMA peak ({cores} cores)")
+        ax.set_xlabel(f"agents N (T = {T})")
+        ax.set_ylabel(f"achieved GFlop/s ({fb['flops']} flops per agent-step)")
+        ax.set_ylim(0, peak_packed / 1e9 * 1.1)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(loc="center right", fontsize=8)
+        fig.tight_layout()
+        fig.savefig(plot, dpi=120)
+        print(f"roofline written to {plot}")
+    except ImportError:  # pragma: no cover
+        pass
+    return {"ns": out, "peak_packed_gflops": peak_packed / 1e9, "peak_scalar_gflops": peak_scalar / 1e9}
 
 
 def _time_delaysync(N, T, protocol, exo, engine, repeat):
@@ -53,6 +116,7 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=T_DEFAULT)
     ap.add_argument("--max-n", type=int, default=1_000_000)
     ap.add_argument("--plot", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "bench_scale.png"))
+    ap.add_argument("--roofline", default=os.path.join(HERE, "bench_scale_roofline.png"))
     ap.add_argument("--json")
     ap.add_argument("--no-control", action="store_true", help="skip the python-control route")
     args = ap.parse_args(argv)
@@ -136,6 +200,9 @@ def main(argv=None):
             f" goal <= {GOAL_NS} ns"
         )
 
+    big = [n for n in sizes if n >= 1000]
+    if "compiled" in engines and big:
+        summary["kernels"] = kernel_roofline(big, protocol, exo, T, 3, args.roofline)
     try:
         import matplotlib
 

@@ -25,7 +25,6 @@ import time
 
 import numpy as np
 
-from ...errors import DelaysyncError
 from .compiled_common import FASTMATH, FMA_IMPORT, lin, max_link_delay, model_hash, numba, own, recordings
 from .compiled_lanes_schedule import LANES, lane_schedule
 from .compiled_memory import DEFAULT_HISTORY_BUDGET
@@ -47,7 +46,6 @@ _RUN_ARGS = (
     + [x for x in _ADV_ARGS if x[0] not in ("b", "crow", "S", "I")]
     + [("lanes", "int64")]
 )
-SCRATCH_ROWS = 64  #: rows of ``lanes`` doubles in a kernel's scratch (checked by :func:`_layout`)
 #: rows of ``lanes`` integers: 0 agent, 1 own ring offset (−1: none), 2 path delay · nsig, 3/4 start of
 #: the y/ξ read at relative step 0, 5 first step with an error (T + 1: never, padding), 6 record row,
 #: 7 offset of the saved history (−1: none)
@@ -80,9 +78,7 @@ class _Gen:
         self.nw, self.q, self.nsig, self.lanes, self.err_state = a.n + k.nc, a.p + k.n_shared, nsig, lanes, err_state
         M, Nin, self.O = local_loop(a, k)
         self.U = np.hstack([M, Nin])
-        self.off, size = _layout(self.nw, self.q, self.p, self.nxi, nsig)
-        if size > SCRATCH_ROWS:
-            raise DelaysyncError(f"compiled engine: lane kernels hold at most {SCRATCH_ROWS} scratch rows; need {size}")
+        self.off, self.rows = _layout(self.nw, self.q, self.p, self.nxi, nsig)
         self.half = (self.q + nsig) * lanes  # one buffer of gathered rows: y, ξ of the parent, reference
         self.out: list[str] = []
 
@@ -212,6 +208,12 @@ class _Gen:
                     sv_out[u8(s + t)] = hist[u8(j + (T - k0) * {self.q} + t)]""")
 
 
+def _scratch_rows(g, nsig: int) -> int:
+    """Rows of ``lanes`` doubles that group g's kernel keeps in its scratch."""
+    a, k = g.agent, g.controller
+    return _layout(a.n + k.nc, a.p + k.n_shared, a.p, k.n_shared, nsig)[1]
+
+
 def _group_source(gi: int, g, err_state: bool, nsig: int, lanes: int) -> str:
     """``sadv_{gi}``: batch ``b`` (agents of group gi) over steps k0..T.
 
@@ -253,15 +255,16 @@ def lanes_source(groups, hetero: bool, nsig: int, lanes: int = LANES) -> str:
         parts.append(f"    {'if' if gi == 0 else 'elif'} g == {gi}:\n        sadv_{gi}({names})")
     parts.append("")
     call = names.replace("b, ", "bb, ", 1).replace("crow", "cc")
+    rows = max(_scratch_rows(g, nsig) for g in groups)  # the scratch of the largest model
     parts.append(f"@njit({_sig(_RUN_ARGS)!r}, cache=True, parallel=True, nogil=True)")
     parts.append(f"def run_lanes({', '.join(nm for nm, _ in _RUN_ARGS)}):")
-    parts.append(f"""    S = np.empty({SCRATCH_ROWS} * lanes)
+    parts.append(f"""    S = np.empty({rows} * lanes)
     I = np.empty({INT_ROWS} * lanes, np.int64)
     for bb in range(top_b0, top_b1):
         cc = 0
         sdispatch(bat_g[bb], {call})
     for c in prange(cb_lo.size):
-        S = np.empty({SCRATCH_ROWS} * lanes)
+        S = np.empty({rows} * lanes)
         I = np.empty({INT_ROWS} * lanes, np.int64)
         cc = c
         for bb in range(cb_lo[c], cb_hi[c]):
