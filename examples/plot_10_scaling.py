@@ -5,8 +5,8 @@ Scaling with the number of agents
 The simulator's cost is linear in :math:`N \cdot T` and its memory linear in :math:`N` (ring
 buffers of length max delay + 1, no :math:`N \times T` arrays unless asked for). This example
 times the numpy engine on random trees of growing size with the same designed protocol. The
-sizes are kept small so that the documentation builds quickly; the compiled engine (extra
-``fast``) and :math:`N = 10^6` are in the tutorial :ref:`sphx_glr_auto_tutorials_plot_4_million_agents.py`.
+sizes are kept small so that the documentation builds quickly; the compiled engine (numba, a
+core dependency) and :math:`N = 10^6` are in the tutorial :ref:`sphx_glr_auto_tutorials_plot_4_million_agents.py`.
 """
 
 # %%

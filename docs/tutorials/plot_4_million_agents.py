@@ -13,8 +13,8 @@ runs it with** :math:`N = 20\,000` — change ``N`` and run it yourself.
 # %%
 # The code
 # --------
-# Set ``N = 1_000_000`` for the full run. With the compiled engine (``pip install
-# "delaysync[fast]"``, numba) it takes about 1–1.5 s of simulation for :math:`T = 200` on a
+# Set ``N = 1_000_000`` for the full run. With the compiled engine (numba, a core dependency)
+# it takes about 1–1.5 s of simulation for :math:`T = 200` on a
 # 2-core machine, with a peak memory of about 0.45 GB; without numba the numpy engine needs
 # about 25 s (≈ 110–120 ns per agent-step, README "Performance").
 import time
@@ -50,8 +50,9 @@ print("horizon T =", T)
 # %%
 # Run
 # ---
-# ``engine="auto"`` (the default) uses the compiled engine when numba is installed and
-# :math:`N \cdot T \ge 2 \cdot 10^6`, else the numpy engine; both give the same numbers to
+# ``engine="auto"`` (the default) uses the compiled engine when numba can be imported and
+# :math:`N (T + 1) \ge 3 \cdot 10^6` (or its kernels are already loaded in the process), else the
+# numpy engine; both give the same numbers to
 # rounding. Recording only a few agents keeps memory :math:`O(N)`; the error of every agent at
 # :math:`T` is always kept. A run whose memory estimate exceeds the available memory is refused
 # before anything is allocated (:class:`delaysync.MemoryEstimateError`).
