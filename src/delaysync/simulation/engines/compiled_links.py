@@ -53,7 +53,7 @@ from .kernel_cache import load_module
 __all__ = ["NAME", "run", "prepare", "kernel_source", "estimate_memory", "numba_available", "require_numba"]
 
 NAME = "compiled"
-_SOURCE_VERSION = 8  # 8: whole-run blocks read the held sample by index (lfast)
+_SOURCE_VERSION = 9  # 9: whole-run blocks read the held sample by index (lfast1/2)
 #: jitter windows up to this wide keep their pending samples in registers (else in a small array)
 MAX_REGISTER_SLOTS = 8  #: bump when the generated code changes shape
 
@@ -99,6 +99,28 @@ def best_lag(sig, ref, first, last, out):
             if b == b and not e >= b:  # the smaller, NaN sticking (as np.minimum)
                 b = e
         out[i] = b if np.isfinite(b) else np.nan
+"""
+
+
+#: agents in lock-step in the whole-run path (hiding each agent's chain of adds, as the ideal kernel's
+#: two lanes; 3 or 4 measured slower at 1e5 agents: registers spill)
+FAST_LANES = (1, 2)
+
+# Lock-step is safe unless a later lane overwrites a ring an earlier lane reads (a row is reused by the
+# next agent of its depth in the subtree order); an earlier lane may be a later one's parent, as every
+# lane stores before any lane reads.
+_LANES_OK = """
+@njit("boolean(int64, int64, int64, int64[::1], int64[::1], int64[::1])", cache=True, nogil=True)
+def lanes_ok(a, n, a1, gid, hpar, hrow):
+    if a + n > a1:
+        return False
+    for j in range(1, n):
+        if gid[a + j] != gid[a] or hpar[a + j] < 0:
+            return False
+        for i in range(j):
+            if hrow[a + j] >= 0 and hrow[a + j] == hpar[a + i]:
+                return False
+    return True
 """
 
 
@@ -370,40 +392,42 @@ def kernel_source(groups, hetero: bool, nsig: int, width: int = 1) -> str:
     parts = [_HEADER]
     for gi, g in enumerate(groups):
         parts.append(_group_source(gi, g, not hetero, nsig, width))
-        for lanes in (1, 2):
+        for lanes in FAST_LANES:
             parts.append(_fast_source(gi, g, not hetero, nsig, lanes))
     adv = ", ".join(nm for nm, _ in _ADV)
     parts.append(f"@njit({_sig(_ADV + [('ix', 'i2')], ['int64'])!r}, cache=True, nogil=True)")
     parts.append(f"def dispatch(g, {adv}, ix):")
     for gi in range(len(groups)):
         parts.append(f"    {'if' if gi == 0 else 'elif'} g == {gi}:\n        ladv_{gi}({adv})")
-    for lanes in (1, 2):
+    for lanes in FAST_LANES:
         parts.append(f"\n@njit({_sig(_ADV + [('ix', 'i2')], ['int64'])!r}, cache=True, nogil=True)")
         parts.append(f"def dispatch_fast{lanes}(g, {adv}, ix):")
         for gi in range(len(groups)):
             parts.append(f"    {'if' if gi == 0 else 'elif'} g == {gi}:\n        lfast{lanes}_{gi}({adv}, ix)")
-    rr = [("a0", "int64"), ("a1", "int64"), ("crow", "int64"), ("pair_ok", "b1"), ("gid", "i1")] + _SHARED
+    parts.append(_LANES_OK)
+    rr = [("a0", "int64"), ("a1", "int64"), ("crow", "int64"), ("gid", "i1")] + _SHARED
     shared = ", ".join(nm for nm, _ in _SHARED)
     parts.append(f"\n@njit({_sig(rr)!r}, cache=True, nogil=True)")
     parts.append(f"def run_range({', '.join(nm for nm, _ in rr)}):")
     # a whole-run block keeps the parent's whole run in the ring (slot = step; slot L − 1 is never written)
     # lfast's scratch: rows 3l, 3l + 1 back at -1 after each agent, row 3l + 2 arrival steps
-    parts.append(f"""    ix = np.full((6, T + 2), -1, np.int64)
+    parts.append(f"""    ix = np.full(({3 * FAST_LANES[-1]}, T + 2), -1, np.int64)
     whole = t0 == 0 and t1 == T + 1 and L > T + 1
     a = a0
     while a < a1:
         if not whole or hpar[a] < 0:
             dispatch(gid[a], {adv}, ix)
-            a += 1
-        elif a + 1 < a1 and gid[a + 1] == gid[a] and pair_ok[a] and hpar[a + 1] >= 0:
-            dispatch_fast2(gid[a], {adv}, ix)
-            a += 2
-        else:
+            a += 1""")
+    for lanes in FAST_LANES[:0:-1]:
+        parts.append(f"""        elif lanes_ok(a, {lanes}, a1, gid, hpar, hrow):
+            dispatch_fast{lanes}(gid[a], {adv}, ix)
+            a += {lanes}""")
+    parts.append(f"""        else:
             dispatch_fast1(gid[a], {adv}, ix)
             a += 1
 """)
     blk = [("seg_lo", "i1"), ("seg_hi", "i1"), ("seg_par", "b1"), ("chunk_ptr", "i1"), ("chunk_lo", "i1"),
-           ("chunk_hi", "i1"), ("pair_ok", "b1"), ("gid", "i1")] + _SHARED  # fmt: skip
+           ("chunk_hi", "i1"), ("gid", "i1")] + _SHARED  # fmt: skip
     parts.append(f"@njit({_sig(blk)!r}, cache=True, parallel=True, nogil=True)")
     parts.append(f"def run_block({', '.join(nm for nm, _ in blk)}):")
     parts.append(
@@ -411,9 +435,9 @@ def kernel_source(groups, hetero: bool, nsig: int, width: int = 1) -> str:
         if seg_par[s]:
             c0 = chunk_ptr[s]
             for c in prange(chunk_ptr[s + 1] - c0):
-                run_range(chunk_lo[c0 + c], chunk_hi[c0 + c], c, pair_ok, gid, REST)
+                run_range(chunk_lo[c0 + c], chunk_hi[c0 + c], c, gid, REST)
         else:
-            run_range(seg_lo[s], seg_hi[s], 0, pair_ok, gid, REST)
+            run_range(seg_lo[s], seg_hi[s], 0, gid, REST)
 """.replace("REST", shared)
     )
     return "\n".join(parts)
@@ -509,7 +533,7 @@ def run(inp: EngineInput, *, history_budget: int | None = None, threads: int | N
     for t0 in range(0, T + 1, B):
         t1 = min(T + 1, t0 + B)
         chunk_max.fill(-1.0)
-        kern.run_block(sc.seg_lo, sc.seg_hi, sc.seg_par, sc.chunk_ptr, sc.chunk_lo, sc.chunk_hi, sc.pair_ok, gid,
+        kern.run_block(sc.seg_lo, sc.seg_hi, sc.seg_par, sc.chunk_ptr, sc.chunk_lo, sc.chunk_hi, gid,
                        t0, t1, T, L, inp.history == "initial", W, hist, ref, _own(inp.yr, np.float64), *per_agent,
                        sc.hpar, sc.hrow, chunk_max, ef, errors, rec_row, states, outputs, keys, held_s, held,
                        links.lo, links.hi, wn, thr, pat)  # fmt: skip
