@@ -164,3 +164,16 @@ def test_an_entry_near_the_underflow_limit_designs_without_a_warning(tmp_path, c
     code = main(["run", str(f), "--json", "--engine", "numpy", "--quiet"])  # warnings are errors in the tests
     out, err = capsys.readouterr()
     assert code == 0 and json.loads(out)["synchronized"], err
+
+
+def test_an_initial_scale_that_overflows_is_a_verdict_not_a_crash(tmp_path, capsys):
+    """Found by tests/test_fuzz.py: ranges.initial_scale = 1e308 overflowed drawing the states (warning, exit 3)."""
+    doc = _builtin("sweeps", "sweep-homogeneous")
+    doc["trials"] = 2
+    doc["ranges"]["agents"] = [3, 20]
+    doc["ranges"]["initial_scale"] = 1e308
+    f = tmp_path / "w.toml"
+    f.write_text(tomli_w.dumps(doc))
+    assert main(["sweep", str(f), "--json", "--jobs", "1", "--quiet", "--out", str(tmp_path / "t.csv")]) == 1
+    s = json.loads(capsys.readouterr().out)
+    assert s["synchronized"] == 0 and s["worst_error"] is None
