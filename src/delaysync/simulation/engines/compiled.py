@@ -86,6 +86,9 @@ from .kernel_cache import KERNEL_DIR_ENV, kernel_dir, load_module  # noqa: F401 
 
 NAME = "compiled"
 _NUMBA_ERROR = NUMBA_ERROR
+#: runs of fewer agent-steps than this (≈ 0.5 ms of one core's work) stay on one thread: waking the
+#: other thread costs more, and on a shared machine it may wait a whole time slice for its core
+SERIAL_MAX_AGENT_STEPS = 100_000
 #: the processing orders ``run(layout=...)`` accepts
 LAYOUTS = ("auto", "lanes", "subtrees", "levels")
 
@@ -570,9 +573,11 @@ def run(inp: EngineInput, *, history_budget: int | None = None, threads: int | N
         raise DelaysyncError(f"compiled engine: layout must be one of {', '.join(map(repr, LAYOUTS))}; got {layout!r}")
     T = int(inp.steps)
     _check_groups(inp, inp.reference.shape[1])
-    threads = n_threads() if threads is None else max(1, int(threads))
     budget = DEFAULT_HISTORY_BUDGET if history_budget is None else int(history_budget)
     k0, W = _start(inp, T, max(g.agent.n + g.controller.nc for g in inp.groups))
+    if threads is None:
+        threads = 1 if inp.tree.n_agents * (T + 1 - k0) < SERIAL_MAX_AGENT_STEPS else n_threads()
+    threads = max(1, int(threads))
     kernel = kernel_choice()
     if layout == "lanes" or (kernel != "scalar" and layout == "auto"):
         forced = layout == "lanes" or kernel == "simd"
