@@ -17,7 +17,6 @@ import re
 import signal
 import tomllib
 
-import pytest
 import tomli_w
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st

@@ -12,10 +12,11 @@ import tracemalloc
 
 import numpy as np
 import pytest
-from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K
-from reference_loop import reference_simulation
 
 from delaysync import Agent, Exosystem, Tree, design, simulate
+
+from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K
+from reference_loop import reference_simulation
 
 XR0 = np.array([0.3, 0.1, 0.1])
 try:
