@@ -52,7 +52,9 @@ def test_an_unwritable_folder_is_refused_before_simulating(tmp_path, capsys, mon
     folder.mkdir()
     real = os.access
     # chmod alone cannot lock out root (the tests may run as root): the folder reports no write access
-    monkeypatch.setattr(os, "access", lambda p, mode, **kw: False if os.fspath(p) == str(folder) else real(p, mode, **kw))
+    monkeypatch.setattr(
+        os, "access", lambda p, mode, **kw: False if os.fspath(p) == str(folder) else real(p, mode, **kw)
+    )
     assert cli.main(["run", SCENARIO, option, str(folder / name), "--quiet"]) == 2
     _one_line(capsys.readouterr().err, option, "cannot write in directory", "locked")
     assert list(folder.iterdir()) == []

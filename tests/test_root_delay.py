@@ -85,7 +85,12 @@ def test_the_root_reads_the_delayed_exosystem_output(engine, history):
     x0 = {lab: rng.standard_normal(3) for lab in tree.labels}
     res = _run(R, T, engine, initial=x0, history=history, record="all")
     edges = {
-        tree.labels[i]: (tree.labels[tree.parent[i]], float(tree.weight[i]), int(tree.delay[i]), int(tree.protocol_delay[i]))
+        tree.labels[i]: (
+            tree.labels[tree.parent[i]],
+            float(tree.weight[i]),
+            int(tree.delay[i]),
+            int(tree.protocol_delay[i]),
+        )
         for i in range(1, tree.n_agents)
     }
     x, _ = reference_simulation(edges, 1, R, EX1_A, EX1_B, EX1_C, EX1_K, EX1_H, XR0, x0, T, history=history)
