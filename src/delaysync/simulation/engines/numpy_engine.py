@@ -129,6 +129,16 @@ def _advance(W, Wn, mats, tmp, bounds, zbar, zhat) -> None:
         wn += t
 
 
+def _protocol_step(W, Wn, mats, tmp, bounds, c, y, ypar, xi, xipar, zbar, zhat) -> None:
+    """ζ̄ = c (y − y_par) and ζ̂ = c (ξ − ξ_par), the paper's ζ̄ and ζ̂ on a tree (c_i = 1 − d̄_ii of eq. (9),
+    y_par, ξ_par what each agent received), then :func:`_advance` into Wn; the one step both numpy loops share."""
+    np.subtract(y, ypar, out=zbar)
+    zbar *= c
+    np.subtract(xi, xipar, out=zhat)
+    zhat *= c
+    _advance(W, Wn, mats, tmp, bounds, zbar, zhat)
+
+
 def _initial_W(groups, X0) -> list[np.ndarray]:
     W = []
     for g, x0 in zip(groups, X0):
@@ -258,11 +268,7 @@ def run(inp: EngineInput) -> EngineOutput:
         np.take(Yb, tab_y[k % Ly], axis=1, out=ypar)
         _root_input(ypar[:, root], yrT, k - kr, inp.history)
         np.take(Xb, tab_x[k % Lx], axis=1, out=xipar)
-        np.subtract(y, ypar, out=zbar)
-        zbar *= c
-        np.subtract(xi, xipar, out=zhat)
-        zhat *= c
-        _advance(W, Wn, mats, tmp, bounds, zbar, zhat)
+        _protocol_step(W, Wn, mats, tmp, bounds, c, y, ypar, xi, xipar, zbar, zhat)
         W, Wn = Wn, W
         if inp.progress is not None and k % tick == 0:
             inp.progress(k, steps)

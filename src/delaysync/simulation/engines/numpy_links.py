@@ -14,7 +14,7 @@ import numpy as np
 
 from ..links import Links, best_lag_errors, draws_array, link_keys
 from .base import EngineInput, EngineOutput
-from .numpy_engine import _advance, _error_norms, _group_matrices, _initial_W, _layout, _Recorder
+from .numpy_engine import _error_norms, _group_matrices, _initial_W, _layout, _protocol_step, _Recorder
 
 __all__ = ["NAME", "run"]
 
@@ -101,11 +101,8 @@ def run(inp: EngineInput) -> EngineOutput:
             errors_final = nrm[pos].copy()
             sig_T = np.ascontiguousarray(sig[:, pos].T)
             break
-        np.subtract(y, chy.receive(k, links, par_node), out=zbar)
-        zbar *= c
-        np.subtract(xi, chx.receive(k, links, par_node), out=zhat)
-        zhat *= c
-        _advance(W, Wn, mats, tmp, bounds, zbar, zhat)
+        ypar, xipar = chy.receive(k, links, par_node), chx.receive(k, links, par_node)
+        _protocol_step(W, Wn, mats, tmp, bounds, c, y, ypar, xi, xipar, zbar, zhat)
         W, Wn = Wn, W
         if inp.progress is not None and k % tick == 0:
             inp.progress(k, steps)
