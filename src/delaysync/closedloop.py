@@ -17,7 +17,7 @@ form (A_c, B_1, B_2, B_z, F_c, H_c) close into::
 closed-loop matrix, the certificate and the per-hop amplification all use it.
 
 This module knows agents and controllers only through their matrices (duck typing), so it
-imports neither the design layer nor the network package.
+imports no design layer; c_i and D̄ are the network's (:mod:`delaysync.network.weights`).
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ import numpy as np
 
 from .errors import ModelError
 from .models import Agent
+from .network.weights import coefficients, coupling_coefficients, dbar
 
 __all__ = ["Group", "make_groups", "coupling_coefficients", "coefficients", "dbar", "local_loop", "closed_loop_matrix"]
 
@@ -50,67 +51,6 @@ class Group:
     agent: Agent
     controller: object
     index: np.ndarray
-
-
-def coupling_coefficients(weight: np.ndarray) -> np.ndarray:
-    """c_i = 1 − d̄_ii from the parent-link weights a_ij (index 0 is the root: c = 1/2).
-
-    Parameters
-    ----------
-    weight : array_like, shape (N,)
-        a_ij of each agent's incoming link, internal order (entry 0, the root's, is ignored).
-
-    Returns
-    -------
-    ndarray, shape (N,)
-        c_i = a_ij/(2 + a_ij), and 1/2 for the root.
-
-    Notes
-    -----
-    Row i of (2I + D_in)⁻¹ L̄ is a_ij/(2 + a_ij) (e_i − e_j) in a tree, where every agent has one
-    in-neighbour (the root's is the exosystem with weight 1), so d̄_ii = 2/(2 + a_ij).
-    """
-    c = np.asarray(weight, dtype=float) / (2.0 + np.asarray(weight, dtype=float))
-    if c.size:
-        c[0] = 0.5
-    return c
-
-
-def coefficients(tree) -> np.ndarray:
-    """c_i = 1 − d̄_ii (D̄ of eq. (9)) for every agent of ``tree``, in its internal order.
-
-    Parameters
-    ----------
-    tree : Tree
-
-    Returns
-    -------
-    ndarray, shape (N,)
-        Read-only.
-    """
-    c = coupling_coefficients(tree.weight)
-    c.setflags(write=False)
-    return c
-
-
-def dbar(tree) -> np.ndarray:
-    """The dense N×N matrix D̄ = I − (2I + D_in)⁻¹ L̄ of eq. (9) (for small N: certificates, tests).
-
-    Parameters
-    ----------
-    tree : Tree
-
-    Returns
-    -------
-    ndarray, shape (N, N)
-        Diagonal 1 − c_i, entry (i, parent of i) c_i, zero elsewhere.
-    """
-    N = tree.n_agents
-    c = coefficients(tree)
-    D = np.zeros((N, N))
-    D[np.arange(N), np.arange(N)] = 1.0 - c
-    D[np.arange(1, N), tree.parent[1:]] = c[1:]
-    return D
 
 
 def local_loop(agent: Agent, controller, c: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

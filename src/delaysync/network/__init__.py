@@ -2,7 +2,7 @@
 
 ``tree`` holds the storage and derived arrays (:class:`Tree`), ``convert`` the parsing of edge
 lists and networkx graphs, ``generators`` the random and regular trees. Imports only
-``delaysync._validate`` and ``delaysync.errors`` (and ``closedloop`` for c_i and D̄).
+``delaysync._validate`` and ``delaysync.errors``; ``weights`` holds c_i and D̄ of eq. (9).
 """
 
 from .convert import EXOSYSTEM, MAX_DELAY, to_networkx

@@ -27,6 +27,7 @@ import numpy as np
 from ..errors import NetworkError
 from . import convert
 from .convert import EXOSYSTEM, check_delay
+from .weights import coefficients, dbar
 
 __all__ = ["Tree"]
 
@@ -183,8 +184,6 @@ class Tree:
     @cached_property
     def coefficients(self) -> np.ndarray:
         """c_i = 1 − d̄_ii: 1/2 for the root, a/(2 + a) for a child with parent weight a (D̄ of eq. (9))."""
-        from ..closedloop import coefficients
-
         return coefficients(self)
 
     def dbar(self) -> np.ndarray:
@@ -195,8 +194,6 @@ class Tree:
         ndarray, shape (N, N)
             Row i holds d̄_ij in internal order; the diagonal is 1 − c_i.
         """
-        from ..closedloop import dbar
-
         return dbar(self)
 
     @cached_property
