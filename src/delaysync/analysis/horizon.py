@@ -49,6 +49,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..network.paths import jsonable_label as _jsonable
+from ..network.paths import path_sums as _path_sums
+
 __all__ = [
     "HorizonInfo",
     "Prediction",
@@ -66,31 +69,6 @@ WINDOW_MIN = 10
 #: Round-off floor = ROUNDOFF_FACTOR · ε · max(transient peak, 1) (as in the sweeps' ``roundoff_limited``).
 ROUNDOFF_FACTOR = 100.0
 EPS = float(np.finfo(float).eps)
-
-
-def _path_sums(parent: np.ndarray, value: np.ndarray) -> np.ndarray:
-    """Σ value over each agent's root path (itself and the root included), by pointer doubling.
-
-    ``parent`` holds internal parent indices (−1 for the root). O(N log depth) vector
-    operations: after round r, ``total[i]`` covers the 2^r nearest ancestors-or-self of i that
-    lie below the root and ``hop[i]`` is the next one not yet added (−1: none left).
-    """
-    total = np.array(value, dtype=np.int64, copy=True)
-    root_value = total[0] if total.size else 0
-    hop = np.array(parent, dtype=np.int64, copy=True)
-    if total.size == 0:
-        return total
-    total[0] = 0
-    hop[hop == 0] = -1  # the root's value is added once, at the end
-    hop[0] = -1
-    while True:
-        live = hop >= 0
-        if not live.any():
-            break
-        src = np.where(live, hop, 0)
-        total = total + np.where(live, total[src], 0)
-        hop = np.where(live, hop[src], -1)
-    return total + root_value
 
 
 def information_horizons(tree) -> np.ndarray:
@@ -149,12 +127,6 @@ class HorizonInfo:
 
 def _who(label) -> str:
     return "the exosystem" if label == "exosystem" else f"agent {label}"
-
-
-def _jsonable(x):
-    if isinstance(x, np.integer):
-        return int(x)
-    return x if isinstance(x, (int, float, str)) else str(x)
 
 
 def _depths(parent: np.ndarray) -> np.ndarray:

@@ -27,6 +27,7 @@ import numpy as np
 from ..errors import NetworkError
 from . import convert
 from .convert import EXOSYSTEM, check_delay
+from .paths import jsonable_label, path_sums
 from .weights import coefficients, dbar
 
 __all__ = ["Tree"]
@@ -199,7 +200,7 @@ class Tree:
     @cached_property
     def path_delays(self) -> np.ndarray:
         """κ_ir: κ_1r plus the output delays along the path from the root to agent i."""
-        kir = _accumulate(self.parent, self.delay.astype(np.int64))
+        kir = path_sums(self.parent, self.delay.astype(np.int64))
         kir.setflags(write=False)
         return kir
 
@@ -208,7 +209,7 @@ class Tree:
         """Number of links from the root (root: 0)."""
         ones = np.ones(self.n_agents, dtype=np.int64)
         ones[0] = 0
-        d = _accumulate(self.parent, ones)
+        d = path_sums(self.parent, ones)
         d.setflags(write=False)
         return d
 
@@ -267,7 +268,7 @@ class Tree:
         """
         return {
             "agents": self.n_agents,
-            "root": _jsonable(self.root),
+            "root": jsonable_label(self.root),
             "root_delay": self.root_delay,
             "depth": self.depth,
             "max_path_delay": int(self.path_delays.max()),
@@ -402,33 +403,3 @@ class Tree:
         kappa_hat[0] = 0
         labs = range(1, N + 1) if labels is None else tuple(labels)
         return cls(labs, parent, w, kappa, kappa_hat)
-
-
-def _jsonable(x):
-    if isinstance(x, np.integer):
-        return int(x)
-    return x if isinstance(x, (int, float, str)) else str(x)
-
-
-def _accumulate(parent: np.ndarray, value: np.ndarray) -> np.ndarray:
-    """Sum ``value`` along every root path (root included), by pointer doubling.
-
-    O(N log depth) vector operations, no Python loop over agents: after round r, ``total[i]``
-    holds the sum over the 2^r nearest ancestors-or-self of i below the root, and ``jump[i]``
-    the next unvisited ancestor (0, the root, once the chain is exhausted).
-    """
-    if parent.size <= 1:
-        return value.copy()
-    total = value.copy()
-    total[0] = 0  # the root's value is added once, at the end
-    jump = parent.copy()
-    jump[0] = 0
-    while True:
-        active = jump != 0
-        if not active.any():
-            break
-        total = total + np.where(active, total[jump], 0)
-        jump = np.where(active, jump[jump], 0)
-    total += value[0]
-    total[0] = value[0]
-    return total
