@@ -29,7 +29,7 @@ def test_generic_with_the_designed_matrices_gives_the_designed_run(engine):
     sc = ds.load_scenario("paper-ex1-case3")
     designed = sc.design()
     c = designed.controller
-    mine = generic_protocol(sc.agent, c.Ac, c.B1, c.Fc, c.Hc, c.B2, c.Bz)
+    mine = generic_protocol(sc.agent, Ac=c.Ac, B1=c.B1, B2=c.B2, Bz=c.Bz, Fc=c.Fc, Hc=c.Hc)
     kw = dict(record="all", record_errors=True, engine=engine, steps=300)
     a, b = sc.simulate(designed, **kw), sc.simulate(mine, **kw)
     scale = max(1.0, a.transient_peak)
@@ -107,3 +107,14 @@ def test_generic_table_keys_are_checked():
     opts = {"kind": "generic", "Ac": 1, "B1": 1, "Fc": 1, "Hc": 1}
     with pytest.raises(DelaysyncError, match="'generic' needs a single"):
         design_protocol(None, het.models, het.exosystem, opts)
+
+
+def test_generic_protocol_positional_order_is_deprecated_but_maps_the_old_order():
+    sc = ds.load_scenario("paper-ex1-case3")
+    c = sc.design().controller
+    with pytest.warns(DeprecationWarning, match="removed in 0.4"):
+        old = generic_protocol(sc.agent, c.Ac, c.B1, c.Fc, c.Hc, c.B2, c.Bz)
+    for name in ("Ac", "B1", "B2", "Bz", "Fc", "Hc"):
+        np.testing.assert_array_equal(getattr(old.controller, name), getattr(c, name))
+    with pytest.raises(TypeError, match="Hc="):
+        generic_protocol(sc.agent, Ac=c.Ac, B1=c.B1, Fc=c.Fc)

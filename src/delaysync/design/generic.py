@@ -16,6 +16,7 @@ holds for any protocol of the generic form because a delay only sits on the coup
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -74,13 +75,54 @@ class GenericProtocol(DesignedProtocol):
         return self.controller.to_statespace(dt)
 
 
-def generic_protocol(agent: Agent, Ac, B1, Fc, Hc, B2=None, Bz=None, where: str = "protocol") -> GenericProtocol:
-    """A :class:`GenericProtocol` from the six matrices, checked against ``agent``.
+def generic_protocol(
+    agent: Agent, *old_positional, Ac=None, B1=None, B2=None, Bz=None, Fc=None, Hc=None, where: str = "protocol"
+) -> GenericProtocol:
+    """A :class:`GenericProtocol` from the six matrices of the generic form (13), checked against ``agent``.
 
-    Shapes: A_c n_c×n_c, B_1 n_c×p, B_2 n_c×n_ξ (default zero), B_z n_c×(rows of C^m) (default zero),
-    F_c m×n_c, H_c n_ξ×n_c, with (n, m, p) the agent's sizes; n_c and n_ξ come from A_c and H_c.
-    A wrong shape or a non-finite entry is a :class:`~delaysync.errors.DesignError` naming the matrix.
+    Parameters
+    ----------
+    agent : Agent
+        The model the protocol runs on (sizes n, m, p and the local measurement C^m).
+    Ac, B1, B2, Bz, Fc, Hc : array_like
+        Keyword-only, in the order of :class:`GenericController`: A_c n_c×n_c, B_1 n_c×p,
+        B_2 n_c×n_ξ (default zero), B_z n_c×(rows of C^m) (default zero), F_c m×n_c, H_c n_ξ×n_c;
+        n_c and n_ξ come from A_c and H_c. Passing them by position (0.2's order Ac, B1, Fc, Hc,
+        B2, Bz) still works with a DeprecationWarning until 0.4.
+    where : str
+        The name used in error messages.
+
+    Returns
+    -------
+    GenericProtocol
+
+    Raises
+    ------
+    DesignError
+        A wrong shape or a non-finite entry, naming the matrix.
+
+    Examples
+    --------
+    >>> import numpy as np, delaysync as ds
+    >>> from delaysync.design import generic_protocol
+    >>> agent = ds.Agent([[1.0]], [[1.0]], [[1.0]])
+    >>> p = generic_protocol(agent, Ac=[[0.0]], B1=[[0.0]], Fc=[[0.0]], Hc=[[0.0]])
+    >>> p.controller.Ac.shape
+    (1, 1)
     """
+    if old_positional:
+        if len(old_positional) > 6:
+            raise TypeError(f"generic_protocol() takes at most 7 positional args ({len(old_positional) + 1} given)")
+        warnings.warn(
+            "generic_protocol(agent, Ac, B1, Fc, Hc, B2, Bz) by position is deprecated and removed in 0.4; "
+            "pass the matrices by name (Ac=, B1=, B2=, Bz=, Fc=, Hc=)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        Ac, B1, Fc, Hc, B2, Bz = (list(old_positional) + [None] * 6)[:6]
+    for name, value in (("Ac", Ac), ("B1", B1), ("Fc", Fc), ("Hc", Hc)):
+        if value is None:
+            raise TypeError(f"generic_protocol() needs the matrix {name}= (the generic form's {name})")
     if not isinstance(agent, Agent):
         raise DesignError(f"{where}: a generic protocol needs an Agent, not {type(agent).__name__}")
     Ac = as_matrix(Ac, f"{where}.Ac", error=DesignError)

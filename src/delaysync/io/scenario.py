@@ -307,7 +307,9 @@ def _generic(agent: Agent | None, opts: dict):
 
     if agent is None:
         raise ScenarioError("protocol.kind: 'generic' needs a single [agent] (identical agents)")
-    return generic_protocol(agent, opts["Ac"], opts["B1"], opts["Fc"], opts["Hc"], opts.get("B2"), opts.get("Bz"))
+    return generic_protocol(
+        agent, Ac=opts["Ac"], B1=opts["B1"], B2=opts.get("B2"), Bz=opts.get("Bz"), Fc=opts["Fc"], Hc=opts["Hc"]
+    )
 
 
 def load_scenario(source: str | Path) -> Scenario:
