@@ -2,6 +2,7 @@
 
 import importlib
 import sys
+import types
 import warnings
 
 import numpy as np
@@ -108,13 +109,16 @@ def test_deprecated_names_warn_and_still_work():
         ("delaysync.design_heterogeneous", "design_heterogeneous"),
         ("delaysync.heterogeneous", None),
         ("delaysync.structure", None),
+        ("delaysync.scenarios", None),
     ]:
         sys.modules.pop(old, None)
-        with pytest.warns(DeprecationWarning, match="deprecated"):
+        with pytest.warns(DeprecationWarning, match="removed in 0.4"):
             mod = importlib.import_module(old)
         if new:
             assert getattr(mod, new) is importlib.import_module("delaysync.design").design_heterogeneous
-    assert callable(delaysync.design_heterogeneous)  # the package attribute, rebound to the old module, still works
+    # importing the 0.2 module must not replace the public function of the same name
+    assert delaysync.design_heterogeneous is importlib.import_module("delaysync.design").design_heterogeneous
+    assert isinstance(delaysync.design_heterogeneous, types.FunctionType)
     proto = design_heterogeneous(examples.example2_models(), examples.example2_exosystem())
     with pytest.warns(DeprecationWarning, match="check_models"):
         assert proto.verify() == [m.to_dict() for m in proto.check_models()]

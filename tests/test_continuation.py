@@ -69,7 +69,7 @@ def test_extension_equals_one_long_run(ex1, monkeypatch, engine, kernel, schedul
 
 @pytest.mark.parametrize("engine,kernel,schedule", PATHS)
 def test_extension_heterogeneous(monkeypatch, engine, kernel, schedule):
-    from delaysync.scenarios import load_scenario
+    from delaysync.io import load_scenario
 
     monkeypatch.setenv("DELAYSYNC_KERNEL", kernel)
     sc = load_scenario("paper-ex2-case3")

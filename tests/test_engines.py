@@ -156,7 +156,7 @@ def test_compiled_matches_reference_loop(numba, ex1_agent, ex1_protocol, history
 
 # ---------------------------------------------------------------------------- heterogeneous
 def test_heterogeneous_groups(numba):
-    from delaysync.scenarios import load_scenario
+    from delaysync.io import load_scenario
 
     sc = load_scenario("paper-ex2-case3")
     proto = sc.design()

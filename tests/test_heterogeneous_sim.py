@@ -8,7 +8,7 @@ import pytest
 
 from delaysync import Agent, Exosystem, design_heterogeneous, random_tree, simulate
 from delaysync.cli import main
-from delaysync.scenarios import builtin_text, load_scenario
+from delaysync.io import builtin_text, load_scenario
 
 
 def rot(th):
@@ -218,7 +218,7 @@ def test_non_right_invertible_agent_is_rejected(tmp_path, capsys):
 
 
 def test_unlabelled_models_with_explicit_edges_are_dealt_in_label_order():
-    from delaysync.scenarios import parse_scenario
+    from delaysync.io import parse_scenario
 
     text = builtin_text("paper-ex2-case2")
     for labs in ("labels = [1]\n", "labels = [2]\n", "labels = [3, 4]\n", "labels = [5]\n"):

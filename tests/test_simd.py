@@ -38,7 +38,7 @@ def ex1():
 
 def hetero_case(n_agents: int, seed: int):
     """The four Example 2 models of benchmarks/million_hetero.toml on a smaller random tree."""
-    from delaysync.scenarios import parse_scenario
+    from delaysync.io import parse_scenario
 
     text = (ROOT / "benchmarks" / "million_hetero.toml").read_text()
     text = text.replace("agents = 1000000", f"agents = {n_agents}").replace("seed = 1", f"seed = {seed}")

@@ -4,8 +4,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from delaysync import Agent, Exosystem, Tree, design, random_tree, simulate
+from delaysync.io import load_scenario
 from delaysync.models import spectral_radius
-from delaysync.scenarios import load_scenario
 
 from conftest import EX1_A, random_assumption1_agent
 from reference_loop import reference_simulation

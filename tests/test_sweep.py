@@ -19,8 +19,8 @@ import delaysync
 from delaysync.analysis.amplification import freq_response, hop_amplification, hop_system
 from delaysync.cli import main
 from delaysync.errors import DelaysyncError
+from delaysync.io import load_scenario, parse_scenario
 from delaysync.plotting import plot_sweep
-from delaysync.scenarios import load_scenario, parse_scenario
 from delaysync.sweep import (
     COLUMNS,
     Context,

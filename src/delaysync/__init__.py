@@ -9,6 +9,8 @@ Layers, each importing only those before it: ``_validate`` → ``linalg`` → ``
 ``scenarios`` → ``sweep`` → ``plotting`` → ``cli``.
 """
 
+import sys
+import types
 import warnings
 
 from ._version import __version__
@@ -88,7 +90,9 @@ _LAZY = {
 def __getattr__(name):
     if name == "Protocol":
         warnings.warn(
-            "delaysync.Protocol is deprecated; use delaysync.HomogeneousProtocol", DeprecationWarning, stacklevel=2
+            "delaysync.Protocol is deprecated and removed in 0.4; use delaysync.HomogeneousProtocol",
+            DeprecationWarning,
+            stacklevel=2,
         )
         return HomogeneousProtocol
     if name in _LAZY:
@@ -96,3 +100,21 @@ def __getattr__(name):
 
         return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+class _Package(types.ModuleType):
+    """The package module: importing a deprecated shim must not rebind a public function.
+
+    ``import delaysync.design_heterogeneous`` (the 0.2 module name) makes the import system set
+    the package attribute ``design_heterogeneous`` to the shim module, replacing the function of
+    that name; the shim is still found in ``sys.modules`` for ``from … import``.
+    """
+
+    def __setattr__(self, name, value):
+        if name in _FUNCTIONS_NOT_MODULES and isinstance(value, types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+_FUNCTIONS_NOT_MODULES = frozenset({"design", "design_heterogeneous"})
+sys.modules[__name__].__class__ = _Package

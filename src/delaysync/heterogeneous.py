@@ -21,4 +21,8 @@ __all__ = [
     "MATCH_TOL",
 ]
 
-warnings.warn("delaysync.heterogeneous is deprecated; import from delaysync.design", DeprecationWarning, stacklevel=2)
+warnings.warn(
+    "delaysync.heterogeneous is deprecated and removed in 0.4; import from delaysync.design",
+    DeprecationWarning,
+    stacklevel=2,
+)

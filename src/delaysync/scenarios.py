@@ -1,4 +1,10 @@
-"""Scenario files — kept for ``from delaysync.scenarios import load_scenario``; the code is in :mod:`delaysync.io`."""
+"""Deprecated module (0.2.0, removed in 0.4): scenario files live in :mod:`delaysync.io`.
+
+``from delaysync.scenarios import load_scenario`` keeps working with a DeprecationWarning;
+import from ``delaysync`` or ``delaysync.io`` instead.
+"""
+
+import warnings
 
 from .io.scenario import (
     Scenario,
@@ -23,3 +29,9 @@ __all__ = [
     "read_scenario_text",
     "read_toml_source",
 ]
+
+warnings.warn(
+    "delaysync.scenarios is deprecated and removed in 0.4; import from delaysync.io (or delaysync)",
+    DeprecationWarning,
+    stacklevel=2,
+)

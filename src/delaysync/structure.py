@@ -5,4 +5,8 @@ import warnings
 from .linalg import *  # noqa: F403
 from .linalg import __all__  # noqa: F401
 
-warnings.warn("delaysync.structure is deprecated; import delaysync.linalg instead", DeprecationWarning, stacklevel=2)
+warnings.warn(
+    "delaysync.structure is deprecated and removed in 0.4; import delaysync.linalg instead",
+    DeprecationWarning,
+    stacklevel=2,
+)

@@ -178,7 +178,7 @@ def certify(tree, protocol, agents=None, dense_limit: int | None = None) -> Cert
     """
     if dense_limit is not None:
         warnings.warn(
-            "certify(dense_limit=...) is deprecated and ignored: rho_network is exact for any N",
+            "certify(dense_limit=...) is deprecated and ignored (removed in 0.4): rho_network is exact for any N",
             DeprecationWarning,
             stacklevel=2,
         )

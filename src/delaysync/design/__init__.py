@@ -53,7 +53,9 @@ __all__ = [
 def __getattr__(name):
     if name == "Protocol":
         warnings.warn(
-            "delaysync.design.Protocol is deprecated; use HomogeneousProtocol", DeprecationWarning, stacklevel=2
+            "delaysync.design.Protocol is deprecated and removed in 0.4; use HomogeneousProtocol",
+            DeprecationWarning,
+            stacklevel=2,
         )
         return HomogeneousProtocol
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -193,7 +193,9 @@ class HeterogeneousProtocol(DesignedProtocol):
     def verify(self) -> list[dict]:
         """Deprecated: :meth:`check_models` as a list of dicts."""
         warnings.warn(
-            "HeterogeneousProtocol.verify() is deprecated; use check_models()", DeprecationWarning, stacklevel=2
+            "HeterogeneousProtocol.verify() is deprecated and removed in 0.4; use check_models()",
+            DeprecationWarning,
+            stacklevel=2,
         )
         return [m.to_dict() for m in self.check_models()]
 

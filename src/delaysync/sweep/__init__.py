@@ -56,6 +56,10 @@ def __getattr__(name: str):
         import importlib
         import warnings
 
-        warnings.warn(f"delaysync.sweep.{name} moved to {_MOVED[name]}.{name}", DeprecationWarning, stacklevel=2)
+        warnings.warn(
+            f"delaysync.sweep.{name} moved to {_MOVED[name]}.{name} (the old name is removed in 0.4)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
         return getattr(importlib.import_module(_MOVED[name]), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
