@@ -8,6 +8,8 @@ little more, or lost, and the receiver holds the newest sample it has::
     # jitter_pattern = [0, 2, 1]   # or deterministic: δ(s) = pattern[s mod len(pattern)], every link
     loss = 0.05              # probability that a sample is lost, in [0, 1)
     seed = 4                 # the draws' seed (integer ≥ 0)
+    packets = "independent"  # or "joint": y and ξ of a send step travel in one packet (one draw for both)
+    align = false            # true: the receiver pairs y and ξ by send step (sequence numbers)
 
 Semantics
 ---------
@@ -18,13 +20,30 @@ Semantics
   arrives, so the receiver keeps its last accepted value through a burst of losses.
 * Before any sample has arrived the default applies, as on ideal links: zero
   (``history = "zero"``) or the sender's value at step 0 (``history = "initial"``).
-* Both channels of every link draw independently. The exosystem → root link is a link like the
-  others on the output channel (y_r reaches the root jittered and lossy with nominal delay κ_1r);
-  its protocol channel carries ξ = 0, so jitter and loss change nothing there.
-* Errors are still e_i(k) = x_i(k) − x_r(k − κ_ir) with the nominal path delays κ_ir (paper eq.
-  (delayed-reg-sync)); :func:`best_lag_errors` measures against the best lag in the jitter window
-  and :func:`error_floor` gives the steady-state floor (max over the last quarter of the run).
-* jitter = 0 and loss = 0 are ideal links: the simulator takes the ideal code path, bitwise.
+* ``packets = "independent"`` (the default): both channels of every link draw independently.
+  ``packets = "joint"``: y_j(s) and ξ_j(s) travel in one packet, so both channels use the draws of
+  channel 0: δ_1(s) := δ_0(s) and lost_1(s) := lost_0(s) (each channel keeps its own nominal delay).
+* ``align = true`` (sequence-number pairing): the receiver uses y_j(s) and ξ_j(s) of the *same*
+  send step s, the newest s for which both samples have arrived and neither was lost::
+
+      s*(k) = max{ s : s + κ + δ_0(s) ≤ k,  s + κ̂ + δ_1(s) ≤ k,  not lost_0(s),  not lost_1(s) }
+
+  (the default before the first pair). It needs no knowledge of κ or κ̂. The link then acts as one
+  channel of nominal delay m = max(κ, κ̂) with jitter δ_a(s) = max(κ + δ_0(s), κ̂ + δ_1(s)) − m,
+  again in [lo, hi], lost when either sample is (joint packets: δ_a = δ_0, lost_a = lost_0); on
+  ideal links that is κ = κ̂ := max(κ, κ̂), which the simulator runs on the ideal code path
+  (:func:`aligned_tree`). The exosystem → root link is not paired (ξ_r ≡ 0 is no message): the root
+  reads y_r with κ_1r as without align. Path delays become κ_ir = κ_1r + Σ max(κ, κ̂) over the
+  path (``path_delay_rule = "aligned"`` in ``run --json``; "nominal", κ_1r + Σ κ, without align).
+* The exosystem → root link is a link like the others on the output channel (y_r reaches the
+  root jittered and lossy with nominal delay κ_1r); its protocol channel carries ξ = 0, so jitter
+  and loss change nothing there.
+* Errors are still e_i(k) = x_i(k) − x_r(k − κ_ir) with the path delays κ_ir of the rule (paper
+  eq. (delayed-reg-sync)); :func:`best_lag_errors` measures against the best lag in the jitter
+  window, :func:`error_floor` gives the steady-state floor (max over the last quarter of the run)
+  and :func:`error_floor_by_depth` the same per depth of the tree.
+* jitter = 0 and loss = 0 are ideal links: the simulator takes the ideal code path, bitwise
+  (with ``align``, on the tree of :func:`aligned_tree`).
 
 Draws
 -----
@@ -64,9 +83,14 @@ __all__ = [
     "mix64",
     "error_floor",
     "best_lag_errors",
+    "error_floor_by_depth",
+    "aligned_tree",
+    "PACKETS",
 ]
 
-LINK_KEYS = {"jitter", "jitter_pattern", "loss", "seed"}
+LINK_KEYS = {"jitter", "jitter_pattern", "loss", "seed", "align", "packets"}
+#: the ``packets`` rules: one draw per channel, or one per packet carrying both channels
+PACKETS = ("independent", "joint")
 MASK64 = (1 << 64) - 1
 GOLDEN = 0x9E3779B97F4A7C15
 MIX1, MIX2 = 0xBF58476D1CE4E5B9, 0x94D049BB133111EB
@@ -88,12 +112,15 @@ def _key(seed: int, link: int, channel: int) -> int:
 
 @dataclass(frozen=True)
 class Links:
-    """The ``[links]`` table, validated: jitter window [lo, hi] or a pattern, loss rate and seed."""
+    """The ``[links]`` table, validated: jitter window [lo, hi] or a pattern, loss rate, seed,
+    the packet rule (``"independent"`` or ``"joint"``) and sequence-number pairing (``align``)."""
 
     jitter: tuple[int, int] = (0, 0)
     pattern: tuple[int, ...] | None = None
     loss: float = 0.0
     seed: int = 0
+    packets: str = "independent"
+    align: bool = False
 
     @classmethod
     def from_table(cls, t, where: str = "links", error: type = DelaysyncError) -> Links:
@@ -117,7 +144,13 @@ class Links:
         if not loss < 1.0:
             raise error(f"{where}.loss must be in [0, 1) (a probability below 1); got {loss!r}")
         seed = as_int(t.get("seed", 0), f"{where}.seed", low=0, high=2**63 - 1, error=error)
-        return cls(jitter, pattern, loss, seed)
+        align = t.get("align", False)
+        if not isinstance(align, (bool, np.bool_)):
+            raise error(f"{where}.align must be true or false; got {align!r}")
+        packets = t.get("packets", "independent")
+        if not isinstance(packets, str) or packets not in PACKETS:
+            raise error(f"{where}.packets must be 'independent' or 'joint'; got {packets!r}")
+        return cls(jitter, pattern, loss, seed, packets, bool(align))
 
     @property
     def lo(self) -> int:
@@ -129,13 +162,46 @@ class Links:
 
     @property
     def ideal(self) -> bool:
-        """No jitter and no loss: the ideal links of the paper (the simulator's ideal code path)."""
+        """No jitter and no loss: the ideal links of the paper (the simulator's ideal code path).
+
+        ``align`` keeps links ideal (they become κ = κ̂ := max(κ, κ̂): :func:`aligned_tree`), and
+        ``packets`` changes nothing without draws."""
         return self.hi == 0 and self.loss == 0.0
 
+    @property
+    def joint(self) -> bool:
+        """y and ξ in one packet: one draw (channel 0's) for both channels."""
+        return self.packets == "joint"
+
+    @property
+    def path_delay_rule(self) -> str:
+        """ "aligned" (κ_ir = κ_1r + Σ max(κ, κ̂)) with ``align``, else "nominal" (κ_1r + Σ κ)."""
+        return "aligned" if self.align else "nominal"
+
     def to_dict(self) -> dict:
+        """The table as written (``align`` and ``packets`` only when not the defaults)."""
         d: dict = {"jitter_pattern": list(self.pattern)} if self.pattern is not None else {"jitter": list(self.jitter)}
         d.update(loss=self.loss, seed=self.seed)
+        if self.packets != "independent":
+            d["packets"] = self.packets
+        if self.align:
+            d["align"] = True
         return d
+
+
+def aligned_tree(tree):
+    """The tree the aligned links act as: κ = κ̂ := max(κ, κ̂) on every link, κ_1r kept at the root.
+
+    Its ``path_delays`` are κ_1r + Σ max(κ, κ̂), the path delays of ``align = true``; on ideal
+    links the aligned run *is* the ideal run on this tree (a pair s arrives at s + max(κ, κ̂)).
+    """
+    from ..network import Tree
+
+    m = np.maximum(np.asarray(tree.delay, np.int64), np.asarray(tree.protocol_delay, np.int64))
+    m[:1] = np.asarray(tree.delay[:1], np.int64)  # the exosystem link is not paired: κ_1r
+    hat = m.copy()
+    hat[:1] = np.asarray(tree.protocol_delay[:1], np.int64)
+    return Tree(tree.labels, tree.parent, tree.weight, m, hat)
 
 
 def _jitter(v, where: str, error: type) -> tuple[int, int]:
@@ -204,6 +270,23 @@ def error_floor(max_error: np.ndarray) -> float:
     tail = max_error[-(-3 * T // 4) :] if T > 0 else max_error
     tail = tail[np.isfinite(tail)] if np.any(np.isnan(tail)) else tail
     return float(np.max(tail)) if tail.size else float("nan")
+
+
+def error_floor_by_depth(tail_max: np.ndarray, depths: np.ndarray) -> list:
+    """Per depth d = 0 .. max depth: the max over the agents of depth d of their tail maxima.
+
+    ``tail_max`` is each agent's max over k ≥ ⌈3T/4⌉ of ‖e_i(k)‖ (the window of :func:`error_floor`;
+    NaN: no error in that window), in the order of ``depths``; so the largest entry is the error
+    floor. None where a depth has no error in the window or its maximum is not finite (overflow).
+    """
+    depths = np.asarray(depths, dtype=np.int64)
+    if depths.size == 0:
+        return []
+    tm = np.asarray(tail_max, dtype=np.float64)
+    out = np.full(int(depths.max()) + 1, np.nan)
+    ok = ~np.isnan(tm)
+    np.fmax.at(out, depths[ok], tm[ok])
+    return [float(v) if np.isfinite(v) else None for v in out]
 
 
 def best_lag_errors(sig_T, ref, path_delays, depths, lo: int, hi: int) -> np.ndarray:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import functools
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -28,7 +29,7 @@ from ..models import Exosystem
 from ..network import Tree
 from . import engines, memory
 from .engines import EngineInput, EngineOutput, compiled_memory
-from .links import Links, error_floor
+from .links import Links, aligned_tree, error_floor, error_floor_by_depth
 from .result import SimulationResult
 
 __all__ = ["simulate", "initial_states", "default_record", "DEFAULT_RECORD_LIMIT"]
@@ -308,6 +309,9 @@ def simulate(
     """
     opt = _check_options(steps, seed, history, tolerance)
     lk = None if links is None else Links.from_table(links)
+    nominal = tree
+    if lk is not None and lk.align:  # paired by send step: the links act as κ = κ̂ := max(κ, κ̂)
+        tree = aligned_tree(tree)
     groups = make_groups(tree, protocol, agents)
     hetero = protocol.heterogeneous
     _check_outputs(groups, exosystem, hetero)
@@ -321,7 +325,8 @@ def simulate(
     xr, yr = _reference(exosystem, opt.steps)
     inp = EngineInput(
         tree, groups, X0, xr, yr, opt.steps, hetero, opt.history, rec_idx, record_errors, progress, lk,
-        resume_from, bool(keep_state),
+        resume_from, bool(keep_state), None if lk is None else -(-3 * opt.steps // 4),
+        nominal if lk is not None and lk.align else None,
     )  # fmt: skip
     t0 = time.perf_counter()
     out = _run_engine(name, engine, inp, spec, need, limit)
@@ -329,7 +334,7 @@ def simulate(
     j = _judge(tree, groups, out, inp.reference, opt.tolerance)
     res = _make_result(tree, protocol, opt, inp, out, j, secs, rec_idx, yr)
     res.engine_state = out.state
-    return res if lk is None else _with_links(res, lk, out)
+    return res if lk is None else _with_links(res, lk, out, tree)
 
 
 def _outputs(C: np.ndarray, xr: np.ndarray) -> np.ndarray:
@@ -379,17 +384,32 @@ def _check_resume(state, steps: int, ideal: bool, records: bool, keep: bool) -> 
         raise DelaysyncError("resume_from: recordings (record, record_errors) would cover only the continued steps")
 
 
-def _with_links(res: SimulationResult, links: Links, out: EngineOutput) -> SimulationResult:
-    """Add ``error_floor``, ``best_lag_error`` (the max over agents at T) and the links table to the result.
+def _tail_max(out: EngineOutput, steps: int) -> np.ndarray | None:
+    """Per agent, max over k ≥ ⌈3T/4⌉ of ‖e_i(k)‖: from the engine, else from recorded errors (else None)."""
+    tm = out.extra.pop("tail_max", None)
+    if tm is None and out.errors is not None:
+        tail = out.errors[-(-3 * steps // 4) :]
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns: no error in the window
+            tm = np.nanmax(tail, axis=0) if tail.size else None
+    return tm
+
+
+def _with_links(res: SimulationResult, links: Links, out: EngineOutput, tree: Tree) -> SimulationResult:
+    """Add ``error_floor``, ``error_floor_by_depth``, ``best_lag_error`` (the max over agents at T),
+    ``path_delay_rule`` and the links table to the result.
 
     On non-ideal links an unsynchronized run's message gives the floor rather than a plain "not synchronized".
     """
     best = out.extra.pop("best_lag_errors", None)
     best = res.errors_final if best is None else best  # ideal links: the window is the nominal lag alone
     floor = error_floor(res.max_error)
+    tm = _tail_max(out, res.steps)
+    by_depth = None if tm is None else error_floor_by_depth(tm, tree.depths)
     worst = float(np.nanmax(best)) if np.any(np.isfinite(best)) else float("nan")
     res.error_floor, res.best_lag_errors = floor, np.asarray(best)
-    res.extra.update(error_floor=_finite(floor), best_lag_error=_finite(worst), links=links.to_dict())
+    res.extra.update(error_floor=_finite(floor), error_floor_by_depth=by_depth, best_lag_error=_finite(worst),
+                     path_delay_rule=links.path_delay_rule, links=links.to_dict())  # fmt: skip
     if not links.ideal and not res.synchronized and np.isfinite(floor):
         res.message = (
             f"non-ideal links (jitter {list(links.jitter)}, loss {links.loss:g}): steady-state error floor "

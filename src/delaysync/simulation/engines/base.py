@@ -76,6 +76,14 @@ class EngineInput:
         Continue this run from its last step (``X0`` is then not used) instead of starting at k = 0.
     keep_state : bool
         Return the :class:`EngineState` reached at T (``EngineOutput.state``).
+    tail_from : int or None
+        Also return, per agent (internal order), max over k ≥ ``tail_from`` of ‖e_i(k)‖ as
+        ``extra["tail_max"]`` (NaN: no error in that window); the error floor per depth of a run on
+        ``[links]`` (:func:`~delaysync.simulation.links.error_floor_by_depth`).
+    nominal_tree : Tree or None
+        Aligned links (``links.align``): ``tree`` is then the aligned tree (κ = κ̂ := max(κ, κ̂),
+        :func:`~delaysync.simulation.links.aligned_tree`) and this is the tree of the nominal κ, κ̂,
+        whose draws the links engines pair.
     """
 
     tree: object
@@ -92,6 +100,8 @@ class EngineInput:
     links: object = None
     state: EngineState | None = None
     keep_state: bool = False
+    tail_from: int | None = None
+    nominal_tree: object = None
 
     @property
     def reference(self) -> np.ndarray:

@@ -107,8 +107,16 @@ class _Recorder:
         self.outputs = np.empty((steps + 1, self.n_rec, p)) if self.n_rec else None
         self.rec_group = np.searchsorted(bounds, self.rec_pos, side="right") - 1 if self.n_rec else None
         self.errors = np.empty((steps + 1, N)) if inp.record_errors else None
+        self.tail_from = inp.tail_from
+        self.tail = None if inp.tail_from is None else np.full(N, np.nan)  # layout order; NaN: no error yet
+
+    def extra(self) -> dict:
+        """``tail_max`` in the tree's internal order, when asked for (:attr:`EngineInput.tail_from`)."""
+        return {} if self.tail is None else {"tail_max": self.tail[self.pos]}
 
     def record(self, k: int, nrm, y, W) -> None:
+        if self.tail is not None and k >= self.tail_from:
+            np.fmax(self.tail, nrm, out=self.tail)  # fmax: an agent without an error yet (NaN) keeps its max
         if self.errors is not None:
             self.errors[k] = nrm[self.pos]
         if self.n_rec:
@@ -276,5 +284,6 @@ def run(inp: EngineInput) -> EngineOutput:
         inp.progress(steps, steps)
     state = _final_state(inp, W, Yb, Xb, pos, D, Ly, Lx, Nn, max_error) if inp.keep_state else None
     return EngineOutput(
-        errors_final, max_error, NAME, errors=rec.errors, states=rec.states, outputs=rec.outputs, state=state
+        errors_final, max_error, NAME, errors=rec.errors, states=rec.states, outputs=rec.outputs, state=state,
+        extra=rec.extra(),
     )

@@ -6,6 +6,11 @@ At step k the candidates are the samples s = k − κ − d, d = lo .. hi (older
 and were accepted or superseded then); the newest one that has arrived (δ(s) ≤ d) and was not
 lost replaces the held one if it is newer. The rings hold κ + hi + 1 samples. Draws come from
 :func:`~delaysync.simulation.links.draws_array`, the vectorised :func:`link_draws`.
+
+``packets = "joint"`` gives both channels channel 0's keys. ``align = true`` runs on the aligned
+tree (κ = κ̂ = m := max(κ, κ̂)): both channels of a paired link (every link but the exosystem's)
+see the pair's draws, δ_a(s) = max(κ − m + δ_0(s), κ̂ − m + δ_1(s)), lost_a = lost_0 ∨ lost_1, so
+both pick the same send step s (with joint packets δ_a = δ_0: the own draws already are the pair's).
 """
 
 from __future__ import annotations
@@ -24,8 +29,9 @@ NAME = "numpy"
 class _Channel:
     """One channel of every link: nominal delays, draw keys, ring buffer and held samples."""
 
-    def __init__(self, kap: np.ndarray, keys: np.ndarray, hi: int, dim: int, Nn: int):
+    def __init__(self, kap: np.ndarray, keys: np.ndarray, hi: int, dim: int, Nn: int, pair=None):
         self.kap, self.keys = kap, keys
+        self.pair = pair  # None, or (paired mask, keys of both channels (N, 2), offsets κ − m, κ̂ − m (N, 2))
         self.L = int(kap.max()) + hi + 1 if kap.size else hi + 1
         self.Nn = Nn
         self.buf = np.zeros((dim, self.L * Nn))  # node j at slot s sits in column s·Nn + j (node 0 = exosystem)
@@ -41,6 +47,17 @@ class _Channel:
         """history = "initial": before any arrival the receiver holds the sender's value at step 0."""
         self.held[:] = self.buf[:, par_node]
 
+    def draws(self, links: Links, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(δ(s), lost(s)) of this channel's links; of the pair (y_j(s), ξ_j(s)) where they are paired."""
+        delta, lost = draws_array(links, self.keys, s)
+        if self.pair is None:
+            return delta, lost
+        paired, keys, off = self.pair
+        d0, l0 = draws_array(links, keys[:, 0], s)
+        d1, l1 = draws_array(links, keys[:, 1], s)
+        d = np.maximum(off[:, 0] + d0, off[:, 1] + d1)
+        return np.where(paired, d, delta), np.where(paired, l0 | l1, lost)
+
     def receive(self, k: int, links: Links, par_node: np.ndarray) -> np.ndarray:
         """The held values after the arrivals of step k (newest arrived sample wins)."""
         base = k - self.kap
@@ -50,7 +67,7 @@ class _Channel:
             ok = (s >= 0) & (s > self.held_s)
             if not ok.any():
                 continue
-            delta, lost = draws_array(links, self.keys, np.maximum(s, 0))
+            delta, lost = self.draws(links, np.maximum(s, 0))
             ok &= (delta <= d) & ~lost
             best = np.where(ok, s, best)
         idx = np.flatnonzero(best >= 0)
@@ -59,6 +76,20 @@ class _Channel:
             self.held[:, idx] = self.buf[:, (s_new % self.L) * self.Nn + par_node[idx]]
             self.held_s[idx] = s_new
         return self.held
+
+
+def _pairing(inp: EngineInput, perm: np.ndarray, keys: np.ndarray):
+    """Aligned links with independent packets: (paired, keys, offsets) for :meth:`_Channel.draws`, else None.
+
+    With joint packets both channels already draw alike, and the aligned tree's κ = κ̂ = m makes
+    each channel's newest arrival the pair's; the exosystem → root link is never paired.
+    """
+    links = inp.links
+    if not links.align or links.joint:
+        return None
+    nom, m = inp.nominal_tree, inp.tree.delay[perm].astype(np.int64)
+    off = np.stack([nom.delay[perm] - m, nom.protocol_delay[perm] - m], axis=1)
+    return inp.tree.parent[perm] >= 0, keys, off
 
 
 def run(inp: EngineInput) -> EngineOutput:
@@ -71,8 +102,11 @@ def run(inp: EngineInput) -> EngineOutput:
     pd = tree.path_delays[perm]
     pd_max = int(pd.max())
     keys = link_keys(links.seed, perm)  # link i is the link into internal agent i
-    chy = _Channel(tree.delay[perm], keys[:, 0], links.hi, p, N + 1)
-    chx = _Channel(tree.protocol_delay[perm], keys[:, 1], links.hi, nxi, N + 1)
+    if links.joint:  # one packet carries y and ξ: channel 0's draws for both
+        keys[:, 1] = keys[:, 0]
+    pair = _pairing(inp, perm, keys)
+    chy = _Channel(tree.delay[perm], keys[:, 0], links.hi, p, N + 1, pair)
+    chx = _Channel(tree.protocol_delay[perm], keys[:, 1], links.hi, nxi, N + 1, pair)
     mats = [_group_matrices(g) for g in groups]
     W = _initial_W(groups, inp.X0)
     Wn, tmp = [np.empty_like(w) for w in W], [np.empty_like(w) for w in W]
@@ -109,7 +143,7 @@ def run(inp: EngineInput) -> EngineOutput:
     if inp.progress is not None:
         inp.progress(steps, steps)
     best = best_lag_errors(sig_T, inp.reference, tree.path_delays, tree.depths, links.lo, links.hi)
-    extra = {"best_lag_errors": best}
+    extra = {"best_lag_errors": best, **rec.extra()}
     return EngineOutput(
         errors_final, max_error, NAME, errors=rec.errors, states=rec.states, outputs=rec.outputs, extra=extra
     )
