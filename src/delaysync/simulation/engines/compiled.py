@@ -147,6 +147,8 @@ _ADV_ARGS = [
     ("rec_row", "i1"),
     ("states", "f3"),
     ("outputs", "f3"),
+    ("tq", "int64"),  # per agent, the largest error over k ≥ tq goes to tm (the error floor by depth)
+    ("tm", "f1"),
 ]
 _RUN_ARGS = [
     ("t0", "int64"),
@@ -225,6 +227,7 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, lanes: int) -> str:
         add("            e = np.sqrt(e)\n            if e > cm[crow, k - t0]:\n                cm[crow, k - t0] = e")
         add(f"            if k == T:\n                ef[a{ln}] = e")
         add(f"            if rec_err:\n                errors[k, a{ln}] = e")
+        add(f"            if k >= tq and e > tm[a{ln}]:\n                tm[a{ln}] = e")
         add(f"        if rr_{ln} >= 0:")
         for i in range(n):
             add(f"            states[k, rr_{ln}, {i}] = w{i}_{ln}")
@@ -331,7 +334,7 @@ def kernel_source(groups, hetero: bool, nsig: int) -> str:
 
 
 _KERNELS: dict = {}
-_SOURCE_VERSION = 4  #: bump when the generated code changes shape
+_SOURCE_VERSION = 5  #: bump when the generated code changes shape (5: tail maxima tq, tm)
 
 
 def kernels_loaded() -> bool:
@@ -502,14 +505,16 @@ def _run_scalar(inp: EngineInput, W0, k0: int, threads: int, budget: int, layout
     ef = np.full(N, np.nan)
     errors, rec_row, states, outputs = _recordings(inp, sc.pos, T, N, p)
     init_hist = inp.history == "initial"
+    tq, tm = _tail(inp, N)
     setup_seconds = time.perf_counter() - t_setup
     if Bp is not None:
         args = (T, L, init_hist, sc.pair_ok, gid, W, hist, ref, yr_c, *per, sc.hpar, sc.hrow)
         m = run_pipelined(kern.run_range, pipeline_split(gid, groups), N, T, B, args,
-                          (ef, errors, rec_row, states, outputs), progress, slack=PIPELINE_SLACK, k0=k0)  # fmt: skip
+                          (ef, errors, rec_row, states, outputs, tq, tm), progress, slack=PIPELINE_SLACK,
+                          k0=k0)  # fmt: skip
     else:
         m = _run_blocks(kern, sc, k0, T, L, B, nchunk, init_hist, gid, W, hist, ref, yr_c, per,
-                        (ef, errors, rec_row, states, outputs), progress)  # fmt: skip
+                        (ef, errors, rec_row, states, outputs, tq, tm), progress)  # fmt: skip
     if progress is not None:
         progress(T, T)
     W0[order] = W
@@ -523,7 +528,19 @@ def _run_scalar(inp: EngineInput, W0, k0: int, threads: int, budget: int, layout
                         states=states if inp.rec_idx.size else None, outputs=outputs if inp.rec_idx.size else None,
                         setup_seconds=setup_seconds, state=state,
                         extra={"block": B, "ring_bytes": int(hist.nbytes), "threads": threads,
-                               "schedule": sc.mode + (" pipelined" if Bp is not None else "")})  # fmt: skip
+                               "schedule": sc.mode + (" pipelined" if Bp is not None else ""),
+                               **_tail_extra(inp, tm[sc.pos])})  # fmt: skip
+
+
+def _tail(inp: EngineInput, N: int) -> tuple[int, np.ndarray]:
+    """(tq, tm): the kernels keep in tm[a] each agent's largest error over k ≥ tq (T + 1: none asked for)."""
+    tq = int(inp.steps) + 1 if inp.tail_from is None else int(inp.tail_from)
+    return tq, np.full(N, -1.0)  # −1: no error in the window (yet)
+
+
+def _tail_extra(inp: EngineInput, tm: np.ndarray) -> dict:
+    """``tail_max`` (internal order, NaN: no error in the window) when the run asked for it."""
+    return {} if inp.tail_from is None else {"tail_max": np.where(tm >= 0.0, tm, np.nan)}
 
 
 def _run_blocks(kern, sc: Schedule, k0, T, L, B, nchunk, init_hist, gid, W, hist, ref, yr_c, per, outs, progress):
@@ -556,7 +573,8 @@ def _lanes_output(inp: EngineInput, out: dict, W, k0: int, threads: int) -> Engi
                         states=out["states"] if rec else None, outputs=out["outputs"] if rec else None,
                         setup_seconds=out["setup_seconds"], state=state,
                         extra={"block": T + 1 - k0, "ring_bytes": out["ring_bytes"], "threads": threads,
-                               "schedule": "lanes", "lane_fill": out["lane_fill"]})  # fmt: skip
+                               "schedule": "lanes", "lane_fill": out["lane_fill"],
+                               **_tail_extra(inp, out["tail_max"])})  # fmt: skip
 
 
 def run(inp: EngineInput, *, history_budget: int | None = None, threads: int | None = None,

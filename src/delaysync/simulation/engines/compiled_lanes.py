@@ -40,7 +40,8 @@ _ADV_ARGS = [("b", "int64"), ("T", "int64"), ("k0", "int64"), ("D", "int64"), ("
              ("cont", "boolean"), ("seq", "i1"), ("bat_ptr", "i1"), ("W", "f2"), ("hist", "f1"), ("ref", "f1"),
              ("cvec", "f1"), ("ybase", "i1"), ("xbase", "i1"), ("pd", "i1"), ("row", "i1"), ("srow", "i1"),
              ("sv_in", "f1"), ("sv_out", "f1"), ("crow", "int64"), ("cm", "f2"), ("ef", "f1"), ("errors", "f2"),
-             ("rec_row", "i1"), ("states", "f3"), ("outputs", "f3"), ("S", "f1"), ("I", "i1")]  # fmt: skip
+             ("rec_row", "i1"), ("states", "f3"), ("outputs", "f3"), ("tq", "int64"), ("tm", "f1"), ("S", "f1"),
+             ("I", "i1")]  # fmt: skip
 _RUN_ARGS = (
     [("top_b0", "int64"), ("top_b1", "int64"), ("cb_lo", "i1"), ("cb_hi", "i1"), ("bat_g", "i1")]
     + [x for x in _ADV_ARGS if x[0] not in ("b", "crow", "S", "I")]
@@ -50,7 +51,7 @@ _RUN_ARGS = (
 #: the y/ξ read at relative step 0, 5 first step with an error (T + 1: never, padding), 6 record row,
 #: 7 offset of the saved history (−1: none)
 INT_ROWS = 8
-_SOURCE_VERSION = 7  #: bump when the generated code changes shape
+_SOURCE_VERSION = 8  #: bump when the generated code changes shape (8: tail maxima tq, tm)
 
 
 def _sig(args) -> str:
@@ -199,6 +200,10 @@ class _Gen:
                         ef[{I(0)}] = {S("e")}
                     if rec_err:
                         errors[k, {I(0)}] = {S("e")}
+        if k >= tq:  # the largest error over k ≥ tq, per agent (the error floor by depth)
+            for l in range(m):
+                if k >= {I(5)} and {S("e")} > tm[{I(0)}]:
+                    tm[{I(0)}] = {S("e")}
     if sv_out.size > 0:  # steps T − D .. T − 1 of every parent, for a continuation from T
         for l in range(m):
             j = {I(1)}
@@ -368,15 +373,17 @@ def run_lanes(inp, W, k0: int, sv_in, keep: bool, *, threads: int, lanes: int = 
     errors, rec_row, states, outputs = recordings(inp, np.arange(N), T, N, p)
     cb_lo, cb_hi = sch["cb_lo"], sch["cb_hi"]
     cm = np.full((max(cb_lo.size, 1), T + 1), -1.0)
+    tq = T + 1 if inp.tail_from is None else int(inp.tail_from)
+    tm = np.full(N, -1.0)  # −1: no error in the window (yet)
     setup_seconds = time.perf_counter() - t_setup
     t0, t1 = sch["top_batches"]
     kern.run_lanes(t0, t1, cb_lo, cb_hi, sch["bat_g"], T, k0, D, init_hist, cont, sch["seq"], sch["bat_ptr"], W, hist,
                    ref.ravel(), own(tree.coefficients, np.float64), ybase, xbase, own(tree.path_delays, np.int64),
-                   row, srow, sv_in, sv_out, cm, ef, errors, rec_row, states, outputs, lanes)  # fmt: skip
+                   row, srow, sv_in, sv_out, cm, ef, errors, rec_row, states, outputs, tq, tm, lanes)  # fmt: skip
     m = cm.max(axis=0)
     out = {"errors_final": ef, "max_error_raw": m, "errors": errors, "states": states,
            "outputs": outputs, "ring_bytes": int(hist.nbytes), "lane_fill": sch["fill"],
-           "setup_seconds": setup_seconds}  # fmt: skip
+           "setup_seconds": setup_seconds, "tail_max": tm}  # fmt: skip
     if keep:
         out.update(parents=parents, history=sv_out.reshape(parents.size, D, q))
     return out
