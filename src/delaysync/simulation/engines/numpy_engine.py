@@ -283,7 +283,8 @@ def run(inp: EngineInput) -> EngineOutput:
     if inp.progress is not None:
         inp.progress(steps, steps)
     state = _final_state(inp, W, Yb, Xb, pos, D, Ly, Lx, Nn, max_error) if inp.keep_state else None
-    return EngineOutput(
-        errors_final, max_error, NAME, errors=rec.errors, states=rec.states, outputs=rec.outputs, state=state,
-        extra=rec.extra(),
+    out = EngineOutput(
+        errors_final, max_error, NAME, errors=rec.errors, states=rec.states, outputs=rec.outputs, state=state
     )
+    out.extra.update(rec.extra())
+    return out
