@@ -296,8 +296,10 @@ def simulate(
         Bytes the run may use (default: the memory available now).
     engine : {"auto", "numpy", "compiled"}
     links : Links or dict, optional
-        Non-ideal links (jitter, loss; :mod:`delaysync.simulation.links`): adds ``error_floor`` and
-        ``best_lag_error``. Zero jitter and loss run the ideal path, bitwise.
+        Non-ideal links (jitter, loss, ``packets``, ``align``; :mod:`delaysync.simulation.links`):
+        adds ``error_floor``, ``error_floor_by_depth``, ``best_lag_error`` and ``path_delay_rule``.
+        Zero jitter and loss run the ideal path, bitwise; ``align`` runs on the aligned tree
+        (κ = κ̂ := max(κ, κ̂), path delays κ_1r + Σ max(κ, κ̂)), whose path delays the result has.
     keep_state : bool
         Keep the engine's state at T in ``result.engine_state`` (O(N · max delay) memory), so that
         a longer horizon can continue from it instead of starting again from k = 0.
