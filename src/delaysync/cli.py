@@ -66,7 +66,13 @@ _parser = build_parser  # the name of delaysync 0.1
 def _scenario_commands(sub) -> None:
     r = sub.add_parser("run", help="simulate a scenario (file or built-in name)")
     r.add_argument("scenario", help="a scenario TOML file, or a built-in name (see 'delaysync examples')")
-    r.add_argument("--steps", type=int, help="horizon T (default: the scenario's steps)")
+    r.add_argument(
+        "--steps",
+        type=_steps_arg,
+        metavar="N|auto",
+        help="horizon T (default: the scenario's steps); 'auto': continue the run until the verdict is decided, "
+        "up to a cap derived from the certificate",
+    )
     r.add_argument("--seed", type=int, help="seed of the random initial states (default: the scenario's seed)")
     r.add_argument("--plot", metavar="FILE", help="write the figure (PNG, PDF, SVG)")
     r.add_argument("--json", action="store_true", help="print one JSON object")
@@ -132,6 +138,16 @@ def _progress_enabled(quiet: bool) -> bool:
     return (not quiet) and sys.stderr.isatty() and not os.environ.get("CI")
 
 
+def _steps_arg(text: str):
+    """``--steps``: an integer or ``auto`` (argparse reports anything else, exit 2)."""
+    if text.strip() == "auto":
+        return "auto"
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer or 'auto'; got {text!r}") from None
+
+
 def _cli_int(value, option: str, low: int = 0) -> int | None:
     """An integer option within [low, MAX_CLI_INT] (None stays None), else bad input naming it."""
     if value is not None and not low <= value <= MAX_CLI_INT:
@@ -155,7 +171,8 @@ def cmd_run(args) -> int:
     from .io.scenario import load_scenario
     from .simulation import default_record
 
-    _cli_int(args.steps, "--steps")
+    if args.steps != "auto":
+        _cli_int(args.steps, "--steps")
     _cli_int(args.seed, "--seed")
     if args.plot is not None:  # '' included: an empty name is an error, not "no figure"
         _check_plot_path(args.plot)
@@ -183,8 +200,10 @@ def cmd_run(args) -> int:
     if args.json:
         print(dumps_json(summary))
     else:
+        auto = res.extra.get("steps_auto")
+        how = "" if auto is None else f" (steps = auto, cap {auto['cap']})"
         print(
-            f"{sc.name}: {res.n_agents} agents, {res.steps} steps, protocol {res.protocol_kind} "
+            f"{sc.name}: {res.n_agents} agents, {res.steps} steps{how}, protocol {res.protocol_kind} "
             f"({res.engine} engine, {res.simulate_seconds:.3f} s)"
         )
         print(
@@ -201,7 +220,11 @@ def cmd_run(args) -> int:
 
 
 def _print_prediction(res) -> None:
-    """Predicted (from rho_network, the per-hop gain and the information horizon) vs observed."""
+    """Estimated (from rho_network, the per-hop gain and the information horizon) vs observed.
+
+    The settling step and transient peak printed are estimates, labelled so: neither is a theorem
+    (the documentation's verdict page gives their measured error).
+    """
     h, p = res.horizon_info, res.prediction
     if h is not None:
         print(
@@ -210,7 +233,7 @@ def _print_prediction(res) -> None:
         )
     if p is not None:
         print(
-            f"  predicted: settling step {p.settling_step}, transient peak <= {p.transient_bound:.3g} "
+            f"  estimated (not a bound): settling step ~ {p.settling_step}, transient peak ~ {p.transient_bound:.3g} "
             f"(initial error x hop gain^depth {p.depth}); observed: settling step {res.settling_step}, "
             f"transient peak {res.transient_peak:.3g}"
         )

@@ -21,7 +21,7 @@ import numpy as np
 from ..closedloop import coefficients, make_groups
 from .cascade import CascadeCertificate, rho_network
 
-__all__ = ["Certificate", "certify", "DENSE_LIMIT"]
+__all__ = ["Certificate", "certify", "failed_conditions", "DENSE_LIMIT"]
 
 DENSE_LIMIT = 200  #: deprecated: the dense delay-free closed loop is no longer formed (``rho_network`` is exact)
 
@@ -125,12 +125,37 @@ class Certificate:
         return self.to_dict().keys()
 
 
-def _conditions_met(design, max_dbar_rho: float, rho_net: float) -> bool:
+def failed_conditions(design, max_dbar_rho: float, rho_net: float) -> list[str]:
+    """The certificate's conditions that fail, in words (empty when the theorem's conditions hold).
+
+    Parameters
+    ----------
+    design : DesignCertificate
+    max_dbar_rho : float
+        max_i |d̄_ii| · ρ(A).
+    rho_net : float
+        ρ_network.
+
+    Returns
+    -------
+    list of str
+        E.g. ``["rho_network = 1.05 >= 1"]``; NaN counts as failed.
+    """
     # a generic protocol (kind = "generic") has no K, H: its certificate is rho_network alone
-    ok = (design.rho_A_minus_BK or 0.0) < 1 and (design.rho_A_minus_HC or 0.0) < 1 and max_dbar_rho < 1 and rho_net < 1
+    checks = [
+        ("rho(A - BK)", design.rho_A_minus_BK, 1.0),
+        ("rho(A - HC)", design.rho_A_minus_HC, 1.0),
+        ("max_i |dbar_ii| rho(A)", max_dbar_rho, 1.0),
+        ("rho_network", rho_net, 1.0),
+    ]
     for m in design.models or ():
-        ok = ok and m.tf_deviation < 1e-6 and m.hidden_spectral_radius < 1
-    return bool(ok)
+        checks.append((f"model {m.model}: max |G - G_target|", m.tf_deviation, 1e-6))
+        checks.append((f"model {m.model}: hidden modes' spectral radius", m.hidden_spectral_radius, 1.0))
+    return [f"{name} = {value:.6g} >= {limit:g}" for name, value, limit in checks if value is not None and not value < limit]
+
+
+def _conditions_met(design, max_dbar_rho: float, rho_net: float) -> bool:
+    return not failed_conditions(design, max_dbar_rho, rho_net)
 
 
 def certify(tree, protocol, agents=None, dense_limit: int | None = None) -> Certificate:

@@ -57,8 +57,13 @@ __all__ = [
     "settling_window",
     "roundoff_floor",
     "predict",
+    "decay_steps",
+    "steps_hint",
+    "auto_cap",
     "WINDOW_MIN",
     "ROUNDOFF_FACTOR",
+    "AUTO_MAX_STEPS",
+    "AUTO_CAP_FACTOR",
 ]
 
 #: The settling window is at least this many steps.
@@ -66,6 +71,10 @@ WINDOW_MIN = 10
 #: Round-off floor = ROUNDOFF_FACTOR · ε · max(transient peak, 1) (as in the sweeps' ``roundoff_limited``).
 ROUNDOFF_FACTOR = 100.0
 EPS = float(np.finfo(float).eps)
+#: ``steps = "auto"`` never runs past this many steps, whatever the certificate's cap.
+AUTO_MAX_STEPS = 10_000_000
+#: The cap of ``steps = "auto"`` is H plus this many times the certificate's settling estimate.
+AUTO_CAP_FACTOR = 4
 
 
 def _path_sums(parent: np.ndarray, value: np.ndarray) -> np.ndarray:
@@ -235,19 +244,29 @@ def roundoff_floor(peak: float, factor: float = ROUNDOFF_FACTOR) -> float:
 # ------------------------------------------------------------------ predictions
 @dataclass(frozen=True)
 class Prediction:
-    """What the certificate predicts for a run, to hold the run against.
+    """What the certificate predicts for a run: **estimates**, not bounds.
+
+    Neither number is a theorem: the transient peak of a delayed cascade depends on the initial
+    states, the delays and the non-normality of every local loop, and no bound is known that is
+    both rigorous and within a useful factor (the rigorous ℓ∞ cascade bound multiplies the ℓ1 norm
+    of a hop's impulse response per link, 10⁴–10¹⁰ times the observed peak on the paper's trees).
+    Their measured error is in the documentation (:ref:`theory-verdicts`); ``kind`` says
+    "estimate" in the text and JSON of ``delaysync run``.
 
     Attributes
     ----------
     settling_step : int
-        Predicted first step from which the bound holds.
+        Estimated first step from which the bound holds.
     transient_bound : float
-        Bound on the largest error: initial error · hop_gain^depth. Each link filters the
-        parent's (y, ξ) through one local loop, whose gain on the unit circle is ``hop_gain``, so
-        the transient can grow geometrically with the depth, never faster; matched delays
-        (κ = κ̂) grow far less than the bound, mismatched ones approach it.
+        Estimated largest error: initial error · hop_gain^depth. Each link filters the parent's
+        (y, ξ) through one local loop, whose gain on the unit circle is ``hop_gain``, so the
+        transient can grow geometrically with the depth; matched delays (κ = κ̂) grow far less
+        than that, mismatched ones approach it. Not a bound: a run can exceed it (rarely, by
+        less than 3×, in the measured campaign).
     decay_rate : float
         ρ_network: the error's asymptotic ratio per step.
+    kind : str
+        "estimate".
     """
 
     settling_step: int
@@ -255,15 +274,149 @@ class Prediction:
     decay_rate: float
     depth: int
     horizon: int
+    kind: str = "estimate"
+
+    @property
+    def transient_estimate(self) -> float:
+        """The same number as ``transient_bound``, by what it is: an estimate."""
+        return self.transient_bound
 
     def to_dict(self) -> dict:
         return {
             "settling_step": self.settling_step,
             "transient_bound": self.transient_bound,
+            "transient_estimate": self.transient_bound,
             "decay_rate": self.decay_rate,
             "depth": self.depth,
             "information_horizon": self.horizon,
+            "kind": self.kind,
         }
+
+
+def decay_steps(level: float, bound: float, rho: float, depth: int) -> int:
+    """The smallest k ≥ 0 with level · C(k, d) · ρ^k ≤ bound (a Jordan chain of order d = depth).
+
+    Parameters
+    ----------
+    level : float
+        The error's size at the start (k = 0).
+    bound : float
+        The error bound (> 0).
+    rho : float
+        The decay rate, in (0, 1).
+    depth : int
+        The order d of the chain (links on the longest root path).
+
+    Returns
+    -------
+    int
+    """
+    d = int(depth)
+    lr = math.log(rho)
+    target = math.log(bound) - math.log(max(float(level), 1e-300))
+    k = 0
+    if target < 0:
+        # log C(k, d) + k ln ρ ≤ target; the left side is eventually decreasing: step to its last crossing
+        k = max(0, math.ceil(target / lr))
+        for _ in range(200):
+            lhs = _log_binom(k, d) + k * lr
+            if lhs <= target:
+                break
+            k = k + max(1, math.ceil((lhs - target) / -lr))
+    return int(k)
+
+
+def _usable(rho, peak, bound) -> bool:
+    return rho is not None and 0.0 < rho < 1.0 and bool(np.isfinite(peak)) and np.isfinite(bound) and bound > 0
+
+
+def steps_hint(
+    T: int,
+    horizon: int,
+    max_path_delay: int,
+    depth: int,
+    rho: float | None,
+    bound: float,
+    peak: float,
+    final: float | None = None,
+) -> int:
+    """The "run at least R steps" of an undecided verdict: a horizon at which the run decides.
+
+    Parameters
+    ----------
+    T : int
+        The horizon that was run.
+    horizon, max_path_delay, depth : int
+        H, max_i κ_ir and the depth (:class:`HorizonInfo`).
+    rho : float or None
+        ρ_network.
+    bound : float
+        The error bound.
+    peak : float
+        The larger of the transient peak seen and the certificate's estimate of it.
+    final : float, optional
+        max_i ‖e_i(T)‖, when T ≥ H: the decay still needed is then read from the run itself.
+
+    Returns
+    -------
+    int
+        R = s + w(peak): s the settling step estimated as the first k ≥ H with
+        peak · C(k − H, d) ρ^(k − H) ≤ bound (T < H), or, once T ≥ H, the first k ≥ T with
+        final · ((k − H)/(T − H))^d ρ^(k − T) ≤ bound (the Jordan chain's envelope through the
+        error at T); w(peak) the settling window. Without a usable ρ (∉ (0, 1)): max(H, max κ_ir)
+        plus the window, the rule of 0.2. Measured on random scenarios: the run decides at R in
+        more than 99 % of the cases (:ref:`theory-verdicts`).
+    """
+    H, first = int(horizon), int(max_path_delay)
+    w = settling_window(rho, peak, bound, depth)
+    base = max(H, first) + w
+    if not _usable(rho, peak, bound):
+        return int(base)
+    settle = max(first, H + decay_steps(peak, bound, rho, depth))
+    if final is not None and T >= H and np.isfinite(final) and final > bound:
+        tau, lr, d = max(T - H, 1), math.log(rho), int(depth)
+        target = math.log(bound / final)
+        j = max(1, math.ceil(target / lr))
+        for _ in range(200):
+            lhs = d * math.log((tau + j) / tau) + j * lr
+            if lhs <= target:
+                break
+            j += max(1, math.ceil((lhs - target) / -lr))
+        settle = max(T + j, min(settle, T + 4 * j))
+    return int(max(base, settle + w, T + 1))
+
+
+def auto_cap(horizon: int, max_path_delay: int, depth: int, rho: float | None, bound: float, peak: float) -> int:
+    """The largest horizon ``steps = "auto"`` runs to, derived from the certificate.
+
+    Parameters
+    ----------
+    horizon, max_path_delay, depth : int
+        H, max_i κ_ir and the depth of the tree.
+    rho : float or None
+        ρ_network.
+    bound : float
+        The error bound.
+    peak : float
+        The larger of the transient peak seen and the certificate's estimate
+        initial error · hop_gain^depth (:func:`predict`).
+
+    Returns
+    -------
+    int
+        max(H, max κ_ir) + :data:`AUTO_CAP_FACTOR` · (k + w), at most :data:`AUTO_MAX_STEPS`:
+        k the steps a Jordan chain of order d = depth starting from ``peak`` needs to decay below
+        the bound at the rate ρ_network (:func:`decay_steps`), w the settling window at that peak.
+        Four times the certificate's estimate of the horizon at which the run decides; with
+        ρ_network ∉ (0, 1) (the verdict is then ``unstable``, decided at once) max(H, max κ_ir)
+        plus the minimal window.
+    """
+    start = max(int(horizon), int(max_path_delay))
+    w = settling_window(rho, peak, bound, depth)
+    if not _usable(rho, peak, bound):
+        return int(min(AUTO_MAX_STEPS, start + w))
+    k = decay_steps(max(float(peak), bound), bound, rho, depth)
+    return int(min(AUTO_MAX_STEPS, start + AUTO_CAP_FACTOR * (k + w)))
 
 
 def predict(
@@ -275,7 +428,7 @@ def predict(
     hop_gain: float = 1.0,
     max_path_delay: int = 0,
 ) -> Prediction:
-    """Predict the settling step and the transient peak from the certificate.
+    """Estimate the settling step and the transient peak from the certificate.
 
     Parameters
     ----------
@@ -301,24 +454,14 @@ def predict(
     Prediction
         settling = max(κ_ir max, H + smallest k with peak · C(k, d) ρ^k ≤ bound): the last event
         (at H) re-excites the deepest agent with about the peak initial_error · max(1, hop_gain)^d,
-        which then decays as a Jordan chain of order d. A model, good to a factor.
+        which then decays as a Jordan chain of order d. An estimate (see :class:`Prediction`).
     """
     if not 0.0 < rho < 1.0:
         raise ValueError(f"rho must lie in (0, 1) for a prediction; got {rho!r}")
     g = max(1.0, float(hop_gain))
     peak = float(initial_error) * g ** int(depth)
     d = int(depth)
-    lr = math.log(rho)
-    target = math.log(bound) - math.log(max(peak, 1e-300))
-    k = 0
-    if target < 0:
-        # log C(k, d) + k ln ρ ≤ target; the left side is eventually decreasing: step to its last crossing
-        k = max(0, math.ceil(target / lr))
-        for _ in range(200):
-            lhs = _log_binom(k, d) + k * lr
-            if lhs <= target:
-                break
-            k = k + max(1, math.ceil((lhs - target) / -lr))
+    k = decay_steps(peak, bound, rho, d)
     settle = max(int(max_path_delay), int(horizon) + k)
     return Prediction(
         settling_step=int(settle), transient_bound=peak, decay_rate=float(rho), depth=d, horizon=int(horizon)

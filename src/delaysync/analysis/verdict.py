@@ -7,7 +7,10 @@ paper's limit e_i(k) → 0. A finite run is judged **synchronized** only when no
 overturn it (:func:`verdict_from_errors`): every agent has an error, the bound holds from the
 settling step to T, and it has held for a settling window after the information horizon — the
 last step at which a signal reaches an agent for the first time
-(:mod:`delaysync.analysis.horizon`). One :class:`Verdict` type carries every outcome.
+(:mod:`delaysync.analysis.horizon`) — and the certificate holds: when ρ_network ≥ 1 (a failed
+certificate condition) the verdict is ``unstable`` whatever the errors look like at T, since
+no finite run can show that an unstable error dynamics converges. One :class:`Verdict` type
+carries every outcome; :attr:`Verdict.decided` says whether a longer run could change it.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .horizon import ROUNDOFF_FACTOR, HorizonInfo, roundoff_floor, settling_window
+from .horizon import ROUNDOFF_FACTOR, HorizonInfo, roundoff_floor, settling_window, steps_hint
 
 __all__ = [
     "Verdict",
@@ -27,10 +30,22 @@ __all__ = [
     "is_synchronized",
     "settling_step",
     "STATUSES",
+    "DECIDED",
 ]
 
 #: Every value of :attr:`Verdict.status`.
-STATUSES = ("synchronized", "roundoff", "horizon_short", "not_settled", "above_bound", "no_error_yet", "overflow")
+STATUSES = (
+    "synchronized",
+    "roundoff",
+    "horizon_short",
+    "not_settled",
+    "above_bound",
+    "no_error_yet",
+    "overflow",
+    "unstable",
+)
+#: The statuses no longer run can change (the others name the horizon that would decide: ``steps_needed``).
+DECIDED = ("synchronized", "roundoff", "overflow", "unstable")
 
 
 def error_bound(tolerance: float, reference: np.ndarray) -> float:
@@ -85,9 +100,12 @@ class Verdict:
         One of :data:`STATUSES`: "synchronized"; "roundoff" (the bound lies below the float64
         floor ≈ 100·ε·peak: synchronized to round-off, exit code 1); "horizon_short" (T ends
         before the information horizon plus the settling window); "not_settled" (the bound has
-        not held for the window yet); "above_bound"; "no_error_yet" (T < max κ_ir); "overflow".
+        not held for the window yet); "above_bound"; "no_error_yet" (T < max κ_ir); "overflow";
+        "unstable" (a certificate condition fails, ρ_network ≥ 1: never synchronized, exit 1).
     steps_needed : int or None
-        A horizon at which the verdict can be given, when the run was too short.
+        Undecided verdicts: a horizon at which the run decides (the "run at least R steps" of
+        the message). Synchronized: max(s, H) + window, the shortest horizon that gives this
+        verdict. None for the other decided verdicts.
     window : int
         The settling window (steps the bound must hold after the information horizon).
     information_horizon : int or None
@@ -107,11 +125,17 @@ class Verdict:
     window: int = 0
     information_horizon: int | None = None
     roundoff_floor: float = float("nan")
+    rho: float | None = None
 
     @property
     def exit_code(self) -> int:
-        """0 synchronized, 1 not (also for "synchronized to round-off")."""
+        """0 synchronized, 1 not (also for "synchronized to round-off" and "unstable")."""
         return 0 if self.synchronized else 1
+
+    @property
+    def decided(self) -> bool:
+        """True when no longer run can change the verdict (status in :data:`DECIDED`)."""
+        return self.status in DECIDED
 
     def to_dict(self) -> dict:
         return {
@@ -126,6 +150,8 @@ class Verdict:
             "settling_window": self.window,
             "information_horizon": self.information_horizon,
             "roundoff_floor": self.roundoff_floor,
+            "decided": self.decided,
+            "rho_network": self.rho,
         }
 
 
@@ -165,6 +191,16 @@ def _roundoff_message(floor: float, peak: float, bound: float, final: float) -> 
     )
 
 
+def _unstable_message(rho: float, reason: str | None, final: float, bound: float) -> str:
+    why = reason or f"rho_network = {rho:.6g} >= 1"
+    if "rho_network" not in why:
+        why += f" (rho_network = {rho:.6g})"
+    return (
+        f"unstable: {why}: a certificate condition fails, so no horizon can show that the delayed error "
+        f"dynamics converge (max_i ||e_i(T)|| = {final:.3g}, bound {bound:.3g})"
+    )
+
+
 def verdict_from_errors(
     max_error,
     bound: float,
@@ -173,6 +209,10 @@ def verdict_from_errors(
     *,
     floor: float | None = None,
     tolerance: float = float("nan"),
+    rho: float | None = None,
+    stable: bool | None = None,
+    peak_estimate: float | None = None,
+    reason: str | None = None,
 ) -> Verdict:
     """The verdict of a run from its per-step maximal error (a pure function).
 
@@ -190,30 +230,54 @@ def verdict_from_errors(
         Round-off floor; default :func:`~delaysync.analysis.horizon.roundoff_floor` of the peak.
     tolerance : float, optional
         Recorded in the verdict only.
+    rho : float, optional
+        ρ_network: for the "run at least R steps" hint and the ``unstable`` verdict.
+    stable : bool, optional
+        Whether every certificate condition holds; default ``rho < 1`` (True without ``rho``).
+        False gives ``unstable``, whatever the errors.
+    peak_estimate : float, optional
+        The certificate's estimate of the transient peak (initial error · hop_gain^depth), used
+        by the hint while the run has not yet seen its whole transient.
+    reason : str, optional
+        Which condition failed, for the ``unstable`` message.
 
     Returns
     -------
     Verdict
-        Synchronized when T ≥ max κ_ir, the bound holds from the settling step s to T and
-        T ≥ max(s, H) + window.
+        ``unstable`` when a certificate condition fails; otherwise synchronized when
+        T ≥ max κ_ir, the bound holds from the settling step s to T and T ≥ max(s, H) + window.
+        An undecided verdict's ``steps_needed`` is :func:`~delaysync.analysis.horizon.steps_hint`.
     """
     e = np.asarray(max_error, dtype=float)
     T, H, first, w = e.size - 1, int(horizon.horizon), int(horizon.max_path_delay), int(window)
     need = max(H, first) + w
     peak = _peak(e)
     floor = roundoff_floor(peak) if floor is None else float(floor)
+    r = None if rho is None else float(rho)
+    if stable is None:
+        stable = r is None or r < 1.0  # NaN (a non-finite loop) is not stable either
 
     def out(sync, status, settle, steps, msg):
-        return Verdict(sync, settle, float(bound), float(tolerance), peak, msg, status, steps, w, H, floor)
+        return Verdict(sync, settle, float(bound), float(tolerance), peak, msg, status, steps, w, H, floor, r)
+
+    final = float(e[-1]) if e.size else float("nan")
+    if not stable:
+        return out(False, "unstable", None, None, _unstable_message(float("nan") if r is None else r, reason, final, bound))
+    big = peak if peak_estimate is None or not np.isfinite(peak_estimate) else max(peak, float(peak_estimate))
+    big = big if np.isfinite(big) else float(peak_estimate or 0.0)
+
+    def hint(at_T: float | None = None) -> int:
+        return steps_hint(T, H, first, horizon.depth, r, bound, big, at_T)
 
     if first > T:
+        steps = max(need, hint())
         return out(
             False,
             "no_error_yet",
             None,
-            need,
+            steps,
             f"the horizon T = {T} is shorter than the longest path delay {first}: some agents have no error "
-            f"yet; run at least {need} steps",
+            f"yet; run at least {steps} steps",
         )
     tail = e[first:]
     if not np.isfinite(bound) or not np.all(np.isfinite(tail)):
@@ -229,12 +293,14 @@ def verdict_from_errors(
     s = None if s is None else s + first
     final = float(tail[-1])
     if T < H + w:
-        steps = max(need, (H if s is None else max(s, H)) + w)
+        steps = max(need, (H if s is None else max(s, H)) + w, hint(final if T >= H else None))
         return out(False, "horizon_short", None, steps, _horizon_short_message(horizon, T, w, steps))
     if s is None:
         if floor > bound and final <= floor:
             return out(False, "roundoff", None, None, _roundoff_message(floor, peak, bound, final))
-        return out(False, "above_bound", None, None, f"not synchronized: max_i ||e_i(T)|| = {final:.3g} > {bound:.3g}")
+        msg = f"not synchronized: max_i ||e_i(T)|| = {final:.3g} > {bound:.3g}"
+        steps = hint(final)
+        return out(False, "above_bound", None, steps, msg + (f"; run at least {steps} steps" if r is not None else ""))
     start = max(s, H)
     if T < start + w:
         return out(
@@ -245,7 +311,7 @@ def verdict_from_errors(
             f"not synchronized yet: the bound has held only since k = {s} (it must hold {w} steps after the "
             f"information horizon {H}); run at least {start + w} steps",
         )
-    return out(True, "synchronized", s, None, f"synchronized: max_i ||e_i(T)|| <= {bound:.3g} from step {s} on")
+    return out(True, "synchronized", s, start + w, f"synchronized: max_i ||e_i(T)|| <= {bound:.3g} from step {s} on")
 
 
 def _plain_verdict(errors_final, max_error, bound, tolerance, first_complete) -> Verdict:
@@ -283,6 +349,9 @@ def verdict(
     *,
     horizon: HorizonInfo | None = None,
     rho: float | None = None,
+    stable: bool | None = None,
+    peak_estimate: float | None = None,
+    reason: str | None = None,
 ) -> Verdict:
     """Judge a run from its per-agent final errors, per-step maximum error and undelayed reference.
 
@@ -302,7 +371,10 @@ def verdict(
         overturn (:func:`verdict_from_errors`, what :func:`delaysync.simulate` uses); without
         it the bound alone at T is judged (the 0.1 rule, kept for callers without a tree).
     rho : float, optional
-        ρ_network, for the settling window (:func:`~delaysync.analysis.horizon.settling_window`).
+        ρ_network, for the settling window (:func:`~delaysync.analysis.horizon.settling_window`),
+        the hint and the ``unstable`` verdict (ρ_network ≥ 1).
+    stable, peak_estimate, reason : optional
+        As for :func:`verdict_from_errors`.
     """
     with np.errstate(all="ignore"):
         bound = error_bound(tolerance, reference)
@@ -311,4 +383,14 @@ def verdict(
         return _plain_verdict(errors_final, max_error, bound, tolerance, first_complete)
     peak = _peak(max_error)
     window = settling_window(rho, peak, bound, horizon.depth) if math.isfinite(bound) else settling_window(None, 0, 0)
-    return verdict_from_errors(max_error, bound, horizon, window, tolerance=tolerance)
+    return verdict_from_errors(
+        max_error,
+        bound,
+        horizon,
+        window,
+        tolerance=tolerance,
+        rho=rho,
+        stable=stable,
+        peak_estimate=peak_estimate,
+        reason=reason,
+    )

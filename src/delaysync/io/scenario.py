@@ -116,7 +116,7 @@ class Scenario:
     protocol_options : dict
         The ``[protocol]`` table: ``kind`` and the design options of :func:`delaysync.design`
         or :func:`delaysync.design_heterogeneous`.
-    steps : int
+    steps : int or "auto"
         Horizon T of a run.
     seed : int or None
         Seed of the random initial states.
@@ -154,7 +154,7 @@ class Scenario:
     models: list[Agent] = field(default_factory=list)
     model_index: np.ndarray | None = None
     protocol_options: dict = field(default_factory=dict)
-    steps: int = 200
+    steps: int | str = 200
     seed: int | None = 0
     history: str = "zero"
     tolerance: float = 1e-6
@@ -204,7 +204,7 @@ class Scenario:
         self,
         protocol=None,
         *,
-        steps: int | None = None,
+        steps: int | str | None = None,
         seed=None,
         record=None,
         record_errors=False,
@@ -218,8 +218,9 @@ class Scenario:
         ----------
         protocol : HomogeneousProtocol or HeterogeneousProtocol, optional
             A designed protocol; default :meth:`design`.
-        steps : int, optional
-            Horizon T; default the scenario's ``steps``.
+        steps : int or "auto", optional
+            Horizon T; default the scenario's ``steps`` (``"auto"``: until the verdict is decided,
+            see :func:`delaysync.simulate`).
         seed : int, optional
             Seed of the initial states; default the scenario's ``seed``.
         record, record_errors, progress, memory_limit, engine
@@ -381,7 +382,9 @@ def build_scenario(spec: ScenarioSpec, text: str = "") -> Scenario:
     models = [m.agent(f"models[{i}]") for i, m in enumerate(system.models)]
     exo = system.exosystem.build(agent)
     # a generated network is sized first: refuse before allocating
-    _precheck_memory(spec.network, spec.simulation.steps, agent, models)
+    # steps = "auto" continues from the state, whose memory does not grow with T: sized as a short run
+    steps = spec.simulation.steps
+    _precheck_memory(spec.network, 0 if steps == "auto" else steps, agent, models)
     tree = build_network(spec.network)
     model_index = None if agent is not None else assign_models(tree, [m.labels for m in system.models])
     sim = spec.simulation

@@ -235,7 +235,7 @@ class NetworkSpec:
 class SimulationSpec:
     """The ``[simulation]`` table (``initial`` as written: label → vector)."""
 
-    steps: int = 200
+    steps: int | str = 200  #: an integer, or "auto" (run until the verdict is decided, up to a cap)
     seed: int | None = 0
     history: str = "zero"
     tolerance: float = 1e-6
@@ -245,7 +245,12 @@ class SimulationSpec:
     @classmethod
     def from_table(cls, t, error: type = ScenarioError) -> SimulationSpec:
         check_keys(t, SIM_KEYS, "simulation", error)
-        steps = as_int(t.get("steps", 200), "simulation.steps", low=0, error=error)
+        steps = t.get("steps", 200)
+        if isinstance(steps, str):
+            if steps != "auto":
+                raise error(f"simulation.steps must be an integer ≥ 0 or \"auto\"; got {steps!r}")
+        else:
+            steps = as_int(steps, "simulation.steps", low=0, error=error)
         seed = t.get("seed", 0)
         if seed is not None:
             seed = as_int(seed, "simulation.seed", low=0, error=error)

@@ -47,8 +47,9 @@ class SimulationResult:
     rho_network : float or None
         The exact spectral radius of the delayed closed loop's error dynamics on this network.
     prediction : Prediction or None
-        What the certificate predicts for this run (settling step, transient bound); computed on
-        first access from ``prediction_source`` (the per-hop gain costs a frequency sweep).
+        What the certificate estimates for this run (settling step, transient peak: estimates, not
+        bounds, ``prediction.kind == "estimate"``); computed on first access from
+        ``prediction_source`` (the per-hop gain costs a frequency sweep).
     """
 
     labels: tuple
@@ -162,7 +163,11 @@ class SimulationResult:
         Returns
         -------
         dict
-            Scenario, N, T, protocol, final and peak errors, the verdict and the horizon's numbers.
+            Scenario, N, T, protocol, final and peak errors, the verdict and the horizon's numbers,
+            ``steps_needed`` (the verdict's: a horizon that decides an undecided run; for a
+            synchronized one the shortest horizon giving that verdict) and the certificate's
+            estimates ``predicted_settling_step``, ``predicted_transient_peak`` with
+            ``prediction_kind`` = "estimate".
         """
         out = {
             "scenario": self.scenario_name,
@@ -199,6 +204,9 @@ class SimulationResult:
             "verdict": self.verdict.status,
             "rho_network": None if self.rho_network is None else _num(self.rho_network),
             "predicted_settling_step": None if p is None else p.settling_step,
+            "predicted_transient_peak": None if p is None else _num(p.transient_bound),
+            "prediction_kind": None if p is None else p.kind,
+            "steps_needed": self.verdict.steps_needed,
         }
 
 

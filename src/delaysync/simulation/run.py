@@ -6,12 +6,18 @@ Delayed signals come from ring buffers of length max(κ)+1 and max(κ̂)+1, so m
 O(N · max delay), never O(N · T) unless trajectories are asked for. :func:`simulate` checks the
 options, pairs agents with their controllers, picks an engine from the registry within the
 memory available, runs it and judges the run (:func:`delaysync.analysis.verdict`) against the
-network's information horizon and ρ_network, so that no longer run can overturn the verdict.
+network's information horizon and ρ_network, so that no longer run can overturn the verdict:
+``unstable`` whenever a certificate condition fails (ρ_network ≥ 1), and, when the bound holds at
+T but not yet for a whole settling window, a look-ahead continuation decides it (at most T more
+steps). ``steps="auto"`` continues the run from its state until the verdict is decided, up to a
+cap derived from the certificate (:func:`delaysync.analysis.horizon.auto_cap`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -21,7 +27,8 @@ import numpy as np
 from .._validate import as_float, as_int, as_vector
 from ..analysis import verdict
 from ..analysis.cascade import CascadeCertificate, hop_gain, rho_network
-from ..analysis.horizon import HorizonInfo, Prediction, information_horizon, predict
+from ..analysis.certificate import failed_conditions
+from ..analysis.horizon import WINDOW_MIN, HorizonInfo, Prediction, auto_cap, information_horizon, predict
 from ..closedloop import Group, make_groups
 from ..errors import DelaysyncError, ModelError
 from ..models import Exosystem
@@ -31,9 +38,11 @@ from .engines import EngineInput, EngineOutput, compiled_memory
 from .links import Links, error_floor
 from .result import SimulationResult
 
-__all__ = ["simulate", "initial_states", "default_record", "DEFAULT_RECORD_LIMIT"]
+__all__ = ["simulate", "initial_states", "default_record", "DEFAULT_RECORD_LIMIT", "LOOK_AHEAD_FACTOR"]
 
 DEFAULT_RECORD_LIMIT = 50  #: "all" trajectories are recorded by default only up to this many agents
+#: A look-ahead continues a run by at most this many times its horizon T (so it at most doubles the work).
+LOOK_AHEAD_FACTOR = 1
 
 
 @dataclass(frozen=True)
@@ -202,14 +211,51 @@ def _prediction(groups, cascade, horizon: HorizonInfo, max_error: np.ndarray, bo
     return predict(rho, horizon.depth, horizon.horizon, bound, e0, gain, horizon.max_path_delay)
 
 
-def _judge(tree: Tree, groups: list[Group], out: EngineOutput, reference: np.ndarray, tolerance: float) -> _Judged:
-    """The verdict against the information horizon and the settling window from ρ_network."""
+def _design_checks(protocol):
+    """The design certificate of ``protocol`` (computed once per protocol object: a sweep reuses one)."""
+    cached = getattr(protocol, "_delaysync_design_certificate", None)
+    if cached is not None:
+        return cached
+    cert = protocol.design_certificate() if hasattr(protocol, "design_certificate") else None
+    try:
+        object.__setattr__(protocol, "_delaysync_design_certificate", cert)
+    except (AttributeError, TypeError):  # pragma: no cover - a protocol with __slots__
+        pass
+    return cert
+
+
+def _stability(tree: Tree, protocol, cascade: CascadeCertificate) -> tuple[bool, str | None]:
+    """Whether every certificate condition holds on this network, and which fail (``delaysync check``'s)."""
+    failed = [] if cascade.rho_network < 1.0 else [f"rho_network = {cascade.rho_network:.6g} >= 1"]
+    design = _design_checks(protocol)
+    if design is not None:
+        dbar = float(np.max(np.abs(1.0 - np.asarray(tree.coefficients, dtype=float))))
+        failed = failed_conditions(design, dbar * design.rho_A, cascade.rho_network)
+    if not failed:
+        return True, None
+    worst = f"agent {cascade.worst_agent}'s local loop, c = {cascade.worst_coefficient:.4g}"
+    return False, "; ".join(failed) + (f"; {worst}" if cascade.rho_network >= 1.0 else "")
+
+
+def _judge(tree: Tree, groups: list[Group], out: EngineOutput, reference: np.ndarray, tolerance: float, protocol=None):
+    """The verdict against the certificate, the information horizon and the settling window from ρ_network."""
     hinfo = information_horizon(tree)
     cascade = rho_network(tree, groups)
-    v = verdict(
-        out.errors_final, out.max_error, reference, tolerance, tree.path_delays, horizon=hinfo, rho=cascade.rho_network
+    stable, reason = (cascade.rho_network < 1.0, None) if protocol is None else _stability(tree, protocol, cascade)
+    rho = cascade.rho_network
+    kw = dict(horizon=hinfo, rho=rho, stable=stable, reason=reason)
+    v = verdict(out.errors_final, out.max_error, reference, tolerance, tree.path_delays, **kw)
+    pred = functools.lru_cache(maxsize=1)(
+        functools.partial(_prediction, groups, cascade, hinfo, out.max_error, v.bound)
     )
-    return _Judged(v, hinfo, cascade, functools.partial(_prediction, groups, cascade, hinfo, out.max_error, v.bound))
+    if not v.decided and 0.0 < rho < 1.0:
+        p = pred()  # the hint needs the certificate's estimate of a transient not yet seen
+        if p is not None:
+            v = verdict(
+                out.errors_final, out.max_error, reference, tolerance, tree.path_delays,
+                peak_estimate=p.transient_bound, **kw,
+            )  # fmt: skip
+    return _Judged(v, hinfo, cascade, pred)
 
 
 def _make_result(tree, protocol, opt, inp: EngineInput, out: EngineOutput, j: _Judged, secs, rec_idx, yr):
@@ -266,8 +312,9 @@ def simulate(
     links=None,
     keep_state: bool = False,
     resume_from=None,
+    look_ahead: bool = True,
 ) -> SimulationResult:
-    """Simulate the delayed closed loop for ``steps`` steps.
+    """Simulate the delayed closed loop for ``steps`` steps (or until its verdict is decided).
 
     Parameters
     ----------
@@ -277,8 +324,18 @@ def simulate(
         Designed beforehand from the agent models alone.
     exosystem : Exosystem
         The reference generator (homogeneous: the agents' own A and C, paper eq. (5)).
-    steps : int
-        Horizon T; k = 0 .. T.
+    steps : int or "auto"
+        Horizon T; k = 0 .. T. ``"auto"``: run until the verdict is decided (synchronized,
+        round-off, unstable or overflow; :attr:`Verdict.decided`), continuing the run from its
+        state (``keep_state``/``resume_from``, bit for bit one run) from the shortest horizon that
+        could decide, max(H, max κ_ir) + max(10, depth + 1), towards the verdict's
+        ``steps_needed``, but never past the cap :func:`~delaysync.analysis.horizon.auto_cap`:
+        max(H, max κ_ir) + 4 · (k + w), with k the steps a Jordan chain of order depth needs to
+        decay at the rate ρ_network from the transient peak (the larger of the one seen and the
+        certificate's estimate initial error · hop_gain^depth) to the bound, and w the settling
+        window at that peak; at most 10⁷ steps. ``result.steps`` is the horizon reached and
+        ``result.extra["steps_auto"]`` holds the cap. Ideal links only. With recordings the run
+        is made once more from k = 0 to that horizon, recording.
     agents : optional
         Heterogeneous: mapping label → Agent, or (models, model_index per internal agent).
     initial : mapping label → state, optional
@@ -305,7 +362,27 @@ def simulate(
         history with a shorter horizon: this run continues it from its last step to ``steps``, with
         the same engine, and gives bit for bit what one run to ``steps`` gives (initial states are
         the state's; recordings are refused, they would cover only the continued steps).
+    look_ahead : bool
+        When the bound holds at T, T is past the information horizon, but the bound has not yet
+        held for the whole settling window (the verdict would be ``not_settled``), continue the
+        run (from its state with ``keep_state``, else once more from k = 0, without recordings) to
+        max(s, H) + window — at most T more steps — and give the verdict that decides: the
+        reported horizon, errors and recordings stay those of T. False: judge [0, T] alone.
+
+    Returns
+    -------
+    SimulationResult
+        ``verdict.status`` is ``unstable`` whenever a certificate condition fails
+        (ρ_network ≥ 1), whatever the errors at T.
     """
+    args = dict(
+        agents=agents, initial=initial, seed=seed, history=history, tolerance=tolerance, initial_scale=initial_scale,
+        memory_limit=memory_limit, links=links,
+    )  # fmt: skip
+    if isinstance(steps, str) and steps == "auto":
+        return _simulate_auto(
+            tree, protocol, exosystem, args, record, record_errors, progress, engine, keep_state, resume_from
+        )
     opt = _check_options(steps, seed, history, tolerance)
     lk = None if links is None else Links.from_table(links)
     groups = make_groups(tree, protocol, agents)
@@ -326,10 +403,94 @@ def simulate(
     t0 = time.perf_counter()
     out = _run_engine(name, engine, inp, spec, need, limit)
     secs = time.perf_counter() - t0 - out.setup_seconds  # allocating the engine's buffers is start-up
-    j = _judge(tree, groups, out, inp.reference, opt.tolerance)
+    j = _judge(tree, groups, out, inp.reference, opt.tolerance, protocol)
+    if look_ahead and ideal and j.verdict.status == "not_settled":
+        j = dataclasses.replace(j, verdict=_look_ahead(j.verdict, opt.steps, out, (tree, protocol, exosystem), args))
     res = _make_result(tree, protocol, opt, inp, out, j, secs, rec_idx, yr)
     res.engine_state = out.state
     return res if lk is None else _with_links(res, lk, out)
+
+
+def _look_ahead(v, T: int, out: EngineOutput, system: tuple, args: dict):
+    """Decide a ``not_settled`` verdict at T by continuing the run to max(s, H) + window (≤ 2T).
+
+    The continuation gives bit for bit the errors of one longer run; its verdict on [0, T_L] is
+    the one no longer run overturns, and the bound's holding on [T, T_L] is checked, not assumed.
+    """
+    target = int(v.steps_needed)
+    if target - T > LOOK_AHEAD_FACTOR * max(T, 1):
+        return v
+    try:
+        ext = simulate(
+            *system, target, **args, engine=out.engine, resume_from=out.state, look_ahead=False
+        )  # fmt: skip
+    except DelaysyncError:  # e.g. the longer run does not fit in memory now: the verdict stays undecided
+        return v
+    lv = ext.verdict
+    if lv.status == "synchronized":
+        return dataclasses.replace(
+            lv,
+            message=(
+                f"{lv.message} (checked by continuing the run to k = {target}: the bound held "
+                f"{lv.window} steps after max(s, H) = {target - lv.window})"
+            ),
+        )
+    broke = np.flatnonzero(~(ext.max_error[T + 1 :] <= v.bound))
+    at = f" but not at k = {T + 1 + int(broke[0])}" if broke.size else ""
+    steps = max(target + 1, lv.steps_needed or 0)
+    return dataclasses.replace(
+        v,
+        steps_needed=steps,
+        message=f"not synchronized yet: the bound holds at T = {T}{at} (checked by continuing the run); "
+        f"run at least {steps} steps",
+    )
+
+
+def _auto_cap_of(res: SimulationResult) -> int:
+    """:func:`auto_cap` from a result: its horizon, ρ_network and the larger of its peak and the estimate."""
+    h, p = res.horizon_info, res.prediction
+    peak = res.transient_peak if np.isfinite(res.transient_peak) else 0.0
+    if p is not None and np.isfinite(p.transient_bound):
+        peak = max(peak, p.transient_bound)
+    return auto_cap(h.horizon, h.max_path_delay, h.depth, res.rho_network, res.bound, peak)
+
+
+def _simulate_auto(tree, protocol, exosystem, args, record, record_errors, progress, engine, keep_state, resume_from):
+    """``simulate(steps="auto")``: continue from the state until the verdict is decided or the cap is reached."""
+    lk = None if args["links"] is None else Links.from_table(args["links"])
+    if lk is not None and not lk.ideal:
+        raise DelaysyncError(
+            "simulation.steps = 'auto' needs ideal links: on non-ideal links the result is an error floor, "
+            "which no horizon decides; give an integer number of steps"
+        )
+    if resume_from is not None:
+        raise DelaysyncError("resume_from: give an integer simulation.steps to continue a run, not 'auto'")
+    if not isinstance(tree, Tree):
+        raise DelaysyncError(f"tree must be a delaysync Tree; got {type(tree).__name__}")
+    h = information_horizon(tree)
+    T = max(h.horizon, h.max_path_delay) + max(WINDOW_MIN, h.depth + 1)
+    res = simulate(tree, protocol, exosystem, T, **args, progress=progress, engine=engine, keep_state=True,
+                   look_ahead=False)  # fmt: skip
+    cap, segments = _auto_cap_of(res), 1
+    while not res.verdict.decided and res.steps < cap:
+        want = res.verdict.steps_needed or 0
+        stride = max(res.settling_window, math.ceil(res.steps / 2))
+        nxt = min(cap, want if want > res.steps else res.steps + stride, res.steps + stride)
+        nxt = max(nxt, res.steps + 1)
+        res = simulate(tree, protocol, exosystem, nxt, **args, progress=progress, engine=res.engine, keep_state=True,
+                       resume_from=res.engine_state, look_ahead=False)  # fmt: skip
+        segments += 1
+        cap = max(cap, _auto_cap_of(res))
+    if record is not None or record_errors:  # continuations record nothing: one more run, recording
+        res = simulate(tree, protocol, exosystem, res.steps, **args, record=record, record_errors=record_errors,
+                       engine=res.engine, keep_state=keep_state, look_ahead=False)  # fmt: skip
+    elif not keep_state:
+        res.engine_state = None
+    if not res.verdict.decided:
+        res.message = f"{res.message} (steps = 'auto' stopped at its cap {cap})"
+        res.verdict = dataclasses.replace(res.verdict, message=res.message)
+    res.extra["steps_auto"] = {"cap": int(cap), "segments": segments, "decided": res.verdict.decided}
+    return res
 
 
 def _outputs(C: np.ndarray, xr: np.ndarray) -> np.ndarray:
