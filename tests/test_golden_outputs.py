@@ -15,6 +15,8 @@ from delaysync.cli import main
 GOLDEN = Path(__file__).parent / "golden"
 SCENARIOS = [f"paper-ex{e}-case{c}" for e in (1, 2) for c in (1, 2, 3)]
 IGNORED = {"simulate_seconds", "setup_seconds", "version"}
+#: keys that ``run --json`` gained after the goldens (issue 17: the verdict's hint and the labelled estimates)
+ADDED = {"steps_needed", "predicted_transient_peak", "prediction_kind"}
 
 
 @pytest.fixture(autouse=True)
@@ -28,7 +30,9 @@ def fresh_process(monkeypatch):
 
 def assert_close(want, got, where="") -> None:
     if isinstance(want, dict):
-        assert isinstance(got, dict) and set(want) - IGNORED == set(got) - IGNORED, (where, set(want) ^ set(got))
+        new = ADDED if where.startswith("run ") and "." not in where else set()
+        ok = isinstance(got, dict) and set(want) - IGNORED == set(got) - IGNORED - new
+        assert ok, (where, set(want) ^ set(got))
         for k in want:
             if k not in IGNORED:
                 assert_close(want[k], got[k], f"{where}.{k}")

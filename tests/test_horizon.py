@@ -222,7 +222,13 @@ def test_a_synchronized_verdict_survives_a_four_times_longer_run(tree, T, seed, 
     res = simulate(tree, PROTOCOL, EXO, 4 * T, seed=seed, history=history, engine="numpy")
     direct = simulate(tree, PROTOCOL, EXO, T, seed=seed, history=history, engine="numpy")  # simulate's own verdict
     prefix = _verdict(tree, res, T)
-    assert (direct.verdict.status, direct.settling_step) == (prefix.status, prefix.settling_step)
+    if prefix.status == "not_settled" and prefix.steps_needed <= 2 * T:
+        # simulate looks ahead to max(s, H) + w (at most 2T): the verdict of that longer prefix decides
+        ahead = _verdict(tree, res, prefix.steps_needed)
+        want = ("synchronized", ahead.settling_step) if ahead.synchronized else ("not_settled", None)
+    else:
+        want = (prefix.status, prefix.settling_step)
+    assert (direct.verdict.status, direct.settling_step) == want
     if direct.synchronized:
         assert res.synchronized and res.settling_step == direct.settling_step
     for t in (T, (3 * T) // 2, 2 * T):  # three horizons from one run: a causal run's prefix is the shorter run

@@ -76,8 +76,9 @@ def test_issue_case_short_horizon_is_not_synchronized_long_is(tmp_path, capsys, 
 def test_human_output_prints_predicted_and_observed(capsys):
     code, out = _run(capsys, "run", "paper-ex1-case3")
     assert code == 0
-    line = next(ln for ln in out.out.splitlines() if "predicted:" in ln)
-    assert "settling step" in line and "observed: settling step 75" in line and "transient peak" in line
+    line = next(ln for ln in out.out.splitlines() if "estimated (not a bound):" in ln)  # issue 17: estimates
+    assert "settling step ~" in line and "observed: settling step 75" in line and "transient peak ~" in line
+    assert "<=" not in line  # the transient number is no bound: it is never printed as one
     assert "information horizon H = 14" in out.out
 
 

@@ -277,12 +277,14 @@ def run_trial(ctx: Context, t: int) -> TrialRow:
             links=p.links,
             keep_state=p.links is None,
             resume_from=resume,
+            look_ahead=False,  # the sweep's own extension rule decides (its rows stay those of 0.2)
         )
         state = res.engine_state
         fe, peak = res.max_error_final, res.transient_peak
         roundoff = res.verdict.status == "roundoff"
+        unstable = res.verdict.status == "unstable"  # a failed certificate: no horizon changes it
         # on non-ideal links the floor is the result: a longer horizon would not remove it
-        if res.synchronized or roundoff or ext >= sw.max_extensions or not np.isfinite(fe) or p.links:
+        if res.synchronized or roundoff or unstable or ext >= sw.max_extensions or not np.isfinite(fe) or p.links:
             break
         ext, needed = ext + 1, res.verdict.steps_needed or 0
     w = tree.weight[1:] if tree.n_agents > 1 else np.array([np.nan])
