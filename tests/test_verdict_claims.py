@@ -21,6 +21,7 @@ import os
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, event, given, settings
+from verdict_cases import EXO, cases, hidden, run, scaled
 
 from delaysync import simulate
 from delaysync.analysis.cascade import rho_network
@@ -29,8 +30,6 @@ from delaysync.analysis.verdict import DECIDED, STATUSES, verdict_from_errors
 from delaysync.cli import main
 from delaysync.closedloop import make_groups
 from delaysync.io.scenario import load_scenario
-
-from verdict_cases import EXO, cases, hidden, run, scaled
 
 EXAMPLES = int(os.environ.get("DELAYSYNC_VERDICT_EXAMPLES", "0")) or 30
 PAPER = load_scenario("paper-ex1-case3")
@@ -127,9 +126,10 @@ def test_auto_decides_and_equals_one_run(kind, steps):
         need = res.verdict.steps_needed
         assert need <= res.steps
         before = simulate(PAPER.tree, protocol, EXO, need - 1, seed=3, engine="numpy", look_ahead=False)
-        assert not before.verdict.decided and simulate(
-            PAPER.tree, protocol, EXO, need, seed=3, engine="numpy", look_ahead=False
-        ).synchronized
+        assert (
+            not before.verdict.decided
+            and simulate(PAPER.tree, protocol, EXO, need, seed=3, engine="numpy", look_ahead=False).synchronized
+        )
 
 
 def test_auto_in_toml_and_cli(tmp_path, capsys):

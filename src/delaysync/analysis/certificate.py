@@ -151,7 +151,9 @@ def failed_conditions(design, max_dbar_rho: float, rho_net: float) -> list[str]:
     for m in design.models or ():
         checks.append((f"model {m.model}: max |G - G_target|", m.tf_deviation, 1e-6))
         checks.append((f"model {m.model}: hidden modes' spectral radius", m.hidden_spectral_radius, 1.0))
-    return [f"{name} = {value:.6g} >= {limit:g}" for name, value, limit in checks if value is not None and not value < limit]
+    return [
+        f"{name} = {value:.6g} >= {limit:g}" for name, value, limit in checks if value is not None and not value < limit
+    ]
 
 
 def _conditions_met(design, max_dbar_rho: float, rho_net: float) -> bool:

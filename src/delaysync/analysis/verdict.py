@@ -262,7 +262,9 @@ def verdict_from_errors(
 
     final = float(e[-1]) if e.size else float("nan")
     if not stable:
-        return out(False, "unstable", None, None, _unstable_message(float("nan") if r is None else r, reason, final, bound))
+        return out(
+            False, "unstable", None, None, _unstable_message(float("nan") if r is None else r, reason, final, bound)
+        )
     big = peak if peak_estimate is None or not np.isfinite(peak_estimate) else max(peak, float(peak_estimate))
     big = big if np.isfinite(big) else float(peak_estimate or 0.0)
 

@@ -248,7 +248,7 @@ class SimulationSpec:
         steps = t.get("steps", 200)
         if isinstance(steps, str):
             if steps != "auto":
-                raise error(f"simulation.steps must be an integer ≥ 0 or \"auto\"; got {steps!r}")
+                raise error(f'simulation.steps must be an integer ≥ 0 or "auto"; got {steps!r}')
         else:
             steps = as_int(steps, "simulation.steps", low=0, error=error)
         seed = t.get("seed", 0)
