@@ -28,14 +28,14 @@ from collections import Counter
 
 import numpy as np
 from hypothesis import HealthCheck, given, settings
+from verdict_cases import cases, run
 
 from delaysync.analysis.cascade import rho_network
 from delaysync.closedloop import make_groups
 from delaysync.io.scenario import load_scenario
 
-from verdict_cases import cases, run
-
 ROWS: list[dict] = []
+HINT_KEYS = ("kind", "T", "rho", "status", "hint", "hint_status")
 
 
 def one(case: dict) -> dict:
@@ -101,9 +101,7 @@ def summarize(rows: list[dict]) -> dict:
         "undecided_at_T": len(hint),
         "hint_decides": sum(r["hint_decided"] for r in hint),
         "hint_decides_rate": sum(r["hint_decided"] for r in hint) / max(len(hint), 1),
-        "hint_failures": [
-            {k: r[k] for k in ("kind", "T", "rho", "status", "hint", "hint_status")} for r in hint if not r["hint_decided"]
-        ][:20],
+        "hint_failures": [{k: r[k] for k in HINT_KEYS} for r in hint if not r["hint_decided"]][:20],
         "hint_over_needed": _quantiles([r["hint_over_needed"] for r in hint if "hint_over_needed" in r]),
         "auto_decides": sum(r["auto_decided"] for r in rows),
         "auto_decides_rate": sum(r["auto_decided"] for r in rows) / max(n, 1),
@@ -139,9 +137,9 @@ def main(argv=None) -> int:
     ap.add_argument("--out")
     args = ap.parse_args(argv)
 
-    @settings(
-        max_examples=args.examples, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True, database=None
-    )
+    quiet = list(HealthCheck)
+
+    @settings(max_examples=args.examples, deadline=None, suppress_health_check=quiet, derandomize=True, database=None)
     @given(case=cases())
     def campaign(case):
         ROWS.append(one(case))

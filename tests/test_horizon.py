@@ -321,5 +321,5 @@ def test_predicted_settling_step_within_a_factor_of_observed(case):
     )
     assert v.synchronized
     assert v.settling_step / 3 <= p.settling_step <= 3 * v.settling_step
-    assert p.transient_bound >= res.transient_peak  # the per-hop gain bounds the growth
+    assert p.transient_bound >= res.transient_peak  # on these trees; an estimate, no bound (issue 17)
     assert p.to_dict()["decay_rate"] == cert.rho_network
