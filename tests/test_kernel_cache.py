@@ -135,3 +135,31 @@ def test_the_shared_tmp_fallback_planted_by_another_user_is_refused(tmp_path, mo
 def test_kernel_dir_uses_a_safe_existing_folder(kdir):
     kdir.mkdir(mode=0o755)
     assert kernel_cache.kernel_dir() == kdir
+
+
+NUMBA_SOURCE = """
+import numba
+
+@numba.njit("float64(float64)", cache=True)
+def twice(x):
+    return 2.0 * x
+"""
+
+
+@pytest.mark.parametrize("which", [".nbc", ".nbi"])
+def test_a_truncated_numba_cache_file_is_deleted_and_the_kernel_recompiled(kdir, which):
+    """Issue 17: a cut-off cache pickle (disk full, a killed copy) made every later run exit 2
+    ("pickle data was truncated") and a sweep exit 3. The bad entry is deleted and rebuilt."""
+    mod = kernel_cache.load_module(NUMBA_SOURCE, "dsk_trunc.py", "_delaysync_test_trunc")
+    assert mod.twice(3.0) == 6.0
+    cached = sorted((kdir / "__pycache__").glob(f"dsk_trunc.*{which}"))
+    assert cached, "numba wrote no cache file"
+    for f in cached:
+        data = f.read_bytes()
+        f.write_bytes(data[: len(data) // 3])
+    mod = kernel_cache.load_module(NUMBA_SOURCE, "dsk_trunc.py", "_delaysync_test_trunc")
+    assert mod.twice(4.0) == 8.0
+    for f in cached:  # rewritten whole by the recompilation
+        assert f.exists() and f.stat().st_size > 0
+    mod = kernel_cache.load_module(NUMBA_SOURCE, "dsk_trunc.py", "_delaysync_test_trunc")  # and loads again
+    assert mod.twice(1.0) == 2.0

@@ -16,7 +16,9 @@ runs as the user, so (issue 10, item 1):
   (an edited module, a planted symlink), which also changes the source stamp numba keys its cache
   on, so stale machine code is recompiled rather than loaded.
 
-numba's own cache files are trusted because nobody else can write the folder; a ``NUMBA_CACHE_DIR``
+numba's own cache files are trusted because nobody else can write the folder; when loading a module
+fails and it has cache entries (a truncated pickle, issue 17), they are deleted and the module is
+compiled afresh, once; a ``NUMBA_CACHE_DIR``
 set by the user moves them elsewhere, under the user's responsibility.
 """
 
@@ -143,12 +145,37 @@ def load_module(src: str, file_name: str, module_name: str) -> types.ModuleType:
             raise DelaysyncError(
                 f"compiled engine: cannot write kernel {str(path)!r} ({exc.strerror or exc}; set {KERNEL_DIR_ENV})"
             ) from None
+    code = compile(src, str(path), "exec")
+    try:
+        return _exec_module(code, path, module_name)
+    except Exception:
+        # a corrupt cache entry (a pickle cut off by a full disk or a killed copy) fails every later
+        # load the same way: delete this module's entries and compile afresh, once (issue 17)
+        if not _purge_numba_cache(path):
+            raise
+    return _exec_module(code, path, module_name)
+
+
+def _exec_module(code, path: Path, module_name: str) -> types.ModuleType:
     mod = types.ModuleType(module_name)
     mod.__file__ = str(path)
     sys.modules[module_name] = mod
     try:
-        exec(compile(src, str(path), "exec"), mod.__dict__)  # eager signatures: compiles, or loads numba's cache
+        exec(code, mod.__dict__)  # eager signatures: compiles, or loads numba's cache
     except BaseException:
         sys.modules.pop(module_name, None)
         raise
     return mod
+
+
+def _purge_numba_cache(path: Path) -> bool:
+    """Delete numba's cache files (index ``.nbi``, data ``.nbc``) of the module ``path``; True if any were there."""
+    found = False
+    for f in (path.parent / "__pycache__").glob(f"{path.stem}.*"):
+        if f.suffix in (".nbi", ".nbc"):
+            found = True
+            try:
+                f.unlink()
+            except FileNotFoundError:  # removed meanwhile by another run
+                pass
+    return found
