@@ -7,6 +7,8 @@ writes reads back to the same values.
 
 from __future__ import annotations
 
+import os
+import stat
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -16,7 +18,10 @@ import tomli_w
 
 from ..errors import ScenarioError
 
-__all__ = ["builtin_files", "builtin_text", "check_keys", "dump_toml", "parse_toml", "read_toml_source"]
+__all__ = ["builtin_files", "builtin_text", "check_keys", "dump_toml", "parse_toml", "read_regular_text", "read_toml_source"]
+
+#: Largest scenario or sweep file read (bytes): the largest sensible one is a few hundred KiB.
+MAX_TOML_BYTES = 16 * 2**20
 
 #: The package folder holding the built-in TOML files (``scenarios/``, ``sweeps/``).
 BUILTIN = "builtin"
@@ -44,15 +49,43 @@ def read_toml_source(source, folder: str, what: str, error: type, hint: str) -> 
     """
     p = Path(str(source))
     if p.suffix == ".toml" or p.exists():
-        try:
-            return p.read_text(encoding="utf-8"), p.stem
-        except FileNotFoundError:
-            raise error(f"{what}: file {str(source)!r} not found") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise error(f"{what}: cannot read {str(source)!r} ({exc})") from None
+        return read_regular_text(p, what, error), p.stem
     if str(source) in builtin_files(folder):
         return builtin_text(folder, str(source)), str(source)
     raise error(f"{what}: {str(source)!r} is neither a file nor a built-in {what} ({hint})")
+
+
+def read_regular_text(path, what: str, error: type = ScenarioError, cap: int = MAX_TOML_BYTES) -> str:
+    """The UTF-8 text of the regular file ``path``, at most ``cap`` bytes, else a one-line ``error``.
+
+    A device (``/dev/zero``), a FIFO or a socket is refused without reading it: it is opened
+    non-blocking (a FIFO without a writer would block the open) and checked with ``fstat`` on the
+    open descriptor, so what is checked is what is read. At most ``cap + 1`` bytes are read, so a
+    file growing meanwhile cannot exhaust memory either (issue 17).
+    """
+    name = str(path)
+    try:
+        fd = os.open(name, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except FileNotFoundError:
+        raise error(f"{what}: file {name!r} not found") from None
+    except OSError as exc:
+        raise error(f"{what}: cannot read {name!r} ({exc.strerror or exc})") from None
+    with os.fdopen(fd, "rb") as fh:
+        try:
+            st = os.fstat(fd)
+            if not stat.S_ISREG(st.st_mode):
+                raise error(f"{what}: {name!r} is not a regular file")
+            if st.st_size > cap:
+                raise error(f"{what}: file {name!r} is larger than {cap // 2**20} MiB ({st.st_size} bytes)")
+            data = fh.read(cap + 1)
+        except OSError as exc:
+            raise error(f"{what}: cannot read {name!r} ({exc.strerror or exc})") from None
+    if len(data) > cap:
+        raise error(f"{what}: file {name!r} is larger than {cap // 2**20} MiB")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise error(f"{what}: cannot read {name!r} (not UTF-8: {exc.reason} at byte {exc.start})") from None
 
 
 def parse_toml(text: str, what: str, error: type = ScenarioError) -> dict:

@@ -11,13 +11,18 @@ from __future__ import annotations
 import csv
 import io
 import json
+import os
 from pathlib import Path
 
 from ..io.files import atomic_write, atomic_write_text
+from ..io.toml import read_regular_text
 from .row import COLUMNS, TrialRow
 from .schema import SweepError
 
 __all__ = ["meta_path", "read_meta", "read_table", "write_meta", "write_table"]
+
+#: Largest results table ``--resume`` reads (bytes; a row is about 300 bytes).
+MAX_TABLE_BYTES = 2**30
 
 
 def meta_path(path: Path) -> Path:
@@ -32,8 +37,8 @@ def write_meta(path: Path, meta: dict) -> None:
 def read_meta(path: Path) -> dict:
     """The fingerprint of an existing table (bad input when missing or unreadable)."""
     try:
-        meta = json.loads(meta_path(path).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+        meta = json.loads(read_regular_text(meta_path(path), "--resume", SweepError))
+    except ValueError:  # SweepError included: missing, not a regular file, too large, not JSON
         raise SweepError(f"--resume: {str(meta_path(path))!r} is missing or unreadable") from None
     if not isinstance(meta, dict):
         raise SweepError(f"--resume: {str(meta_path(path))!r} is not a delaysync sweep fingerprint")
@@ -75,22 +80,22 @@ def write_table(path: Path, rows: dict[int, TrialRow], lines: dict[int, str] | N
 
 def read_table(path: Path) -> dict[int, TrialRow]:
     """Rows of an existing table, keyed by trial id ({} when there is no table)."""
-    try:
-        with open(path, encoding="utf-8", newline="") as fh:
-            rd = csv.DictReader(fh)
-            if tuple(rd.fieldnames or ()) != COLUMNS:
-                raise SweepError(f"--resume: {str(path)!r} is not a delaysync sweep table (its header differs)")
-            rows: dict[int, TrialRow] = {}
-            for line, r in enumerate(rd, start=2):
-                try:
-                    row = TrialRow.from_csv(r)
-                except (TypeError, ValueError):
-                    raise SweepError(f"--resume: {str(path)!r} line {line} is malformed") from None
-                if row.trial in rows:
-                    raise SweepError(f"--resume: {str(path)!r} holds trial {row.trial} twice")
-                rows[row.trial] = row
-            return rows
-    except FileNotFoundError:
+    if not os.path.lexists(path):
         return {}
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SweepError(f"--resume: cannot read {str(path)!r} ({exc})") from None
+    text = read_regular_text(path, "--resume", SweepError, cap=MAX_TABLE_BYTES)
+    rd = csv.DictReader(io.StringIO(text, newline=""))
+    try:
+        if tuple(rd.fieldnames or ()) != COLUMNS:
+            raise SweepError(f"--resume: {str(path)!r} is not a delaysync sweep table (its header differs)")
+        rows: dict[int, TrialRow] = {}
+        for line, r in enumerate(rd, start=2):
+            try:
+                row = TrialRow.from_csv(r)
+            except (TypeError, ValueError):
+                raise SweepError(f"--resume: {str(path)!r} line {line} is malformed") from None
+            if row.trial in rows:
+                raise SweepError(f"--resume: {str(path)!r} holds trial {row.trial} twice")
+            rows[row.trial] = row
+    except csv.Error as exc:  # a NUL byte, a field over csv's size limit
+        raise SweepError(f"--resume: {str(path)!r} is malformed ({exc})") from None
+    return rows
