@@ -10,10 +10,10 @@ import os
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 
 from delaysync.cli import main
+
 
 def _builtin(name: str = "paper-ex1-case1") -> str:
     from delaysync.io.scenario import builtin_text
@@ -60,3 +60,109 @@ def test_an_oversized_scenario_file_is_refused(tmp_path, capsys):
     ok.write_text(_builtin())
     code, o = _cli(capsys, "check", ok)
     assert code == 0, o.err
+
+
+# -- the memory check honours RLIMIT_AS and cgroup limits ----------------------------------------------
+
+BIG = """
+name = "big"
+[agent]
+A = [[0.5, 1.0, 1.0], [0.0, 0.8660254037844386, -0.5], [0.0, 0.5, 0.8660254037844386]]
+B = [[1.0], [1.0], [0.0]]
+C = [[1.0, 0.0, 1.0]]
+[exosystem]
+A = [[0.5, 1.0, 1.0], [0.0, 0.8660254037844386, -0.5], [0.0, 0.5, 0.8660254037844386]]
+C = [[1.0, 0.0, 1.0]]
+x0 = [0.3, 0.1, 0.1]
+[network]
+generator = "random"
+agents = 4000000
+delay = [1, 40]
+[protocol]
+kind = "partial-state"
+K = [[0.0695, 1.7625, 1.2051]]
+H = [[1.4327], [0.4143], [0.6993]]
+[simulation]
+steps = 100
+"""
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="RLIMIT_AS and /proc are Linux's")
+def test_a_run_over_rlimit_as_is_refused_up_front(tmp_path):
+    """Under `ulimit -v 3000000` this 4-million-agent run exited 3 (MemoryError) after 25 s."""
+    import resource
+
+    f = tmp_path / "big.toml"
+    f.write_text(BIG)
+    limit = 3 * 2**30
+
+    def cap():
+        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+
+    p = subprocess.run(
+        [sys.executable, "-m", "delaysync", "run", str(f), "--engine", "numpy", "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        preexec_fn=cap,
+    )
+    assert p.returncode == 2, p.stderr
+    assert "GiB" in p.stderr and "available" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+def _fake_cgroup(tmp_path, monkeypatch, proc_lines: str, files: dict):
+    from delaysync.simulation import memory
+
+    root = tmp_path / "cgroup"
+    for rel, text in files.items():
+        (root / rel).parent.mkdir(parents=True, exist_ok=True)
+        (root / rel).write_text(text)
+    proc = tmp_path / "proc_cgroup"
+    proc.write_text(proc_lines)
+    monkeypatch.setattr(memory, "CGROUP_ROOT", str(root))
+    monkeypatch.setattr(memory, "PROC_CGROUP", str(proc))
+    return memory
+
+
+def test_cgroup_v2_limit_counts(tmp_path, monkeypatch):
+    m = _fake_cgroup(
+        tmp_path,
+        monkeypatch,
+        "0::/job/step\n",
+        {
+            "job/memory.max": f"{6 * 2**30}\n",
+            "job/memory.current": f"{1 * 2**30}\n",
+            "job/step/memory.max": "max\n",
+            "job/step/memory.current": f"{2**20}\n",
+        },
+    )
+    assert m.cgroup_available() == 5 * 2**30  # the tightest level: the parent's 6 GiB minus its 1 GiB
+    assert m.available_memory() <= 5 * 2**30
+
+
+def test_cgroup_v1_limit_counts(tmp_path, monkeypatch):
+    m = _fake_cgroup(
+        tmp_path,
+        monkeypatch,
+        "4:memory:/box\n0::/\n",
+        {
+            "memory/box/memory.limit_in_bytes": f"{2 * 2**30}\n",
+            "memory/box/memory.usage_in_bytes": f"{2**29}\n",
+            "memory/memory.limit_in_bytes": "9223372036854771712\n",  # v1's "unlimited"
+            "memory/memory.usage_in_bytes": f"{2**33}\n",
+        },
+    )
+    assert m.cgroup_available() == 2 * 2**30 - 2**29
+
+
+def test_no_cgroup_files_means_no_cgroup_limit(tmp_path, monkeypatch):
+    m = _fake_cgroup(tmp_path, monkeypatch, "0::/\n", {})
+    assert m.cgroup_available() is None
+
+
+def test_a_cgroup_limit_refuses_a_scenario_with_exit_2(tmp_path, monkeypatch, capsys):
+    _fake_cgroup(tmp_path, monkeypatch, "0::/\n", {"memory.max": f"{2**30}\n", "memory.current": f"{2**29}\n"})
+    f = tmp_path / "big.toml"
+    f.write_text(BIG)
+    code, o = _cli(capsys, "check", f)
+    assert code == 2 and "0.5 GiB is available" in o.err

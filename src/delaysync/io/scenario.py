@@ -441,11 +441,9 @@ def _precheck_memory(net: NetworkSpec, steps: int, agent, models) -> None:
     kaph = None if kap is None else _largest(net.table.get("protocol_delay"), kap)
     if kaph is None:
         return
-    from ..simulation import check_scenario_memory
+    from ..simulation.memory import check_system_memory
 
-    n = agent.n if agent is not None else max(m.n for m in models)
-    p = agent.p if agent is not None else models[0].p
-    check_scenario_memory(N, steps, n, p, kap, kaph)
+    check_system_memory(N, steps, agent, models, kap, kaph)
 
 
 def build_network(net: NetworkSpec) -> Tree:

@@ -18,7 +18,15 @@ import tomli_w
 
 from ..errors import ScenarioError
 
-__all__ = ["builtin_files", "builtin_text", "check_keys", "dump_toml", "parse_toml", "read_regular_text", "read_toml_source"]
+__all__ = [
+    "builtin_files",
+    "builtin_text",
+    "check_keys",
+    "dump_toml",
+    "parse_toml",
+    "read_regular_text",
+    "read_toml_source",
+]
 
 #: Largest scenario or sweep file read (bytes): the largest sensible one is a few hundred KiB.
 MAX_TOML_BYTES = 16 * 2**20

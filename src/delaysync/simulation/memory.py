@@ -9,10 +9,13 @@ from . import engines
 from .engines import MemorySpec
 
 __all__ = [
+    "address_space_available",
     "available_memory",
+    "cgroup_available",
     "estimate_memory",
     "estimate_scenario_memory",
     "check_scenario_memory",
+    "check_system_memory",
     "memory_error",
     "TREE_BYTES_PER_AGENT",
 ]
@@ -21,19 +24,119 @@ __all__ = [
 TREE_BYTES_PER_AGENT = 200
 
 
-def available_memory() -> int:
-    """Bytes of memory available to a new allocation (MemAvailable, else a large number)."""
+#: Where the cgroup file systems are mounted, and this process's cgroup membership (tests move them).
+CGROUP_ROOT = "/sys/fs/cgroup"
+PROC_CGROUP = "/proc/self/cgroup"
+#: cgroup v1 writes "no limit" as a huge number (2^63 rounded down to a page); anything above this is none.
+_V1_UNLIMITED = 2**62
+
+
+def _meminfo_available() -> int:
+    """MemAvailable of the machine, else free physical pages, else a large number."""
     try:
         with open("/proc/meminfo") as fh:
             for line in fh:
                 if line.startswith("MemAvailable:"):
                     return int(line.split()[1]) * 1024
-    except OSError:
+    except (OSError, ValueError, IndexError):
         pass
     try:
         return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     except (ValueError, OSError, AttributeError):
         return 1 << 60
+
+
+def _read_int(path: str) -> int | None:
+    """The integer in a one-line kernel file; None when missing, unreadable or "max" (no limit)."""
+    try:
+        with open(path) as fh:
+            text = fh.read(64).strip()
+    except OSError:
+        return None
+    try:
+        return int(text)
+    except ValueError:  # "max": no limit at this level
+        return None
+
+
+def _levels(root: str, rel: str) -> list[str]:
+    """``root/rel`` and every folder above it up to ``root``: a limit anywhere up the tree applies."""
+    parts = [x for x in rel.strip("/").split("/") if x]
+    return [os.path.join(root, *parts[:i]) for i in range(len(parts), -1, -1)]
+
+
+def cgroup_available() -> int | None:
+    """Bytes left under this process's cgroup memory limits (v2 ``memory.max``, v1 ``memory.limit_in_bytes``).
+
+    The tightest of ``limit - usage`` over the process's cgroup and every cgroup above it, for both
+    hierarchies; None when no limit is set (or the files are not there: not Linux, no cgroup fs).
+    A container's limit is invisible in ``/proc/meminfo``, which shows the whole machine.
+    """
+    try:
+        with open(PROC_CGROUP) as fh:
+            lines = fh.read(1 << 16).splitlines()
+    except OSError:
+        lines = []
+    v2, v1 = "/", "/"
+    for line in lines:
+        hid, _, rest = line.partition(":")
+        ctrls, _, path = rest.partition(":")
+        if hid == "0" and ctrls == "":
+            v2 = path or "/"
+        elif "memory" in ctrls.split(","):
+            v1 = path or "/"
+    best = None
+    probes = [(d, "memory.max", "memory.current") for d in _levels(CGROUP_ROOT, v2)]
+    probes += [(d, "memory.limit_in_bytes", "memory.usage_in_bytes") for d in _levels(f"{CGROUP_ROOT}/memory", v1)]
+    for folder, lim_name, use_name in probes:
+        lim = _read_int(os.path.join(folder, lim_name))
+        if lim is None or lim >= _V1_UNLIMITED:
+            continue
+        left = max(0, lim - (_read_int(os.path.join(folder, use_name)) or 0))
+        best = left if best is None else min(best, left)
+    return best
+
+
+def address_space_available() -> int | None:
+    """Bytes of address space left under ``RLIMIT_AS`` (``ulimit -v``): the soft limit minus VmSize; None if unlimited.
+
+    An allocation past it fails with MemoryError however much memory the machine has free.
+    """
+    try:
+        import resource
+
+        soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    except (ImportError, OSError, ValueError, AttributeError):
+        return None
+    if soft == resource.RLIM_INFINITY or soft < 0:
+        return None
+    used = 0
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmSize:"):
+                    used = int(line.split()[1]) * 1024
+                    break
+    except (OSError, ValueError, IndexError):
+        pass
+    return max(0, soft - used)
+
+
+def available_memory() -> int:
+    """Bytes a new allocation can get: the least of the machine's MemAvailable, the cgroup limits and RLIMIT_AS.
+
+    Returns
+    -------
+    int
+        ``min(MemAvailable, cgroup limit - usage (v2 and v1, every level), RLIMIT_AS - VmSize)``;
+        the memory refusals (exit 2) compare their estimates with it, so a run that would hit
+        any of these limits is refused before it allocates, not stopped by MemoryError.
+    """
+    avail = _meminfo_available()
+    for extra in (cgroup_available(), address_space_available()):
+        if extra is not None:
+            avail = min(avail, extra)
+    return avail
 
 
 def estimate_memory(
@@ -114,3 +217,31 @@ def check_scenario_memory(
     if need > limit:
         raise memory_error(need, limit, f"a network of {N} agents over {steps} steps")
     return need
+
+
+def check_system_memory(N: int, steps: int, agent, models, max_delay: int, max_protocol_delay: int) -> int:
+    """The one memory pre-check of a scenario or sweep with a generated network, before anything is built.
+
+    Parameters
+    ----------
+    N, steps : int
+        Agents of the largest network and its horizon.
+    agent : Agent or None
+        The homogeneous agent; None for a heterogeneous system, then ``models`` counts (the largest n).
+    models : list of Agent
+    max_delay, max_protocol_delay : int
+        The largest delays the generator can draw.
+
+    Returns
+    -------
+    int
+        The estimate in bytes.
+
+    Raises
+    ------
+    MemoryEstimateError
+        If it exceeds :func:`available_memory` (exit 2 in the CLI).
+    """
+    n = agent.n if agent is not None else max(m.n for m in models)
+    p = agent.p if agent is not None else models[0].p
+    return check_scenario_memory(N, steps, n, p, max_delay, max_protocol_delay)

@@ -432,13 +432,11 @@ def template_spec(sweep: Sweep) -> ScenarioSpec:
 
 def _precheck_memory(sweep: Sweep) -> None:
     """Refuse up front a sweep whose largest trees cannot fit in memory (like ``run`` does)."""
-    from ..simulation import check_scenario_memory
+    from ..simulation.memory import check_system_memory
 
     sc = sweep.scenario
-    n = sc.agent.n if sc.agent is not None else max(m.n for m in sc.models)
-    p = sc.agent.p if sc.agent is not None else sc.models[0].p
     for r in sweep.ranges.values():
         kap = max(r.delay) if isinstance(r.delay, list) else r.delay
         pd = r.protocol_delay if r.protocol_delay is not None else kap
         kaph = max(pd) if isinstance(pd, list) else pd
-        check_scenario_memory(r.agents[1], r.root_delay[0] + 10, n, p, kap, kaph)
+        check_system_memory(r.agents[1], r.root_delay[0] + 10, sc.agent, sc.models, kap, kaph)
