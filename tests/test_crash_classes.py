@@ -166,3 +166,65 @@ def test_a_cgroup_limit_refuses_a_scenario_with_exit_2(tmp_path, monkeypatch, ca
     f.write_text(BIG)
     code, o = _cli(capsys, "check", f)
     assert code == 2 and "0.5 GiB is available" in o.err
+
+
+# -- sweeps: names and resumed rows ------------------------------------------------------------------------
+
+TINY = """
+name = "{name}"
+base = "paper-ex1-case3"
+trials = {trials}
+seed = 5
+batch = 2
+[ranges]
+generator = "path"
+agents = [2, 4]
+delay = [1, 3]
+"""
+
+
+def _tiny(tmp_path, name="tiny", trials=4):
+    import tomli_w
+
+    f = tmp_path / "s.toml"
+    f.write_text(TINY.format(name="X", trials=trials).replace('"X"', tomli_w.dumps({"n": name})[4:].strip()))
+    return f
+
+
+@pytest.mark.parametrize("name", ["-rf", "--out", "a\u202ecod.exe", "tab\there", "bell\x07", "zw\u200bsp", "x\x7f"])
+def test_a_sweep_name_with_a_leading_dash_control_or_bidi_character_is_refused(tmp_path, monkeypatch, capsys, name):
+    monkeypatch.chdir(tmp_path)
+    f = _tiny(tmp_path, name=name)
+    code, o = _cli(capsys, "sweep", f, "--jobs", "1", "--json")
+    assert code == 2 and "sweep.name" in o.err and len(o.err.strip().splitlines()) == 1, o.err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]
+
+
+def _edit_table(path, edit):
+    import csv
+
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    fields = list(rows[0])
+    edit(rows)
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=fields, lineterminator="\n")
+        w.writeheader()
+        w.writerows(rows)
+
+
+@pytest.mark.parametrize(
+    "edit, needle",
+    [
+        (lambda rows: rows[0].update(trial="-3"), "trial -3"),
+        (lambda rows: rows[1].update(seed=str(int(rows[1]["seed"]) + 1)), "seed"),
+        (lambda rows: rows[1].update(state_seed="12345"), "seed"),
+    ],
+)
+def test_resume_refuses_rows_that_are_not_this_sweeps_trials(tmp_path, capsys, edit, needle):
+    f = _tiny(tmp_path, trials=3)
+    out = tmp_path / "t.csv"
+    assert _cli(capsys, "sweep", f, "--out", out, "--jobs", "1", "--trials", "2")[0] == 0
+    _edit_table(out, edit)
+    code, o = _cli(capsys, "sweep", f, "--out", out, "--resume", "--jobs", "1")
+    assert code == 2 and needle in o.err and str(out) in o.err and len(o.err.strip().splitlines()) == 1, o.err

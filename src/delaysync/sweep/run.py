@@ -11,7 +11,7 @@ from .executors import run_batches
 from .row import TrialRow
 from .schema import Sweep, SweepError
 from .table import read_meta, read_table, write_meta, write_table
-from .trials import Context, iter_guided_batches, prepare_worker, run_trial, trial_scenario_text
+from .trials import Context, iter_guided_batches, prepare_worker, run_trial, trial_params, trial_scenario_text
 
 __all__ = ["design_once", "rerun_trial", "run_sweep"]
 
@@ -57,6 +57,7 @@ def _resumed_rows(sweep: Sweep, out: Path, meta: dict) -> dict[int, TrialRow]:
             f"({old.get('sweep')!r}, fingerprint {old.get('fingerprint')})"
         )
     rows = read_table(out)
+    _check_resumed_rows(sweep, out, rows)
     beyond = [t for t in rows if t >= sweep.trials]
     if beyond:
         raise SweepError(
@@ -65,6 +66,28 @@ def _resumed_rows(sweep: Sweep, out: Path, meta: dict) -> dict[int, TrialRow]:
             f"give --trials {max(beyond) + 1} or more"
         )
     return rows
+
+
+def _check_resumed_rows(sweep: Sweep, out: Path, rows: dict[int, TrialRow]) -> None:
+    """Refuse a table holding a row that is not this sweep's trial: a trial < 0 or a seed it does not draw.
+
+    A resumed row is kept as the trial's result without being re-run, so a row edited by hand or
+    pasted from another table (the fingerprint covers the sweep, not each row) would stand for a
+    trial that never ran. The trial's seeds are re-derived from the sweep (``trial_params``) and
+    compared; trials beyond ``sweep.trials`` are reported by the caller.
+    """
+    for t in sorted(rows):
+        if t < 0:
+            raise SweepError(f"--resume: {str(out)!r} holds a row of trial {t}: trials are 0, 1, 2, ...")
+        if t >= sweep.trials:
+            continue
+        want, row = trial_params(sweep, t), rows[t]
+        for key in ("seed", "state_seed"):
+            if getattr(row, key) != getattr(want, key):
+                raise SweepError(
+                    f"--resume: {str(out)!r} row of trial {t} has {key} {getattr(row, key)}, but this sweep's "
+                    f"trial {t} draws {key} {getattr(want, key)} (an edited row, or one from another table)"
+                )
 
 
 def run_sweep(

@@ -37,6 +37,7 @@ Schema (unknown keys are errors naming the key)::
 from __future__ import annotations
 
 import hashlib
+import unicodedata
 import json
 import math
 from dataclasses import dataclass, field, replace
@@ -236,7 +237,10 @@ def load_sweep(source, trials: int | None = None) -> Sweep:
 def check_sweep_name(name, where: str = "sweep.name") -> str:
     """A sweep name is a name, not a path: the table NAME.csv must stay in the working folder.
 
-    Refused: a non-string, the empty name, ``.`` and ``..``, and any name holding ``/``, ``\\`` or NUL.
+    Refused: a non-string, the empty name, ``.`` and ``..``, and any name holding ``/``, ``\\`` or NUL;
+    a name starting with ``-`` (``NAME.csv`` would read as an option to the next command given it);
+    and any control, format or unassigned character (Unicode categories C*, Zl, Zp: tabs, escapes,
+    zero-width characters, the bidi overrides such as U+202E that make ``exe.csv`` print as ``vsc.exe``).
     """
     if not isinstance(name, str):
         raise SweepError(f"{where} must be a string")
@@ -244,6 +248,16 @@ def check_sweep_name(name, where: str = "sweep.name") -> str:
         raise SweepError(
             f"{where} must be a plain name (no '/', '\\\\', NUL, '.' or '..'): it names the "
             f"files NAME.csv in the working folder; got {name!r}"
+        )
+    if name.startswith("-"):
+        raise SweepError(
+            f"{where} must not start with '-' (NAME.csv would read as a command-line option); got {name!r}"
+        )
+    bad = [ch for ch in name if unicodedata.category(ch)[0] == "C" or unicodedata.category(ch) in ("Zl", "Zp")]
+    if bad:
+        raise SweepError(
+            f"{where} must not hold control, format or bidi characters; got {name!r} "
+            f"(U+{ord(bad[0]):04X} {unicodedata.name(bad[0], 'unnamed')})"
         )
     return name
 
