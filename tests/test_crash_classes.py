@@ -228,3 +228,33 @@ def test_resume_refuses_rows_that_are_not_this_sweeps_trials(tmp_path, capsys, e
     _edit_table(out, edit)
     code, o = _cli(capsys, "sweep", f, "--out", out, "--resume", "--jobs", "1")
     assert code == 2 and needle in o.err and str(out) in o.err and len(o.err.strip().splitlines()) == 1, o.err
+
+
+# -- output folders: checked the way the write will happen ---------------------------------------------
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="needs /proc")
+@pytest.mark.parametrize("plot", [False, True])
+def test_an_output_in_a_folder_that_refuses_new_files_is_refused_before_simulating(monkeypatch, capsys, plot):
+    """/proc passes os.access(W_OK) but refuses new files: 0.2 simulated first, then failed."""
+    from delaysync.io.scenario import Scenario
+
+    def boom(*a, **k):
+        raise AssertionError("simulated before checking the output folder")
+
+    monkeypatch.setattr(Scenario, "simulate", boom)
+    args = ["--plot", "/proc/x.png"] if plot else ["--out", "/proc/x.npz"]
+    code, o = _cli(capsys, "run", "paper-ex1-case1", *args)
+    assert code == 2 and "/proc" in o.err and ("--plot" if plot else "--out") in o.err, o.err
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="needs /proc")
+def test_a_sweep_table_in_a_folder_that_refuses_new_files_is_refused_up_front(monkeypatch, capsys):
+    from delaysync.io.scenario import Scenario
+
+    def boom(*a, **k):
+        raise AssertionError("designed before checking the output folder")
+
+    monkeypatch.setattr(Scenario, "design", boom)
+    code, o = _cli(capsys, "sweep", "sweep-homogeneous", "--out", "/proc/x.csv", "--jobs", "1")
+    assert code == 2 and "--out" in o.err and "/proc" in o.err, o.err

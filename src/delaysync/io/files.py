@@ -59,10 +59,29 @@ def check_output_path(path, suffixes: tuple[str, ...], what: str, error: type = 
     try:
         st = os.stat(p)
     except OSError:
-        return p
-    if not st.st_mode & 0o222 or not os.access(p, os.W_OK):
+        st = None
+    if st is not None and (not st.st_mode & 0o222 or not os.access(p, os.W_OK)):
         raise error(f"{what}: {str(path)!r} exists and is read-only; not replaced")
+    _probe_folder(p, parent, what, error)
     return p
+
+
+def _probe_folder(path: Path, folder: Path, what: str, error: type) -> None:
+    """Create and remove a temporary file in ``folder`` exactly as :func:`atomic_write` will (issue 17).
+
+    ``os.access`` answers for the permission bits only: ``/proc``, ``/sys``, a read-only mount, a
+    full quota or a FUSE folder may say "writable" and still refuse a new file, which 0.2 found
+    out only after the simulation.
+    """
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".tmp-{_stem(path)}-", suffix=path.suffix, dir=folder)
+    except OSError as exc:
+        raise error(f"{what}: cannot create a file in directory {str(folder)!r} ({exc.strerror or exc})") from None
+    os.close(fd)
+    try:
+        os.unlink(tmp)
+    except OSError:
+        pass
 
 
 def _temp_pattern(path: Path, suffix: str) -> re.Pattern:
