@@ -10,6 +10,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from delaysync.cli import main
@@ -258,3 +259,130 @@ def test_a_sweep_table_in_a_folder_that_refuses_new_files_is_refused_up_front(mo
     monkeypatch.setattr(Scenario, "design", boom)
     code, o = _cli(capsys, "sweep", "sweep-homogeneous", "--out", "/proc/x.csv", "--jobs", "1")
     assert code == 2 and "--out" in o.err and "/proc" in o.err, o.err
+
+
+# -- the Python API: bad arguments are refused at the boundary, naming the argument ------------------------
+
+
+@pytest.fixture(scope="module")
+def ex1():
+    from delaysync.io.scenario import load_scenario
+
+    sc = load_scenario("paper-ex1-case1")
+    return sc, sc.design()
+
+
+def _raises_naming(exc_types, needle, f):
+    with pytest.raises(exc_types) as info:
+        f()
+    assert needle in str(info.value), str(info.value)
+    assert not isinstance(info.value, (AttributeError, IndexError)), info.value
+
+
+def test_simulate_names_a_missing_or_wrong_argument(ex1):
+    import delaysync as ds
+
+    sc, P = ex1
+    _raises_naming(TypeError, "tree", lambda: ds.simulate(None, P, sc.exosystem, 10))
+    _raises_naming(TypeError, "protocol", lambda: ds.simulate(sc.tree, None, sc.exosystem, 10))
+    _raises_naming(TypeError, "exosystem", lambda: ds.simulate(sc.tree, P, None, 10))
+    _raises_naming(TypeError, "initial", lambda: ds.simulate(sc.tree, P, sc.exosystem, 10, initial=[1, 2, 3]))
+    _raises_naming(TypeError, "tree", lambda: ds.simulate(P, sc.tree, sc.exosystem, 10))
+
+
+def test_certify_and_plot_name_a_missing_argument(ex1):
+    import delaysync as ds
+    from delaysync.plotting import plot_result
+
+    sc, P = ex1
+    _raises_naming(TypeError, "tree", lambda: ds.certify(None, P))
+    _raises_naming(TypeError, "protocol", lambda: ds.certify(sc.tree, None))
+    r = ds.simulate(sc.tree, P, sc.exosystem, 10, engine="numpy")
+    _raises_naming(TypeError, "result", lambda: plot_result(None, sc.tree))
+    _raises_naming(TypeError, "tree", lambda: plot_result(r, None))
+
+
+@pytest.mark.parametrize("gen", ["random_tree", "path_tree", "star_tree", "kary_tree"])
+@pytest.mark.parametrize("seed", [-1, 1.5, "x", True])
+def test_a_generator_names_a_bad_seed(gen, seed):
+    import delaysync as ds
+    from delaysync.errors import DelaysyncError
+
+    _raises_naming((DelaysyncError, TypeError), "seed", lambda: getattr(ds, gen)(5, seed=seed))
+
+
+def test_generators_still_take_none_ints_and_generators():
+    import delaysync as ds
+
+    a = ds.random_tree(6, delay=[1, 5], seed=3)
+    b = ds.random_tree(6, delay=[1, 5], seed=np.random.default_rng(3))
+    assert np.array_equal(a.parent, b.parent) and np.array_equal(a.delay, b.delay)
+    ds.random_tree(6, seed=None)
+    ds.random_tree(6, seed=np.int64(2**62))
+
+
+def test_a_complex_model_is_refused_not_silently_made_real():
+    import delaysync as ds
+    from delaysync.errors import ModelError
+
+    A = np.array([[1.0, 1.0], [0.0, 1.0]])
+    B, C = np.array([[0.0], [1.0]]), np.array([[1.0, 0.0]])
+    _raises_naming(ModelError, "A", lambda: ds.Agent(A * 1j, B, C))
+    _raises_naming(ModelError, "C", lambda: ds.Agent(A, B, C + 0.5j))
+    assert ds.Agent(A + 0j, B, C).A.dtype == np.float64  # a zero imaginary part is a real matrix
+
+
+@pytest.mark.parametrize(
+    "mutate",
+    [
+        lambda s: {"parents": s.parents.astype(float)},
+        lambda s: {"parents": s.parents[:-1]},
+        lambda s: {"history": s.history[:, :1]},
+        lambda s: {"history": s.history[..., :1]},
+        lambda s: {"history": np.full_like(s.history, np.nan)},
+        lambda s: {"W": np.full_like(s.W, np.nan)},
+        lambda s: {"W": s.W[:, :1]},
+        lambda s: {"W": s.W.astype(complex)},
+        lambda s: {"max_error": s.max_error[:3]},
+        lambda s: {"step": 3.0},
+        lambda s: {"step": True},
+        lambda s: {"engine": None},
+    ],
+)
+def test_a_mutated_engine_state_is_refused_naming_resume_from(ex1, mutate):
+    import dataclasses
+
+    import delaysync as ds
+    from delaysync.errors import DelaysyncError
+
+    sc, P = ex1
+    r = ds.simulate(sc.tree, P, sc.exosystem, 20, keep_state=True, engine="numpy")
+    bad = dataclasses.replace(r.engine_state, **mutate(r.engine_state))
+    _raises_naming(
+        (DelaysyncError, TypeError), "resume_from", lambda: ds.simulate(sc.tree, P, sc.exosystem, 40, resume_from=bad)
+    )
+
+
+def test_an_internal_invariant_is_an_internal_error_exit_3(monkeypatch, capsys):
+    """compiled.py raised the bad-input DelaysyncError for broken invariants: a bug exited 2."""
+    from types import SimpleNamespace
+
+    from delaysync.errors import DelaysyncError, InternalError
+    from delaysync.simulation.engines import compiled
+
+    assert issubclass(InternalError, RuntimeError) and not issubclass(InternalError, DelaysyncError)
+    m = np.eye(1)
+    g1 = SimpleNamespace(agent=SimpleNamespace(n=1, p=1), controller=SimpleNamespace(n_shared=1))
+    g2 = SimpleNamespace(agent=SimpleNamespace(n=1, p=2), controller=SimpleNamespace(n_shared=1))
+    with pytest.raises(InternalError):
+        compiled._check_groups(SimpleNamespace(groups=[g1, g2], hetero=True), 1)
+    del m
+
+    def broken(*a, **k):
+        raise InternalError("an invariant")
+
+    import delaysync.io.scenario as scen
+
+    monkeypatch.setattr(scen.Scenario, "design", broken)
+    code, o = _cli(capsys, "check", "paper-ex1-case1")
+    assert code == 3 and "internal error" in o.err

@@ -16,7 +16,7 @@ import numpy as np
 
 from .errors import DelaysyncError, ModelError
 
-__all__ = ["MAX_ENTRY", "as_matrix", "as_vector", "as_int", "as_float", "as_bool"]
+__all__ = ["MAX_ENTRY", "as_matrix", "as_vector", "as_int", "as_float", "as_bool", "require_protocol", "require_type"]
 
 _INT64 = 2**63
 
@@ -55,10 +55,64 @@ def _bad_entries(value) -> str | None:
     return _bad_leaf(value)
 
 
+def _real_part(value, what: str, error: type[DelaysyncError]):
+    """``value`` itself, or the real part of a complex array whose imaginary part is zero.
+
+    numpy's float conversion drops an imaginary part with a warning only (issue 17: ``Agent(A * 1j,
+    B, C)`` became the zero matrix); a model with complex entries is not a real system, so refused.
+    """
+    if not (np.iscomplexobj(value) or (isinstance(value, (list, tuple)) and _has_complex(value))):
+        return value
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError):  # ragged: reported by the caller
+        return value
+    if arr.dtype.kind != "c":
+        return value
+    with np.errstate(invalid="ignore"):
+        if np.any(arr.imag != 0):
+            raise error(f"{what} must be real; it has complex entries (e.g. {arr.flat[np.flatnonzero(arr.imag)[0]]})")
+    return arr.real.copy()
+
+
+def _has_complex(value) -> bool:
+    if isinstance(value, (list, tuple)):
+        return any(_has_complex(v) for v in value)
+    return isinstance(value, (complex, np.complexfloating))
+
+
+def require_type(value, cls, name: str, hint: str = ""):
+    """``value`` if it is an instance of ``cls``, else a ``TypeError`` naming the argument ``name``.
+
+    For the Python API's object arguments (a tree, an exosystem, a result): ``None`` or a wrong
+    object is refused at the boundary instead of an ``AttributeError`` from deep inside.
+    """
+    if not isinstance(value, cls):
+        kinds = " or ".join(c.__name__ for c in (cls if isinstance(cls, tuple) else (cls,)))
+        raise TypeError(f"{name} must be a {kinds}{hint}; got {type(value).__name__}")
+    return value
+
+
+def require_protocol(protocol, name: str = "protocol"):
+    """``protocol`` if it is a designed protocol (what :func:`delaysync.design` returns), else a ``TypeError``.
+
+    Duck-typed on the protocol's interface, so this lowest layer does not import the design layer.
+    """
+    if not all(callable(getattr(protocol, m, None)) for m in ("controllers", "design_certificate")) or not hasattr(
+        protocol, "heterogeneous"
+    ):
+        raise TypeError(
+            f"{name} must be a designed protocol (from delaysync.design or design_heterogeneous); "
+            f"got {type(protocol).__name__}"
+        )
+    return protocol
+
+
 def _to_float_array(value, what: str, error: type[DelaysyncError]) -> np.ndarray:
     why = _bad_entries(value)
     if why:
         raise error(f"{what} must hold numbers, not {why}")
+    value = _real_part(value, what, error)
     try:
         with np.errstate(over="raise"):
             return np.array(value, dtype=float)

@@ -2,12 +2,21 @@
 
 Every error caused by bad input derives from :class:`DelaysyncError`, itself a
 ``ValueError``, and carries a one-line message that names the offending field,
-matrix or node, so the CLI can print it without a traceback (exit code 2).
+matrix or node, so the CLI can print it without a traceback (exit code 2). A broken internal invariant (a bug
+in delaysync, not in the input) raises :class:`InternalError` instead: exit code 3.
 """
 
 from __future__ import annotations
 
-__all__ = ["DelaysyncError", "ModelError", "NetworkError", "DesignError", "ScenarioError", "MemoryEstimateError"]
+__all__ = [
+    "DelaysyncError",
+    "ModelError",
+    "NetworkError",
+    "DesignError",
+    "ScenarioError",
+    "MemoryEstimateError",
+    "InternalError",
+]
 
 
 class DelaysyncError(ValueError):
@@ -32,3 +41,7 @@ class ScenarioError(DelaysyncError):
 
 class MemoryEstimateError(DelaysyncError):
     """A run would need more memory than the machine has available."""
+
+
+class InternalError(RuntimeError):
+    """An internal invariant failed: a bug in delaysync, not bad input (exit code 3 in the CLI)."""

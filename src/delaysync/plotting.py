@@ -189,6 +189,12 @@ def plot_result(result, tree, title: str | None = None):
     >>> len(fig.axes)
     5
     """
+    from ._validate import require_type
+    from .network import Tree
+    from .simulation import SimulationResult
+
+    require_type(result, SimulationResult, "plot_result: result", " (what delaysync.simulate returns)")
+    require_type(tree, Tree, "plot_result: tree")
     state = result.error_kind == "state"
     comps = result.reference.shape[1]
     fig = _figure(figsize=(12, max(6.0, 2.2 * comps + 1)), layout="constrained")

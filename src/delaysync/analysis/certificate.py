@@ -18,7 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._validate import require_protocol, require_type
 from ..closedloop import coefficients, make_groups
+from ..network import Tree
 from .cascade import CascadeCertificate, rho_network
 
 __all__ = ["Certificate", "certify", "DENSE_LIMIT"]
@@ -182,6 +184,8 @@ def certify(tree, protocol, agents=None, dense_limit: int | None = None) -> Cert
             DeprecationWarning,
             stacklevel=2,
         )
+    require_type(tree, Tree, "certify: tree")
+    require_protocol(protocol, "certify: protocol")
     design = protocol.design_certificate()
     dii = np.abs(1.0 - coefficients(tree))
     max_dii = float(np.max(dii))

@@ -41,10 +41,17 @@ def _draw_weights(spec, size: int, rng: np.random.Generator) -> np.ndarray:
     return np.full(size, check_weight(spec, "network.weight"))
 
 
+def _rng(seed) -> np.random.Generator:
+    """numpy's generator for ``seed``: None, an integer ≥ 0, a SeedSequence or a Generator, else an error naming seed."""
+    if seed is None or isinstance(seed, (np.random.Generator, np.random.SeedSequence)):
+        return np.random.default_rng(seed)
+    return np.random.default_rng(as_int(seed, "seed", low=0, error=NetworkError))
+
+
 def _finish(parent: np.ndarray, delay, protocol_delay, root_delay, weight, seed) -> Tree:
     """Draw κ, then κ̂ (unless copied), then the weights, in that order from one stream."""
     N = parent.size
-    rng = np.random.default_rng(seed)
+    rng = _rng(seed)
     kappa = np.zeros(N, np.int64)
     kappa[1:] = _draw_delays(delay, N - 1, rng, "delay")
     if protocol_delay is None:
@@ -104,7 +111,7 @@ def random_tree(n: int, *, delay=0, protocol_delay=None, root_delay: int = 0, we
     (1000, 14, 10)
     """
     n = _check_n(n)
-    rng = np.random.default_rng(seed)
+    rng = _rng(seed)
     parent = np.empty(n, np.int64)
     parent[0] = EXOSYSTEM
     if n > 1:

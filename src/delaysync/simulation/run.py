@@ -13,12 +13,12 @@ from __future__ import annotations
 
 import functools
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from .._validate import as_float, as_int, as_vector
+from .._validate import as_float, as_int, as_vector, require_protocol, require_type
 from ..analysis import verdict
 from ..analysis.cascade import CascadeCertificate, hop_gain, rho_network
 from ..analysis.horizon import HorizonInfo, Prediction, information_horizon, predict
@@ -28,6 +28,7 @@ from ..models import Exosystem
 from ..network import Tree
 from . import engines, memory
 from .engines import EngineInput, EngineOutput, compiled_memory
+from .engines.base import check_state
 from .links import Links, error_floor
 from .result import SimulationResult
 
@@ -306,6 +307,7 @@ def simulate(
         the same engine, and gives bit for bit what one run to ``steps`` gives (initial states are
         the state's; recordings are refused, they would cover only the continued steps).
     """
+    _check_arguments(tree, protocol, exosystem, initial)
     opt = _check_options(steps, seed, history, tolerance)
     lk = None if links is None else Links.from_table(links)
     groups = make_groups(tree, protocol, agents)
@@ -313,7 +315,7 @@ def simulate(
     _check_outputs(groups, exosystem, hetero)
     rec_idx = _record_indices(tree, record)
     ideal = lk is None or lk.ideal
-    _check_resume(resume_from, opt.steps, ideal, record_errors or rec_idx.size > 0, keep_state)
+    _check_resume(resume_from, opt.steps, ideal, record_errors or rec_idx.size > 0, keep_state, tree, groups)
     spec = _memory_spec(tree, groups, opt.steps, record_errors, rec_idx.size, 0 if ideal else lk.hi, not ideal)
     limit = memory.available_memory() if memory_limit is None else memory_limit
     name, need = _choose_engine(engine, spec, limit, resume_from)
@@ -365,14 +367,29 @@ def _reference(exosystem: Exosystem, steps: int) -> tuple[np.ndarray, np.ndarray
     return have[0][: steps + 1].copy(), have[1][: steps + 1].copy()
 
 
-def _check_resume(state, steps: int, ideal: bool, records: bool, keep: bool) -> None:
-    """Refuse what a continuation cannot do: another horizon order, links, recordings."""
+def _check_arguments(tree, protocol, exosystem, initial) -> None:
+    """The API boundary: the objects ``simulate`` is given, refused with a TypeError naming the argument."""
+    require_type(tree, Tree, "simulate: tree", " (delaysync.Tree.from_parents, a generator, a scenario's tree)")
+    require_protocol(protocol, "simulate: protocol")
+    require_type(exosystem, Exosystem, "simulate: exosystem")
+    if initial is not None and not isinstance(initial, Mapping):
+        raise TypeError(f"simulate: initial must be a mapping label → state vector; got {type(initial).__name__}")
+
+
+def _check_resume(state, steps: int, ideal: bool, records: bool, keep: bool, tree=None, groups=None) -> None:
+    """Refuse what a continuation cannot do: another horizon order, links, recordings, a mutated state."""
     if (keep or state is not None) and not ideal:
         raise DelaysyncError("keep_state/resume_from: continuing a run is for ideal links only")
     if state is None:
         return
     if not isinstance(state, engines.EngineState):
         raise DelaysyncError(f"resume_from must be a result's engine_state; got {type(state).__name__}")
+    if tree is not None:
+        N = tree.n_agents
+        kids = np.bincount(tree.parent[1:], minlength=N) if N > 1 else np.zeros(N, np.int64)
+        g0 = groups[0]
+        width = max(g.agent.n + g.controller.nc for g in groups)
+        check_state(state, N, np.flatnonzero(kids), g0.agent.p + g0.controller.n_shared, width, engines.ENGINES)
     if not state.step < steps:
         raise DelaysyncError(f"resume_from: simulation.steps ({steps}) must exceed the state's step ({state.step})")
     if records:

@@ -7,7 +7,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["EngineInput", "EngineOutput", "EngineState", "MemorySpec", "Schedule"]
+from ...errors import DelaysyncError
+
+__all__ = ["EngineInput", "EngineOutput", "EngineState", "MemorySpec", "Schedule", "check_state"]
 
 
 @dataclass(frozen=True)
@@ -46,6 +48,42 @@ class EngineState:
     def max_delay(self) -> int:
         """D: the slots of history kept per parent."""
         return int(self.history.shape[1])
+
+
+def check_state(state: EngineState, n_agents: int, parents: np.ndarray, q: int, width: int, engines) -> None:
+    """Refuse an :class:`EngineState` that this run cannot continue, naming ``resume_from`` (issue 17).
+
+    A state is the user's object (mutable arrays): checked here, before any engine indexes with
+    it, for types (integer step and parents, real float arrays), shapes (N rows of ``width``
+    stacked states; a history row per parent of ``q`` values; T + 1 errors), the parents this
+    tree has, and finite states (NaN or inf would be continued silently). Whether its delay
+    depth and engine fit the run is checked by the engine.
+    """
+
+    def bad(why: str) -> DelaysyncError:
+        return DelaysyncError(f"resume_from: {why} (give the engine_state of an earlier run, unchanged)")
+
+    if isinstance(state.step, bool) or not isinstance(state.step, (int, np.integer)):
+        raise bad(f"step must be an integer; got {type(state.step).__name__}")
+    if not isinstance(state.engine, str) or state.engine not in engines:
+        raise bad(f"engine must be one of {', '.join(engines)}; got {state.engine!r}")
+    for name, ndim in (("W", 2), ("parents", 1), ("history", 3), ("max_error", 1)):
+        a = getattr(state, name)
+        if not isinstance(a, np.ndarray) or a.ndim != ndim:
+            raise bad(f"{name} must be a {ndim}-D array; got {type(a).__name__} {getattr(a, 'shape', '')}")
+        want = "iu" if name == "parents" else "f"
+        if a.dtype.kind not in want:
+            raise bad(f"{name} must hold {'integers' if name == 'parents' else 'real floats'}; got dtype {a.dtype}")
+    if state.W.shape != (n_agents, width):
+        raise bad(f"W has shape {state.W.shape}; this run needs ({n_agents}, {width})")
+    if not np.array_equal(state.parents, parents):
+        raise bad("parents are not the agents with children of this tree")
+    if state.history.shape[0] != parents.size or state.history.shape[2] != q:
+        raise bad(f"history has shape {state.history.shape}; this run needs ({parents.size}, D, {q})")
+    if state.max_error.shape != (int(state.step) + 1,):
+        raise bad(f"max_error has {state.max_error.size} entries for step {state.step} (needs {int(state.step) + 1})")
+    if not (np.all(np.isfinite(state.W)) and np.all(np.isfinite(state.history))):
+        raise bad("W or history holds NaN or inf (a diverged run cannot be continued)")
 
 
 @dataclass(frozen=True)

@@ -41,7 +41,7 @@ import time
 import numpy as np
 
 from ...closedloop import local_loop
-from ...errors import DelaysyncError
+from ...errors import DelaysyncError, InternalError
 from . import compiled_lanes
 from .base import EngineInput, EngineOutput, EngineState, Schedule
 from .compiled_common import (  # noqa: F401 - part of this engine's interface
@@ -399,11 +399,11 @@ def _pick_schedule(tree, threads: int, T: int, D: int, q: int, budget: int, layo
 def _check_groups(inp: EngineInput, nsig: int) -> tuple[int, int]:
     groups = inp.groups
     if not inp.hetero and any(g.agent.n != nsig for g in groups):
-        raise DelaysyncError("compiled engine: state errors need every agent's state to match the exosystem's")
+        raise InternalError("compiled engine: state errors need every agent's state to match the exosystem's")
     p = groups[0].agent.p
     q = p + groups[0].controller.n_shared
     if any(g.agent.p != p or g.controller.n_shared != q - p for g in groups):
-        raise DelaysyncError("compiled engine: all groups must share the output and shared-variable sizes")
+        raise InternalError("compiled engine: all groups must share the output and shared-variable sizes")
     return p, q
 
 
@@ -416,11 +416,15 @@ def _start(inp: EngineInput, T: int, nwmax: int) -> tuple[int, np.ndarray]:
             W[g.index, : g.agent.n] = x0
         return 0, W
     if st.engine != NAME:
-        raise DelaysyncError(f"compiled engine: cannot continue a run of the {st.engine} engine (rounding differs)")
+        raise DelaysyncError(
+            f"resume_from: the compiled engine cannot continue a run of the {st.engine} engine (rounding differs)"
+        )
     kids = np.bincount(inp.tree.parent[1:], minlength=N) if N > 1 else np.zeros(N, np.int64)
     if (not 0 <= st.step < T or st.W.shape != (N, nwmax) or st.max_delay != _max_link_delay(inp.tree)
             or not np.array_equal(st.parents, np.flatnonzero(kids))):  # fmt: skip
-        raise DelaysyncError(f"compiled engine: the state (step {st.step}) does not continue this run to T = {T}")
+        raise DelaysyncError(
+            f"resume_from: the state (step {st.step}) of the compiled engine does not continue this run to T = {T}"
+        )
     return int(st.step), _own(st.W, np.float64).copy()
 
 

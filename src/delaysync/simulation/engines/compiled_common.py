@@ -19,7 +19,7 @@ import sys
 
 import numpy as np
 
-from ...errors import DelaysyncError
+from ...errors import DelaysyncError, InternalError
 
 __all__ = ["FASTMATH", "FMA_IMPORT", "KERNELS", "fma", "kernel_choice", "numba", "NUMBA_ERROR"]
 
@@ -123,7 +123,7 @@ def recordings(inp, pos, T: int, N: int, p: int):
     rec_row = np.full(N, -1, np.int64)
     if n_rec:
         if np.unique(inp.rec_idx).size != n_rec:
-            raise DelaysyncError("compiled engine: recorded agents must be distinct")
+            raise InternalError("compiled engine: recorded agents must be distinct")
         rec_row[pos[inp.rec_idx]] = np.arange(n_rec)
     n_max = max(g.agent.n for g in inp.groups)
     states = np.full((T + 1, n_rec, n_max), np.nan) if n_rec else np.zeros((0, 0, 0))

@@ -162,9 +162,13 @@ def _start_step(inp: EngineInput, D: int) -> int:
         return 0
     N, nwmax = inp.tree.n_agents, max(g.agent.n + g.controller.nc for g in inp.groups)
     if st.engine != NAME:
-        raise DelaysyncError(f"numpy engine: cannot continue a run of the {st.engine} engine (rounding differs)")
+        raise DelaysyncError(
+            f"resume_from: the numpy engine cannot continue a run of the {st.engine} engine (rounding differs)"
+        )
     if not 0 <= st.step < inp.steps or st.W.shape != (N, nwmax) or st.max_delay != D:
-        raise DelaysyncError(f"numpy engine: the state (step {st.step}) does not continue this run to T = {inp.steps}")
+        raise DelaysyncError(
+            f"resume_from: the state (step {st.step}) of the numpy engine does not continue this run to T = {inp.steps}"
+        )
     return int(st.step)
 
 
