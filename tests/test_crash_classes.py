@@ -386,3 +386,72 @@ def test_an_internal_invariant_is_an_internal_error_exit_3(monkeypatch, capsys):
     monkeypatch.setattr(scen.Scenario, "design", broken)
     code, o = _cli(capsys, "check", "paper-ex1-case1")
     assert code == 3 and "internal error" in o.err
+
+
+# -- the all-networks check on a defective model (a triple integrator) ----------------------------------
+
+TRIPLE = np.array([[1.0, 1.0, 0.0], [0.0, 1.0, 1.0], [0.0, 0.0, 1.0]])
+
+
+@pytest.mark.parametrize(
+    "gains",
+    [
+        {},
+        {"method": "place", "poles_K": [0.5, 0.6, 0.7], "poles_H": [0.2, 0.3, 0.4]},
+        {"method": "place", "poles_K": [0.1, 0.2, 0.3], "poles_H": [0.1, 0.2, 0.3]},
+    ],
+)
+def test_all_networks_on_a_triple_integrator_is_not_failed_by_round_off(gains):
+    """0.2: "FAILED: ρ(M(c)) ≥ 1 from c = 1e-06 … about 1 - -2.31·c" for a valid design.
+
+    The separation eig M(c) = F ∪ (1 − c)·eig(A) (paper, proof of Theorem 1) gives ρ(M(c)) =
+    1 − c for small c here (A's only eigenvalue is 1, ρ(F) < 1): slope exactly 1.
+    """
+    import delaysync as ds
+    from delaysync.analysis.cascade import all_networks_certificate
+
+    P = ds.design(ds.Agent(TRIPLE, [[0.0], [0.0], [1.0]], [[1.0, 0.0, 0.0]]), **gains)
+    a = all_networks_certificate(P)
+    assert a.all_below_one and a.first_violation is None
+    assert abs(a.slope_c0 - 1.0) < 1e-4, a.slope_c0
+    assert abs(a.rho_limit_c0 - 1.0) < 1e-12
+
+
+def test_all_networks_still_fails_a_loop_that_leaves_the_disc_for_small_c():
+    """The structure-aware radius must not hide true instability: M(c) = 1 + c (scalar) is ≥ 1 everywhere."""
+    from delaysync.analysis.cascade import LocalLoops
+
+    loops = LocalLoops(np.array([[1.0]]), np.array([[1.0]]), None, None)
+    c = np.array([1e-6, 1e-4, 0.5])
+    assert np.allclose(loops.radius(c), 1.0 + c, rtol=0, atol=1e-15)
+    J = np.array([[1.0, 1.0], [0.0, 1.0]])  # Jordan block pushed outward: eigenvalues 1 ± sqrt(c)
+    loops = LocalLoops(J, np.array([[0.0, 0.0], [1.0, 0.0]]), None, None)
+    assert np.allclose(loops.radius(c), 1.0 + np.sqrt(c), rtol=1e-9)
+
+
+def test_check_all_networks_cli_on_a_triple_integrator(tmp_path, capsys):
+    f = tmp_path / "triple.toml"
+    f.write_text(
+        """
+name = "triple"
+[agent]
+A = [[1.0, 1.0, 0.0], [0.0, 1.0, 1.0], [0.0, 0.0, 1.0]]
+B = [[0.0], [0.0], [1.0]]
+C = [[1.0, 0.0, 0.0]]
+[exosystem]
+A = [[1.0, 1.0, 0.0], [0.0, 1.0, 1.0], [0.0, 0.0, 1.0]]
+C = [[1.0, 0.0, 0.0]]
+x0 = [1.0, 0.1, 0.0]
+[network]
+generator = "path"
+agents = 4
+delay = 2
+[protocol]
+kind = "partial-state"
+method = "place"
+poles_K = [0.5, 0.6, 0.7]
+poles_H = [0.2, 0.3, 0.4]
+"""
+    )
+    code, o = _cli(capsys, "check", f, "--all-networks")
+    assert code == 0 and "FAILED" not in o.out, o.out

@@ -61,7 +61,12 @@ def _real_part(value, what: str, error: type[DelaysyncError]):
     numpy's float conversion drops an imaginary part with a warning only (issue 17: ``Agent(A * 1j,
     B, C)`` became the zero matrix); a model with complex entries is not a real system, so refused.
     """
-    if not (np.iscomplexobj(value) or (isinstance(value, (list, tuple)) and _has_complex(value))):
+    if isinstance(value, (list, tuple)):
+        if not _has_complex(value):
+            return value
+    elif not (isinstance(value, (complex, np.complexfloating)) or getattr(value, "dtype", None) is not None):
+        return value
+    elif getattr(getattr(value, "dtype", None), "kind", "") != "c" and not isinstance(value, complex):
         return value
     try:
         arr = np.asarray(value)

@@ -47,6 +47,7 @@ __all__ = [
     "CLUSTER_FACTOR",
     "MEAN_FACTOR",
     "InfiniteZeroStructure",
+    "cluster_values",
     "eigenvalue_clusters",
     "design_tolerance",
     "infinite_zero_structure",
@@ -493,8 +494,19 @@ def eigenvalue_clusters(A) -> list[np.ndarray]:
     """
     A = np.asarray(A, dtype=float)
     eigs = np.linalg.eigvals(A).astype(complex) if A.size else np.zeros(0, complex)
+    scale = max(1.0, float(np.linalg.norm(A, 2))) if eigs.size else 1.0
+    return cluster_values(eigs, scale)
+
+
+def cluster_values(eigs, scale: float) -> list[np.ndarray]:
+    """:func:`eigenvalue_clusters` of already computed eigenvalues of an n × n matrix of 2-norm ≈ ``scale``.
+
+    The same test (backward size τ = CLUSTER_FACTOR · n · ε · max(1, scale)); for callers that
+    computed the eigenvalues themselves, e.g. batched over many matrices.
+    """
+    eigs = np.asarray(eigs).astype(complex).reshape(-1)
     n = eigs.size
-    scale = max(1.0, float(np.linalg.norm(A, 2))) if n else 1.0
+    scale = max(1.0, float(scale))
     eta = CLUSTER_FACTOR * n * np.finfo(float).eps  # τ / s: the test runs on μ / s (no overflow for huge A)
     left = list(np.argsort(-np.abs(eigs), kind="stable"))
     clusters = []

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..closedloop import local_loop
+from ..linalg import cluster_values
 
 __all__ = [
     "LocalLoops",
@@ -69,7 +70,10 @@ def _separation(M: np.ndarray, NO: np.ndarray, tol: float = 1e-8):
     """
     n = M.shape[0]
     c1, c2 = 0.1234567, 0.2718281
-    e1, e2 = np.linalg.eigvals(M + c1 * NO), np.linalg.eigvals(M + c2 * NO)
+    # each computed eigenvalue replaced by the mean of its cluster: a defective one (a triple
+    # integrator's Jordan block, the double roots of a symmetric design) computes as a ring of
+    # radius ~ε^{1/m} that differs between c1 and c2, while the mean is accurate to ~ε (issue 17)
+    e1, e2 = _snapped_eigvals(M + c1 * NO), _snapped_eigvals(M + c2 * NO)
     scale = max(1.0, float(np.max(np.abs(e1))))
     hit1, _ = _match(e1, e2, 1e-7 * scale)
     F = e1[hit1]
@@ -86,6 +90,31 @@ def _separation(M: np.ndarray, NO: np.ndarray, tol: float = 1e-8):
         if np.any(np.abs(lhs - rhs) > tol * np.abs(lhs)):
             return None
     return F, G
+
+
+def _snapped_eigvals(X: np.ndarray) -> np.ndarray:
+    """Eigenvalues of X, each replaced by the mean of its cluster (:func:`~delaysync.linalg.cluster_values`).
+
+    A multiple eigenvalue computes as m values on a ring of radius ≈ (ε‖X‖)^{1/m} around it
+    (6e-6 for a Jordan block of size 3), so their largest modulus is off by that much; the mean
+    of the ring is accurate to ~ε‖X‖. Simple eigenvalues are returned as computed.
+    """
+    eigs = np.linalg.eigvals(X).astype(complex)
+    return _snap(eigs, float(np.linalg.norm(X, 2)) if X.size else 1.0)
+
+
+def _snap(eigs: np.ndarray, scale: float) -> np.ndarray:
+    out = np.empty_like(eigs)
+    pos = 0
+    for members in cluster_values(eigs, scale):
+        out[pos : pos + members.size] = members.mean()
+        pos += members.size
+    return out
+
+
+#: ρ(M(c)) computed above 1 − NEAR_ONE is recomputed from cluster means (round-off of a defective
+#: eigenvalue on the unit circle, ~ε^{1/m}, would otherwise decide ρ < 1 for small c).
+NEAR_ONE = 1e-3
 
 
 @dataclass(frozen=True)
@@ -127,11 +156,13 @@ class LocalLoops:
             cs = c[s : s + CHUNK]
             stack = self.M[None] + cs[:, None, None] * self.NO[None]
             out[s : s + CHUNK] = np.max(np.abs(np.linalg.eigvals(stack)), axis=1)
+        for i in np.flatnonzero(out > 1.0 - NEAR_ONE):  # near the unit circle: structure, not round-off
+            out[i] = self.full_radius(float(c[i]))
         return out
 
     def full_radius(self, c: float) -> float:
-        """ρ(M + c N O) from the full matrix."""
-        return float(np.max(np.abs(np.linalg.eigvals(self.M + c * self.NO))))
+        """ρ(M + c N O) from the full matrix, a multiple eigenvalue counted by its cluster's mean."""
+        return float(np.max(np.abs(_snapped_eigvals(self.M + c * self.NO))))
 
 
 def local_loops(agent, controller, *, separation: bool = True) -> LocalLoops:
