@@ -42,7 +42,7 @@ def _draw_weights(spec, size: int, rng: np.random.Generator) -> np.ndarray:
 
 
 def _rng(seed) -> np.random.Generator:
-    """numpy's generator for ``seed``: None, an integer ≥ 0, a SeedSequence or a Generator, else an error naming seed."""
+    """numpy's generator for ``seed`` (None, an integer ≥ 0, a SeedSequence, a Generator); else an error."""
     if seed is None or isinstance(seed, (np.random.Generator, np.random.SeedSequence)):
         return np.random.default_rng(seed)
     return np.random.default_rng(as_int(seed, "seed", low=0, error=NetworkError))

@@ -37,9 +37,9 @@ Schema (unknown keys are errors naming the key)::
 from __future__ import annotations
 
 import hashlib
-import unicodedata
 import json
 import math
+import unicodedata
 from dataclasses import dataclass, field, replace
 
 from .._validate import as_bool, as_float, as_int
