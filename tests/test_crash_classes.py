@@ -397,8 +397,13 @@ TRIPLE = np.array([[1.0, 1.0, 0.0], [0.0, 1.0, 1.0], [0.0, 0.0, 1.0]])
     "gains",
     [
         {},
-        {"method": "place", "poles_K": [0.5, 0.6, 0.7], "poles_H": [0.2, 0.3, 0.4]},
-        {"method": "place", "poles_K": [0.1, 0.2, 0.3], "poles_H": [0.1, 0.2, 0.3]},
+        # pole placement imports python-control (seconds on a cold start)
+        pytest.param(
+            {"method": "place", "poles_K": [0.5, 0.6, 0.7], "poles_H": [0.2, 0.3, 0.4]}, marks=pytest.mark.slow
+        ),
+        pytest.param(
+            {"method": "place", "poles_K": [0.1, 0.2, 0.3], "poles_H": [0.1, 0.2, 0.3]}, marks=pytest.mark.slow
+        ),
     ],
 )
 def test_all_networks_on_a_triple_integrator_is_not_failed_by_round_off(gains):
@@ -429,6 +434,7 @@ def test_all_networks_still_fails_a_loop_that_leaves_the_disc_for_small_c():
     assert np.allclose(loops.radius(c), 1.0 + np.sqrt(c), rtol=1e-9)
 
 
+@pytest.mark.slow
 def test_check_all_networks_cli_on_a_triple_integrator(tmp_path, capsys):
     f = tmp_path / "triple.toml"
     f.write_text(
@@ -455,3 +461,62 @@ poles_H = [0.2, 0.3, 0.4]
     )
     code, o = _cli(capsys, "check", f, "--all-networks")
     assert code == 0 and "FAILED" not in o.out, o.out
+
+
+# -- a large generic controller: the certificate in polynomial time of low degree ----------------------
+
+
+def _padded_generic(n: int, seed: int = 0):
+    """Protocol 2 of a double integrator padded to n controller states by a stable block the loop never sees."""
+    import delaysync as ds
+    from delaysync.design import generic_protocol
+
+    rng = np.random.default_rng(seed)
+    A, B, C = np.array([[1.0, 1.0], [0.0, 1.0]]), np.array([[0.0], [1.0]]), np.array([[1.0, 0.0]])
+    ((_, k),) = ds.design(ds.Agent(A, B, C)).controllers()
+    m = n - k.Ac.shape[0]
+    Q, _ = np.linalg.qr(rng.standard_normal((m, m)))
+    Ac = np.block([[k.Ac, np.zeros((k.Ac.shape[0], m))], [np.zeros((m, k.Ac.shape[0])), 0.5 * Q]])
+
+    def pad(X):
+        return np.vstack([X, 0.1 * rng.standard_normal((m, X.shape[1]))])
+
+    def padc(X):
+        return np.hstack([X, np.zeros((X.shape[0], m))])
+
+    return generic_protocol(ds.Agent(A, B, C), Ac, pad(k.B1), padc(k.Fc), padc(k.Hc), pad(k.B2), pad(k.Bz))
+
+
+def test_a_large_generic_controller_is_separated_and_its_radius_matches_the_full_eigenvalues():
+    """0.2 proved the separation with an (n + 1)² grid of determinants (O(n⁵): > 60 s at n = 300)."""
+    from delaysync.analysis.cascade import local_loops
+
+    P = _padded_generic(80)
+    ((a, k),) = P.controllers()
+    loops = local_loops(a, k)
+    assert loops.separated  # the padding is invisible to the loop: F gains 0.5·Q's modes
+    for c in (1e-3, 0.05, 0.25):  # (1 − c)·ρ(A) = 1 − c dominates; where it meets |0.5·Q| = 0.5, full
+        full = np.max(np.abs(np.linalg.eigvals(loops.M + c * loops.NO)))  # eigvals blur the collision
+        assert abs(loops.radius([c])[0] - (1.0 - c)) < 1e-12 and abs(full - (1.0 - c)) < 1e-6
+    assert sorted(np.round(np.abs(loops.scaled), 9)) == [1.0, 1.0]  # G = eig(A) of the double integrator
+
+
+def test_a_loop_that_does_not_separate_is_not_claimed_to():
+    from delaysync.analysis.cascade import _separation
+
+    rng = np.random.default_rng(3)
+    M, NO = rng.standard_normal((6, 6)) * 0.3, rng.standard_normal((6, 6)) * 0.3
+    assert _separation(M, NO) is None
+
+
+def test_hop_gain_of_a_large_loop_matches_the_dense_frequency_sweep():
+    from delaysync.analysis import cascade
+    from delaysync.closedloop import local_loop
+
+    P = _padded_generic(cascade.SCHUR_MIN + 10)
+    ((a, k),) = P.controllers()
+    c = 0.4
+    Mc, N, O = (np.asarray(m) for m in local_loop(a, k, c))
+    z = np.exp(1j * np.linspace(0.0, np.pi, 512))
+    dense = max(np.linalg.norm(c * O @ np.linalg.solve(zk * np.eye(Mc.shape[0]) - Mc, N), 2) for zk in z)
+    assert abs(cascade.hop_gain(a, k, c) - dense) < 1e-9 * dense

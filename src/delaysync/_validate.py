@@ -61,15 +61,10 @@ def _real_part(value, what: str, error: type[DelaysyncError]):
     numpy's float conversion drops an imaginary part with a warning only (issue 17: ``Agent(A * 1j,
     B, C)`` became the zero matrix); a model with complex entries is not a real system, so refused.
     """
-    if isinstance(value, (list, tuple)):
-        if not _has_complex(value):
-            return value
-    elif not (isinstance(value, (complex, np.complexfloating)) or getattr(value, "dtype", None) is not None):
-        return value
-    elif getattr(getattr(value, "dtype", None), "kind", "") != "c" and not isinstance(value, complex):
+    if not isinstance(value, (list, tuple, np.ndarray, complex, np.complexfloating)):
         return value
     try:
-        arr = np.asarray(value)
+        arr = np.asarray(value)  # one C pass over nested lists
     except (TypeError, ValueError):  # ragged: reported by the caller
         return value
     if arr.dtype.kind != "c":
@@ -78,12 +73,6 @@ def _real_part(value, what: str, error: type[DelaysyncError]):
         if np.any(arr.imag != 0):
             raise error(f"{what} must be real; it has complex entries (e.g. {arr.flat[np.flatnonzero(arr.imag)[0]]})")
     return arr.real.copy()
-
-
-def _has_complex(value) -> bool:
-    if isinstance(value, (list, tuple)):
-        return any(_has_complex(v) for v in value)
-    return isinstance(value, (complex, np.complexfloating))
 
 
 def require_type(value, cls, name: str, hint: str = ""):

@@ -498,28 +498,34 @@ def eigenvalue_clusters(A) -> list[np.ndarray]:
     return cluster_values(eigs, scale)
 
 
-def cluster_values(eigs, scale: float) -> list[np.ndarray]:
+def cluster_values(eigs, scale: float, max_size: int | None = None) -> list[np.ndarray]:
     """:func:`eigenvalue_clusters` of already computed eigenvalues of an n × n matrix of 2-norm ≈ ``scale``.
 
     The same test (backward size τ = CLUSTER_FACTOR · n · ε · max(1, scale)); for callers that
-    computed the eigenvalues themselves, e.g. batched over many matrices.
+    computed the eigenvalues themselves, e.g. batched over many matrices. ``max_size`` caps the
+    multiplicity looked for (None: up to n).
     """
     eigs = np.asarray(eigs).astype(complex).reshape(-1)
     n = eigs.size
     scale = max(1.0, float(scale))
     eta = CLUSTER_FACTOR * n * np.finfo(float).eps  # τ / s: the test runs on μ / s (no overflow for huge A)
-    left = list(np.argsort(-np.abs(eigs), kind="stable"))
+    left = np.argsort(-np.abs(eigs), kind="stable")
     clusters = []
-    while left:
+    while left.size:
         seed = left[0]
-        near = sorted(left, key=lambda k: abs(eigs[k] - eigs[seed]))
+        dist = np.abs(eigs[left] - eigs[seed])
+        order = np.argsort(dist, kind="stable")
+        near, dist = left[order], dist[order]
         chosen = near[:1]
-        for m in range(len(near), 1, -1):
+        for m in range(near.size if max_size is None else min(near.size, max_size), 1, -1):
+            radius = 2.0 * eta ** (1.0 / m)
+            if dist[m - 1] > 2.0 * radius * scale:  # cannot pass: both lie within radius of the mean
+                continue
             members = eigs[near[:m]]
             mu = (members - members.mean()) / scale
-            if np.max(np.abs(mu)) <= 2.0 * eta ** (1.0 / m) and _coefficients_small(mu, eta):
+            if np.max(np.abs(mu)) <= radius and _coefficients_small(mu, eta):
                 chosen = near[:m]
                 break
         clusters.append(eigs[chosen])
-        left = [k for k in left if k not in chosen]
+        left = left[~np.isin(left, chosen)]
     return clusters

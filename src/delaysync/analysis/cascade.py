@@ -64,53 +64,75 @@ def _separation(M: np.ndarray, NO: np.ndarray, tol: float = 1e-8):
 
     This is the separation of the paper's proofs (Protocols 1–3: F = eig(A − BK) ∪ eig(A − HC)
     ∪ hidden modes, G = eig of the (target) model). F and G are read off two coefficients, then
-    the identity of det(zI − M − cNO) and Π(z − f)·Π(z − (1 − c)g) — polynomials of degree ≤ n in
-    z and in c — is checked on an (n + 1) × (n + 1) grid of (z, c): agreement there proves it for
-    all (z, c), up to the relative tolerance ``tol``.
+    the identity of p(z, c) = det(zI − M − cNO) and q(z, c) = Π(z − f)·Π(z − (1 − c)g) is checked
+    on a grid of (z, c) large enough to determine both polynomials: both are monic of degree n in
+    z, and of degree ≤ r = rank(NO) (p: NO = UVᵀ gives p = det(zI − M)·det(I − cVᵀ(zI − M)⁻¹U))
+    and ≤ |G| (q) in c, so n + 1 points z times max(r, |G|) + 1 points c prove it for all (z, c),
+    up to the relative tolerance ``tol``.
+
+    Cost O((r + |G|) n³): at each c one eigenvalue problem gives p(·, c) = Π(z − λ_i) at every z
+    (backward stable; at |z| = R, well outside the spectrum, the product is well-conditioned even
+    for a defective λ). 0.2 took a determinant per (z, c) on an (n + 1)² grid, O(n⁵): a 300-state
+    generic controller ran for minutes (issue 17).
     """
     n = M.shape[0]
     c1, c2 = 0.1234567, 0.2718281
     # each computed eigenvalue replaced by the mean of its cluster: a defective one (a triple
     # integrator's Jordan block, the double roots of a symmetric design) computes as a ring of
     # radius ~ε^{1/m} that differs between c1 and c2, while the mean is accurate to ~ε (issue 17)
-    e1, e2 = _snapped_eigvals(M + c1 * NO), _snapped_eigvals(M + c2 * NO)
+    (e1, raw1), (e2, raw2) = _snapped_eigvals(M + c1 * NO, raw=True), _snapped_eigvals(M + c2 * NO, raw=True)
     scale = max(1.0, float(np.max(np.abs(e1))))
     hit1, _ = _match(e1, e2, 1e-7 * scale)
     F = e1[hit1]
     G = e1[~hit1] / (1.0 - c1)
     R = 1.5 * max(scale, float(np.max(np.abs(np.concatenate([F, G, [0.0]])))))
     z = R * np.exp(2j * np.pi * (np.arange(n + 1) + 0.25) / (n + 1))
-    cs = 0.5 + 0.5 * np.cos(np.pi * (np.arange(n + 1) + 0.5) / (n + 1))  # Chebyshev points in (0, 1)
-    I = np.eye(n)
+    rank = int(np.linalg.matrix_rank(NO)) if NO.size else 0
+    m = max(rank, G.size) + 1
+    # any m distinct c determine the polynomials: c1 and c2 (their raw eigenvalues are at hand), then
+    # Chebyshev points in (0, 1)
+    known = {c1: raw1, c2: raw2}
+    cs = [c1, c2, *(0.5 + 0.5 * np.cos(np.pi * (np.arange(max(m - 2, 0)) + 0.5) / max(m - 2, 1)))]
     for c in cs:
-        sign, logdet = np.linalg.slogdet(z[:, None, None] * I[None] - (M + c * NO)[None])
-        lhs = sign * np.exp(logdet)
+        lam = known[c] if c in known else np.linalg.eigvals(M + c * NO)
         roots = np.concatenate([F, (1.0 - c) * G])
-        rhs = np.prod(z[:, None] - roots[None, :], axis=1)
-        if np.any(np.abs(lhs - rhs) > tol * np.abs(lhs)):
+        # p / q in log form: Π over n factors of size ~R overflows for large n or R
+        d = np.sum(np.log(z[:, None] - lam[None, :]), axis=1) - np.sum(np.log(z[:, None] - roots[None, :]), axis=1)
+        if not np.all(np.abs(np.expm1(d)) <= tol):
             return None
     return F, G
 
 
-def _snapped_eigvals(X: np.ndarray) -> np.ndarray:
+def _snapped_eigvals(X: np.ndarray, raw: bool = False):
     """Eigenvalues of X, each replaced by the mean of its cluster (:func:`~delaysync.linalg.cluster_values`).
 
     A multiple eigenvalue computes as m values on a ring of radius ≈ (ε‖X‖)^{1/m} around it
     (6e-6 for a Jordan block of size 3), so their largest modulus is off by that much; the mean
-    of the ring is accurate to ~ε‖X‖. Simple eigenvalues are returned as computed.
+    of the ring is accurate to ~ε‖X‖. Simple eigenvalues are returned as computed; with ``raw``
+    the computed ones too, as a pair (snapped, raw).
     """
     eigs = np.linalg.eigvals(X).astype(complex)
-    return _snap(eigs, float(np.linalg.norm(X, 2)) if X.size else 1.0)
+    snapped = _snap(eigs, _scale(X))
+    return (snapped, eigs) if raw else snapped
+
+
+def _scale(X: np.ndarray) -> float:
+    """‖X‖_F: the clusters' backward-error scale (≥ ‖X‖₂, so at worst a little more lenient; no SVD)."""
+    return float(np.linalg.norm(X)) if X.size else 1.0
 
 
 def _snap(eigs: np.ndarray, scale: float) -> np.ndarray:
-    out = np.empty_like(eigs)
+    out = np.empty(np.shape(eigs), complex)  # the clusters, in their order (a multiset)
     pos = 0
-    for members in cluster_values(eigs, scale):
+    for members in cluster_values(eigs, scale, max_size=MAX_CLUSTER):
         out[pos : pos + members.size] = members.mean()
         pos += members.size
     return out
 
+
+#: Largest multiple eigenvalue looked for (a ring of m > 8 has radius (ε‖M‖)^{1/m} ≳ 4 % of ‖M‖:
+#: no longer a round-off effect to undo); keeps the clustering O(n²) for large controllers.
+MAX_CLUSTER = 8
 
 #: ρ(M(c)) computed above 1 − NEAR_ONE is recomputed from cluster means (round-off of a defective
 #: eigenvalue on the unit circle, ~ε^{1/m}, would otherwise decide ρ < 1 for small c).
@@ -155,9 +177,10 @@ class LocalLoops:
         for s in range(0, c.size, CHUNK):
             cs = c[s : s + CHUNK]
             stack = self.M[None] + cs[:, None, None] * self.NO[None]
-            out[s : s + CHUNK] = np.max(np.abs(np.linalg.eigvals(stack)), axis=1)
-        for i in np.flatnonzero(out > 1.0 - NEAR_ONE):  # near the unit circle: structure, not round-off
-            out[i] = self.full_radius(float(c[i]))
+            ev = np.linalg.eigvals(stack)
+            out[s : s + CHUNK] = np.max(np.abs(ev), axis=1)
+            for i in np.flatnonzero(out[s : s + CHUNK] > 1.0 - NEAR_ONE):  # near the unit circle: structure,
+                out[s + i] = np.max(np.abs(_snap(ev[i], _scale(stack[i]))))  # not round-off, decides
         return out
 
     def full_radius(self, c: float) -> float:
@@ -491,6 +514,28 @@ def hop_gain(agent, controller, c: float, points: int = 512) -> float:
     Mc, N, O = (np.asarray(m, dtype=float) for m in local_loop(agent, controller, c))
     n = Mc.shape[0]
     z = np.exp(1j * np.linspace(0.0, np.pi, points))  # real matrices: |G(z̄)| = |G(z)|
+    if n > SCHUR_MIN:
+        return _hop_gain_schur(Mc, N, O, c, z)
     R = np.linalg.solve(z[:, None, None] * np.eye(n)[None] - Mc[None], np.broadcast_to(N, (points,) + N.shape))
     G = c * np.einsum("ij,kjl->kil", O, R)
     return float(np.max(np.linalg.svd(G, compute_uv=False)))
+
+
+#: Above this loop size :func:`hop_gain` goes through one Schur form (O(n³ + points · n² · r))
+#: instead of a dense solve per frequency (O(points · n³), 0.2: minutes for a 300-state controller).
+SCHUR_MIN = 64
+
+
+def _hop_gain_schur(Mc, N, O, c: float, z: np.ndarray) -> float:
+    """sup_z ‖c O (zI − Mc)⁻¹ N‖₂ from Mc = U T Uᴴ: a triangular solve per frequency (backward stable)."""
+    import scipy.linalg as sla
+
+    T, U = sla.schur(Mc, output="complex")
+    Nt, Ot = U.conj().T @ N, O @ U
+    work, d, diag = -T, np.diag_indices(T.shape[0]), np.diag(T).copy()
+    best = 0.0
+    for zk in z:
+        work[d] = zk - diag  # zI − T without forming it anew (O(n) per frequency)
+        X = sla.solve_triangular(work, Nt, check_finite=False)
+        best = max(best, float(np.linalg.norm(c * (Ot @ X), 2)))
+    return best
