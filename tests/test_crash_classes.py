@@ -520,3 +520,54 @@ def test_hop_gain_of_a_large_loop_matches_the_dense_frequency_sweep():
     z = np.exp(1j * np.linspace(0.0, np.pi, 512))
     dense = max(np.linalg.norm(c * O @ np.linalg.solve(zk * np.eye(Mc.shape[0]) - Mc, N), 2) for zk in z)
     assert abs(cascade.hop_gain(a, k, c) - dense) < 1e-9 * dense
+
+
+# -- a jitter window far beyond the horizon --------------------------------------------------------------
+
+
+def _case_links(T):
+    import delaysync as ds
+
+    sc = ds.load_scenario("paper-ex1-case3")
+    p = sc.design()
+    x0 = {lab: np.random.default_rng(7).standard_normal(3) * (1 + i % 3) for i, lab in enumerate(sc.tree.labels)}
+    return sc, p, x0, T
+
+
+@pytest.mark.parametrize("table", [{"jitter": [0, 65536], "seed": 3}, {"jitter": [5, 2**20], "loss": 0.3, "seed": 9}])
+def test_a_jitter_window_beyond_the_horizon_matches_the_independent_loop(monkeypatch, table):
+    """0.2: [0, 65536] on 300 steps ran > 100 s on the numpy engine, its rings sized by hi."""
+    import delaysync as ds
+    from delaysync.simulation.engines import numpy_links
+    from delaysync.simulation.links import Links
+    from reference_links import reference_links
+
+    sc, p, x0, T = _case_links(60)
+    rings = []
+    real = numpy_links._Channel
+
+    def spy(kap, keys, hi, dim, Nn):
+        ch = real(kap, keys, hi, dim, Nn)
+        rings.append(ch.L)
+        return ch
+
+    monkeypatch.setattr(numpy_links, "_Channel", spy)
+    res = ds.simulate(sc.tree, p, sc.exosystem, T, initial=x0, record="all", engine="numpy", links=table)
+    assert rings and max(rings) <= max(sc.tree.max_delay, sc.tree.max_protocol_delay) + T + 1
+    xs, _ = reference_links(
+        sc.tree, Links.from_table(table), sc.agent.A, sc.agent.B, sc.agent.C, p.K, p.H, sc.exosystem.x0,
+        [x0[lab] for lab in sc.tree.labels], T, "zero",
+    )  # fmt: skip
+    want = np.array([[xs[i][k] for i in range(sc.tree.n_agents)] for k in range(T + 1)])
+    assert np.abs(res.states - want).max() <= 1e-12 * max(1.0, float(np.abs(want).max()))
+
+
+def test_auto_takes_the_compiled_links_engine_for_a_wide_window():
+    from delaysync.simulation import engines
+    from delaysync.simulation import run as simrun
+
+    spec = engines.MemorySpec(3, 300, 3, 6, 1, 3, 2, 2)
+    name, _ = simrun._choose_engine("auto", spec, 2**40, None, jitter_steps=301 * 300)
+    assert name == ("compiled" if engines.compiled_available() else "numpy")
+    name, _ = simrun._choose_engine("auto", spec, 2**40, None, jitter_steps=301 * 3)
+    assert name == "numpy"  # a narrow window on a small run: numpy, no kernels to load

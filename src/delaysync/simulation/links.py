@@ -64,6 +64,7 @@ __all__ = [
     "mix64",
     "error_floor",
     "best_lag_errors",
+    "effective_jitter",
 ]
 
 LINK_KEYS = {"jitter", "jitter_pattern", "loss", "seed"}
@@ -195,6 +196,18 @@ def draws_array(links: Links, keys: np.ndarray, s: np.ndarray) -> tuple[np.ndarr
         return pat[s % pat.size], lost
     span = _U(links.hi - links.lo + 1)
     return links.lo + (((h & _U(0xFFFFFFFF)) * span) >> _U(32)).astype(np.int64), lost
+
+
+def effective_jitter(links: Links, steps: int) -> int:
+    """The part of the jitter window a run of ``steps`` steps can see: min(hi, T).
+
+    A sample sent at s ≥ 0 with δ(s) > T − s − κ arrives after the horizon T, so within the run it
+    is exactly a sample that never arrives; and at step k ≤ T a receiver looks back at most k steps
+    (to s = 0). So a window hi ≫ T (``jitter = [0, 65536]`` on 300 steps) behaves exactly like
+    hi = T: the numpy engine's rings and its per-step scan are sized by min(hi, T), not by hi
+    (0.2: cost and memory grew with hi). The draws δ(s) themselves are unchanged.
+    """
+    return min(int(links.hi), max(int(steps), 0))
 
 
 # ---------------------------------------------------------------- what a run reports

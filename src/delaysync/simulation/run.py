@@ -29,7 +29,7 @@ from ..network import Tree
 from . import engines, memory
 from .engines import EngineInput, EngineOutput, compiled_memory
 from .engines.base import check_state
-from .links import Links, error_floor
+from .links import Links, effective_jitter, error_floor
 from .result import SimulationResult
 
 __all__ = ["simulate", "initial_states", "default_record", "DEFAULT_RECORD_LIMIT"]
@@ -114,7 +114,12 @@ def _memory_spec(
     )
 
 
-def _choose_engine(engine: str, spec, limit: int, state=None) -> tuple[str, dict]:
+#: engine="auto" with jittered links: the numpy engine scans the window every step for every link,
+#: (T + 1)·min(hi, T) vectorised steps (≈ 20 µs each); beyond this many the compiled engine is faster.
+AUTO_MIN_JITTER_STEPS = 50_000
+
+
+def _choose_engine(engine: str, spec, limit: int, state=None, jitter_steps: int = 0) -> tuple[str, dict]:
     """The engine to run within ``limit`` bytes, and the estimates; numba is looked for only if needed.
 
     A continued run (``state``) takes the engine of the run it continues (engines differ in the last bit).
@@ -133,7 +138,7 @@ def _choose_engine(engine: str, spec, limit: int, state=None) -> tuple[str, dict
         # to amortise once they are loaded in this process, a sweep's later trials)
         loaded = engines.compiled_loaded()
         least = engines.AUTO_MIN_AGENT_STEPS_LOADED if loaded else engines.AUTO_MIN_AGENT_STEPS
-        big = spec.N * (spec.steps + 1) >= least
+        big = spec.N * (spec.steps + 1) >= least or jitter_steps >= AUTO_MIN_JITTER_STEPS
         engine = "compiled" if (big or need["numpy"] > limit) and engines.compiled_available() else "numpy"
         if engine == "compiled" and need["compiled"] > limit and need["numpy"] <= limit:
             engine = "numpy"
@@ -318,7 +323,8 @@ def simulate(
     _check_resume(resume_from, opt.steps, ideal, record_errors or rec_idx.size > 0, keep_state, tree, groups)
     spec = _memory_spec(tree, groups, opt.steps, record_errors, rec_idx.size, 0 if ideal else lk.hi, not ideal)
     limit = memory.available_memory() if memory_limit is None else memory_limit
-    name, need = _choose_engine(engine, spec, limit, resume_from)
+    jit = 0 if ideal else (opt.steps + 1) * effective_jitter(lk, opt.steps)
+    name, need = _choose_engine(engine, spec, limit, resume_from, jit)
     X0 = initial_states(tree, groups, initial, opt.seed, initial_scale) if resume_from is None else None
     xr, yr = _reference(exosystem, opt.steps)
     inp = EngineInput(

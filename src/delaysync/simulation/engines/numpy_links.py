@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..links import Links, best_lag_errors, draws_array, link_keys
+from ..links import Links, best_lag_errors, draws_array, effective_jitter, link_keys
 from .base import EngineInput, EngineOutput
 from .numpy_engine import _error_norms, _group_matrices, _initial_W, _layout, _protocol_step, _Recorder
 
@@ -26,6 +26,7 @@ class _Channel:
 
     def __init__(self, kap: np.ndarray, keys: np.ndarray, hi: int, dim: int, Nn: int):
         self.kap, self.keys = kap, keys
+        self.kap_min = int(kap.min()) if kap.size else 0
         self.L = int(kap.max()) + hi + 1 if kap.size else hi + 1
         self.Nn = Nn
         self.buf = np.zeros((dim, self.L * Nn))  # node j at slot s sits in column s·Nn + j (node 0 = exosystem)
@@ -45,20 +46,33 @@ class _Channel:
         """The held values after the arrivals of step k (newest arrived sample wins)."""
         base = k - self.kap
         best = np.full(self.kap.size, -1, np.int64)
-        for d in range(links.hi, links.lo - 1, -1):  # the smallest d that arrived wins: the largest s
-            s = base - d
-            ok = (s >= 0) & (s > self.held_s)
+        # the smallest d that arrived wins (the largest s); d > k − min κ would be a sample s < 0, sent
+        # before the run: the window is cut there, exactly (issue 17: cost ∝ min(hi, T), not hi). The
+        # window is scanned in blocks of d, ascending, each block in one vectorised draw
+        d_all = np.arange(links.lo, min(links.hi, k - self.kap_min) + 1)
+        step = max(1, _SCAN_BLOCK // max(self.kap.size, 1))
+        for b in range(0, d_all.size, step):
+            d = d_all[None, b : b + step]
+            s = base[:, None] - d
+            ok = (s >= 0) & (s > self.held_s[:, None]) & (best < 0)[:, None]
             if not ok.any():
                 continue
-            delta, lost = draws_array(links, self.keys, np.maximum(s, 0))
+            delta, lost = draws_array(links, self.keys[:, None], np.maximum(s, 0))
             ok &= (delta <= d) & ~lost
-            best = np.where(ok, s, best)
+            hit = np.flatnonzero(ok.any(axis=1))
+            best[hit] = s[hit, ok[hit].argmax(axis=1)]
+            if np.all(best >= 0):
+                break
         idx = np.flatnonzero(best >= 0)
         if idx.size:
             s_new = best[idx]
             self.held[:, idx] = self.buf[:, (s_new % self.L) * self.Nn + par_node[idx]]
             self.held_s[idx] = s_new
         return self.held
+
+
+#: Entries (links × window offsets) drawn at once when a receiver scans its jitter window.
+_SCAN_BLOCK = 1 << 16
 
 
 def run(inp: EngineInput) -> EngineOutput:
@@ -71,8 +85,9 @@ def run(inp: EngineInput) -> EngineOutput:
     pd = tree.path_delays[perm]
     pd_max = int(pd.max())
     keys = link_keys(links.seed, perm)  # link i is the link into internal agent i
-    chy = _Channel(tree.delay[perm], keys[:, 0], links.hi, p, N + 1)
-    chx = _Channel(tree.protocol_delay[perm], keys[:, 1], links.hi, nxi, N + 1)
+    hi = effective_jitter(links, steps)  # a ring needs no slot for a sample sent before step 0
+    chy = _Channel(tree.delay[perm], keys[:, 0], hi, p, N + 1)
+    chx = _Channel(tree.protocol_delay[perm], keys[:, 1], hi, nxi, N + 1)
     mats = [_group_matrices(g) for g in groups]
     W = _initial_W(groups, inp.X0)
     Wn, tmp = [np.empty_like(w) for w in W], [np.empty_like(w) for w in W]
