@@ -537,10 +537,11 @@ def _case_links(T):
 @pytest.mark.parametrize("table", [{"jitter": [0, 65536], "seed": 3}, {"jitter": [5, 2**20], "loss": 0.3, "seed": 9}])
 def test_a_jitter_window_beyond_the_horizon_matches_the_independent_loop(monkeypatch, table):
     """0.2: [0, 65536] on 300 steps ran > 100 s on the numpy engine, its rings sized by hi."""
+    from reference_links import reference_links
+
     import delaysync as ds
     from delaysync.simulation.engines import numpy_links
     from delaysync.simulation.links import Links
-    from reference_links import reference_links
 
     sc, p, x0, T = _case_links(60)
     rings = []
@@ -571,3 +572,50 @@ def test_auto_takes_the_compiled_links_engine_for_a_wide_window():
     assert name == ("compiled" if engines.compiled_available() else "numpy")
     name, _ = simrun._choose_engine("auto", spec, 2**40, None, jitter_steps=301 * 3)
     assert name == "numpy"  # a narrow window on a small run: numpy, no kernels to load
+
+
+# -- extreme (allowed) generic entries: no stray warnings ---------------------------------------------------
+
+
+def _generic_1e100(tmp_path):
+    import tomllib
+
+    import tomli_w
+
+    doc = tomllib.loads(_builtin())
+    Z = [[0.0] * 3 for _ in range(3)]
+    doc["protocol"] = {
+        "kind": "generic",
+        "Ac": [[1e100, 0.0, 0.0], [0.0, 0.5, 0.0], [0.0, 0.0, 0.5]],
+        "B1": [[1.0]] * 3,
+        "B2": Z,
+        "Bz": Z,
+        "Fc": [[1e100, 0.0, 0.0]],
+        "Hc": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+    }
+    f = tmp_path / "g.toml"
+    f.write_text(tomli_w.dumps(doc))
+    return f
+
+
+@pytest.mark.parametrize("args", [["check"], ["check", "--all-networks"], ["run", "--engine", "numpy", "--quiet"]])
+def test_generic_entries_of_1e100_give_a_verdict_without_warnings(tmp_path, capsys, args):
+    """0.2 printed six numpy RuntimeWarning lines (overflow in exp/reduce) with file paths."""
+    f = _generic_1e100(tmp_path)
+    code, o = _cli(capsys, args[0], f, *args[1:])  # pytest turns any warning into an error (exit 3)
+    assert code == 1 and o.err == "", o.err
+
+
+def test_the_certificate_of_1e100_entries_warns_nothing_from_the_library(tmp_path):
+    import warnings
+
+    from delaysync.analysis import certify
+    from delaysync.analysis.cascade import all_networks_certificate
+    from delaysync.io.scenario import load_scenario
+
+    sc = load_scenario(_generic_1e100(tmp_path))
+    P = sc.design()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert not certify(sc.tree, P).conditions_met
+        assert not all_networks_certificate(P).all_below_one

@@ -127,7 +127,18 @@ def _vocabulary(doc) -> set[str]:
     return words
 
 
+#: A campaign's log: one exit code per line (DELAYSYNC_FUZZ_LOG=FILE), to count them afterwards.
+FUZZ_LOG = os.environ.get("DELAYSYNC_FUZZ_LOG")
+
+
+def _log(what) -> None:
+    if FUZZ_LOG:
+        with open(FUZZ_LOG, "a") as fh:
+            fh.write(f"{what}\n")
+
+
 def _check(code, out, err, doc, json_expected=True):
+    _log(code)
     assert code in (0, 1, 2), (code, err[-2000:])
     assert "Traceback" not in err, err[-2000:]
     if code == 2:
@@ -191,3 +202,137 @@ def test_mutated_sweeps(tmp_path_factory, data):
         return
     code, out, err = _run(["sweep", str(f), "--json", "--jobs", "1", "--quiet", "--out", str(folder / "t.csv")], 60)
     _check(code, out, err, original)
+
+
+# ---------------------------------------------------------------- issue 17: the new classes
+#: Hostile [links] values: windows far beyond the horizon, loss at the edge, huge seeds, patterns.
+LINKS_HOSTILE = [
+    {"jitter": [0, 65536]},
+    {"jitter": [0, 2**20], "loss": 0.999},
+    {"jitter": 2**20},
+    {"jitter": [2**20, 2**20 + 1]},
+    {"jitter": [0, 3], "loss": 0.999999, "seed": 2**63 - 1},
+    {"jitter_pattern": [0, 2**20, 1]},
+    {"jitter_pattern": [0] * 1000 + [7]},
+    {"loss": 1.0},
+    {"loss": -0.0, "seed": 0},
+    {"jitter": [3, 1]},
+    {"jitter": [0, 1], "seed": -1},
+    {"jitter": [0, 1], "extra": 1},
+]
+
+
+@settings(max_examples=EXAMPLES or 20, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
+@given(data=st.data())
+def test_links_extremes(tmp_path_factory, data):
+    doc = _builtin(data.draw(st.sampled_from(["paper-ex1-case1", "paper-ex2-case1"])))
+    doc["links"] = dict(data.draw(st.sampled_from(LINKS_HOSTILE)))
+    doc["simulation"]["steps"] = data.draw(st.sampled_from([0, 1, 30, 300]))
+    original = tomllib.loads(tomli_w.dumps(doc))
+    f = tmp_path_factory.mktemp("fzl") / "s.toml"
+    f.write_text(tomli_w.dumps(doc))
+    cmd = data.draw(st.sampled_from(["run", "check"]))
+    code, out, err = _run([cmd, str(f), "--json"] + (["--engine", "numpy", "--quiet"] if cmd == "run" else []), 30)
+    _check(code, out, err, original)
+
+
+#: Extreme entries for a generic controller's matrices (|entry| ≤ 1e100 is allowed).
+GENERIC_HOSTILE = [1e100, -1e100, 1e-300, 1e99, 0.0, 1e50, -1e-320]
+
+
+def _generic_doc(data) -> dict:
+    doc = _builtin("paper-ex1-case1")
+    rng_vals = [data.draw(st.sampled_from(GENERIC_HOSTILE)) for _ in range(4)]
+    n = 3
+    Ac = [[0.5 if i == j else 0.0 for j in range(n)] for i in range(n)]
+    eye = [[1.0 if i == j else 0.0 for j in range(n)] for i in range(n)]
+    zero = [[0.0] * n for _ in range(n)]
+    gen = {
+        "kind": "generic",
+        "Ac": Ac,
+        "B1": [[1.0]] * n,
+        "B2": zero,
+        "Bz": [r[:] for r in zero],
+        "Fc": [[0.1, 0.0, 0.0]],
+    }
+    gen["Hc"] = eye
+    for v in rng_vals:
+        key = data.draw(st.sampled_from(["Ac", "B1", "B2", "Fc", "Hc"]))
+        i = data.draw(st.integers(0, len(gen[key]) - 1))
+        j = data.draw(st.integers(0, len(gen[key][i]) - 1))
+        gen[key][i][j] = v
+    doc["protocol"] = gen
+    return doc
+
+
+@settings(max_examples=EXAMPLES or 20, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
+@given(data=st.data())
+def test_generic_extremes(tmp_path_factory, data, capfd):
+    doc = _generic_doc(data)
+    original = tomllib.loads(tomli_w.dumps(doc))
+    f = tmp_path_factory.mktemp("fzg") / "s.toml"
+    f.write_text(tomli_w.dumps(doc))
+    cmd = data.draw(st.sampled_from(["run", "check", "design"]))
+    extra = ["--engine", "numpy", "--quiet", "--steps", "60"] if cmd == "run" else []
+    if cmd == "check" and data.draw(st.booleans()):
+        extra = ["--all-networks"]
+    code, out, err = _run([cmd, str(f), "--json"] + extra, 30)
+    _check(code, out, err, original)
+    assert "Warning" not in err and "warn" not in capfd.readouterr().err.lower(), err
+
+
+def _api_objects():
+    import numpy as np
+
+    import delaysync as ds
+
+    sc = ds.load_scenario("paper-ex1-case1")
+    P = sc.design()
+    r = ds.simulate(sc.tree, P, sc.exosystem, 20, engine="numpy", keep_state=True)
+    return sc, P, r, np
+
+
+_WRONG = [None, 0, -1, 1.5, "x", [], [1, 2, 3], {"a": 1}, object(), float("nan"), True]
+
+
+@settings(max_examples=EXAMPLES or 40, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
+@given(data=st.data())
+def test_api_types(data):
+    """Every public entry point given a wrong object raises DelaysyncError or TypeError, never deeper errors."""
+    import dataclasses
+
+    import delaysync as ds
+    from delaysync.errors import DelaysyncError
+    from delaysync.plotting import plot_result
+
+    sc, P, r, np = _api_objects()
+    bad = data.draw(st.sampled_from(_WRONG))
+    which = data.draw(st.sampled_from(range(12)))
+    calls = [
+        lambda: ds.simulate(bad, P, sc.exosystem, 10),
+        lambda: ds.simulate(sc.tree, bad, sc.exosystem, 10),
+        lambda: ds.simulate(sc.tree, P, bad, 10),
+        lambda: ds.simulate(sc.tree, P, sc.exosystem, bad),
+        lambda: ds.simulate(sc.tree, P, sc.exosystem, 10, initial=bad),
+        lambda: ds.certify(bad, P),
+        lambda: ds.certify(sc.tree, bad),
+        lambda: plot_result(bad, sc.tree),
+        lambda: ds.random_tree(5, seed=bad),
+        lambda: ds.Agent(bad, [[1.0]], [[1.0]]),
+        lambda: ds.simulate(sc.tree, P, sc.exosystem, 40, resume_from=bad),
+        lambda: ds.simulate(
+            sc.tree,
+            P,
+            sc.exosystem,
+            40,
+            resume_from=dataclasses.replace(
+                r.engine_state,
+                **{data.draw(st.sampled_from(["W", "parents", "history", "max_error", "step", "engine"])): bad},
+            ),
+        ),  # fmt: skip
+    ]
+    try:
+        calls[which]()
+        _log("api-ok")
+    except (DelaysyncError, TypeError):
+        _log("api-refused")

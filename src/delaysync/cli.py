@@ -505,7 +505,11 @@ def main(argv=None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
     args = build_parser().parse_args(argv)
     try:
-        return COMMANDS[args.command](args)
+        # every verdict is read from the numbers (a non-finite error is an overflow verdict, a
+        # non-finite certificate a failed one): numpy's floating-point warnings would only add
+        # stray lines with file paths to stderr (issue 17: generic entries of 1e100)
+        with np.errstate(all="ignore"):
+            return COMMANDS[args.command](args)
     except DelaysyncError as exc:
         sys.stderr.write(f"delaysync: error: {_one_line(exc)}\n")
         return EXIT_BAD_INPUT

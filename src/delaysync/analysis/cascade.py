@@ -96,10 +96,12 @@ def _separation(M: np.ndarray, NO: np.ndarray, tol: float = 1e-8):
     for c in cs:
         lam = known[c] if c in known else np.linalg.eigvals(M + c * NO)
         roots = np.concatenate([F, (1.0 - c) * G])
-        # p / q in log form: Π over n factors of size ~R overflows for large n or R
-        d = np.sum(np.log(z[:, None] - lam[None, :]), axis=1) - np.sum(np.log(z[:, None] - roots[None, :]), axis=1)
-        if not np.all(np.abs(np.expm1(d)) <= tol):
-            return None
+        # p / q in log form: Π over n factors of size ~R overflows for large n or R (entries up to
+        # 1e100 are allowed); a non-finite comparison is a failed proof, silently (issue 17)
+        with np.errstate(all="ignore"):
+            d = np.sum(np.log(z[:, None] - lam[None, :]), axis=1) - np.sum(np.log(z[:, None] - roots[None, :]), axis=1)
+            if not np.all(np.abs(np.expm1(d)) <= tol):
+                return None
     return F, G
 
 
