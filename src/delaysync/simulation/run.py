@@ -20,12 +20,12 @@ import functools
 import math
 import time
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from .._validate import as_float, as_int, as_vector
+from .._validate import as_float, as_int, as_vector, require_protocol, require_type
 from ..analysis import verdict
 from ..analysis.cascade import CascadeCertificate, hop_gain, rho_network
 from ..analysis.certificate import failed_conditions
@@ -36,7 +36,8 @@ from ..models import Exosystem
 from ..network import Tree
 from . import engines, memory
 from .engines import EngineInput, EngineOutput, compiled_memory
-from .links import Links, aligned_tree, error_floor, error_floor_by_depth
+from .engines.base import check_state
+from .links import Links, aligned_tree, effective_jitter, error_floor, error_floor_by_depth
 from .result import SimulationResult
 
 __all__ = ["simulate", "initial_states", "default_record", "DEFAULT_RECORD_LIMIT", "LOOK_AHEAD_FACTOR"]
@@ -123,7 +124,12 @@ def _memory_spec(
     )
 
 
-def _choose_engine(engine: str, spec, limit: int, state=None) -> tuple[str, dict]:
+#: engine="auto" with jittered links: the numpy engine scans the window every step for every link,
+#: (T + 1)·min(hi, T) vectorised steps (≈ 20 µs each); beyond this many the compiled engine is faster.
+AUTO_MIN_JITTER_STEPS = 50_000
+
+
+def _choose_engine(engine: str, spec, limit: int, state=None, jitter_steps: int = 0) -> tuple[str, dict]:
     """The engine to run within ``limit`` bytes, and the estimates; numba is looked for only if needed.
 
     A continued run (``state``) takes the engine of the run it continues (engines differ in the last bit).
@@ -142,7 +148,7 @@ def _choose_engine(engine: str, spec, limit: int, state=None) -> tuple[str, dict
         # to amortise once they are loaded in this process, a sweep's later trials)
         loaded = engines.compiled_loaded()
         least = engines.AUTO_MIN_AGENT_STEPS_LOADED if loaded else engines.AUTO_MIN_AGENT_STEPS
-        big = spec.N * (spec.steps + 1) >= least
+        big = spec.N * (spec.steps + 1) >= least or jitter_steps >= AUTO_MIN_JITTER_STEPS
         engine = "compiled" if (big or need["numpy"] > limit) and engines.compiled_available() else "numpy"
         if engine == "compiled" and need["compiled"] > limit and need["numpy"] <= limit:
             engine = "numpy"
@@ -378,6 +384,7 @@ def simulate(
         ``verdict.status`` is ``unstable`` whenever a certificate condition fails
         (ρ_network ≥ 1), whatever the errors at T.
     """
+    _check_arguments(tree, protocol, exosystem, initial)
     args = dict(
         agents=agents, initial=initial, seed=seed, history=history, tolerance=tolerance, initial_scale=initial_scale,
         memory_limit=memory_limit, links=links,
@@ -396,10 +403,11 @@ def simulate(
     _check_outputs(groups, exosystem, hetero)
     rec_idx = _record_indices(tree, record)
     ideal = lk is None or lk.ideal
-    _check_resume(resume_from, opt.steps, ideal, record_errors or rec_idx.size > 0, keep_state)
+    _check_resume(resume_from, opt.steps, ideal, record_errors or rec_idx.size > 0, keep_state, tree, groups)
     spec = _memory_spec(tree, groups, opt.steps, record_errors, rec_idx.size, 0 if ideal else lk.hi, not ideal)
     limit = memory.available_memory() if memory_limit is None else memory_limit
-    name, need = _choose_engine(engine, spec, limit, resume_from)
+    jit = 0 if ideal else (opt.steps + 1) * effective_jitter(lk, opt.steps)
+    name, need = _choose_engine(engine, spec, limit, resume_from, jit)
     X0 = initial_states(tree, groups, initial, opt.seed, initial_scale) if resume_from is None else None
     xr, yr = _reference(exosystem, opt.steps)
     inp = EngineInput(
@@ -533,14 +541,29 @@ def _reference(exosystem: Exosystem, steps: int) -> tuple[np.ndarray, np.ndarray
     return have[0][: steps + 1].copy(), have[1][: steps + 1].copy()
 
 
-def _check_resume(state, steps: int, ideal: bool, records: bool, keep: bool) -> None:
-    """Refuse what a continuation cannot do: another horizon order, links, recordings."""
+def _check_arguments(tree, protocol, exosystem, initial) -> None:
+    """The API boundary: the objects ``simulate`` is given, refused with a TypeError naming the argument."""
+    require_type(tree, Tree, "simulate: tree", " (delaysync.Tree.from_parents, a generator, a scenario's tree)")
+    require_protocol(protocol, "simulate: protocol")
+    require_type(exosystem, Exosystem, "simulate: exosystem")
+    if initial is not None and not isinstance(initial, Mapping):
+        raise TypeError(f"simulate: initial must be a mapping label → state vector; got {type(initial).__name__}")
+
+
+def _check_resume(state, steps: int, ideal: bool, records: bool, keep: bool, tree=None, groups=None) -> None:
+    """Refuse what a continuation cannot do: another horizon order, links, recordings, a mutated state."""
     if (keep or state is not None) and not ideal:
         raise DelaysyncError("keep_state/resume_from: continuing a run is for ideal links only")
     if state is None:
         return
     if not isinstance(state, engines.EngineState):
         raise DelaysyncError(f"resume_from must be a result's engine_state; got {type(state).__name__}")
+    if tree is not None:
+        N = tree.n_agents
+        kids = np.bincount(tree.parent[1:], minlength=N) if N > 1 else np.zeros(N, np.int64)
+        g0 = groups[0]
+        width = max(g.agent.n + g.controller.nc for g in groups)
+        check_state(state, N, np.flatnonzero(kids), g0.agent.p + g0.controller.n_shared, width, engines.ENGINES)
     if not state.step < steps:
         raise DelaysyncError(f"resume_from: simulation.steps ({steps}) must exceed the state's step ({state.step})")
     if records:

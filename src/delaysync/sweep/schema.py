@@ -39,6 +39,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import unicodedata
 from dataclasses import dataclass, field, replace
 
 from .._validate import as_bool, as_float, as_int
@@ -236,7 +237,10 @@ def load_sweep(source, trials: int | None = None) -> Sweep:
 def check_sweep_name(name, where: str = "sweep.name") -> str:
     """A sweep name is a name, not a path: the table NAME.csv must stay in the working folder.
 
-    Refused: a non-string, the empty name, ``.`` and ``..``, and any name holding ``/``, ``\\`` or NUL.
+    Refused: a non-string, the empty name, ``.`` and ``..``, and any name holding ``/``, ``\\`` or NUL;
+    a name starting with ``-`` (``NAME.csv`` would read as an option to the next command given it);
+    and any control, format or unassigned character (Unicode categories C*, Zl, Zp: tabs, escapes,
+    zero-width characters, the bidi overrides such as U+202E that make ``exe.csv`` print as ``vsc.exe``).
     """
     if not isinstance(name, str):
         raise SweepError(f"{where} must be a string")
@@ -244,6 +248,16 @@ def check_sweep_name(name, where: str = "sweep.name") -> str:
         raise SweepError(
             f"{where} must be a plain name (no '/', '\\\\', NUL, '.' or '..'): it names the "
             f"files NAME.csv in the working folder; got {name!r}"
+        )
+    if name.startswith("-"):
+        raise SweepError(
+            f"{where} must not start with '-' (NAME.csv would read as a command-line option); got {name!r}"
+        )
+    bad = [ch for ch in name if unicodedata.category(ch)[0] == "C" or unicodedata.category(ch) in ("Zl", "Zp")]
+    if bad:
+        raise SweepError(
+            f"{where} must not hold control, format or bidi characters; got {name!r} "
+            f"(U+{ord(bad[0]):04X} {unicodedata.name(bad[0], 'unnamed')})"
         )
     return name
 
@@ -432,13 +446,11 @@ def template_spec(sweep: Sweep) -> ScenarioSpec:
 
 def _precheck_memory(sweep: Sweep) -> None:
     """Refuse up front a sweep whose largest trees cannot fit in memory (like ``run`` does)."""
-    from ..simulation import check_scenario_memory
+    from ..simulation.memory import check_system_memory
 
     sc = sweep.scenario
-    n = sc.agent.n if sc.agent is not None else max(m.n for m in sc.models)
-    p = sc.agent.p if sc.agent is not None else sc.models[0].p
     for r in sweep.ranges.values():
         kap = max(r.delay) if isinstance(r.delay, list) else r.delay
         pd = r.protocol_delay if r.protocol_delay is not None else kap
         kaph = max(pd) if isinstance(pd, list) else pd
-        check_scenario_memory(r.agents[1], r.root_delay[0] + 10, n, p, kap, kaph)
+        check_system_memory(r.agents[1], r.root_delay[0] + 10, sc.agent, sc.models, kap, kaph)

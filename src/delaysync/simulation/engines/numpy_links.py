@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..links import Links, best_lag_errors, draws_array, link_keys
+from ..links import Links, best_lag_errors, draws_array, effective_jitter, link_keys
 from .base import EngineInput, EngineOutput
 from .numpy_engine import _error_norms, _group_matrices, _initial_W, _layout, _protocol_step, _Recorder
 
@@ -32,6 +32,7 @@ class _Channel:
     def __init__(self, kap: np.ndarray, keys: np.ndarray, hi: int, dim: int, Nn: int, pair=None):
         self.kap, self.keys = kap, keys
         self.pair = pair  # None, or (paired mask, keys of both channels (N, 2), offsets κ − m, κ̂ − m (N, 2))
+        self.kap_min = int(kap.min()) if kap.size else 0
         self.L = int(kap.max()) + hi + 1 if kap.size else hi + 1
         self.Nn = Nn
         self.buf = np.zeros((dim, self.L * Nn))  # node j at slot s sits in column s·Nn + j (node 0 = exosystem)
@@ -48,28 +49,44 @@ class _Channel:
         self.held[:] = self.buf[:, par_node]
 
     def draws(self, links: Links, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(δ(s), lost(s)) of this channel's links; of the pair (y_j(s), ξ_j(s)) where they are paired."""
-        delta, lost = draws_array(links, self.keys, s)
+        """(δ(s), lost(s)) of this channel's links; of the pair (y_j(s), ξ_j(s)) where they are paired.
+
+        ``s`` is (N,) or (N, b): b window offsets per link, drawn at once.
+        """
+
+        def col(a):
+            return a[:, None] if s.ndim == 2 else a
+
+        delta, lost = draws_array(links, col(self.keys), s)
         if self.pair is None:
             return delta, lost
         paired, keys, off = self.pair
-        d0, l0 = draws_array(links, keys[:, 0], s)
-        d1, l1 = draws_array(links, keys[:, 1], s)
-        d = np.maximum(off[:, 0] + d0, off[:, 1] + d1)
-        return np.where(paired, d, delta), np.where(paired, l0 | l1, lost)
+        d0, l0 = draws_array(links, col(keys[:, 0]), s)
+        d1, l1 = draws_array(links, col(keys[:, 1]), s)
+        d = np.maximum(col(off[:, 0]) + d0, col(off[:, 1]) + d1)
+        return np.where(col(paired), d, delta), np.where(col(paired), l0 | l1, lost)
 
     def receive(self, k: int, links: Links, par_node: np.ndarray) -> np.ndarray:
         """The held values after the arrivals of step k (newest arrived sample wins)."""
         base = k - self.kap
         best = np.full(self.kap.size, -1, np.int64)
-        for d in range(links.hi, links.lo - 1, -1):  # the smallest d that arrived wins: the largest s
-            s = base - d
-            ok = (s >= 0) & (s > self.held_s)
+        # the smallest d that arrived wins (the largest s); d > k − min κ would be a sample s < 0, sent
+        # before the run: the window is cut there, exactly (issue 17: cost ∝ min(hi, T), not hi). The
+        # window is scanned in blocks of d, ascending, each block in one vectorised draw
+        d_all = np.arange(links.lo, min(links.hi, k - self.kap_min) + 1)
+        step = max(1, _SCAN_BLOCK // max(self.kap.size, 1))
+        for b in range(0, d_all.size, step):
+            d = d_all[None, b : b + step]
+            s = base[:, None] - d
+            ok = (s >= 0) & (s > self.held_s[:, None]) & (best < 0)[:, None]
             if not ok.any():
                 continue
             delta, lost = self.draws(links, np.maximum(s, 0))
             ok &= (delta <= d) & ~lost
-            best = np.where(ok, s, best)
+            hit = np.flatnonzero(ok.any(axis=1))
+            best[hit] = s[hit, ok[hit].argmax(axis=1)]
+            if np.all(best >= 0):
+                break
         idx = np.flatnonzero(best >= 0)
         if idx.size:
             s_new = best[idx]
@@ -92,6 +109,10 @@ def _pairing(inp: EngineInput, perm: np.ndarray, keys: np.ndarray):
     return inp.tree.parent[perm] >= 0, keys, off
 
 
+#: Entries (links × window offsets) drawn at once when a receiver scans its jitter window.
+_SCAN_BLOCK = 1 << 16
+
+
 def run(inp: EngineInput) -> EngineOutput:
     """Run the closed loop on the links ``inp.links``; as :func:`.numpy_engine.run` plus ``best_lag_error``."""
     tree, groups, steps, links = inp.tree, inp.groups, inp.steps, inp.links
@@ -105,8 +126,9 @@ def run(inp: EngineInput) -> EngineOutput:
     if links.joint:  # one packet carries y and ξ: channel 0's draws for both
         keys[:, 1] = keys[:, 0]
     pair = _pairing(inp, perm, keys)
-    chy = _Channel(tree.delay[perm], keys[:, 0], links.hi, p, N + 1, pair)
-    chx = _Channel(tree.protocol_delay[perm], keys[:, 1], links.hi, nxi, N + 1, pair)
+    hi = effective_jitter(links, steps)  # a ring needs no slot for a sample sent before step 0
+    chy = _Channel(tree.delay[perm], keys[:, 0], hi, p, N + 1, pair)
+    chx = _Channel(tree.protocol_delay[perm], keys[:, 1], hi, nxi, N + 1, pair)
     mats = [_group_matrices(g) for g in groups]
     W = _initial_W(groups, inp.X0)
     Wn, tmp = [np.empty_like(w) for w in W], [np.empty_like(w) for w in W]
