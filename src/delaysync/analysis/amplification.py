@@ -8,6 +8,9 @@ generic form is (see :func:`delaysync.closedloop.local_loop`, W_i = (x_i, x_c,i)
 
 with M_c = M + c N O. The child passes on (y_i, ξ_i), so one hop is the square transfer matrix
 G_c(z) D(z) with G_c(z) = −c O (zI − M_c)⁻¹ N and D(z) = diag(z^{−κ} I_p, z^{−κ̂} I_ξ).
+The hop's frequency response, H∞ norm and growth rates are computed in
+:mod:`delaysync.analysis.string_stability` (their one home); this module keeps the sweep's
+:class:`Amplification` summary over a set of weights.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from ..closedloop import local_loop
+from .string_stability import hop_hinf, hop_response, spectral_growth
 
 __all__ = ["Amplification", "freq_response", "hop_amplification", "hop_system"]
 
@@ -105,38 +109,6 @@ def freq_response(M: np.ndarray, Nin: np.ndarray, Cout: np.ndarray, w: np.ndarra
     return Cout @ np.linalg.solve(Z, np.broadcast_to(Nin, (w.size,) + Nin.shape))
 
 
-def _hinf(M, Nin, Cout, w: np.ndarray) -> tuple[float, float]:
-    """(sup_ω σ_max, its ω): the grid maximum refined by a bounded scalar search around it."""
-    from scipy.optimize import minimize_scalar
-
-    sv = np.linalg.svd(freq_response(M, Nin, Cout, w), compute_uv=False)[:, 0]
-    k = int(np.argmax(sv))
-    lo, hi = w[max(k - 1, 0)], w[min(k + 1, w.size - 1)]
-    val, om = float(sv[k]), float(w[k])
-    if hi > lo:
-
-        def neg_gain(x):
-            return -np.linalg.svd(freq_response(M, Nin, Cout, np.array([x]))[0], compute_uv=False)[0]
-
-        r = minimize_scalar(neg_gain, bounds=(lo, hi), method="bounded")
-        if -r.fun > val:
-            val, om = float(-r.fun), float(r.x)
-    return val, om
-
-
-def _growth(G: np.ndarray, p: int, n_phase: int) -> tuple[float, float]:
-    """(max over ω and φ, at φ = 0) of ρ(G(e^{jω}) diag(I_p, e^{jφ} I))."""
-    rate, equal = 0.0, 0.0
-    for ph in np.linspace(0.0, 2 * np.pi, n_phase, endpoint=False):
-        dvec = np.ones(G.shape[-1], complex)
-        dvec[p:] = np.exp(1j * ph)
-        rho = float(np.abs(np.linalg.eigvals(G * dvec)).max())
-        rate = max(rate, rho)
-        if ph == 0.0:
-            equal = max(equal, rho)
-    return rate, equal
-
-
 def hop_amplification(
     protocol, weights: Iterable[float] = (1.0,), n_freq: int = 1024, n_phase: int = 24
 ) -> Amplification:
@@ -182,14 +154,12 @@ def hop_amplification(
     """
     cs = sorted({float(a) / (2.0 + float(a)) for a in weights})
     hinf, hinf_c, hinf_om, rate, equal = 0.0, None, None, 0.0, 0.0
-    w = np.linspace(0.0, np.pi, n_freq)
     wg = np.linspace(0.0, np.pi, max(64, n_freq // 4))
     for agent, ctrl in protocol.controllers():
         for c in cs:
-            M, Nin, Cout = hop_system(agent, ctrl, c)
-            val, om = _hinf(M, Nin, Cout, w)
+            val, om = hop_hinf(agent, ctrl, c, n_freq)
             if val > hinf:
                 hinf, hinf_c, hinf_om = val, c, om
-            r, e = _growth(freq_response(M, Nin, Cout, wg), agent.C.shape[0], n_phase)
+            r, e = spectral_growth(hop_response(agent, ctrl, c, wg), agent.C.shape[0], n_phase)
             rate, equal = max(rate, r), max(equal, e)
     return Amplification(hinf, hinf_c, hinf_om, rate, equal, (cs[0], cs[-1]))

@@ -451,15 +451,15 @@ def all_networks_certificate(protocol, c_grid=None, *, c_max: float = C_MAX) -> 
 
 # ------------------------------------------------------------------ per-hop amplification
 def hop_gain(agent, controller, c: float, points: int = 512) -> float:
-    """sup over |z| = 1 of ‖c O (zI − M(c))⁻¹ N‖₂: how much one link amplifies (y, ξ) of the parent.
+    """max over a grid of |z| = 1 of ‖c O (zI − M(c))⁻¹ N‖₂: how much one link amplifies (y, ξ) of the parent.
 
     Along a path the child's (y, ξ) is the parent's filtered by this transfer function (delays
     are all-pass and do not change the norm), so the transient of an agent at depth d can reach
-    about hop_gain^d times the root's.
+    about hop_gain^d times the root's. The grid maximum (``points`` frequencies on [0, π], not
+    refined) of :func:`delaysync.analysis.string_stability.hop_gain_curve`, the one home of the
+    hop's frequency response; the refined H∞ norm is
+    :func:`~delaysync.analysis.string_stability.hop_hinf`.
     """
-    Mc, N, O = (np.asarray(m, dtype=float) for m in local_loop(agent, controller, c))
-    n = Mc.shape[0]
-    z = np.exp(1j * np.linspace(0.0, np.pi, points))  # real matrices: |G(z̄)| = |G(z)|
-    R = np.linalg.solve(z[:, None, None] * np.eye(n)[None] - Mc[None], np.broadcast_to(N, (points,) + N.shape))
-    G = c * np.einsum("ij,kjl->kil", O, R)
-    return float(np.max(np.linalg.svd(G, compute_uv=False)))
+    from .string_stability import hop_gain_curve
+
+    return float(np.max(hop_gain_curve(agent, controller, c, np.linspace(0.0, np.pi, points))))

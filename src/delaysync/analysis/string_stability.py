@@ -1,0 +1,408 @@
+"""String stability of the error cascade that a tree is: the hop gain, its growth and the error floor.
+
+One hop
+-------
+For agent i with parent j and coefficient c = a_ij/(2 + a_ij) (c_i = 1 − d̄_ii of D̄, the paper's
+eq. (9)), in deviation from the synchronized motion, the agent closed with its protocol in the
+generic form (13) is (:func:`delaysync.closedloop.local_loop`, W_i = (x_i, x_c,i))::
+
+    W_i(k+1) = M_c W_i(k) − c N [ y_j(k − κ_ij) ; ξ_j(k − κ̂_ij) ] + (disturbance),   (y_i, ξ_i) = O W_i,
+
+with M_c = M + c N O. The child passes on (y_i, ξ_i), so one hop is the square transfer matrix
+G_c(z) D(z), G_c(z) = −c O (zI − M_c)⁻¹ N, D(z) = diag(z^{−κ} I_p, z^{−κ̂} I_ξ). This module is
+the one home of the hop's frequency response (:func:`hop_response`); :mod:`.cascade` and
+:mod:`.amplification` use it.
+
+The three numbers of :class:`StringStability`
+----------------------------------------------
+* ``hop_gain`` = sup over ω and c of σ_max(G_c(e^{jω})): on the unit circle D is unitary, so this
+  is the ℓ2 gain of one hop for *every* pair of delays (unequal ones included).
+* ``hop_gain_aligned`` = sup over ω and c of ρ(G_c(e^{jω})): with aligned channels (κ = κ̂, or
+  ``[links] align``) D(z) = z^{−κ} I is scalar and commutes with G_c, so d hops are
+  z^{−Σκ} G_c^d and ‖G_c^d‖∞^{1/d} → sup_ω ρ(G_c(e^{jω})) (Gelfand): the per-hop growth of a long
+  aligned chain.
+* ``growth_per_hop`` = sup over ω, c and a relative phase φ of ρ(G_c(e^{jω}) diag(I, e^{jφ} I)):
+  the per-hop growth of a long chain whose links share unequal delays (φ = ω(κ̂ − κ)); it lies
+  between the two gains above.
+
+``string_stable`` is ``hop_gain ≤ 1 + 1e-6``: then no error, injected anywhere, is amplified on
+its way down, whatever the depth and the delays.
+
+The error floor on non-ideal links (:func:`predicted_error_floor`)
+------------------------------------------------------------------
+A link with jitter in [lo, hi] and loss p delivers s(k − κ − m(k)) instead of s(k − κ), with an
+extra age m(k) ∈ [lo, hi + ℓ] (ℓ: the loss bursts, below). Write the parent's signal s as its
+synchronized part s* (y_r(k − κ_jr), ξ = 0) plus its deviation s̃; the received signal is the
+nominal s(k − κ) plus a disturbance
+
+    w(k) = [s*(k − κ − m) − s*(k − κ)] + [s̃(k − κ − m) − s̃(k − κ)].
+
+The first term is the reference's own lag mismatch, of size at most
+W = max_{m ∈ [lo, hi+ℓ]} sup_k ‖y_r(k − m) − y_r(k)‖ (computed from the exosystem); it is injected
+at *every* hop. The second is the parent's deviation through the time-varying part of the
+channel; on a smooth (slowly varying) deviation it is small, and we bound the pair by letting
+each hop multiply what arrives by the chain's per-hop growth γ. Then the deviation at depth d is
+at most
+
+    E_d = W · Σ_{h=0}^{d} γ^h           (each hop's injection, amplified by the hops below it),
+
+and the state error is at most (‖x_r‖/‖y_r‖)·E_d. γ is ``growth_per_hop`` for independent
+packets with κ ≠ κ̂ (or a loss rate > 0: the two channels then hold samples of different ages),
+``hop_gain_aligned`` for κ = κ̂ (or aligned/joint channels) with deterministic jitter, and the
+chain's time-varying delay is charged a factor √(1 + hi − lo) on γ when γ > 1 (a sample can be
+reused up to 1 + hi − lo times, the ℓ2 gain of a time-varying delay). When γ ≤ 1 the sum would
+grow linearly with the depth, but a deviation that is only lagged copies of the reference is no
+larger than the reference and the agent together: E_d ≤ min(W (d + 1), 2 ‖y_r‖).
+Loss: a burst of b lost samples ages the held sample by b more steps; over the last quarter of a
+run of T steps on E links the longest burst is about ℓ = ln(E T / 4)/ln(1/p) (at most T).
+The result is a bound under a model (a linear cascade of per-hop gains), not a theorem: it is
+loose by the factor the jitter's smoothing gives away (a mean-lag filter, ≈ cos(ω_r/2) per hop
+on the reference frequency ω_r, not counted) and tight when the hop's worst direction is excited.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from ..closedloop import local_loop
+
+__all__ = [
+    "StringStability",
+    "FloorPrediction",
+    "hop_matrices",
+    "hop_response",
+    "hop_gain_curve",
+    "hop_hinf",
+    "spectral_growth",
+    "string_stability",
+    "predicted_error_floor",
+    "STRING_TOL",
+]
+
+#: ``string_stable`` allows the hop gain this much above 1 (round-off of a gain that touches 1).
+STRING_TOL = 1e-6
+
+
+def hop_matrices(agent, controller, c: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(M_c, N, O) of one hop: W⁺ = M_c W − c N (y, ξ)_parent, (y, ξ) = O W (:func:`~delaysync.local_loop`)."""
+    Mc, N, O = (np.asarray(m, dtype=float) for m in local_loop(agent, controller, c))
+    return Mc, N, O
+
+
+def hop_response(agent, controller, c: float, w) -> np.ndarray:
+    """c O (e^{jω} I − M_c)⁻¹ N on the frequencies ``w``: the hop G_c(e^{jω}) up to its sign.
+
+    Parameters
+    ----------
+    agent : Agent
+    controller : GenericController
+    c : float
+        The child's coefficient c_i = 1 − d̄_ii.
+    w : array_like
+        Frequencies ω in rad/sample.
+
+    Returns
+    -------
+    ndarray, shape (len(w), p + n_ξ, p + n_ξ)
+        The hop is −(this); singular values and spectral radii do not see the sign.
+    """
+    Mc, N, O = hop_matrices(agent, controller, c)
+    w = np.asarray(w, dtype=float).reshape(-1)
+    n = Mc.shape[0]
+    z = np.exp(1j * w)
+    R = np.linalg.solve(z[:, None, None] * np.eye(n)[None] - Mc[None], np.broadcast_to(N, (w.size,) + N.shape))
+    return c * np.einsum("ij,kjl->kil", O, R)
+
+
+def hop_gain_curve(agent, controller, c: float, w) -> np.ndarray:
+    """σ_max(G_c(e^{jω})) on the frequencies ``w`` (the hop's gain over frequency, any delays)."""
+    return np.linalg.svd(hop_response(agent, controller, c, w), compute_uv=False)[:, 0]
+
+
+def hop_hinf(agent, controller, c: float, points: int = 1024, refine: bool = True) -> tuple[float, float]:
+    """(sup_ω σ_max(G_c(e^{jω})), the ω attaining it): grid on [0, π], then a bounded scalar search.
+
+    Parameters
+    ----------
+    points : int
+        Grid points on [0, π] (real matrices: the gain at −ω equals the gain at ω).
+    refine : bool
+        Refine the grid maximum with scipy's bounded search between its neighbours.
+    """
+    w = np.linspace(0.0, np.pi, points)
+    sv = hop_gain_curve(agent, controller, c, w)
+    k = int(np.argmax(sv))
+    val, om = float(sv[k]), float(w[k])
+    lo, hi = w[max(k - 1, 0)], w[min(k + 1, w.size - 1)]
+    if refine and hi > lo:
+        from scipy.optimize import minimize_scalar
+
+        r = minimize_scalar(lambda x: -hop_gain_curve(agent, controller, c, [x])[0], bounds=(lo, hi), method="bounded")
+        if -r.fun > val:
+            val, om = float(-r.fun), float(r.x)
+    return val, om
+
+
+def spectral_growth(G: np.ndarray, p: int, n_phase: int = 24) -> tuple[float, float]:
+    """(max over ω and φ, max over ω at φ = 0) of ρ(G(e^{jω}) diag(I_p, e^{jφ} I)).
+
+    Parameters
+    ----------
+    G : ndarray, shape (len(w), p + n_ξ, p + n_ξ)
+        A hop's response (:func:`hop_response`).
+    p : int
+        Outputs y (the rest of the channels is ξ).
+    n_phase : int
+        Relative phases φ tried in [0, 2π).
+    """
+    rate, equal = 0.0, 0.0
+    for ph in np.linspace(0.0, 2 * np.pi, n_phase, endpoint=False):
+        dvec = np.ones(G.shape[-1], complex)
+        dvec[p:] = np.exp(1j * ph)
+        rho = float(np.abs(np.linalg.eigvals(G * dvec)).max())
+        rate = max(rate, rho)
+        if ph == 0.0:
+            equal = max(equal, rho)
+    return rate, equal
+
+
+@dataclass(frozen=True)
+class StringStability:
+    """The string-stability numbers of a protocol over a range of coefficients c.
+
+    Attributes
+    ----------
+    hop_gain : float
+        sup over ω and c of σ_max(G_c(e^{jω})): the ℓ2 gain of one hop for any delays.
+    hop_gain_aligned : float
+        sup over ω and c of ρ(G_c(e^{jω})): the per-hop growth of a long chain of aligned links
+        (κ = κ̂).
+    growth_per_hop : float
+        sup over ω, c and φ of ρ(G_c(e^{jω}) diag(I, e^{jφ} I)): the per-hop growth of a long chain
+        with unequal delays.
+    string_stable : bool
+        ``hop_gain ≤ 1 + 1e-6``.
+    c_at_max, omega_at_max : float
+        Where ``hop_gain`` is attained.
+    c_range : tuple of float
+        The coefficients considered (smallest, largest).
+    """
+
+    hop_gain: float
+    hop_gain_aligned: float
+    growth_per_hop: float
+    string_stable: bool
+    c_at_max: float
+    omega_at_max: float
+    c_range: tuple[float, float]
+
+    def to_dict(self) -> dict:
+        """The four keys of ``check --json``'s ``string_stability`` (the rest with ``full=True``)."""
+        return {
+            "hop_gain": self.hop_gain,
+            "hop_gain_aligned": self.hop_gain_aligned,
+            "growth_per_hop": self.growth_per_hop,
+            "string_stable": self.string_stable,
+        }
+
+    def to_full_dict(self) -> dict:
+        d = asdict(self)
+        d["c_range"] = list(self.c_range)
+        return d
+
+
+def _pairs(protocol) -> list:
+    return list(protocol.controllers()) if hasattr(protocol, "controllers") else list(protocol)
+
+
+def _c_samples(c_min: float, c_max: float, n: int) -> np.ndarray:
+    if c_max - c_min <= 1e-12:
+        return np.array([c_min])
+    return np.unique(np.concatenate([np.linspace(c_min, c_max, n), [c_min, c_max]]))
+
+
+def string_stability(
+    protocol, c_min: float = 1 / 3, c_max: float = 0.5, *, n_c: int = 5, n_freq: int = 1024, n_phase: int = 24
+) -> StringStability:
+    """The hop gain (unequal and aligned delays), the growth per hop and the string-stability verdict.
+
+    Parameters
+    ----------
+    protocol : designed protocol or list of (Agent, GenericController)
+    c_min, c_max : float
+        The range of coefficients c = a/(2 + a) of the network's weights (root: 1/2); the default
+        is unit weights.
+    n_c : int
+        Coefficients sampled in [c_min, c_max] (both ends included).
+    n_freq : int
+        Frequencies on [0, π]; the H∞ maximum is refined by a bounded scalar search.
+    n_phase : int
+        Relative phases for ``growth_per_hop``.
+
+    Returns
+    -------
+    StringStability
+
+    Examples
+    --------
+    The paper's Example 1 gains with unit weights: a hop may amplify 12.9 times, the aligned chain
+    not at all, the unequal chain 2.56 times per hop.
+
+    >>> import delaysync as ds
+    >>> from delaysync.analysis.string_stability import string_stability
+    >>> from delaysync.examples import EX1_H, EX1_K, example1_agent
+    >>> s = string_stability(ds.design(example1_agent(), K=EX1_K, H=EX1_H))
+    >>> round(s.hop_gain, 2), round(s.hop_gain_aligned, 3), round(s.growth_per_hop, 2), s.string_stable
+    (12.95, 1.0, 2.56, False)
+    """
+    if not (0.0 < c_min <= c_max < 1.0 + 1e-12):
+        raise ValueError(f"c range must satisfy 0 < c_min ≤ c_max ≤ 1; got [{c_min}, {c_max}]")
+    wg = np.linspace(0.0, np.pi, max(64, n_freq // 4))
+    best = (-1.0, c_min, 0.0)
+    aligned = growth = 0.0
+    for agent, ctrl in _pairs(protocol):
+        for c in _c_samples(c_min, c_max, n_c):
+            val, om = hop_hinf(agent, ctrl, float(c), n_freq)
+            if val > best[0]:
+                best = (val, float(c), om)
+            r, e = spectral_growth(hop_response(agent, ctrl, float(c), wg), agent.C.shape[0], n_phase)
+            growth, aligned = max(growth, r), max(aligned, e)
+    gain, c_at, om = best
+    return StringStability(
+        hop_gain=gain,
+        hop_gain_aligned=aligned,
+        growth_per_hop=growth,
+        string_stable=bool(gain <= 1.0 + STRING_TOL),
+        c_at_max=c_at,
+        omega_at_max=om,
+        c_range=(float(c_min), float(c_max)),
+    )
+
+
+# ------------------------------------------------------------------ error floor on non-ideal links
+@dataclass(frozen=True)
+class FloorPrediction:
+    """The predicted steady-state error floor per depth (see the module notes for the bound).
+
+    Attributes
+    ----------
+    by_depth : tuple of float
+        Predicted floor of the state (or output) error at depth 0 (the root), 1, …, depth.
+    injected : float
+        W: the reference's lag mismatch injected at every hop.
+    growth : float
+        γ: the per-hop factor used.
+    max_extra_age : int
+        hi + ℓ: the largest extra age of a received sample assumed.
+    reference_amplitude : float
+        max ‖y_r‖ (the output reference) used for the cap.
+    state_factor : float
+        max ‖x_r‖ / max ‖y_r‖: from output deviations to state errors (1 for output errors).
+    """
+
+    by_depth: tuple
+    injected: float
+    growth: float
+    max_extra_age: int
+    reference_amplitude: float
+    state_factor: float
+
+    @property
+    def deepest(self) -> float:
+        return float(self.by_depth[-1])
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["by_depth"] = list(self.by_depth)
+        return d
+
+
+def loss_burst(loss: float, links: int, steps: int) -> int:
+    """ℓ ≈ ln(links · steps / 4) / ln(1/p): the longest burst of lost samples in a run's last quarter."""
+    if loss <= 0.0:
+        return 0
+    n = max(links * max(steps, 4) / 4.0, 1.0)
+    return int(min(max(steps, 1), math.ceil(math.log(n) / math.log(1.0 / loss))))
+
+
+def lag_mismatch(reference_outputs: np.ndarray, m_lo: int, m_hi: int) -> float:
+    """W = max over m ∈ [m_lo, m_hi] and k of ‖y_r(k − m) − y_r(k)‖ over the last half of ``reference_outputs``."""
+    y = np.asarray(reference_outputs, dtype=float)
+    y = y.reshape(y.shape[0], -1)
+    T = y.shape[0] - 1
+    start = max(T // 2, m_hi)
+    best = 0.0
+    for m in range(max(m_lo, 0), m_hi + 1):
+        if m == 0 or start - m < 0 or start > T:
+            continue
+        d = np.linalg.norm(y[start:] - y[start - m : T + 1 - m], axis=1)
+        best = max(best, float(d.max(initial=0.0)))
+    return best
+
+
+def predicted_error_floor(
+    stab: StringStability,
+    depth: int,
+    reference_outputs: np.ndarray,
+    reference_states: np.ndarray | None,
+    *,
+    jitter: tuple[int, int] = (0, 0),
+    loss: float = 0.0,
+    random_jitter: bool = True,
+    matched: bool = False,
+    links: int = 1,
+    steps: int = 0,
+) -> FloorPrediction:
+    """The predicted error floor per depth on non-ideal links (the bound of the module notes).
+
+    Parameters
+    ----------
+    stab : StringStability
+        Of the protocol over the network's coefficient range.
+    depth : int
+        Links below the root on the longest path.
+    reference_outputs : ndarray, shape (T + 1, p)
+        y_r(k) over the run.
+    reference_states : ndarray or None
+        x_r(k) over the run for state errors (homogeneous agents); None for output errors.
+    jitter : (lo, hi)
+        The links' extra delay window.
+    loss : float
+        The links' loss probability.
+    random_jitter : bool
+        Random (``jitter``) rather than deterministic (``jitter_pattern``) extra delays.
+    matched : bool
+        κ = κ̂ on every link (or aligned channels): with deterministic jitter and no loss, both
+        channels of a link then hold samples of one send step, and the aligned growth applies.
+    links, steps : int
+        Number of links (agents) and the run's horizon, for the longest loss burst.
+
+    Returns
+    -------
+    FloorPrediction
+    """
+    lo, hi = int(jitter[0]), int(jitter[1])
+    ell = loss_burst(loss, links, steps)
+    m_hi = hi + ell
+    W = lag_mismatch(reference_outputs, lo, m_hi)
+    Y = float(np.max(np.linalg.norm(np.asarray(reference_outputs, float).reshape(len(reference_outputs), -1), axis=1)))
+    if reference_states is not None:
+        X = float(np.max(np.linalg.norm(np.asarray(reference_states, float), axis=1)))
+        sf = X / Y if Y > 0 else 1.0
+    else:
+        sf = 1.0
+    same_age = matched and (not random_jitter or hi == lo) and loss == 0.0
+    g = stab.hop_gain_aligned if same_age else stab.growth_per_hop
+    if g > 1.0 + STRING_TOL:
+        g *= math.sqrt(1.0 + (m_hi - lo))
+    out = []
+    for d in range(int(depth) + 1):
+        if g > 1.0 + STRING_TOL:
+            e = W * (g ** (d + 1) - 1.0) / (g - 1.0)
+        else:
+            e = min(W * (d + 1), 2.0 * Y)
+        out.append(sf * e)
+    return FloorPrediction(tuple(out), W, float(g), int(m_hi), Y, float(sf))

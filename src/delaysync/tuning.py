@@ -1,0 +1,334 @@
+"""A protocol designed for string stability: the least hop gain under the all-networks certificate.
+
+The family
+----------
+Observer-based protocols on the output channel alone (the ``compare-classic`` structure with both
+gains free)::
+
+    x̂(k+1) = A x̂ + B u + H (ζ̄ − C x̂),     u = −K x̂,     ξ = 0   (no protocol channel),
+
+i.e. the generic form (13) with A_c = A − BK − HC, B_1 = H, F_c = −K, B_2 = 0, H_c = 0. The
+parameters are the n·m + n·p entries of K and H, optimised directly (scipy's Nelder–Mead on a
+penalised objective, polished by SLSQP), started from the classic low-gain design (K from the
+Riccati equation with Q = q I, H the observer gain) for a few q.
+
+Why this family. (1) Without ζ̂ a hop carries y alone: G_c = diag(T_c, 0) with
+T_c = c L/(1 + c L) on single-output agents (L the loop of agent and controller), so the hop gain
+is |T_c| and string stability is the Nyquist condition Re L(e^{jω}) ≥ −1/(2c): a shape the
+optimiser can reach. The paper's ζ̂ channel cancels the parent's χ only with the nominal delay,
+which makes its hop gain large (12.9 on Example 1) and no DARE weight repairs that (issue 18).
+(2) Tracking forces T_c(e^{jω_r}) = 1 at the reference frequencies ω_r (A's unit-circle modes), so
+no design has a hop gain below 1: the goal is 1, and the question is how fast the network may
+then converge. (3) It is scale-free: K and H depend on the agent model and a range of c only.
+
+The constraints: ρ(M(c)) < 1 on a grid of c ∈ (0, 1) (geometric near both ends: the
+all-networks certificate, re-checked on its full grid by :func:`~delaysync.analysis.cascade.all_networks_certificate`
+for every point returned) and ρ(M(c)) ≤ R for c in the weights' range [c_min, c_max]. The hop
+gain is the supremum of σ_max(G_c(e^{jω})) over a frequency grid and c ∈ [c_min, c_max],
+recomputed by :func:`~delaysync.analysis.string_stability.string_stability` for every point.
+
+The trade-off (measured, see the theory page): at exact string stability (hop gain 1) the
+unit-circle poles leave the circle tangentially as c grows from 0 (ρ(M(c)) = 1 − O(c²)), and the
+faster the required convergence (smaller R) the larger the least hop gain.
+
+Heterogeneous agents (Protocol 3) are not tuned: their protocol is a pre-compensator plus
+(x̂, χ) on the target model, and dropping χ's channel there changes the pre-compensator's
+interface; :func:`tune` refuses them with a one-line error.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .analysis.cascade import all_networks_certificate
+from .analysis.string_stability import string_stability
+from .design.gains import dare_gain, observer_gain
+from .design.generic import GenericProtocol, generic_protocol
+from .errors import DesignError
+from .models import Agent
+
+__all__ = ["TunePoint", "TuneResult", "tune", "observer_protocol", "DEFAULT_LEVELS"]
+
+#: the ρ levels R of the Pareto front (the requested R is added)
+DEFAULT_LEVELS = (0.7, 0.75, 0.8, 0.85, 0.9, 0.93, 0.95, 0.97, 0.99)
+
+
+def observer_protocol(agent: Agent, K, H) -> GenericProtocol:
+    """The family's member with gains K (m × n) and H (n × p), as a :class:`GenericProtocol`."""
+    A, B, C = agent.A, agent.B, agent.C
+    K = np.asarray(K, dtype=float).reshape(agent.m, agent.n)
+    H = np.asarray(H, dtype=float).reshape(agent.n, agent.p)
+    p = generic_protocol(agent, Ac=A - B @ K - H @ C, B1=H, Fc=-K, Hc=np.zeros((1, agent.n)), B2=np.zeros((agent.n, 1)))
+    return p
+
+
+@dataclass(frozen=True)
+class TunePoint:
+    """One design of the front.
+
+    Attributes
+    ----------
+    max_rho : float
+        The level R it was optimised for.
+    rho : float
+        max of ρ(M(c)) over the weights' range [c_min, c_max].
+    hop_gain : float
+        Its hop gain over that range (:class:`~delaysync.analysis.string_stability.StringStability`).
+    string_stable : bool
+    all_networks : bool
+        ρ(M(c)) < 1 on the all-networks certificate's full grid of (0, 1).
+    K, H : ndarray
+        The gains (u = −K x̂, observer gain H).
+    """
+
+    max_rho: float
+    rho: float
+    hop_gain: float
+    string_stable: bool
+    all_networks: bool
+    K: np.ndarray = field(repr=False)
+    H: np.ndarray = field(repr=False)
+
+    def to_dict(self) -> dict:
+        return {
+            "max_rho": self.max_rho,
+            "rho": self.rho,
+            "hop_gain": self.hop_gain,
+            "string_stable": self.string_stable,
+            "all_networks": self.all_networks,
+            "parameters": {"K": self.K.tolist(), "H": self.H.tolist()},
+        }
+
+
+@dataclass(frozen=True)
+class TuneResult:
+    """What :func:`tune` found: the Pareto front (ρ against hop gain) and the chosen design.
+
+    Attributes
+    ----------
+    front : tuple of TunePoint
+        One optimised design per level R (sorted by R), non-dominated ones flagged in ``pareto``.
+    chosen : TunePoint
+        The least hop gain with ρ ≤ ``max_rho`` that passes the all-networks certificate.
+    protocol : GenericProtocol
+        ``chosen`` in the generic form.
+    max_rho : float
+    c_range : (float, float)
+    family : str
+    """
+
+    front: tuple
+    chosen: TunePoint
+    protocol: GenericProtocol
+    max_rho: float
+    c_range: tuple
+    family: str = "observer-based, output channel only (x̂⁺ = A x̂ + B u + H(ζ̄ − C x̂), u = −K x̂, ξ = 0)"
+
+    @property
+    def pareto(self) -> tuple:
+        """Flags: the front's points that no other point beats in both ρ and hop gain."""
+        pts = [(p.rho, p.hop_gain) for p in self.front]
+        return tuple(not any((r2 <= r and g2 <= g) and (r2 < r or g2 < g) for r2, g2 in pts) for r, g in pts)
+
+    def to_dict(self) -> dict:
+        return {
+            "family": self.family,
+            "max_rho": self.max_rho,
+            "c_range": list(self.c_range),
+            "front": [dict(p.to_dict(), pareto=f) for p, f in zip(self.front, self.pareto)],
+            "chosen": self.chosen.to_dict(),
+            "generic": self.protocol.controller.to_dict(),
+        }
+
+
+# ------------------------------------------------------------------ fast evaluation for the optimiser
+class _Loop:
+    """Vectorised evaluation of the family's local loops for one agent (no checks: the optimiser's inner loop)."""
+
+    def __init__(self, agent: Agent, c_range, n_freq: int = 160):
+        self.A, self.B, self.C = agent.A, agent.B, agent.C
+        self.n, self.m, self.p = agent.n, agent.m, agent.p
+        self.c_rng = np.unique(np.linspace(c_range[0], c_range[1], 3))
+        # all-networks grid: geometric towards 0 and 1, where ρ(M(c)) approaches its limits
+        self.c_all = np.unique(
+            np.concatenate([np.geomspace(1e-4, 0.05, 6), np.linspace(0.05, 0.95, 10), 1 - np.geomspace(0.05, 1e-4, 4)])
+        )
+        w = np.linspace(0.0, np.pi, n_freq)
+        # denser near A's unit-circle frequencies, where T_c touches 1
+        wr = np.abs(np.angle(np.linalg.eigvals(self.A)[np.abs(np.abs(np.linalg.eigvals(self.A)) - 1) < 1e-6]))
+        extra = [np.clip(r + np.linspace(-0.3, 0.3, 61), 0, np.pi) for r in wr]
+        self.w = np.unique(np.concatenate([w, *extra]))
+        self.z = np.exp(1j * self.w)
+        self.Cout = np.hstack([self.C, np.zeros((self.p, self.n))])
+
+    def unpack(self, theta):
+        K = theta[: self.m * self.n].reshape(self.m, self.n)
+        H = theta[self.m * self.n :].reshape(self.n, self.p)
+        return K, H
+
+    def mats(self, theta, cs) -> np.ndarray:
+        """M(c) = [[A, −BK], [c HC, A − BK − HC]] for every c of ``cs``: shape (len(cs), 2n, 2n)."""
+        K, H = self.unpack(theta)
+        A, B, C = self.A, self.B, self.C
+        n = self.n
+        cs = np.asarray(cs, dtype=float)
+        out = np.empty((cs.size, 2 * n, 2 * n))
+        out[:, :n, :n] = A
+        out[:, :n, n:] = -B @ K
+        out[:, n:, :n] = cs[:, None, None] * (H @ C)[None]
+        out[:, n:, n:] = A - B @ K - H @ C
+        return out
+
+    def rho(self, theta, cs) -> np.ndarray:
+        return np.max(np.abs(np.linalg.eigvals(self.mats(theta, cs))), axis=1)
+
+    def _sv(self, Mc, H, c, z) -> np.ndarray:
+        nn = 2 * self.n
+        Nin = np.vstack([np.zeros((self.n, self.p)), c * H])
+        R = np.linalg.solve(z[:, None, None] * np.eye(nn)[None] - Mc[None], np.broadcast_to(Nin, (z.size, nn, self.p)))
+        G = np.einsum("ij,kjl->kil", self.Cout, R)
+        return np.linalg.svd(G, compute_uv=False)[:, 0] if self.p > 1 else np.abs(G[:, 0, 0])
+
+    def gain(self, theta) -> float:
+        """sup over the grid and c of σ_max(G_c), each grid maximum refined by three zooms."""
+        best = 0.0
+        _, H = self.unpack(theta)
+        for c, Mc in zip(self.c_rng, self.mats(theta, self.c_rng)):
+            s = self._sv(Mc, H, c, self.z)
+            k = int(np.argmax(s))
+            val, lo, hi = float(s[k]), self.w[max(k - 1, 0)], self.w[min(k + 1, self.w.size - 1)]
+            for _ in range(3):  # zoom on the peak: the optimiser must not hide a peak between grid points
+                ww = np.linspace(lo, hi, 9)
+                sz = self._sv(Mc, H, c, np.exp(1j * ww))
+                j = int(np.argmax(sz))
+                val = max(val, float(sz[j]))
+                lo, hi = ww[max(j - 1, 0)], ww[min(j + 1, 8)]
+            best = max(best, val)
+        return best
+
+    def objective(self, theta, R: float) -> float:
+        with np.errstate(all="ignore"):
+            r_all = self.rho(theta, self.c_all)
+            r_rng = self.rho(theta, self.c_rng)
+            if not (np.all(np.isfinite(r_all)) and np.all(np.isfinite(r_rng))):
+                return 1e9
+            pen = 1e3 * max(0.0, float(np.max(r_all)) - (1.0 - 1e-7)) + 1e3 * max(0.0, float(np.max(r_rng)) - R)
+            if pen > 0:
+                return 1e3 + pen  # infeasible: first reach the feasible set
+            g = self.gain(theta)
+            return g if np.isfinite(g) else 1e9
+
+
+def _starts(agent: Agent, H0) -> list[np.ndarray]:
+    """The classic low-gain designs: K from the DARE with Q = q I (R = I), H given or from the dual DARE."""
+    Hs = [np.asarray(H0, dtype=float)] if H0 is not None else []
+    Hs.append(observer_gain(agent.A, agent.C))
+    out = []
+    for H in Hs:
+        for q in (0.01, 0.1, 1.0):
+            K = dare_gain(agent.A, agent.B, q * np.eye(agent.n))
+            out.append(np.concatenate([K.ravel(), H.ravel()]))
+    return out
+
+
+def _optimise(loop: _Loop, starts, R: float, maxiter: int) -> np.ndarray | None:
+    from scipy.optimize import minimize
+
+    best, best_f = None, np.inf
+    scored = sorted(((loop.objective(x0, R), i) for i, x0 in enumerate(starts)))
+    for f0, i in scored[:2]:  # the two best starts
+        x0 = starts[i]
+        r = minimize(
+            loop.objective,
+            x0,
+            args=(R,),
+            method="Nelder-Mead",
+            options={"maxiter": maxiter, "xatol": 1e-9, "fatol": 1e-10, "adaptive": True},
+        )
+        x, f = (r.x, r.fun) if r.fun < f0 else (x0, f0)
+        if f < 1e3:  # feasible: restart once from there (Nelder–Mead stalls on kinks of a max)
+            r = minimize(
+                loop.objective,
+                x,
+                args=(R,),
+                method="Nelder-Mead",
+                options={"maxiter": maxiter, "xatol": 1e-10, "fatol": 1e-12, "adaptive": True},
+            )
+            if r.fun < f:
+                x, f = r.x, r.fun
+        if f < best_f:
+            best, best_f = x, f
+    return best if best_f < 1e3 else None
+
+
+def _point(agent: Agent, theta, R: float, loop: _Loop, c_range) -> TunePoint:
+    K, H = loop.unpack(theta)
+    proto = observer_protocol(agent, K, H)
+    s = string_stability(proto, c_range[0], c_range[1], n_c=3, n_freq=2048)
+    rho = float(np.max(loop.rho(theta, np.unique(np.linspace(c_range[0], c_range[1], 9)))))
+    ok = all_networks_certificate(proto).all_below_one
+    return TunePoint(float(R), rho, s.hop_gain, s.string_stable, bool(ok), K.copy(), H.copy())
+
+
+def tune(
+    agent: Agent,
+    *,
+    max_rho: float = 0.95,
+    c_range: tuple[float, float] = (1 / 3, 1 / 3),
+    levels=DEFAULT_LEVELS,
+    H0=None,
+    maxiter: int = 1500,
+) -> TuneResult:
+    """Search the family for the least hop gain with ρ(M(c)) < 1 on (0, 1) and ρ(M(c)) ≤ R on the range.
+
+    Parameters
+    ----------
+    agent : Agent
+        The (identical) agents' model: the only input besides the weights' range.
+    max_rho : float
+        R of the chosen design, in (0, 1).
+    c_range : (float, float)
+        The weights' coefficients c = a/(2 + a) of the links (a child with unit weight: 1/3).
+    levels : iterable of float
+        The levels R of the front (``max_rho`` is added).
+    H0 : array_like, optional
+        An observer gain to start from as well (e.g. the paper's H).
+    maxiter : int
+        Nelder–Mead iterations per start.
+
+    Returns
+    -------
+    TuneResult
+
+    Raises
+    ------
+    DesignError
+        ``max_rho`` outside (0, 1), a heterogeneous model list, or no feasible design at ``max_rho``.
+    """
+    if isinstance(agent, (list, tuple)):
+        raise DesignError("tune: heterogeneous agents (Protocol 3) are not tuned; give one Agent")
+    if not isinstance(agent, Agent):
+        raise DesignError(f"tune: agent must be an Agent, not {type(agent).__name__}")
+    R = float(max_rho)
+    if not (0.0 < R < 1.0):
+        raise DesignError(f"max_rho must lie in (0, 1); got {max_rho!r}")
+    c_range = (float(c_range[0]), float(c_range[1]))
+    loop = _Loop(agent, c_range)
+    lv = sorted({float(x) for x in levels if 0 < float(x) < 1} | {R}, reverse=True)
+    starts = _starts(agent, H0)
+    points: list[TunePoint] = []
+    prev = None
+    for L in lv:  # loosest first: each level warm-starts the next, tighter one
+        th = _optimise(loop, starts + ([prev] if prev is not None else []), L, maxiter)
+        if th is None:
+            continue
+        prev = th
+        points.append(_point(agent, th, L, loop, c_range))
+    points.sort(key=lambda p: p.max_rho)
+    ok = [p for p in points if p.rho <= R + 1e-9 and p.all_networks]
+    if not ok:
+        raise DesignError(f"max_rho: no design of the family reaches rho <= {R} with the all-networks certificate")
+    chosen = min(ok, key=lambda p: p.hop_gain)
+    return TuneResult(tuple(points), chosen, observer_protocol(agent, chosen.K, chosen.H), R, c_range)
