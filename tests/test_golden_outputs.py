@@ -2,6 +2,9 @@
 
 tests/golden/ holds the outputs of v0.1.0 (before the 0.2 restructuring). Numbers must agree to
 1e-9 relative; wall times and the version are not compared.
+
+Extended deliberately for issue 18: the check goldens gained the key ``string_stability``
+(``hop_gain``, ``hop_gain_aligned``, ``growth_per_hop``, ``string_stable``); nothing else changed.
 """
 
 import json

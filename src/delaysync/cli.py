@@ -163,6 +163,7 @@ def cmd_run(args) -> int:
         check_output_path(args.out, (".npz",), "--out")
     sc = load_scenario(args.scenario)
     protocol = sc.design()
+    _string_stability(sc, protocol)  # the up-front line (stderr) when the depth makes the design fragile
     record = default_record(sc.tree) if (args.plot or args.out) else None
     res = sc.simulate(
         protocol,
@@ -324,6 +325,7 @@ def cmd_check(args) -> int:
     protocol = sc.design()
     cert = _as_dict(certify(sc.tree, protocol, sc.agents_arg()))
     ok = cert["conditions_met"]
+    cert.update(_string_stability(sc, protocol))
     if args.all_networks:
         from .analysis.cascade import all_networks_certificate
 
@@ -336,6 +338,29 @@ def cmd_check(args) -> int:
         if args.all_networks:
             _print_all_networks(cert["all_networks"])
     return EXIT_OK if ok else EXIT_NOT_SYNC
+
+
+def _string_stability(sc, protocol, floor: float | None = None) -> dict:
+    """``string_stability`` (and, with ``[links]``, ``predicted_error_floor``); the up-front warning on stderr.
+
+    ``floor`` is a run's own prediction (``run``); ``check`` computes it over the scenario's horizon.
+    """
+    from .analysis.string_stability import depth_warning, network_c_range, network_floor, string_stability_cached
+
+    pairs = list(protocol.controllers())
+    stab = string_stability_cached(pairs, *network_c_range(sc.tree))
+    out: dict = {"string_stability": stab.to_dict()}
+    xr = sc.exosystem.trajectory(0, sc.steps + 1)
+    yr = xr @ np.asarray(sc.exosystem.C, dtype=float).T
+    if sc.links is not None:
+        if floor is None:
+            floor = network_floor(pairs, sc.tree, sc.links, xr, yr, sc.steps, protocol.heterogeneous).deepest
+        out["predicted_error_floor"] = floor
+    amplitude = float(np.max(np.linalg.norm(yr, axis=1)))
+    line = depth_warning(stab, sc.tree.depth, floor, amplitude)
+    if line:
+        sys.stderr.write(f"delaysync: {line}\n")
+    return out
 
 
 def cmd_examples(args) -> int:

@@ -38,26 +38,35 @@ nominal s(k − κ) plus a disturbance
     w(k) = [s*(k − κ − m) − s*(k − κ)] + [s̃(k − κ − m) − s̃(k − κ)].
 
 The first term is the reference's own lag mismatch, of size at most
-W = max_{m ∈ [lo, hi+ℓ]} sup_k ‖y_r(k − m) − y_r(k)‖ (computed from the exosystem); it is injected
-at *every* hop. The second is the parent's deviation through the time-varying part of the
-channel; on a smooth (slowly varying) deviation it is small, and we bound the pair by letting
-each hop multiply what arrives by the chain's per-hop growth γ. Then the deviation at depth d is
-at most
+W = max_{m ∈ [lo, hi+ℓ]} sup_k ‖y_r(k − m) − y_r(k)‖ (computed from the exosystem's trajectory);
+it is injected at *every* hop. The second is the parent's deviation seen through the
+time-varying part of the channel. A hop passes what it receives through G_c, and a chain of
+hops whose two channels do not carry one common, constant delay grows at most like
+``growth_per_hop`` per hop (the spectral radius of G_c diag(I, e^{jφ} I), maximised over the
+relative phase φ). That includes κ = κ̂ with jitter: a time-varying common delay mixes the
+frequencies ω and ω + π (``jitter_pattern = [0, 1]`` is a hold at half rate), which realises
+relative phases between the y and ξ components just as unequal delays do. With γ =
+``growth_per_hop``, the deviation at depth d (the d hops below the root, plus the root's own
+link) is at most
 
-    E_d = W · Σ_{h=0}^{d} γ^h           (each hop's injection, amplified by the hops below it),
+    E_d = W · Σ_{h=0}^{d} γ^h                      (each hop's injection, amplified by the hops below it).
 
-and the state error is at most (‖x_r‖/‖y_r‖)·E_d. γ is ``growth_per_hop`` for independent
-packets with κ ≠ κ̂ (or a loss rate > 0: the two channels then hold samples of different ages),
-``hop_gain_aligned`` for κ = κ̂ (or aligned/joint channels) with deterministic jitter, and the
-chain's time-varying delay is charged a factor √(1 + hi − lo) on γ when γ > 1 (a sample can be
-reused up to 1 + hi − lo times, the ℓ2 gain of a time-varying delay). When γ ≤ 1 the sum would
-grow linearly with the depth, but a deviation that is only lagged copies of the reference is no
-larger than the reference and the agent together: E_d ≤ min(W (d + 1), 2 ‖y_r‖).
+Second, the agents only ever receive re-timed copies of their parents' signals, so an agent's
+amplitude is at most hop_gain^{d+1} times the reference's, and its error at most the sum:
+E_d ≤ (1 + hop_gain^{d+1}) ‖y_r‖. The predicted floor is the smaller of the two, times
+max ‖x_r‖/max ‖y_r‖ for state errors. For a string-stable design (γ ≤ hop gain ≤ 1) the second
+term caps the floor at twice the reference, whatever the depth; for the paper's design (γ = 2.56
+on Example 1) the first term grows geometrically.
+
 Loss: a burst of b lost samples ages the held sample by b more steps; over the last quarter of a
-run of T steps on E links the longest burst is about ℓ = ln(E T / 4)/ln(1/p) (at most T).
-The result is a bound under a model (a linear cascade of per-hop gains), not a theorem: it is
-loose by the factor the jitter's smoothing gives away (a mean-lag filter, ≈ cos(ω_r/2) per hop
-on the reference frequency ω_r, not counted) and tight when the hop's worst direction is excited.
+run of T steps on E links the longest burst is about ℓ = ln(E T / 4)/ln(1/p) (at most T), and
+the lag window becomes [lo, hi + ℓ].
+
+This is a bound under a model (a linear cascade of per-hop gains in the frequency domain, a
+quasi-stationary floor), not a theorem. It is loose by what the channel's averaging gives away
+(a time-varying delay also smooths: ½(1 + z⁻¹) for the pattern [0, 1], gain cos(ω/2) < 1) and by
+the gap between ``growth_per_hop`` and the growth the draws actually realise (a random tree's
+links rarely line up in the worst relative phase); it is tight when they do.
 """
 
 from __future__ import annotations
@@ -79,6 +88,10 @@ __all__ = [
     "spectral_growth",
     "string_stability",
     "predicted_error_floor",
+    "network_c_range",
+    "network_floor",
+    "string_stability_cached",
+    "depth_warning",
     "STRING_TOL",
 ]
 
@@ -167,6 +180,21 @@ def spectral_growth(G: np.ndarray, p: int, n_phase: int = 24) -> tuple[float, fl
         if ph == 0.0:
             equal = max(equal, rho)
     return rate, equal
+
+
+def _aligned_peak(agent, ctrl, c: float, n_freq: int) -> float:
+    """sup_ω ρ(G_c(e^{jω})): the grid maximum, zoomed on three times between its neighbours."""
+    w = np.linspace(0.0, np.pi, n_freq)
+    r = np.max(np.abs(np.linalg.eigvals(hop_response(agent, ctrl, c, w))), axis=1)
+    k = int(np.argmax(r))
+    val, lo, hi = float(r[k]), w[max(k - 1, 0)], w[min(k + 1, w.size - 1)]
+    for _ in range(3):
+        ww = np.linspace(lo, hi, 17)
+        rz = np.max(np.abs(np.linalg.eigvals(hop_response(agent, ctrl, c, ww))), axis=1)
+        j = int(np.argmax(rz))
+        val = max(val, float(rz[j]))
+        lo, hi = ww[max(j - 1, 0)], ww[min(j + 1, ww.size - 1)]
+    return val
 
 
 @dataclass(frozen=True)
@@ -264,12 +292,15 @@ def string_stability(
     best = (-1.0, c_min, 0.0)
     aligned = growth = 0.0
     for agent, ctrl in _pairs(protocol):
+        p = agent.C.shape[0]
         for c in _c_samples(c_min, c_max, n_c):
             val, om = hop_hinf(agent, ctrl, float(c), n_freq)
             if val > best[0]:
                 best = (val, float(c), om)
-            r, e = spectral_growth(hop_response(agent, ctrl, float(c), wg), agent.C.shape[0], n_phase)
-            growth, aligned = max(growth, r), max(aligned, e)
+            r, _ = spectral_growth(hop_response(agent, ctrl, float(c), wg), p, n_phase)
+            growth = max(growth, r)
+            aligned = max(aligned, _aligned_peak(agent, ctrl, float(c), n_freq))
+    growth = max(growth, aligned)  # φ = 0 is one of the relative phases
     gain, c_at, om = best
     return StringStability(
         hop_gain=gain,
@@ -347,12 +378,10 @@ def predicted_error_floor(
     stab: StringStability,
     depth: int,
     reference_outputs: np.ndarray,
-    reference_states: np.ndarray | None,
+    reference_states: np.ndarray | None = None,
     *,
     jitter: tuple[int, int] = (0, 0),
     loss: float = 0.0,
-    random_jitter: bool = True,
-    matched: bool = False,
     links: int = 1,
     steps: int = 0,
 ) -> FloorPrediction:
@@ -366,43 +395,102 @@ def predicted_error_floor(
         Links below the root on the longest path.
     reference_outputs : ndarray, shape (T + 1, p)
         y_r(k) over the run.
-    reference_states : ndarray or None
-        x_r(k) over the run for state errors (homogeneous agents); None for output errors.
+    reference_states : ndarray, optional
+        x_r(k) over the run, for state errors (identical agents); None for output errors.
     jitter : (lo, hi)
-        The links' extra delay window.
+        The links' extra delay window (of ``jitter`` or ``jitter_pattern``).
     loss : float
         The links' loss probability.
-    random_jitter : bool
-        Random (``jitter``) rather than deterministic (``jitter_pattern``) extra delays.
-    matched : bool
-        κ = κ̂ on every link (or aligned channels): with deterministic jitter and no loss, both
-        channels of a link then hold samples of one send step, and the aligned growth applies.
     links, steps : int
         Number of links (agents) and the run's horizon, for the longest loss burst.
 
     Returns
     -------
     FloorPrediction
+        ``by_depth[d]`` = f · min(W Σ_{h=0}^{d} γ^h, (1 + g^{d+1}) Y), with W the injected lag
+        mismatch, γ = ``growth_per_hop``, g = ``hop_gain``, Y = max ‖y_r‖ and f = max ‖x_r‖/max ‖y_r‖
+        (1 for output errors). Ideal links (no jitter, no loss) give zeros.
     """
     lo, hi = int(jitter[0]), int(jitter[1])
     ell = loss_burst(loss, links, steps)
     m_hi = hi + ell
-    W = lag_mismatch(reference_outputs, lo, m_hi)
-    Y = float(np.max(np.linalg.norm(np.asarray(reference_outputs, float).reshape(len(reference_outputs), -1), axis=1)))
-    if reference_states is not None:
-        X = float(np.max(np.linalg.norm(np.asarray(reference_states, float), axis=1)))
-        sf = X / Y if Y > 0 else 1.0
-    else:
-        sf = 1.0
-    same_age = matched and (not random_jitter or hi == lo) and loss == 0.0
-    g = stab.hop_gain_aligned if same_age else stab.growth_per_hop
-    if g > 1.0 + STRING_TOL:
-        g *= math.sqrt(1.0 + (m_hi - lo))
+    yo = np.asarray(reference_outputs, dtype=float)
+    yo = yo.reshape(yo.shape[0], -1)
+    Y = float(np.max(np.linalg.norm(yo, axis=1)))
+    W = lag_mismatch(yo, lo, m_hi) if (m_hi > lo or lo > 0) else 0.0
+    sf = 1.0
+    if reference_states is not None and Y > 0:
+        sf = float(np.max(np.linalg.norm(np.asarray(reference_states, dtype=float), axis=1))) / Y
+    g, G = float(stab.growth_per_hop), float(stab.hop_gain)
     out = []
     for d in range(int(depth) + 1):
-        if g > 1.0 + STRING_TOL:
-            e = W * (g ** (d + 1) - 1.0) / (g - 1.0)
-        else:
-            e = min(W * (d + 1), 2.0 * Y)
-        out.append(sf * e)
-    return FloorPrediction(tuple(out), W, float(g), int(m_hi), Y, float(sf))
+        total = W * (d + 1) if abs(g - 1.0) <= STRING_TOL else W * (g ** (d + 1) - 1.0) / (g - 1.0)
+        cap = (1.0 + G ** (d + 1)) * Y if W > 0 else 0.0
+        out.append(sf * min(total, cap) if np.isfinite(total) else sf * cap)
+    return FloorPrediction(tuple(out), W, g, int(m_hi), Y, float(sf))
+
+
+# ------------------------------------------------------------------ on one network
+def network_c_range(tree) -> tuple[float, float]:
+    """(min, max) of the children's coefficients c_i (the hops of the tree); the root's 1/2 for one agent."""
+    c = np.asarray(tree.coefficients, dtype=float)
+    kids = c[1:] if c.size > 1 else c
+    return float(kids.min()), float(kids.max())
+
+
+_CACHE: dict = {}
+
+
+def string_stability_cached(pairs, c_min: float, c_max: float) -> StringStability:
+    """:func:`string_stability` memoised by the controllers' matrices and the range (a sweep repeats them)."""
+    key = (c_min, c_max) + tuple(
+        m.tobytes() + str(m.shape).encode()
+        for a, k in pairs
+        for m in (a.A, a.B, a.C, a.Cm, k.Ac, k.B1, k.B2, k.Bz, k.Fc, k.Hc)
+    )
+    hit = _CACHE.get(key)
+    if hit is None:
+        if len(_CACHE) > 64:
+            _CACHE.clear()
+        hit = _CACHE[key] = string_stability(pairs, c_min, c_max, n_c=3)
+    return hit
+
+
+def network_floor(pairs, tree, links, reference_states, reference_outputs, steps: int, hetero: bool) -> FloorPrediction:
+    """:func:`predicted_error_floor` of a protocol (its (agent, controller) pairs) on ``tree`` with ``links``.
+
+    ``links`` is a :class:`~delaysync.simulation.links.Links`-like object (``jitter``, ``loss``);
+    the reference trajectories are x_r, y_r over the run (state errors for identical agents,
+    output errors for heterogeneous ones).
+    """
+    stab = string_stability_cached(list(pairs), *network_c_range(tree))
+    return predicted_error_floor(
+        stab,
+        tree.depth,
+        reference_outputs,
+        None if hetero else reference_states,
+        jitter=tuple(links.jitter),
+        loss=float(links.loss),
+        links=tree.n_agents,
+        steps=int(steps),
+    )
+
+
+def depth_warning(stab: StringStability, depth: int, floor: float | None, amplitude: float) -> str | None:
+    """The one up-front line of ``check``/``run`` when the design is not string-stable and the depth matters.
+
+    Said when ``hop_gain`` > 1 + 1e-6 and either the predicted transient growth
+    ``growth_per_hop``^depth or the predicted floor exceeds 10 × the reference amplitude.
+    """
+    if stab.string_stable or amplitude <= 0:
+        return None
+    growth = stab.growth_per_hop ** int(depth)
+    if growth <= 10.0 and (floor is None or floor <= 10.0 * amplitude):
+        return None
+    what = f"transients may grow {growth:.3g}x from the root to depth {depth}"
+    if floor is not None and floor > 10.0 * amplitude:
+        what += f", predicted error floor {floor:.3g} on these links"
+    return (
+        f"warning: the design is not string-stable (hop gain {stab.hop_gain:.4g} > 1, growth {stab.growth_per_hop:.3g} "
+        f"per hop): {what}, against a reference amplitude {amplitude:.3g} (see 'delaysync tune')"
+    )

@@ -22,6 +22,7 @@ from .._validate import as_float, as_int, as_vector
 from ..analysis import verdict
 from ..analysis.cascade import CascadeCertificate, hop_gain, rho_network
 from ..analysis.horizon import HorizonInfo, Prediction, information_horizon, predict
+from ..analysis.string_stability import network_floor
 from ..closedloop import Group, make_groups
 from ..errors import DelaysyncError, ModelError
 from ..models import Exosystem
@@ -329,7 +330,17 @@ def simulate(
     j = _judge(tree, groups, out, inp.reference, opt.tolerance)
     res = _make_result(tree, protocol, opt, inp, out, j, secs, rec_idx, yr)
     res.engine_state = out.state
-    return res if lk is None else _with_links(res, lk, out)
+    if lk is None:
+        return res
+    res = _with_links(res, lk, out)
+    res.extra["predicted_error_floor"] = _finite(_predicted_floor(tree, groups, lk, xr, yr, opt.steps, hetero))
+    return res
+
+
+def _predicted_floor(tree: Tree, groups: list[Group], links: Links, xr, yr, steps: int, hetero: bool) -> float:
+    """The string-stability bound on the floor at the deepest agent (:mod:`delaysync.analysis.string_stability`)."""
+    pairs = [(g.agent, g.controller) for g in groups]
+    return network_floor(pairs, tree, links, xr, yr, steps, hetero).deepest
 
 
 def _outputs(C: np.ndarray, xr: np.ndarray) -> np.ndarray:
