@@ -209,7 +209,14 @@ API_SECTIONS = [
             "Certificate",
             "hop_amplification",
             "Amplification",
+            "string_stability",
+            "StringStability",
         ],
+    ),
+    (
+        "Tuning for string stability",
+        "A design from the agent model alone with the least hop gain under the all-networks certificate.",
+        ["tune", "TuneResult"],
     ),
     (
         "Scenarios and sweeps",

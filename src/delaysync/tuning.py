@@ -115,8 +115,11 @@ class TuneResult:
     protocol : GenericProtocol
         ``chosen`` in the generic form.
     max_rho : float
-    c_range : (float, float)
+        The R asked for.
+    c_range, gain_range : (float, float)
+        Where ρ ≤ R was required and where the hop gain was minimised.
     family : str
+        The design family searched.
     """
 
     front: tuple
@@ -124,6 +127,7 @@ class TuneResult:
     protocol: GenericProtocol
     max_rho: float
     c_range: tuple
+    gain_range: tuple
     family: str = "observer-based, output channel only (x̂⁺ = A x̂ + B u + H(ζ̄ − C x̂), u = −K x̂, ξ = 0)"
 
     @property
@@ -137,6 +141,7 @@ class TuneResult:
             "family": self.family,
             "max_rho": self.max_rho,
             "c_range": list(self.c_range),
+            "gain_range": list(self.gain_range),
             "front": [dict(p.to_dict(), pareto=f) for p, f in zip(self.front, self.pareto)],
             "chosen": self.chosen.to_dict(),
             "generic": self.protocol.controller.to_dict(),
@@ -147,10 +152,11 @@ class TuneResult:
 class _Loop:
     """Vectorised evaluation of the family's local loops for one agent (no checks: the optimiser's inner loop)."""
 
-    def __init__(self, agent: Agent, c_range, n_freq: int = 160):
+    def __init__(self, agent: Agent, c_range, gain_range, n_freq: int = 160):
         self.A, self.B, self.C = agent.A, agent.B, agent.C
         self.n, self.m, self.p = agent.n, agent.m, agent.p
         self.c_rng = np.unique(np.linspace(c_range[0], c_range[1], 3))
+        self.c_gain = np.unique(np.linspace(gain_range[0], gain_range[1], 3))
         # all-networks grid: geometric towards 0 and 1, where ρ(M(c)) approaches its limits
         self.c_all = np.unique(
             np.concatenate([np.geomspace(1e-4, 0.05, 6), np.linspace(0.05, 0.95, 10), 1 - np.geomspace(0.05, 1e-4, 4)])
@@ -195,7 +201,7 @@ class _Loop:
         """sup over the grid and c of σ_max(G_c), each grid maximum refined by three zooms."""
         best = 0.0
         _, H = self.unpack(theta)
-        for c, Mc in zip(self.c_rng, self.mats(theta, self.c_rng)):
+        for c, Mc in zip(self.c_gain, self.mats(theta, self.c_gain)):
             s = self._sv(Mc, H, c, self.z)
             k = int(np.argmax(s))
             val, lo, hi = float(s[k]), self.w[max(k - 1, 0)], self.w[min(k + 1, self.w.size - 1)]
@@ -233,12 +239,12 @@ def _starts(agent: Agent, H0) -> list[np.ndarray]:
     return out
 
 
-def _optimise(loop: _Loop, starts, R: float, maxiter: int) -> np.ndarray | None:
+def _optimise(loop: _Loop, starts, R: float, maxiter: int, n_starts: int = 2) -> np.ndarray | None:
     from scipy.optimize import minimize
 
     best, best_f = None, np.inf
     scored = sorted(((loop.objective(x0, R), i) for i, x0 in enumerate(starts)))
-    for f0, i in scored[:2]:  # the two best starts
+    for f0, i in scored[:n_starts]:  # the best starts only
         x0 = starts[i]
         r = minimize(
             loop.objective,
@@ -263,10 +269,10 @@ def _optimise(loop: _Loop, starts, R: float, maxiter: int) -> np.ndarray | None:
     return best if best_f < 1e3 else None
 
 
-def _point(agent: Agent, theta, R: float, loop: _Loop, c_range) -> TunePoint:
+def _point(agent: Agent, theta, R: float, loop: _Loop, c_range, gain_range) -> TunePoint:
     K, H = loop.unpack(theta)
     proto = observer_protocol(agent, K, H)
-    s = string_stability(proto, c_range[0], c_range[1], n_c=3, n_freq=2048)
+    s = string_stability(proto, gain_range[0], gain_range[1], n_c=3, n_freq=2048)
     rho = float(np.max(loop.rho(theta, np.unique(np.linspace(c_range[0], c_range[1], 9)))))
     ok = all_networks_certificate(proto).all_below_one
     return TunePoint(float(R), rho, s.hop_gain, s.string_stable, bool(ok), K.copy(), H.copy())
@@ -276,10 +282,12 @@ def tune(
     agent: Agent,
     *,
     max_rho: float = 0.95,
-    c_range: tuple[float, float] = (1 / 3, 1 / 3),
+    c_range: tuple[float, float] = (1 / 3, 1 / 2),
+    gain_range: tuple[float, float] | None = None,
     levels=DEFAULT_LEVELS,
     H0=None,
-    maxiter: int = 1500,
+    maxiter: int = 600,
+    n_starts: int = 2,
 ) -> TuneResult:
     """Search the family for the least hop gain with ρ(M(c)) < 1 on (0, 1) and ρ(M(c)) ≤ R on the range.
 
@@ -290,13 +298,18 @@ def tune(
     max_rho : float
         R of the chosen design, in (0, 1).
     c_range : (float, float)
-        The weights' coefficients c = a/(2 + a) of the links (a child with unit weight: 1/3).
+        The range of the coefficients c = a/(2 + a) of every agent, the root's 1/2 included (unit
+        weights: [1/3, 1/2]): ρ(M(c)) ≤ R is required there, so ρ_network ≤ R on any such tree.
+    gain_range : (float, float), optional
+        The children's coefficients, where the hop gain is minimised (default ``c_range``).
     levels : iterable of float
         The levels R of the front (``max_rho`` is added).
     H0 : array_like, optional
         An observer gain to start from as well (e.g. the paper's H).
     maxiter : int
-        Nelder–Mead iterations per start.
+        Nelder–Mead iterations per start (and per restart).
+    n_starts : int
+        How many of the best starting designs are optimised per level.
 
     Returns
     -------
@@ -315,20 +328,21 @@ def tune(
     if not (0.0 < R < 1.0):
         raise DesignError(f"max_rho must lie in (0, 1); got {max_rho!r}")
     c_range = (float(c_range[0]), float(c_range[1]))
-    loop = _Loop(agent, c_range)
+    gain_range = c_range if gain_range is None else (float(gain_range[0]), float(gain_range[1]))
+    loop = _Loop(agent, c_range, gain_range)
     lv = sorted({float(x) for x in levels if 0 < float(x) < 1} | {R}, reverse=True)
     starts = _starts(agent, H0)
     points: list[TunePoint] = []
     prev = None
     for L in lv:  # loosest first: each level warm-starts the next, tighter one
-        th = _optimise(loop, starts + ([prev] if prev is not None else []), L, maxiter)
+        th = _optimise(loop, starts + ([prev] if prev is not None else []), L, maxiter, n_starts)
         if th is None:
             continue
         prev = th
-        points.append(_point(agent, th, L, loop, c_range))
+        points.append(_point(agent, th, L, loop, c_range, gain_range))
     points.sort(key=lambda p: p.max_rho)
     ok = [p for p in points if p.rho <= R + 1e-9 and p.all_networks]
     if not ok:
         raise DesignError(f"max_rho: no design of the family reaches rho <= {R} with the all-networks certificate")
     chosen = min(ok, key=lambda p: p.hop_gain)
-    return TuneResult(tuple(points), chosen, observer_protocol(agent, chosen.K, chosen.H), R, c_range)
+    return TuneResult(tuple(points), chosen, observer_protocol(agent, chosen.K, chosen.H), R, c_range, gain_range)
