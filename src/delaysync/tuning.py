@@ -27,9 +27,9 @@ for every point returned) and ρ(M(c)) ≤ R for c in the weights' range [c_min,
 gain is the supremum of σ_max(G_c(e^{jω})) over a frequency grid and c ∈ [c_min, c_max],
 recomputed by :func:`~delaysync.analysis.string_stability.string_stability` for every point.
 
-The trade-off (measured, see the theory page): at exact string stability (hop gain 1) the
-unit-circle poles leave the circle tangentially as c grows from 0 (ρ(M(c)) = 1 − O(c²)), and the
-faster the required convergence (smaller R) the larger the least hop gain.
+The trade-off (measured, see the theory page): the front is flat at hop gain 1 down to
+ρ ≈ 0.75 on Example 1 with unit weights; a faster loop needs more loop gain near the reference
+frequency, and the least hop gain found then rises above 1.
 
 Heterogeneous agents (Protocol 3) are not tuned: their protocol is a pre-compensator plus
 (x̂, χ) on the target model, and dropping χ's channel there changes the pre-compensator's
@@ -52,7 +52,7 @@ from .models import Agent
 __all__ = ["TunePoint", "TuneResult", "tune", "observer_protocol", "DEFAULT_LEVELS"]
 
 #: the ρ levels R of the Pareto front (the requested R is added)
-DEFAULT_LEVELS = (0.7, 0.75, 0.8, 0.85, 0.9, 0.93, 0.95, 0.97, 0.99)
+DEFAULT_LEVELS = (0.7, 0.75, 0.8, 0.85, 0.9, 0.95, 0.99)
 
 
 def observer_protocol(agent: Agent, K, H) -> GenericProtocol:
@@ -109,9 +109,11 @@ class TuneResult:
     Attributes
     ----------
     front : tuple of TunePoint
-        One optimised design per level R (sorted by R), non-dominated ones flagged in ``pareto``.
+        Per level R (sorted), the best design found with ρ ≤ R (optimised at that level or a
+        tighter one); non-dominated ones are flagged in ``pareto``.
     chosen : TunePoint
-        The least hop gain with ρ ≤ ``max_rho`` that passes the all-networks certificate.
+        The least hop gain with ρ ≤ ``max_rho`` that passes the all-networks certificate; the
+        string-stable designs (hop gain ≤ 1 + 1e-6, a tie) are ranked by ρ, the fastest first.
     protocol : GenericProtocol
         ``chosen`` in the generic form.
     max_rho : float
@@ -158,8 +160,12 @@ class _Loop:
         self.c_rng = np.unique(np.linspace(c_range[0], c_range[1], 3))
         self.c_gain = np.unique(np.linspace(gain_range[0], gain_range[1], 3))
         # all-networks grid: geometric towards 0 and 1, where ρ(M(c)) approaches its limits
+        # all-networks grid: geometric towards 0 and 1 (where ρ(M(c)) approaches its limits), and c = 1 itself:
+        # ρ(M(1)) < 1 keeps the heaviest weights inside too (the certificate checks up to 1 − 1e-6)
         self.c_all = np.unique(
-            np.concatenate([np.geomspace(1e-4, 0.05, 6), np.linspace(0.05, 0.95, 10), 1 - np.geomspace(0.05, 1e-4, 4)])
+            np.concatenate(
+                [np.geomspace(1e-6, 0.05, 7), np.linspace(0.05, 0.95, 10), 1 - np.geomspace(0.05, 1e-6, 6), [1.0]]
+            )
         )
         w = np.linspace(0.0, np.pi, n_freq)
         # denser near A's unit-circle frequencies, where T_c touches 1
@@ -191,10 +197,18 @@ class _Loop:
         return np.max(np.abs(np.linalg.eigvals(self.mats(theta, cs))), axis=1)
 
     def _sv(self, Mc, H, c, z) -> np.ndarray:
+        """σ_max of the hop c C (zI − M_c)⁻¹ [0; H] at the points z (modal form when it is well conditioned)."""
         nn = 2 * self.n
         Nin = np.vstack([np.zeros((self.n, self.p)), c * H])
-        R = np.linalg.solve(z[:, None, None] * np.eye(nn)[None] - Mc[None], np.broadcast_to(Nin, (z.size, nn, self.p)))
-        G = np.einsum("ij,kjl->kil", self.Cout, R)
+        lam, V = np.linalg.eig(Mc)
+        if np.linalg.cond(V) < 1e8:
+            left, right = self.Cout @ V, np.linalg.solve(V, Nin)  # G(z) = Σ_k left_k right_k / (z − λ_k)
+            G = np.einsum("ik,zk,kj->zij", left, 1.0 / (z[:, None] - lam[None, :]), right)
+        else:
+            R = np.linalg.solve(
+                z[:, None, None] * np.eye(nn)[None] - Mc[None], np.broadcast_to(Nin, (z.size, nn, self.p))
+            )
+            G = np.einsum("ij,kjl->kil", self.Cout, R)
         return np.linalg.svd(G, compute_uv=False)[:, 0] if self.p > 1 else np.abs(G[:, 0, 0])
 
     def gain(self, theta) -> float:
@@ -239,31 +253,25 @@ def _starts(agent: Agent, H0) -> list[np.ndarray]:
     return out
 
 
-def _optimise(loop: _Loop, starts, R: float, maxiter: int, n_starts: int = 2) -> np.ndarray | None:
+def _nm(loop: _Loop, x0, R: float, maxiter: int, tol: float):
     from scipy.optimize import minimize
 
+    opts = {"maxiter": maxiter, "xatol": tol, "fatol": tol * 1e-2, "adaptive": True}
+    r = minimize(loop.objective, x0, args=(R,), method="Nelder-Mead", options=opts)
+    return r.x, float(r.fun)
+
+
+def _optimise(loop: _Loop, starts, R: float, maxiter: int, n_starts: int = 2) -> np.ndarray | None:
+    """Nelder–Mead from the ``n_starts`` best starts, then one restart from the best (it stalls on a max's kinks)."""
+    scored = sorted((loop.objective(x0, R), i) for i, x0 in enumerate(starts))
     best, best_f = None, np.inf
-    scored = sorted(((loop.objective(x0, R), i) for i, x0 in enumerate(starts)))
-    for f0, i in scored[:n_starts]:  # the best starts only
-        x0 = starts[i]
-        r = minimize(
-            loop.objective,
-            x0,
-            args=(R,),
-            method="Nelder-Mead",
-            options={"maxiter": maxiter, "xatol": 1e-9, "fatol": 1e-10, "adaptive": True},
-        )
-        x, f = (r.x, r.fun) if r.fun < f0 else (x0, f0)
-        if f < 1e3:  # feasible: restart once from there (Nelder–Mead stalls on kinks of a max)
-            r = minimize(
-                loop.objective,
-                x,
-                args=(R,),
-                method="Nelder-Mead",
-                options={"maxiter": maxiter, "xatol": 1e-10, "fatol": 1e-12, "adaptive": True},
-            )
-            if r.fun < f:
-                x, f = r.x, r.fun
+    for f0, i in scored[:n_starts]:
+        x, f = _nm(loop, starts[i], R, maxiter, 1e-9)
+        x, f = (x, f) if f < f0 else (starts[i], f0)
+        if f < best_f:
+            best, best_f = x, f
+    if best is not None and best_f < 1e3:
+        x, f = _nm(loop, best, R, maxiter, 1e-10)
         if f < best_f:
             best, best_f = x, f
     return best if best_f < 1e3 else None
@@ -276,6 +284,23 @@ def _point(agent: Agent, theta, R: float, loop: _Loop, c_range, gain_range) -> T
     rho = float(np.max(loop.rho(theta, np.unique(np.linspace(c_range[0], c_range[1], 9)))))
     ok = all_networks_certificate(proto).all_below_one
     return TunePoint(float(R), rho, s.hop_gain, s.string_stable, bool(ok), K.copy(), H.copy())
+
+
+def _envelope(points: list[TunePoint], levels) -> list[TunePoint]:
+    """Per level R the best design found at any level with ρ ≤ R (a looser level may not beat a tighter one's)."""
+    out = []
+    for L in sorted(levels):
+        fit = [p for p in points if p.rho <= L + 1e-9 and p.all_networks]
+        if fit:
+            b = _choose(fit)
+            out.append(TunePoint(float(L), b.rho, b.hop_gain, b.string_stable, b.all_networks, b.K, b.H))
+    return out
+
+
+def _choose(points: list[TunePoint]) -> TunePoint:
+    """The least hop gain; among string-stable designs (hop gain 1 within 1e-6: a tie) the fastest (least ρ)."""
+    stable = [p for p in points if p.string_stable]
+    return min(stable, key=lambda p: p.rho) if stable else min(points, key=lambda p: (p.hop_gain, p.rho))
 
 
 def tune(
@@ -340,9 +365,9 @@ def tune(
             continue
         prev = th
         points.append(_point(agent, th, L, loop, c_range, gain_range))
-    points.sort(key=lambda p: p.max_rho)
+    points = _envelope(points, lv)
     ok = [p for p in points if p.rho <= R + 1e-9 and p.all_networks]
     if not ok:
         raise DesignError(f"max_rho: no design of the family reaches rho <= {R} with the all-networks certificate")
-    chosen = min(ok, key=lambda p: p.hop_gain)
+    chosen = _choose(ok)
     return TuneResult(tuple(points), chosen, observer_protocol(agent, chosen.K, chosen.H), R, c_range, gain_range)

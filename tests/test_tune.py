@@ -1,0 +1,90 @@
+"""delaysync tune (issue 18): bad options, the written scenario, and a smaller floor than the paper's."""
+
+import dataclasses
+import json
+import tomllib
+
+import numpy as np
+import pytest
+
+import delaysync as ds
+from delaysync.cli import _tuned_text, main
+from delaysync.examples import EX1_H, EX1_K, example1_agent
+
+
+@pytest.mark.parametrize("value", ["1.5", "0", "-0.2", "1", "nan", "abc"])
+def test_max_rho_outside_the_open_unit_interval_exits_2_naming_the_option(value, capsys):
+    try:
+        code = main(["tune", "paper-ex1-case1", "--max-rho", value])
+    except SystemExit as exc:  # argparse's own refusal of a non-number
+        code = exc.code
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "--max-rho" in err and err.count("\n") == 1
+
+
+def test_heterogeneous_and_bad_paths_exit_2(tmp_path, capsys):
+    assert main(["tune", "paper-ex2-case1"]) == 2
+    assert "heterogeneous" in capsys.readouterr().err
+    assert main(["tune", "paper-ex1-case1", "--write-scenario", str(tmp_path / "no" / "x.toml")]) == 2
+    assert "--write-scenario" in capsys.readouterr().err
+    with pytest.raises(ds.DesignError, match="max_rho"):
+        ds.tune(example1_agent(), max_rho=1.0)
+
+
+@pytest.fixture(scope="module")
+def quick():
+    """One level (R = 0.95), a short search: enough for a certified design below the paper's floor."""
+    return ds.tune(
+        example1_agent(), max_rho=0.95, c_range=(1 / 3, 1 / 2), gain_range=(1 / 3, 1 / 3), levels=(), H0=EX1_H,
+        maxiter=120, n_starts=1,
+    )  # fmt: skip
+
+
+def _M(K, H, c):
+    """The family's local loop written out by hand: state (x, x̂), x̂ driven by c(y − y_parent) = c C x."""
+    a = example1_agent()
+    A, B, C = a.A, a.B, a.C
+    return np.block([[A, -B @ K], [c * H @ C, A - B @ K - H @ C]])
+
+
+@pytest.mark.slow
+def test_tune_result_and_its_numbers(quick):
+    assert dataclasses.is_dataclass(quick) and quick.__dataclass_params__.frozen
+    ch = quick.chosen
+    rho = max(max(abs(np.linalg.eigvals(_M(ch.K, ch.H, c)))) for c in np.linspace(1 / 3, 1 / 2, 9))
+    assert ch.rho == pytest.approx(rho, rel=1e-9) and rho <= 0.95
+    # every c in (0, 1): a positive weight never destabilises it
+    cs = np.concatenate([np.geomspace(1e-5, 0.01, 30), np.linspace(0.01, 0.99, 200), 1 - np.geomspace(0.01, 1e-5, 30)])
+    assert max(max(abs(np.linalg.eigvals(_M(ch.K, ch.H, c)))) for c in cs) < 1
+    d = quick.to_dict()
+    assert {"front", "chosen", "family", "generic"} <= set(d)
+    assert {"rho", "hop_gain", "parameters"} <= set(d["front"][0])
+    json.dumps(d)
+    # far below the paper's 12.9
+    assert ch.hop_gain < 1.1
+
+
+@pytest.mark.slow
+def test_written_scenario_passes_all_networks_and_has_a_smaller_floor(quick, tmp_path, capsys):
+    sc = ds.load_scenario("paper-ex1-case1")
+    f = tmp_path / "tuned.toml"
+    f.write_text(_tuned_text(sc, quick))
+    t = tomllib.loads(f.read_text())
+    assert t["protocol"]["kind"] == "generic"
+    assert main(["check", str(f), "--all-networks", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["all_networks"]["all_below_one"] and d["rho_network"] <= 0.95
+    assert main(["run", str(f), "--json", "--steps", "1500"]) == 0  # it synchronizes on the paper's tree
+    capsys.readouterr()
+    # a path of depth 8, κ̂ = κ, one step of time-varying delay: the floor of the tuned design is far below
+    tuned = ds.load_scenario(str(f)).design()
+    paper = ds.design(example1_agent(), K=EX1_K, H=EX1_H)
+    rng = np.random.default_rng(4)
+    k = rng.integers(1, 11, 8)
+    tree = ds.Tree.from_edges([(i + 1, i + 2, 1.0, int(k[i]), int(k[i])) for i in range(8)], root_delay=2)
+    exo = ds.Exosystem.for_agent(example1_agent(), x0=[0.3, 0.1, 0.1])
+    links = {"jitter_pattern": [0, 1]}
+    f_t = ds.simulate(tree, tuned, exo, 2000, links=links).error_floor
+    f_p = ds.simulate(tree, paper, exo, 2000, links=links).error_floor
+    assert f_t < 1.0 < 100 * f_t < f_p
