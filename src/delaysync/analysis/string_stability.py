@@ -253,7 +253,7 @@ def _c_samples(c_min: float, c_max: float, n: int) -> np.ndarray:
 
 
 def string_stability(
-    protocol, c_min: float = 1 / 3, c_max: float = 0.5, *, n_c: int = 5, n_freq: int = 1024, n_phase: int = 24
+    protocol, c_min: float = 1 / 3, c_max: float = 1 / 3, *, n_c: int = 5, n_freq: int = 1024, n_phase: int = 24
 ) -> StringStability:
     """The hop gain (unequal and aligned delays), the growth per hop and the string-stability verdict.
 
@@ -261,8 +261,8 @@ def string_stability(
     ----------
     protocol : designed protocol or list of (Agent, GenericController)
     c_min, c_max : float
-        The range of coefficients c = a/(2 + a) of the network's weights (root: 1/2); the default
-        is unit weights.
+        The range of the children's coefficients c = a/(2 + a) (the hops of a tree); the default
+        is unit weights, c = 1/3 (:func:`network_c_range` gives a tree's).
     n_c : int
         Coefficients sampled in [c_min, c_max] (both ends included).
     n_freq : int
