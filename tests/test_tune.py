@@ -88,3 +88,19 @@ def test_written_scenario_passes_all_networks_and_has_a_smaller_floor(quick, tmp
     f_t = ds.simulate(tree, tuned, exo, 2000, links=links).error_floor
     f_p = ds.simulate(tree, paper, exo, 2000, links=links).error_floor
     assert f_t < 1.0 < 100 * f_t < f_p
+
+
+@pytest.mark.slow
+def test_protocol_3_tuned_on_its_target_model():
+    from delaysync.analysis.cascade import all_networks_certificate
+    from delaysync.tuning import tune_heterogeneous
+
+    sc = ds.load_scenario("paper-ex2-case3")
+    p = sc.design()
+    res, tp = tune_heterogeneous(p, max_rho=0.95, gain_range=(1 / 3, 1 / 3), levels=(), maxiter=60, n_starts=1)
+    # each compensated model behaves as the target: the composed loops' hop gain is the target's
+    got = ds.string_stability(tp, 1 / 3, 1 / 3).hop_gain
+    assert got == pytest.approx(res.chosen.hop_gain, rel=1e-6) and got < 1.1 < 6.3
+    assert all_networks_certificate(tp).all_below_one
+    r = ds.simulate(sc.tree, tp, sc.exosystem, 2000, agents=sc.agents_arg(), seed=0)
+    assert r.synchronized, r.message

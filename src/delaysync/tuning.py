@@ -31,9 +31,14 @@ The trade-off (measured, see the theory page): the front is flat at hop gain 1 d
 ρ ≈ 0.75 on Example 1 with unit weights; a faster loop needs more loop gain near the reference
 frequency, and the least hop gain found then rises above 1.
 
-Heterogeneous agents (Protocol 3) are not tuned: their protocol is a pre-compensator plus
-(x̂, χ) on the target model, and dropping χ's channel there changes the pre-compensator's
-interface; :func:`tune` refuses them with a one-line error.
+Heterogeneous agents (Protocol 3, :func:`tune_heterogeneous`): every compensated agent
+behaves from v to y as the target model (Ǎ_r, B̌_r, Č_r) (Step 2, eqs. (43)–(45)), and the
+pre-compensator only needs *some* v: so the family is tuned on the target model as if it were
+an identical agent, and each model's controller is its pre-compensator driven by v = −K x̂ of
+the tuned observer (x_c = (pre-compensator state, x̂), no protocol channel). Its local loops are
+the target's tuned loops plus the hidden modes of the compensation (Schur), so the certificate
+and the hop gain carry over. Python only: a scenario file has no generic form for several
+models, so ``delaysync tune`` refuses heterogeneous scenarios.
 """
 
 from __future__ import annotations
@@ -44,15 +49,16 @@ import numpy as np
 
 from .analysis.cascade import all_networks_certificate
 from .analysis.string_stability import string_stability
+from .design.base import GenericController
 from .design.gains import dare_gain, observer_gain
 from .design.generic import GenericProtocol, generic_protocol
 from .errors import DesignError
 from .models import Agent
 
-__all__ = ["TunePoint", "TuneResult", "tune", "observer_protocol", "DEFAULT_LEVELS"]
+__all__ = ["TunePoint", "TuneResult", "tune", "tune_heterogeneous", "observer_protocol", "DEFAULT_LEVELS"]
 
 #: the ρ levels R of the Pareto front (the requested R is added)
-DEFAULT_LEVELS = (0.7, 0.75, 0.8, 0.85, 0.9, 0.95, 0.99)
+DEFAULT_LEVELS = (0.7, 0.72, 0.74, 0.76, 0.8, 0.9, 0.99)
 
 
 def observer_protocol(agent: Agent, K, H) -> GenericProtocol:
@@ -360,7 +366,9 @@ def tune(
     points: list[TunePoint] = []
     prev = None
     for L in lv:  # loosest first: each level warm-starts the next, tighter one
-        th = _optimise(loop, starts + ([prev] if prev is not None else []), L, maxiter, n_starts)
+        # after the first level: the previous solution and the best classic start compete, one is optimised
+        cands = starts if prev is None else [prev, *starts]
+        th = _optimise(loop, cands, L, maxiter, n_starts if prev is None else 1)
         if th is None:
             continue
         prev = th
@@ -371,3 +379,53 @@ def tune(
         raise DesignError(f"max_rho: no design of the family reaches rho <= {R} with the all-networks certificate")
     chosen = _choose(ok)
     return TuneResult(tuple(points), chosen, observer_protocol(agent, chosen.K, chosen.H), R, c_range, gain_range)
+
+
+def _compensated_controller(pre, K: np.ndarray, H: np.ndarray, target) -> GenericController:
+    """Pre-compensator driven by v = −K x̂ of the tuned observer on the target: x_c = (ξ, x̂), ξ_shared = 0.
+
+    ξ⁺ = A_h ξ + B_h z − E_h K x̂,  x̂⁺ = (Ǎ_r − B̌_r K − H Č_r) x̂ + H ζ̄,  u = C_h ξ − D_h K x̂.
+    """
+    Ar, Br, Cr = target.A, target.B, target.C
+    nh, nt, p = pre.A_h.shape[0], Ar.shape[0], Cr.shape[0]
+    q = pre.B_h.shape[1]
+    Z = np.zeros
+    Ac = np.block([[pre.A_h, -pre.E_h @ K], [Z((nt, nh)), Ar - Br @ K - H @ Cr]])
+    return GenericController(
+        Ac=Ac,
+        B1=np.vstack([Z((nh, p)), H]),
+        B2=Z((nh + nt, 1)),
+        Bz=np.vstack([pre.B_h, Z((nt, q))]),
+        Fc=np.hstack([pre.C_h, -pre.D_h @ K]),
+        Hc=Z((1, nh + nt)),
+    )
+
+
+def tune_heterogeneous(protocol, *, max_rho: float = 0.95, c_range=(1 / 3, 1 / 2), gain_range=None, **kw):
+    """Tune Protocol 3 on its target model: (TuneResult of the target, the tuned HeterogeneousProtocol).
+
+    Parameters
+    ----------
+    protocol : HeterogeneousProtocol
+        A designed Protocol 3 (its target model and pre-compensators are kept).
+    max_rho, c_range, gain_range, **kw
+        As for :func:`tune`, applied to the target model (Ǎ_r, B̌_r, Č_r).
+
+    Returns
+    -------
+    (TuneResult, HeterogeneousProtocol)
+        The target's front and chosen gains, and the protocol with one tuned controller per model
+        (``method = "tuned"``, ``K``, ``H`` the tuned gains: A − BK, A − HC are *not* required to
+        be Schur in this family; certify it by ``rho_network`` and the all-networks certificate).
+    """
+    import dataclasses
+
+    if not getattr(protocol, "heterogeneous", False):
+        raise DesignError("tune_heterogeneous: give a designed Protocol 3 (design_heterogeneous)")
+    t = protocol.target
+    target_agent = Agent(t.A, t.B, t.C, name="target")
+    res = tune(target_agent, max_rho=max_rho, c_range=c_range, gain_range=gain_range, H0=protocol.H, **kw)
+    K, H = res.chosen.K, res.chosen.H
+    ctrls = tuple(_compensated_controller(pre, K, H, t) for pre in protocol.precompensators)
+    tuned = dataclasses.replace(protocol, K=K, H=H, controllers_=ctrls, method="tuned")
+    return res, tuned
