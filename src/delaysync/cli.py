@@ -380,6 +380,10 @@ def _tuned_text(sc, result) -> str:
     d = parse_toml(sc.text, "scenario")
     d["protocol"] = {"kind": "generic", **result.protocol.controller.to_dict()}
     d["name"] = f"{sc.name}-tuned"
+    d["description"] = (
+        f"{sc.name} with its protocol replaced by 'delaysync tune --max-rho {result.max_rho:g}' "
+        "(observer-based, output channel only)"
+    )
     ch = result.chosen
     header = (
         f"{sc.name} with the protocol of 'delaysync tune --max-rho {result.max_rho:g}': observer-based on the\n"
