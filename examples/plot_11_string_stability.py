@@ -33,8 +33,8 @@ exo = ds.Exosystem.for_agent(agent, x0=[0.3, 0.1, 0.1])
 paper = ds.design(agent, K=EX1_K, H=EX1_H)
 classic = ds.load_scenario("compare-classic").design()
 # the gains of `delaysync tune paper-ex1-case1 --max-rho 0.95` (its "chosen" K and H)
-K_TUNED = [[-0.03729732382447831, 1.3230035268920888, 1.27681526925349]]
-H_TUNED = [[0.6623083441436243], [-0.010351601113118454], [1.0052919172755677]]
+K_TUNED = [[0.023415147860650833, 1.619167373863111, 1.4026278768562155]]
+H_TUNED = [[0.28213506340432487], [0.031146509930504416], [0.7909527061735414]]
 tuned = observer_protocol(agent, K_TUNED, H_TUNED)
 designs = {"paper": paper, "classic": classic, "tuned": tuned}
 for name, p in designs.items():
