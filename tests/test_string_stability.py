@@ -1,5 +1,6 @@
 """String stability (issue 18): the hop gain against independent computations, the floor bound, check/run keys."""
 
+import dataclasses
 import json
 import math
 
@@ -101,6 +102,11 @@ def test_floor_bound_by_hand():
     # a string-stable design: the cap 2·Y holds at any depth
     g = predicted_error_floor(_ss(1.0, 1.0), 40, y, jitter=(0, 1))
     assert g.deepest == pytest.approx(2.0) and g.by_depth[0] == pytest.approx(W)
+    # state errors: the first term scaled by max‖x_r‖/max‖y_r‖ = 2, the cap X + state_gain · g^d · Y
+    s2 = dataclasses.replace(_ss(1.0, 1.0), state_gain=0.5)
+    x = np.hstack([2 * y, 0 * y])
+    g2 = predicted_error_floor(s2, 40, y, x, jitter=(0, 1))
+    assert g2.by_depth[0] == pytest.approx(2 * W) and g2.deepest == pytest.approx(2 + 0.5)
     # ideal links: nothing is injected
     assert predicted_error_floor(_ss(3.0, 2.0), 5, y).deepest == 0.0
     # loss lengthens the lag window by the longest burst

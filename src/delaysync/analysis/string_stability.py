@@ -51,12 +51,13 @@ link) is at most
 
     E_d = W · Σ_{h=0}^{d} γ^h                      (each hop's injection, amplified by the hops below it).
 
-Second, the agents only ever receive re-timed copies of their parents' signals, so an agent's
-amplitude is at most hop_gain^{d+1} times the reference's, and its error at most the sum:
-E_d ≤ (1 + hop_gain^{d+1}) ‖y_r‖. The predicted floor is the smaller of the two, times
-max ‖x_r‖/max ‖y_r‖ for state errors. For a string-stable design (γ ≤ hop gain ≤ 1) the second
-term caps the floor at twice the reference, whatever the depth; for the paper's design (γ = 2.56
-on Example 1) the first term grows geometrically.
+Second, the agents only ever receive re-timed copies of their parents' signals, so the input
+of an agent at depth d has an amplitude of at most hop_gain^d ‖y_r‖, its output hop_gain^{d+1}
+‖y_r‖ and its state ``state_gain``·hop_gain^d ‖y_r‖ (``state_gain``: the map from the parent's y
+to the child's state); its error is at most its own amplitude plus the reference's. The
+predicted floor is the smaller of the two (the first times max ‖x_r‖/max ‖y_r‖ for state
+errors). For a string-stable design (γ ≤ hop gain ≤ 1) the second caps the floor whatever the
+depth; for the paper's design (γ = 2.56 on Example 1) the first grows geometrically.
 
 Loss: a burst of b lost samples ages the held sample by b more steps; over the last quarter of a
 run of T steps on E links the longest burst is about ℓ = ln(E T / 4)/ln(1/p) (at most T), and
@@ -217,6 +218,9 @@ class StringStability:
         Where ``hop_gain`` is attained.
     c_range : tuple of float
         The coefficients considered (smallest, largest).
+    state_gain : float
+        sup over ω and c of σ_max of the map from the parent's y to the child's *state* x
+        (the agent block of (zI − M_c)⁻¹ c N): bounds an agent's state amplitude by its input's.
     """
 
     hop_gain: float
@@ -226,6 +230,7 @@ class StringStability:
     c_at_max: float
     omega_at_max: float
     c_range: tuple[float, float]
+    state_gain: float = float("nan")
 
     def to_dict(self) -> dict:
         """The four keys of ``check --json``'s ``string_stability`` (the rest with ``full=True``)."""
@@ -290,7 +295,7 @@ def string_stability(
         raise ValueError(f"c range must satisfy 0 < c_min ≤ c_max ≤ 1; got [{c_min}, {c_max}]")
     wg = np.linspace(0.0, np.pi, max(64, n_freq // 4))
     best = (-1.0, c_min, 0.0)
-    aligned = growth = 0.0
+    aligned = growth = state = 0.0
     for agent, ctrl in _pairs(protocol):
         p = agent.C.shape[0]
         for c in _c_samples(c_min, c_max, n_c):
@@ -300,6 +305,7 @@ def string_stability(
             r, _ = spectral_growth(hop_response(agent, ctrl, float(c), wg), p, n_phase)
             growth = max(growth, r)
             aligned = max(aligned, _aligned_peak(agent, ctrl, float(c), n_freq))
+            state = max(state, _state_peak(agent, ctrl, float(c), wg))
     growth = max(growth, aligned)  # φ = 0 is one of the relative phases
     gain, c_at, om = best
     return StringStability(
@@ -310,7 +316,19 @@ def string_stability(
         c_at_max=c_at,
         omega_at_max=om,
         c_range=(float(c_min), float(c_max)),
+        state_gain=state,
     )
+
+
+def _state_peak(agent, ctrl, c: float, w) -> float:
+    """sup_ω σ_max of c [I_n 0] (e^{jω} I − M_c)⁻¹ N_y: the parent's y to the child's state (grid maximum)."""
+    Mc, N, _ = hop_matrices(agent, ctrl, c)
+    n, p = agent.n, agent.C.shape[0]
+    z = np.exp(1j * np.asarray(w, dtype=float))
+    R = np.linalg.solve(
+        z[:, None, None] * np.eye(Mc.shape[0])[None] - Mc[None], np.broadcast_to(N[:, :p], (z.size,) + N[:, :p].shape)
+    )
+    return float(np.max(np.linalg.svd(c * R[:, :n, :], compute_uv=False)[:, 0]))
 
 
 # ------------------------------------------------------------------ error floor on non-ideal links
@@ -407,9 +425,11 @@ def predicted_error_floor(
     Returns
     -------
     FloorPrediction
-        ``by_depth[d]`` = f · min(W Σ_{h=0}^{d} γ^h, (1 + g^{d+1}) Y), with W the injected lag
-        mismatch, γ = ``growth_per_hop``, g = ``hop_gain``, Y = max ‖y_r‖ and f = max ‖x_r‖/max ‖y_r‖
-        (1 for output errors). Ideal links (no jitter, no loss) give zeros.
+        ``by_depth[d]`` = min(f W Σ_{h=0}^{d} γ^h, cap_d), with W the injected lag mismatch,
+        γ = ``growth_per_hop``, f = max ‖x_r‖/max ‖y_r‖ (1 for output errors) and the amplitude
+        cap cap_d = X + g_x g^d Y for state errors (X = max ‖x_r‖, g_x = ``state_gain``) or
+        (1 + g^{d+1}) Y for output errors (g = ``hop_gain``, Y = max ‖y_r‖). Ideal links (no
+        jitter, no loss) give zeros.
     """
     lo, hi = int(jitter[0]), int(jitter[1])
     ell = loss_burst(loss, links, steps)
@@ -418,15 +438,19 @@ def predicted_error_floor(
     yo = yo.reshape(yo.shape[0], -1)
     Y = float(np.max(np.linalg.norm(yo, axis=1)))
     W = lag_mismatch(yo, lo, m_hi) if (m_hi > lo or lo > 0) else 0.0
-    sf = 1.0
+    sf, X = 1.0, None
     if reference_states is not None and Y > 0:
-        sf = float(np.max(np.linalg.norm(np.asarray(reference_states, dtype=float), axis=1))) / Y
+        X = float(np.max(np.linalg.norm(np.asarray(reference_states, dtype=float), axis=1)))
+        sf = X / Y
     g, G = float(stab.growth_per_hop), float(stab.hop_gain)
+    gx = float(stab.state_gain) if np.isfinite(stab.state_gain) else sf * G
     out = []
     for d in range(int(depth) + 1):
         total = W * (d + 1) if abs(g - 1.0) <= STRING_TOL else W * (g ** (d + 1) - 1.0) / (g - 1.0)
-        cap = (1.0 + G ** (d + 1)) * Y if W > 0 else 0.0
-        out.append(sf * min(total, cap) if np.isfinite(total) else sf * cap)
+        # the agent's amplitude: its input is a re-timed copy of its parent's output, ≤ G^d · Y
+        cap = (Y + G ** (d + 1) * Y) if X is None else (X + gx * G**d * Y)
+        cap = cap if W > 0 else 0.0
+        out.append(min(sf * total, cap) if np.isfinite(total) else cap)
     return FloorPrediction(tuple(out), W, g, int(m_hi), Y, float(sf))
 
 
