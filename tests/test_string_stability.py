@@ -39,11 +39,10 @@ def _dense_hop_gain(agent, ctrl, c, points=40001):
     Mc = np.block([[A, B @ ctrl.Fc], [ctrl.Bz + c * ctrl.B1 @ C, ctrl.Ac + c * ctrl.B2 @ ctrl.Hc]])
     Nin = -c * np.vstack([np.zeros((n, C.shape[0] + ctrl.Hc.shape[0])), np.hstack([ctrl.B1, ctrl.B2])])
     Out = np.block([[C, np.zeros((C.shape[0], nc))], [np.zeros((ctrl.Hc.shape[0], n)), ctrl.Hc]])
-    best = 0.0
-    for w in np.linspace(0.0, np.pi, points):
-        G = Out @ np.linalg.inv(np.exp(1j * w) * np.eye(n + nc) - Mc) @ Nin
-        best = max(best, np.linalg.norm(G, 2))
-    return best
+    w = np.linspace(0.0, np.pi, points)
+    inv = np.linalg.inv(np.exp(1j * w)[:, None, None] * np.eye(n + nc) - Mc)  # one inverse per frequency
+    G = Out @ inv @ Nin
+    return float(np.max(np.linalg.norm(G, 2, axis=(1, 2))))
 
 
 @pytest.mark.slow
@@ -57,6 +56,7 @@ def test_hop_gain_against_a_dense_independent_sweep(which, paper, classic):
     assert got >= want * (1 - 1e-12)  # the refined maximum is never below a grid's
 
 
+@pytest.mark.slow
 def test_hop_gain_against_python_control_hinfnorm(paper, classic):
     control = pytest.importorskip("control")
     pytest.importorskip("slycot")
