@@ -360,13 +360,16 @@ def _string_stability(sc, protocol, floor: float | None = None) -> dict:
     pairs = list(protocol.controllers())
     stab = string_stability_cached(pairs, *network_c_range(sc.tree))
     out: dict = {"string_stability": stab.to_dict()}
-    xr = sc.exosystem.trajectory(0, sc.steps + 1)
-    yr = xr @ np.asarray(sc.exosystem.C, dtype=float).T
-    if sc.links is not None:
-        if floor is None:
-            floor = network_floor(pairs, sc.tree, sc.links, xr, yr, sc.steps, protocol.heterogeneous).deepest
-        out["predicted_error_floor"] = floor
-    amplitude = float(np.max(np.linalg.norm(yr, axis=1)))
+    with np.errstate(all="ignore"):  # a reference that overflows has no amplitude: no floor, no warning
+        xr = sc.exosystem.trajectory(0, sc.steps + 1)
+        yr = xr @ np.asarray(sc.exosystem.C, dtype=float).T
+        amplitude = float(np.max(np.linalg.norm(yr, axis=1)))
+        if sc.links is not None:
+            if floor is None and np.isfinite(amplitude):
+                floor = network_floor(pairs, sc.tree, sc.links, xr, yr, sc.steps, protocol.heterogeneous).deepest
+            out["predicted_error_floor"] = floor if floor is not None and np.isfinite(floor) else None
+    if not np.isfinite(amplitude):
+        return out
     line = depth_warning(stab, sc.tree.depth, floor, amplitude)
     if line:
         sys.stderr.write(f"delaysync: {line}\n")

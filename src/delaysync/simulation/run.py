@@ -340,7 +340,8 @@ def simulate(
 def _predicted_floor(tree: Tree, groups: list[Group], links: Links, xr, yr, steps: int, hetero: bool) -> float:
     """The string-stability bound on the floor at the deepest agent (:mod:`delaysync.analysis.string_stability`)."""
     pairs = [(g.agent, g.controller) for g in groups]
-    return network_floor(pairs, tree, links, xr, yr, steps, hetero).deepest
+    with np.errstate(all="ignore"):  # an overflowing reference gives a non-finite floor (reported as null)
+        return network_floor(pairs, tree, links, xr, yr, steps, hetero).deepest
 
 
 def _outputs(C: np.ndarray, xr: np.ndarray) -> np.ndarray:
