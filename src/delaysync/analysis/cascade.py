@@ -507,37 +507,15 @@ def all_networks_certificate(protocol, c_grid=None, *, c_max: float = C_MAX) -> 
 
 # ------------------------------------------------------------------ per-hop amplification
 def hop_gain(agent, controller, c: float, points: int = 512) -> float:
-    """sup over |z| = 1 of ‖c O (zI − M(c))⁻¹ N‖₂: how much one link amplifies (y, ξ) of the parent.
+    """max over a grid of |z| = 1 of ‖c O (zI − M(c))⁻¹ N‖₂: how much one link amplifies (y, ξ) of the parent.
 
     Along a path the child's (y, ξ) is the parent's filtered by this transfer function (delays
     are all-pass and do not change the norm), so the transient of an agent at depth d can reach
-    about hop_gain^d times the root's.
+    about hop_gain^d times the root's. The grid maximum (``points`` frequencies on [0, π], not
+    refined) of :func:`delaysync.analysis.string_stability.hop_gain_curve`, the one home of the
+    hop's frequency response; the refined H∞ norm is
+    :func:`~delaysync.analysis.string_stability.hop_hinf`.
     """
-    Mc, N, O = (np.asarray(m, dtype=float) for m in local_loop(agent, controller, c))
-    n = Mc.shape[0]
-    z = np.exp(1j * np.linspace(0.0, np.pi, points))  # real matrices: |G(z̄)| = |G(z)|
-    if n > SCHUR_MIN:
-        return _hop_gain_schur(Mc, N, O, c, z)
-    R = np.linalg.solve(z[:, None, None] * np.eye(n)[None] - Mc[None], np.broadcast_to(N, (points,) + N.shape))
-    G = c * np.einsum("ij,kjl->kil", O, R)
-    return float(np.max(np.linalg.svd(G, compute_uv=False)))
+    from .string_stability import hop_gain_curve
 
-
-#: Above this loop size :func:`hop_gain` goes through one Schur form (O(n³ + points · n² · r))
-#: instead of a dense solve per frequency (O(points · n³), 0.2: minutes for a 300-state controller).
-SCHUR_MIN = 64
-
-
-def _hop_gain_schur(Mc, N, O, c: float, z: np.ndarray) -> float:
-    """sup_z ‖c O (zI − Mc)⁻¹ N‖₂ from Mc = U T Uᴴ: a triangular solve per frequency (backward stable)."""
-    import scipy.linalg as sla
-
-    T, U = sla.schur(Mc, output="complex")
-    Nt, Ot = U.conj().T @ N, O @ U
-    work, d, diag = -T, np.diag_indices(T.shape[0]), np.diag(T).copy()
-    best = 0.0
-    for zk in z:
-        work[d] = zk - diag  # zI − T without forming it anew (O(n) per frequency)
-        X = sla.solve_triangular(work, Nt, check_finite=False)
-        best = max(best, float(np.linalg.norm(c * (Ot @ X), 2)))
-    return best
+    return float(np.max(hop_gain_curve(agent, controller, c, np.linspace(0.0, np.pi, points))))

@@ -30,6 +30,7 @@ from ..analysis import verdict
 from ..analysis.cascade import CascadeCertificate, hop_gain, rho_network
 from ..analysis.certificate import failed_conditions
 from ..analysis.horizon import WINDOW_MIN, HorizonInfo, Prediction, auto_cap, information_horizon, predict
+from ..analysis.string_stability import network_floor
 from ..closedloop import Group, make_groups
 from ..errors import DelaysyncError, ModelError
 from ..models import Exosystem
@@ -423,7 +424,11 @@ def simulate(
         j = dataclasses.replace(j, verdict=_look_ahead(j.verdict, opt.steps, out, (tree, protocol, exosystem), args))
     res = _make_result(tree, protocol, opt, inp, out, j, secs, rec_idx, yr)
     res.engine_state = out.state
-    return res if lk is None else _with_links(res, lk, out, tree)
+    if lk is None:
+        return res
+    res = _with_links(res, lk, out, tree)
+    res.extra["predicted_error_floor"] = _finite(_predicted_floor(tree, groups, lk, xr, yr, opt.steps, hetero))
+    return res
 
 
 def _look_ahead(v, T: int, out: EngineOutput, system: tuple, args: dict):
@@ -506,6 +511,13 @@ def _simulate_auto(tree, protocol, exosystem, args, record, record_errors, progr
         res.verdict = dataclasses.replace(res.verdict, message=res.message)
     res.extra["steps_auto"] = {"cap": int(cap), "segments": segments, "decided": res.verdict.decided}
     return res
+
+
+def _predicted_floor(tree: Tree, groups: list[Group], links: Links, xr, yr, steps: int, hetero: bool) -> float:
+    """The string-stability bound on the floor at the deepest agent (:mod:`delaysync.analysis.string_stability`)."""
+    pairs = [(g.agent, g.controller) for g in groups]
+    with np.errstate(all="ignore"):  # an overflowing reference gives a non-finite floor (reported as null)
+        return network_floor(pairs, tree, links, xr, yr, steps, hetero).deepest
 
 
 def _outputs(C: np.ndarray, xr: np.ndarray) -> np.ndarray:
