@@ -1,15 +1,23 @@
 """delaysync — scale-free protocols for delayed regulated synchronization of discrete-time MAS.
 
-Design (from agent models alone), simulation over any directed spanning tree with arbitrary
-per-link delays, verification and plots for the protocols of Nojavanzadeh, Liu, Saberi and
-Stoorvogel.
+Design a protocol from the agent models alone (no graph, no N, no delays), simulate it on any
+directed spanning tree with per-link delays, check the theorem's certificate and plot the run.
 
-Layers, each importing only those before it: ``_validate`` → ``linalg`` → ``models`` →
-``network`` → ``closedloop`` → ``design`` → ``analysis`` → ``simulation`` → ``io`` /
-``scenarios`` → ``sweep`` → ``plotting`` → ``cli``.
+Quick start::
+
+    import delaysync as ds
+    sc = ds.load_scenario("paper-ex1-case3")     # a built-in scenario, or a TOML file
+    protocol = sc.design()                         # from the agent model alone
+    result = sc.simulate(protocol, record="all")   # the delayed closed loop
+    result.synchronized, result.settling_step
+    fig = ds.plot_result(result)                   # a matplotlib Figure
+
+Your own agents: ``ds.Agent(A, B, C)`` or ``ds.Agent.from_statespace(control.ss(...))``, a tree
+from ``ds.Tree.from_edges`` / ``ds.random_tree``, then ``ds.design`` and ``ds.simulate``.
+``dir(delaysync)`` lists the public names; the command line is ``delaysync --help``.
 """
 
-import warnings
+import warnings as _warnings
 
 from ._version import __version__
 from .analysis import Certificate, Verdict, certify
@@ -87,7 +95,7 @@ _LAZY = {
 
 def __getattr__(name):
     if name == "Protocol":
-        warnings.warn(
+        _warnings.warn(
             "delaysync.Protocol is deprecated; use delaysync.HomogeneousProtocol", DeprecationWarning, stacklevel=2
         )
         return HomogeneousProtocol
@@ -96,3 +104,8 @@ def __getattr__(name):
 
         return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    """The public names (those of ``__all__``, the lazily imported ones included)."""
+    return sorted(__all__)

@@ -109,23 +109,16 @@ def _sweep_command(sub) -> None:
     w.add_argument("--quiet", action="store_true", help="no progress line")
 
 
-def _progress_bar(enabled: bool):
+def _progress_bar(enabled: bool, desc: str = "steps"):
+    """A tqdm bar on stderr (extra ``progress``) when enabled; none without tqdm."""
     if not enabled:
         return None
-    state = {"t0": time.perf_counter(), "last": -1}
+    from ._progress import TqdmProgress
 
-    def cb(k, T):
-        pct = int(100 * k / max(T, 1))
-        if pct == state["last"]:
-            return
-        state["last"] = pct
-        bar = "#" * (pct // 4) + "-" * (25 - pct // 4)
-        sys.stderr.write(f"\r[{bar}] {pct:3d}% step {k}/{T} {time.perf_counter() - state['t0']:.1f}s")
-        if k >= T:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
-
-    return cb
+    try:
+        return TqdmProgress(desc)
+    except ImportError:
+        return None
 
 
 def _progress_enabled(quiet: bool) -> bool:
@@ -389,15 +382,6 @@ def _cmd_rerun(args, sw, protocol) -> int:
     return EXIT_OK if row.synchronized else EXIT_NOT_SYNC
 
 
-def _sweep_progress(show: bool, t0: float):
-    def prog(done, total):
-        if show:
-            sys.stderr.write(f"\r{done}/{total} trials, {time.perf_counter() - t0:.0f} s")
-            sys.stderr.flush()
-
-    return prog
-
-
 def _print_sweep(sw, s: dict, amp, wall: float, out: str, plot: str | None) -> None:
     print(
         f"{sw.name}: {s['trials']} trials, {s['synchronized']} synchronized "
@@ -450,12 +434,10 @@ def cmd_sweep(args) -> int:
         resume=args.resume,
         jobs=args.jobs,
         scheduler=args.scheduler,
-        progress=_sweep_progress(show, t0),
+        progress=_progress_bar(show, "trials"),
         protocol=protocol,
     )
     wall = time.perf_counter() - t0
-    if show:
-        sys.stderr.write("\n")
     amp = hop_amplification(protocol, np.linspace(*sw.weight_range(), 6))
     summary = summarize(sw, rows, amp)
     ran = len(rows) - before

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._display import fmt, html_table, one_line
 from ..closedloop import coefficients, make_groups
 from .cascade import CascadeCertificate, rho_network
 
@@ -85,6 +86,36 @@ class Certificate:
     @property
     def models(self) -> tuple:
         return self.design.models or ()
+
+    def _facts(self) -> list[tuple[str, object]]:
+        net = self.network
+        return [
+            ("conditions met", self.conditions_met),
+            ("ρ_network", self.rho_network),
+            ("ρ(A)", self.rho_A),
+            ("ρ(A − BK)", self.rho_A_minus_BK),
+            ("ρ(A − HC)", self.rho_A_minus_HC),
+            ("max |d̄_ii|·ρ(A)", self.max_dbar_ii_times_rho_A),
+            ("distinct local loops", self.distinct_local_loops),
+            ("agents", net.get("agents")),
+            ("depth", net.get("depth")),
+            ("max path delay", net.get("max_path_delay")),
+        ]
+
+    def __repr__(self) -> str:
+        net = self.network
+        return one_line(
+            "Certificate",
+            "conditions met" if self.conditions_met else "FAILED",
+            f"ρ_network {fmt(self.rho_network)}",
+            f"ρ(A − BK) {fmt(self.rho_A_minus_BK)}",
+            None if self.rho_A_minus_HC is None else f"ρ(A − HC) {fmt(self.rho_A_minus_HC)}",
+            f"{net.get('agents')} agents, depth {net.get('depth')}",
+        )
+
+    def _repr_html_(self) -> str:
+        title = "Certificate: " + ("all conditions of the theorem are met" if self.conditions_met else "FAILED")
+        return html_table(title, [(k, v) for k, v in self._facts() if v is not None])
 
     def to_dict(self) -> dict:
         out = self.design.to_dict()

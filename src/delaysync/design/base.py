@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._display import fmt, html_table, one_line
 from ..errors import ModelError
 from ..models import Agent, spectral_radius
 
@@ -249,6 +250,41 @@ class DesignedProtocol:
         dict
         """
         raise NotImplementedError
+
+    def _facts(self) -> list[tuple[str, object]]:
+        """What the ``repr`` and the notebook table show: kind, models, gains and the design certificate."""
+        pairs = self.controllers()
+        cert = self.design_certificate()
+        first = pairs[0][0]
+        rows = [("kind", self.kind), ("gains", self.method), ("models", len(pairs))]
+        if first is not None:
+            what = "n, m, p" if len(pairs) == 1 else "n, m, p (first model)"
+            rows.append((what, f"{first.n}, {first.m}, {first.p}"))
+        rows += [
+            ("controller order n_c", ", ".join(str(c.nc) for _, c in pairs)),
+            ("ρ(A)", cert.rho_A),
+            ("ρ(A − BK)", cert.rho_A_minus_BK),
+            ("ρ(A − HC)", cert.rho_A_minus_HC),
+        ]
+        return rows
+
+    def __repr__(self) -> str:
+        pairs = self.controllers()
+        a = pairs[0][0]
+        size = "" if a is None else f" (n={a.n}, m={a.m}, p={a.p}{', first' if len(pairs) > 1 else ''})"
+        cert = self.design_certificate()
+        return one_line(
+            type(self).__name__,
+            self.kind,
+            f"{len(pairs)} model{'s' if len(pairs) > 1 else ''}{size}",
+            f"n_c {', '.join(str(c.nc) for _, c in pairs)}",
+            f"gains {self.method}",
+            f"ρ(A − BK) {fmt(cert.rho_A_minus_BK)}",
+            None if cert.rho_A_minus_HC is None else f"ρ(A − HC) {fmt(cert.rho_A_minus_HC)}",
+        )
+
+    def _repr_html_(self) -> str:
+        return html_table(f"{type(self).__name__} ({self.kind})", self._facts())
 
     def to_json(self, **kw) -> str:
         """:meth:`to_dict` as JSON text.

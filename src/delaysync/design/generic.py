@@ -31,7 +31,7 @@ __all__ = ["GenericProtocol", "generic_protocol", "GENERIC_MATRICES"]
 GENERIC_MATRICES = ("Ac", "B1", "B2", "Bz", "Fc", "Hc")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class GenericProtocol(DesignedProtocol):
     """A user-given protocol in the generic form for identical agents (``kind = "generic"``).
 

@@ -110,7 +110,7 @@ class ModelCheck:
         }
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class HeterogeneousProtocol(DesignedProtocol):
     """A designed Protocol 3: target model, gains K and H, one pre-compensator per model.
 

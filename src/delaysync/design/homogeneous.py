@@ -28,7 +28,7 @@ from .gains import gain_H, gain_K, gains_method
 __all__ = ["HomogeneousProtocol", "design", "full_state_controller", "partial_state_controller"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class HomogeneousProtocol(DesignedProtocol):
     """A designed homogeneous protocol (Protocol 1 or 2); ``Protocol`` is its deprecated old name.
 

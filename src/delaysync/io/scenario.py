@@ -8,6 +8,7 @@ with every key, the file format's best reference).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -256,9 +257,7 @@ class Scenario:
             engine=engine,
             links=self.links,
         )
-        res.scenario_name = self.name
-        res.scenario_text = self.text
-        return res
+        return dataclasses.replace(res, scenario_name=self.name, scenario_text=self.text)
 
 
 def design_protocol(agent: Agent | None, models: list[Agent], exosystem: Exosystem, options: dict):

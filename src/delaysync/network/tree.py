@@ -24,6 +24,7 @@ from functools import cached_property
 
 import numpy as np
 
+from .._display import html_table, one_line
 from ..errors import NetworkError
 from . import convert
 from .convert import EXOSYSTEM, check_delay
@@ -83,6 +84,32 @@ class Tree:
     def __post_init__(self):
         for name in ("parent", "weight", "delay", "protocol_delay"):
             getattr(self, name).setflags(write=False)
+
+    def _facts(self) -> list[tuple[str, object]]:
+        s = self.summary()
+        return [
+            ("agents", s["agents"]),
+            ("root", s["root"]),
+            ("κ_1r (root delay)", s["root_delay"]),
+            ("depth", s["depth"]),
+            ("max path delay κ_ir", s["max_path_delay"]),
+            ("max κ", s["max_delay"]),
+            ("max κ̂", s["max_protocol_delay"]),
+        ]
+
+    def __repr__(self) -> str:
+        s = self.summary()
+        return one_line(
+            "Tree",
+            f"{s['agents']} agents",
+            f"root {s['root']!r}",
+            f"depth {s['depth']}",
+            f"max path delay {s['max_path_delay']}",
+            f"max κ {s['max_delay']}, max κ̂ {s['max_protocol_delay']}",
+        )
+
+    def _repr_html_(self) -> str:
+        return html_table(f"Tree of {self.n_agents} agents", self._facts())
 
     # ------------------------------------------------------------------ basics
     @property

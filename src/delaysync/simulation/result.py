@@ -8,9 +8,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._display import fmt, html_table, one_line, png_base64
 from .._version import __version__
-from ..analysis import HorizonInfo, Prediction, Verdict, roundoff_floor
+from ..analysis import HorizonInfo, Prediction, Verdict
 from ..errors import DelaysyncError
+from ..network import Tree
 from .engines.base import EngineState
 
 __all__ = ["SimulationResult"]
@@ -23,12 +25,25 @@ def _label_position(labels, label) -> int:
         raise DelaysyncError(f"node {label!r} is not in the network") from None
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True, eq=False)
 class SimulationResult:
-    """What a run produces. Arrays over agents use the tree's internal order (``labels``).
+    """What a run produces: per-agent errors, the verdict, the recordings; frozen once made.
+
+    Arrays over agents use the tree's internal order (``labels``). The verdict is held once
+    (:attr:`verdict`); ``synchronized``, ``settling_step``, ``bound``, ``tolerance``,
+    ``transient_peak`` and ``message`` read it. :meth:`to_dict` is the JSON of
+    ``delaysync run --json``; :meth:`to_xarray` gives the errors as a labelled array.
 
     Attributes
     ----------
+    labels : tuple
+        The agents' labels in internal order.
+    path_delays : ndarray (N,)
+        κ_ir of every agent.
+    steps : int
+        The horizon T.
+    error_kind : {"state", "output"}
+        e_i(k) = x_i(k) − x_r(k − κ_ir) (identical agents) or y_i(k) − y_r(k − κ_ir).
     errors_final : ndarray (N,)
         ‖e_i(T)‖, NaN for agents with κ_ir > T.
     max_error : ndarray (T+1,)
@@ -40,8 +55,7 @@ class SimulationResult:
     recorded_labels, states, outputs
         Recorded trajectories (states padded with NaN to the largest n) for the labels asked for.
     verdict : Verdict
-        The whole verdict (status, settling window, steps needed, round-off floor); built from
-        the plain fields when not given.
+        The whole verdict (status, settling step, bound, steps needed, round-off floor, message).
     horizon_info : HorizonInfo or None
         The information horizon of the network: which channel of which agent delivers last.
     rho_network : float or None
@@ -49,6 +63,19 @@ class SimulationResult:
     prediction : Prediction or None
         What the certificate predicts for this run (settling step, transient bound); computed on
         first access from ``prediction_source`` (the per-hop gain costs a frequency sweep).
+    tree : Tree or None
+        The network it ran on (for :func:`delaysync.plot_result`'s tree panel).
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> res = ds.load_scenario("paper-ex1-case1").simulate()
+    >>> res.synchronized, res.verdict.status, res.n_agents
+    (True, 'synchronized', 3)
+    >>> len(repr(res)) <= 300
+    True
+    >>> sorted(res.to_dict())[:3]
+    ['agents', 'engine', 'error_bound']
     """
 
     labels: tuple
@@ -59,15 +86,10 @@ class SimulationResult:
     max_error: np.ndarray
     reference: np.ndarray
     reference_output: np.ndarray
-    tolerance: float
-    bound: float
-    synchronized: bool
-    settling_step: int | None
-    transient_peak: float
+    verdict: Verdict
     simulate_seconds: float
     seed: int | None
     protocol_kind: str
-    message: str = ""
     errors: np.ndarray | None = None
     recorded_labels: tuple = ()
     states: np.ndarray | None = None
@@ -81,26 +103,80 @@ class SimulationResult:
     #: min over the jitter window's lags ℓ of ‖e_i(T)‖ against ref(T − ℓ) (:mod:`delaysync.simulation.links`)
     error_floor: float | None = None
     best_lag_errors: np.ndarray | None = None
-    verdict: Verdict | None = None
     horizon_info: HorizonInfo | None = None
     rho_network: float | None = None
-    prediction_source: Callable[[], Prediction | None] | None = field(default=None, repr=False, compare=False)
+    prediction_source: Callable[[], Prediction | None] | None = field(default=None, repr=False)
     #: the engine's state at T (``simulate(keep_state=True)``): ``simulate(resume_from=...)`` continues from it
-    engine_state: EngineState | None = field(default=None, repr=False, compare=False)
+    engine_state: EngineState | None = field(default=None, repr=False)
+    tree: Tree | None = field(default=None, repr=False)
 
-    def __post_init__(self):
-        if self.verdict is None:  # a result built by hand (0.1 style): its verdict from its fields
-            status = "synchronized" if self.synchronized else ""
-            self.verdict = Verdict(
-                self.synchronized,
-                self.settling_step,
-                self.bound,
-                self.tolerance,
-                self.transient_peak,
-                self.message,
-                status,
-                roundoff_floor=roundoff_floor(self.transient_peak),
-            )
+    # ------------------------------------------------------------------ the verdict, held once
+    @property
+    def synchronized(self) -> bool:
+        """Only True when a longer run cannot overturn it (:attr:`Verdict.synchronized`)."""
+        return self.verdict.synchronized
+
+    @property
+    def settling_step(self) -> int | None:
+        """First k from which max_i ‖e_i(k)‖ ≤ bound to the end (None unless synchronized)."""
+        return self.verdict.settling_step
+
+    @property
+    def bound(self) -> float:
+        """tolerance · (1 + max_k ‖reference(k)‖)."""
+        return self.verdict.bound
+
+    @property
+    def tolerance(self) -> float:
+        return self.verdict.tolerance
+
+    @property
+    def transient_peak(self) -> float:
+        """max_k max_i ‖e_i(k)‖."""
+        return self.verdict.transient_peak
+
+    @property
+    def message(self) -> str:
+        """The verdict in one sentence (what ``delaysync run`` prints)."""
+        return self.verdict.message
+
+    def __repr__(self) -> str:
+        name = f"{self.scenario_name}: " if self.scenario_name else ""
+        when = f" at k={self.settling_step}" if self.settling_step is not None else ""
+        return one_line(
+            "SimulationResult",
+            f"{name}{self.n_agents} agents",
+            f"{self.steps} steps",
+            self.protocol_kind,
+            f"{self.verdict.status or ('synchronized' if self.synchronized else 'not synchronized')}{when}",
+            f"max ‖e_i(T)‖ {fmt(self.max_error_final)}",
+        )
+
+    def _repr_html_(self) -> str:
+        rows = [
+            ("agents", self.n_agents),
+            ("steps", self.steps),
+            ("protocol", self.protocol_kind),
+            ("verdict", self.verdict.status),
+            ("settling step", self.settling_step),
+            ("max ‖e_i(T)‖", self.max_error_final),
+            ("bound", self.bound),
+            ("transient peak", self.transient_peak),
+            ("max path delay", int(np.max(self.path_delays)) if len(self.path_delays) else None),
+            ("information horizon", self.information_horizon),
+            ("recorded agents", len(self.recorded_labels)),
+            ("engine", self.engine),
+        ]
+        return html_table(f"{self.scenario_name or 'simulation'}: {self.message}", rows, png_base64(self._draw_max))
+
+    def _draw_max(self, ax) -> None:
+        """The inline figure of :meth:`_repr_html_`: max_i ‖e_i(k)‖ on a log scale with the bound."""
+        e = np.where(np.isfinite(self.max_error) & (self.max_error > 0), self.max_error, np.nan)
+        ax.semilogy(np.arange(e.size), e, "k", lw=1)
+        ax.axhline(self.bound, color="tab:red", ls=":", lw=1)
+        ax.set_xlabel("$k$", fontsize=8)
+        ax.set_ylabel(r"$\max_i\,\|e_i(k)\|$", fontsize=8)
+        ax.tick_params(labelsize=7)
 
     @functools.cached_property
     def prediction(self) -> Prediction | None:
@@ -152,7 +228,11 @@ class SimulationResult:
         return self.errors[:, i]
 
     def summary(self, errors_limit: int = 10_000) -> dict:
-        """The JSON summary of ``delaysync run --json``.
+        """:meth:`to_dict` (the name of delaysync 0.2)."""
+        return self.to_dict(errors_limit)
+
+    def to_dict(self, errors_limit: int = 10_000) -> dict:
+        """The JSON object of ``delaysync run --json``: plain numbers, strings, lists and dicts.
 
         Parameters
         ----------
@@ -162,7 +242,16 @@ class SimulationResult:
         Returns
         -------
         dict
-            Scenario, N, T, protocol, final and peak errors, the verdict and the horizon's numbers.
+            Scenario, N, T, protocol, final and peak errors, the verdict and the horizon's numbers;
+            non-finite numbers are None.
+
+        Examples
+        --------
+        >>> import json
+        >>> import delaysync as ds
+        >>> d = ds.load_scenario("paper-ex1-case1").simulate().to_dict()
+        >>> d["verdict"], d["agents"], len(json.dumps(d)) > 0
+        ('synchronized', 3, True)
         """
         out = {
             "scenario": self.scenario_name,

@@ -11,6 +11,7 @@ network's information horizon and ρ_network, so that no longer run can overturn
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import time
 from collections.abc import Callable, Sequence
@@ -18,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._progress import as_callback
 from .._validate import as_float, as_int, as_vector
 from ..analysis import verdict
 from ..analysis.cascade import CascadeCertificate, hop_gain, rho_network
@@ -224,15 +226,9 @@ def _make_result(tree, protocol, opt, inp: EngineInput, out: EngineOutput, j: _J
         max_error=out.max_error,
         reference=inp.reference,
         reference_output=yr,
-        tolerance=v.tolerance,
-        bound=v.bound,
-        synchronized=v.synchronized,
-        settling_step=v.settling_step,
-        transient_peak=v.transient_peak,
         simulate_seconds=secs,
         seed=opt.seed,
         protocol_kind=protocol.kind,
-        message=v.message,
         errors=out.errors,
         recorded_labels=tuple(tree.labels[i] for i in rec_idx),
         states=out.states,
@@ -243,6 +239,8 @@ def _make_result(tree, protocol, opt, inp: EngineInput, out: EngineOutput, j: _J
         horizon_info=j.horizon,
         rho_network=j.cascade.rho_network,
         prediction_source=j.prediction,
+        engine_state=out.state,
+        tree=tree,
     )
 
 
@@ -260,7 +258,7 @@ def simulate(
     record=None,
     record_errors: bool = False,
     initial_scale: float = 1.0,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Callable[[int, int], None] | bool | None = None,
     memory_limit: int | None = None,
     engine: str = "auto",
     links=None,
@@ -289,8 +287,9 @@ def simulate(
         Whose state/output trajectories to keep (None: nobody; memory stays O(N)).
     record_errors : bool
         Keep ‖e_i(k)‖ for all agents and steps ((T+1)·N floats).
-    progress : callable(k, T), optional
-        Called now and then during the run (the CLI draws a progress bar with it).
+    progress : callable(k, T) or True, optional
+        Called now and then during the run; ``True`` draws a ``tqdm.auto`` bar (a widget in
+        Jupyter, a bar on a terminal, nothing when piped; extra ``progress``).
     memory_limit : int, optional
         Bytes the run may use (default: the memory available now).
     engine : {"auto", "numpy", "compiled"}
@@ -307,6 +306,7 @@ def simulate(
         the state's; recordings are refused, they would cover only the continued steps).
     """
     opt = _check_options(steps, seed, history, tolerance)
+    progress = as_callback(progress, "steps")
     lk = None if links is None else Links.from_table(links)
     groups = make_groups(tree, protocol, agents)
     hetero = protocol.heterogeneous
@@ -328,7 +328,6 @@ def simulate(
     secs = time.perf_counter() - t0 - out.setup_seconds  # allocating the engine's buffers is start-up
     j = _judge(tree, groups, out, inp.reference, opt.tolerance)
     res = _make_result(tree, protocol, opt, inp, out, j, secs, rec_idx, yr)
-    res.engine_state = out.state
     return res if lk is None else _with_links(res, lk, out)
 
 
@@ -388,14 +387,15 @@ def _with_links(res: SimulationResult, links: Links, out: EngineOutput) -> Simul
     best = res.errors_final if best is None else best  # ideal links: the window is the nominal lag alone
     floor = error_floor(res.max_error)
     worst = float(np.nanmax(best)) if np.any(np.isfinite(best)) else float("nan")
-    res.error_floor, res.best_lag_errors = floor, np.asarray(best)
-    res.extra.update(error_floor=_finite(floor), best_lag_error=_finite(worst), links=links.to_dict())
+    extra = {**res.extra, "error_floor": _finite(floor), "best_lag_error": _finite(worst), "links": links.to_dict()}
+    v = res.verdict
     if not links.ideal and not res.synchronized and np.isfinite(floor):
-        res.message = (
-            f"non-ideal links (jitter {list(links.jitter)}, loss {links.loss:g}): steady-state error floor "
-            f"{floor:.3g} (max over the last quarter), best-lag error at T {worst:.3g}, bound {res.bound:.3g}"
+        v = dataclasses.replace(
+            v,
+            message=f"non-ideal links (jitter {list(links.jitter)}, loss {links.loss:g}): steady-state error floor "
+            f"{floor:.3g} (max over the last quarter), best-lag error at T {worst:.3g}, bound {res.bound:.3g}",
         )
-    return res
+    return dataclasses.replace(res, error_floor=floor, best_lag_errors=np.asarray(best), extra=extra, verdict=v)
 
 
 def _finite(v: float) -> float | None:

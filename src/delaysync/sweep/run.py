@@ -6,6 +6,7 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
+from .._progress import as_callback
 from ..io.files import check_output_path
 from .executors import run_batches
 from .row import TrialRow
@@ -74,7 +75,7 @@ def run_sweep(
     resume: bool = False,
     jobs: int = -1,
     scheduler: str | None = None,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Callable[[int, int], None] | bool | None = None,
     protocol=None,
 ) -> list[TrialRow]:
     """Run (or resume) a sweep, streaming rows to the table ``out``.
@@ -97,8 +98,8 @@ def run_sweep(
     scheduler : str, optional
         Address of a Dask distributed scheduler (extra ``dask``), e.g. ``tcp://host:8786``;
         overrides ``jobs``.
-    progress : callable, optional
-        ``progress(done, total)`` after every batch.
+    progress : callable or True, optional
+        ``progress(done, total)`` after every batch; ``True`` draws a ``tqdm.auto`` bar.
     protocol : designed protocol, optional
         Use this protocol instead of designing it from the sweep's models.
 
@@ -114,6 +115,7 @@ def run_sweep(
         belongs to another sweep.
     """
     _check_jobs(jobs)
+    progress = as_callback(progress, "trials")
     out = Path(out)
     check_output_path(out, (".csv",), "--out", SweepError)
     meta = {"sweep": sweep.name, "fingerprint": sweep.fingerprint(), "seed": sweep.seed}

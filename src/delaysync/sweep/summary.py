@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._display import fmt, html_table, one_line
 from ..analysis.amplification import Amplification
 from .row import TrialRow
 from .schema import Sweep
@@ -100,6 +101,32 @@ class SweepSummary:
     observed_growth_per_hop: float | None
     hop_amplification: Amplification | None = None
     run: dict = field(default_factory=dict)  # out, trials_run_now, wall_seconds, trials_per_second, plot
+
+    def __repr__(self) -> str:
+        return one_line(
+            "SweepSummary",
+            f"{self.sweep}: {self.synchronized}/{self.trials} synchronized",
+            f"{len(self.failed)} failed",
+            f"worst error {fmt(self.worst_error)} (trial {self.worst_trial})",
+            f"largest N {fmt(self.max_agents)}, depth {fmt(self.max_depth)}",
+        )
+
+    def _repr_html_(self) -> str:
+        rows = [
+            ("trials", f"{self.trials} of {self.trials_planned}"),
+            ("synchronized", self.synchronized),
+            ("pass rate", self.pass_rate),
+            ("failed", len(self.failed)),
+            ("round-off limited", len(self.roundoff_limited)),
+            ("worst final error", self.worst_error),
+            ("worst trial", self.worst_trial),
+            ("worst error / bound", self.worst_error_over_bound),
+            ("largest N", self.max_agents),
+            ("largest depth", self.max_depth),
+            ("largest path delay", self.max_path_delay),
+            ("observed growth per hop", self.observed_growth_per_hop),
+        ]
+        return html_table(f"sweep {self.sweep}", rows)
 
     def to_dict(self) -> dict:
         """The summary as ``delaysync sweep --json`` prints it.
