@@ -69,6 +69,7 @@ def _scenario_commands(sub) -> None:
     r.add_argument("--steps", type=int, help="horizon T (default: the scenario's steps)")
     r.add_argument("--seed", type=int, help="seed of the random initial states (default: the scenario's seed)")
     r.add_argument("--plot", metavar="FILE", help="write the figure (PNG, PDF, SVG)")
+    _dpi_option(r)
     r.add_argument("--json", action="store_true", help="print one JSON object")
     r.add_argument("--out", metavar="FILE", help="write results (.npz), whole or not at all")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -94,6 +95,10 @@ def _scenario_commands(sub) -> None:
     s.add_argument("name", help="a built-in scenario or sweep name")
 
 
+def _dpi_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--dpi", type=int, help="resolution of a raster --plot (default 200)")
+
+
 def _sweep_command(sub) -> None:
     w = sub.add_parser("sweep", help="run many random trials of one designed protocol (file or built-in name)")
     w.add_argument("sweep", help="a sweep TOML file, or a built-in name (sweep-homogeneous, sweep-heterogeneous)")
@@ -105,6 +110,7 @@ def _sweep_command(sub) -> None:
     w.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask distributed cluster")
     w.add_argument("--jobs", type=int, default=-1, help="joblib workers (default -1: all cores)")
     w.add_argument("--plot", metavar="FILE.png", help="write the sweep's figure")
+    _dpi_option(w)
     w.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     w.add_argument("--quiet", action="store_true", help="no progress line")
 
@@ -152,6 +158,7 @@ def cmd_run(args) -> int:
     _cli_int(args.seed, "--seed")
     if args.plot is not None:  # '' included: an empty name is an error, not "no figure"
         _check_plot_path(args.plot)
+    _cli_int(args.dpi, "--dpi", 1)
     if args.out is not None:
         check_output_path(args.out, (".npz",), "--out")
     sc = load_scenario(args.scenario)
@@ -170,9 +177,9 @@ def cmd_run(args) -> int:
     if args.out:
         write_npz_atomic(args.out, **run_arrays(res, sc, protocol, summary))
     if args.plot:
-        from .plotting import plot_result, save_figure
+        from .plotting import plot_result
 
-        save_figure(plot_result(res, sc.tree), args.plot)
+        plot_result(res, sc.tree, dpi=args.dpi, path=args.plot)
     if args.json:
         print(dumps_json(summary))
     else:
@@ -416,6 +423,7 @@ def cmd_sweep(args) -> int:
 
     if args.plot is not None:
         _check_plot_path(args.plot)
+    _cli_int(args.dpi, "--dpi", 1)
     if args.out is not None:
         check_output_path(args.out, (".csv",), "--out")
     if args.write_scenario is not None and args.rerun is None:
@@ -447,7 +455,8 @@ def cmd_sweep(args) -> int:
     if args.plot:
         from .plotting import plot_sweep
 
-        plot_sweep(rows, args.plot, amp, title=f"{sw.name}: {summary.synchronized}/{summary.trials} synchronized")
+        title = f"{sw.name}: {summary.synchronized}/{summary.trials} synchronized"
+        plot_sweep(rows, args.plot, amp, title=title, dpi=args.dpi)
         summary.run["plot"] = args.plot
     if args.json:
         print(dumps_json(summary))

@@ -207,7 +207,7 @@ class Scenario:
         *,
         steps: int | None = None,
         seed=None,
-        record=None,
+        record="auto",
         record_errors=False,
         progress=None,
         memory_limit=None,

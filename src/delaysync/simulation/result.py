@@ -65,6 +65,8 @@ class SimulationResult:
         first access from ``prediction_source`` (the per-hop gain costs a frequency sweep).
     tree : Tree or None
         The network it ran on (for :func:`delaysync.plot_result`'s tree panel).
+    model_index, model_names
+        The model of every agent (internal order) and the models' names.
 
     Examples
     --------
@@ -109,6 +111,9 @@ class SimulationResult:
     #: the engine's state at T (``simulate(keep_state=True)``): ``simulate(resume_from=...)`` continues from it
     engine_state: EngineState | None = field(default=None, repr=False)
     tree: Tree | None = field(default=None, repr=False)
+    #: the model (group) of every agent, internal order, and the models' names
+    model_index: np.ndarray | None = field(default=None, repr=False)
+    model_names: tuple = ()
 
     # ------------------------------------------------------------------ the verdict, held once
     @property

@@ -33,9 +33,11 @@ from .engines import EngineInput, EngineOutput, compiled_memory
 from .links import Links, error_floor
 from .result import SimulationResult
 
-__all__ = ["simulate", "initial_states", "default_record", "DEFAULT_RECORD_LIMIT"]
+__all__ = ["simulate", "initial_states", "default_record", "readable_subset", "DEFAULT_RECORD_LIMIT"]
 
 DEFAULT_RECORD_LIMIT = 50  #: "all" trajectories are recorded by default only up to this many agents
+AUTO_RECORD_AGENTS = 12  #: ``record="auto"`` on a larger network: this many agents (:func:`readable_subset`)
+AUTO_RECORD_FLOATS = 4_000_000  #: ``record="auto"`` keeps at most this many recorded state values (32 MB)
 
 
 @dataclass(frozen=True)
@@ -241,7 +243,17 @@ def _make_result(tree, protocol, opt, inp: EngineInput, out: EngineOutput, j: _J
         prediction_source=j.prediction,
         engine_state=out.state,
         tree=tree,
+        model_index=_model_index(tree.n_agents, inp.groups),
+        model_names=tuple(g.agent.name for g in inp.groups),
     )
+
+
+def _model_index(N: int, groups: list[Group]) -> np.ndarray:
+    """The group (model) of every agent, internal order (what the tree panel colours by)."""
+    out = np.zeros(N, np.int32 if len(groups) > 1 else np.int8)
+    for gi, g in enumerate(groups):
+        out[g.index] = gi
+    return out
 
 
 def simulate(
@@ -255,7 +267,7 @@ def simulate(
     seed=0,
     history: str = "zero",
     tolerance: float = 1e-6,
-    record=None,
+    record="auto",
     record_errors: bool = False,
     initial_scale: float = 1.0,
     progress: Callable[[int, int], None] | bool | None = None,
@@ -283,8 +295,10 @@ def simulate(
         Explicit agent states; the others are drawn N(0, initial_scale²) with ``seed``.
     history : {"zero", "initial"}
         What a not-yet-arrived value counts as: zero, or the sender's initial value.
-    record : None, "all" or sequence of labels
-        Whose state/output trajectories to keep (None: nobody; memory stays O(N)).
+    record : "auto", None, "all" or sequence of labels
+        Whose state/output trajectories to keep. "auto" (the default): every agent up to 50, else
+        a readable subset — the root, the deepest agents and a few in between — within 32 MB,
+        and nobody when continuing a run; None: nobody (memory stays O(N)).
     record_errors : bool
         Keep ‖e_i(k)‖ for all agents and steps ((T+1)·N floats).
     progress : callable(k, T) or True, optional
@@ -311,7 +325,10 @@ def simulate(
     groups = make_groups(tree, protocol, agents)
     hetero = protocol.heterogeneous
     _check_outputs(groups, exosystem, hetero)
-    rec_idx = _record_indices(tree, record)
+    if isinstance(record, str) and record == "auto":
+        rec_idx = _auto_record(tree, opt.steps, max(g.agent.n for g in groups), resume_from is not None)
+    else:
+        rec_idx = _record_indices(tree, record)
     ideal = lk is None or lk.ideal
     _check_resume(resume_from, opt.steps, ideal, record_errors or rec_idx.size > 0, keep_state)
     spec = _memory_spec(tree, groups, opt.steps, record_errors, rec_idx.size, 0 if ideal else lk.hi, not ideal)
@@ -408,3 +425,41 @@ def default_record(tree: Tree, limit: int = DEFAULT_RECORD_LIMIT) -> Sequence | 
         return "all"
     deepest = np.argsort(tree.path_delays)[-(limit - 1) :]
     return [tree.labels[0]] + [tree.labels[i] for i in deepest if i != 0]
+
+
+def readable_subset(path_delays: np.ndarray, count: int = AUTO_RECORD_AGENTS) -> np.ndarray:
+    """Internal indices of a few agents worth drawing: the root, the deepest, and some in between.
+
+    Half of ``count`` are the agents with the largest path delay κ_ir (the last to synchronize),
+    the rest spread evenly over the others ranked by κ_ir, the root (index 0) first.
+
+    Parameters
+    ----------
+    path_delays : ndarray (N,)
+        κ_ir of every agent, internal order.
+    count : int
+        How many to pick (all of them when N ≤ count).
+
+    Returns
+    -------
+    ndarray of int
+        Sorted internal indices.
+    """
+    N = len(path_delays)
+    if N <= count:
+        return np.arange(N)
+    order = np.argsort(path_delays, kind="stable")
+    deep = order[-(count // 2) :]
+    rest = order[: -(count // 2)]
+    spread = rest[np.linspace(0, rest.size - 1, count - deep.size).round().astype(int)]
+    return np.unique(np.concatenate([[0], spread, deep]))[:count]
+
+
+def _auto_record(tree: Tree, steps: int, n: int, resume: bool) -> np.ndarray:
+    """``record="auto"``: every agent up to :data:`DEFAULT_RECORD_LIMIT`, else :func:`readable_subset`,
+    as many as :data:`AUTO_RECORD_FLOATS` allows over T + 1 steps (none when continuing a run)."""
+    if resume:
+        return np.zeros(0, np.int64)
+    fit = AUTO_RECORD_FLOATS // max(1, (steps + 1) * max(n, 1))
+    idx = np.arange(tree.n_agents) if tree.n_agents <= DEFAULT_RECORD_LIMIT else readable_subset(tree.path_delays)
+    return idx[: min(idx.size, fit)].astype(np.int64)

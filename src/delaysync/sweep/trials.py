@@ -275,6 +275,7 @@ def run_trial(ctx: Context, t: int) -> TrialRow:
             tolerance=sw.tolerance,
             initial_scale=p.initial_scale,
             links=p.links,
+            record=None,  # a sweep keeps numbers, not trajectories
             keep_state=p.links is None,
             resume_from=resume,
         )
