@@ -103,6 +103,31 @@ def _outside_message(nm: str, out: np.ndarray) -> str:
     )
 
 
+def _control():
+    try:
+        import control
+    except ImportError:  # pragma: no cover - depends on the environment
+        raise ImportError("this needs python-control: pip install 'delaysync[control]'") from None
+    return control
+
+
+def signal_names(prefix: str, n: int) -> list[str]:
+    """Signal names ``prefix[0]``, ``prefix[1]``, … (python-control's own style)."""
+    return [f"{prefix}[{i}]" for i in range(n)]
+
+
+def _statespace_matrices(sys, name: str):
+    """A, B, C, D of a discrete-time state-space object, refusing continuous time (dt = 0)."""
+    try:
+        A, B, C, D = (np.asarray(getattr(sys, k), dtype=float) for k in ("A", "B", "C", "D"))
+    except (AttributeError, TypeError, ValueError):
+        raise ModelError(f"{name}: expected a state-space system with A, B, C, D; got {type(sys).__name__}") from None
+    dt = getattr(sys, "dt", True)
+    if dt is not None and not isinstance(dt, bool) and float(dt) == 0.0 or dt is False:
+        raise ModelError(f"{name}: a continuous-time system (dt = 0); discretize it first, e.g. control.c2d(sys, Ts)")
+    return A, B, C, D
+
+
 @dataclass(frozen=True, eq=False)
 class Agent:
     """A discrete-time agent x(k+1) = A x + B u, y = C x, z = C^m x (eqs. (1), (37) and (38)).
@@ -223,6 +248,83 @@ class Agent:
         if bad:
             raise ModelError(f"({nm}.A, {nm}.C) is not detectable: mode(s) {_fmt_eigs(bad)} are not seen by {nm}.C")
 
+    @classmethod
+    def from_statespace(cls, sys, measured=None, name: str = "agent") -> Agent:
+        """An agent from a discrete-time state-space model (python-control, scipy.signal, or anything
+        with ``A``, ``B``, ``C``, ``D``).
+
+        Parameters
+        ----------
+        sys : control.StateSpace or similar
+            Discrete time (``dt`` True or > 0) and strictly proper (D = 0), as the paper's agents.
+        measured : None, array_like or sequence of int
+            The local measurement z = C^m x of an introspective agent: None (default) for C^m = I;
+            a matrix C^m (q×n); or the indices of ``sys``'s outputs that are z — those rows of C
+            become C^m and the other rows the output y.
+        name : str
+            Used in error messages.
+
+        Returns
+        -------
+        Agent
+
+        Raises
+        ------
+        ModelError
+            For a continuous-time system, a non-zero D, or bad ``measured`` indices.
+
+        Examples
+        --------
+        >>> import control
+        >>> import delaysync as ds
+        >>> sys = control.ss([[1, 1], [0, 1]], [[0], [1]], [[1, 0]], 0, True)
+        >>> agent = ds.Agent.from_statespace(sys)
+        >>> agent.n, agent.m, agent.p
+        (2, 1, 1)
+        """
+        A, B, C, D = _statespace_matrices(sys, name)
+        if D.size and np.any(D != 0):
+            raise ModelError(f"{name}: D must be zero (the agents are strictly proper); got max |D| = {abs(D).max():g}")
+        Cm = None
+        if measured is not None:
+            arr = np.asarray(measured)
+            if arr.ndim == 2:
+                Cm = arr
+            else:
+                rows = [int(i) for i in np.atleast_1d(arr)]
+                if not rows or any(not 0 <= i < C.shape[0] for i in rows) or len(set(rows)) != len(rows):
+                    raise ModelError(f"{name}: measured must list distinct output indices in 0..{C.shape[0] - 1}")
+                Cm, C = C[rows], np.delete(C, rows, axis=0)
+        return cls(A, B, C, Cm, name=name)
+
+    def to_statespace(self, dt: float | bool = True):
+        """The agent as a python-control ``StateSpace``: input u, outputs y and z (named ``u[i]``, ``y[i]``, ``z[i]``).
+
+        Parameters
+        ----------
+        dt : float or True
+            Sampling period (True: discrete time, unspecified period).
+
+        Returns
+        -------
+        control.StateSpace
+            (A, B, [C; C^m], 0) with states ``x[i]``; the names match those of a protocol's
+            :meth:`~delaysync.GenericController.to_statespace`, so ``control.interconnect`` joins them.
+        """
+        control = _control()
+        Cy = np.vstack([self.C, self.Cm])
+        return control.ss(
+            self.A,
+            self.B,
+            Cy,
+            np.zeros((Cy.shape[0], self.m)),
+            dt,
+            inputs=signal_names("u", self.m),
+            outputs=signal_names("y", self.p) + signal_names("z", self.q),
+            states=signal_names("x", self.n),
+            name=self.name,
+        )
+
     def to_dict(self) -> dict:
         """The matrices as nested lists.
 
@@ -284,6 +386,59 @@ class Exosystem:
     def p(self) -> int:
         """Output dimension p."""
         return self.C.shape[0]
+
+    @classmethod
+    def from_statespace(cls, sys, x0, name: str = "exosystem") -> Exosystem:
+        """The exosystem (A_r, C_r) of a discrete-time state-space model; its B and D are not used.
+
+        Parameters
+        ----------
+        sys : control.StateSpace or similar
+            Discrete time; an autonomous system (no inputs, or B = 0).
+        x0 : array_like
+            x_r(0).
+        name : str
+
+        Returns
+        -------
+        Exosystem
+
+        Raises
+        ------
+        ModelError
+            For a continuous-time system or one driven by an input (B ≠ 0).
+        """
+        A, B, C, _ = _statespace_matrices(sys, name)
+        if B.size and np.any(B != 0):
+            raise ModelError(f"{name}: an exosystem has no input; B must be empty or zero")
+        return cls(A, C, x0, name=name)
+
+    def to_statespace(self, dt: float | bool = True):
+        """The exosystem as a python-control ``StateSpace``: output ``y_r[i]``, states ``x_r[i]``.
+
+        python-control needs an input: the system has one, ``w[0]``, with B = 0 and D = 0.
+
+        Parameters
+        ----------
+        dt : float or True
+
+        Returns
+        -------
+        control.StateSpace
+            Simulate it with ``control.initial_response(sys, T, X0=exo.x0)``.
+        """
+        control = _control()
+        return control.ss(
+            self.A,
+            np.zeros((self.n, 1)),
+            self.C,
+            np.zeros((self.p, 1)),
+            dt,
+            inputs=["w[0]"],
+            outputs=signal_names("y_r", self.p),
+            states=signal_names("x_r", self.n),
+            name=self.name,
+        )
 
     @classmethod
     def for_agent(cls, agent: Agent, x0) -> Exosystem:

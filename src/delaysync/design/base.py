@@ -17,7 +17,7 @@ import numpy as np
 
 from .._display import fmt, html_table, one_line
 from ..errors import ModelError
-from ..models import Agent, spectral_radius
+from ..models import Agent, signal_names, spectral_radius
 
 __all__ = ["GenericController", "DesignedProtocol", "DesignCertificate"]
 
@@ -81,14 +81,20 @@ class GenericController:
         """
         return {k: getattr(self, k).tolist() for k in ("Ac", "B1", "B2", "Bz", "Fc", "Hc")}
 
-    def to_statespace(self, dt: float | bool = True):
+    def to_statespace(self, dt: float | bool = True, name: str = "protocol"):
         """The protocol as a python-control ``StateSpace`` with inputs (ζ̄, ζ̂, z) and outputs (u, ξ).
+
+        The signals are named ``zeta_bar[i]``, ``zeta_hat[i]``, ``z[i]`` (inputs), ``u[i]``, ``xi[i]``
+        (outputs) and ``x_c[i]`` (states), so that ``control.interconnect`` connects the protocol
+        to :meth:`delaysync.Agent.to_statespace` (outputs ``y[i]``, ``z[i]``, input ``u[i]``) by name.
 
         Parameters
         ----------
         dt : float or True
             Sampling period; True (the default) is a discrete-time system with an unspecified
             period, as in the paper.
+        name : str
+            The system's name in python-control.
 
         Returns
         -------
@@ -106,7 +112,14 @@ class GenericController:
             raise ImportError("to_statespace needs python-control: pip install 'delaysync[control]'") from None
         Bc = np.hstack([self.B1, self.B2, self.Bz])
         Cc = np.vstack([self.Fc, self.Hc])
-        return control.ss(self.Ac, Bc, Cc, np.zeros((Cc.shape[0], Bc.shape[1])), dt)
+        names = {
+            "inputs": signal_names("zeta_bar", self.B1.shape[1])
+            + signal_names("zeta_hat", self.B2.shape[1])
+            + signal_names("z", self.Bz.shape[1]),
+            "outputs": signal_names("u", self.Fc.shape[0]) + signal_names("xi", self.Hc.shape[0]),
+            "states": signal_names("x_c", self.nc),
+        }
+        return control.ss(self.Ac, Bc, Cc, np.zeros((Cc.shape[0], Bc.shape[1])), dt, name=name, **names)
 
 
 @dataclass(frozen=True)
