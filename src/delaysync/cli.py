@@ -71,7 +71,9 @@ def _scenario_commands(sub) -> None:
     r.add_argument("--plot", metavar="FILE", help="write the figure (PNG, PDF, SVG)")
     _dpi_option(r)
     r.add_argument("--json", action="store_true", help="print one JSON object")
-    r.add_argument("--out", metavar="FILE", help="write results (.npz), whole or not at all")
+    r.add_argument(
+        "--out", metavar="FILE", help="write results (.npz, .mat for MATLAB, .nc netCDF), whole or not at all"
+    )
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument(
         "--engine",
@@ -150,7 +152,7 @@ def _as_dict(obj) -> dict:
 
 
 def cmd_run(args) -> int:
-    from .io.npz import run_arrays, write_npz_atomic
+    from .io.npz import check_run_output, write_run_file
     from .io.scenario import load_scenario
     from .simulation import default_record
 
@@ -160,7 +162,7 @@ def cmd_run(args) -> int:
         _check_plot_path(args.plot)
     _cli_int(args.dpi, "--dpi", 1)
     if args.out is not None:
-        check_output_path(args.out, (".npz",), "--out")
+        check_run_output(args.out)
     sc = load_scenario(args.scenario)
     protocol = sc.design()
     record = default_record(sc.tree) if (args.plot or args.out) else None
@@ -175,7 +177,7 @@ def cmd_run(args) -> int:
     )
     summary = _as_dict(res.summary())
     if args.out:
-        write_npz_atomic(args.out, **run_arrays(res, sc, protocol, summary))
+        write_run_file(args.out, res, sc, protocol, summary)
     if args.plot:
         from .plotting import plot_result
 

@@ -1,4 +1,4 @@
-"""The ``--out`` results file of ``delaysync run`` (.npz), written whole or not at all."""
+"""The ``--out`` results file of ``delaysync run`` (.npz, .mat or .nc), written whole or not at all."""
 
 from __future__ import annotations
 
@@ -8,10 +8,11 @@ from pathlib import Path
 import numpy as np
 
 from .._version import __version__
+from ..errors import DelaysyncError
 from .files import atomic_write, check_output_path
 from .jsonout import json_safe
 
-__all__ = ["run_arrays", "write_npz_atomic"]
+__all__ = ["RUN_SUFFIXES", "check_run_output", "run_arrays", "write_npz_atomic", "write_run_file"]
 
 
 def write_npz_atomic(path: str | Path, **arrays) -> None:
@@ -58,3 +59,49 @@ def run_arrays(result, scenario, protocol, summary: dict) -> dict:
         version=np.array(__version__),
         summary=np.array(json.dumps(json_safe(summary), allow_nan=False)),
     )
+
+
+#: The formats of ``run --out``, by suffix.
+RUN_SUFFIXES = (".npz", ".mat", ".nc")
+
+
+def check_run_output(path) -> Path:
+    """Refuse, before the run, a ``--out`` that could not be written: the suffix, the folder, and
+    for ``.nc`` the optional xarray."""
+    p = check_output_path(path, RUN_SUFFIXES, "--out")
+    if p.suffix.lower() == ".nc":
+        try:
+            import xarray  # noqa: F401
+        except ImportError:
+            raise DelaysyncError("--out: a .nc file needs xarray: pip install 'delaysync[xarray]'") from None
+    return p
+
+
+def write_run_file(path, result, scenario, protocol, summary: dict) -> None:
+    """Write ``run --out`` whole or not at all: .npz (numpy), .mat (MATLAB, scipy.io.savemat) or .nc (netCDF).
+
+    The .npz and .mat files hold the same variables (:func:`run_arrays`); the .nc file holds
+    :meth:`SimulationResult.to_xarray` plus the tree (``parent``, ``weight``, ``delay``,
+    ``protocol_delay``) and the resolved run and summary as JSON attributes.
+    """
+    p = check_run_output(path)
+    arrays = run_arrays(result, scenario, protocol, summary)
+    kind = p.suffix.lower()
+    if kind == ".npz":
+        write_npz_atomic(p, **arrays)
+    elif kind == ".mat":
+        atomic_write(p, lambda tmp: _savemat(tmp, arrays), what="--out")
+    else:
+        data = result.to_xarray()
+        for k in ("parent", "weight", "delay", "protocol_delay"):
+            data[k] = ("agent", arrays[k])
+        data.attrs.update(resolved=str(arrays["resolved"]), summary=str(arrays["summary"]), version=__version__)
+        atomic_write(p, lambda tmp: data.to_netcdf(tmp), what="--out")
+
+
+def _savemat(tmp: str, arrays: dict) -> None:
+    """MATLAB v5 (``load results.mat`` in MATLAB or Octave); ``None`` entries are left out."""
+    from scipy.io import savemat
+
+    with open(tmp, "wb") as fh:
+        savemat(fh, {k: v for k, v in arrays.items() if v is not None}, do_compression=True, oned_as="column")

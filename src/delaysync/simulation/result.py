@@ -283,6 +283,27 @@ class SimulationResult:
         out.update(self._horizon_summary())
         return out
 
+    def to_xarray(self):
+        """The run as an ``xarray.Dataset`` (extra ``xarray``): errors over (step, agent) with the
+        labels, path delays κ_ir, depths and models as coordinates; ``ds.to_netcdf(path)`` writes it.
+
+        Returns
+        -------
+        xarray.Dataset
+            See :func:`delaysync.simulation.labelled.result_to_xarray`.
+
+        Examples
+        --------
+        >>> import delaysync as ds
+        >>> res = ds.load_scenario("paper-ex1-case1").simulate(record_errors=True)
+        >>> data = res.to_xarray()
+        >>> data["errors"].dims, data["path_delay"].values.tolist()
+        (('step', 'agent'), [2, 5, 4])
+        """
+        from .labelled import result_to_xarray
+
+        return result_to_xarray(self)
+
     def _horizon_summary(self) -> dict:
         """The information horizon, round-off floor, verdict and the certificate's prediction."""
         p = self.prediction
