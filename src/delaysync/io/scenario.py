@@ -20,6 +20,7 @@ from ..models import Agent, Exosystem
 from ..network import Tree, generate
 from ..network.generators import MAX_AGENTS
 from ..simulation.links import Links
+from .matfile import resolve_mat_tables
 from .schema import NetworkSpec, ScenarioSpec
 from .toml import builtin_files, parse_toml, read_toml_source
 from .toml import builtin_text as _folder_text
@@ -335,10 +336,11 @@ def load_scenario(source: str | Path) -> Scenario:
     (True, ['type-a', 'type-b', 'type-c'])
     """
     text, default_name = read_scenario_text(source)
-    return parse_scenario(text, default_name)
+    p = Path(str(source))
+    return parse_scenario(text, default_name, base=p.parent if (p.suffix == ".toml" or p.is_file()) else None)
 
 
-def parse_scenario(text: str, default_name: str = "scenario") -> Scenario:
+def parse_scenario(text: str, default_name: str = "scenario", base: str | Path | None = None) -> Scenario:
     """Parse and validate scenario TOML text.
 
     Parameters
@@ -347,6 +349,8 @@ def parse_scenario(text: str, default_name: str = "scenario") -> Scenario:
         The TOML text.
     default_name : str
         The scenario's name unless the text sets ``name``.
+    base : str or Path, optional
+        The folder that ``mat = "FILE.mat"`` paths are relative to (default: the working directory).
 
     Returns
     -------
@@ -357,7 +361,7 @@ def parse_scenario(text: str, default_name: str = "scenario") -> Scenario:
     ScenarioError, ModelError, NetworkError
         As :func:`load_scenario`.
     """
-    spec = ScenarioSpec.from_dict(parse_toml(text, "scenario"), default_name)
+    spec = ScenarioSpec.from_dict(resolve_mat_tables(parse_toml(text, "scenario"), base), default_name)
     return build_scenario(spec, text)
 
 
