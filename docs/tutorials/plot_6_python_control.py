@@ -1,19 +1,23 @@
 r"""
-Export the controller to python-control and check it there
-==========================================================
+Design from python-control, simulate there, compare
+====================================================
 
-A designed protocol is an ordinary discrete-time linear controller, so it can leave delaysync:
-:meth:`delaysync.Protocol.to_statespace` returns a python-control
-:class:`~control.StateSpace` with inputs :math:`(\bar\zeta_i, \hat\zeta_i, z_i)` and outputs
-:math:`(u_i, \xi_i)`. This tutorial checks it with python-control's own tools — independently
-of delaysync's simulator: the poles of one agent's loop against the theory, a time response
-against delaysync's simulation, and the amplification of one hop against delaysync's number.
-Needs the extra ``control`` (``pip install "delaysync[control]"``).
+A control researcher's agent is often a python-control :class:`~control.StateSpace` already:
+:meth:`delaysync.Agent.from_statespace` takes it in, and a designed protocol leaves delaysync
+the same way — :meth:`delaysync.HomogeneousProtocol.to_statespace` returns a python-control
+system with named inputs ``zeta_bar[i]``, ``zeta_hat[i]``, ``z[i]`` (:math:`\bar\zeta_i,
+\hat\zeta_i, z_i`) and outputs ``u[i]``, ``xi[i]`` (:math:`u_i, \xi_i`), and
+:meth:`delaysync.Agent.to_statespace` one with input ``u[i]`` and outputs ``y[i]``, ``z[i]``, so
+that :func:`control.interconnect` wires them by name. This tutorial checks the design with
+python-control's own tools — independently of delaysync's simulator: the poles of one agent's
+loop against the theory, a time response against delaysync's simulation, and the amplification
+of one hop against delaysync's number. Needs the extra ``control``
+(``pip install "delaysync[control]"``).
 """
 
 # %%
-# Export
-# ------
+# In: a python-control model, designed by delaysync
+# --------------------------------------------------
 import control
 import matplotlib.pyplot as plt
 import numpy as np
@@ -24,48 +28,24 @@ s = np.sqrt(3) / 2
 A = np.array([[0.5, 1, 1], [0, s, -0.5], [0, 0.5, s]])
 B = np.array([[1.0], [1.0], [0.0]])
 C = np.array([[1.0, 0, 1.0]])
-agent = ds.Agent(A, B, C)
-protocol = ds.design(agent, K=[[0.0695, 1.7625, 1.2051]], H=[[1.4327], [0.4143], [0.6993]])
-K, H = protocol.K, protocol.H
+sys = control.ss(A, B, C, 0, True)  # dt=True: discrete time, unit sampling period
 
-ctrl = protocol.to_statespace()  # dt=True: discrete time, unit sampling period
-n, m, p, nc = agent.n, agent.m, agent.p, protocol.controller.nc
-print(
-    ctrl.ninputs,
-    "inputs (ζ̄: p, ζ̂: n, z: n) ->",
-    ctrl.noutputs,
-    "outputs (u: m, ξ: n);",
-    ctrl.nstates,
-    "states",
-)
-
+agent = ds.Agent.from_statespace(sys)
+protocol = ds.design(agent)  # Protocol 2 from the model alone (K, H from the DARE)
+protocol
 
 # %%
-# Name the signals so that python-control can wire the loop by name.
+# Out: the protocol and the agent as python-control systems, signals named
+K, H = protocol.K, protocol.H
+ctrl = protocol.to_statespace()
+plant = agent.to_statespace()
+n, m, p, nc = agent.n, agent.m, agent.p, protocol.controller.nc
+print("protocol:", ctrl.input_labels, "->", ctrl.output_labels)
+print("agent:   ", plant.input_labels, "->", plant.output_labels)
+
+
 def names(prefix, k):
     return [f"{prefix}[{i}]" for i in range(k)]
-
-
-ctrl = control.ss(
-    ctrl.A,
-    ctrl.B,
-    ctrl.C,
-    ctrl.D,
-    True,
-    inputs=names("zbar", p) + names("zhat", n) + names("z", n),
-    outputs=names("u", m) + names("xi", n),
-    name="ctrl",
-)
-plant = control.ss(
-    A,
-    B,
-    np.vstack([C, np.eye(n)]),
-    0,
-    True,
-    inputs=names("u", m),
-    outputs=names("y", p) + names("z", n),
-    name="agent",
-)
 
 
 def interface(c):
@@ -83,7 +63,7 @@ def interface(c):
         D,
         True,
         inputs=names("y", p) + names("xi", n) + names("r", p),
-        outputs=names("zbar", p) + names("zhat", n),
+        outputs=names("zeta_bar", p) + names("zeta_hat", n),
         name="network",
     )
 
@@ -161,7 +141,7 @@ child_net = control.ss(
     D,
     True,
     inputs=names("y", p) + names("xi", n) + names("yp", p) + names("xip", n),
-    outputs=names("zbar", p) + names("zhat", n),
+    outputs=names("zeta_bar", p) + names("zeta_hat", n),
     name="network",
 )
 hop = control.interconnect(
