@@ -280,9 +280,9 @@ def test_small_sweep_cli_json_plot_rerun(tmp_path, capsys):
         assert main(["run", str(scen), "--json"]) == 0
         run = json.loads(capsys.readouterr().out)
         assert run["max_error_final"] == again["final_error"] and run["steps"] == again["horizon"]
-    # the figure: a decodable PNG of the requested size (16 × 4.8 in at 110 dpi) with drawn content
+    # the figure: a decodable PNG of the requested size (16 × 4.8 in at 200 dpi, the default) with drawn content
     img = mpimg.imread(png)
-    assert img.shape[:2] == (528, 1760)
+    assert img.shape[:2] == (960, 3200)
     rgb = img[..., :3]
     assert (rgb.min(axis=2) < 0.9).mean() > 0.01  # not blank: axes, labels and points
     blue = (rgb[..., 2] > rgb[..., 0] + 0.25) & (rgb[..., 2] > 0.5)  # tab:blue points of synchronized trials

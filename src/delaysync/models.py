@@ -359,6 +359,15 @@ class Exosystem:
     ------
     ModelError
         For a matrix that is not a finite array of numbers or shapes that do not fit.
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> exo = ds.Exosystem([[0, 1], [-1, 0]], [[1, 0]], x0=[1, 0])  # a harmonic oscillator
+    >>> exo.n, exo.p
+    (2, 1)
+    >>> exo.trajectory(0, 3)[:, 0]  # x_r(k), first component, k = 0, 1, 2
+    array([ 1.,  0., -1.])
     """
 
     A: np.ndarray

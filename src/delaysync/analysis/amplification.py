@@ -45,6 +45,13 @@ class Amplification:
     See Also
     --------
     hop_amplification : computes it.
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> amp = ds.hop_amplification(ds.load_scenario("paper-ex1-case1").design())
+    >>> type(amp).__name__, amp.hinf > 1
+    ('Amplification', True)
     """
 
     hinf: float

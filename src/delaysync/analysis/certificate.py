@@ -54,6 +54,14 @@ class Certificate:
     See Also
     --------
     certify : makes it.
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> sc = ds.load_scenario("paper-ex1-case1")
+    >>> cert = ds.certify(sc.tree, sc.design())
+    >>> cert.conditions_met, round(cert.rho_network, 4)
+    (True, 0.6667)
     """
 
     design: object  #: the DesignCertificate of the protocol

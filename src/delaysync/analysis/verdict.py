@@ -94,6 +94,13 @@ class Verdict:
         H = max_i H_i (None when judged without the tree, by the bound alone).
     roundoff_floor : float
         ≈ 100·ε·max(peak, 1), the smallest error float64 resolves after this transient.
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> v = ds.load_scenario("paper-ex1-case1").simulate().verdict
+    >>> v.status, v.synchronized, v.settling_step, v.exit_code
+    ('synchronized', True, 48, 0)
     """
 
     synchronized: bool

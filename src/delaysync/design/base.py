@@ -185,6 +185,14 @@ class DesignedProtocol:
     :class:`~delaysync.design.HeterogeneousProtocol`) are frozen dataclasses with fields
     ``kind``, ``K``, ``H``, ``method`` and ``info`` and implement :meth:`controllers`,
     :meth:`design_certificate` and :meth:`to_dict`.
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> from delaysync.examples import example1_agent
+    >>> protocol = ds.design(example1_agent())
+    >>> isinstance(protocol, ds.DesignedProtocol), sorted(protocol.to_dict())[:3]
+    (True, ['H', 'K', 'certificate'])
     """
 
     kind: str

@@ -41,6 +41,13 @@ class GenericProtocol(DesignedProtocol):
         The model it runs on.
     controller : GenericController
         (A_c, B_1, B_2, B_z, F_c, H_c), as given.
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> protocol = ds.load_scenario("compare-paper").design()  # [protocol] kind = "generic"
+    >>> type(protocol).__name__, protocol.kind
+    ('GenericProtocol', 'generic')
     """
 
     kind: str

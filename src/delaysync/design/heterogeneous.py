@@ -136,6 +136,13 @@ class HeterogeneousProtocol(DesignedProtocol):
     See Also
     --------
     design_heterogeneous : makes it.
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> protocol = ds.load_scenario("paper-ex2-case1").design()
+    >>> protocol.kind, len(protocol.models), protocol.heterogeneous
+    ('heterogeneous', 3, True)
     """
 
     target: Target

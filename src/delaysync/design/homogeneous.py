@@ -49,6 +49,14 @@ class HomogeneousProtocol(DesignedProtocol):
     See Also
     --------
     design : makes it.
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> from delaysync.examples import example1_agent
+    >>> protocol = ds.design(example1_agent())  # C ≠ I: Protocol 2
+    >>> protocol.kind, protocol.K.shape, protocol.H.shape
+    ('partial-state', (1, 3), (3, 1))
     """
 
     kind: str

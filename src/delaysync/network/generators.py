@@ -180,6 +180,12 @@ def star_tree(n: int, *, delay=0, protocol_delay=None, root_delay: int = 0, weig
     NetworkError
         If n < 1, a delay is not an integer ≥ 0, a weight is not positive, or a range is
         not ``[min, max]`` with min ≤ max.
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> ds.star_tree(4, delay=2).path_delays  # κ_ir: the root hears the exosystem without delay
+    array([0, 2, 2, 2])
     """
     n = _check_n(n)
     parent = np.zeros(n, np.int64)
@@ -256,6 +262,13 @@ def generate(generator: str, agents: int, **kw) -> Tree:
     ------
     NetworkError
         For an unknown generator name, or whatever the generator refuses.
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> tree = ds.generate("kary", 7, branching=2)  # as [network] generator = "kary" writes it
+    >>> tree.n_agents, tree.depth
+    (7, 2)
     """
     try:
         fn = GENERATORS[generator]

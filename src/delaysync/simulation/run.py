@@ -318,6 +318,17 @@ def simulate(
         history with a shorter horizon: this run continues it from its last step to ``steps``, with
         the same engine, and gives bit for bit what one run to ``steps`` gives (initial states are
         the state's; recordings are refused, they would cover only the continued steps).
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> from delaysync.examples import example1_agent
+    >>> agent = example1_agent()
+    >>> tree = ds.path_tree(5, delay=2, protocol_delay=3)
+    >>> exo = ds.Exosystem.for_agent(agent, x0=[0.3, 0.1, 0.1])
+    >>> res = ds.simulate(tree, ds.design(agent), exo, steps=400)
+    >>> res.synchronized, res.verdict.status
+    (True, 'synchronized')
     """
     opt = _check_options(steps, seed, history, tolerance)
     progress = as_callback(progress, "steps")

@@ -33,7 +33,7 @@ _watched: int | None = None
 
 
 def watch_parent(parent: int, poll: float = PARENT_POLL) -> None:
-    """In a worker process: exit at once when the process ``parent`` is gone (issue 10, item 10).
+    """In a worker process: exit at once when the process ``parent`` is gone.
 
     A SIGKILLed sweep cannot shut its loky workers down, and they would keep running their batch,
     then wait for loky's idle timeout, holding the terminal's pipes. A daemon thread compares

@@ -2,7 +2,7 @@
 
 The compiled engine writes each generated module (``dsk_<hash>.py``) to a cache folder, and numba
 keeps the compiled machine code beside it (``__pycache__``, pickles). Whatever is in that folder
-runs as the user, so (issue 10, item 1):
+runs as the user, so:
 
 * the folder is ``$DELAYSYNC_KERNEL_DIR``, else ``$XDG_CACHE_HOME/delaysync/kernels`` (default
   ``~/.cache``), else ``$TMPDIR/delaysync-kernels-<uid>``; it is created with mode 0700, and an
