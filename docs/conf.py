@@ -57,18 +57,46 @@ exclude_patterns = [
     "auto_*/*.json",
 ]
 root_doc = "index"
-# MathJax comes from its CDN, as for numpy's and scipy's docs. To read the pages offline, point
-# DELAYSYNC_DOCS_MATHJAX at a local copy, e.g. Debian's libjs-mathjax (MathJax 2):
-# file:///usr/share/javascript/mathjax/MathJax.js?config=TeX-AMS-MML_HTMLorMML
-if os.environ.get("DELAYSYNC_DOCS_MATHJAX"):
-    mathjax_path = os.environ["DELAYSYNC_DOCS_MATHJAX"]
+# MathJax comes from its CDN, as for numpy's and scipy's docs. Offline (DELAYSYNC_DOCS_OFFLINE=1,
+# see the Install page) a local MathJax 3 is copied into the site, so that equations render
+# without network when the site is built and when it is read: DELAYSYNC_DOCS_MATHJAX names the
+# file (a tex-svg.js, self-contained), or it is looked for in node_modules/mathjax (``npm install
+# mathjax@3``) under docs/_build/npm, docs/ or the checkout. A URL in DELAYSYNC_DOCS_MATHJAX is
+# used as it is (e.g. Debian's libjs-mathjax, MathJax 2:
+# file:///usr/share/javascript/mathjax/MathJax.js?config=TeX-AMS-MML_HTMLorMML).
+_MATHJAX_STATIC = HERE / "_build" / "_mathjax"
+
+
+def _local_mathjax() -> str | None:
+    given = os.environ.get("DELAYSYNC_DOCS_MATHJAX", "")
+    if "://" in given:
+        return given
+    candidates = [Path(given)] if given else []
+    for base in (HERE / "_build" / "npm", HERE, HERE.parent):
+        candidates.append(base / "node_modules" / "mathjax" / "es5" / "tex-svg.js")
+    for f in candidates:
+        if f.is_file():
+            _MATHJAX_STATIC.mkdir(parents=True, exist_ok=True)
+            (_MATHJAX_STATIC / "tex-svg.js").write_bytes(f.read_bytes())
+            return "tex-svg.js"
+    if given or os.environ.get("DELAYSYNC_DOCS_OFFLINE"):
+        raise RuntimeError(
+            "offline docs need a local MathJax 3: npm install --prefix docs/_build/npm mathjax@3 "
+            "(or DELAYSYNC_DOCS_MATHJAX=/path/to/tex-svg.js)"
+        )
+    return None
+
+
+_mj = _local_mathjax()
+if _mj is not None:
+    mathjax_path = _mj
 nitpicky = False
 default_role = "math"  # `x_i` in prose is math, as in the paper
 
 # ---------------------------------------------------------------- HTML
 html_theme = "pydata_sphinx_theme"
 html_title = f"delaysync {release}"
-html_static_path = ["_static"]
+html_static_path = ["_static"] + ([str(_MATHJAX_STATIC)] if _mj == "tex-svg.js" else [])
 html_css_files = ["delaysync.css"]
 html_theme_options = {
     "navigation_with_keys": False,
@@ -263,6 +291,47 @@ def _write_if_changed(path: Path, text: str) -> None:
 
 
 _write_if_changed(HERE / "api" / "_public.rst", api_index_rst(public_names()))
+
+
+# ---------------------------------------------------------------- the scenario-file reference
+def scenario_reference_rst() -> str:
+    """Every table and key a scenario file takes, from delaysync.io.schema (TABLES, KEY_DOCS)."""
+    from delaysync.io.schema import KEY_DOCS, TABLES
+
+    out = []
+    for header, keys, blurb in TABLES:
+        out += [header, "-" * len(header), "", blurb, "", ".. list-table::", "   :widths: 20 80", ""]
+        docs = KEY_DOCS.get(header, {})
+        for k in sorted(keys, key=lambda k: (k not in docs, list(docs).index(k) if k in docs else 0, k)):
+            out += [f"   * - ``{k}``", f"     - {docs.get(k, '(not described yet)')}"]
+        out.append("")
+    return "\n".join(out)
+
+
+_write_if_changed(HERE / "scenario_keys.inc", scenario_reference_rst())
+
+
+# ---------------------------------------------------------------- the changelog page
+def changelog_rst(md: str) -> str:
+    """CHANGELOG.md as reStructuredText: headings, bullets, code, links; internal tracker
+    references ("(issue 12)") are left out, readers of the site have no tracker."""
+    text = re.sub(r"\s*\((?:issues?|items?) [^)]*\)", "", md)
+    text = re.sub(r"\[([^\]]+)\]\(([^)]+)\)", r"`\1 <\2>`__", text)
+    text = re.sub(r"(?<!`)`([^`\n]+)`(?!`|_)", r"``\1``", text)
+    out, marks = [], {2: "=", 3: "-"}
+    for line in text.splitlines():
+        m = re.match(r"^(#+)\s+(.*)$", line)
+        if m and len(m.group(1)) == 1:
+            continue  # the page has its own title
+        if m:
+            title = m.group(2).strip()
+            out += ["", title, marks.get(len(m.group(1)), "~") * len(title), ""]
+        else:
+            out.append(line)
+    return "\n".join(out).strip() + "\n"
+
+
+_write_if_changed(HERE / "changelog.inc", changelog_rst((HERE.parent / "CHANGELOG.md").read_text(encoding="utf-8")))
 # the stub for __version__ would be an autodata of a str; give it a page of its own words
 autosummary_context = {"delaysync_version": release}
 

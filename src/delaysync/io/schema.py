@@ -17,7 +17,8 @@ from dataclasses import dataclass, field
 from .._validate import as_float, as_int, as_matrix
 from ..errors import ScenarioError
 from ..models import Agent, Exosystem
-from ..simulation.links import Links
+from ..simulation.links import LINK_KEYS, Links
+from .matfile import MAT_KEY
 from .toml import check_keys
 
 __all__ = [
@@ -30,6 +31,8 @@ __all__ = [
     "SystemSpec",
     "check_history",
     "check_tolerance",
+    "KEY_DOCS",
+    "TABLES",
 ]
 
 TOP_KEYS = {"name", "description", "exosystem", "agent", "models", "network", "protocol", "simulation", "links"}
@@ -53,6 +56,96 @@ GENERIC_KEYS = {"kind", "Ac", "B1", "B2", "Bz", "Fc", "Hc"}  #: kind = "generic"
 SIM_KEYS = {"steps", "seed", "history", "tolerance", "initial", "initial_scale"}
 KINDS = ("auto", "full-state", "partial-state", "heterogeneous", "generic")
 HISTORIES = ("zero", "initial")
+
+#: Every table of a scenario file: (TOML header, the keys it takes, what it is). The scenario-file
+#: reference of the documentation is generated from this and :data:`KEY_DOCS`.
+TABLES = (
+    (
+        "(top level)",
+        TOP_KEYS - {"exosystem", "agent", "models", "network", "protocol", "simulation", "links"},
+        "The scenario's name and description.",
+    ),
+    ("[exosystem]", EXO_KEYS | {MAT_KEY}, "The reference generator x_r(k+1) = A x_r, y_r = C x_r."),
+    ("[agent]", AGENT_KEYS | {MAT_KEY}, "Identical agents: one model (C = I means full-state coupling)."),
+    ("[[models]]", MODEL_KEYS | {MAT_KEY}, "Heterogeneous agents: one table per model, with the labels using it."),
+    ("[network]", NET_KEYS, "The directed spanning tree: given by its edges, or generated."),
+    ("[protocol]", PROTO_KEYS | GENERIC_KEYS, 'How the protocol is designed (or given, kind = "generic").'),
+    ("[simulation]", SIM_KEYS, "The run: horizon, initial states, tolerance of the verdict."),
+    ("[links]", LINK_KEYS, "Non-ideal links: random extra delay (jitter) and packet loss."),
+)
+
+_MAT = "a MATLAB .mat file (path relative to the scenario file) holding the matrices as variables"
+#: One line per key, per table (the header of :data:`TABLES`).
+KEY_DOCS = {
+    "(top level)": {"name": "the scenario's name (default: the file's stem)", "description": "one line of text"},
+    "[exosystem]": {
+        "A": "A_r (r×r); identical agents: default the agents' A",
+        "C": "C_r (p×r); identical agents: default the agents' C",
+        "x0": "x_r(0), r numbers",
+        "mat": _MAT + "; A, C, x0 then name variables (default the variables A, C, x0)",
+    },
+    "[agent]": {
+        "A": "n×n state matrix, all eigenvalues in the closed unit disc",
+        "B": "n×m input matrix",
+        "C": "p×n output matrix",
+        "mat": _MAT + "; A, B, C then name variables (default the variables A, B, C)",
+    },
+    "[[models]]": {
+        "A": "n_i×n_i state matrix",
+        "B": "n_i×m_i input matrix",
+        "C": "p×n_i output matrix (p common to every model)",
+        "Cm": "q_i×n_i local measurement z_i = C^m x_i (default identity)",
+        "labels": "the agents using this model (with a generator: omitted, models are dealt in turn)",
+        "name": "the model's name in messages and figures",
+        "mat": _MAT + "; A, B, C, Cm then name variables (default the variables of those names)",
+    },
+    "[network]": {
+        "root": "label of the root, the agent that hears the exosystem",
+        "root_delay": "κ_1r, the delay of the exosystem → root channel (integer ≥ 0)",
+        "edges": "list of { parent, child, weight = 1.0, delay = 0, protocol_delay = delay } tables",
+        "generator": '"random" (random recursive tree), "path", "star" or "kary"',
+        "agents": "number of agents of a generated tree (labels 1..agents)",
+        "branching": 'children per node, generator = "kary" only',
+        "delay": "κ of every generated link: an integer, or [min, max] drawn uniformly per link",
+        "protocol_delay": "κ̂ of every generated link: an integer or [min, max] (default: delay)",
+        "weight": "a_ij of every generated link: a number or [min, max]",
+        "seed": "seed of the generated tree and its delays",
+    },
+    "[protocol]": {
+        "kind": '"auto" (default), "full-state", "partial-state", "heterogeneous" or "generic"',
+        "K": "the gain K, given instead of designed (checked: A − BK Schur)",
+        "H": "the observer gain H, given instead of designed (checked: A − HC Schur)",
+        "method": '"dare" (default: Riccati, Q = I, R = I) or "place" (pole placement)',
+        "poles_K": 'closed-loop poles of A − BK for method = "place"',
+        "poles_H": 'closed-loop poles of A − HC for method = "place"',
+        "Q": "state weight of the Riccati design of K",
+        "R": "input weight of the Riccati design of K",
+        "Q_H": "state weight of the dual Riccati design of H",
+        "R_H": "output weight of the dual Riccati design of H",
+        "n_q": "heterogeneous: the target's uniform rank (default: the largest infinite-zero order)",
+        "target": "heterogeneous: the target model { A, B, C } instead of the designed one",
+        "Ac": 'kind = "generic": A_c of the protocol x_c(k+1) = A_c x_c + B_1 ζ̄ + B_2 ζ̂ + B_z z',
+        "B1": 'kind = "generic": B_1, the input matrix of ζ̄',
+        "B2": 'kind = "generic": B_2, the input matrix of ζ̂',
+        "Bz": 'kind = "generic": B_z, the input matrix of the local measurement z',
+        "Fc": 'kind = "generic": u = F_c x_c',
+        "Hc": 'kind = "generic": ξ = H_c x_c, the shared variable',
+    },
+    "[simulation]": {
+        "steps": "horizon T (k = 0..T)",
+        "seed": "seed of the random initial agent states",
+        "history": '"zero" (default: nothing received counts as 0) or "initial" (the sender\'s initial value)',
+        "tolerance": "the verdict's tolerance: synchronized when max_i ‖e_i‖ ≤ tolerance·(1 + max_k ‖ref(k)‖)",
+        "initial": 'explicit agent states by label, { "1" = [x...], ... }; the others are drawn',
+        "initial_scale": "standard deviation of the drawn initial states (default 1)",
+    },
+    "[links]": {
+        "jitter": "[lo, hi]: extra integer delay per sample, drawn uniformly",
+        "jitter_pattern": "a deterministic list of extra delays, repeated",
+        "loss": "probability in [0, 1) that a sample is lost (the newest arrived sample is held)",
+        "seed": "seed of the jitter and loss draws",
+    },
+}
 
 
 def check_tolerance(v, where: str, error: type = ScenarioError) -> float:
