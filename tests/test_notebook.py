@@ -300,3 +300,25 @@ def test_scenario_reads_matrices_from_a_mat_file(tmp_path):
     f.write_text(tomli_w.dumps(table))
     with pytest.raises(ds.ScenarioError, match=r"agent\.mat: file .*not found"):
         ds.load_scenario(f)
+
+
+# ------------------------------------------------------------------ the one schema, documented
+def test_every_scenario_key_is_documented():
+    from delaysync.io.schema import KEY_DOCS, TABLES
+
+    for header, keys, blurb in TABLES:
+        assert blurb and header in KEY_DOCS
+        missing = set(keys) - set(KEY_DOCS[header])
+        assert not missing, f"{header}: describe {sorted(missing)} in delaysync.io.schema.KEY_DOCS"
+
+
+def test_run_json_is_to_dict(capsys):
+    import json
+
+    assert main(["run", "paper-ex1-case1", "--json", "--quiet"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    d = ds.load_scenario("paper-ex1-case1").simulate(record=None).to_dict()
+    assert set(printed) == set(d)
+    assert json.loads(json.dumps({k: d[k] for k in d if k not in ("simulate_seconds", "setup_seconds")})) == {
+        k: printed[k] for k in d if k not in ("simulate_seconds", "setup_seconds")
+    }
