@@ -317,7 +317,8 @@ def changelog_rst(md: str) -> str:
     references ("(issue 12)") are left out, readers of the site have no tracker."""
     text = re.sub(r"\s*\((?:issues?|items?) [^)]*\)", "", md)
     text = re.sub(r"\[([^\]]+)\]\(([^)]+)\)", r"`\1 <\2>`__", text)
-    text = re.sub(r"(?<!`)`([^`\n]+)`(?!`|_)", r"``\1``", text)
+    # `code` → ``code``, spanning lines within a paragraph; "\ " lets it touch any character
+    text = re.sub(r"(?<!`)`([^`]+?)`(?!`|_)", r"\\ ``\1``\\ ", text)
     out, marks = [], {2: "=", 3: "-"}
     for line in text.splitlines():
         m = re.match(r"^(#+)\s+(.*)$", line)

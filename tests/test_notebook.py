@@ -184,6 +184,13 @@ def test_plot_sweep_returns_the_figure(tmp_path, case1):
         if ln.get_label().startswith("upper bound"):
             y = np.asarray(ln.get_ydata(), float)
             assert np.nanmax(y) <= fig.axes[2].get_ylim()[1]
+    # where the predicted line is drawn it lies above every trial's peak at that depth
+    fig = ds.plot_sweep(rows, None, {"growth_rate": 1.5})
+    (bound,) = [ln for ln in fig.axes[2].get_lines() if ln.get_label().startswith("upper bound")]
+    for d, y in zip(bound.get_xdata(), bound.get_ydata()):
+        peaks = [r.transient_peak for r in rows if r.depth == d]
+        if np.isfinite(y) and peaks:
+            assert y >= max(peaks) * (1 - 1e-12)
 
 
 @pytest.mark.slow

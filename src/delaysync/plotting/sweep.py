@@ -10,6 +10,12 @@ from .common import figure, save_figure
 __all__ = ["links_figure", "plot_links", "plot_sweep", "sweep_figure"]
 
 
+def _null_formatter():
+    from matplotlib.ticker import NullFormatter
+
+    return NullFormatter()
+
+
 def _sweep_columns(rows) -> dict:
     """The rows' columns as float arrays (None → NaN) for the sweep figure."""
 
@@ -31,9 +37,9 @@ def _sweep_columns(rows) -> dict:
 def _growth_lines(ax, rows, c: dict, growth_rate: float | None) -> None:
     """The observed (least-squares) growth of the transient peak, and the predicted bound where it is one.
 
-    The predicted line, base · rate^(depth − d₀) from the per-hop gain, is drawn only over the
-    depths where it lies above every observed peak (where it is an upper bound) and within the
-    axes; elsewhere it would claim what the trials contradict, or leave the plot.
+    The predicted line, C · rate^(depth − d₀) from the per-hop gain, takes the smallest C that puts
+    every observed peak under it (so it is an upper bound wherever it is drawn), and stops where
+    it would leave the axes.
     """
     depth, peak, scale = c["depth"], c["peak"], c["scale"]
     d = np.arange(0, int(depth.max()) + 1)
@@ -44,18 +50,19 @@ def _growth_lines(ax, rows, c: dict, growth_rate: float | None) -> None:
     if g:
         ax.plot(d, base * g ** (d - depth.min()), "k--", lw=1, label=f"fit: ×{g:.3g} per hop")
     if growth_rate is not None:
-        if growth_rate > 1:
-            line = base * growth_rate ** (d - depth.min())
-            seen = np.full(d.size, -np.inf)
-            np.maximum.at(seen, depth[np.isfinite(peak)].astype(int), peak[np.isfinite(peak)])
-            ok = (line >= seen) & (line <= top) & (d >= depth.min())
+        fin = np.isfinite(peak) & (peak > 0)
+        if growth_rate > 1 and fin.any():
+            # the smallest constant C with peak ≤ C·rate^(depth − d₀) for every trial: a bound by construction
+            lift = float(np.max(peak[fin] / growth_rate ** (depth[fin] - depth.min())))
+            line = lift * growth_rate ** (d - depth.min())
+            ok = (line <= top) & (d >= depth.min())
             if ok.any():
                 ax.plot(
                     np.where(ok, d, np.nan),
                     np.where(ok, line, np.nan),
                     "g:",
                     lw=1.4,
-                    label=f"upper bound from the per-hop gain: ×{growth_rate:.3g} per hop",
+                    label=f"upper bound, per-hop gain ×{growth_rate:.3g} per hop",
                 )
         ax.set_ylim(bottom=max(np.nanmin(peak) / 10, 1e-300), top=top)
 
@@ -90,6 +97,7 @@ def sweep_figure(rows, amplification=None, title: str = "", *, figsize=None, dpi
             ax[2].scatter(c["depth"][m], c["peak"][m], s=6, c=colour, label=lab, alpha=0.6)
     ax[0].set(xlabel=r"depth × max delay $\max(\kappa, \hat\kappa)$", ylabel="settling step", title="settling step")
     ax[1].set(xscale="log", yscale="log", xlabel="$N$ (agents)", ylabel=r"$\max_i\,\|e_i(T)\|$", title="final error")
+    ax[1].xaxis.set_minor_formatter(_null_formatter())  # 3×10¹ 4×10¹ … would overlap
     if rows:
         ax[1].axhline(max(r.bound for r in rows), color="k", lw=0.8, ls="--", label="tolerance bound")
     ax[2].set(yscale="log", xlabel="tree depth", ylabel=r"$\max_{k,i}\,\|e_i(k)\|$", title="transient peak")
