@@ -124,6 +124,17 @@ def test_tqdm_drives_progress(case1, monkeypatch):
     assert seen[-1] == (50, 50)
 
 
+@pytest.mark.slow
+def test_tqdm_drives_sweep_progress(case1, monkeypatch, tmp_path):
+    tqdm_auto = pytest.importorskip("tqdm.auto")
+    monkeypatch.setattr(tqdm_auto, "tqdm", _FakeBar)
+    _FakeBar.made = []
+    sw = parse_sweep(SWEEP, "nb")
+    rows = ds.run_sweep(sw, tmp_path / "nb.csv", jobs=1, progress=True, protocol=case1[1])
+    (bar,) = _FakeBar.made
+    assert len(rows) == bar.total == bar.n == 3 and bar.closed
+
+
 def test_bad_progress_is_bad_input(case1):
     sc, proto = case1
     with pytest.raises(ds.DelaysyncError, match="progress"):
