@@ -86,7 +86,9 @@ def initial_states(tree: Tree, groups: list[Group], initial=None, seed=0, scale:
     return states
 
 
-def _record_indices(tree: Tree, record) -> np.ndarray:
+def _record_indices(tree: Tree, record, steps: int, n: int, resume: bool) -> np.ndarray:
+    if isinstance(record, str) and record == "auto":
+        return _auto_record(tree, steps, n, resume)
     if record == "all":
         return np.arange(tree.n_agents)
     if record is None:
@@ -296,14 +298,12 @@ def simulate(
     history : {"zero", "initial"}
         What a not-yet-arrived value counts as: zero, or the sender's initial value.
     record : "auto", None, "all" or sequence of labels
-        Whose state/output trajectories to keep. "auto" (the default): every agent up to 50, else
-        a readable subset — the root, the deepest agents and a few in between — within 32 MB,
-        and nobody when continuing a run; None: nobody (memory stays O(N)).
+        Whose trajectories to keep. "auto": all up to 50 agents, else the root, the deepest and a
+        few between (:func:`readable_subset`, ≤ 32 MB; none when resuming); None: nobody.
     record_errors : bool
         Keep ‖e_i(k)‖ for all agents and steps ((T+1)·N floats).
     progress : callable(k, T) or True, optional
-        Called now and then during the run; ``True`` draws a ``tqdm.auto`` bar (a widget in
-        Jupyter, a bar on a terminal, nothing when piped; extra ``progress``).
+        Called now and then; ``True``: a ``tqdm.auto`` bar (Jupyter or terminal; extra ``progress``).
     memory_limit : int, optional
         Bytes the run may use (default: the memory available now).
     engine : {"auto", "numpy", "compiled"}
@@ -314,21 +314,15 @@ def simulate(
         Keep the engine's state at T in ``result.engine_state`` (O(N · max delay) memory), so that
         a longer horizon can continue from it instead of starting again from k = 0.
     resume_from : EngineState, optional
-        ``engine_state`` of an earlier run of the same network, protocol, exosystem, seed and
-        history with a shorter horizon: this run continues it from its last step to ``steps``, with
-        the same engine, and gives bit for bit what one run to ``steps`` gives (initial states are
-        the state's; recordings are refused, they would cover only the continued steps).
+        ``engine_state`` of an earlier, shorter run of the same network, protocol, exosystem, seed
+        and history: continued to ``steps``, bit for bit one run to ``steps`` (no recordings).
 
     Examples
     --------
     >>> import delaysync as ds
-    >>> from delaysync.examples import example1_agent
-    >>> agent = example1_agent()
-    >>> tree = ds.path_tree(5, delay=2, protocol_delay=3)
-    >>> exo = ds.Exosystem.for_agent(agent, x0=[0.3, 0.1, 0.1])
-    >>> res = ds.simulate(tree, ds.design(agent), exo, steps=400)
-    >>> res.synchronized, res.verdict.status
-    (True, 'synchronized')
+    >>> sc = ds.load_scenario("paper-ex1-case1")  # its agent, tree and exosystem
+    >>> ds.simulate(ds.path_tree(5, delay=2), ds.design(sc.agent), sc.exosystem, steps=400).verdict.status
+    'synchronized'
     """
     opt = _check_options(steps, seed, history, tolerance)
     progress = as_callback(progress, "steps")
@@ -336,10 +330,7 @@ def simulate(
     groups = make_groups(tree, protocol, agents)
     hetero = protocol.heterogeneous
     _check_outputs(groups, exosystem, hetero)
-    if isinstance(record, str) and record == "auto":
-        rec_idx = _auto_record(tree, opt.steps, max(g.agent.n for g in groups), resume_from is not None)
-    else:
-        rec_idx = _record_indices(tree, record)
+    rec_idx = _record_indices(tree, record, opt.steps, max(g.agent.n for g in groups), resume_from is not None)
     ideal = lk is None or lk.ideal
     _check_resume(resume_from, opt.steps, ideal, record_errors or rec_idx.size > 0, keep_state)
     spec = _memory_spec(tree, groups, opt.steps, record_errors, rec_idx.size, 0 if ideal else lk.hi, not ideal)
