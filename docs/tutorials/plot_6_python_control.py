@@ -32,7 +32,7 @@ sys = control.ss(A, B, C, 0, True)  # dt=True: discrete time, unit sampling peri
 
 agent = ds.Agent.from_statespace(sys)
 protocol = ds.design(agent)  # Protocol 2 from the model alone (K, H from the DARE)
-protocol
+print(protocol)  # its short repr: kind, sizes, gains and the design certificate
 
 # %%
 # Out: the protocol and the agent as python-control systems, signals named
