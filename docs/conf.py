@@ -300,9 +300,20 @@ def scenario_reference_rst() -> str:
 
     out = []
     for header, keys, blurb in TABLES:
-        out += [header, "-" * len(header), "", blurb, "", ".. list-table::", "   :widths: 20 80", ""]
+        out += [
+            header,
+            "-" * len(header),
+            "",
+            blurb,
+            "",
+            ".. list-table::",
+            "   :widths: 20 80",
+            "",
+        ]
         docs = KEY_DOCS.get(header, {})
-        for k in sorted(keys, key=lambda k: (k not in docs, list(docs).index(k) if k in docs else 0, k)):
+        for k in sorted(
+            keys, key=lambda k: (k not in docs, list(docs).index(k) if k in docs else 0, k)
+        ):
             out += [f"   * - ``{k}``", f"     - {docs.get(k, '(not described yet)')}"]
         out.append("")
     return "\n".join(out)
@@ -332,7 +343,10 @@ def changelog_rst(md: str) -> str:
     return "\n".join(out).strip() + "\n"
 
 
-_write_if_changed(HERE / "changelog.inc", changelog_rst((HERE.parent / "CHANGELOG.md").read_text(encoding="utf-8")))
+_write_if_changed(
+    HERE / "changelog.inc",
+    changelog_rst((HERE.parent / "CHANGELOG.md").read_text(encoding="utf-8")),
+)
 # the stub for __version__ would be an autodata of a str; give it a page of its own words
 autosummary_context = {"delaysync_version": release}
 
