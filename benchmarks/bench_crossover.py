@@ -39,7 +39,7 @@ from delaysync.closedloop import make_groups
 agent, protocol, exo = example1()
 t = time.perf_counter()
 ec.prepare(make_groups(tree_for(2), protocol), False, 3)
-simulate(tree_for(2), protocol, exo, 2, engine="compiled")
+simulate(tree_for(2), protocol, exo, 2, record=None, engine="compiled")
 print(time.perf_counter() - t)
 """
 
@@ -60,7 +60,7 @@ def timed(tree, protocol, exo, T, engine, repeat):
     sims = []
     for _ in range(repeat):
         t = time.perf_counter()
-        simulate(tree, protocol, exo, T, engine=engine)
+        simulate(tree, protocol, exo, T, record=None, engine=engine)
         sims.append(time.perf_counter() - t)  # wall, setup included: what a caller waits
     return statistics.median(sims)
 

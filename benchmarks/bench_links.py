@@ -22,7 +22,7 @@ def _best_pair(tree, protocol, exo, steps, engine, repeat, links):
     best = [None, None]
     for _ in range(repeat):
         for i, lk in enumerate((None, links)):
-            r = ds.simulate(tree, protocol, exo, steps, engine=engine, links=lk)
+            r = ds.simulate(tree, protocol, exo, steps, record=None, engine=engine, links=lk)
             best[i] = r if best[i] is None or r.simulate_seconds < best[i].simulate_seconds else best[i]
     return best
 
@@ -40,7 +40,7 @@ def main(argv=None):
     tree = ds.random_tree(args.agents, delay=[1, 10], protocol_delay=[1, 10], root_delay=2, seed=1)
     lossy = {"jitter": [0, 3], "loss": 0.1, "seed": 7}
     for links in (None, lossy):  # warm-up: kernels compiled or loaded, pages touched
-        ds.simulate(tree, protocol, sc.exosystem, 5, engine=args.engine, links=links)
+        ds.simulate(tree, protocol, sc.exosystem, 5, record=None, engine=args.engine, links=links)
     ideal, bad = _best_pair(tree, protocol, sc.exosystem, args.steps, args.engine, args.repeat, lossy)
     ratio = bad.simulate_seconds / ideal.simulate_seconds
     out = {

@@ -65,7 +65,7 @@ def kernel_roofline(sizes, protocol, exo, T, repeat, plot) -> dict:
     roof, out = {"scalar": [], "auto": []}, {}
     for N in sizes:
         tree = tree_for(N)
-        t = time_both(lambda tree=tree: simulate(tree, protocol, exo, T, engine="compiled"), repeat)
+        t = time_both(lambda tree=tree: simulate(tree, protocol, exo, T, record=None, engine="compiled"), repeat)
         ns = {k: t[k][0] / (N * (T + 1)) * 1e9 for k in t}
         for k in roof:
             roof[k].append(fb["flops"] / ns[k])
@@ -106,7 +106,7 @@ def _time_delaysync(N, T, protocol, exo, engine, repeat):
     t = time.perf_counter()
     tree = tree_for(N)
     build = time.perf_counter() - t
-    sims = [simulate(tree, protocol, exo, T, engine=engine) for _ in range(repeat)]
+    sims = [simulate(tree, protocol, exo, T, record=None, engine=engine) for _ in range(repeat)]
     res = min(sims, key=lambda r: r.simulate_seconds)
     return tree, build, res
 

@@ -115,7 +115,7 @@ def main(argv=None):
     for N in sizes:
         tree = tree_for(N)
         t = time_both(
-            lambda tree=tree: simulate(tree, protocol, exo, T, engine="compiled"),
+            lambda tree=tree: simulate(tree, protocol, exo, T, record=None, engine="compiled"),
             args.repeat if N < 1_000_000 else max(1, args.repeat),
         )
         ratios[N] = report(f"N = {N:,}", N * (T + 1), t, f"goal <= {GOAL_NS} ns (new)" if N == 1_000_000 else "")
@@ -128,13 +128,13 @@ def main(argv=None):
     if args.max_n >= 1_000_000:
         sc = load_scenario(os.path.join(HERE, "million_hetero.toml"))
         proto = sc.design()
-        t = time_both(lambda: sc.simulate(proto, engine="compiled"), args.repeat)
+        t = time_both(lambda: sc.simulate(proto, record=None, engine="compiled"), args.repeat)
         report("million_hetero.toml", sc.tree.n_agents * (sc.steps + 1), t, f"goal ratio >= {GOAL_HETERO}")
     if not args.no_deep:
         sc = load_scenario(os.path.join(HERE, "deep_path.toml"))
         proto = sc.design()
         steps = sc.steps if args.deep_steps is None else args.deep_steps
-        t = time_both(lambda: sc.simulate(proto, steps=steps, engine="compiled"), max(1, args.repeat - 1))
+        t = time_both(lambda: sc.simulate(proto, steps=steps, record=None, engine="compiled"), max(1, args.repeat - 1))
         report(f"deep_path.toml (T = {steps:,})", sc.tree.n_agents * (steps + 1), t, f"goal ratio >= {GOAL_DEEP}")
     try:
         import matplotlib

@@ -55,7 +55,7 @@ def main(argv=None):
         for engine in engines:
             best = None
             for _ in range(7 if N * T <= 10**7 else 3):
-                res = simulate(tree, protocol, exo, T, engine=engine)
+                res = simulate(tree, protocol, exo, T, record=None, engine=engine)
                 best = res.simulate_seconds if best is None else min(best, res.simulate_seconds)
             ns = best / (N * (T + 1)) * 1e9
             ok = np.allclose(
