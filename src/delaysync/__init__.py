@@ -1,17 +1,25 @@
 """delaysync — scale-free protocols for delayed regulated synchronization of discrete-time MAS.
 
-Design (from agent models alone), simulation over any directed spanning tree with arbitrary
-per-link delays, verification and plots for the protocols of Nojavanzadeh, Liu, Saberi and
-Stoorvogel.
+Design a protocol from the agent models alone (no graph, no N, no delays), simulate it on any
+directed spanning tree with per-link delays, check the theorem's certificate and plot the run.
 
-Layers, each importing only those before it: ``_validate`` → ``linalg`` → ``models`` →
-``network`` → ``closedloop`` → ``design`` → ``analysis`` → ``simulation`` → ``io`` /
-``scenarios`` → ``sweep`` → ``plotting`` → ``cli``.
+Quick start::
+
+    import delaysync as ds
+    sc = ds.load_scenario("paper-ex1-case3")     # a built-in scenario, or a TOML file
+    protocol = sc.design()                         # from the agent model alone
+    result = sc.simulate(protocol, record="all")   # the delayed closed loop
+    result.synchronized, result.settling_step
+    fig = ds.plot_result(result)                   # a matplotlib Figure
+
+Your own agents: ``ds.Agent(A, B, C)`` or ``ds.Agent.from_statespace(control.ss(...))``, a tree
+from ``ds.Tree.from_edges`` / ``ds.random_tree``, then ``ds.design`` and ``ds.simulate``.
+``dir(delaysync)`` lists the public names; the command line is ``delaysync --help``.
 """
 
-import sys
-import types
-import warnings
+import sys as _sys
+import types as _types
+import warnings as _warnings
 
 from ._version import __version__
 from .analysis import Certificate, Verdict, certify
@@ -97,7 +105,7 @@ _LAZY = {
 
 def __getattr__(name):
     if name == "Protocol":
-        warnings.warn(
+        _warnings.warn(
             "delaysync.Protocol is deprecated and removed in 0.4; use delaysync.HomogeneousProtocol",
             DeprecationWarning,
             stacklevel=2,
@@ -110,7 +118,12 @@ def __getattr__(name):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-class _Package(types.ModuleType):
+def __dir__():
+    """The public names (those of ``__all__``, the lazily imported ones included)."""
+    return sorted(__all__)
+
+
+class _Package(_types.ModuleType):
     """The package module: importing a deprecated shim must not rebind a public function.
 
     ``import delaysync.design_heterogeneous`` (the 0.2 module name) makes the import system set
@@ -119,10 +132,10 @@ class _Package(types.ModuleType):
     """
 
     def __setattr__(self, name, value):
-        if name in _FUNCTIONS_NOT_MODULES and isinstance(value, types.ModuleType):
+        if name in _FUNCTIONS_NOT_MODULES and isinstance(value, _types.ModuleType):
             return
         super().__setattr__(name, value)
 
 
 _FUNCTIONS_NOT_MODULES = frozenset({"design", "design_heterogeneous"})
-sys.modules[__name__].__class__ = _Package
+_sys.modules[__name__].__class__ = _Package

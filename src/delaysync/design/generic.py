@@ -32,7 +32,7 @@ __all__ = ["GenericProtocol", "generic_protocol", "GENERIC_MATRICES"]
 GENERIC_MATRICES = ("Ac", "B1", "B2", "Bz", "Fc", "Hc")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class GenericProtocol(DesignedProtocol):
     """A user-given protocol in the generic form for identical agents (``kind = "generic"``).
 
@@ -42,6 +42,13 @@ class GenericProtocol(DesignedProtocol):
         The model it runs on.
     controller : GenericController
         (A_c, B_1, B_2, B_z, F_c, H_c), as given.
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> protocol = ds.load_scenario("compare-paper").design()  # [protocol] kind = "generic"
+    >>> type(protocol).__name__, protocol.kind
+    ('GenericProtocol', 'generic')
     """
 
     kind: str

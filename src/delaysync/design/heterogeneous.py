@@ -110,7 +110,7 @@ class ModelCheck:
         }
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class HeterogeneousProtocol(DesignedProtocol):
     """A designed Protocol 3: target model, gains K and H, one pre-compensator per model.
 
@@ -136,6 +136,13 @@ class HeterogeneousProtocol(DesignedProtocol):
     See Also
     --------
     design_heterogeneous : makes it.
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> protocol = ds.load_scenario("paper-ex2-case1").design()
+    >>> protocol.kind, len(protocol.models), protocol.heterogeneous
+    ('heterogeneous', 3, True)
     """
 
     target: Target

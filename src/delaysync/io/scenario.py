@@ -8,6 +8,7 @@ with every key, the file format's best reference).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,6 +20,7 @@ from ..models import Agent, Exosystem
 from ..network import Tree, generate
 from ..network.generators import MAX_AGENTS
 from ..simulation.links import Links
+from .matfile import resolve_mat_tables
 from .schema import NetworkSpec, ScenarioSpec
 from .toml import builtin_files, parse_toml, read_toml_source
 from .toml import builtin_text as _folder_text
@@ -206,7 +208,7 @@ class Scenario:
         *,
         steps: int | str | None = None,
         seed=None,
-        record=None,
+        record="auto",
         record_errors=False,
         progress=None,
         memory_limit=None,
@@ -257,9 +259,7 @@ class Scenario:
             engine=engine,
             links=self.links,
         )
-        res.scenario_name = self.name
-        res.scenario_text = self.text
-        return res
+        return dataclasses.replace(res, scenario_name=self.name, scenario_text=self.text)
 
 
 def design_protocol(agent: Agent | None, models: list[Agent], exosystem: Exosystem, options: dict):
@@ -339,10 +339,11 @@ def load_scenario(source: str | Path) -> Scenario:
     (True, ['type-a', 'type-b', 'type-c'])
     """
     text, default_name = read_scenario_text(source)
-    return parse_scenario(text, default_name)
+    p = Path(str(source))
+    return parse_scenario(text, default_name, base=p.parent if (p.suffix == ".toml" or p.is_file()) else None)
 
 
-def parse_scenario(text: str, default_name: str = "scenario") -> Scenario:
+def parse_scenario(text: str, default_name: str = "scenario", base: str | Path | None = None) -> Scenario:
     """Parse and validate scenario TOML text.
 
     Parameters
@@ -351,6 +352,8 @@ def parse_scenario(text: str, default_name: str = "scenario") -> Scenario:
         The TOML text.
     default_name : str
         The scenario's name unless the text sets ``name``.
+    base : str or Path, optional
+        The folder that ``mat = "FILE.mat"`` paths are relative to (default: the working directory).
 
     Returns
     -------
@@ -361,7 +364,7 @@ def parse_scenario(text: str, default_name: str = "scenario") -> Scenario:
     ScenarioError, ModelError, NetworkError
         As :func:`load_scenario`.
     """
-    spec = ScenarioSpec.from_dict(parse_toml(text, "scenario"), default_name)
+    spec = ScenarioSpec.from_dict(resolve_mat_tables(parse_toml(text, "scenario"), base), default_name)
     return build_scenario(spec, text)
 
 

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._progress import as_callback
 from .._validate import as_float, as_int, as_vector, require_protocol, require_type
 from ..analysis import verdict
 from ..analysis.cascade import CascadeCertificate, hop_gain, rho_network
@@ -41,9 +42,18 @@ from .engines.base import check_state
 from .links import Links, aligned_tree, effective_jitter, error_floor, error_floor_by_depth
 from .result import SimulationResult
 
-__all__ = ["simulate", "initial_states", "default_record", "DEFAULT_RECORD_LIMIT", "LOOK_AHEAD_FACTOR"]
+__all__ = [
+    "simulate",
+    "initial_states",
+    "default_record",
+    "readable_subset",
+    "DEFAULT_RECORD_LIMIT",
+    "LOOK_AHEAD_FACTOR",
+]
 
 DEFAULT_RECORD_LIMIT = 50  #: "all" trajectories are recorded by default only up to this many agents
+AUTO_RECORD_AGENTS = 12  #: ``record="auto"`` on a larger network: this many agents (:func:`readable_subset`)
+AUTO_RECORD_FLOATS = 4_000_000  #: ``record="auto"`` keeps at most this many recorded state values (32 MB)
 #: A look-ahead continues a run by at most this many times its horizon T (so it at most doubles the work).
 LOOK_AHEAD_FACTOR = 1
 
@@ -94,7 +104,9 @@ def initial_states(tree: Tree, groups: list[Group], initial=None, seed=0, scale:
     return states
 
 
-def _record_indices(tree: Tree, record) -> np.ndarray:
+def _record_indices(tree: Tree, record, steps: int, n: int, resume: bool) -> np.ndarray:
+    if isinstance(record, str) and record == "auto":
+        return _auto_record(tree, steps, n, resume)
     if record == "all":
         return np.arange(tree.n_agents)
     if record is None:
@@ -278,15 +290,9 @@ def _make_result(tree, protocol, opt, inp: EngineInput, out: EngineOutput, j: _J
         max_error=out.max_error,
         reference=inp.reference,
         reference_output=yr,
-        tolerance=v.tolerance,
-        bound=v.bound,
-        synchronized=v.synchronized,
-        settling_step=v.settling_step,
-        transient_peak=v.transient_peak,
         simulate_seconds=secs,
         seed=opt.seed,
         protocol_kind=protocol.kind,
-        message=v.message,
         errors=out.errors,
         recorded_labels=tuple(tree.labels[i] for i in rec_idx),
         states=out.states,
@@ -297,7 +303,19 @@ def _make_result(tree, protocol, opt, inp: EngineInput, out: EngineOutput, j: _J
         horizon_info=j.horizon,
         rho_network=j.cascade.rho_network,
         prediction_source=j.prediction,
+        engine_state=out.state,
+        tree=tree,
+        model_index=_model_index(tree.n_agents, inp.groups),
+        model_names=tuple(g.agent.name for g in inp.groups),
     )
+
+
+def _model_index(N: int, groups: list[Group]) -> np.ndarray:
+    """The group (model) of every agent, internal order (what the tree panel colours by)."""
+    out = np.zeros(N, np.int32 if len(groups) > 1 else np.int8)
+    for gi, g in enumerate(groups):
+        out[g.index] = gi
+    return out
 
 
 def simulate(
@@ -311,10 +329,10 @@ def simulate(
     seed=0,
     history: str = "zero",
     tolerance: float = 1e-6,
-    record=None,
+    record="auto",
     record_errors: bool = False,
     initial_scale: float = 1.0,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Callable[[int, int], None] | bool | None = None,
     memory_limit: int | None = None,
     engine: str = "auto",
     links=None,
@@ -350,12 +368,13 @@ def simulate(
         Explicit agent states; the others are drawn N(0, initial_scale²) with ``seed``.
     history : {"zero", "initial"}
         What a not-yet-arrived value counts as: zero, or the sender's initial value.
-    record : None, "all" or sequence of labels
-        Whose state/output trajectories to keep (None: nobody; memory stays O(N)).
+    record : "auto", None, "all" or sequence of labels
+        Whose trajectories to keep. "auto": all up to 50 agents, else the root, the deepest and a
+        few between (:func:`readable_subset`, ≤ 32 MB; none when resuming); None: nobody.
     record_errors : bool
         Keep ‖e_i(k)‖ for all agents and steps ((T+1)·N floats).
-    progress : callable(k, T), optional
-        Called now and then during the run (the CLI draws a progress bar with it).
+    progress : callable(k, T) or True, optional
+        Called now and then; ``True``: a ``tqdm.auto`` bar (Jupyter or terminal; extra ``progress``).
     memory_limit : int, optional
         Bytes the run may use (default: the memory available now).
     engine : {"auto", "numpy", "compiled"}
@@ -384,6 +403,13 @@ def simulate(
     SimulationResult
         ``verdict.status`` is ``unstable`` whenever a certificate condition fails
         (ρ_network ≥ 1), whatever the errors at T.
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> sc = ds.load_scenario("paper-ex1-case1")  # its agent, tree and exosystem
+    >>> ds.simulate(ds.path_tree(5, delay=2), ds.design(sc.agent), sc.exosystem, steps=400).verdict.status
+    'synchronized'
     """
     _check_arguments(tree, protocol, exosystem, initial)
     args = dict(
@@ -395,6 +421,7 @@ def simulate(
             tree, protocol, exosystem, args, record, record_errors, progress, engine, keep_state, resume_from
         )
     opt = _check_options(steps, seed, history, tolerance)
+    progress = as_callback(progress, "steps")
     lk = None if links is None else Links.from_table(links)
     nominal = tree
     if lk is not None and lk.align:  # paired by send step: the links act as κ = κ̂ := max(κ, κ̂)
@@ -402,7 +429,7 @@ def simulate(
     groups = make_groups(tree, protocol, agents)
     hetero = protocol.heterogeneous
     _check_outputs(groups, exosystem, hetero)
-    rec_idx = _record_indices(tree, record)
+    rec_idx = _record_indices(tree, record, opt.steps, max(g.agent.n for g in groups), resume_from is not None)
     ideal = lk is None or lk.ideal
     _check_resume(resume_from, opt.steps, ideal, record_errors or rec_idx.size > 0, keep_state, tree, groups)
     spec = _memory_spec(tree, groups, opt.steps, record_errors, rec_idx.size, 0 if ideal else lk.hi, not ideal)
@@ -423,7 +450,6 @@ def simulate(
     if look_ahead and ideal and j.verdict.status == "not_settled":
         j = dataclasses.replace(j, verdict=_look_ahead(j.verdict, opt.steps, out, (tree, protocol, exosystem), args))
     res = _make_result(tree, protocol, opt, inp, out, j, secs, rec_idx, yr)
-    res.engine_state = out.state
     if lk is None:
         return res
     res = _with_links(res, lk, out, tree)
@@ -505,10 +531,10 @@ def _simulate_auto(tree, protocol, exosystem, args, record, record_errors, progr
         res = simulate(tree, protocol, exosystem, res.steps, **args, record=record, record_errors=record_errors,
                        engine=res.engine, keep_state=keep_state, look_ahead=False)  # fmt: skip
     elif not keep_state:
-        res.engine_state = None
+        res = dataclasses.replace(res, engine_state=None)
     if not res.verdict.decided:
-        res.message = f"{res.message} (steps = 'auto' stopped at its cap {cap})"
-        res.verdict = dataclasses.replace(res.verdict, message=res.message)
+        message = f"{res.message} (steps = 'auto' stopped at its cap {cap})"
+        res = dataclasses.replace(res, verdict=dataclasses.replace(res.verdict, message=message))
     res.extra["steps_auto"] = {"cap": int(cap), "segments": segments, "decided": res.verdict.decided}
     return res
 
@@ -605,15 +631,22 @@ def _with_links(res: SimulationResult, links: Links, out: EngineOutput, tree: Tr
     tm = _tail_max(out, res.steps)
     by_depth = None if tm is None else error_floor_by_depth(tm, tree.depths)
     worst = float(np.nanmax(best)) if np.any(np.isfinite(best)) else float("nan")
-    res.error_floor, res.best_lag_errors = floor, np.asarray(best)
-    res.extra.update(error_floor=_finite(floor), error_floor_by_depth=by_depth, best_lag_error=_finite(worst),
-                     path_delay_rule=links.path_delay_rule, links=links.to_dict())  # fmt: skip
+    extra = {
+        **res.extra,
+        "error_floor": _finite(floor),
+        "error_floor_by_depth": by_depth,
+        "best_lag_error": _finite(worst),
+        "path_delay_rule": links.path_delay_rule,
+        "links": links.to_dict(),
+    }
+    v = res.verdict
     if not links.ideal and not res.synchronized and np.isfinite(floor):
-        res.message = (
-            f"non-ideal links (jitter {list(links.jitter)}, loss {links.loss:g}): steady-state error floor "
-            f"{floor:.3g} (max over the last quarter), best-lag error at T {worst:.3g}, bound {res.bound:.3g}"
+        v = dataclasses.replace(
+            v,
+            message=f"non-ideal links (jitter {list(links.jitter)}, loss {links.loss:g}): steady-state error floor "
+            f"{floor:.3g} (max over the last quarter), best-lag error at T {worst:.3g}, bound {res.bound:.3g}",
         )
-    return res
+    return dataclasses.replace(res, error_floor=floor, best_lag_errors=np.asarray(best), extra=extra, verdict=v)
 
 
 def _finite(v: float) -> float | None:
@@ -626,3 +659,41 @@ def default_record(tree: Tree, limit: int = DEFAULT_RECORD_LIMIT) -> Sequence | 
         return "all"
     deepest = np.argsort(tree.path_delays)[-(limit - 1) :]
     return [tree.labels[0]] + [tree.labels[i] for i in deepest if i != 0]
+
+
+def readable_subset(path_delays: np.ndarray, count: int = AUTO_RECORD_AGENTS) -> np.ndarray:
+    """Internal indices of a few agents worth drawing: the root, the deepest, and some in between.
+
+    Half of ``count`` are the agents with the largest path delay κ_ir (the last to synchronize),
+    the rest spread evenly over the others ranked by κ_ir, the root (index 0) first.
+
+    Parameters
+    ----------
+    path_delays : ndarray (N,)
+        κ_ir of every agent, internal order.
+    count : int
+        How many to pick (all of them when N ≤ count).
+
+    Returns
+    -------
+    ndarray of int
+        Sorted internal indices.
+    """
+    N = len(path_delays)
+    if N <= count:
+        return np.arange(N)
+    order = np.argsort(path_delays, kind="stable")
+    deep = order[-(count // 2) :]
+    rest = order[: -(count // 2)]
+    spread = rest[np.linspace(0, rest.size - 1, count - deep.size).round().astype(int)]
+    return np.unique(np.concatenate([[0], spread, deep]))[:count]
+
+
+def _auto_record(tree: Tree, steps: int, n: int, resume: bool) -> np.ndarray:
+    """``record="auto"``: every agent up to :data:`DEFAULT_RECORD_LIMIT`, else :func:`readable_subset`,
+    as many as :data:`AUTO_RECORD_FLOATS` allows over T + 1 steps (none when continuing a run)."""
+    if resume:
+        return np.zeros(0, np.int64)
+    fit = AUTO_RECORD_FLOATS // max(1, (steps + 1) * max(n, 1))
+    idx = np.arange(tree.n_agents) if tree.n_agents <= DEFAULT_RECORD_LIMIT else readable_subset(tree.path_delays)
+    return idx[: min(idx.size, fit)].astype(np.int64)
