@@ -66,11 +66,20 @@ _parser = build_parser  # the name of delaysync 0.1
 def _scenario_commands(sub) -> None:
     r = sub.add_parser("run", help="simulate a scenario (file or built-in name)")
     r.add_argument("scenario", help="a scenario TOML file, or a built-in name (see 'delaysync examples')")
-    r.add_argument("--steps", type=int, help="horizon T (default: the scenario's steps)")
+    r.add_argument(
+        "--steps",
+        type=_steps_arg,
+        metavar="N|auto",
+        help="horizon T (default: the scenario's steps); 'auto': continue the run until the verdict is decided, "
+        "up to a cap derived from the certificate",
+    )
     r.add_argument("--seed", type=int, help="seed of the random initial states (default: the scenario's seed)")
     r.add_argument("--plot", metavar="FILE", help="write the figure (PNG, PDF, SVG)")
+    _dpi_option(r)
     r.add_argument("--json", action="store_true", help="print one JSON object")
-    r.add_argument("--out", metavar="FILE", help="write results (.npz), whole or not at all")
+    r.add_argument(
+        "--out", metavar="FILE", help="write results (.npz, .mat for MATLAB, .nc netCDF), whole or not at all"
+    )
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument(
         "--engine",
@@ -104,6 +113,10 @@ def _scenario_commands(sub) -> None:
     s.add_argument("name", help="a built-in scenario or sweep name")
 
 
+def _dpi_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--dpi", type=int, help="resolution of a raster --plot (default 200)")
+
+
 def _sweep_command(sub) -> None:
     w = sub.add_parser("sweep", help="run many random trials of one designed protocol (file or built-in name)")
     w.add_argument("sweep", help="a sweep TOML file, or a built-in name (sweep-homogeneous, sweep-heterogeneous)")
@@ -115,31 +128,35 @@ def _sweep_command(sub) -> None:
     w.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask distributed cluster")
     w.add_argument("--jobs", type=int, default=-1, help="joblib workers (default -1: all cores)")
     w.add_argument("--plot", metavar="FILE.png", help="write the sweep's figure")
+    _dpi_option(w)
     w.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     w.add_argument("--quiet", action="store_true", help="no progress line")
 
 
-def _progress_bar(enabled: bool):
+def _progress_bar(enabled: bool, desc: str = "steps"):
+    """A tqdm bar on stderr (extra ``progress``) when enabled; none without tqdm."""
     if not enabled:
         return None
-    state = {"t0": time.perf_counter(), "last": -1}
+    from ._progress import TqdmProgress
 
-    def cb(k, T):
-        pct = int(100 * k / max(T, 1))
-        if pct == state["last"]:
-            return
-        state["last"] = pct
-        bar = "#" * (pct // 4) + "-" * (25 - pct // 4)
-        sys.stderr.write(f"\r[{bar}] {pct:3d}% step {k}/{T} {time.perf_counter() - state['t0']:.1f}s")
-        if k >= T:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
-
-    return cb
+    try:
+        return TqdmProgress(desc)
+    except ImportError:
+        return None
 
 
 def _progress_enabled(quiet: bool) -> bool:
     return (not quiet) and sys.stderr.isatty() and not os.environ.get("CI")
+
+
+def _steps_arg(text: str):
+    """``--steps``: an integer or ``auto`` (argparse reports anything else, exit 2)."""
+    if text.strip() == "auto":
+        return "auto"
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer or 'auto'; got {text!r}") from None
 
 
 def _cli_int(value, option: str, low: int = 0) -> int | None:
@@ -161,16 +178,18 @@ def _as_dict(obj) -> dict:
 
 
 def cmd_run(args) -> int:
-    from .io.npz import run_arrays, write_npz_atomic
+    from .io.npz import check_run_output, write_run_file
     from .io.scenario import load_scenario
     from .simulation import default_record
 
-    _cli_int(args.steps, "--steps")
+    if args.steps != "auto":
+        _cli_int(args.steps, "--steps")
     _cli_int(args.seed, "--seed")
     if args.plot is not None:  # '' included: an empty name is an error, not "no figure"
         _check_plot_path(args.plot)
+    _cli_int(args.dpi, "--dpi", 1)
     if args.out is not None:
-        check_output_path(args.out, (".npz",), "--out")
+        check_run_output(args.out)
     sc = load_scenario(args.scenario)
     protocol = sc.design()
     _string_stability(sc, protocol)  # the up-front line (stderr) when the depth makes the design fragile
@@ -186,16 +205,18 @@ def cmd_run(args) -> int:
     )
     summary = _as_dict(res.summary())
     if args.out:
-        write_npz_atomic(args.out, **run_arrays(res, sc, protocol, summary))
+        write_run_file(args.out, res, sc, protocol, summary)
     if args.plot:
-        from .plotting import plot_result, save_figure
+        from .plotting import plot_result
 
-        save_figure(plot_result(res, sc.tree), args.plot)
+        plot_result(res, sc.tree, dpi=args.dpi, path=args.plot)
     if args.json:
         print(dumps_json(summary))
     else:
+        auto = res.extra.get("steps_auto")
+        how = "" if auto is None else f" (steps = auto, cap {auto['cap']})"
         print(
-            f"{sc.name}: {res.n_agents} agents, {res.steps} steps, protocol {res.protocol_kind} "
+            f"{sc.name}: {res.n_agents} agents, {res.steps} steps{how}, protocol {res.protocol_kind} "
             f"({res.engine} engine, {res.simulate_seconds:.3f} s)"
         )
         print(
@@ -212,7 +233,11 @@ def cmd_run(args) -> int:
 
 
 def _print_prediction(res) -> None:
-    """Predicted (from rho_network, the per-hop gain and the information horizon) vs observed."""
+    """Estimated (from rho_network, the per-hop gain and the information horizon) vs observed.
+
+    The settling step and transient peak printed are estimates, labelled so: neither is a theorem
+    (the documentation's verdict page gives their measured error).
+    """
     h, p = res.horizon_info, res.prediction
     if h is not None:
         print(
@@ -221,7 +246,7 @@ def _print_prediction(res) -> None:
         )
     if p is not None:
         print(
-            f"  predicted: settling step {p.settling_step}, transient peak <= {p.transient_bound:.3g} "
+            f"  estimated (not a bound): settling step ~ {p.settling_step}, transient peak ~ {p.transient_bound:.3g} "
             f"(initial error x hop gain^depth {p.depth}); observed: settling step {res.settling_step}, "
             f"transient peak {res.transient_peak:.3g}"
         )
@@ -520,15 +545,6 @@ def _cmd_rerun(args, sw, protocol) -> int:
     return EXIT_OK if row.synchronized else EXIT_NOT_SYNC
 
 
-def _sweep_progress(show: bool, t0: float):
-    def prog(done, total):
-        if show:
-            sys.stderr.write(f"\r{done}/{total} trials, {time.perf_counter() - t0:.0f} s")
-            sys.stderr.flush()
-
-    return prog
-
-
 def _print_sweep(sw, s: dict, amp, wall: float, out: str, plot: str | None) -> None:
     print(
         f"{sw.name}: {s['trials']} trials, {s['synchronized']} synchronized "
@@ -563,6 +579,7 @@ def cmd_sweep(args) -> int:
 
     if args.plot is not None:
         _check_plot_path(args.plot)
+    _cli_int(args.dpi, "--dpi", 1)
     if args.out is not None:
         check_output_path(args.out, (".csv",), "--out")
     if args.write_scenario is not None and args.rerun is None:
@@ -581,12 +598,10 @@ def cmd_sweep(args) -> int:
         resume=args.resume,
         jobs=args.jobs,
         scheduler=args.scheduler,
-        progress=_sweep_progress(show, t0),
+        progress=_progress_bar(show, "trials"),
         protocol=protocol,
     )
     wall = time.perf_counter() - t0
-    if show:
-        sys.stderr.write("\n")
     amp = hop_amplification(protocol, np.linspace(*sw.weight_range(), 6))
     summary = summarize(sw, rows, amp)
     ran = len(rows) - before
@@ -596,7 +611,8 @@ def cmd_sweep(args) -> int:
     if args.plot:
         from .plotting import plot_sweep
 
-        plot_sweep(rows, args.plot, amp, title=f"{sw.name}: {summary.synchronized}/{summary.trials} synchronized")
+        title = f"{sw.name}: {summary.synchronized}/{summary.trials} synchronized"
+        plot_sweep(rows, args.plot, amp, title=title, dpi=args.dpi)
         summary.run["plot"] = args.plot
     if args.json:
         print(dumps_json(summary))
@@ -637,7 +653,11 @@ def main(argv=None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
     args = build_parser().parse_args(argv)
     try:
-        return COMMANDS[args.command](args)
+        # every verdict is read from the numbers (a non-finite error is an overflow verdict, a
+        # non-finite certificate a failed one): numpy's floating-point warnings would only add
+        # stray lines with file paths to stderr (issue 17: generic entries of 1e100)
+        with np.errstate(all="ignore"):
+            return COMMANDS[args.command](args)
     except DelaysyncError as exc:
         sys.stderr.write(f"delaysync: error: {_one_line(exc)}\n")
         return EXIT_BAD_INPUT

@@ -18,10 +18,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._display import fmt, html_table, one_line
+from .._validate import require_protocol, require_type
 from ..closedloop import coefficients, make_groups
+from ..network import Tree
 from .cascade import CascadeCertificate, rho_network
 
-__all__ = ["Certificate", "certify", "DENSE_LIMIT"]
+__all__ = ["Certificate", "certify", "failed_conditions", "DENSE_LIMIT"]
 
 DENSE_LIMIT = 200  #: deprecated: the dense delay-free closed loop is no longer formed (``rho_network`` is exact)
 
@@ -53,6 +56,14 @@ class Certificate:
     See Also
     --------
     certify : makes it.
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> sc = ds.load_scenario("paper-ex1-case1")
+    >>> cert = ds.certify(sc.tree, sc.design())
+    >>> cert.conditions_met, round(cert.rho_network, 4)
+    (True, 0.6667)
     """
 
     design: object  #: the DesignCertificate of the protocol
@@ -85,6 +96,36 @@ class Certificate:
     @property
     def models(self) -> tuple:
         return self.design.models or ()
+
+    def _facts(self) -> list[tuple[str, object]]:
+        net = self.network
+        return [
+            ("conditions met", self.conditions_met),
+            ("ρ_network", self.rho_network),
+            ("ρ(A)", self.rho_A),
+            ("ρ(A − BK)", self.rho_A_minus_BK),
+            ("ρ(A − HC)", self.rho_A_minus_HC),
+            ("max |d̄_ii|·ρ(A)", self.max_dbar_ii_times_rho_A),
+            ("distinct local loops", self.distinct_local_loops),
+            ("agents", net.get("agents")),
+            ("depth", net.get("depth")),
+            ("max path delay", net.get("max_path_delay")),
+        ]
+
+    def __repr__(self) -> str:
+        net = self.network
+        return one_line(
+            "Certificate",
+            "conditions met" if self.conditions_met else "FAILED",
+            f"ρ_network {fmt(self.rho_network)}",
+            f"ρ(A − BK) {fmt(self.rho_A_minus_BK)}",
+            None if self.rho_A_minus_HC is None else f"ρ(A − HC) {fmt(self.rho_A_minus_HC)}",
+            f"{net.get('agents')} agents, depth {net.get('depth')}",
+        )
+
+    def _repr_html_(self) -> str:
+        title = "Certificate: " + ("all conditions of the theorem are met" if self.conditions_met else "FAILED")
+        return html_table(title, [(k, v) for k, v in self._facts() if v is not None])
 
     def to_dict(self) -> dict:
         out = self.design.to_dict()
@@ -125,12 +166,39 @@ class Certificate:
         return self.to_dict().keys()
 
 
-def _conditions_met(design, max_dbar_rho: float, rho_net: float) -> bool:
+def failed_conditions(design, max_dbar_rho: float, rho_net: float) -> list[str]:
+    """The certificate's conditions that fail, in words (empty when the theorem's conditions hold).
+
+    Parameters
+    ----------
+    design : DesignCertificate
+    max_dbar_rho : float
+        max_i |d̄_ii| · ρ(A).
+    rho_net : float
+        ρ_network.
+
+    Returns
+    -------
+    list of str
+        E.g. ``["rho_network = 1.05 >= 1"]``; NaN counts as failed.
+    """
     # a generic protocol (kind = "generic") has no K, H: its certificate is rho_network alone
-    ok = (design.rho_A_minus_BK or 0.0) < 1 and (design.rho_A_minus_HC or 0.0) < 1 and max_dbar_rho < 1 and rho_net < 1
+    checks = [
+        ("rho(A - BK)", design.rho_A_minus_BK, 1.0),
+        ("rho(A - HC)", design.rho_A_minus_HC, 1.0),
+        ("max_i |dbar_ii| rho(A)", max_dbar_rho, 1.0),
+        ("rho_network", rho_net, 1.0),
+    ]
     for m in design.models or ():
-        ok = ok and m.tf_deviation < 1e-6 and m.hidden_spectral_radius < 1
-    return bool(ok)
+        checks.append((f"model {m.model}: max |G - G_target|", m.tf_deviation, 1e-6))
+        checks.append((f"model {m.model}: hidden modes' spectral radius", m.hidden_spectral_radius, 1.0))
+    return [
+        f"{name} = {value:.6g} >= {limit:g}" for name, value, limit in checks if value is not None and not value < limit
+    ]
+
+
+def _conditions_met(design, max_dbar_rho: float, rho_net: float) -> bool:
+    return not failed_conditions(design, max_dbar_rho, rho_net)
 
 
 def certify(tree, protocol, agents=None, dense_limit: int | None = None) -> Certificate:
@@ -178,10 +246,12 @@ def certify(tree, protocol, agents=None, dense_limit: int | None = None) -> Cert
     """
     if dense_limit is not None:
         warnings.warn(
-            "certify(dense_limit=...) is deprecated and ignored: rho_network is exact for any N",
+            "certify(dense_limit=...) is deprecated and ignored (removed in 0.4): rho_network is exact for any N",
             DeprecationWarning,
             stacklevel=2,
         )
+    require_type(tree, Tree, "certify: tree")
+    require_protocol(protocol, "certify: protocol")
     design = protocol.design_certificate()
     dii = np.abs(1.0 - coefficients(tree))
     max_dii = float(np.max(dii))

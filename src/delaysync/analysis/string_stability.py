@@ -127,8 +127,29 @@ def hop_response(agent, controller, c: float, w) -> np.ndarray:
     w = np.asarray(w, dtype=float).reshape(-1)
     n = Mc.shape[0]
     z = np.exp(1j * w)
+    if n > SCHUR_MIN:
+        return _hop_response_schur(Mc, N, O, c, z)
     R = np.linalg.solve(z[:, None, None] * np.eye(n)[None] - Mc[None], np.broadcast_to(N, (w.size,) + N.shape))
     return c * np.einsum("ij,kjl->kil", O, R)
+
+
+#: Above this loop size :func:`hop_response` goes through one Schur form (O(n³ + points · n² · r))
+#: instead of a dense solve per frequency (O(points · n³): minutes for a 300-state controller).
+SCHUR_MIN = 64
+
+
+def _hop_response_schur(Mc, N, O, c: float, z: np.ndarray) -> np.ndarray:
+    """c O (zI − Mc)⁻¹ N from Mc = U T Uᴴ: one triangular solve per frequency (backward stable)."""
+    import scipy.linalg as sla
+
+    T, U = sla.schur(Mc, output="complex")
+    Nt, Ot = U.conj().T @ N, O @ U
+    work, d, diag = -T, np.diag_indices(T.shape[0]), np.diag(T).copy()
+    out = np.empty((z.size, O.shape[0], N.shape[1]), complex)
+    for k, zk in enumerate(z):
+        work[d] = zk - diag  # zI − T without forming it anew (O(n) per frequency)
+        out[k] = c * (Ot @ sla.solve_triangular(work, Nt, check_finite=False))
+    return out
 
 
 def hop_gain_curve(agent, controller, c: float, w) -> np.ndarray:

@@ -15,8 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._display import fmt, html_table, one_line
 from ..errors import ModelError
-from ..models import Agent, spectral_radius
+from ..models import Agent, signal_names, spectral_radius
 
 __all__ = ["GenericController", "DesignedProtocol", "DesignCertificate"]
 
@@ -80,14 +81,20 @@ class GenericController:
         """
         return {k: getattr(self, k).tolist() for k in ("Ac", "B1", "B2", "Bz", "Fc", "Hc")}
 
-    def to_statespace(self, dt: float | bool = True):
+    def to_statespace(self, dt: float | bool = True, name: str = "protocol"):
         """The protocol as a python-control ``StateSpace`` with inputs (ζ̄, ζ̂, z) and outputs (u, ξ).
+
+        The signals are named ``zeta_bar[i]``, ``zeta_hat[i]``, ``z[i]`` (inputs), ``u[i]``, ``xi[i]``
+        (outputs) and ``x_c[i]`` (states), so that ``control.interconnect`` connects the protocol
+        to :meth:`delaysync.Agent.to_statespace` (outputs ``y[i]``, ``z[i]``, input ``u[i]``) by name.
 
         Parameters
         ----------
         dt : float or True
             Sampling period; True (the default) is a discrete-time system with an unspecified
             period, as in the paper.
+        name : str
+            The system's name in python-control.
 
         Returns
         -------
@@ -105,7 +112,14 @@ class GenericController:
             raise ImportError("to_statespace needs python-control: pip install 'delaysync[control]'") from None
         Bc = np.hstack([self.B1, self.B2, self.Bz])
         Cc = np.vstack([self.Fc, self.Hc])
-        return control.ss(self.Ac, Bc, Cc, np.zeros((Cc.shape[0], Bc.shape[1])), dt)
+        names = {
+            "inputs": signal_names("zeta_bar", self.B1.shape[1])
+            + signal_names("zeta_hat", self.B2.shape[1])
+            + signal_names("z", self.Bz.shape[1]),
+            "outputs": signal_names("u", self.Fc.shape[0]) + signal_names("xi", self.Hc.shape[0]),
+            "states": signal_names("x_c", self.nc),
+        }
+        return control.ss(self.Ac, Bc, Cc, np.zeros((Cc.shape[0], Bc.shape[1])), dt, name=name, **names)
 
 
 @dataclass(frozen=True)
@@ -171,6 +185,14 @@ class DesignedProtocol:
     :class:`~delaysync.design.HeterogeneousProtocol`) are frozen dataclasses with fields
     ``kind``, ``K``, ``H``, ``method`` and ``info`` and implement :meth:`controllers`,
     :meth:`design_certificate` and :meth:`to_dict`.
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> from delaysync.examples import example1_agent
+    >>> protocol = ds.design(example1_agent())
+    >>> isinstance(protocol, ds.DesignedProtocol), sorted(protocol.to_dict())[:3]
+    (True, ['H', 'K', 'certificate'])
     """
 
     kind: str
@@ -249,6 +271,41 @@ class DesignedProtocol:
         dict
         """
         raise NotImplementedError
+
+    def _facts(self) -> list[tuple[str, object]]:
+        """What the ``repr`` and the notebook table show: kind, models, gains and the design certificate."""
+        pairs = self.controllers()
+        cert = self.design_certificate()
+        first = pairs[0][0]
+        rows = [("kind", self.kind), ("gains", self.method), ("models", len(pairs))]
+        if first is not None:
+            what = "n, m, p" if len(pairs) == 1 else "n, m, p (first model)"
+            rows.append((what, f"{first.n}, {first.m}, {first.p}"))
+        rows += [
+            ("controller order n_c", ", ".join(str(c.nc) for _, c in pairs)),
+            ("ρ(A)", cert.rho_A),
+            ("ρ(A − BK)", cert.rho_A_minus_BK),
+            ("ρ(A − HC)", cert.rho_A_minus_HC),
+        ]
+        return rows
+
+    def __repr__(self) -> str:
+        pairs = self.controllers()
+        a = pairs[0][0]
+        size = "" if a is None else f" (n={a.n}, m={a.m}, p={a.p}{', first' if len(pairs) > 1 else ''})"
+        cert = self.design_certificate()
+        return one_line(
+            type(self).__name__,
+            self.kind,
+            f"{len(pairs)} model{'s' if len(pairs) > 1 else ''}{size}",
+            f"n_c {', '.join(str(c.nc) for _, c in pairs)}",
+            f"gains {self.method}",
+            f"ρ(A − BK) {fmt(cert.rho_A_minus_BK)}",
+            None if cert.rho_A_minus_HC is None else f"ρ(A − HC) {fmt(cert.rho_A_minus_HC)}",
+        )
+
+    def _repr_html_(self) -> str:
+        return html_table(f"{type(self).__name__} ({self.kind})", self._facts())
 
     def to_json(self, **kw) -> str:
         """:meth:`to_dict` as JSON text.

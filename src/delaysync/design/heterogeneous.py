@@ -110,7 +110,7 @@ class ModelCheck:
         }
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class HeterogeneousProtocol(DesignedProtocol):
     """A designed Protocol 3: target model, gains K and H, one pre-compensator per model.
 
@@ -136,6 +136,13 @@ class HeterogeneousProtocol(DesignedProtocol):
     See Also
     --------
     design_heterogeneous : makes it.
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> protocol = ds.load_scenario("paper-ex2-case1").design()
+    >>> protocol.kind, len(protocol.models), protocol.heterogeneous
+    ('heterogeneous', 3, True)
     """
 
     target: Target
@@ -193,7 +200,9 @@ class HeterogeneousProtocol(DesignedProtocol):
     def verify(self) -> list[dict]:
         """Deprecated: :meth:`check_models` as a list of dicts."""
         warnings.warn(
-            "HeterogeneousProtocol.verify() is deprecated; use check_models()", DeprecationWarning, stacklevel=2
+            "HeterogeneousProtocol.verify() is deprecated and removed in 0.4; use check_models()",
+            DeprecationWarning,
+            stacklevel=2,
         )
         return [m.to_dict() for m in self.check_models()]
 

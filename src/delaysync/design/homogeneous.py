@@ -28,7 +28,7 @@ from .gains import gain_H, gain_K, gains_method
 __all__ = ["HomogeneousProtocol", "design", "full_state_controller", "partial_state_controller"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class HomogeneousProtocol(DesignedProtocol):
     """A designed homogeneous protocol (Protocol 1 or 2); ``Protocol`` is its deprecated old name.
 
@@ -49,6 +49,14 @@ class HomogeneousProtocol(DesignedProtocol):
     See Also
     --------
     design : makes it.
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> from delaysync.examples import example1_agent
+    >>> protocol = ds.design(example1_agent())  # C ≠ I: Protocol 2
+    >>> protocol.kind, protocol.K.shape, protocol.H.shape
+    ('partial-state', (1, 3), (3, 1))
     """
 
     kind: str

@@ -8,6 +8,7 @@ with every key, the file format's best reference).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,6 +20,7 @@ from ..models import Agent, Exosystem
 from ..network import Tree, generate
 from ..network.generators import MAX_AGENTS
 from ..simulation.links import Links
+from .matfile import resolve_mat_tables
 from .schema import NetworkSpec, ScenarioSpec
 from .toml import builtin_files, parse_toml, read_toml_source
 from .toml import builtin_text as _folder_text
@@ -116,7 +118,7 @@ class Scenario:
     protocol_options : dict
         The ``[protocol]`` table: ``kind`` and the design options of :func:`delaysync.design`
         or :func:`delaysync.design_heterogeneous`.
-    steps : int
+    steps : int or "auto"
         Horizon T of a run.
     seed : int or None
         Seed of the random initial states.
@@ -154,7 +156,7 @@ class Scenario:
     models: list[Agent] = field(default_factory=list)
     model_index: np.ndarray | None = None
     protocol_options: dict = field(default_factory=dict)
-    steps: int = 200
+    steps: int | str = 200
     seed: int | None = 0
     history: str = "zero"
     tolerance: float = 1e-6
@@ -204,9 +206,9 @@ class Scenario:
         self,
         protocol=None,
         *,
-        steps: int | None = None,
+        steps: int | str | None = None,
         seed=None,
-        record=None,
+        record="auto",
         record_errors=False,
         progress=None,
         memory_limit=None,
@@ -218,8 +220,9 @@ class Scenario:
         ----------
         protocol : HomogeneousProtocol or HeterogeneousProtocol, optional
             A designed protocol; default :meth:`design`.
-        steps : int, optional
-            Horizon T; default the scenario's ``steps``.
+        steps : int or "auto", optional
+            Horizon T; default the scenario's ``steps`` (``"auto"``: until the verdict is decided,
+            see :func:`delaysync.simulate`).
         seed : int, optional
             Seed of the initial states; default the scenario's ``seed``.
         record, record_errors, progress, memory_limit, engine
@@ -256,9 +259,7 @@ class Scenario:
             engine=engine,
             links=self.links,
         )
-        res.scenario_name = self.name
-        res.scenario_text = self.text
-        return res
+        return dataclasses.replace(res, scenario_name=self.name, scenario_text=self.text)
 
 
 def design_protocol(agent: Agent | None, models: list[Agent], exosystem: Exosystem, options: dict):
@@ -307,7 +308,9 @@ def _generic(agent: Agent | None, opts: dict):
 
     if agent is None:
         raise ScenarioError("protocol.kind: 'generic' needs a single [agent] (identical agents)")
-    return generic_protocol(agent, opts["Ac"], opts["B1"], opts["Fc"], opts["Hc"], opts.get("B2"), opts.get("Bz"))
+    return generic_protocol(
+        agent, Ac=opts["Ac"], B1=opts["B1"], B2=opts.get("B2"), Bz=opts.get("Bz"), Fc=opts["Fc"], Hc=opts["Hc"]
+    )
 
 
 def load_scenario(source: str | Path) -> Scenario:
@@ -336,10 +339,11 @@ def load_scenario(source: str | Path) -> Scenario:
     (True, ['type-a', 'type-b', 'type-c'])
     """
     text, default_name = read_scenario_text(source)
-    return parse_scenario(text, default_name)
+    p = Path(str(source))
+    return parse_scenario(text, default_name, base=p.parent if (p.suffix == ".toml" or p.is_file()) else None)
 
 
-def parse_scenario(text: str, default_name: str = "scenario") -> Scenario:
+def parse_scenario(text: str, default_name: str = "scenario", base: str | Path | None = None) -> Scenario:
     """Parse and validate scenario TOML text.
 
     Parameters
@@ -348,6 +352,8 @@ def parse_scenario(text: str, default_name: str = "scenario") -> Scenario:
         The TOML text.
     default_name : str
         The scenario's name unless the text sets ``name``.
+    base : str or Path, optional
+        The folder that ``mat = "FILE.mat"`` paths are relative to (default: the working directory).
 
     Returns
     -------
@@ -358,7 +364,7 @@ def parse_scenario(text: str, default_name: str = "scenario") -> Scenario:
     ScenarioError, ModelError, NetworkError
         As :func:`load_scenario`.
     """
-    spec = ScenarioSpec.from_dict(parse_toml(text, "scenario"), default_name)
+    spec = ScenarioSpec.from_dict(resolve_mat_tables(parse_toml(text, "scenario"), base), default_name)
     return build_scenario(spec, text)
 
 
@@ -381,7 +387,9 @@ def build_scenario(spec: ScenarioSpec, text: str = "") -> Scenario:
     models = [m.agent(f"models[{i}]") for i, m in enumerate(system.models)]
     exo = system.exosystem.build(agent)
     # a generated network is sized first: refuse before allocating
-    _precheck_memory(spec.network, spec.simulation.steps, agent, models)
+    # steps = "auto" continues from the state, whose memory does not grow with T: sized as a short run
+    steps = spec.simulation.steps
+    _precheck_memory(spec.network, 0 if steps == "auto" else steps, agent, models)
     tree = build_network(spec.network)
     model_index = None if agent is not None else assign_models(tree, [m.labels for m in system.models])
     sim = spec.simulation
@@ -441,11 +449,9 @@ def _precheck_memory(net: NetworkSpec, steps: int, agent, models) -> None:
     kaph = None if kap is None else _largest(net.table.get("protocol_delay"), kap)
     if kaph is None:
         return
-    from ..simulation import check_scenario_memory
+    from ..simulation.memory import check_system_memory
 
-    n = agent.n if agent is not None else max(m.n for m in models)
-    p = agent.p if agent is not None else models[0].p
-    check_scenario_memory(N, steps, n, p, kap, kaph)
+    check_system_memory(N, steps, agent, models, kap, kaph)
 
 
 def build_network(net: NetworkSpec) -> Tree:

@@ -41,10 +41,17 @@ def _draw_weights(spec, size: int, rng: np.random.Generator) -> np.ndarray:
     return np.full(size, check_weight(spec, "network.weight"))
 
 
+def _rng(seed) -> np.random.Generator:
+    """numpy's generator for ``seed`` (None, an integer ≥ 0, a SeedSequence, a Generator); else an error."""
+    if seed is None or isinstance(seed, (np.random.Generator, np.random.SeedSequence)):
+        return np.random.default_rng(seed)
+    return np.random.default_rng(as_int(seed, "seed", low=0, error=NetworkError))
+
+
 def _finish(parent: np.ndarray, delay, protocol_delay, root_delay, weight, seed) -> Tree:
     """Draw κ, then κ̂ (unless copied), then the weights, in that order from one stream."""
     N = parent.size
-    rng = np.random.default_rng(seed)
+    rng = _rng(seed)
     kappa = np.zeros(N, np.int64)
     kappa[1:] = _draw_delays(delay, N - 1, rng, "delay")
     if protocol_delay is None:
@@ -104,7 +111,7 @@ def random_tree(n: int, *, delay=0, protocol_delay=None, root_delay: int = 0, we
     (1000, 14, 10)
     """
     n = _check_n(n)
-    rng = np.random.default_rng(seed)
+    rng = _rng(seed)
     parent = np.empty(n, np.int64)
     parent[0] = EXOSYSTEM
     if n > 1:
@@ -180,6 +187,12 @@ def star_tree(n: int, *, delay=0, protocol_delay=None, root_delay: int = 0, weig
     NetworkError
         If n < 1, a delay is not an integer ≥ 0, a weight is not positive, or a range is
         not ``[min, max]`` with min ≤ max.
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> ds.star_tree(4, delay=2).path_delays  # κ_ir: the root hears the exosystem without delay
+    array([0, 2, 2, 2])
     """
     n = _check_n(n)
     parent = np.zeros(n, np.int64)
@@ -256,6 +269,13 @@ def generate(generator: str, agents: int, **kw) -> Tree:
     ------
     NetworkError
         For an unknown generator name, or whatever the generator refuses.
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> tree = ds.generate("kary", 7, branching=2)  # as [network] generator = "kary" writes it
+    >>> tree.n_agents, tree.depth
+    (7, 2)
     """
     try:
         fn = GENERATORS[generator]

@@ -6,22 +6,31 @@ Delayed signals come from ring buffers of length max(κ)+1 and max(κ̂)+1, so m
 O(N · max delay), never O(N · T) unless trajectories are asked for. :func:`simulate` checks the
 options, pairs agents with their controllers, picks an engine from the registry within the
 memory available, runs it and judges the run (:func:`delaysync.analysis.verdict`) against the
-network's information horizon and ρ_network, so that no longer run can overturn the verdict.
+network's information horizon and ρ_network, so that no longer run can overturn the verdict:
+``unstable`` whenever a certificate condition fails (ρ_network ≥ 1), and, when the bound holds at
+T but not yet for a whole settling window, a look-ahead continuation decides it (at most T more
+steps). ``steps="auto"`` continues the run from its state until the verdict is decided, up to a
+cap derived from the certificate (:func:`delaysync.analysis.horizon.auto_cap`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import math
 import time
-from collections.abc import Callable, Sequence
+import warnings
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from .._validate import as_float, as_int, as_vector
+from .._progress import as_callback
+from .._validate import as_float, as_int, as_vector, require_protocol, require_type
 from ..analysis import verdict
 from ..analysis.cascade import CascadeCertificate, hop_gain, rho_network
-from ..analysis.horizon import HorizonInfo, Prediction, information_horizon, predict
+from ..analysis.certificate import failed_conditions
+from ..analysis.horizon import WINDOW_MIN, HorizonInfo, Prediction, auto_cap, information_horizon, predict
 from ..analysis.string_stability import network_floor
 from ..closedloop import Group, make_groups
 from ..errors import DelaysyncError, ModelError
@@ -29,12 +38,24 @@ from ..models import Exosystem
 from ..network import Tree
 from . import engines, memory
 from .engines import EngineInput, EngineOutput, compiled_memory
-from .links import Links, error_floor
+from .engines.base import check_state
+from .links import Links, aligned_tree, effective_jitter, error_floor, error_floor_by_depth
 from .result import SimulationResult
 
-__all__ = ["simulate", "initial_states", "default_record", "DEFAULT_RECORD_LIMIT"]
+__all__ = [
+    "simulate",
+    "initial_states",
+    "default_record",
+    "readable_subset",
+    "DEFAULT_RECORD_LIMIT",
+    "LOOK_AHEAD_FACTOR",
+]
 
 DEFAULT_RECORD_LIMIT = 50  #: "all" trajectories are recorded by default only up to this many agents
+AUTO_RECORD_AGENTS = 12  #: ``record="auto"`` on a larger network: this many agents (:func:`readable_subset`)
+AUTO_RECORD_FLOATS = 4_000_000  #: ``record="auto"`` keeps at most this many recorded state values (32 MB)
+#: A look-ahead continues a run by at most this many times its horizon T (so it at most doubles the work).
+LOOK_AHEAD_FACTOR = 1
 
 
 @dataclass(frozen=True)
@@ -83,7 +104,9 @@ def initial_states(tree: Tree, groups: list[Group], initial=None, seed=0, scale:
     return states
 
 
-def _record_indices(tree: Tree, record) -> np.ndarray:
+def _record_indices(tree: Tree, record, steps: int, n: int, resume: bool) -> np.ndarray:
+    if isinstance(record, str) and record == "auto":
+        return _auto_record(tree, steps, n, resume)
     if record == "all":
         return np.arange(tree.n_agents)
     if record is None:
@@ -114,7 +137,12 @@ def _memory_spec(
     )
 
 
-def _choose_engine(engine: str, spec, limit: int, state=None) -> tuple[str, dict]:
+#: engine="auto" with jittered links: the numpy engine scans the window every step for every link,
+#: (T + 1)·min(hi, T) vectorised steps (≈ 20 µs each); beyond this many the compiled engine is faster.
+AUTO_MIN_JITTER_STEPS = 50_000
+
+
+def _choose_engine(engine: str, spec, limit: int, state=None, jitter_steps: int = 0) -> tuple[str, dict]:
     """The engine to run within ``limit`` bytes, and the estimates; numba is looked for only if needed.
 
     A continued run (``state``) takes the engine of the run it continues (engines differ in the last bit).
@@ -133,7 +161,7 @@ def _choose_engine(engine: str, spec, limit: int, state=None) -> tuple[str, dict
         # to amortise once they are loaded in this process, a sweep's later trials)
         loaded = engines.compiled_loaded()
         least = engines.AUTO_MIN_AGENT_STEPS_LOADED if loaded else engines.AUTO_MIN_AGENT_STEPS
-        big = spec.N * (spec.steps + 1) >= least
+        big = spec.N * (spec.steps + 1) >= least or jitter_steps >= AUTO_MIN_JITTER_STEPS
         engine = "compiled" if (big or need["numpy"] > limit) and engines.compiled_available() else "numpy"
         if engine == "compiled" and need["compiled"] > limit and need["numpy"] <= limit:
             engine = "numpy"
@@ -203,14 +231,51 @@ def _prediction(groups, cascade, horizon: HorizonInfo, max_error: np.ndarray, bo
     return predict(rho, horizon.depth, horizon.horizon, bound, e0, gain, horizon.max_path_delay)
 
 
-def _judge(tree: Tree, groups: list[Group], out: EngineOutput, reference: np.ndarray, tolerance: float) -> _Judged:
-    """The verdict against the information horizon and the settling window from ρ_network."""
+def _design_checks(protocol):
+    """The design certificate of ``protocol`` (computed once per protocol object: a sweep reuses one)."""
+    cached = getattr(protocol, "_delaysync_design_certificate", None)
+    if cached is not None:
+        return cached
+    cert = protocol.design_certificate() if hasattr(protocol, "design_certificate") else None
+    try:
+        object.__setattr__(protocol, "_delaysync_design_certificate", cert)
+    except (AttributeError, TypeError):  # pragma: no cover - a protocol with __slots__
+        pass
+    return cert
+
+
+def _stability(tree: Tree, protocol, cascade: CascadeCertificate) -> tuple[bool, str | None]:
+    """Whether every certificate condition holds on this network, and which fail (``delaysync check``'s)."""
+    failed = [] if cascade.rho_network < 1.0 else [f"rho_network = {cascade.rho_network:.6g} >= 1"]
+    design = _design_checks(protocol)
+    if design is not None:
+        dbar = float(np.max(np.abs(1.0 - np.asarray(tree.coefficients, dtype=float))))
+        failed = failed_conditions(design, dbar * design.rho_A, cascade.rho_network)
+    if not failed:
+        return True, None
+    worst = f"agent {cascade.worst_agent}'s local loop, c = {cascade.worst_coefficient:.4g}"
+    return False, "; ".join(failed) + (f"; {worst}" if cascade.rho_network >= 1.0 else "")
+
+
+def _judge(tree: Tree, groups: list[Group], out: EngineOutput, reference: np.ndarray, tolerance: float, protocol=None):
+    """The verdict against the certificate, the information horizon and the settling window from ρ_network."""
     hinfo = information_horizon(tree)
     cascade = rho_network(tree, groups)
-    v = verdict(
-        out.errors_final, out.max_error, reference, tolerance, tree.path_delays, horizon=hinfo, rho=cascade.rho_network
+    stable, reason = (cascade.rho_network < 1.0, None) if protocol is None else _stability(tree, protocol, cascade)
+    rho = cascade.rho_network
+    kw = dict(horizon=hinfo, rho=rho, stable=stable, reason=reason)
+    v = verdict(out.errors_final, out.max_error, reference, tolerance, tree.path_delays, **kw)
+    pred = functools.lru_cache(maxsize=1)(
+        functools.partial(_prediction, groups, cascade, hinfo, out.max_error, v.bound)
     )
-    return _Judged(v, hinfo, cascade, functools.partial(_prediction, groups, cascade, hinfo, out.max_error, v.bound))
+    if not v.decided and 0.0 < rho < 1.0:
+        p = pred()  # the hint needs the certificate's estimate of a transient not yet seen
+        if p is not None:
+            v = verdict(
+                out.errors_final, out.max_error, reference, tolerance, tree.path_delays,
+                peak_estimate=p.transient_bound, **kw,
+            )  # fmt: skip
+    return _Judged(v, hinfo, cascade, pred)
 
 
 def _make_result(tree, protocol, opt, inp: EngineInput, out: EngineOutput, j: _Judged, secs, rec_idx, yr):
@@ -225,15 +290,9 @@ def _make_result(tree, protocol, opt, inp: EngineInput, out: EngineOutput, j: _J
         max_error=out.max_error,
         reference=inp.reference,
         reference_output=yr,
-        tolerance=v.tolerance,
-        bound=v.bound,
-        synchronized=v.synchronized,
-        settling_step=v.settling_step,
-        transient_peak=v.transient_peak,
         simulate_seconds=secs,
         seed=opt.seed,
         protocol_kind=protocol.kind,
-        message=v.message,
         errors=out.errors,
         recorded_labels=tuple(tree.labels[i] for i in rec_idx),
         states=out.states,
@@ -244,7 +303,19 @@ def _make_result(tree, protocol, opt, inp: EngineInput, out: EngineOutput, j: _J
         horizon_info=j.horizon,
         rho_network=j.cascade.rho_network,
         prediction_source=j.prediction,
+        engine_state=out.state,
+        tree=tree,
+        model_index=_model_index(tree.n_agents, inp.groups),
+        model_names=tuple(g.agent.name for g in inp.groups),
     )
+
+
+def _model_index(N: int, groups: list[Group]) -> np.ndarray:
+    """The group (model) of every agent, internal order (what the tree panel colours by)."""
+    out = np.zeros(N, np.int32 if len(groups) > 1 else np.int8)
+    for gi, g in enumerate(groups):
+        out[g.index] = gi
+    return out
 
 
 def simulate(
@@ -258,17 +329,18 @@ def simulate(
     seed=0,
     history: str = "zero",
     tolerance: float = 1e-6,
-    record=None,
+    record="auto",
     record_errors: bool = False,
     initial_scale: float = 1.0,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Callable[[int, int], None] | bool | None = None,
     memory_limit: int | None = None,
     engine: str = "auto",
     links=None,
     keep_state: bool = False,
     resume_from=None,
+    look_ahead: bool = True,
 ) -> SimulationResult:
-    """Simulate the delayed closed loop for ``steps`` steps.
+    """Simulate the delayed closed loop for ``steps`` steps (or until its verdict is decided).
 
     Parameters
     ----------
@@ -278,26 +350,39 @@ def simulate(
         Designed beforehand from the agent models alone.
     exosystem : Exosystem
         The reference generator (homogeneous: the agents' own A and C, paper eq. (5)).
-    steps : int
-        Horizon T; k = 0 .. T.
+    steps : int or "auto"
+        Horizon T; k = 0 .. T. ``"auto"``: run until the verdict is decided (synchronized,
+        round-off, unstable or overflow; :attr:`Verdict.decided`), continuing the run from its
+        state (``keep_state``/``resume_from``, bit for bit one run) from the shortest horizon that
+        could decide, max(H, max κ_ir) + max(10, depth + 1), towards the verdict's
+        ``steps_needed``, but never past the cap :func:`~delaysync.analysis.horizon.auto_cap`:
+        max(H, max κ_ir) + 4 · (k + w), with k the steps a Jordan chain of order depth needs to
+        decay at the rate ρ_network from the transient peak (the larger of the one seen and the
+        certificate's estimate initial error · hop_gain^depth) to the bound, and w the settling
+        window at that peak; at most 10⁷ steps. ``result.steps`` is the horizon reached and
+        ``result.extra["steps_auto"]`` holds the cap. Ideal links only. With recordings the run
+        is made once more from k = 0 to that horizon, recording.
     agents : optional
         Heterogeneous: mapping label → Agent, or (models, model_index per internal agent).
     initial : mapping label → state, optional
         Explicit agent states; the others are drawn N(0, initial_scale²) with ``seed``.
     history : {"zero", "initial"}
         What a not-yet-arrived value counts as: zero, or the sender's initial value.
-    record : None, "all" or sequence of labels
-        Whose state/output trajectories to keep (None: nobody; memory stays O(N)).
+    record : "auto", None, "all" or sequence of labels
+        Whose trajectories to keep. "auto": all up to 50 agents, else the root, the deepest and a
+        few between (:func:`readable_subset`, ≤ 32 MB; none when resuming); None: nobody.
     record_errors : bool
         Keep ‖e_i(k)‖ for all agents and steps ((T+1)·N floats).
-    progress : callable(k, T), optional
-        Called now and then during the run (the CLI draws a progress bar with it).
+    progress : callable(k, T) or True, optional
+        Called now and then; ``True``: a ``tqdm.auto`` bar (Jupyter or terminal; extra ``progress``).
     memory_limit : int, optional
         Bytes the run may use (default: the memory available now).
     engine : {"auto", "numpy", "compiled"}
     links : Links or dict, optional
-        Non-ideal links (jitter, loss; :mod:`delaysync.simulation.links`): adds ``error_floor`` and
-        ``best_lag_error``. Zero jitter and loss run the ideal path, bitwise.
+        Non-ideal links (jitter, loss, ``packets``, ``align``; :mod:`delaysync.simulation.links`):
+        adds ``error_floor``, ``error_floor_by_depth``, ``best_lag_error`` and ``path_delay_rule``.
+        Zero jitter and loss run the ideal path, bitwise; ``align`` runs on the aligned tree
+        (κ = κ̂ := max(κ, κ̂), path delays κ_1r + Σ max(κ, κ̂)), whose path delays the result has.
     keep_state : bool
         Keep the engine's state at T in ``result.engine_state`` (O(N · max delay) memory), so that
         a longer horizon can continue from it instead of starting again from k = 0.
@@ -306,34 +391,151 @@ def simulate(
         history with a shorter horizon: this run continues it from its last step to ``steps``, with
         the same engine, and gives bit for bit what one run to ``steps`` gives (initial states are
         the state's; recordings are refused, they would cover only the continued steps).
+    look_ahead : bool
+        When the bound holds at T, T is past the information horizon, but the bound has not yet
+        held for the whole settling window (the verdict would be ``not_settled``), continue the
+        run (from its state with ``keep_state``, else once more from k = 0, without recordings) to
+        max(s, H) + window — at most T more steps — and give the verdict that decides: the
+        reported horizon, errors and recordings stay those of T. False: judge [0, T] alone.
+
+    Returns
+    -------
+    SimulationResult
+        ``verdict.status`` is ``unstable`` whenever a certificate condition fails
+        (ρ_network ≥ 1), whatever the errors at T.
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> sc = ds.load_scenario("paper-ex1-case1")  # its agent, tree and exosystem
+    >>> ds.simulate(ds.path_tree(5, delay=2), ds.design(sc.agent), sc.exosystem, steps=400).verdict.status
+    'synchronized'
     """
+    _check_arguments(tree, protocol, exosystem, initial)
+    args = dict(
+        agents=agents, initial=initial, seed=seed, history=history, tolerance=tolerance, initial_scale=initial_scale,
+        memory_limit=memory_limit, links=links,
+    )  # fmt: skip
+    if isinstance(steps, str) and steps == "auto":
+        return _simulate_auto(
+            tree, protocol, exosystem, args, record, record_errors, progress, engine, keep_state, resume_from
+        )
     opt = _check_options(steps, seed, history, tolerance)
+    progress = as_callback(progress, "steps")
     lk = None if links is None else Links.from_table(links)
+    nominal = tree
+    if lk is not None and lk.align:  # paired by send step: the links act as κ = κ̂ := max(κ, κ̂)
+        tree = aligned_tree(tree)
     groups = make_groups(tree, protocol, agents)
     hetero = protocol.heterogeneous
     _check_outputs(groups, exosystem, hetero)
-    rec_idx = _record_indices(tree, record)
+    rec_idx = _record_indices(tree, record, opt.steps, max(g.agent.n for g in groups), resume_from is not None)
     ideal = lk is None or lk.ideal
-    _check_resume(resume_from, opt.steps, ideal, record_errors or rec_idx.size > 0, keep_state)
+    _check_resume(resume_from, opt.steps, ideal, record_errors or rec_idx.size > 0, keep_state, tree, groups)
     spec = _memory_spec(tree, groups, opt.steps, record_errors, rec_idx.size, 0 if ideal else lk.hi, not ideal)
     limit = memory.available_memory() if memory_limit is None else memory_limit
-    name, need = _choose_engine(engine, spec, limit, resume_from)
+    jit = 0 if ideal else (opt.steps + 1) * effective_jitter(lk, opt.steps)
+    name, need = _choose_engine(engine, spec, limit, resume_from, jit)
     X0 = initial_states(tree, groups, initial, opt.seed, initial_scale) if resume_from is None else None
     xr, yr = _reference(exosystem, opt.steps)
     inp = EngineInput(
         tree, groups, X0, xr, yr, opt.steps, hetero, opt.history, rec_idx, record_errors, progress, lk,
-        resume_from, bool(keep_state),
+        resume_from, bool(keep_state), None if lk is None else -(-3 * opt.steps // 4),
+        nominal if lk is not None and lk.align else None,
     )  # fmt: skip
     t0 = time.perf_counter()
     out = _run_engine(name, engine, inp, spec, need, limit)
     secs = time.perf_counter() - t0 - out.setup_seconds  # allocating the engine's buffers is start-up
-    j = _judge(tree, groups, out, inp.reference, opt.tolerance)
+    j = _judge(tree, groups, out, inp.reference, opt.tolerance, protocol)
+    if look_ahead and ideal and j.verdict.status == "not_settled":
+        j = dataclasses.replace(j, verdict=_look_ahead(j.verdict, opt.steps, out, (tree, protocol, exosystem), args))
     res = _make_result(tree, protocol, opt, inp, out, j, secs, rec_idx, yr)
-    res.engine_state = out.state
     if lk is None:
         return res
-    res = _with_links(res, lk, out)
+    res = _with_links(res, lk, out, tree)
     res.extra["predicted_error_floor"] = _finite(_predicted_floor(tree, groups, lk, xr, yr, opt.steps, hetero))
+    return res
+
+
+def _look_ahead(v, T: int, out: EngineOutput, system: tuple, args: dict):
+    """Decide a ``not_settled`` verdict at T by continuing the run to max(s, H) + window (≤ 2T).
+
+    The continuation gives bit for bit the errors of one longer run; its verdict on [0, T_L] is
+    the one no longer run overturns, and the bound's holding on [T, T_L] is checked, not assumed.
+    """
+    target = int(v.steps_needed)
+    if target - T > LOOK_AHEAD_FACTOR * max(T, 1):
+        return v
+    try:
+        ext = simulate(
+            *system, target, **args, engine=out.engine, resume_from=out.state, look_ahead=False
+        )  # fmt: skip
+    except DelaysyncError:  # e.g. the longer run does not fit in memory now: the verdict stays undecided
+        return v
+    lv = ext.verdict
+    if lv.status == "synchronized":
+        return dataclasses.replace(
+            lv,
+            message=(
+                f"{lv.message} (checked by continuing the run to k = {target}: the bound held "
+                f"{lv.window} steps after max(s, H) = {target - lv.window})"
+            ),
+        )
+    broke = np.flatnonzero(~(ext.max_error[T + 1 :] <= v.bound))
+    at = f" but not at k = {T + 1 + int(broke[0])}" if broke.size else ""
+    steps = max(target + 1, lv.steps_needed or 0)
+    return dataclasses.replace(
+        v,
+        steps_needed=steps,
+        message=f"not synchronized yet: the bound holds at T = {T}{at} (checked by continuing the run); "
+        f"run at least {steps} steps",
+    )
+
+
+def _auto_cap_of(res: SimulationResult) -> int:
+    """:func:`auto_cap` from a result: its horizon, ρ_network and the larger of its peak and the estimate."""
+    h, p = res.horizon_info, res.prediction
+    peak = res.transient_peak if np.isfinite(res.transient_peak) else 0.0
+    if p is not None and np.isfinite(p.transient_bound):
+        peak = max(peak, p.transient_bound)
+    return auto_cap(h.horizon, h.max_path_delay, h.depth, res.rho_network, res.bound, peak)
+
+
+def _simulate_auto(tree, protocol, exosystem, args, record, record_errors, progress, engine, keep_state, resume_from):
+    """``simulate(steps="auto")``: continue from the state until the verdict is decided or the cap is reached."""
+    lk = None if args["links"] is None else Links.from_table(args["links"])
+    if lk is not None and not lk.ideal:
+        raise DelaysyncError(
+            "simulation.steps = 'auto' needs ideal links: on non-ideal links the result is an error floor, "
+            "which no horizon decides; give an integer number of steps"
+        )
+    if resume_from is not None:
+        raise DelaysyncError("resume_from: give an integer simulation.steps to continue a run, not 'auto'")
+    if not isinstance(tree, Tree):
+        raise DelaysyncError(f"tree must be a delaysync Tree; got {type(tree).__name__}")
+    h = information_horizon(tree)
+    T = max(h.horizon, h.max_path_delay) + max(WINDOW_MIN, h.depth + 1)
+    res = simulate(tree, protocol, exosystem, T, **args, progress=progress, engine=engine, keep_state=True,
+                   look_ahead=False)  # fmt: skip
+    cap, segments = _auto_cap_of(res), 1
+    while not res.verdict.decided and res.steps < cap:
+        want = res.verdict.steps_needed or 0
+        stride = max(res.settling_window, math.ceil(res.steps / 2))
+        nxt = min(cap, want if want > res.steps else res.steps + stride, res.steps + stride)
+        nxt = max(nxt, res.steps + 1)
+        res = simulate(tree, protocol, exosystem, nxt, **args, progress=progress, engine=res.engine, keep_state=True,
+                       resume_from=res.engine_state, look_ahead=False)  # fmt: skip
+        segments += 1
+        cap = max(cap, _auto_cap_of(res))
+    if record is not None or record_errors:  # continuations record nothing: one more run, recording
+        res = simulate(tree, protocol, exosystem, res.steps, **args, record=record, record_errors=record_errors,
+                       engine=res.engine, keep_state=keep_state, look_ahead=False)  # fmt: skip
+    elif not keep_state:
+        res = dataclasses.replace(res, engine_state=None)
+    if not res.verdict.decided:
+        message = f"{res.message} (steps = 'auto' stopped at its cap {cap})"
+        res = dataclasses.replace(res, verdict=dataclasses.replace(res.verdict, message=message))
+    res.extra["steps_auto"] = {"cap": int(cap), "segments": segments, "decided": res.verdict.decided}
     return res
 
 
@@ -377,37 +579,74 @@ def _reference(exosystem: Exosystem, steps: int) -> tuple[np.ndarray, np.ndarray
     return have[0][: steps + 1].copy(), have[1][: steps + 1].copy()
 
 
-def _check_resume(state, steps: int, ideal: bool, records: bool, keep: bool) -> None:
-    """Refuse what a continuation cannot do: another horizon order, links, recordings."""
+def _check_arguments(tree, protocol, exosystem, initial) -> None:
+    """The API boundary: the objects ``simulate`` is given, refused with a TypeError naming the argument."""
+    require_type(tree, Tree, "simulate: tree", " (delaysync.Tree.from_parents, a generator, a scenario's tree)")
+    require_protocol(protocol, "simulate: protocol")
+    require_type(exosystem, Exosystem, "simulate: exosystem")
+    if initial is not None and not isinstance(initial, Mapping):
+        raise TypeError(f"simulate: initial must be a mapping label → state vector; got {type(initial).__name__}")
+
+
+def _check_resume(state, steps: int, ideal: bool, records: bool, keep: bool, tree=None, groups=None) -> None:
+    """Refuse what a continuation cannot do: another horizon order, links, recordings, a mutated state."""
     if (keep or state is not None) and not ideal:
         raise DelaysyncError("keep_state/resume_from: continuing a run is for ideal links only")
     if state is None:
         return
     if not isinstance(state, engines.EngineState):
         raise DelaysyncError(f"resume_from must be a result's engine_state; got {type(state).__name__}")
+    if tree is not None:
+        N = tree.n_agents
+        kids = np.bincount(tree.parent[1:], minlength=N) if N > 1 else np.zeros(N, np.int64)
+        g0 = groups[0]
+        width = max(g.agent.n + g.controller.nc for g in groups)
+        check_state(state, N, np.flatnonzero(kids), g0.agent.p + g0.controller.n_shared, width, engines.ENGINES)
     if not state.step < steps:
         raise DelaysyncError(f"resume_from: simulation.steps ({steps}) must exceed the state's step ({state.step})")
     if records:
         raise DelaysyncError("resume_from: recordings (record, record_errors) would cover only the continued steps")
 
 
-def _with_links(res: SimulationResult, links: Links, out: EngineOutput) -> SimulationResult:
-    """Add ``error_floor``, ``best_lag_error`` (the max over agents at T) and the links table to the result.
+def _tail_max(out: EngineOutput, steps: int) -> np.ndarray | None:
+    """Per agent, max over k ≥ ⌈3T/4⌉ of ‖e_i(k)‖: from the engine, else from recorded errors (else None)."""
+    tm = out.extra.pop("tail_max", None)
+    if tm is None and out.errors is not None:
+        tail = out.errors[-(-3 * steps // 4) :]
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns: no error in the window
+            tm = np.nanmax(tail, axis=0) if tail.size else None
+    return tm
+
+
+def _with_links(res: SimulationResult, links: Links, out: EngineOutput, tree: Tree) -> SimulationResult:
+    """Add ``error_floor``, ``error_floor_by_depth``, ``best_lag_error`` (the max over agents at T),
+    ``path_delay_rule`` and the links table to the result.
 
     On non-ideal links an unsynchronized run's message gives the floor rather than a plain "not synchronized".
     """
     best = out.extra.pop("best_lag_errors", None)
     best = res.errors_final if best is None else best  # ideal links: the window is the nominal lag alone
     floor = error_floor(res.max_error)
+    tm = _tail_max(out, res.steps)
+    by_depth = None if tm is None else error_floor_by_depth(tm, tree.depths)
     worst = float(np.nanmax(best)) if np.any(np.isfinite(best)) else float("nan")
-    res.error_floor, res.best_lag_errors = floor, np.asarray(best)
-    res.extra.update(error_floor=_finite(floor), best_lag_error=_finite(worst), links=links.to_dict())
+    extra = {
+        **res.extra,
+        "error_floor": _finite(floor),
+        "error_floor_by_depth": by_depth,
+        "best_lag_error": _finite(worst),
+        "path_delay_rule": links.path_delay_rule,
+        "links": links.to_dict(),
+    }
+    v = res.verdict
     if not links.ideal and not res.synchronized and np.isfinite(floor):
-        res.message = (
-            f"non-ideal links (jitter {list(links.jitter)}, loss {links.loss:g}): steady-state error floor "
-            f"{floor:.3g} (max over the last quarter), best-lag error at T {worst:.3g}, bound {res.bound:.3g}"
+        v = dataclasses.replace(
+            v,
+            message=f"non-ideal links (jitter {list(links.jitter)}, loss {links.loss:g}): steady-state error floor "
+            f"{floor:.3g} (max over the last quarter), best-lag error at T {worst:.3g}, bound {res.bound:.3g}",
         )
-    return res
+    return dataclasses.replace(res, error_floor=floor, best_lag_errors=np.asarray(best), extra=extra, verdict=v)
 
 
 def _finite(v: float) -> float | None:
@@ -420,3 +659,41 @@ def default_record(tree: Tree, limit: int = DEFAULT_RECORD_LIMIT) -> Sequence | 
         return "all"
     deepest = np.argsort(tree.path_delays)[-(limit - 1) :]
     return [tree.labels[0]] + [tree.labels[i] for i in deepest if i != 0]
+
+
+def readable_subset(path_delays: np.ndarray, count: int = AUTO_RECORD_AGENTS) -> np.ndarray:
+    """Internal indices of a few agents worth drawing: the root, the deepest, and some in between.
+
+    Half of ``count`` are the agents with the largest path delay κ_ir (the last to synchronize),
+    the rest spread evenly over the others ranked by κ_ir, the root (index 0) first.
+
+    Parameters
+    ----------
+    path_delays : ndarray (N,)
+        κ_ir of every agent, internal order.
+    count : int
+        How many to pick (all of them when N ≤ count).
+
+    Returns
+    -------
+    ndarray of int
+        Sorted internal indices.
+    """
+    N = len(path_delays)
+    if N <= count:
+        return np.arange(N)
+    order = np.argsort(path_delays, kind="stable")
+    deep = order[-(count // 2) :]
+    rest = order[: -(count // 2)]
+    spread = rest[np.linspace(0, rest.size - 1, count - deep.size).round().astype(int)]
+    return np.unique(np.concatenate([[0], spread, deep]))[:count]
+
+
+def _auto_record(tree: Tree, steps: int, n: int, resume: bool) -> np.ndarray:
+    """``record="auto"``: every agent up to :data:`DEFAULT_RECORD_LIMIT`, else :func:`readable_subset`,
+    as many as :data:`AUTO_RECORD_FLOATS` allows over T + 1 steps (none when continuing a run)."""
+    if resume:
+        return np.zeros(0, np.int64)
+    fit = AUTO_RECORD_FLOATS // max(1, (steps + 1) * max(n, 1))
+    idx = np.arange(tree.n_agents) if tree.n_agents <= DEFAULT_RECORD_LIMIT else readable_subset(tree.path_delays)
+    return idx[: min(idx.size, fit)].astype(np.int64)
