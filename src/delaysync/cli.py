@@ -501,9 +501,66 @@ def _internal_error(exc: BaseException, debug: bool) -> int:
     return EXIT_INTERNAL
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (or SIGHUP) as an exception: the run unwinds like on Ctrl-C (workers stopped, temporary
+    files removed) instead of dying at once and leaving loky's semaphores behind ("leaked semlock")."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_terminated(signum, frame):
+    _mark_stopping()
+    raise Terminated(signum)
+
+
+def _raise_interrupt(signum, frame):
+    _mark_stopping()
+    raise KeyboardInterrupt
+
+
+def _mark_stopping() -> None:
+    mod = sys.modules.get("delaysync.sweep.executors")  # a sweep's workers: their threads go quiet
+    if mod is not None:
+        mod.stopping()
+
+
+def _install_termination() -> dict:
+    """Handlers turning SIGTERM/SIGHUP into :class:`Terminated` and SIGINT into KeyboardInterrupt, each
+    marking a sweep as stopping first (main thread only); the old handlers, to restore."""
+    import signal
+    import threading
+
+    old = {}
+    if threading.current_thread() is threading.main_thread():
+        for name in ("SIGTERM", "SIGHUP"):
+            sig = getattr(signal, name, None)
+            if sig is not None and signal.getsignal(sig) in (signal.SIG_DFL, None):
+                old[sig] = signal.signal(sig, _raise_terminated)
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            old[signal.SIGINT] = signal.signal(signal.SIGINT, _raise_interrupt)
+    return old
+
+
+def _restore_termination(old: dict) -> None:
+    import signal
+
+    for sig, handler in old.items():
+        signal.signal(sig, handler)
+
+
 def main(argv=None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
     args = build_parser().parse_args(argv)
+    old = _install_termination()
+    try:
+        return _main(args)
+    finally:
+        _restore_termination(old)
+
+
+def _main(args) -> int:
     try:
         # every verdict is read from the numbers (a non-finite error is an overflow verdict, a
         # non-finite certificate a failed one): numpy's floating-point warnings would only add
@@ -519,9 +576,10 @@ def main(argv=None) -> int:
         except OSError:
             pass
         return EXIT_OK
-    except KeyboardInterrupt:
-        sys.stderr.write("delaysync: interrupted\n")
-        return 130
+    except KeyboardInterrupt as exc:
+        signum = exc.signum if isinstance(exc, Terminated) else 2
+        sys.stderr.write(f"delaysync: {'interrupted' if signum == 2 else 'terminated'}\n")
+        return 128 + signum  # 130 for Ctrl-C, 143 for SIGTERM: the shell's convention
     except Exception as exc:  # noqa: BLE001 — any other exception is a bug: exit 3, never a bad-input code
         return _internal_error(exc, args.debug)
 

@@ -8,7 +8,9 @@ large sweep is never built in memory.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
 import threading
 import time
 from collections.abc import Iterable, Iterator
@@ -62,7 +64,19 @@ def one_thread_per_worker() -> None:
         numba.set_num_threads(1)
 
 
+def _quiet_worker() -> None:
+    """In a worker: leave Ctrl-C to the parent, which stops the sweep and the workers with it.
+
+    A terminal's Ctrl-C reaches the whole process group; a worker that took it printed a
+    KeyboardInterrupt traceback of whatever it was doing (issue 17).
+    """
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _guarded_batch(parent: int, ctx: Context, batch: list[int]) -> list[TrialRow]:
+    if parent != os.getpid():
+        _quiet_worker()
     watch_parent(parent)
     prepare_worker(ctx)  # imports numba and loads the kernels (once per process), then one thread each
     one_thread_per_worker()
@@ -93,7 +107,65 @@ def iter_joblib(ctx: Context, batches: Iterable[list[int]], jobs: int) -> Iterat
         idle_worker_timeout=WORKER_IDLE_TIMEOUT,
     )
     parent = os.getpid()
-    yield from par(delayed(_guarded_batch)(parent, ctx, b) for b in batches)
+    _quiet_loky_threads()
+    # workers started while SIGINT is ignored inherit that (an ignored signal survives exec), so a
+    # Ctrl-C during their start-up (imports) prints no traceback from them; the parent takes it
+    with _sigint_ignored():
+        rows = par(delayed(_guarded_batch)(parent, ctx, b) for b in batches)  # dispatches (starts workers)
+    try:
+        yield from rows
+    except BaseException:  # Ctrl-C, SIGTERM (the CLI turns it into an exception), or a failure
+        STOPPING.set()
+        _stop_workers()
+        raise
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    on_main = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN) if on_main else None
+    try:
+        yield
+    finally:
+        if on_main:
+            signal.signal(signal.SIGINT, old)
+
+
+#: Set when the sweep is being stopped (Ctrl-C, SIGTERM: :func:`stopping`); loky's manager threads
+#: then race the shutdown (KeyError, BrokenProcessPool) and their tracebacks are not news.
+STOPPING = threading.Event()
+_LOKY_THREADS = ("ExecutorManagerThread", "QueueManagerThread", "QueueFeederThread")
+
+
+def stopping() -> None:
+    """Called by the CLI's signal handlers before they unwind the run."""
+    STOPPING.set()
+
+
+def _quiet_loky_threads() -> None:
+    """Once stopping, drop the exceptions of loky's manager threads; any other thread's still print."""
+    previous = threading.excepthook
+    if getattr(previous, "_delaysync_quiet", False):
+        return
+
+    def hook(args) -> None:
+        name = getattr(args.thread, "name", "") or ""
+        if not (STOPPING.is_set() and any(k in name for k in _LOKY_THREADS)):
+            previous(args)
+
+    hook._delaysync_quiet = True
+    threading.excepthook = hook
+
+
+def _stop_workers() -> None:
+    """Kill loky's workers now and release its semaphores (no "leaked semlock" warnings at exit)."""
+    _quiet_loky_threads()
+    try:
+        from joblib.externals.loky import get_reusable_executor
+
+        get_reusable_executor().shutdown(wait=True, kill_workers=True)
+    except Exception:  # noqa: BLE001 - best effort on the way out; the interrupt is what matters
+        pass
 
 
 def iter_dask(ctx: Context, batches: Iterable[list[int]], scheduler: str) -> Iterator[list[TrialRow]]:
