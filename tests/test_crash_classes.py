@@ -619,3 +619,43 @@ def test_the_certificate_of_1e100_entries_warns_nothing_from_the_library(tmp_pat
         warnings.simplefilter("error")
         assert not certify(sc.tree, P).conditions_met
         assert not all_networks_certificate(P).all_below_one
+
+
+# -- Ctrl-C and SIGTERM during a parallel sweep ------------------------------------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
+@pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
+def test_a_parallel_sweep_stops_quietly_on_ctrl_c_and_sigterm(tmp_path, signame):
+    """0.2: Ctrl-C printed worker/loky thread tracebacks (17 lines); SIGTERM "leaked semlock" warnings."""
+    pytest.importorskip("joblib")
+    import signal
+    import time
+
+    out = tmp_path / "t.csv"
+    p = subprocess.Popen(
+        [sys.executable, "-m", "delaysync", "sweep", "sweep-homogeneous", "--trials", "2000", "--jobs", "2",
+         "--out", str(out), "--quiet"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+    )  # fmt: skip
+    deadline = time.monotonic() + 120
+    while not out.exists() and time.monotonic() < deadline:  # the table is written before the workers start
+        time.sleep(0.2)
+    time.sleep(3.0)  # workers starting or running
+    if signame == "SIGINT":
+        os.killpg(p.pid, signal.SIGINT)  # a terminal's Ctrl-C reaches the whole process group
+    else:
+        p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=120)
+    time.sleep(1.0)  # loky's resource tracker reports leaks after the parent exits
+    assert p.returncode == (130 if signame == "SIGINT" else 143), err
+    assert err.strip().splitlines() == ["delaysync: " + ("interrupted" if signame == "SIGINT" else "terminated")], err
+
+
+def test_sigterm_is_restored_after_an_in_process_main(capsys):
+    import signal
+
+    before = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
+    assert main(["examples"]) == 0
+    assert (signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)) == before
