@@ -306,7 +306,17 @@ def test_api_types(data):
     from delaysync.plotting import plot_result
 
     sc, P, r, np = _api_objects()
-    bad = data.draw(st.sampled_from(_WRONG))
+    bad = data.draw(
+        st.one_of(
+            st.sampled_from(_WRONG),
+            st.integers(),
+            st.floats(allow_nan=True, allow_infinity=True),
+            st.text(max_size=3),
+            st.lists(st.one_of(st.floats(), st.integers(), st.text(max_size=1)), max_size=4),
+            st.lists(st.lists(st.floats(), max_size=3), max_size=3),
+            st.complex_numbers(),
+        )
+    )
     which = data.draw(st.sampled_from(range(12)))
     calls = [
         lambda: ds.simulate(bad, P, sc.exosystem, 10),
