@@ -61,7 +61,10 @@ def check_state(state: EngineState, n_agents: int, parents: np.ndarray, q: int, 
     """
 
     def bad(why: str) -> DelaysyncError:
-        return DelaysyncError(f"resume_from: {why} (give the engine_state of an earlier run, unchanged)")
+        return DelaysyncError(
+            f"resume_from: the state does not continue this run: {why} (give the engine_state of an earlier "
+            "run of this network, unchanged)"
+        )
 
     if isinstance(state.step, bool) or not isinstance(state.step, (int, np.integer)):
         raise bad(f"step must be an integer; got {type(state.step).__name__}")
