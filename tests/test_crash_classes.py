@@ -563,9 +563,11 @@ def test_a_jitter_window_beyond_the_horizon_matches_the_independent_loop(monkeyp
     assert np.abs(res.states - want).max() <= 1e-12 * max(1.0, float(np.abs(want).max()))
 
 
-def test_auto_takes_the_compiled_links_engine_for_a_wide_window():
+def test_auto_takes_the_compiled_links_engine_for_a_wide_window(monkeypatch):
     from delaysync.simulation import engines
     from delaysync.simulation import run as simrun
+
+    monkeypatch.setattr(engines, "compiled_loaded", lambda: False)  # a fresh process: no kernels loaded yet
 
     spec = engines.MemorySpec(3, 300, 3, 6, 1, 3, 2, 2)
     name, _ = simrun._choose_engine("auto", spec, 2**40, None, jitter_steps=301 * 300)

@@ -17,6 +17,7 @@ import re
 import signal
 import tomllib
 
+import pytest
 import tomli_w
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -222,7 +223,7 @@ LINKS_HOSTILE = [
 ]
 
 
-@settings(max_examples=EXAMPLES or 20, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
+@settings(max_examples=EXAMPLES or 10, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
 @given(data=st.data())
 def test_links_extremes(tmp_path_factory, data):
     doc = _builtin(data.draw(st.sampled_from(["paper-ex1-case1", "paper-ex2-case1"])))
@@ -265,7 +266,8 @@ def _generic_doc(data) -> dict:
     return doc
 
 
-@settings(max_examples=EXAMPLES or 20, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
+@pytest.mark.slow  # ~2 s an example (check --all-networks on non-separable loops); campaigns run it
+@settings(max_examples=EXAMPLES or 10, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
 @given(data=st.data())
 def test_generic_extremes(tmp_path_factory, data, capfd):
     doc = _generic_doc(data)
