@@ -157,6 +157,7 @@ def _compiled_options(groups, hetero: bool, nsig: int, spec, need: int, limit: i
 
 def _run_engine(name: str, requested: str, inp: EngineInput, spec, need: dict, limit: int) -> EngineOutput:
     options = {}
+    t_load = time.perf_counter()
     if name == "compiled":
         try:
             nsig = inp.reference.shape[1]
@@ -167,8 +168,11 @@ def _run_engine(name: str, requested: str, inp: EngineInput, spec, need: dict, l
             if requested == "compiled":
                 raise DelaysyncError(f"engine 'compiled' could not build its kernels: {exc}") from exc
             name = "numpy"  # the compiled path is optional: numpy gives the same numbers
+    load = time.perf_counter() - t_load  # loading the kernels is start-up (numba's caches), not simulation
     with np.errstate(all="ignore"):  # overflow shows up as a non-finite error and a clear verdict
-        return _engine_module(name, inp.links).run(inp, **options)
+        out = _engine_module(name, inp.links).run(inp, **options)
+    out.setup_seconds += load
+    return out
 
 
 def _check_outputs(groups: list[Group], exosystem: Exosystem, hetero: bool) -> None:

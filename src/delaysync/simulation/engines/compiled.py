@@ -379,9 +379,13 @@ def prepare(groups, hetero: bool, nsig: int | None = None) -> float:
     t = time.perf_counter()
     if nsig is None:
         nsig = groups[0].agent.p if hetero else groups[0].agent.n
-    get_kernel(groups, hetero, nsig)
     if kernel_choice() != "scalar":
+        # the lane kernels run every run whose whole-horizon rings fit; the scalar module (two
+        # kernels per model, ≈ 30 ms each to load from numba's cache) is loaded only by the runs
+        # that fall back to it (:func:`_run_scalar`)
         compiled_lanes.get_kernel(groups, hetero, nsig)
+    else:
+        get_kernel(groups, hetero, nsig)
     return time.perf_counter() - t
 
 

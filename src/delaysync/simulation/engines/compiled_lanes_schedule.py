@@ -99,15 +99,20 @@ if numba is not None:
         return seq[: agents.size], bat_n[:nb].copy(), bat_g[:nb].copy(), n_rows
 
 
-def _phases(tree, threads: int) -> list[np.ndarray]:
-    """The top of the tree (serial), then every non-empty chunk of independent subtrees (parallel)."""
+def _phases(tree, parent: np.ndarray, threads: int) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+    """The top of the tree (serial), then every non-empty chunk of independent subtrees (parallel).
+
+    Also the children as CSR (kid_start, kids), computed once by the split. Only the split of
+    :func:`.compiled_schedule.subtree_schedule` is needed, not its rings.
+    """
     N = tree.n_agents
-    sub = _cs.subtree_schedule(tree, threads, chunks_per_thread=1)
-    order, base = sub.order, int(sub.seg_hi[0])
-    phases = [order[:base]] + [order[lo:hi] for lo, hi in zip(sub.chunk_lo, sub.chunk_hi) if hi > lo and N > base]
+    top, sub, sizes, assign, _, kid_start, kids = _cs.subtree_split(parent, np.asarray(tree.depths), threads, 1)
+    order, base = np.concatenate([top, sub]).astype(np.int64), top.size
+    chunk_lo, chunk_hi = _cs._chunk_bounds(base, sizes, assign)
+    phases = [order[:base]] + [order[lo:hi] for lo, hi in zip(chunk_lo, chunk_hi) if hi > lo and N > base]
     if sum(ph.size for ph in phases) != N:  # the split left agents out: one serial phase after the top
         phases = [order[:base], order[base:]]
-    return phases
+    return phases, kid_start, kids
 
 
 def lane_schedule(tree, gid, threads: int, lanes: int = LANES) -> dict:
@@ -124,8 +129,11 @@ def lane_schedule(tree, gid, threads: int, lanes: int = LANES) -> dict:
     N = tree.n_agents
     parent = np.ascontiguousarray(tree.parent, dtype=np.int64)
     G = int(gid.max()) + 1 if N else 1
-    kid_start, kids = _cs._children(parent)
-    phases = _phases(tree, threads) if threads > 1 else [np.arange(N, dtype=np.int64)]
+    if threads > 1:
+        phases, kid_start, kids = _phases(tree, parent, threads)
+    else:
+        kid_start, kids = _cs._children(parent)
+        phases = [np.arange(N, dtype=np.int64)]
     row = np.full(N, -1, np.int64)
     rem = np.zeros(N, np.int64)
     member = np.zeros(N, np.bool_)

@@ -174,42 +174,12 @@ def subtree_schedule(tree, threads: int, chunks_per_thread: int = 1) -> Schedule
     N = tree.n_agents
     parent = np.ascontiguousarray(tree.parent, dtype=np.int64)
     depth = np.asarray(tree.depths)
-    size = _subtree_sizes(parent)
-    nchunk = max(1, chunks_per_thread * threads)
-    target = max(N // (4 * nchunk), 1)
-    kid_start, kids_order = _children(parent)
-    heap = [(-int(size[0]), 0)]
-    top = []
-    while heap and -heap[0][0] > target and len(top) < MAX_TOP:
-        _, v = heapq.heappop(heap)
-        top.append(v)
-        for c in kids_order[kid_start[v] : kid_start[v + 1]]:
-            heapq.heappush(heap, (-int(size[c]), int(c)))
-    roots = np.asarray(sorted((v for _, v in heap), key=lambda v: -size[v]), np.int64)
-    # largest subtree first onto the least loaded chunk
-    load = [(0, c) for c in range(nchunk)]
-    assign = np.empty(roots.size, np.int64)
-    for i, r in enumerate(roots):
-        ld, c = heapq.heappop(load)
-        assign[i] = c
-        heapq.heappush(load, (ld + int(size[r]), c))
-    by_chunk = np.argsort(assign, kind="stable")
-    roots = roots[by_chunk]
-    assign = assign[by_chunk]
-    top = np.asarray(top, np.int64)
-    top = top[np.argsort(depth[top], kind="stable")] if top.size else top  # parents before children
-    if roots.size:
-        sub, sizes = _preorder(kid_start, kids_order, roots)
-    else:
-        sub, sizes = np.zeros(0, np.int64), np.zeros(0, np.int64)
+    top, sub, sizes, assign, roots, kid_start, _ = subtree_split(parent, depth, threads, chunks_per_thread)
     order = np.concatenate([top, sub]).astype(np.int64)
     pos = np.empty(N, np.int64)
     pos[order] = np.arange(N)
     base = top.size
-    csum = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-    used = np.unique(assign)
-    chunk_lo = np.asarray([base + csum[np.searchsorted(assign, c, "left")] for c in used], np.int64)
-    chunk_hi = np.asarray([base + csum[np.searchsorted(assign, c, "right")] for c in used], np.int64)
+    chunk_lo, chunk_hi = _chunk_bounds(base, sizes, assign)
     nkids = kid_start[1:] - kid_start[:-1]
     hrow = np.full(N, -1, np.int64)
     top_par = nkids[top] > 0 if top.size else np.zeros(0, bool)
@@ -252,3 +222,51 @@ if numba is not None:
         for i in range(parent.size - 1, 0, -1):
             size[parent[i]] += size[i]
         return size
+
+
+def subtree_split(parent: np.ndarray, depth: np.ndarray, threads: int, chunks_per_thread: int = 1):
+    """The split of :func:`subtree_schedule`: (top, sub, sizes, assign, roots, kid_start, kids).
+
+    ``top`` is the opened-up top (parents before children), ``sub`` the preorder of the
+    subtrees under ``roots`` (``sizes`` agents each, dealt to chunk ``assign``, grouped by chunk),
+    ``kid_start``/``kids`` the children as CSR (the lane schedule reuses them).
+    """
+    N = parent.size
+    size = _subtree_sizes(parent)
+    nchunk = max(1, chunks_per_thread * threads)
+    target = max(N // (4 * nchunk), 1)
+    kid_start, kids_order = _children(parent)
+    heap = [(-int(size[0]), 0)]
+    top = []
+    while heap and -heap[0][0] > target and len(top) < MAX_TOP:
+        _, v = heapq.heappop(heap)
+        top.append(v)
+        for c in kids_order[kid_start[v] : kid_start[v + 1]]:
+            heapq.heappush(heap, (-int(size[c]), int(c)))
+    roots = np.asarray(sorted((v for _, v in heap), key=lambda v: -size[v]), np.int64)
+    # largest subtree first onto the least loaded chunk
+    load = [(0, c) for c in range(nchunk)]
+    assign = np.empty(roots.size, np.int64)
+    for i, r in enumerate(roots):
+        ld, c = heapq.heappop(load)
+        assign[i] = c
+        heapq.heappush(load, (ld + int(size[r]), c))
+    by_chunk = np.argsort(assign, kind="stable")
+    roots = roots[by_chunk]
+    assign = assign[by_chunk]
+    top = np.asarray(top, np.int64)
+    top = top[np.argsort(depth[top], kind="stable")] if top.size else top  # parents before children
+    if roots.size:
+        sub, sizes = _preorder(kid_start, kids_order, roots)
+    else:
+        sub, sizes = np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return top, sub, sizes, assign, roots, kid_start, kids_order
+
+
+def _chunk_bounds(base: int, sizes: np.ndarray, assign: np.ndarray):
+    """Position ranges [lo, hi) of the chunks that got subtrees (``assign`` sorted), after the top."""
+    csum = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    used = np.unique(assign)
+    chunk_lo = np.asarray([base + csum[np.searchsorted(assign, c, "left")] for c in used], np.int64)
+    chunk_hi = np.asarray([base + csum[np.searchsorted(assign, c, "right")] for c in used], np.int64)
+    return chunk_lo, chunk_hi
