@@ -11,7 +11,9 @@ import numpy as np
 from .._validate import as_int
 from ..errors import NetworkError
 from .convert import EXOSYSTEM, check_delay, check_weight
-from .tree import Tree
+from .tree import COMPACT_MIN_AGENTS, Tree
+
+_SLICE = 1 << 22  #: agents per slice of a large tree's parent draws
 
 __all__ = ["random_tree", "path_tree", "star_tree", "kary_tree", "generate", "GENERATORS"]
 
@@ -45,6 +47,8 @@ def _finish(parent: np.ndarray, delay, protocol_delay, root_delay, weight, seed)
     """Draw κ, then κ̂ (unless copied), then the weights, in that order from one stream."""
     N = parent.size
     rng = np.random.default_rng(seed)
+    if N >= COMPACT_MIN_AGENTS:
+        return _finish_compact(parent, delay, protocol_delay, root_delay, weight, rng)
     kappa = np.zeros(N, np.int64)
     kappa[1:] = _draw_delays(delay, N - 1, rng, "delay")
     if protocol_delay is None:
@@ -55,6 +59,39 @@ def _finish(parent: np.ndarray, delay, protocol_delay, root_delay, weight, seed)
     w = np.ones(N)
     w[1:] = _draw_weights(weight, N - 1, rng)
     return Tree.from_parents(parent, w, kappa, kappa_hat, root_delay=root_delay)
+
+
+def _finish_compact(parent, delay, protocol_delay, root_delay, weight, rng) -> Tree:
+    """:func:`_finish` for a large tree: the same draws, each stored compact before the next is made.
+
+    Every draw is one call of the same size as in :func:`_finish` (numpy's bounded integers buffer
+    32-bit halves inside a call, so splitting a call would change the stream); each int64 draw is
+    narrowed to the tree's compact type at once, so at most one N-sized int64 array exists.
+    """
+    N = parent.size
+    root_kappa = check_delay(root_delay, "network.root_delay")
+    kappa = _compact(_draw_delays(delay, N - 1, rng, "delay"), root_kappa)
+    if protocol_delay is None:
+        kappa_hat = kappa.copy()
+        kappa_hat[0] = 0
+    else:
+        kappa_hat = _compact(_draw_delays(protocol_delay, N - 1, rng, "protocol_delay"), 0)
+    if isinstance(weight, (list, tuple, np.ndarray)) or check_weight(weight, "network.weight") != 1.0:
+        w = np.ones(N)
+        w[1:] = _draw_weights(weight, N - 1, rng)
+    else:
+        w = None  # unit weights: implicit (one broadcast value)
+    return Tree.from_parents(parent, w, kappa, kappa_hat, root_delay=root_delay)
+
+
+def _compact(draws: np.ndarray, first: int) -> np.ndarray:
+    """[first, *draws] in the smallest unsigned type that holds them (the draws are checked ≥ 0)."""
+    hi = max(int(draws.max(initial=0)), first)
+    dt = next((t for t in (np.uint8, np.uint16, np.uint32) if hi <= np.iinfo(t).max), np.int64)
+    out = np.empty(draws.size + 1, dt)
+    out[0] = first
+    out[1:] = draws
+    return out
 
 
 #: Largest generated network (a bound on the number, before any memory estimate).
@@ -105,10 +142,17 @@ def random_tree(n: int, *, delay=0, protocol_delay=None, root_delay: int = 0, we
     """
     n = _check_n(n)
     rng = np.random.default_rng(seed)
-    parent = np.empty(n, np.int64)
-    parent[0] = EXOSYSTEM
-    if n > 1:
-        parent[1:] = np.floor(rng.random(n - 1) * np.arange(1, n)).astype(np.int64)
+    if n < COMPACT_MIN_AGENTS:
+        parent = np.empty(n, np.int64)
+        parent[0] = EXOSYSTEM
+        if n > 1:
+            parent[1:] = np.floor(rng.random(n - 1) * np.arange(1, n)).astype(np.int64)
+    else:  # the same uniform draws, slice by slice (each is one double of the stream), into int32
+        parent = np.empty(n, np.int32 if n < 2**31 else np.int64)
+        parent[0] = EXOSYSTEM
+        for lo in range(1, n, _SLICE):
+            hi = min(n, lo + _SLICE)
+            parent[lo:hi] = np.floor(rng.random(hi - lo) * np.arange(lo, hi))
     return _finish(parent, delay, protocol_delay, root_delay, weight, rng)
 
 
@@ -148,7 +192,7 @@ def path_tree(n: int, *, delay=0, protocol_delay=None, root_delay: int = 0, weig
     array([3, 5, 7, 9])
     """
     n = _check_n(n)
-    parent = np.arange(-1, n - 1, dtype=np.int64)
+    parent = np.arange(-1, n - 1, dtype=np.int32 if COMPACT_MIN_AGENTS <= n < 2**31 else np.int64)
     return _finish(parent, delay, protocol_delay, root_delay, weight, seed)
 
 
@@ -182,7 +226,7 @@ def star_tree(n: int, *, delay=0, protocol_delay=None, root_delay: int = 0, weig
         not ``[min, max]`` with min ≤ max.
     """
     n = _check_n(n)
-    parent = np.zeros(n, np.int64)
+    parent = np.zeros(n, np.int32 if COMPACT_MIN_AGENTS <= n < 2**31 else np.int64)
     parent[0] = EXOSYSTEM
     return _finish(parent, delay, protocol_delay, root_delay, weight, seed)
 
@@ -228,7 +272,7 @@ def kary_tree(
     """
     n = _check_n(n)
     branching = as_int(branching, "network.branching", low=1, error=NetworkError)
-    parent = (np.arange(n, dtype=np.int64) - 1) // branching
+    parent = (np.arange(n, dtype=np.int32 if COMPACT_MIN_AGENTS <= n < 2**31 else np.int64) - 1) // branching
     parent[0] = EXOSYSTEM
     return _finish(parent, delay, protocol_delay, root_delay, weight, seed)
 

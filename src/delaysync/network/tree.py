@@ -14,10 +14,20 @@ D̄                      I − (2I + D_in)⁻¹ L̄         ``Tree.dbar()`` (den
 
 Internally agents are ordered so that every parent precedes its children (index 0 is the
 root); the exosystem is node "-1" (the root's parent). Labels are kept exactly as given.
+
+**Compact storage.** A tree of at least :data:`COMPACT_MIN_AGENTS` agents built by
+:meth:`Tree.from_parents` (the generators) stores int32 parents, delays in the smallest unsigned
+type that holds them (uint8 for delays ≤ 255) and, when every weight is the same, one weight
+broadcast over all agents (no memory per agent): 6 bytes per agent instead of 32. Its derived
+integer arrays (κ_ir, depths) are int32 when their largest possible value fits, computed by one
+parent-first sweep instead of pointer doubling. Smaller trees keep int64/float64 arrays, so every
+small run keeps its exact arrays; values are the same either way (integers, and a broadcast weight
+reads as the array it replaces).
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Hashable, Iterable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -28,7 +38,10 @@ from ..errors import NetworkError
 from . import convert
 from .convert import EXOSYSTEM, check_delay
 
-__all__ = ["Tree"]
+__all__ = ["Tree", "COMPACT_MIN_AGENTS", "is_constant", "path_sums"]
+
+#: trees from :meth:`Tree.from_parents` with at least this many agents store compact arrays
+COMPACT_MIN_AGENTS = 1 << 22
 
 
 @dataclass(frozen=True, eq=False)
@@ -82,7 +95,9 @@ class Tree:
 
     def __post_init__(self):
         for name in ("parent", "weight", "delay", "protocol_delay"):
-            getattr(self, name).setflags(write=False)
+            arr = getattr(self, name)
+            if arr.flags.writeable:  # a broadcast weight is read-only already
+                arr.setflags(write=False)
 
     # ------------------------------------------------------------------ basics
     @property
@@ -202,16 +217,14 @@ class Tree:
     @cached_property
     def path_delays(self) -> np.ndarray:
         """κ_ir: κ_1r plus the output delays along the path from the root to agent i."""
-        kir = _accumulate(self.parent, self.delay.astype(np.int64))
+        kir = path_sums(self.parent, self.delay, root_value=int(self.delay[0]))
         kir.setflags(write=False)
         return kir
 
     @cached_property
     def depths(self) -> np.ndarray:
         """Number of links from the root (root: 0)."""
-        ones = np.ones(self.n_agents, dtype=np.int64)
-        ones[0] = 0
-        d = _accumulate(self.parent, ones)
+        d = path_sums(self.parent, None, root_value=0)
         d.setflags(write=False)
         return d
 
@@ -387,22 +400,31 @@ class Tree:
         NetworkError
             If the parent array is not parent-first or a weight or delay is out of range.
         """
-        parent = np.asarray(parent, dtype=np.int64)
-        N = parent.size
+        N = np.shape(parent)[0] if np.ndim(parent) else 0
         if N == 0:
             raise NetworkError("network: a tree needs at least one agent")
-        if parent[0] != EXOSYSTEM or np.any(parent[1:] >= np.arange(1, N)) or np.any(parent[1:] < 0):
-            raise NetworkError("network: parent array must satisfy parent[0] = -1 and 0 ≤ parent[i] < i")
-        w = np.ones(N) if weight is None else np.asarray(weight, dtype=float).copy()
-        kappa = np.zeros(N, np.int64) if delay is None else np.asarray(delay, dtype=np.int64).copy()
-        kappa_hat = kappa.copy() if protocol_delay is None else np.asarray(protocol_delay, dtype=np.int64).copy()
-        if np.any(~np.isfinite(w)) or np.any(w <= 0):
-            raise NetworkError("network: weights must be positive")
-        if np.any(kappa < 0) or np.any(kappa_hat < 0):
-            raise NetworkError("network: delays must be integers ≥ 0")
-        w[0] = 1.0
-        kappa[0] = check_delay(root_delay, "network.root_delay")
-        kappa_hat[0] = 0
+        compact = N >= COMPACT_MIN_AGENTS
+        parent = np.asarray(parent, dtype=np.int32 if compact and N < 2**31 else np.int64)
+        _check_parents(parent)
+        root_kappa = check_delay(root_delay, "network.root_delay")
+        if compact:
+            w = _compact_weight(weight, N)
+            kappa = _compact_delay(delay, N, root_kappa, "delay")
+            kappa_hat = kappa if protocol_delay is None else _compact_delay(protocol_delay, N, 0, "protocol_delay")
+            if protocol_delay is None:
+                kappa_hat = kappa.copy()
+                kappa_hat[0] = 0
+        else:
+            w = np.ones(N) if weight is None else np.asarray(weight, dtype=float).copy()
+            kappa = np.zeros(N, np.int64) if delay is None else np.asarray(delay, dtype=np.int64).copy()
+            kappa_hat = kappa.copy() if protocol_delay is None else np.asarray(protocol_delay, dtype=np.int64).copy()
+            if np.any(~np.isfinite(w)) or np.any(w <= 0):
+                raise NetworkError("network: weights must be positive")
+            if np.any(kappa < 0) or np.any(kappa_hat < 0):
+                raise NetworkError("network: delays must be integers ≥ 0")
+            w[0] = 1.0
+            kappa[0] = root_kappa
+            kappa_hat[0] = 0
         labs = range(1, N + 1) if labels is None else tuple(labels)
         return cls(labs, parent, w, kappa, kappa_hat)
 
@@ -411,6 +433,128 @@ def _jsonable(x):
     if isinstance(x, np.integer):
         return int(x)
     return x if isinstance(x, (int, float, str)) else str(x)
+
+
+_CHECK_CHUNK = 1 << 22  #: agents per slice of the vectorised checks (bounded temporaries)
+
+
+def _check_parents(parent: np.ndarray) -> None:
+    """parent[0] = -1 and 0 ≤ parent[i] < i, checked slice by slice (no N-sized temporaries)."""
+    N = parent.size
+    ok = parent[0] == EXOSYSTEM
+    for lo in range(1, N, _CHECK_CHUNK):
+        hi = min(N, lo + _CHECK_CHUNK)
+        seg = parent[lo:hi]
+        ok = ok and not (np.any(seg < 0) or np.any(seg >= np.arange(lo, hi)))
+    if not ok:
+        raise NetworkError("network: parent array must satisfy parent[0] = -1 and 0 ≤ parent[i] < i")
+
+
+def is_constant(a: np.ndarray) -> bool:
+    """Whether ``a`` is one value broadcast over its length (stride 0: no memory per element)."""
+    return a.ndim == 1 and a.size > 1 and a.strides[0] == 0
+
+
+def _compact_weight(weight, N: int) -> np.ndarray:
+    """The weights of a compact tree: 1.0 broadcast over all agents when every link weight is 1."""
+    if weight is None:
+        return np.broadcast_to(np.float64(1.0), (N,))
+    w = np.asarray(weight, dtype=float)
+    ones = True
+    for lo in range(1, N, _CHECK_CHUNK):
+        seg = w[lo : lo + _CHECK_CHUNK]
+        if np.any(~np.isfinite(seg)) or np.any(seg <= 0):
+            raise NetworkError("network: weights must be positive")
+        ones = ones and bool(np.all(seg == 1.0))
+    if ones:
+        return np.broadcast_to(np.float64(1.0), (N,))
+    w = w.copy()
+    w[0] = 1.0
+    return w
+
+
+def _compact_delay(delay, N: int, first: int, what: str) -> np.ndarray:
+    """Delays in the smallest unsigned type that holds them, entry 0 set to ``first`` (the root's)."""
+    if delay is None:
+        out = np.zeros(N, _delay_dtype(first))
+        out[0] = first
+        return out
+    d = np.asarray(delay)
+    lo_all, hi_all = 0, first
+    for lo in range(1, N, _CHECK_CHUNK):
+        seg = d[lo : lo + _CHECK_CHUNK]
+        lo_all, hi_all = min(lo_all, int(seg.min())), max(hi_all, int(seg.max()))
+    if lo_all < 0:
+        raise NetworkError(f"network: {what}s must be integers ≥ 0")
+    out = np.empty(N, _delay_dtype(hi_all))
+    for lo in range(0, N, _CHECK_CHUNK):
+        out[lo : lo + _CHECK_CHUNK] = d[lo : lo + _CHECK_CHUNK]
+    out[0] = first
+    return out
+
+
+def _delay_dtype(hi: int):
+    for dt in (np.uint8, np.uint16, np.uint32):
+        if hi <= np.iinfo(dt).max:
+            return dt
+    return np.int64
+
+
+def path_sums(parent: np.ndarray, value: np.ndarray | None, root_value: int) -> np.ndarray:
+    """Σ ``value`` over every root path, ``value[0]`` replaced by ``root_value`` (None: 1 per link).
+
+    Small trees: :func:`_accumulate` (pointer doubling, int64). Compact trees (int32 parents):
+    one parent-first sweep (parent[i] < i) into int32 when the largest possible sum fits, so
+    there are no N-sized int64 temporaries; numba runs the sweep where it can be imported.
+    """
+    N = parent.size
+    if parent.dtype != np.int32:
+        v = np.ones(N, np.int64) if value is None else np.asarray(value).astype(np.int64)
+        v[0] = root_value
+        return _accumulate(parent, v)
+    vmax = 1 if value is None else max(int(value[1:].max(initial=0)), 0)
+    dt = np.int32 if abs(root_value) + vmax * (N - 1) < 2**31 else np.int64
+    out = np.empty(N, dt)
+    _sweep(parent, value, int(root_value), out)
+    return out
+
+
+def _sweep(parent, value, root_value: int, out) -> None:
+    """out[0] = root_value, out[i] = out[parent[i]] + value[i] (1 when ``value`` is None)."""
+    if _numba() is not None:
+        _sweep_numba()(parent, np.ones(1, np.uint8) if value is None else value, value is None, root_value, out)
+        return
+    v = np.ones(parent.size, np.int64) if value is None else np.asarray(value).astype(np.int64)  # no numba
+    v[0] = root_value
+    out[:] = _accumulate(parent.astype(np.int64), v)
+
+
+_SWEEP = []
+
+
+def _numba():
+    """numba, or None where it cannot be imported or ``DELAYSYNC_DISABLE_NUMBA`` is set (checked at use)."""
+    if os.environ.get("DELAYSYNC_DISABLE_NUMBA", "").strip() not in ("", "0"):
+        return None
+    try:
+        import numba
+    except Exception:  # pragma: no cover - depends on the environment
+        return None
+    return numba
+
+
+def _sweep_numba():
+    if not _SWEEP:
+        numba = _numba()
+
+        @numba.njit(cache=True, nogil=True)
+        def sweep(parent, value, ones, root_value, out):
+            out[0] = root_value
+            for i in range(1, parent.size):
+                out[i] = out[parent[i]] + (1 if ones else value[i])
+
+        _SWEEP.append(sweep)
+    return _SWEEP[0]
 
 
 def _accumulate(parent: np.ndarray, value: np.ndarray) -> np.ndarray:

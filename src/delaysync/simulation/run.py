@@ -124,9 +124,9 @@ def _choose_engine(engine: str, spec, limit: int, state=None) -> tuple[str, dict
         if engine not in ("auto", state.engine):
             raise DelaysyncError(f"resume_from: the run was made by the {state.engine} engine, not {engine!r}")
         engine = state.engine
-    if engine == "compiled":
+    if engine in ("compiled", "subtree"):
         engines.get_engine("compiled").require_numba()
-    need = {e: engines.estimate_memory(e, spec) for e in ("numpy", "compiled")}
+    need = {e: engines.estimate_memory(e, spec) for e in ("numpy", "compiled", "subtree")}
     if engine == "auto":
         # compiled when numba is there and the run is long enough to amortise loading the kernels (none
         # to amortise once they are loaded in this process, a sweep's later trials)
@@ -136,6 +136,8 @@ def _choose_engine(engine: str, spec, limit: int, state=None) -> tuple[str, dict
         engine = "compiled" if (big or need["numpy"] > limit) and engines.compiled_available() else "numpy"
         if engine == "compiled" and need["compiled"] > limit and need["numpy"] <= limit:
             engine = "numpy"
+        if need[engine] > limit and need["subtree"] <= limit and engines.compiled_available() and state is None:
+            engine = "subtree"  # the compiled kernels in preorder pieces: a few dozen bytes per agent
     if need[engine] > limit:
         raise memory.memory_error(need[engine], limit)
     return engine, need
@@ -158,6 +160,8 @@ def _compiled_options(groups, hetero: bool, nsig: int, spec, need: int, limit: i
 def _run_engine(name: str, requested: str, inp: EngineInput, spec, need: dict, limit: int) -> EngineOutput:
     options = {}
     t_load = time.perf_counter()
+    if name == "subtree":  # the lane kernels, whatever DELAYSYNC_KERNEL says (loading them is start-up)
+        engines.get_engine("subtree").prepare(inp.groups, inp.hetero, inp.reference.shape[1])
     if name == "compiled":
         try:
             nsig = inp.reference.shape[1]
@@ -321,6 +325,8 @@ def simulate(
     spec = _memory_spec(tree, groups, opt.steps, record_errors, rec_idx.size, 0 if ideal else lk.hi, not ideal)
     limit = memory.available_memory() if memory_limit is None else memory_limit
     name, need = _choose_engine(engine, spec, limit, resume_from)
+    if name == "subtree" and not ideal:
+        raise DelaysyncError("simulation.engine: 'subtree' runs ideal links only ([links] with jitter or loss)")
     X0 = initial_states(tree, groups, initial, opt.seed, initial_scale) if resume_from is None else None
     xr, yr = _reference(exosystem, opt.steps)
     inp = EngineInput(

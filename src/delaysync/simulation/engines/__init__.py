@@ -2,7 +2,9 @@
 
 An engine is a module with ``NAME``, ``run(EngineInput, **options) -> EngineOutput`` and
 ``estimate_memory(MemorySpec) -> int``. ``numpy`` (time-major, :mod:`.numpy_engine`) always
-runs; ``compiled`` (agent-major numba kernels, :mod:`.compiled`) needs numba. Estimating the
+runs; ``compiled`` (agent-major numba kernels, :mod:`.compiled`) needs numba, and so does ``subtree``
+(the compiled lane kernels over the tree in preorder pieces, :mod:`.subtree`: O(N) memory of a few
+dozen bytes per agent, bit for bit the compiled engine's results). Estimating the
 compiled engine's memory does not import numba (:mod:`.compiled_memory`), so a numpy run never
 loads it.
 """
@@ -15,7 +17,7 @@ import sys
 from types import ModuleType
 
 from ...errors import DelaysyncError
-from . import compiled_memory, numpy_engine
+from . import compiled_memory, numpy_engine, subtree_memory
 from .base import EngineInput, EngineOutput, EngineState, MemorySpec, Schedule
 
 __all__ = [
@@ -35,7 +37,7 @@ __all__ = [
 ]
 
 #: the choices of ``simulate(engine=...)``
-ENGINES = ("auto", "numpy", "compiled")
+ENGINES = ("auto", "numpy", "compiled", "subtree")
 #: below this many agent-steps N·(T + 1) ``engine="auto"`` keeps the numpy engine. Measured by
 #: benchmarks/bench_crossover.py (2-core VM, Example 1, T = 50..1000): with its kernels loaded the
 #: compiled engine is faster at every size (1.6x at N·T = 150, 6-20x from 10^4 up), but a fresh
@@ -45,10 +47,14 @@ AUTO_MIN_AGENT_STEPS = 3_000_000
 #: the same crossover once compiled kernels are loaded in the process (a sweep's trials): none
 AUTO_MIN_AGENT_STEPS_LOADED = 0
 
-_MODULES = {"numpy": f"{__name__}.numpy_engine", "compiled": f"{__name__}.compiled"}
+_MODULES = {"numpy": f"{__name__}.numpy_engine", "compiled": f"{__name__}.compiled", "subtree": f"{__name__}.subtree"}
 #: the same engines on non-ideal links (jitter, loss): separate modules, the ideal paths stay untouched
 _LINK_MODULES = {"numpy": f"{__name__}.numpy_links", "compiled": f"{__name__}.compiled_links"}
-_ESTIMATORS = {"numpy": numpy_engine.estimate_memory, "compiled": compiled_memory.estimate_memory}
+_ESTIMATORS = {
+    "numpy": numpy_engine.estimate_memory,
+    "compiled": compiled_memory.estimate_memory,
+    "subtree": subtree_memory.estimate_memory,
+}
 
 
 def get_engine(name: str) -> ModuleType:

@@ -23,14 +23,18 @@ LANES = 8
 if numba is not None:
 
     @numba.njit(cache=True, nogil=True)
-    def _lane_batches(agents, seeds, parent, kid_start, kids, gid, G, lanes, member, permanent, row, rem, row_base):
+    def _lane_batches(
+        agents, seeds, parent, kid_start, kids, gid, G, lanes, member, permanent, row, rem, row_base, keep
+    ):
         """Batches of up to ``lanes`` ready agents of one model, and ring rows from a free list.
 
         ``agents`` are this phase's agents (``member[a]``), ``seeds`` those whose parent ran
         before the phase. Returns (seq, bat_n, bat_g, row, n_rows): the agents in batch order, each
         batch's size and model, and fills ``row[a]`` (from ``row_base`` on) for every phase agent with
         children; ``rem`` counts children still to run. With ``permanent`` rows are never reused (the
-        top of the tree, read by later phases); n_rows is the number of rows taken.
+        top of the tree, read by later phases); n_rows is the number of rows taken. An agent with
+        ``keep[a]`` (``keep`` empty: none) counts one child more, never run: it gets a row even as a
+        leaf and its row is never reused (the subtree engine copies such rings out after the run).
         """
         cnt = np.zeros(G + 1, np.int64)
         for a in agents:
@@ -70,6 +74,8 @@ if numba is not None:
             for l in range(m):
                 a = seq[done + l]
                 nk = kid_start[a + 1] - kid_start[a]
+                if keep.size > 0 and keep[a]:
+                    nk += 1
                 if nk > 0:
                     if nfree > 0:
                         nfree -= 1
@@ -115,7 +121,7 @@ def _phases(tree, parent: np.ndarray, threads: int) -> tuple[list[np.ndarray], n
     return phases, kid_start, kids
 
 
-def lane_schedule(tree, gid, threads: int, lanes: int = LANES) -> dict:
+def lane_schedule(tree, gid, threads: int, lanes: int = LANES, keep=None) -> dict:
     """Batches and ring rows: the top of the tree first (one thread), then subtree chunks in parallel.
 
     On one thread the whole tree is one phase (no split to compute, every ring reused).
@@ -141,6 +147,7 @@ def lane_schedule(tree, gid, threads: int, lanes: int = LANES) -> dict:
     ba, bn, bg, bounds = [], [], [], []
     nb = 0
     many = len(phases) > 1  # the top's rows are read by later phases: never reused
+    keep_ = np.zeros(0, np.bool_) if keep is None else np.ascontiguousarray(keep, dtype=np.bool_)
     for i, agents in enumerate(phases):
         agents = np.ascontiguousarray(agents, dtype=np.int64)
         member[:] = False
@@ -148,7 +155,7 @@ def lane_schedule(tree, gid, threads: int, lanes: int = LANES) -> dict:
         par = parent[agents]
         seeds = agents[(par < 0) | ~member[np.maximum(par, 0)]]
         a_, n_, g_, nr = _lane_batches(
-            agents, seeds, parent, kid_start, kids, gid, G, lanes, member, many and i == 0, row, rem, n_rows
+            agents, seeds, parent, kid_start, kids, gid, G, lanes, member, many and i == 0, row, rem, n_rows, keep_
         )
         n_rows += int(nr)
         ba.append(a_)
