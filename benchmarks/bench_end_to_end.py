@@ -12,6 +12,7 @@ The baseline is a copy of an older ``src`` tree, e.g. ``git archive a45f2ac src 
 ``PYTHONPATH`` pointing at it. Each side keeps its own kernel folder, warmed by one untimed run.
 
     python benchmarks/bench_end_to_end.py --baseline /tmp/ds-base/src [--repeat 5] [--cases million,hetero2e5]
+        [--kernel-dirs NEW_DIR,BASE_DIR]
 """
 
 from __future__ import annotations
@@ -82,9 +83,13 @@ def main(argv=None) -> int:
     ap.add_argument("--baseline", required=True, help="the baseline's src folder (PYTHONPATH)")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--cases", default="million,hetero2e5,hetero1e6,deep")
+    ap.add_argument("--kernel-dirs", default=None, help="NEW,BASE kernel folders to reuse (default: fresh ones)")
     a = ap.parse_args(argv)
     sides = {"new": SRC, "base": os.path.abspath(a.baseline)}
-    kdirs = {s: tempfile.mkdtemp(prefix=f"ds-e2e-kern-{s}-") for s in sides}
+    if a.kernel_dirs:
+        kdirs = dict(zip(sides, a.kernel_dirs.split(",")))
+    else:
+        kdirs = {s: tempfile.mkdtemp(prefix=f"ds-e2e-kern-{s}-") for s in sides}
     tmp = tempfile.mkdtemp(prefix="ds-e2e-")
     print(f"{'case':<10} {'side':<5} {'simulate_s':>10} {'wall_s':>8} {'cpu_s':>8}   (medians of {a.repeat})")
     for case in a.cases.split(","):

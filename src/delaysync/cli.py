@@ -74,9 +74,10 @@ def _scenario_commands(sub) -> None:
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument(
         "--engine",
-        choices=["auto", "numpy", "compiled"],
+        choices=["auto", "numpy", "compiled", "subtree"],
         default="auto",
-        help="simulation engine: numpy, compiled (numba, extra 'fast'), or auto (compiled for large runs if available)",
+        help="simulation engine: numpy, compiled (numba), subtree (compiled kernels in preorder pieces: "
+        "a few dozen bytes per agent), or auto (compiled for large runs, subtree when nothing else fits)",
     )
     d = sub.add_parser("design", help="print the designed protocol")
     d.add_argument("scenario", help="a scenario TOML file, or a built-in name")

@@ -262,7 +262,9 @@ def make_groups(tree, protocol, agents=None) -> list[Group]:
         agent, ctrl = protocol.controllers()[0]
         if agent is not None and isinstance(agents, Agent) and not agents.same_model(agent):
             raise ModelError("agent: the agents' model differs from the one the protocol was designed for")
-        return [Group(agent, ctrl, np.arange(N))]
+        # a compact (large) tree's one group: int32 indices (4 bytes per agent, not 8)
+        big = getattr(tree.parent, "dtype", None) == np.int32
+        return [Group(agent, ctrl, np.arange(N, dtype=np.int32 if big else np.int64))]
     if isinstance(agents, tuple) and len(agents) == 2:
         models, which = agents
         which = np.asarray(which, dtype=np.int64)

@@ -29,7 +29,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..closedloop import local_loop
+from ..closedloop import coupling_coefficients, local_loop
+from ..network.tree import is_constant
 
 __all__ = [
     "LocalLoops",
@@ -254,7 +255,8 @@ def rho_network(tree, groups) -> CascadeCertificate:
     eigenvalue problem per agent.
     """
     t0 = time.perf_counter()
-    c_all = np.asarray(tree.coefficients, dtype=float)
+    # one broadcast weight (a compact tree's unit weights): two coefficients, no N-sized array
+    c_all = None if is_constant(np.asarray(tree.weight)) else np.asarray(tree.coefficients, dtype=float)
     best = (-1.0, 0, 0.0, 0)  # (ρ, model, c, internal index)
     count = 0
     rho_fixed = 0.0
@@ -263,7 +265,7 @@ def rho_network(tree, groups) -> CascadeCertificate:
         if idx.size == 0:
             continue
         loops = local_loops(agent, ctrl)
-        cu, first = np.unique(c_all[idx], return_index=True)
+        cu, first = np.unique(c_all[idx], return_index=True) if c_all is not None else _constant_unique(tree, idx)
         r = loops.radius(cu)
         j = int(np.argmax(r))
         count += cu.size
@@ -283,6 +285,25 @@ def rho_network(tree, groups) -> CascadeCertificate:
         seconds=time.perf_counter() - t0,
         per_model=tuple(per_model),
     )
+
+
+def _constant_unique(tree, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(c[idx], return_index=True)`` when every link has the same weight a (sorted ``idx``).
+
+    The root's c is 1/2, every other agent's a/(2 + a) (:func:`~delaysync.closedloop.coupling_coefficients`).
+    """
+    w = np.asarray(tree.weight)[:2]
+    c = coupling_coefficients(np.array([1.0, float(w[1]) if w.size > 1 else 1.0]))
+    vals, where = [], []
+    if idx.size and idx[0] == 0:
+        vals.append(float(c[0]))
+        where.append(0)
+    rest = 1 if (idx.size and idx[0] == 0) else 0
+    if idx.size > rest:
+        vals.append(float(c[1]))
+        where.append(rest)
+    cu, k = np.unique(np.asarray(vals), return_index=True)
+    return cu, np.asarray(where, np.int64)[k]
 
 
 # ------------------------------------------------------------------ every tree at once

@@ -49,6 +49,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..network.tree import path_sums
+
 __all__ = [
     "HorizonInfo",
     "Prediction",
@@ -94,7 +96,13 @@ def _path_sums(parent: np.ndarray, value: np.ndarray) -> np.ndarray:
 
 
 def information_horizons(tree) -> np.ndarray:
-    """H_i for every agent (internal order): κ_1r + Σ max(κ, κ̂) over the links of its path."""
+    """H_i for every agent (internal order): κ_1r + Σ max(κ, κ̂) over the links of its path.
+
+    A compact tree (int32 parents, :mod:`delaysync.network.tree`) sums in one parent-first sweep
+    into int32 where it fits, without N-sized int64 temporaries; the values are the same.
+    """
+    if np.asarray(tree.parent).dtype == np.int32:
+        return path_sums(tree.parent, np.maximum(tree.delay, tree.protocol_delay), int(tree.root_delay))
     step = np.maximum(np.asarray(tree.delay, np.int64), np.asarray(tree.protocol_delay, np.int64))
     step[0] = int(tree.root_delay)
     return _path_sums(np.asarray(tree.parent), step)
@@ -176,24 +184,27 @@ def information_horizon(tree) -> HorizonInfo:
     -------
     HorizonInfo
     """
-    parent = np.asarray(tree.parent, np.int64)
     H = information_horizons(tree)
     i = int(np.argmax(H))
-    kap = np.asarray(tree.delay, np.int64)
-    kaph = np.asarray(tree.protocol_delay, np.int64)
     if i == 0:
         channel, sender = "output", "exosystem"
     else:
-        channel = "protocol" if kaph[i] > kap[i] else "output"
-        sender = tree.labels[int(parent[i])]
-    path = _path_sums(parent, np.concatenate([[int(tree.root_delay)], kap[1:]]))
+        channel = "protocol" if int(tree.protocol_delay[i]) > int(tree.delay[i]) else "output"
+        sender = tree.labels[int(tree.parent[i])]
+    if np.asarray(tree.parent).dtype == np.int32:  # compact: the tree's own κ_ir, a depth sweep freed at once
+        max_path, depth = int(tree.path_delays.max()), int(path_sums(tree.parent, None, 0).max())
+    else:
+        parent = np.asarray(tree.parent, np.int64)
+        kap = np.asarray(tree.delay, np.int64)
+        path = _path_sums(parent, np.concatenate([[int(tree.root_delay)], kap[1:]]))
+        max_path, depth = int(path.max()), int(_depths(parent).max())
     return HorizonInfo(
         horizon=int(H[i]),
         agent=tree.labels[i],
         channel=channel,
         sender=sender,
-        max_path_delay=int(path.max()),
-        depth=int(_depths(parent).max()),
+        max_path_delay=max_path,
+        depth=depth,
         per_agent=H,
     )
 

@@ -87,12 +87,23 @@ def estimate_scenario_memory(
     args = (N, steps, n_state, n_ctrl, p, n_shared, max_delay, max_protocol_delay)
     if engine == "auto":
         run = estimate_memory(*args, engine="numpy")
-        compiled = estimate_memory(*args, engine="compiled")
-        if compiled < run and engines.compiled_available():
-            run = compiled
+        if engines.compiled_available():
+            run = min(run, estimate_memory(*args, engine="compiled"), estimate_memory(*args, engine="subtree"))
     else:
         run = estimate_memory(*args, engine=engine)
-    return int(TREE_BYTES_PER_AGENT * N + run)
+    return int(tree_bytes(N) + run)
+
+
+def tree_bytes(N: int) -> int:
+    """Bytes of building a generated tree of N agents beyond what the engine's estimate counts.
+
+    A compact tree (N ≥ 2^22, :mod:`delaysync.network.tree`) keeps 6 bytes per agent, counted
+    by the subtree engine's estimate, and draws its delays one int64 array at a time (freed
+    before the run): 8 per agent. Smaller trees: :data:`TREE_BYTES_PER_AGENT`.
+    """
+    from ..network.tree import COMPACT_MIN_AGENTS
+
+    return int((8 if N >= COMPACT_MIN_AGENTS else TREE_BYTES_PER_AGENT) * N)
 
 
 def check_scenario_memory(

@@ -74,8 +74,11 @@ def _group_row(groups: list[Group], i: int) -> tuple[int, int]:
 def initial_states(tree: Tree, groups: list[Group], initial=None, seed=0, scale: float = 1.0) -> list[np.ndarray]:
     """Agent states per group: standard normal with ``seed`` (× scale), overridden by label."""
     rng = np.random.default_rng(seed)
-    with np.errstate(over="ignore"):  # a huge scale overflows to inf: the run's verdict says "overflow"
-        states = [scale * rng.standard_normal((g.index.size, g.agent.n)) for g in groups]
+    states = [rng.standard_normal((g.index.size, g.agent.n)) for g in groups]
+    if scale != 1.0:  # in place (the same products): no second N × n array
+        with np.errstate(over="ignore"):  # a huge scale overflows to inf: the run's verdict says "overflow"
+            for x in states:
+                np.multiply(x, scale, out=x)
     for lab, vec in (initial or {}).items():
         gi, row = _group_row(groups, _find_label(tree, lab))
         states[gi][row] = as_vector(vec, f"simulation.initial[{str(lab)!r}]", size=groups[gi].agent.n)
