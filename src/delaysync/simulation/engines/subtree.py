@@ -29,6 +29,8 @@ Memory (bytes, N agents, T steps, q = p + n_shared, n the largest state):
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -45,28 +47,32 @@ if numba is not None:
 
     @numba.njit(cache=True, nogil=True)
     def _preorder(parent):
-        """(order, pos, last): depth-first preorder (children in index order), its inverse, and the
-        preorder position of every agent's last child (−1 for a leaf); parent[i] < i, so two sweeps."""
+        """(order, pos, last) of a forest (parent[i] < i; roots have parent −1, taken in index order):
+        depth-first preorder with children in index order, its inverse, and the preorder position of
+        every agent's last child (−1 for a leaf)."""
         N = parent.size
         nxt = np.ones(N, np.int32)  # subtree sizes, then the next free preorder slot under each agent
-        for i in range(N - 1, 0, -1):
-            nxt[parent[i]] += nxt[i]
+        for i in range(N - 1, -1, -1):
+            if parent[i] >= 0:
+                nxt[parent[i]] += nxt[i]
         pos = np.empty(N, np.int32)
         last = np.full(N, -1, np.int32)
-        pos[0] = 0
-        sz0 = nxt[0]
-        nxt[0] = 1
-        for i in range(1, N):
+        off = 0
+        for i in range(N):
             p = parent[i]
             s = nxt[i]
-            pos[i] = nxt[p]
-            nxt[p] += s
-            last[p] = pos[i]  # children in increasing index get increasing slots: the last one wins
+            if p < 0:
+                pos[i] = off
+                off += s
+            else:
+                pos[i] = nxt[p]
+                nxt[p] += s
+                last[p] = pos[i]  # children in increasing index get increasing slots: the last one wins
             nxt[i] = pos[i] + 1
         order = nxt  # reuse the buffer
         for i in range(N):
             order[pos[i]] = i
-        return order, pos, last, sz0
+        return order, pos, last
 
     @numba.njit(cache=True, nogil=True)
     def _local_depths(parent):
@@ -78,8 +84,7 @@ if numba is not None:
 
 def preorder(parent: np.ndarray):
     """(order, pos, last) of :func:`_preorder` as int32 arrays (numba needed)."""
-    order, pos, last, _ = _preorder(np.ascontiguousarray(parent))
-    return order, pos, last
+    return _preorder(np.ascontiguousarray(parent))
 
 
 def prepare(groups, hetero: bool, nsig: int | None = None) -> None:
@@ -101,15 +106,243 @@ class _Local:
 
 
 def _group_rows(inp: EngineInput):
-    """Per group: its sorted internal indices (to find an agent's row of X0); gid per agent (None: one group)."""
+    """gid per agent (None: one group), int8 while there are fewer than 128 models."""
     groups = inp.groups
     if len(groups) == 1:
         return None
-    N = inp.tree.n_agents
-    gid = np.empty(N, np.int8 if len(groups) < 128 else np.int32)
+    gid = np.empty(inp.tree.n_agents, np.int8 if len(groups) < 128 else np.int32)
     for gi, g in enumerate(groups):
         gid[g.index] = gi
     return gid
+
+
+@dataclass
+class Forest:
+    """Agents to run together, in local indices 0..M−1 with every parent before its children.
+
+    ``parent`` is local (−1: outside the forest, or the exosystem for the tree's root); ``ext[i]``
+    says where a root's inputs come from: −2 the exosystem (the tree's root), k ≥ 0 the row
+    ``inflows[k]`` (its parent's (y, ξ) over the horizon), −1 an agent whose parent is inside.
+    ``init(idx)`` gives the stacked initial states [x_i(0), 0] of local agents ``idx``; ``pd`` the
+    path delays κ_ir; ``keep_out`` the agents whose rows the caller wants back (parents of agents
+    in other forests); ``rec`` (sorted local indices, their recording rows) or None.
+    """
+
+    parent: np.ndarray
+    delay: np.ndarray
+    protocol_delay: np.ndarray
+    weight: np.ndarray
+    pd: np.ndarray
+    gid: np.ndarray | None
+    init: Callable
+    ext: np.ndarray
+    inflows: list
+    keep_out: np.ndarray | None = None
+    rec: tuple | None = None
+
+
+@dataclass
+class Setting:
+    """What every forest of one run shares: sizes, kernels, the exosystem's region, options, outputs."""
+
+    T: int
+    D: int
+    q: int
+    nwmax: int
+    kern: object
+    ref: np.ndarray
+    exo: np.ndarray
+    root_reads: tuple  #: (D0, κ_1r, κ̂_1r) of the exosystem region, clipped at T + 1
+    init_hist: bool
+    record_errors: bool
+    states: np.ndarray
+    outputs: np.ndarray
+    threads: int
+    piece: int
+
+    @property
+    def R(self) -> int:
+        """Doubles of one full-horizon ring row: D slots of history, then steps 0..T."""
+        return (self.D + self.T + 1) * self.q
+
+
+def make_setting(inp: EngineInput, threads: int, piece: int, n_rec: int | None = None) -> Setting:
+    """The :class:`Setting` of ``inp`` (loads the lane kernels)."""
+    from . import compiled, compiled_lanes
+    from .compiled_lanes_schedule import LANES
+
+    tree, groups = inp.tree, inp.groups
+    T = int(inp.steps)
+    ref = own(inp.reference, np.float64)
+    nsig = ref.shape[1]
+    p, q = compiled._check_groups(inp, nsig)
+    kern = compiled_lanes.get_kernel(groups, inp.hetero, nsig, LANES)
+    D = max_link_delay(tree)
+    init_hist = inp.history == "initial"
+    kap0, kaph0 = min(int(tree.delay[0]), T + 1), min(int(tree.protocol_delay[0]), T + 1)
+    D0 = max(kap0, kaph0)
+    exo = compiled_lanes._exo_region(own(inp.yr, np.float64), D0, T, 0, q, init_hist)
+    n_rec = int(inp.rec_idx.size) if n_rec is None else n_rec
+    n_max = max(g.agent.n for g in groups)
+    states = np.full((T + 1, n_rec, n_max), np.nan) if n_rec else np.zeros((0, 0, 0))
+    outputs = np.empty((T + 1, n_rec, p)) if n_rec else np.zeros((0, 0, 0))
+    nwmax = max(g.agent.n + g.controller.nc for g in groups)
+    return Setting(T, D, q, nwmax, kern, ref, exo, (D0, kap0, kaph0), init_hist, bool(inp.record_errors), states,
+                   outputs, threads, piece)  # fmt: skip
+
+
+def run_forest(f: Forest, st: Setting, progress=None):
+    """Run forest ``f`` piece by piece; (errors_final, max_error raw, errors or None, rows kept out, most rows).
+
+    ``max_error`` raw holds −1 where no agent of the forest had an error yet; ``rows`` maps local
+    agents of ``keep_out`` to their full-horizon (y, ξ) row.
+    """
+    from .compiled_lanes_schedule import LANES, lane_schedule
+
+    T, D, q, R = st.T, st.D, st.q, st.R
+    M = f.parent.size
+    order, pos, last = preorder(f.parent)
+    ef_all = np.full(M, np.nan)
+    m_all = np.full(T + 1, -1.0)
+    errors_all = np.full((T + 1, M), np.nan) if st.record_errors else None
+    inflow: dict[int, np.ndarray] = {}  # agent → its (y, ξ) ring row over the horizon (D slots first)
+    rows_out: dict[int, np.ndarray] = {}
+    D0, kap0, kaph0 = st.root_reads
+    most = 0
+    for a in range(0, M, st.piece):
+        b = min(M, a + st.piece)
+        agents = order[a:b].astype(np.int64)
+        S = agents.size
+        par = f.parent[agents].astype(np.int64)
+        ppos = np.where(par >= 0, pos[np.maximum(par, 0)], -1).astype(np.int64)
+        inside = ppos >= a
+        lpar = np.empty(S + 1, np.int64)
+        lpar[0] = -1
+        lpar[1:] = np.where(inside, ppos - a + 1, 0)
+        gid = np.zeros(S + 1, np.int64)
+        if f.gid is not None:
+            gid[1:] = f.gid[agents]
+        keep = np.zeros(S + 1, np.bool_)
+        keep[1:] = last[agents] >= b  # a child after this piece: the ring is copied out at the end
+        if f.keep_out is not None:
+            keep[1:] |= f.keep_out[agents]
+        sch = lane_schedule(_Local(lpar), gid, st.threads if S * (T + 1) >= 100_000 else 1, LANES, keep)
+        row = sch["row"]
+        n_rows = int(sch["n_rows"])
+        # outside parents: earlier pieces of this forest (``inflow``), or the forest's own inflows
+        prev = np.unique(par[~inside & (par >= 0)])
+        ext_k = np.unique(f.ext[agents][~inside & (par < 0) & (f.ext[agents] >= 0)])
+        exo_at = n_rows * R
+        in_at = exo_at + st.exo.size
+        hist = np.zeros(in_at + (prev.size + ext_k.size) * R)
+        hist[exo_at:in_at] = st.exo
+        for j, u in enumerate(prev):
+            hist[in_at + j * R : in_at + (j + 1) * R] = inflow[int(u)]
+        at_ext = in_at + prev.size * R
+        for j, k in enumerate(ext_k):
+            hist[at_ext + j * R : at_ext + (j + 1) * R] = f.inflows[int(k)]
+        kap = np.minimum(np.asarray(f.delay[agents], np.int64), T + 1)
+        kaph = np.minimum(np.asarray(f.protocol_delay[agents], np.int64), T + 1)
+        base = np.empty(S, np.int64)
+        li = np.flatnonzero(inside)
+        base[li] = row[lpar[1:][li]] * R
+        sel = np.flatnonzero(~inside & (par >= 0))
+        base[sel] = in_at + np.searchsorted(prev, par[sel]) * R  # prev is sorted (np.unique)
+        sel = np.flatnonzero(~inside & (par < 0) & (f.ext[agents] >= 0))
+        base[sel] = at_ext + np.searchsorted(ext_k, f.ext[agents][sel]) * R
+        ybase = np.empty(S + 1, np.int64)
+        xbase = np.empty(S + 1, np.int64)
+        ybase[0] = xbase[0] = exo_at
+        ybase[1:] = base + (D - kap) * q
+        xbase[1:] = base + (D - kaph) * q
+        is_root = f.ext[agents] == -2  # the tree's root: reads the exosystem's region
+        for r in np.flatnonzero(is_root) + 1:
+            ybase[r] = exo_at + (D0 - kap0) * q
+            xbase[r] = exo_at + (D0 - kaph0) * q
+        W = np.zeros((S + 1, st.nwmax))
+        W[1:] = f.init(agents)
+        w = np.asarray(f.weight[agents], dtype=float)
+        cvec = np.empty(S + 1)
+        cvec[0] = 0.5
+        cvec[1:] = w / (2.0 + w)  # coupling_coefficients, elementwise: the same bits
+        cvec[1:][is_root] = 0.5
+        pd = np.empty(S + 1, np.int64)
+        pd[0] = T + 1
+        pd[1:] = f.pd[agents]
+        ef = np.full(S + 1, np.nan)
+        errors = np.full((T + 1, S + 1), np.nan) if st.record_errors else np.zeros((0, 0))
+        rec_row = np.full(S + 1, -1, np.int64)
+        if f.rec is not None and f.rec[0].size:
+            rs, rr = f.rec
+            at = np.minimum(np.searchsorted(rs, agents), rs.size - 1)
+            hit = rs[at] == agents
+            rec_row[1:][hit] = rr[at[hit]]
+        cb_lo, cb_hi = sch["cb_lo"], sch["cb_hi"]
+        cm = np.full((max(cb_lo.size, 1), T + 1), -1.0)
+        t0, t1 = sch["top_batches"]
+        st.kern.run_lanes(t0, t1, cb_lo, cb_hi, sch["bat_g"], T, 0, D, st.init_hist, False, sch["seq"],
+                          sch["bat_ptr"], W, hist, st.ref.ravel(), cvec, ybase, xbase, pd, row,
+                          np.full(S + 1, -1, np.int64), np.zeros(0), np.zeros(0), cm, ef, errors, rec_row, st.states,
+                          st.outputs, LANES)  # fmt: skip
+        ef_all[agents] = ef[1:]
+        np.maximum(m_all, cm.max(axis=0), out=m_all)
+        if errors_all is not None:
+            errors_all[:, agents] = errors[:, 1:]
+        for u in [u for u in inflow if last[u] < b]:  # every child has run: the row is no longer read
+            del inflow[u]
+        for k_ in np.flatnonzero(keep[1:]):
+            j, u = int(row[k_ + 1]), int(agents[k_])
+            r_ = hist[j * R : (j + 1) * R].copy()
+            if last[u] >= b:
+                inflow[u] = r_
+            if f.keep_out is not None and f.keep_out[u]:
+                rows_out[u] = r_
+        most = max(most, len(inflow))
+        if progress is not None and b < M:
+            progress(int(st.T * b // M), st.T)
+        del hist, W, sch, errors
+    return ef_all, m_all, errors_all, rows_out, most
+
+
+def whole_tree(inp: EngineInput) -> Forest:
+    """The tree of ``inp`` as one :class:`Forest` (global indices; the root reads the exosystem)."""
+    tree, groups = inp.tree, inp.groups
+    N = tree.n_agents
+    gid_all = _group_rows(inp)
+    nwmax = max(g.agent.n + g.controller.nc for g in groups)
+
+    def init(agents: np.ndarray) -> np.ndarray:
+        W = np.zeros((agents.size, nwmax))
+        if gid_all is None:
+            W[:, : groups[0].agent.n] = inp.X0[0][agents]
+            return W
+        gl = gid_all[agents]
+        for gi, (g, x0) in enumerate(zip(groups, inp.X0)):
+            sel = np.flatnonzero(gl == gi)
+            if sel.size:
+                W[sel, : g.agent.n] = x0[np.searchsorted(g.index, agents[sel])]
+        return W
+
+    ext = _ExtRoot(N)
+    rec = None
+    if inp.rec_idx.size:
+        if np.unique(inp.rec_idx).size != inp.rec_idx.size:
+            raise DelaysyncError("subtree engine: recorded agents must be distinct")
+        by = np.argsort(inp.rec_idx, kind="stable")
+        rec = (np.asarray(inp.rec_idx, np.int64)[by], by.astype(np.int64))
+    return Forest(np.ascontiguousarray(tree.parent), tree.delay, tree.protocol_delay, tree.weight,
+                  tree.path_delays, gid_all, init, ext, [], None, rec)  # fmt: skip
+
+
+class _ExtRoot:
+    """``Forest.ext`` of a whole tree without an N-sized array: −2 for agent 0 (the root), else −1."""
+
+    def __init__(self, N: int):
+        self.N = N
+
+    def __getitem__(self, idx):
+        idx = np.asarray(idx)
+        return np.where(idx == 0, -2, -1).astype(np.int64)
 
 
 def run(inp: EngineInput, *, piece: int | None = None, threads: int | None = None, history_budget=None,
@@ -120,143 +353,23 @@ def run(inp: EngineInput, *, piece: int | None = None, threads: int | None = Non
     ``piece_agents``, ``max_inflow_rows`` (most full-horizon rows held at once), ``threads``,
     ``schedule`` ("subtree").
     """
-    from . import compiled, compiled_lanes
-    from .compiled_lanes_schedule import LANES, lane_schedule
+    from . import compiled
 
     compiled.require_numba()
     if inp.state is not None or inp.keep_state:
         raise DelaysyncError("subtree engine: continuing a run (keep_state, resume_from) needs engine 'compiled'")
-    tree, groups = inp.tree, inp.groups
-    N, T = tree.n_agents, int(inp.steps)
-    ref = own(inp.reference, np.float64)
-    nsig = ref.shape[1]
-    p, q = compiled._check_groups(inp, nsig)
-    kern = compiled_lanes.get_kernel(groups, inp.hetero, nsig, LANES)
     threads = compiled.n_threads() if threads is None else max(1, int(threads))
     piece = PIECE_AGENTS if piece is None else max(1, int(piece))
     t_setup = time.perf_counter()
-    D = max_link_delay(tree)
-    R = (D + T + 1) * q
-    nwmax = max(g.agent.n + g.controller.nc for g in groups)
-    parent = np.ascontiguousarray(tree.parent)
-    order, pos, last = preorder(parent)
-    gid_all = _group_rows(inp)
-    pd_all = tree.path_delays
-    init_hist = inp.history == "initial"
-    kap0, kaph0 = min(int(tree.delay[0]), T + 1), min(int(tree.protocol_delay[0]), T + 1)
-    D0 = max(kap0, kaph0)
-    exo = compiled_lanes._exo_region(own(inp.yr, np.float64), D0, T, 0, q, init_hist)
-    ef_all = np.full(N, np.nan)
-    m_all = np.full(T + 1, -1.0)
-    errors_all = np.full((T + 1, N), np.nan) if inp.record_errors else None
-    n_rec = int(inp.rec_idx.size)
-    rec_sorted = rec_rows = None
-    if n_rec:
-        if np.unique(inp.rec_idx).size != n_rec:
-            raise DelaysyncError("subtree engine: recorded agents must be distinct")
-        by = np.argsort(inp.rec_idx, kind="stable")
-        rec_sorted, rec_rows = np.asarray(inp.rec_idx, np.int64)[by], by.astype(np.int64)
-    n_max = max(g.agent.n for g in groups)
-    states = np.full((T + 1, n_rec, n_max), np.nan) if n_rec else np.zeros((0, 0, 0))
-    outputs = np.empty((T + 1, n_rec, p)) if n_rec else np.zeros((0, 0, 0))
-    inflow: dict[int, np.ndarray] = {}  # agent → its (y, ξ) ring row over the horizon (D slots first)
-    most = 0
+    st = make_setting(inp, threads, piece)
+    f = whole_tree(inp)
     setup_seconds = time.perf_counter() - t_setup
-    n_pieces = 0
-    for a in range(0, N, piece):
-        b = min(N, a + piece)
-        n_pieces += 1
-        agents = order[a:b].astype(np.int64)
-        S = agents.size
-        par = parent[agents].astype(np.int64)
-        ppos = np.where(par >= 0, pos[np.maximum(par, 0)], -1).astype(np.int64)
-        inside = ppos >= a
-        lpar = np.empty(S + 1, np.int64)
-        lpar[0] = -1
-        lpar[1:] = np.where(inside, ppos - a + 1, 0)
-        gid = np.zeros(S + 1, np.int64)
-        if gid_all is not None:
-            gid[1:] = gid_all[agents]
-        keep = np.zeros(S + 1, np.bool_)
-        keep[1:] = last[agents] >= b  # a child after this piece: the ring is copied out at the end
-        sch = lane_schedule(_Local(lpar), gid, threads if S * (T + 1) >= 100_000 else 1, LANES, keep)
-        row = sch["row"]
-        n_rows = int(sch["n_rows"])
-        ext = [int(u) for u in np.unique(par[~inside]) if u >= 0]
-        missing = [u for u in ext if u not in inflow]
-        if missing:  # pragma: no cover - the preorder guarantees every outside parent was kept
-            raise DelaysyncError(f"subtree engine: internal error, no inflow for agent {missing[0]}")
-        exo_at = n_rows * R
-        in_at = exo_at + exo.size
-        hist = np.zeros(in_at + len(ext) * R)
-        hist[exo_at:in_at] = exo
-        for j, u in enumerate(ext):
-            hist[in_at + j * R : in_at + (j + 1) * R] = inflow[u]
-        kap = np.minimum(np.asarray(tree.delay[agents], np.int64), T + 1)
-        kaph = np.minimum(np.asarray(tree.protocol_delay[agents], np.int64), T + 1)
-        base = np.empty(S, np.int64)
-        li = np.flatnonzero(inside)
-        base[li] = row[lpar[1:][li]] * R
-        lo_ = np.flatnonzero(~inside & (par >= 0))
-        if lo_.size:
-            ext_a = np.asarray(ext, np.int64)
-            base[lo_] = in_at + np.searchsorted(ext_a, par[lo_]) * R  # ext is sorted (np.unique)
-        base[~inside & (par < 0)] = -1  # the real root: its reads are set below
-        ybase = np.empty(S + 1, np.int64)
-        xbase = np.empty(S + 1, np.int64)
-        ybase[0] = xbase[0] = exo_at
-        ybase[1:] = base + (D - kap) * q
-        xbase[1:] = base + (D - kaph) * q
-        is_root = agents == 0
-        if is_root.any():
-            r = int(np.flatnonzero(is_root)[0]) + 1
-            ybase[r] = exo_at + (D0 - kap0) * q
-            xbase[r] = exo_at + (D0 - kaph0) * q
-        W = np.zeros((S + 1, nwmax))
-        for gi, (g, x0) in enumerate(zip(groups, inp.X0)):
-            sel = np.flatnonzero(gid[1:] == gi)
-            if sel.size:
-                rows_ = agents[sel] if len(groups) == 1 else np.searchsorted(g.index, agents[sel])
-                W[1 + sel, : g.agent.n] = x0[rows_]
-        w = np.asarray(tree.weight[agents], dtype=float)
-        cvec = np.empty(S + 1)
-        cvec[0] = 0.5
-        cvec[1:] = w / (2.0 + w)  # coupling_coefficients, elementwise: the same bits
-        cvec[1:][is_root] = 0.5
-        pd = np.empty(S + 1, np.int64)
-        pd[0] = T + 1
-        pd[1:] = pd_all[agents]
-        srow = np.full(S + 1, -1, np.int64)
-        ef = np.full(S + 1, np.nan)
-        errors = np.full((T + 1, S + 1), np.nan) if inp.record_errors else np.zeros((0, 0))
-        rec_row = np.full(S + 1, -1, np.int64)
-        if rec_sorted is not None:
-            at = np.minimum(np.searchsorted(rec_sorted, agents), rec_sorted.size - 1)
-            hit = rec_sorted[at] == agents
-            rec_row[1:][hit] = rec_rows[at[hit]]
-        cb_lo, cb_hi = sch["cb_lo"], sch["cb_hi"]
-        cm = np.full((max(cb_lo.size, 1), T + 1), -1.0)
-        t0, t1 = sch["top_batches"]
-        kern.run_lanes(t0, t1, cb_lo, cb_hi, sch["bat_g"], T, 0, D, init_hist, False, sch["seq"], sch["bat_ptr"], W,
-                       hist, ref.ravel(), cvec, ybase, xbase, pd, row, srow, np.zeros(0), np.zeros(0), cm, ef, errors,
-                       rec_row, states, outputs, LANES)  # fmt: skip
-        ef_all[agents] = ef[1:]
-        np.maximum(m_all, cm.max(axis=0), out=m_all)
-        if errors_all is not None:
-            errors_all[:, agents] = errors[:, 1:]
-        for u in [u for u in inflow if last[u] < b]:  # every child has run: the row is no longer read
-            del inflow[u]
-        for k_ in np.flatnonzero(keep[1:]):
-            j = int(row[k_ + 1])
-            inflow[int(agents[k_])] = hist[j * R : (j + 1) * R].copy()
-        most = max(most, len(inflow))
-        if inp.progress is not None and b < N:
-            inp.progress(int(T * b // N), T)
-        del hist, W, sch, errors
+    ef, m, errors, _, most = run_forest(f, st, inp.progress)
     if inp.progress is not None:
-        inp.progress(T, T)
-    max_error = np.where(m_all >= 0.0, m_all, np.nan)
-    return EngineOutput(ef_all, max_error, NAME, errors=errors_all, states=states if n_rec else None,
-                        outputs=outputs if n_rec else None, setup_seconds=setup_seconds,
-                        extra={"pieces": n_pieces, "piece_agents": piece, "max_inflow_rows": most,
-                               "threads": threads, "schedule": "subtree"})  # fmt: skip
+        inp.progress(st.T, st.T)
+    n_rec = int(inp.rec_idx.size)
+    return EngineOutput(ef, np.where(m >= 0.0, m, np.nan), NAME, errors=errors,
+                        states=st.states if n_rec else None, outputs=st.outputs if n_rec else None,
+                        setup_seconds=setup_seconds,
+                        extra={"pieces": -(-inp.tree.n_agents // piece), "piece_agents": piece,
+                               "max_inflow_rows": most, "threads": threads, "schedule": "subtree"})  # fmt: skip
