@@ -1,3 +1,4 @@
 from .cli import main
 
-raise SystemExit(main())
+if __name__ == "__main__":  # not in a spawned worker (Dask, multiprocessing), which imports this as __mp_main__
+    raise SystemExit(main())

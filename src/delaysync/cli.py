@@ -73,6 +73,12 @@ def _scenario_commands(sub) -> None:
     r.add_argument("--out", metavar="FILE", help="write results (.npz), whole or not at all")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="spread this one run over a Dask cluster: its address, or local:W for a LocalCluster of W workers "
+        "(bitwise the one-process results)",
+    )
+    r.add_argument(
         "--engine",
         choices=["auto", "numpy", "compiled", "subtree"],
         default="auto",
@@ -162,18 +168,28 @@ def cmd_run(args) -> int:
         _check_plot_path(args.plot)
     if args.out is not None:
         check_output_path(args.out, (".npz",), "--out")
-    sc = load_scenario(args.scenario)
-    protocol = sc.design()
-    record = default_record(sc.tree) if (args.plot or args.out) else None
-    res = sc.simulate(
-        protocol,
-        steps=args.steps,
-        seed=args.seed,
-        record=record,
-        record_errors=bool(args.out),
-        progress=_progress_bar(_progress_enabled(args.quiet)),
-        engine=args.engine,
-    )
+    conn = None
+    if getattr(args, "scheduler", None) is not None:  # a bad value or an unreachable cluster: before any work
+        from .simulation import distributed
+
+        conn = distributed.connect(args.scheduler, "--scheduler")
+    try:
+        sc = load_scenario(args.scenario)
+        protocol = sc.design()
+        record = default_record(sc.tree) if (args.plot or args.out) else None
+        res = sc.simulate(
+            protocol,
+            steps=args.steps,
+            seed=args.seed,
+            record=record,
+            record_errors=bool(args.out),
+            progress=_progress_bar(_progress_enabled(args.quiet)),
+            engine=args.engine,
+            scheduler=conn,
+        )
+    finally:
+        if conn is not None:
+            conn.close()
     summary = _as_dict(res.summary())
     if args.out:
         write_npz_atomic(args.out, **run_arrays(res, sc, protocol, summary))

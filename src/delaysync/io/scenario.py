@@ -211,6 +211,7 @@ class Scenario:
         progress=None,
         memory_limit=None,
         engine="auto",
+        scheduler=None,
     ):
         """Design the protocol (unless given) and simulate the scenario.
 
@@ -222,7 +223,7 @@ class Scenario:
             Horizon T; default the scenario's ``steps``.
         seed : int, optional
             Seed of the initial states; default the scenario's ``seed``.
-        record, record_errors, progress, memory_limit, engine
+        record, record_errors, progress, memory_limit, engine, scheduler
             As for :func:`delaysync.simulate`.
 
         Returns
@@ -255,6 +256,7 @@ class Scenario:
             memory_limit=memory_limit,
             engine=engine,
             links=self.links,
+            **({} if scheduler is None else {"scheduler": scheduler}),
         )
         res.scenario_name = self.name
         res.scenario_text = self.text

@@ -277,6 +277,7 @@ def simulate(
     links=None,
     keep_state: bool = False,
     resume_from=None,
+    scheduler=None,
 ) -> SimulationResult:
     """Simulate the delayed closed loop for ``steps`` steps.
 
@@ -316,7 +317,17 @@ def simulate(
         history with a shorter horizon: this run continues it from its last step to ``steps``, with
         the same engine, and gives bit for bit what one run to ``steps`` gives (initial states are
         the state's; recordings are refused, they would cover only the continued steps).
+    scheduler : str or dask Client, optional
+        Spread this one run over a Dask cluster (:mod:`delaysync.simulation.distributed`): an
+        address, ``"local:W"`` (a LocalCluster of W workers, started and closed here) or a Client.
+        The tree is cut into subtrees, one task each; the results are bitwise those of one process
+        (engine ``subtree``). Ideal links only; no ``keep_state``/``resume_from``.
     """
+    if scheduler is not None:
+        return _simulate_distributed(scheduler, tree, protocol, exosystem, steps, agents=agents, initial=initial,
+                                     seed=seed, history=history, tolerance=tolerance, record=record,
+                                     record_errors=record_errors, initial_scale=initial_scale, progress=progress,
+                                     links=links, keep_state=keep_state, resume_from=resume_from)  # fmt: skip
     opt = _check_options(steps, seed, history, tolerance)
     lk = None if links is None else Links.from_table(links)
     groups = make_groups(tree, protocol, agents)
@@ -342,6 +353,39 @@ def simulate(
     j = _judge(tree, groups, out, inp.reference, opt.tolerance)
     res = _make_result(tree, protocol, opt, inp, out, j, secs, rec_idx, yr)
     res.engine_state = out.state
+    return res if lk is None else _with_links(res, lk, out)
+
+
+def _simulate_distributed(scheduler, tree, protocol, exosystem, steps, *, agents, initial, seed, history, tolerance,
+                          record, record_errors, initial_scale, progress, links, keep_state, resume_from):  # fmt: skip
+    """:func:`simulate` with ``scheduler``: options checked and the cluster reached before any work."""
+    from . import distributed
+
+    what = scheduler.what if isinstance(scheduler, distributed.LocalRun) else "scheduler"
+    distributed.parse_scheduler(scheduler, what)  # local:0, '' and the like: before connecting
+    opt = _check_options(steps, seed, history, tolerance)
+    lk = None if links is None else Links.from_table(links)
+    if not (lk is None or lk.ideal) or keep_state or resume_from is not None:
+        raise DelaysyncError(f"{what}: a distributed run takes ideal links and no keep_state/resume_from")
+    conn = distributed.connect(scheduler, what)  # an unreachable address: before any work
+    try:
+        groups = make_groups(tree, protocol, agents)
+        hetero = protocol.heterogeneous
+        _check_outputs(groups, exosystem, hetero)
+        rec_idx = _record_indices(tree, record)
+        spec = _memory_spec(tree, groups, opt.steps, record_errors, rec_idx.size)
+        engines.get_engine("compiled").require_numba()
+        xr, yr = _reference(exosystem, opt.steps)
+        inp = EngineInput(tree, groups, None, xr, yr, opt.steps, hetero, opt.history, rec_idx, record_errors,
+                          progress, None, None, False)  # fmt: skip
+        t0 = time.perf_counter()
+        with np.errstate(all="ignore"):
+            out = distributed.run(inp, conn, seed=opt.seed, initial=initial, scale=initial_scale, spec=spec, what=what)
+        secs = time.perf_counter() - t0 - out.setup_seconds
+    finally:
+        conn.close()
+    j = _judge(tree, groups, out, inp.reference, opt.tolerance)
+    res = _make_result(tree, protocol, opt, inp, out, j, secs, rec_idx, yr)
     return res if lk is None else _with_links(res, lk, out)
 
 

@@ -1,0 +1,410 @@
+"""One run over a Dask cluster: the tree cut into subtrees, each a task (``simulate(..., scheduler=...)``).
+
+The cascade only flows from parents to children, so the tree is cut as the compiled engine cuts
+it for threads (:func:`~delaysync.simulation.engines.compiled_schedule.subtree_split`): a small
+*top* around the root, and independent subtrees below it dealt to balanced *chunks*. Tasks:
+
+* **draws** — the initial states, one slice of the random stream each: the driver walks the
+  stream once, keeping only the generator's state at each slice (O(1) memory), and a task redraws
+  its slice from that state (the same numbers as :func:`~delaysync.simulation.run.initial_states`)
+  and hands each chunk its rows;
+* **top** — the top as a forest (:func:`~.engines.subtree.run_forest`); it returns its agents'
+  results and the full-horizon (y, ξ) rows of the top agents whose children start a chunk;
+* **chunks** — each chunk's subtrees as one forest whose roots read those rows; each returns its
+  agents' final errors, its per-step maximum error and its recordings.
+
+Every agent runs exactly the compiled lane kernels' operations, so the results are bitwise those
+of the one-process run; the driver merges per-agent results and the per-step maximum (a maximum,
+exact in any order). Tasks are pure functions of their arguments, so Dask recomputes the ones of a
+lost worker and the result does not change. The driver holds the tree (6 bytes per agent for a
+compact tree), the task of each agent and the per-agent results, never the agents' states.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+
+import numpy as np
+
+from ..errors import DelaysyncError
+from .engines import EngineInput, EngineOutput
+
+__all__ = ["parse_scheduler", "connect", "run", "LocalRun", "DRAW_SLICE"]
+
+#: agents per initial-state slice (one draw task each)
+DRAW_SLICE = 1 << 22
+#: chunks per worker: a lost worker's share is redone in smaller parts
+CHUNKS_PER_WORKER = 2
+
+
+def parse_scheduler(spec, what: str = "scheduler"):
+    """``("local", W)`` for ``"local:W"`` (W ≥ 1), ``("address", spec)`` for an address, or the Client itself."""
+    if isinstance(spec, LocalRun):
+        return ("conn", spec)
+    if not isinstance(spec, str):
+        if hasattr(spec, "submit") and hasattr(spec, "scheduler_info"):
+            return ("client", spec)
+        raise DelaysyncError(f"{what} must be an address, 'local:W' or a dask Client; got {spec!r}")
+    text = spec.strip()
+    if text.startswith("local"):
+        _, _, w = text.partition(":")
+        try:
+            W = int(w)
+        except ValueError:
+            W = -1
+        if W < 1 or str(W) != w.strip():
+            raise DelaysyncError(f"{what}: 'local:W' needs a whole number of workers W ≥ 1; got {spec!r}")
+        return ("local", W)
+    if not text:
+        raise DelaysyncError(f"{what}: empty address")
+    return ("address", text)
+
+
+class LocalRun:
+    """A connected client (and the LocalCluster it started, closed with it)."""
+
+    def __init__(self, client, cluster=None, owned: bool = True, what: str = "scheduler"):
+        self.client, self.cluster, self.owned, self.what = client, cluster, owned, what
+
+    def close(self) -> None:
+        if self.owned:
+            self.client.close()
+            if self.cluster is not None:
+                self.cluster.close()
+
+    def worker_memory(self) -> list[int]:
+        info = self.client.scheduler_info().get("workers", {})
+        return [int(w.get("memory_limit") or 0) for w in info.values()]
+
+
+def connect(spec, what: str = "scheduler", timeout: float = 10.0) -> LocalRun:
+    """Connect to ``spec`` (see :func:`parse_scheduler`) before any work; a bad value names ``what``."""
+    kind, val = parse_scheduler(spec, what)
+    if kind == "conn":
+        return LocalRun(val.client, val.cluster, owned=False, what=val.what)
+    if kind == "client":
+        return LocalRun(val, owned=False, what=what)
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise DelaysyncError(f"{what} needs Dask: pip install 'delaysync[dask]'") from None
+    if kind == "local":
+        import logging
+
+        # the nannies' start-up and shut-down chatter (stderr) is not the user's concern
+        logging.getLogger("distributed").setLevel(logging.ERROR)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # dashboard port in use etc.
+            cluster = LocalCluster(n_workers=val, threads_per_worker=1, processes=True, dashboard_address=None,
+                                   silence_logs=logging.ERROR)  # fmt: skip
+        return LocalRun(Client(cluster), cluster, what=what)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            client = Client(val, timeout=timeout)
+    except Exception as exc:
+        raise DelaysyncError(f"{what}: cannot connect to {val!r} ({type(exc).__name__}: {exc})") from None
+    return LocalRun(client, what=what)
+
+
+# ---------------------------------------------------------------------------------- driver side
+def _split(tree, W: int):
+    """(task of every agent: 0 the top, 1.. the chunks; number of chunks) from the subtree split."""
+    from .engines.compiled_schedule import _children, _subtree_sizes, subtree_split  # noqa: F401
+
+    parent = np.ascontiguousarray(tree.parent)
+    N = parent.size
+    nchunk = max(1, CHUNKS_PER_WORKER * W)
+    top, _sub, _sizes, assign, roots, _ks, _kids = subtree_split(parent, np.asarray(tree.depths), nchunk, 1)
+    del _sub, _ks, _kids
+    task = np.zeros(N, np.int16)
+    task_of_root = np.zeros(N, np.int16)
+    task_of_root[roots] = assign.astype(np.int16) + 1
+    is_root = np.zeros(N, np.bool_)
+    is_root[roots] = True
+    _assign_tasks(parent, is_root, task_of_root, task)
+    return task, int(assign.max()) + 1 if assign.size else 0
+
+
+def _assign_tasks(parent, is_root, task_of_root, task) -> None:
+    from .engines.compiled_common import numba
+
+    _sweep_tasks(numba)(parent, is_root, task_of_root, task)
+
+
+_SWEEPS: list = []
+
+
+def _sweep_tasks(numba):
+    if not _SWEEPS:
+
+        @numba.njit(cache=True, nogil=True)
+        def sweep(parent, is_root, task_of_root, task):
+            for i in range(1, parent.size):
+                task[i] = task_of_root[i] if is_root[i] else task[parent[i]]
+
+        _SWEEPS.append(sweep)
+    return _SWEEPS[0]
+
+
+def _draw_plan(groups, seed):
+    """Per group, the generator state at every :data:`DRAW_SLICE` rows (the stream walked once)."""
+    rng = np.random.default_rng(seed)
+    plan = []
+    for gi, g in enumerate(groups):
+        n, rows = g.agent.n, int(g.index.size)
+        for lo in range(0, rows, DRAW_SLICE):
+            hi = min(rows, lo + DRAW_SLICE)
+            plan.append((gi, lo, hi, rng.bit_generator.state))
+            rng.standard_normal((hi - lo, n))  # consumed exactly as one (rows, n) draw consumes it
+    return plan
+
+
+def _forest_args(tree, task, t: int, pd, gid, rec_idx, rows_from_top):
+    """The arrays of task ``t``'s forest (global ids sorted, so parents come first)."""
+    ids = np.flatnonzero(task == t)
+    par = np.asarray(tree.parent[ids], np.int64)
+    small = np.int32 if tree.n_agents < 2**31 else np.int64
+    lp = np.searchsorted(ids, par)
+    inside = (par >= 0) & (lp < ids.size) & (ids[np.minimum(lp, ids.size - 1)] == par)
+    lpar = np.where(inside, lp, -1).astype(small)
+    ext = np.full(ids.size, -1, small)
+    ext[(par < 0)] = -2
+    outside = np.flatnonzero(~inside & (par >= 0))
+    need = np.unique(par[outside])
+    ext[outside] = np.searchsorted(need, par[outside])
+    w = tree.weight
+    from ..network.tree import is_constant
+
+    weight = ("const", float(w[1]) if w.size > 1 else 1.0) if is_constant(np.asarray(w)) else w[ids]
+    rec = None
+    if rec_idx.size:
+        by = np.argsort(rec_idx, kind="stable")
+        rs, rr = np.asarray(rec_idx, np.int64)[by], by.astype(np.int64)
+        at = np.minimum(np.searchsorted(rs, ids), rs.size - 1)
+        hit = rs[at] == ids
+        rec = (np.flatnonzero(hit).astype(np.int64), rr[at[hit]])
+    keep = None
+    if rows_from_top is not None:
+        keep = np.isin(ids, rows_from_top)
+    return {
+        "ids": ids.astype(small),
+        "parent": lpar,
+        "delay": np.asarray(tree.delay[ids]),
+        "protocol_delay": np.asarray(tree.protocol_delay[ids]),
+        "weight": weight,
+        "pd": np.asarray(pd[ids]),
+        "gid": None if gid is None else gid[ids],
+        "ext": ext,
+        "need": need,
+        "keep_out": keep,
+        "rec": rec,
+    }
+
+
+def _estimate_task_bytes(n_agents: int, spec) -> int:
+    """Peak bytes of one chunk task: its forest's arrays, its initial states, one piece in flight."""
+    from .engines import subtree_memory as sm
+
+    D = max(spec.max_delay, spec.max_protocol_delay)
+    row = 8 * (spec.p + spec.n_shared) * (D + spec.steps + 1)
+    piece = min(sm.PIECE_AGENTS, n_agents)
+    per = 8 + 8 + 2 + 8 + 8 + 12 + 8 * (spec.n_state + spec.n_ctrl) + 8 * spec.n_state
+    rec = 8 * (spec.steps + 1) * n_agents if spec.record_errors else 0
+    return int(n_agents * per + rec + piece * sm.PIECE_BYTES_PER_AGENT + sm.INFLOW_ROWS_BOUND * row + (200 << 20))
+
+
+def check_cluster_memory(conn: LocalRun, spec, W: int, what: str = "scheduler") -> None:
+    """Refuse (naming ``what``) a run whose chunk tasks cannot fit the workers' memory limits."""
+    mem = [m for m in conn.worker_memory() if m > 0]
+    if not mem:
+        return
+    per_task = _estimate_task_bytes(-(-spec.N // max(1, CHUNKS_PER_WORKER * W)) + 1, spec)
+    if per_task > max(mem):
+        raise DelaysyncError(
+            f"{what}: a task of this run needs about {per_task / 2**30:.3g} GiB but the largest worker has "
+            f"{max(mem) / 2**30:.3g} GiB (cluster total {sum(mem) / 2**30:.3g} GiB); use more workers"
+        )
+
+
+def run(inp: EngineInput, conn: LocalRun, *, seed=0, initial=None, scale: float = 1.0, spec=None,
+        what: str = "scheduler") -> EngineOutput:  # fmt: skip
+    """The run of ``inp`` on the cluster of ``conn`` (ideal links, no continuation): bitwise one process.
+
+    ``inp.X0`` is not used: the initial states are drawn on the workers from ``seed`` (standard
+    normal × ``scale``, explicit ``initial`` states by label), as :func:`~.run.initial_states` draws them.
+    """
+    from .engines import compiled_common, compiled_lanes
+    from .engines.compiled_common import max_link_delay, own
+
+    if compiled_common.numba is None:
+        raise DelaysyncError(f"{what}: a distributed run needs numba (the compiled kernels)")
+    if inp.state is not None or inp.keep_state:
+        raise DelaysyncError(f"{what}: continuing a run (keep_state, resume_from) runs in one process only")
+    client = conn.client
+    W = max(1, len(client.scheduler_info().get("workers", {})))
+    if spec is not None:
+        check_cluster_memory(conn, spec, W, what)
+    t_setup = time.perf_counter()
+    tree, groups = inp.tree, inp.groups
+    N, T = tree.n_agents, int(inp.steps)
+    task, nchunk = _split(tree, W)
+    gid = None
+    if len(groups) > 1:
+        gid = np.empty(N, np.int8 if len(groups) < 128 else np.int32)
+        for gi, g in enumerate(groups):
+            gid[g.index] = gi
+    pd = tree.path_delays
+    rec_idx = np.asarray(inp.rec_idx, np.int64)
+    # which top agents have a child in a chunk: their rows go to the chunks
+    par_all = np.asarray(tree.parent)
+    chunk_agents = task > 0
+    from_top = np.zeros(0, np.int64)
+    if N > 1:
+        sel = np.flatnonzero(chunk_agents[1:]) + 1
+        pa = par_all[sel]
+        from_top = np.unique(pa[task[pa] == 0]).astype(np.int64)
+    nsig = inp.reference.shape[1]
+    p = groups[0].agent.p
+    q = p + groups[0].controller.n_shared
+    D = max_link_delay(tree)
+    kap0, kaph0 = min(int(tree.delay[0]), T + 1), min(int(tree.protocol_delay[0]), T + 1)
+    D0 = max(kap0, kaph0)
+    exo = compiled_lanes._exo_region(own(inp.yr, np.float64), D0, T, 0, q, inp.history == "initial")
+    models = [(g.agent, g.controller) for g in groups]
+    common = {"models": models, "hetero": bool(inp.hetero), "nsig": nsig, "T": T, "D": D, "q": q, "exo": exo,
+              "root_reads": (D0, kap0, kaph0), "init_hist": inp.history == "initial",
+              "record_errors": bool(inp.record_errors), "ref": own(inp.reference, np.float64),
+              "n_rec": int(rec_idx.size), "n_max": max(g.agent.n for g in groups),
+              "nwmax": max(g.agent.n + g.controller.nc for g in groups)}  # fmt: skip
+    plan = _draw_plan(groups, seed)
+    common["draw_groups"] = [gi for gi, *_ in plan]
+    over = _overrides(tree, groups, initial)
+    setup_seconds = time.perf_counter() - t_setup
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*[Ll]arge object.*")
+        warnings.filterwarnings("ignore", message=".*[Ss]ending large graph.*")
+        c_common = common
+        draws = []
+        for gi, lo, hi, state in plan:
+            g = groups[gi]
+            rows_task = task[g.index[lo:hi]]
+            mine = {r - lo: v for (gj, r), v in over.items() if gj == gi and lo <= r < hi}
+            draws.append(client.submit(_draw_task, state, hi - lo, g.agent.n, float(scale), rows_task,
+                                       nchunk + 1, mine, pure=False, retries=3))  # fmt: skip
+        forests = [_forest_args(tree, task, t, pd, gid, rec_idx, from_top if t == 0 else None)
+                   for t in range(nchunk + 1)]  # fmt: skip
+        x0 = [[client.submit(_pick, d, t, pure=False, retries=3) for d in draws] for t in range(nchunk + 1)]
+        top = client.submit(_forest_task, c_common, forests[0], x0[0], None, pure=False, retries=3)
+        chunks = [client.submit(_forest_task, c_common, forests[t], x0[t], top, pure=False, retries=3)
+                  for t in range(1, nchunk + 1)]  # fmt: skip
+        ef = np.full(N, np.nan)
+        m = np.full(T + 1, -1.0)
+        errors = np.full((T + 1, N), np.nan) if inp.record_errors else None
+        states = outputs = None
+        for t, fut in enumerate([top] + chunks):
+            r = fut.result()
+            ids = forests[t]["ids"]
+            ef[ids] = r["ef"]
+            np.maximum(m, r["m"], out=m)
+            if errors is not None:
+                errors[:, ids] = r["errors"]
+            if rec_idx.size:
+                if states is None:
+                    states, outputs = r["states"], r["outputs"]
+                else:
+                    rows = forests[t]["rec"][1]
+                    states[:, rows] = r["states"][:, rows]
+                    outputs[:, rows] = r["outputs"][:, rows]
+            forests[t] = None
+    n_rec = int(rec_idx.size)
+    return EngineOutput(ef, np.where(m >= 0.0, m, np.nan), "subtree", errors=errors,
+                        states=states if n_rec else None, outputs=outputs if n_rec else None,
+                        setup_seconds=setup_seconds,
+                        extra={"tasks": nchunk + 1, "workers": W, "schedule": "subtree (dask)"})  # fmt: skip
+
+
+def _overrides(tree, groups, initial) -> dict:
+    """Explicit initial states: {(group, row): vector}, checked as :func:`~.run.initial_states` checks them."""
+    from .._validate import as_vector
+    from .run import _find_label, _group_row
+
+    out = {}
+    for lab, vec in (initial or {}).items():
+        gi, row = _group_row(groups, _find_label(tree, lab))
+        out[(gi, row)] = as_vector(vec, f"simulation.initial[{str(lab)!r}]", size=groups[gi].agent.n)
+    return out
+
+
+# ---------------------------------------------------------------------------------- worker side
+def _draw_task(state, rows: int, n: int, scale: float, task_of_row, n_tasks: int, override):
+    """Redraw one slice of the initial states from the generator's ``state``; rows per task."""
+    rng = np.random.default_rng()
+    rng.bit_generator.state = state
+    x = rng.standard_normal((rows, n))
+    if scale != 1.0:
+        with np.errstate(over="ignore"):
+            np.multiply(x, scale, out=x)
+    for r, vec in (override or {}).items():
+        x[r] = vec
+    return [x[task_of_row == t] for t in range(n_tasks)]
+
+
+def _pick(parts, t: int):
+    return parts[t]
+
+
+_WORKER_KERNELS: dict = {}
+
+
+def _forest_task(common: dict, fa: dict, x0_parts, top_result):
+    """Run one forest on a worker (one thread: the workers fill the cores)."""
+    from ..closedloop import Group
+    from .engines import compiled_lanes, subtree
+    from .engines.compiled_common import numba
+
+    if numba.get_num_threads() != 1:
+        numba.set_num_threads(1)
+    groups = [Group(a, k, np.zeros(0, np.int64)) for a, k in common["models"]]
+    kern = compiled_lanes.get_kernel(groups, common["hetero"], common["nsig"])
+    T = common["T"]
+    n_rec = common["n_rec"]
+    states = np.full((T + 1, n_rec, common["n_max"]), np.nan) if n_rec else np.zeros((0, 0, 0))
+    p = groups[0].agent.p
+    outputs = np.empty((T + 1, n_rec, p)) if n_rec else np.zeros((0, 0, 0))
+    st = subtree.Setting(T, common["D"], common["q"], common["nwmax"], kern, common["ref"], common["exo"],
+                         common["root_reads"], common["init_hist"], common["record_errors"], states, outputs, 1,
+                         subtree.PIECE_AGENTS)  # fmt: skip
+    ids = fa["ids"]
+    M = ids.size
+    gid = fa["gid"]
+    # initial states: the draws' rows of this task, in increasing global index within each group
+    nwmax = common["nwmax"]
+    W0 = np.zeros((M, nwmax))
+    gl = np.zeros(M, np.int64) if gid is None else np.asarray(gid, np.int64)
+    for gi, (a, _) in enumerate(common["models"]):
+        mine = [x for x, g_ in zip(x0_parts, common["draw_groups"]) if g_ == gi]
+        sel = np.flatnonzero(gl == gi)
+        if sel.size:
+            W0[sel, : a.n] = np.concatenate(mine)
+
+    def init(idx):
+        return W0[idx]
+
+    w = fa["weight"]
+    weight = np.broadcast_to(np.float64(w[1]), (M,)) if isinstance(w, tuple) else w
+    inflows = []
+    if fa["need"].size:
+        rows = top_result["rows"]
+        inflows = [rows[int(u)] for u in fa["need"]]
+    f = subtree.Forest(fa["parent"], fa["delay"], fa["protocol_delay"], weight, fa["pd"], gid, init, fa["ext"],
+                       inflows, None, fa["rec"])  # fmt: skip
+    keep = fa["keep_out"]
+    if keep is not None:
+        f.keep_out = keep
+    ef, m, errors, rows_out, _ = subtree.run_forest(f, st)
+    out = {"ef": ef, "m": m, "errors": errors, "states": states, "outputs": outputs}
+    if keep is not None:
+        out["rows"] = {int(ids[k]): r for k, r in rows_out.items()}
+    return out
