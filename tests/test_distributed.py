@@ -1,0 +1,143 @@
+"""Issue 19: one run over a Dask cluster (``simulate(..., scheduler=...)``, ``run --scheduler``).
+
+The distributed run must give bitwise the one-process results (the same verdict, the same JSON
+keys), also when a worker is killed mid-run (Dask reruns its tasks); bad values exit 2 naming the
+option before any work.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from delaysync import Agent, Exosystem, design, random_tree, simulate
+from delaysync.errors import DelaysyncError
+from delaysync.simulation import distributed
+
+from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K
+
+ROOT = Path(__file__).resolve().parents[1]
+KEYS = ("errors_final", "max_error", "errors", "states", "outputs")
+
+
+def _cli(*args, timeout=600):
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
+    return subprocess.run([sys.executable, "-m", "delaysync", *args], capture_output=True, text=True, env=env,
+                          timeout=timeout)  # fmt: skip
+
+
+@pytest.mark.parametrize("bad", ["local:0", "local:-1", "local:x", "local:", ""])
+def test_bad_scheduler_values(bad):
+    with pytest.raises(DelaysyncError, match="scheduler"):
+        distributed.parse_scheduler(bad)
+
+
+def test_cli_local0_exits_2_before_work():
+    r = _cli("run", "paper-ex1-case3", "--json", "--scheduler", "local:0")
+    assert r.returncode == 2 and "--scheduler" in r.stderr and "Traceback" not in r.stderr
+    assert r.stdout == ""
+
+
+@pytest.mark.slow
+def test_cli_unreachable_exits_2():
+    r = _cli("run", "paper-ex1-case3", "--json", "--scheduler", "tcp://127.0.0.1:9")
+    assert r.returncode == 2 and "--scheduler" in r.stderr and "cannot connect" in r.stderr
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    dd = pytest.importorskip("distributed")
+    pytest.importorskip("numba")
+    with dd.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
+        with dd.Client(cl) as client:
+            yield cl, client
+
+
+def _problem(N=20_000):
+    protocol = design(Agent(EX1_A, EX1_B, EX1_C), K=EX1_K, H=EX1_H)
+    exo = Exosystem(EX1_A, EX1_C, [0.3, 0.1, 0.1])
+    return random_tree(N, delay=[1, 10], protocol_delay=[1, 10], root_delay=2, seed=1), protocol, exo
+
+
+@pytest.mark.slow
+def test_distributed_bitwise_one_process(cluster):
+    _, client = cluster
+    tree, protocol, exo = _problem(5000)
+    kw = dict(record=[1, 17, 5000], record_errors=True, seed=3, initial={"17": [1.0, -2.0, 0.5]}, initial_scale=2.0)
+    a = simulate(tree, protocol, exo, 150, engine="compiled", **kw)
+    b = simulate(tree, protocol, exo, 150, scheduler=client, **kw)
+    for k in KEYS:
+        assert np.array_equal(getattr(a, k), getattr(b, k), equal_nan=True), k
+    assert a.summary().to_dict().keys() == b.summary().to_dict().keys()
+    assert (a.verdict.kind, a.settling_step) == (b.verdict.kind, b.settling_step)
+
+
+@pytest.mark.slow
+def test_worker_killed_mid_run_same_result(cluster):
+    """Kill one worker process while the chunk tasks run: Dask reruns them, the result is unchanged."""
+    cl, client = cluster
+    tree, protocol, exo = _problem(200_000)
+    ref = simulate(tree, protocol, exo, 200, engine="compiled")
+    pids = client.run(os.getpid)
+    killed = []
+
+    def killer():
+        t_end = time.time() + 300
+        while time.time() < t_end and not killed:
+            busy = [w for w, tasks in client.processing().items() if any("forest" in str(t) for t in tasks)]
+            if busy:
+                time.sleep(0.5)
+                pid = pids.get(busy[0])
+                if pid is not None:
+                    os.kill(pid, signal.SIGKILL)
+                    killed.append(pid)
+                return
+            time.sleep(0.05)
+
+    th = threading.Thread(target=killer, daemon=True)
+    th.start()
+    got = simulate(tree, protocol, exo, 200, scheduler=client)
+    th.join(5)
+    assert killed, "no worker was killed while the run's tasks ran"
+    assert np.array_equal(ref.errors_final, got.errors_final, equal_nan=True)
+    assert np.array_equal(ref.max_error, got.max_error, equal_nan=True)
+    assert ref.message == got.message
+
+
+@pytest.mark.slow
+def test_cli_local2_same_json(tmp_path):
+    text = (ROOT / "benchmarks" / "million.toml").read_text().replace("agents = 1000000", "agents = 3000")
+    f = tmp_path / "s.toml"
+    f.write_text(text)
+    a = _cli("run", str(f), "--json")
+    b = _cli("run", str(f), "--json", "--scheduler", "local:2")
+    assert a.returncode == b.returncode and b.stderr.strip() == "" or "Traceback" not in b.stderr
+    ja, jb = json.loads(a.stdout), json.loads(b.stdout)
+    assert ja.keys() == jb.keys()
+    skip = {"simulate_seconds", "setup_seconds", "engine"}
+    assert {k: v for k, v in ja.items() if k not in skip} == {k: v for k, v in jb.items() if k not in skip}
+
+
+def test_cluster_too_small_is_refused():
+    """A task that cannot fit the largest worker's memory limit: refused before any task runs."""
+
+    class FakeClient:
+        def submit(self, *a, **k):  # pragma: no cover - must not be reached
+            raise AssertionError("work was submitted")
+
+        def scheduler_info(self):
+            return {"workers": {"w1": {"memory_limit": 2**28}, "w2": {"memory_limit": 2**28}}}
+
+    from delaysync.simulation.engines import MemorySpec
+
+    conn = distributed.LocalRun(FakeClient(), owned=False)
+    spec = MemorySpec(10**8, 200, 3, 6, 1, 3, 10, 10)
+    with pytest.raises(DelaysyncError, match="scheduler: a task of this run needs about"):
+        distributed.check_cluster_memory(conn, spec, 2)
