@@ -76,7 +76,7 @@ def test_distributed_bitwise_one_process(cluster):
     for k in KEYS:
         assert np.array_equal(getattr(a, k), getattr(b, k), equal_nan=True), k
     assert a.summary().to_dict().keys() == b.summary().to_dict().keys()
-    assert (a.verdict.kind, a.settling_step) == (b.verdict.kind, b.settling_step)
+    assert (a.verdict.status, a.settling_step) == (b.verdict.status, b.settling_step)
 
 
 @pytest.mark.slow

@@ -1,0 +1,100 @@
+"""Issue 19: peak memory and time against N, one process (subtree engine) and a LocalCluster.
+
+Each point is a fresh process running ``delaysync.simulate`` on a random recursive tree of N
+Example-1 agents (delays 1–10, T = 200, the scenario of ``benchmarks/million.toml``), with
+``engine="subtree"`` or ``scheduler="local:W"``. It prints the estimate (``engine="subtree"``:
+``estimate_memory``), the measured peak RSS of the process (the driver, for a cluster; and the
+largest worker), its ratio to the estimate, the build and simulate seconds and the wall time.
+``--compare`` also runs the compiled engine where it fits, and checks the results are bitwise equal.
+
+    python benchmarks/bench_memory.py [--n 1e6,1e7] [--path 1e7] [--workers 2] [--compare]
+
+The machine is shared: timings vary with its load; run one size at a time under ``nice``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+SRC = os.path.join(os.path.dirname(HERE), "src")
+
+CHILD = r"""
+import json, resource, sys, time, hashlib
+import numpy as np
+kind, N, gen, engine, sched = sys.argv[1], int(float(sys.argv[2])), sys.argv[3], sys.argv[4], sys.argv[5]
+def main():
+    import delaysync as ds
+    from delaysync.simulation.engines import MemorySpec, estimate_memory
+    from delaysync.examples import example1_agent
+    agent = example1_agent()
+    t = time.perf_counter()
+    make = ds.random_tree if gen == "random" else ds.path_tree
+    tree = make(N, delay=[1, 10], protocol_delay=[1, 10], root_delay=2, seed=1)
+    build = time.perf_counter() - t
+    proto = ds.design(agent, "partial-state", K=[[0.0695, 1.7625, 1.2051]], H=[[1.4327], [0.4143], [0.6993]])
+    exo = ds.Exosystem(agent.A, agent.C, [0.3, 0.1, 0.1])
+    est = estimate_memory("subtree", MemorySpec(N, 200, 3, 6, 1, 3, 10, 10))
+    t = time.perf_counter()
+    kw = {"scheduler": sched} if sched != "-" else {"engine": engine}
+    r = ds.simulate(tree, proto, exo, 200, **kw)
+    wall = time.perf_counter() - t
+    h = hashlib.sha1(np.ascontiguousarray(r.errors_final).tobytes() + np.ascontiguousarray(r.max_error).tobytes())
+    self_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    kids_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    print(json.dumps({"build": build, "sim": r.simulate_seconds, "run_wall": wall, "rss_gb": self_kb / 2**20,
+                      "worker_rss_gb": kids_kb / 2**20, "est_gb": est / 2**30, "hash": h.hexdigest()[:12],
+                      "verdict": r.verdict.status}))
+if __name__ == "__main__":
+    main()
+"""
+
+
+def point(N: float, gen: str, engine: str, sched: str) -> dict:
+    env = dict(os.environ, PYTHONPATH=SRC, MPLBACKEND="Agg")
+    t = time.perf_counter()
+    p = subprocess.run([sys.executable, "-c", CHILD, "x", str(N), gen, engine, sched], env=env, capture_output=True,
+                       text=True)  # fmt: skip
+    if p.returncode != 0:
+        return {"error": p.stderr.strip().splitlines()[-1] if p.stderr.strip() else f"exit {p.returncode}"}
+    d = json.loads(p.stdout.strip().splitlines()[-1])
+    d["wall"] = time.perf_counter() - t
+    return d
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--n", default="1e5,1e6,1e7", help="sizes of the random trees")
+    ap.add_argument("--path", default="", help="sizes of paths (one process only)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--compare", action="store_true", help="also the compiled engine (bitwise check)")
+    a = ap.parse_args(argv)
+    cases = [(float(n), "random") for n in a.n.split(",") if n] + [(float(n), "path") for n in a.path.split(",") if n]
+    print(f"{'N':>10} {'tree':<6} {'how':<12} {'est GB':>7} {'peak GB':>8} {'peak/est':>8} {'worker GB':>9} "
+          f"{'build s':>8} {'sim s':>8} {'wall s':>8}  result")  # fmt: skip
+    for N, gen in cases:
+        hows = [("subtree", "-")] + ([("compiled", "-")] if a.compare else [])
+        if gen == "random" and a.workers:
+            hows.append(("subtree", f"local:{a.workers}"))
+        hashes = set()
+        for engine, sched in hows:
+            d = point(N, gen, engine, sched)
+            how = engine if sched == "-" else sched
+            if "error" in d:
+                print(f"{N:>10.0e} {gen:<6} {how:<12} {d['error']}")
+                continue
+            hashes.add(d["hash"])
+            print(f"{N:>10.0e} {gen:<6} {how:<12} {d['est_gb']:7.2f} {d['rss_gb']:8.2f} "
+                  f"{d['rss_gb'] / d['est_gb']:8.2f} {d['worker_rss_gb']:9.2f} {d['build']:8.1f} {d['sim']:8.1f} "
+                  f"{d['wall']:8.1f}  {d['hash']} {d['verdict']}")  # fmt: skip
+        print(f"{'':>10} {'':<6} results {'bitwise equal' if len(hashes) == 1 else 'DIFFER'} across {len(hashes)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
