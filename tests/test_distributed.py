@@ -75,7 +75,8 @@ def test_distributed_bitwise_one_process(cluster):
     b = simulate(tree, protocol, exo, 150, scheduler=client, **kw)
     for k in KEYS:
         assert np.array_equal(getattr(a, k), getattr(b, k), equal_nan=True), k
-    assert a.summary().to_dict().keys() == b.summary().to_dict().keys()
+    sa, sb = (dict(x.summary()) if isinstance(x.summary(), dict) else x.summary().to_dict() for x in (a, b))
+    assert sa.keys() == sb.keys()
     assert (a.verdict.status, a.settling_step) == (b.verdict.status, b.settling_step)
 
 

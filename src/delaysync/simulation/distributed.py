@@ -110,42 +110,73 @@ def connect(spec, what: str = "scheduler", timeout: float = 10.0) -> LocalRun:
 
 # ---------------------------------------------------------------------------------- driver side
 def _split(tree, W: int):
-    """(task of every agent: 0 the top, 1.. the chunks; number of chunks) from the subtree split."""
-    from .engines.compiled_schedule import _children, _subtree_sizes, subtree_split  # noqa: F401
+    """(task of every agent: 0 the top, 1.. the chunks; number of chunks).
+
+    As :func:`~.engines.compiled_schedule.subtree_split` but lean (the driver's memory is the
+    point): subtree sizes as int32, the largest subtree opened up (its children found by one scan
+    of the parent array: the top holds a few dozen agents) until none exceeds N / (4 · chunks),
+    then the subtrees dealt largest first onto the least loaded chunk, and one parent-first sweep
+    gives every agent its subtree's task.
+    """
+    import heapq
+
+    from .engines.compiled_common import numba
 
     parent = np.ascontiguousarray(tree.parent)
     N = parent.size
     nchunk = max(1, CHUNKS_PER_WORKER * W)
-    top, _sub, _sizes, assign, roots, _ks, _kids = subtree_split(parent, np.asarray(tree.depths), nchunk, 1)
-    del _sub, _ks, _kids
+    size = _sizes(numba)(parent)
+    target = max(N // (4 * nchunk), 1)
+    heap = [(-int(size[0]), 0)]
+    top = []
+    while heap and -heap[0][0] > target and len(top) < 20_000:
+        _, v = heapq.heappop(heap)
+        top.append(v)
+        for c in np.flatnonzero(parent == v):
+            heapq.heappush(heap, (-int(size[c]), int(c)))
+    roots = sorted((v for _, v in heap), key=lambda v: (-int(size[v]), v))
+    load = [(0, c) for c in range(nchunk)]
+    task_of_root = {}
+    for r in roots:
+        ld, c = heapq.heappop(load)
+        task_of_root[r] = c + 1
+        heapq.heappush(load, (ld + int(size[r]), c))
+    size = None  # freed before the sweep
     task = np.zeros(N, np.int16)
-    task_of_root = np.zeros(N, np.int16)
-    task_of_root[roots] = assign.astype(np.int16) + 1
     is_root = np.zeros(N, np.bool_)
-    is_root[roots] = True
-    _assign_tasks(parent, is_root, task_of_root, task)
-    return task, int(assign.max()) + 1 if assign.size else 0
-
-
-def _assign_tasks(parent, is_root, task_of_root, task) -> None:
-    from .engines.compiled_common import numba
-
-    _sweep_tasks(numba)(parent, is_root, task_of_root, task)
+    rs = np.asarray(roots, np.int64)
+    is_root[rs] = True
+    task[rs] = [task_of_root[r] for r in roots]
+    _sweep_tasks(numba)(parent, is_root, task)
+    return task, nchunk
 
 
 _SWEEPS: list = []
 
 
-def _sweep_tasks(numba):
+def _sizes(numba):
     if not _SWEEPS:
 
         @numba.njit(cache=True, nogil=True)
-        def sweep(parent, is_root, task_of_root, task):
-            for i in range(1, parent.size):
-                task[i] = task_of_root[i] if is_root[i] else task[parent[i]]
+        def sizes(parent):
+            size = np.ones(parent.size, np.int32)
+            for i in range(parent.size - 1, 0, -1):
+                size[parent[i]] += size[i]
+            return size
 
-        _SWEEPS.append(sweep)
+        @numba.njit(cache=True, nogil=True)
+        def sweep(parent, is_root, task):
+            for i in range(1, parent.size):
+                if not is_root[i]:
+                    task[i] = task[parent[i]]
+
+        _SWEEPS.extend([sizes, sweep])
     return _SWEEPS[0]
+
+
+def _sweep_tasks(numba):
+    _sizes(numba)
+    return _SWEEPS[1]
 
 
 def _draw_plan(groups, seed):
@@ -293,19 +324,26 @@ def run(inp: EngineInput, conn: LocalRun, *, seed=0, initial=None, scale: float 
             mine = {r - lo: v for (gj, r), v in over.items() if gj == gi and lo <= r < hi}
             draws.append(client.submit(_draw_task, state, hi - lo, g.agent.n, float(scale), rows_task,
                                        nchunk + 1, mine, pure=False, retries=3))  # fmt: skip
-        forests = [_forest_args(tree, task, t, pd, gid, rec_idx, from_top if t == 0 else None)
-                   for t in range(nchunk + 1)]  # fmt: skip
-        x0 = [[client.submit(_pick, d, t, pure=False, retries=3) for d in draws] for t in range(nchunk + 1)]
-        top = client.submit(_forest_task, c_common, forests[0], x0[0], None, pure=False, retries=3)
-        chunks = [client.submit(_forest_task, c_common, forests[t], x0[t], top, pure=False, retries=3)
-                  for t in range(1, nchunk + 1)]  # fmt: skip
+        futs, ids_of, rec_of = [], [], []
+        top = None
+        for t in range(nchunk + 1):
+            fa = _forest_args(tree, task, t, pd, gid, rec_idx, from_top if t == 0 else None)
+            ids_of.append(fa["ids"])
+            rec_of.append(fa["rec"])
+            # replicated on every worker (not held by the driver's scheduler): survives a lost worker
+            [fa_f] = client.scatter([fa], broadcast=True, hash=False)
+            del fa
+            x0 = [client.submit(_pick, d, t, pure=False, retries=3) for d in draws]
+            fut = client.submit(_forest_task, c_common, fa_f, x0, top, pure=False, retries=3)
+            top = fut if t == 0 else top
+            futs.append(fut)
         ef = np.full(N, np.nan)
         m = np.full(T + 1, -1.0)
         errors = np.full((T + 1, N), np.nan) if inp.record_errors else None
         states = outputs = None
-        for t, fut in enumerate([top] + chunks):
+        for t, fut in enumerate(futs):
             r = fut.result()
-            ids = forests[t]["ids"]
+            ids = ids_of[t]
             ef[ids] = r["ef"]
             np.maximum(m, r["m"], out=m)
             if errors is not None:
@@ -314,10 +352,12 @@ def run(inp: EngineInput, conn: LocalRun, *, seed=0, initial=None, scale: float 
                 if states is None:
                     states, outputs = r["states"], r["outputs"]
                 else:
-                    rows = forests[t]["rec"][1]
-                    states[:, rows] = r["states"][:, rows]
-                    outputs[:, rows] = r["outputs"][:, rows]
-            forests[t] = None
+                    if rec_of[t] is not None:
+                        rows = rec_of[t][1]
+                        states[:, rows] = r["states"][:, rows]
+                        outputs[:, rows] = r["outputs"][:, rows]
+            ids_of[t] = None
+            fut.release()
     n_rec = int(rec_idx.size)
     return EngineOutput(ef, np.where(m >= 0.0, m, np.nan), "subtree", errors=errors,
                         states=states if n_rec else None, outputs=outputs if n_rec else None,
