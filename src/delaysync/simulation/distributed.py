@@ -324,17 +324,18 @@ def run(inp: EngineInput, conn: LocalRun, *, seed=0, initial=None, scale: float 
             mine = {r - lo: v for (gj, r), v in over.items() if gj == gi and lo <= r < hi}
             draws.append(client.submit(_draw_task, state, hi - lo, g.agent.n, float(scale), rows_task,
                                        nchunk + 1, mine, pure=False, retries=3))  # fmt: skip
-        futs, ids_of, rec_of = [], [], []
-        top = None
-        for t in range(nchunk + 1):
+        ids_of, rec_of, fa_futs = [], [], []
+        for t in range(nchunk + 1):  # every forest on the workers before any forest task starts
             fa = _forest_args(tree, task, t, pd, gid, rec_idx, from_top if t == 0 else None)
             ids_of.append(fa["ids"])
             rec_of.append(fa["rec"])
-            # replicated on every worker (not held by the driver's scheduler): survives a lost worker
-            [fa_f] = client.scatter([fa], broadcast=True, hash=False)
+            fa_futs.append(_scatter(client, fa))
             del fa
+        futs = []
+        top = None
+        for t in range(nchunk + 1):
             x0 = [client.submit(_pick, d, t, pure=False, retries=3) for d in draws]
-            fut = client.submit(_forest_task, c_common, fa_f, x0, top, pure=False, retries=3)
+            fut = client.submit(_forest_task, c_common, fa_futs[t], x0, top, pure=False, retries=3)
             top = fut if t == 0 else top
             futs.append(fut)
         ef = np.full(N, np.nan)
@@ -363,6 +364,22 @@ def run(inp: EngineInput, conn: LocalRun, *, seed=0, initial=None, scale: float 
                         states=states if n_rec else None, outputs=outputs if n_rec else None,
                         setup_seconds=setup_seconds,
                         extra={"tasks": nchunk + 1, "workers": W, "schedule": "subtree (dask)"})  # fmt: skip
+
+
+def _scatter(client, data, tries: int = 5):
+    """``data`` replicated on every worker (not held by the driver): it survives a lost worker.
+
+    A worker lost during the scatter itself is retried with the workers that are left.
+    """
+    for k in range(tries):
+        try:
+            [fut] = client.scatter([data], broadcast=True, hash=False)
+            return fut
+        except (OSError, Exception) as exc:  # CommClosedError and the like: a worker went away
+            if k == tries - 1:
+                raise DelaysyncError(f"scheduler: cannot send a task's data to the workers ({exc})") from None
+            time.sleep(1.0)
+    raise AssertionError("unreachable")  # pragma: no cover
 
 
 def _overrides(tree, groups, initial) -> dict:
