@@ -82,10 +82,17 @@ def _scenario_commands(sub) -> None:
     )
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="spread this one run over a Dask cluster: its address, or local:W for a LocalCluster of W workers "
+        "(bitwise the one-process results)",
+    )
+    r.add_argument(
         "--engine",
-        choices=["auto", "numpy", "compiled"],
+        choices=["auto", "numpy", "compiled", "subtree"],
         default="auto",
-        help="simulation engine: numpy, compiled (numba, extra 'fast'), or auto (compiled for large runs if available)",
+        help="simulation engine: numpy, compiled (numba), subtree (compiled kernels in preorder pieces: "
+        "a few dozen bytes per agent), or auto (compiled for large runs, subtree when nothing else fits)",
     )
     d = sub.add_parser("design", help="print the designed protocol")
     d.add_argument("scenario", help="a scenario TOML file, or a built-in name")
@@ -190,19 +197,29 @@ def cmd_run(args) -> int:
     _cli_int(args.dpi, "--dpi", 1)
     if args.out is not None:
         check_run_output(args.out)
-    sc = load_scenario(args.scenario)
-    protocol = sc.design()
-    _string_stability(sc, protocol)  # the up-front line (stderr) when the depth makes the design fragile
-    record = default_record(sc.tree) if (args.plot or args.out) else None
-    res = sc.simulate(
-        protocol,
-        steps=args.steps,
-        seed=args.seed,
-        record=record,
-        record_errors=bool(args.out),
-        progress=_progress_bar(_progress_enabled(args.quiet)),
-        engine=args.engine,
-    )
+    conn = None
+    if getattr(args, "scheduler", None) is not None:  # a bad value or an unreachable cluster: before any work
+        from .simulation import distributed
+
+        conn = distributed.connect(args.scheduler, "--scheduler")
+    try:
+        sc = load_scenario(args.scenario)
+        protocol = sc.design()
+        _string_stability(sc, protocol)  # the up-front line (stderr) when the depth makes the design fragile
+        record = default_record(sc.tree) if (args.plot or args.out) else None
+        res = sc.simulate(
+            protocol,
+            steps=args.steps,
+            seed=args.seed,
+            record=record,
+            record_errors=bool(args.out),
+            progress=_progress_bar(_progress_enabled(args.quiet)),
+            engine=args.engine,
+            scheduler=conn,
+        )
+    finally:
+        if conn is not None:
+            conn.close()
     summary = _as_dict(res.summary())
     if args.out:
         write_run_file(args.out, res, sc, protocol, summary)

@@ -213,6 +213,7 @@ class Scenario:
         progress=None,
         memory_limit=None,
         engine="auto",
+        scheduler=None,
     ):
         """Design the protocol (unless given) and simulate the scenario.
 
@@ -225,7 +226,7 @@ class Scenario:
             see :func:`delaysync.simulate`).
         seed : int, optional
             Seed of the initial states; default the scenario's ``seed``.
-        record, record_errors, progress, memory_limit, engine
+        record, record_errors, progress, memory_limit, engine, scheduler
             As for :func:`delaysync.simulate`.
 
         Returns
@@ -258,6 +259,7 @@ class Scenario:
             memory_limit=memory_limit,
             engine=engine,
             links=self.links,
+            **({} if scheduler is None else {"scheduler": scheduler}),
         )
         return dataclasses.replace(res, scenario_name=self.name, scenario_text=self.text)
 

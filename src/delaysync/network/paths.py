@@ -7,13 +7,15 @@ tree of 10⁸ agents needs O(log depth) vector operations and no Python loop ove
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 __all__ = ["path_sums", "jsonable_label"]
 
 
-def path_sums(parent: np.ndarray, value: np.ndarray) -> np.ndarray:
-    """Σ ``value`` over each agent's root path (the agent itself and the root included).
+def _doubling(parent: np.ndarray, value: np.ndarray) -> np.ndarray:
+    """Σ ``value`` over each agent's root path (the agent itself and the root included), by pointer doubling.
 
     Parameters
     ----------
@@ -36,7 +38,7 @@ def path_sums(parent: np.ndarray, value: np.ndarray) -> np.ndarray:
     Examples
     --------
     >>> from delaysync.network.paths import path_sums
-    >>> path_sums([-1, 0, 1, 1], [5, 1, 2, 3]).tolist()
+    >>> path_sums(np.array([-1, 0, 1, 1]), np.array([5, 1, 2, 3])).tolist()
     [5, 6, 8, 9]
     """
     total = np.array(value, dtype=np.int64, copy=True)
@@ -55,6 +57,66 @@ def path_sums(parent: np.ndarray, value: np.ndarray) -> np.ndarray:
         total = total + np.where(live, total[src], 0)
         hop = np.where(live, hop[src], -1)
     return total + root_value
+
+
+def path_sums(parent: np.ndarray, value: np.ndarray | None, root_value: int | None = None) -> np.ndarray:
+    """Σ ``value`` over every root path (the agent and the root included), ``value[0]`` replaced by
+    ``root_value`` when given (``value`` None: 1 per link).
+
+    Small trees: :func:`_doubling` (pointer doubling, int64). Compact trees (int32 parents):
+    one parent-first sweep (parent[i] < i) into int32 when the largest possible sum fits, so
+    there are no N-sized int64 temporaries; numba runs the sweep where it can be imported.
+    """
+    N = parent.size
+    if root_value is None:
+        root_value = int(value[0]) if N else 0
+    if parent.dtype != np.int32:
+        v = np.ones(N, np.int64) if value is None else np.asarray(value).astype(np.int64)
+        v[0] = root_value
+        return _doubling(parent, v)
+    vmax = 1 if value is None else max(int(value[1:].max(initial=0)), 0)
+    dt = np.int32 if abs(root_value) + vmax * (N - 1) < 2**31 else np.int64
+    out = np.empty(N, dt)
+    _sweep(parent, value, int(root_value), out)
+    return out
+
+
+def _sweep(parent, value, root_value: int, out) -> None:
+    """out[0] = root_value, out[i] = out[parent[i]] + value[i] (1 when ``value`` is None)."""
+    if _numba() is not None:
+        _sweep_numba()(parent, np.ones(1, np.uint8) if value is None else value, value is None, root_value, out)
+        return
+    v = np.ones(parent.size, np.int64) if value is None else np.asarray(value).astype(np.int64)  # no numba
+    v[0] = root_value
+    out[:] = _doubling(parent.astype(np.int64), v)
+
+
+_SWEEP = []
+
+
+def _numba():
+    """numba, or None where it cannot be imported or ``DELAYSYNC_DISABLE_NUMBA`` is set (checked at use)."""
+    if os.environ.get("DELAYSYNC_DISABLE_NUMBA", "").strip() not in ("", "0"):
+        return None
+    try:
+        import numba
+    except Exception:  # pragma: no cover - depends on the environment
+        return None
+    return numba
+
+
+def _sweep_numba():
+    if not _SWEEP:
+        numba = _numba()
+
+        @numba.njit(cache=True, nogil=True)
+        def sweep(parent, value, ones, root_value, out):
+            out[0] = root_value
+            for i in range(1, parent.size):
+                out[i] = out[parent[i]] + (1 if ones else value[i])
+
+        _SWEEP.append(sweep)
+    return _SWEEP[0]
 
 
 def jsonable_label(x):

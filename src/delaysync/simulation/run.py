@@ -96,8 +96,11 @@ def _group_row(groups: list[Group], i: int) -> tuple[int, int]:
 def initial_states(tree: Tree, groups: list[Group], initial=None, seed=0, scale: float = 1.0) -> list[np.ndarray]:
     """Agent states per group: standard normal with ``seed`` (× scale), overridden by label."""
     rng = np.random.default_rng(seed)
-    with np.errstate(over="ignore"):  # a huge scale overflows to inf: the run's verdict says "overflow"
-        states = [scale * rng.standard_normal((g.index.size, g.agent.n)) for g in groups]
+    states = [rng.standard_normal((g.index.size, g.agent.n)) for g in groups]
+    if scale != 1.0:  # in place (the same products): no second N × n array
+        with np.errstate(over="ignore"):  # a huge scale overflows to inf: the run's verdict says "overflow"
+            for x in states:
+                np.multiply(x, scale, out=x)
     for lab, vec in (initial or {}).items():
         gi, row = _group_row(groups, _find_label(tree, lab))
         states[gi][row] = as_vector(vec, f"simulation.initial[{str(lab)!r}]", size=groups[gi].agent.n)
@@ -153,9 +156,9 @@ def _choose_engine(engine: str, spec, limit: int, state=None, jitter_steps: int 
         if engine not in ("auto", state.engine):
             raise DelaysyncError(f"resume_from: the run was made by the {state.engine} engine, not {engine!r}")
         engine = state.engine
-    if engine == "compiled":
+    if engine in ("compiled", "subtree"):
         engines.get_engine("compiled").require_numba()
-    need = {e: engines.estimate_memory(e, spec) for e in ("numpy", "compiled")}
+    need = {e: engines.estimate_memory(e, spec) for e in ("numpy", "compiled", "subtree")}
     if engine == "auto":
         # compiled when numba is there and the run is long enough to amortise loading the kernels (none
         # to amortise once they are loaded in this process, a sweep's later trials)
@@ -165,6 +168,8 @@ def _choose_engine(engine: str, spec, limit: int, state=None, jitter_steps: int 
         engine = "compiled" if (big or need["numpy"] > limit) and engines.compiled_available() else "numpy"
         if engine == "compiled" and need["compiled"] > limit and need["numpy"] <= limit:
             engine = "numpy"
+        if need[engine] > limit and need["subtree"] <= limit and engines.compiled_available() and state is None:
+            engine = "subtree"  # the compiled kernels in preorder pieces: a few dozen bytes per agent
     if need[engine] > limit:
         raise memory.memory_error(need[engine], limit)
     return engine, need
@@ -186,6 +191,9 @@ def _compiled_options(groups, hetero: bool, nsig: int, spec, need: int, limit: i
 
 def _run_engine(name: str, requested: str, inp: EngineInput, spec, need: dict, limit: int) -> EngineOutput:
     options = {}
+    t_load = time.perf_counter()
+    if name == "subtree":  # the lane kernels, whatever DELAYSYNC_KERNEL says (loading them is start-up)
+        engines.get_engine("subtree").prepare(inp.groups, inp.hetero, inp.reference.shape[1])
     if name == "compiled":
         try:
             nsig = inp.reference.shape[1]
@@ -196,8 +204,11 @@ def _run_engine(name: str, requested: str, inp: EngineInput, spec, need: dict, l
             if requested == "compiled":
                 raise DelaysyncError(f"engine 'compiled' could not build its kernels: {exc}") from exc
             name = "numpy"  # the compiled path is optional: numpy gives the same numbers
+    load = time.perf_counter() - t_load  # loading the kernels is start-up (numba's caches), not simulation
     with np.errstate(all="ignore"):  # overflow shows up as a non-finite error and a clear verdict
-        return _engine_module(name, inp.links).run(inp, **options)
+        out = _engine_module(name, inp.links).run(inp, **options)
+    out.setup_seconds += load
+    return out
 
 
 def _check_outputs(groups: list[Group], exosystem: Exosystem, hetero: bool) -> None:
@@ -339,6 +350,7 @@ def simulate(
     keep_state: bool = False,
     resume_from=None,
     look_ahead: bool = True,
+    scheduler=None,
 ) -> SimulationResult:
     """Simulate the delayed closed loop for ``steps`` steps (or until its verdict is decided).
 
@@ -398,6 +410,12 @@ def simulate(
         max(s, H) + window — at most T more steps — and give the verdict that decides: the
         reported horizon, errors and recordings stay those of T. False: judge [0, T] alone.
 
+    scheduler : str or dask Client, optional
+        Spread this one run over a Dask cluster (:mod:`delaysync.simulation.distributed`): an
+        address, ``"local:W"`` (a LocalCluster of W workers, started and closed here) or a Client.
+        The tree is cut into subtrees, one task each; the results are bitwise those of one process
+        (engine ``subtree``). Ideal links only; no ``keep_state``/``resume_from``.
+
     Returns
     -------
     SimulationResult
@@ -411,6 +429,11 @@ def simulate(
     >>> ds.simulate(ds.path_tree(5, delay=2), ds.design(sc.agent), sc.exosystem, steps=400).verdict.status
     'synchronized'
     """
+    if scheduler is not None:
+        return _simulate_distributed(scheduler, tree, protocol, exosystem, steps, agents=agents, initial=initial,
+                                     seed=seed, history=history, tolerance=tolerance, record=record,
+                                     record_errors=record_errors, initial_scale=initial_scale, progress=progress,
+                                     links=links, keep_state=keep_state, resume_from=resume_from)  # fmt: skip
     _check_arguments(tree, protocol, exosystem, initial)
     args = dict(
         agents=agents, initial=initial, seed=seed, history=history, tolerance=tolerance, initial_scale=initial_scale,
@@ -436,6 +459,8 @@ def simulate(
     limit = memory.available_memory() if memory_limit is None else memory_limit
     jit = 0 if ideal else (opt.steps + 1) * effective_jitter(lk, opt.steps)
     name, need = _choose_engine(engine, spec, limit, resume_from, jit)
+    if name == "subtree" and not ideal:
+        raise DelaysyncError("simulation.engine: 'subtree' runs ideal links only ([links] with jitter or loss)")
     X0 = initial_states(tree, groups, initial, opt.seed, initial_scale) if resume_from is None else None
     xr, yr = _reference(exosystem, opt.steps)
     inp = EngineInput(
@@ -544,6 +569,39 @@ def _predicted_floor(tree: Tree, groups: list[Group], links: Links, xr, yr, step
     pairs = [(g.agent, g.controller) for g in groups]
     with np.errstate(all="ignore"):  # an overflowing reference gives a non-finite floor (reported as null)
         return network_floor(pairs, tree, links, xr, yr, steps, hetero).deepest
+
+
+def _simulate_distributed(scheduler, tree, protocol, exosystem, steps, *, agents, initial, seed, history, tolerance,
+                          record, record_errors, initial_scale, progress, links, keep_state, resume_from):  # fmt: skip
+    """:func:`simulate` with ``scheduler``: options checked and the cluster reached before any work."""
+    from . import distributed
+
+    what = scheduler.what if isinstance(scheduler, distributed.LocalRun) else "scheduler"
+    distributed.parse_scheduler(scheduler, what)  # local:0, '' and the like: before connecting
+    opt = _check_options(steps, seed, history, tolerance)
+    lk = None if links is None else Links.from_table(links)
+    if not (lk is None or lk.ideal) or keep_state or resume_from is not None:
+        raise DelaysyncError(f"{what}: a distributed run takes ideal links and no keep_state/resume_from")
+    conn = distributed.connect(scheduler, what)  # an unreachable address: before any work
+    try:
+        groups = make_groups(tree, protocol, agents)
+        hetero = protocol.heterogeneous
+        _check_outputs(groups, exosystem, hetero)
+        rec_idx = _record_indices(tree, record)
+        spec = _memory_spec(tree, groups, opt.steps, record_errors, rec_idx.size)
+        engines.get_engine("compiled").require_numba()
+        xr, yr = _reference(exosystem, opt.steps)
+        inp = EngineInput(tree, groups, None, xr, yr, opt.steps, hetero, opt.history, rec_idx, record_errors,
+                          progress, None, None, False)  # fmt: skip
+        t0 = time.perf_counter()
+        with np.errstate(all="ignore"):
+            out = distributed.run(inp, conn, seed=opt.seed, initial=initial, scale=initial_scale, spec=spec, what=what)
+        secs = time.perf_counter() - t0 - out.setup_seconds
+    finally:
+        conn.close()
+    j = _judge(tree, groups, out, inp.reference, opt.tolerance)
+    res = _make_result(tree, protocol, opt, inp, out, j, secs, rec_idx, yr)
+    return res if lk is None else _with_links(res, lk, out)
 
 
 def _outputs(C: np.ndarray, xr: np.ndarray) -> np.ndarray:
