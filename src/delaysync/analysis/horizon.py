@@ -261,8 +261,9 @@ class Prediction:
         Estimated largest error: initial error · hop_gain^depth. Each link filters the parent's
         (y, ξ) through one local loop, whose gain on the unit circle is ``hop_gain``, so the
         transient can grow geometrically with the depth; matched delays (κ = κ̂) grow far less
-        than that, mismatched ones approach it. Not a bound: a run can exceed it (rarely, by
-        less than 3×, in the measured campaign).
+        than that, mismatched ones approach it. Not a bound: a run can exceed it (by up to
+        2.7× in the measured campaign, mostly single agents, whose loop amplifies its own
+        initial error and g^0 = 1 does not count that).
     decay_rate : float
         ρ_network: the error's asymptotic ratio per step.
     kind : str
