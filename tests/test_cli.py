@@ -212,9 +212,13 @@ def test_console_script_runs_as_module():
     assert r.returncode == 0 and json.loads(r.stdout)["synchronized"]
 
 
-def test_a_run_too_large_for_memory_is_refused_up_front(tmp_path, capsys):
-    import time
+def test_a_run_too_large_for_memory_is_refused_up_front(tmp_path, capsys, monkeypatch):
+    from delaysync.io import scenario as scenario_module
 
+    def no_tree(*args, **kwargs):  # the refusal must come from the size alone, before any tree exists
+        raise AssertionError("a 10⁹-agent tree was built before the memory check")
+
+    monkeypatch.setattr(scenario_module, "generate", no_tree)
     f = tmp_path / "huge.toml"
     f.write_text(
         _variant(
@@ -224,10 +228,9 @@ edges = [ { parent = 1, child = 2, delay = 2, protocol_delay = 3 }, { parent = 1
             'generator = "path"\nagents = 1000000000\ndelay = [1, 10]',
         )
     )
-    t0 = time.perf_counter()
     code, o = run_cli("run", str(f), capsys=capsys)
-    assert code == 2 and "needs about" in o.err and "GiB" in o.err
-    assert time.perf_counter() - t0 < 5  # refused before building a 10⁹-agent tree
+    assert code == 2 and "needs about" in o.err and "GiB" in o.err, o.err
+    assert o.err.count("\n") == 1 and "Traceback" not in o.err
 
 
 def test_h_is_refused_for_full_state_coupling(tmp_path, capsys):

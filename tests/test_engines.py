@@ -222,7 +222,6 @@ def test_engine_selection(ex1_protocol, exo1, monkeypatch):
     from delaysync.simulation.engines import compiled as ec  # importable without numba
 
     tree = random_tree(30, delay=[1, 3], seed=1)
-    monkeypatch.setattr(engines, "compiled_loaded", lambda: False)  # a fresh process: no kernels loaded yet
     assert simulate(tree, ex1_protocol, exo1, 20).engine == "numpy"  # small runs stay on numpy
     with pytest.raises(DelaysyncError, match="engine must be one of"):
         simulate(tree, ex1_protocol, exo1, 20, engine="gpu")
@@ -241,15 +240,19 @@ def test_auto_picks_compiled_for_large_runs(ec, ex1_protocol, exo1, monkeypatch)
     assert simulate(tree, ex1_protocol, exo1, 20).engine == "compiled"
 
 
-def test_auto_picks_compiled_for_every_run_once_loaded(ec, ex1_protocol, exo1, monkeypatch):
+def test_auto_does_not_depend_on_the_process_past(ec, ex1_protocol, exo1):
+    """The same call gives the same numbers whether or not compiled kernels are loaded (0.2 switched
+    a small run to the compiled engine once any kernel was loaded, changing its last bits)."""
     from delaysync.simulation import engines
 
     tree = random_tree(30, delay=[1, 3], seed=1)
-    monkeypatch.setattr(engines, "compiled_loaded", lambda: False)
-    assert simulate(tree, ex1_protocol, exo1, 20).engine == "numpy"
-    monkeypatch.setattr(engines, "compiled_loaded", lambda: True)  # a sweep's later trials
-    assert engines.AUTO_MIN_AGENT_STEPS_LOADED == 0
-    assert simulate(tree, ex1_protocol, exo1, 20).engine == "compiled"
+    small = simulate(tree, ex1_protocol, exo1, 20)
+    simulate(tree, ex1_protocol, exo1, 20, engine="compiled")  # loads this model's kernels
+    assert engines.compiled_loaded()
+    again = simulate(tree, ex1_protocol, exo1, 20)
+    assert small.engine == again.engine == "numpy"
+    assert np.array_equal(small.max_error, again.max_error, equal_nan=True)
+    assert np.array_equal(small.errors_final, again.errors_final, equal_nan=True)
 
 
 # ---------------------------------------------------------------------------------- memory

@@ -1,46 +1,24 @@
-"""`delaysync run/design/check --json` on the built-in scenarios: unchanged since the checked-in outputs.
+"""`delaysync run/design/check --json` on the built-in scenarios: unchanged in meaning since the checked-in outputs.
 
-tests/golden/ holds the outputs of v0.1.0 (before the 0.2 restructuring). Numbers must agree to
-1e-9 relative; wall times and the version are not compared.
+tests/golden/ holds the outputs of v0.1.0 (before the 0.2 restructuring). They are compared by
+meaning (tests/golden_compare.py): verdicts, settling steps, path delays and every other integer
+or string exactly, bounds, ρ and matrices to 1e-9 relative, errors only above the run's round-off
+floor 100·ε·max(peak, 1) (below it their digits depend on the engine's operation order, not on
+delaysync). Wall times and the version are not compared.
 """
 
 import json
-import math
 from pathlib import Path
 
 import pytest
 
 from delaysync.cli import main
 
+from golden_compare import diff
+
 GOLDEN = Path(__file__).parent / "golden"
 SCENARIOS = [f"paper-ex{e}-case{c}" for e in (1, 2) for c in (1, 2, 3)]
 IGNORED = {"simulate_seconds", "setup_seconds", "version"}
-
-
-@pytest.fixture(autouse=True)
-def fresh_process(monkeypatch):
-    """`delaysync run` starts a fresh process: no compiled kernels loaded yet, whatever earlier tests ran
-    (once they are loaded, ``engine="auto"`` takes the compiled engine for runs of any size)."""
-    from delaysync.simulation import engines
-
-    monkeypatch.setattr(engines, "compiled_loaded", lambda: False)
-
-
-def assert_close(want, got, where="") -> None:
-    if isinstance(want, dict):
-        assert isinstance(got, dict) and set(want) - IGNORED == set(got) - IGNORED, (where, set(want) ^ set(got))
-        for k in want:
-            if k not in IGNORED:
-                assert_close(want[k], got[k], f"{where}.{k}")
-    elif isinstance(want, list):
-        assert isinstance(got, list) and len(want) == len(got), where
-        for i, (w, g) in enumerate(zip(want, got)):
-            assert_close(w, g, f"{where}[{i}]")
-    elif isinstance(want, float) and not isinstance(want, bool):
-        ok = isinstance(got, (int, float)) and math.isclose(want, got, rel_tol=1e-9, abs_tol=1e-12)
-        assert ok, (where, want, got)
-    else:
-        assert want == got, (where, want, got)
 
 
 @pytest.mark.parametrize("command", ["run", "design", "check"])
@@ -50,4 +28,4 @@ def test_builtin_outputs_unchanged(command, scenario, capsys):
     got = json.loads(capsys.readouterr().out)
     want = json.loads((GOLDEN / f"{command}-{scenario}.json").read_text())
     assert code == 0
-    assert_close(want, got, f"{command} {scenario}")
+    assert diff(want, got, ignored=IGNORED) == [], f"{command} {scenario}"

@@ -1,9 +1,11 @@
 """The built-in sweeps' outputs are those of delaysync 0.1 (the goldens in tests/golden/, made before 0.2's redesign).
 
 ``sweep NAME --trials 20 --json`` and ``--rerun 7 --json --write-scenario`` for both built-in
-sweeps, compared key by key (floats to 1e-9 relative) apart from timings, the output path and
-the version; the written trial scenario is compared as parsed TOML (0.2 writes it with tomli-w,
-so the text layout differs, the values must not).
+sweeps, compared key by key by meaning (tests/golden_compare.py: counts, verdicts, trials, depths
+and path delays exactly, bounds, peaks and gains to 1e-9 relative, errors only above the round-off
+floor 100·ε·max(peak, 1) of the document's transient peak) apart from timings, the output path
+and the version; the written trial scenario is compared as parsed TOML (0.2 writes it with
+tomli-w, so the text layout differs, the values must not).
 
 Regenerated deliberately for issue 9: the horizon rule starts from the information horizon
 instead of max κ_ir, so trial horizons, final errors, extensions and the worst trial changed
@@ -17,12 +19,16 @@ final errors that sit at the float64 floor (1e-11 .. 1e-16, a few ε times the t
 changed in their leading digits: worst errors 3.2e-11 → 5.8e-11 (homogeneous) and 9.224e-13 →
 9.219e-13 (heterogeneous), trial 7's final errors 8.0e-14 → 4.1e-14 and 1.9e-16 → 4.6e-16. Only
 those four values were replaced; every verdict, horizon, extension and other number is unchanged.
+
+Issue 16: those four values lie below their documents' round-off floors (e.g. 9.2e-13 against a
+floor of 9.3e-13 for a peak of 41.7), so they are now compared as "below the floor" and the goldens
+hold on the numpy engine as on the compiled one, and on any numpy/BLAS build; a fresh install
+(numpy 2.4.6, numba 0.68.1) had failed at 1e-9 relative on ``worst_error`` 9.2193e-13 vs 9.2165e-13.
 """
 
 from __future__ import annotations
 
 import json
-import math
 import tomllib
 from pathlib import Path
 
@@ -30,24 +36,14 @@ import pytest
 
 from delaysync.cli import main
 
+from golden_compare import diff
+
 GOLDEN = Path(__file__).parent / "golden"
 IGNORED = {"out", "version", "seconds", "trial_seconds", "wall_seconds", "trials_per_second"}
 
 
-def _diff(old, new, path="") -> list[str]:
-    if isinstance(old, dict) and isinstance(new, dict):
-        out = [f"{path}.{k}: only in one" for k in set(old) ^ set(new) if k not in IGNORED]
-        for k in set(old) & set(new) - IGNORED:
-            out += _diff(old[k], new[k], f"{path}.{k}")
-        return out
-    if isinstance(old, list) and isinstance(new, list):
-        if len(old) != len(new):
-            return [f"{path}: {len(old)} vs {len(new)} entries"]
-        return [d for i, (a, b) in enumerate(zip(old, new)) for d in _diff(a, b, f"{path}[{i}]")]
-    if isinstance(old, float) and isinstance(new, (int, float)) and not isinstance(new, bool):
-        same = math.isclose(old, new, rel_tol=1e-9, abs_tol=1e-300) or (math.isnan(old) and math.isnan(new))
-        return [] if same else [f"{path}: {old!r} vs {new!r}"]
-    return [] if old == new else [f"{path}: {old!r} vs {new!r}"]
+def _diff(old, new) -> list[str]:
+    return diff(old, new, ignored=IGNORED)
 
 
 @pytest.mark.parametrize("name", ["sweep-homogeneous", "sweep-heterogeneous"])

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from delaysync import Agent, Exosystem, Tree, design, random_tree
+from delaysync import Agent, DelaysyncError, Exosystem, Tree, design, random_tree
 from delaysync.closedloop import make_groups
 from delaysync.network import kary_tree, path_tree, star_tree
 from delaysync.simulation import initial_states
@@ -226,7 +226,7 @@ def test_pipeline_split_balances_work(ec):
 
 def test_kernel_choice_rejects_unknown(ec, monkeypatch):
     monkeypatch.setenv("DELAYSYNC_KERNEL", "vector")
-    with pytest.raises(Exception, match="DELAYSYNC_KERNEL"):
+    with pytest.raises(DelaysyncError, match=r"^DELAYSYNC_KERNEL must be one of auto, simd, scalar; got 'vector'$"):
         ec.kernel_choice()
 
 

@@ -74,6 +74,25 @@ def test_one_design_synchronizes_random_trees_with_random_delays(data):
     T = int(tree.path_delays.max()) + 40 * tree.depth + 150 + int(30 / -np.log(rho))
     res = simulate(tree, proto, ex, T, seed=seed, tolerance=1e-6)
     assert res.synchronized, (res.message, tree.depth, res.max_error_final, res.bound)
+    # synchronizing is not enough (the protocol is scale-free: a wrong c_i or delay still converges):
+    # the first steps must be those of the independent per-agent loop written from the paper's equations
+    _assert_matches_reference_loop(tree, agent, proto, ex.x0, seed)
+
+
+def _assert_matches_reference_loop(tree, agent, proto, xr0, seed, steps=40):
+    """States of a short run (the prefix of any longer one) against tests/reference_loop.py, label by label."""
+    rng = np.random.default_rng(seed + 2)
+    x0 = {lab: rng.standard_normal(agent.n) for lab in tree.labels}
+    labels = list(tree.labels)
+    labels = labels[:: max(1, len(labels) // 12)]  # a spread of agents, root first
+    res = simulate(tree, proto, Exosystem.for_agent(agent, xr0), steps, initial=x0, record=labels, engine="numpy")
+    edges = {ch: (par, w, d, dh) for par, ch, w, d, dh in tree.edges()}
+    x, _ = reference_simulation(
+        edges, tree.root, tree.root_delay, agent.A, agent.B, agent.C, proto.K, proto.H, xr0, x0, steps
+    )
+    for r, lab in enumerate(res.recorded_labels):
+        ref = np.array(x[lab])
+        assert np.max(np.abs(res.states[:, r, :] - ref)) <= 1e-9 * max(1.0, np.max(np.abs(ref))), lab
 
 
 def test_the_error_uses_the_path_delays(ex1_agent):

@@ -10,7 +10,7 @@ from itertools import islice
 import pytest
 
 from delaysync.cli import main
-from delaysync.sweep import MAX_TRIALS, parse_sweep
+from delaysync.sweep import MAX_TRIALS, SweepError, parse_sweep
 from delaysync.sweep.trials import iter_batches
 
 TINY = """
@@ -92,7 +92,7 @@ def test_huge_trials_are_refused_at_once(tmp_path, capsys):
     assert main(["sweep", str(f), "--trials", str(10**30), "--out", str(tmp_path / "t.csv")]) == 2
     _one_line_error(capsys.readouterr().err, "--trials", str(MAX_TRIALS))
     assert not (tmp_path / "t.csv").exists()
-    with pytest.raises(Exception, match="sweep.trials"):
+    with pytest.raises(SweepError, match=rf"^sweep\.trials = {MAX_TRIALS + 1} is too large \(at most {MAX_TRIALS}\)$"):
         parse_sweep(TINY.format(name="x", trials=MAX_TRIALS + 1, extra=""))
 
 

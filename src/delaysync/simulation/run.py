@@ -128,11 +128,10 @@ def _choose_engine(engine: str, spec, limit: int, state=None) -> tuple[str, dict
         engines.get_engine("compiled").require_numba()
     need = {e: engines.estimate_memory(e, spec) for e in ("numpy", "compiled")}
     if engine == "auto":
-        # compiled when numba is there and the run is long enough to amortise loading the kernels (none
-        # to amortise once they are loaded in this process, a sweep's later trials)
-        loaded = engines.compiled_loaded()
-        least = engines.AUTO_MIN_AGENT_STEPS_LOADED if loaded else engines.AUTO_MIN_AGENT_STEPS
-        big = spec.N * (spec.steps + 1) >= least
+        # compiled when numba is there and the run is long enough to amortise loading the kernels; the
+        # size alone decides, not whether kernels are loaded already, so a call gives the same numbers in
+        # any process (the rule: delaysync.simulation.engines)
+        big = spec.N * (spec.steps + 1) >= engines.AUTO_MIN_AGENT_STEPS
         engine = "compiled" if (big or need["numpy"] > limit) and engines.compiled_available() else "numpy"
         if engine == "compiled" and need["compiled"] > limit and need["numpy"] <= limit:
             engine = "numpy"
@@ -294,6 +293,11 @@ def simulate(
     memory_limit : int, optional
         Bytes the run may use (default: the memory available now).
     engine : {"auto", "numpy", "compiled"}
+        "auto": compiled when numba is available and N·(T + 1) ≥
+        :data:`~delaysync.simulation.engines.AUTO_MIN_AGENT_STEPS` (or the numpy engine would not fit
+        in ``memory_limit``), numpy otherwise; a continued run keeps its engine. The choice depends on
+        the problem and the installation only, never on what the process ran before, so the same call
+        gives the same numbers in any process (the engines agree to rounding, not bit for bit).
     links : Links or dict, optional
         Non-ideal links (jitter, loss; :mod:`delaysync.simulation.links`): adds ``error_floor`` and
         ``best_lag_error``. Zero jitter and loss run the ideal path, bitwise.

@@ -217,9 +217,8 @@ _PREPARED: set[str] = set()
 def prepare_worker(ctx: Context) -> bool:
     """Load the compiled kernels of the sweep's models once per process (True if they are loaded).
 
-    Kernels depend on the models alone, not on a trial's tree, so one load serves every trial; once
-    loaded, ``engine="auto"`` runs every trial on the compiled engine, whatever its size
-    (:data:`delaysync.simulation.engines.AUTO_MIN_AGENT_STEPS_LOADED`).
+    Kernels depend on the models alone, not on a trial's tree, so one load serves every trial;
+    :func:`run_trial` then asks for the compiled engine for every trial, whatever its size.
     """
     from ..closedloop import make_groups
     from ..network import path_tree
@@ -251,8 +250,13 @@ def run_trial(ctx: Context, t: int) -> TrialRow:
     """Simulate trial t (with horizon extensions) and return its row."""
     from ..simulation import simulate
 
+    from ..simulation import engines
+
     sw = ctx.sweep
     p = trial_params(sw, t)
+    # every trial on one engine, whatever its size or the process's past: compiled when numba is available
+    # (kernels loaded once per worker make small trials cheap too), numpy otherwise
+    engine = "compiled" if engines.compiled_available() else "numpy"
     t0 = time.perf_counter()
     tree = _tree(p)
     idx = model_index(sw, p)
@@ -277,6 +281,7 @@ def run_trial(ctx: Context, t: int) -> TrialRow:
             links=p.links,
             keep_state=p.links is None,
             resume_from=resume,
+            engine=engine,
         )
         state = res.engine_state
         fe, peak = res.max_error_final, res.transient_peak

@@ -5,6 +5,23 @@ An engine is a module with ``NAME``, ``run(EngineInput, **options) -> EngineOutp
 runs; ``compiled`` (agent-major numba kernels, :mod:`.compiled`) needs numba. Estimating the
 compiled engine's memory does not import numba (:mod:`.compiled_memory`), so a numpy run never
 loads it.
+
+How ``engine="auto"`` chooses (reproducible: the same call gives the same engine, hence the same
+numbers to the last bit, whatever the process ran before):
+
+* ``compiled`` when numba is available and the run has at least :data:`AUTO_MIN_AGENT_STEPS`
+  agent-steps N·(T + 1), or when the numpy engine's buffers would not fit in the memory the run
+  may use (then compiled rather than a refusal); ``numpy`` otherwise (and whenever numba is
+  missing or disabled);
+* a continued run (``resume_from``) takes the engine of the run it continues.
+
+The choice depends on the problem (N, T, the memory estimate) and the installation (numba
+present), never on whether compiled kernels happen to be loaded in the process: until 0.2 a
+loaded kernel lowered the crossover to zero, so a small run gave different last bits after a
+sweep or a large run in the same process than in a fresh one. The engines agree to rounding,
+not bit for bit (the numpy engine's matrix products sum in another order than the kernels'
+explicit ``fma`` chains); callers that want the compiled numbers for every size ask for
+``engine="compiled"`` (a sweep does, whenever numba is available: :mod:`delaysync.sweep.trials`).
 """
 
 from __future__ import annotations
@@ -30,7 +47,6 @@ __all__ = [
     "estimate_memory",
     "compiled_available",
     "AUTO_MIN_AGENT_STEPS",
-    "AUTO_MIN_AGENT_STEPS_LOADED",
     "compiled_loaded",
 ]
 
@@ -41,9 +57,8 @@ ENGINES = ("auto", "numpy", "compiled")
 #: compiled engine is faster at every size (1.6x at N·T = 150, 6-20x from 10^4 up), but a fresh
 #: process first spends ~0.2 s loading the cached kernels and helpers, which one run amortises
 #: only from N·(T + 1) ≈ 2.5-3·10^6 (numpy ≈ 80-90 ns per agent-step there, compiled ≈ 5-10).
+#: The one crossover, whether or not kernels are loaded already (see the module notes).
 AUTO_MIN_AGENT_STEPS = 3_000_000
-#: the same crossover once compiled kernels are loaded in the process (a sweep's trials): none
-AUTO_MIN_AGENT_STEPS_LOADED = 0
 
 _MODULES = {"numpy": f"{__name__}.numpy_engine", "compiled": f"{__name__}.compiled"}
 #: the same engines on non-ideal links (jitter, loss): separate modules, the ideal paths stay untouched
@@ -71,7 +86,7 @@ def estimate_memory(name: str, spec: MemorySpec) -> int:
 
 
 def compiled_loaded() -> bool:
-    """Whether this process has loaded compiled kernels already (so the next run pays no start-up)."""
+    """Whether this process has loaded compiled kernels already (diagnostics: ``engine="auto"`` ignores it)."""
     mod = sys.modules.get(_MODULES["compiled"])
     return mod is not None and mod.kernels_loaded()
 
