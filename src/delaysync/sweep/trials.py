@@ -248,9 +248,7 @@ def _tree(p: TrialParams):
 
 def run_trial(ctx: Context, t: int) -> TrialRow:
     """Simulate trial t (with horizon extensions) and return its row."""
-    from ..simulation import simulate
-
-    from ..simulation import engines
+    from ..simulation import engines, simulate
 
     sw = ctx.sweep
     p = trial_params(sw, t)
