@@ -61,40 +61,84 @@ def _scenario(name: str) -> dict:
     return _generated(_builtin("scenarios", "paper-ex1-case1")) if name == "gen" else _builtin("scenarios", name)
 
 
-@pytest.mark.parametrize("value", BIG + ["1", "x", [1.0]], ids=["2^64", "1e30", "-2^63-1", "str1", "strx", "list"])
-@pytest.mark.parametrize(("name", "path", "field", "cmd"), SCENARIO_FIELDS, ids=[f[2] for f in SCENARIO_FIELDS])
-def test_a_hostile_number_is_one_line_naming_its_field(tmp_path, capsys, name, path, field, cmd, value):
-    doc = _scenario(name)
-    if value == 10**30 and field in ("simulation.tolerance", "network.edges[0].weight", "simulation.initial_scale"):
-        pytest.skip("a float field: 1e30 is a valid (if odd) float")
-    _set(doc, path, value)
+#: float fields: a huge integer is a valid (if odd) float there, so only non-numbers and negatives are hostile
+FLOAT_FIELDS = ("simulation.tolerance", "network.edges[0].weight", "simulation.initial_scale")
+VALUES = {"2^64": 2**64, "1e30": 10**30, "-2^63-1": -(2**63) - 1, "str1": "1", "strx": "x", "list": [1.0]}
+HOSTILE = [
+    pytest.param(*f, v, id=f"{f[2]}-{vid}")
+    for f in SCENARIO_FIELDS
+    for vid, v in VALUES.items()
+    if not (f[2] in FLOAT_FIELDS and vid in ("2^64", "1e30"))
+]
+
+
+def _run_doc(tmp_path, capsys, doc, cmd):
     f = tmp_path / "s.toml"
     f.write_text(tomli_w.dumps(doc))
     args = [cmd, str(f), "--json"] + (["--engine", "numpy", "--quiet"] if cmd == "run" else [])
     code = main(args)
     out, err = capsys.readouterr()
-    if field in ("simulation.tolerance", "network.edges[0].weight", "simulation.initial_scale") and value == 2**64:
-        assert code in (0, 1) and json.loads(out), err  # 1.8e19 is a valid positive float
-        return
+    return code, out, err
+
+
+@pytest.mark.parametrize(("name", "path", "field", "cmd", "value"), HOSTILE)
+def test_a_hostile_number_is_one_line_naming_its_field(tmp_path, capsys, name, path, field, cmd, value):
+    doc = _scenario(name)
+    _set(doc, path, value)
+    code, out, err = _run_doc(tmp_path, capsys, doc, cmd)
     assert code == 2, (code, out[:200], err)
     _one_line(err, field)
+
+
+@pytest.mark.parametrize("value", [2**64, 10**30], ids=["2^64", "1e30"])
+@pytest.mark.parametrize("field", FLOAT_FIELDS)
+def test_a_huge_integer_is_a_valid_float_field(tmp_path, capsys, field, value):
+    """1.8e19 or 1e30 is a positive float: the run is made and judged, and says what it was given."""
+    name, path, _, cmd = next(f for f in SCENARIO_FIELDS if f[2] == field)
+    doc = _scenario(name)
+    _set(doc, path, value)
+    code, out, err = _run_doc(tmp_path, capsys, doc, cmd)
+    res = json.loads(out)
+    assert code in (0, 1) and err == "", err
+    if field == "simulation.tolerance":  # a bound of ~1e30: every finite error is below it
+        assert code == 0 and res["tolerance"] == float(value) and res["synchronized"] is True
+    elif field == "simulation.initial_scale":  # states of size 1e19..1e30 overflow or stay huge: not synchronized
+        assert code == 1 and res["synchronized"] is False
+    else:  # a weight of 1e19..1e30: c = a/(2 + a) rounds to 1, still a valid protocol that synchronizes
+        assert code == 0 and res["synchronized"] is True
 
 
 SWEEP_FIELDS = ["agents", "branching", "root_delay", "delay", "initial_scale"]
 
 
-@pytest.mark.parametrize("value", [2**64, 10**30, "1"], ids=["2^64", "1e30", "str1"])
-@pytest.mark.parametrize("key", SWEEP_FIELDS)
+SWEEP_HOSTILE = [
+    pytest.param(key, v, id=f"{key}-{vid}")
+    for key in SWEEP_FIELDS
+    for vid, v in (("2^64", 2**64), ("1e30", 10**30), ("str1", "1"))
+    if not (key == "initial_scale" and vid != "str1")  # a float range: 1.8e19 is a valid scale
+]
+
+
+@pytest.mark.parametrize(("key", "value"), SWEEP_HOSTILE)
 def test_sweep_ranges_refuse_hostile_numbers(tmp_path, capsys, key, value):
     doc = _builtin("sweeps", "sweep-homogeneous")
     doc["trials"] = 2
-    if key == "initial_scale" and value != "1":
-        pytest.skip("a float range: 1.8e19 is a valid scale (the run overflows, reported as null)")
     doc["ranges"][key] = [doc["ranges"][key][0], value]
     f = tmp_path / "w.toml"
     f.write_text(tomli_w.dumps(doc))
     assert main(["sweep", str(f), "--json", "--jobs", "1", "--quiet", "--out", str(tmp_path / "t.csv")]) == 2
     _one_line(capsys.readouterr().err, f"ranges.{key}")
+
+
+@pytest.mark.parametrize("value", [2**64, 10**30], ids=["2^64", "1e30"])
+def test_a_huge_initial_scale_range_is_a_valid_float_range(value):
+    """The sweep accepts it as the float it is (its runs overflow and are reported as null, tested elsewhere)."""
+    from delaysync.sweep import parse_sweep
+
+    doc = _builtin("sweeps", "sweep-homogeneous")
+    doc["ranges"]["initial_scale"] = [doc["ranges"]["initial_scale"][0], value]
+    sweep = parse_sweep(tomli_w.dumps(doc))
+    assert {r.initial_scale[1] for r in sweep.ranges.values()} == {float(value)}  # every generator's range
 
 
 @pytest.mark.parametrize("steps", [str(2**64), str(10**30)])
