@@ -93,12 +93,55 @@ def test_certificate_numbers_against_scipy_and_the_paper(ex1_agent):
     assert "rho_closed_loop_delay_free" not in certify(big, proto).to_dict()
 
 
-def test_simulation_verdict_is_typed(ex1_agent):
+def _settling_by_hand(max_error, bound, first):
+    """First k ≥ first with max_error[j] ≤ bound for every j ≥ k: a plain backwards scan."""
+    k = len(max_error)
+    while k > first and max_error[k - 1] <= bound:
+        k -= 1
+    return k if k < len(max_error) else None
+
+
+def test_simulation_verdict_against_hand_computation(ex1_agent):
+    """The verdict's numbers from their definitions (SPEC §5, §7), not from the code that made them."""
     proto = design(ex1_agent)
-    res = simulate(random_tree(5, delay=[0, 2], seed=1), proto, Exosystem.for_agent(ex1_agent, [0.3, 0.1, 0.1]), 150)
+    tree = random_tree(5, delay=[0, 2], seed=1)
+    xr0 = np.array([0.3, 0.1, 0.1])
+    T = 150
+    res = simulate(tree, proto, Exosystem.for_agent(ex1_agent, xr0), T, record_errors=True)
     v = res.verdict
-    assert v.synchronized and v.settling_step == res.settling_step and v.bound == res.bound
-    assert v.to_dict()["error_bound"] == res.summary()["error_bound"]
+    # the bound: tolerance · (1 + max_k ‖x_r(k)‖), x_r(k) = A^k x_r(0)
+    xr = [xr0]
+    for _ in range(T):
+        xr.append(ex1_agent.A @ xr[-1])
+    bound = 1e-6 * (1 + max(np.linalg.norm(x) for x in xr))
+    assert v.bound == pytest.approx(bound, rel=1e-12)
+    assert res.summary()["error_bound"] == pytest.approx(bound, rel=1e-12)
+    # the settling step: first k from which every agent's recorded error stays within the bound
+    first = int(tree.path_delays.max())
+    per_step = np.nanmax(np.where(np.isnan(res.errors), -np.inf, res.errors), axis=1)
+    s = _settling_by_hand(per_step, bound, first)
+    assert s is not None and v.settling_step == s and res.summary()["settling_step"] == s
+    # synchronized: T covers the information horizon (here max over paths of Σ max(κ, κ̂)) plus the window,
+    # w = max(10, depth + 1, ⌈ln(peak/bound)/ln(1/ρ)⌉), ρ = max(ρ(A−BK), ρ(A−HC), max(1 − c_i)·ρ(A))
+    eig = lambda M: max(abs(np.linalg.eigvals(M)))  # noqa: E731
+    c = np.array([0.5] + [w / (2 + w) for w in tree.weight[1:]])
+    A, B, C = ex1_agent.A, ex1_agent.B, ex1_agent.C
+    rho = max(eig(A - B @ proto.K), eig(A - proto.H @ C), max(1 - c) * eig(A))
+    peak = float(np.nanmax(res.errors))
+    w = max(10, int(tree.depth) + 1, int(np.ceil(np.log(peak / bound) / np.log(1 / rho))))
+    H = max(_path_sum(tree, i) for i in range(tree.n_agents))
+    assert v.information_horizon == H and v.window == w
+    assert v.synchronized is (T >= max(s, H) + w) is True
+    assert v.status == "synchronized" and v.transient_peak == peak
+
+
+def _path_sum(tree, i):
+    """κ_1r + Σ max(κ, κ̂) along agent i's path, walking parents one by one."""
+    total = 0
+    while i != 0:
+        total += max(int(tree.delay[i]), int(tree.protocol_delay[i]))
+        i = int(tree.parent[i])
+    return total + int(tree.root_delay)
 
 
 def test_settling_step_and_bound():

@@ -1,6 +1,8 @@
 """The public surface: one strict input checker, label-based grouping, exports and deprecations."""
 
 import importlib
+import inspect
+import re
 import sys
 import warnings
 
@@ -90,11 +92,20 @@ def test_tree_lookups():
 
 # ------------------------------------------------------------------ exports and deprecations
 def test_public_names_are_exported():
-    for name in delaysync.__all__:
-        assert getattr(delaysync, name) is not None, name
-    assert delaysync.load_scenario.__module__.startswith("delaysync.")
-    assert callable(delaysync.plot_result) and callable(delaysync.certify)
-    assert delaysync.__version__ == "0.2.0"
+    """Every name in ``__all__`` is the object of that name in its home module: a class or function
+    (never a module a shim put in its place), defined inside delaysync, documented, listed once."""
+    names = [n for n in delaysync.__all__ if n != "__version__"]
+    assert len(names) == len(set(names))
+    for name in names:
+        obj = getattr(delaysync, name)
+        assert isinstance(obj, type) or inspect.isfunction(obj), (name, type(obj))
+        assert obj.__name__ == name and obj.__module__.startswith("delaysync."), (name, obj.__module__)
+        assert getattr(importlib.import_module(obj.__module__), name) is obj, name
+        assert (obj.__doc__ or "").strip(), name
+    ns: dict = {}
+    exec("from delaysync import *", ns)
+    assert set(ns) - {"__builtins__"} == set(delaysync.__all__)
+    assert re.fullmatch(r"\d+\.\d+\.\d+", delaysync.__version__)
 
 
 def test_deprecated_names_warn_and_still_work():

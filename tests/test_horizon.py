@@ -8,8 +8,6 @@ from hypothesis import strategies as st
 from delaysync import Agent, Exosystem, Tree, design, path_tree, random_tree, simulate
 from delaysync.analysis.cascade import hop_gain, rho_network
 from delaysync.analysis.horizon import (
-    EPS,
-    ROUNDOFF_FACTOR,
     WINDOW_MIN,
     HorizonInfo,
     information_horizon,
@@ -193,15 +191,34 @@ def test_issue_case_with_protocol_3():
 
 
 @pytest.mark.parametrize("name", builtin_names())
-def test_builtin_scenarios_keep_their_verdict_and_settling_step(name):
+def test_builtin_scenarios_verdict_from_its_definition(name):
+    """Each built-in scenario synchronizes, and its verdict's numbers follow from the run's errors by
+    the definitions (a plain scan and a recursion here, not the library's verdict code)."""
     sc = load_scenario(name)
-    pr = sc.design()
-    res = sc.simulate(pr, engine="numpy")
-    hi = information_horizon(sc.tree)
-    rho = rho_network(sc.tree, make_groups(sc.tree, pr, sc.agents_arg())).rho_network
-    v = verdict_from_errors(res.max_error, res.bound, hi, settling_window(rho, res.transient_peak, res.bound, hi.depth))
-    assert v.synchronized and res.synchronized
-    assert v.settling_step == res.settling_step
+    res = sc.simulate(sc.design(), engine="numpy")
+    e, T = res.max_error, res.steps
+    bound = sc.tolerance * (1 + max(np.linalg.norm(r) for r in res.reference))
+    assert res.bound == pytest.approx(bound, rel=1e-12)
+    first = max(_path_delay_by_recursion(sc.tree).values())
+    k = T + 1
+    while k > first and e[k - 1] <= bound:  # the settling step: first k from which the bound holds to T
+        k -= 1
+    H = max(_horizon_by_recursion(sc.tree).values())
+    w = res.verdict.window
+    assert w >= max(10, sc.tree.depth + 1)
+    assert res.synchronized and res.verdict.status == "synchronized"
+    assert res.settling_step == k and T >= max(k, H) + w
+    assert res.verdict.information_horizon == H
+
+
+def _path_delay_by_recursion(tree) -> dict:
+    """κ_ir per label: κ_1r plus the output delays of the links on the path (plain recursion)."""
+    par = {c: (p, d) for p, c, _w, d, _pd in tree.edges()}
+
+    def kap(lab):
+        return tree.root_delay if lab == tree.root else kap(par[lab][0]) + par[lab][1]
+
+    return {lab: kap(lab) for lab in tree.labels}
 
 
 # ------------------------------------------------------------------ the property: T says so, 4T agrees
@@ -266,17 +283,22 @@ def test_verdict_rules_on_synthetic_errors():
 
 
 def test_roundoff_verdict_and_its_exit_code():
+    # the floor is 100·ε·max(peak, 1), ε = 2⁻⁵² (numbers written out, not the module's constants)
+    assert roundoff_floor(1e12) == pytest.approx(100 * 2.0**-52 * 1e12, rel=1e-15)  # ≈ 2.22e-2
+    assert roundoff_floor(0.25) == pytest.approx(100 * 2.0**-52, rel=1e-15)  # a peak below 1 counts as 1
+    assert roundoff_floor(float("inf")) == float("inf") and roundoff_floor(float("nan")) == float("inf")
     peak = 1e12
-    floor = roundoff_floor(peak)
-    assert floor == pytest.approx(ROUNDOFF_FACTOR * EPS * peak)
-    e = np.concatenate([np.geomspace(peak, floor, 100), np.full(101, 0.5 * floor)])
-    bound = 1e-6  # below the floor ≈ 2.2e-2
-    v = verdict_from_errors(e, bound, _hi(10), 20)
+    # errors that settle at 1.5e-2: above the bound 1e-2, below the floor 2.2e-2 (but far above 1·ε·peak)
+    e = np.concatenate([np.geomspace(peak, 1.5e-2, 100), np.full(101, 1.5e-2)])
+    v = verdict_from_errors(e, 1e-2, _hi(10), 20)
     assert v.status == "roundoff" and not v.synchronized and v.exit_code == 1
-    assert "synchronized to round-off: floor ≈" in v.message
-    assert v.to_dict()["roundoff_floor"] == pytest.approx(floor)
+    assert "synchronized to round-off: floor ≈ 0.0222 " in v.message
+    assert v.to_dict()["roundoff_floor"] == pytest.approx(2.220446049250313e-2, rel=1e-12)
+    # errors above the floor too are plainly above the bound
+    e_hi = np.concatenate([np.geomspace(peak, 3e-2, 100), np.full(101, 3e-2)])
+    assert verdict_from_errors(e_hi, 1e-2, _hi(10), 20).status == "above_bound"
     # a bound above the floor is reachable: the same errors then synchronize
-    assert verdict_from_errors(e, 10 * floor, _hi(10), 20).synchronized
+    assert verdict_from_errors(e, 2e-2 * 1.5, _hi(10), 20).synchronized
 
 
 def test_settling_window_rule():
