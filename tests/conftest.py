@@ -9,6 +9,44 @@ os.environ.setdefault("CI", "1")
 
 from delaysync import examples
 
+#: the opt-out of the compiled tests: a separate no-numba job sets it (the suite then passes with skips)
+NO_NUMBA_ENV = "DELAYSYNC_DISABLE_NUMBA"
+
+
+def _numba_usable() -> bool:
+    from delaysync.simulation.engines import compiled_common
+
+    return compiled_common.numba is not None
+
+
+#: whether the compiled engine can run here (False when numba is missing or DELAYSYNC_DISABLE_NUMBA is set)
+HAVE_NUMBA = _numba_usable()
+
+
+def need_numba() -> None:
+    """Skip the calling test when the compiled engine cannot run (only reachable with the opt-out set)."""
+    if not HAVE_NUMBA:
+        pytest.skip(f"the compiled engine needs numba ({NO_NUMBA_ENV} is set)")
+
+
+def pytest_configure(config):
+    """Refuse to run without numba unless asked to: the compiled tests would skip and the suite stay green.
+
+    numba is a core dependency, and about ten test files exercise the compiled engine only when it
+    imports; a broken or missing numba made them skip silently (issue 16). Set
+    ``DELAYSYNC_DISABLE_NUMBA=1`` to run the suite on the numpy engine alone, with those skips.
+    """
+    if os.environ.get(NO_NUMBA_ENV, "").strip() not in ("", "0"):
+        return
+    from delaysync.simulation.engines import compiled_common
+
+    if not HAVE_NUMBA:
+        raise pytest.UsageError(
+            f"numba cannot be imported ({compiled_common.NUMBA_ERROR}): the compiled-engine tests would be "
+            f"skipped. Install numba (a core dependency), or set {NO_NUMBA_ENV}=1 for a no-numba run with skips."
+        )
+
+
 # the paper's Example 1 (delaysync.examples is the one copy of the paper's numbers)
 EX1_A, EX1_B, EX1_C, EX1_K, EX1_H = (
     examples.matrix(M) for M in (examples.EX1_A, examples.EX1_B, examples.EX1_C, examples.EX1_K, examples.EX1_H)

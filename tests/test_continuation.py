@@ -13,14 +13,7 @@ from delaysync import Agent, DelaysyncError, Exosystem, design, random_tree, sim
 from delaysync.closedloop import make_groups
 from delaysync.network import kary_tree, path_tree
 
-from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K
-
-try:
-    import numba  # noqa: F401
-
-    HAVE_NUMBA = True
-except ImportError:  # pragma: no cover
-    HAVE_NUMBA = False
+from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K, HAVE_NUMBA
 
 needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="needs numba")
 #: engine, DELAYSYNC_KERNEL, the schedule the compiled engine must report ("" for numpy)

@@ -9,7 +9,7 @@ from delaysync.network import kary_tree, path_tree, star_tree
 from delaysync.simulation import initial_states
 from delaysync.simulation.engines import EngineInput, numpy_engine
 
-from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K
+from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K, need_numba
 from reference_loop import reference_simulation
 
 RTOL = 1e-12
@@ -51,7 +51,10 @@ def assert_same(a, b):
 
 @pytest.fixture(scope="module")
 def numba():
-    return pytest.importorskip("numba")
+    need_numba()
+    import numba
+
+    return numba
 
 
 @pytest.fixture(scope="module")
@@ -273,7 +276,7 @@ def test_memory_estimate_bounds_the_measured_peak_and_refuses_below_it(engine, e
     from delaysync.simulation import estimate_memory
 
     if engine == "compiled":
-        pytest.importorskip("numba")
+        need_numba()
     tree = random_tree(4000, delay=[1, 20], protocol_delay=[1, 15], seed=0)
     T, rec = 150, [1, 2, 3]
     need = estimate_memory(

@@ -16,7 +16,10 @@ import pytest
 from delaysync.errors import DelaysyncError
 from delaysync.simulation.engines import compiled, kernel_cache
 
-pytest.importorskip("numba")
+from conftest import HAVE_NUMBA
+
+if not HAVE_NUMBA:
+    pytest.skip("the compiled engine needs numba (DELAYSYNC_DISABLE_NUMBA is set)", allow_module_level=True)
 
 SOURCE = "VALUE = 41 + 1\n"
 

@@ -15,16 +15,10 @@ import pytest
 
 from delaysync import Agent, Exosystem, Tree, design, simulate
 
-from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K
+from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K, HAVE_NUMBA
 from reference_loop import reference_simulation
 
 XR0 = np.array([0.3, 0.1, 0.1])
-try:
-    import numba  # noqa: F401
-
-    HAVE_NUMBA = True
-except ImportError:  # pragma: no cover - numba is optional
-    HAVE_NUMBA = False
 ENGINES = ["numpy", pytest.param("compiled", marks=pytest.mark.skipif(not HAVE_NUMBA, reason="needs numba"))]
 
 

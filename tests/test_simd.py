@@ -16,7 +16,7 @@ from delaysync.network import kary_tree, path_tree, star_tree
 from delaysync.simulation import initial_states
 from delaysync.simulation.engines import EngineInput, numpy_engine
 
-from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K
+from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K, need_numba
 
 ROOT = Path(__file__).resolve().parents[1]
 KEYS = ("errors_final", "max_error", "errors", "states", "outputs")
@@ -24,7 +24,7 @@ KEYS = ("errors_final", "max_error", "errors", "states", "outputs")
 
 @pytest.fixture(scope="module")
 def ec():
-    pytest.importorskip("numba")
+    need_numba()
     from delaysync.simulation.engines import compiled
 
     return compiled
@@ -181,7 +181,7 @@ def test_lane_kernel_is_packed(tmp_path):
     """The generated lane kernel compiles to packed FMA on an AVX2 machine (fresh caches: inspect_asm)."""
     if platform.machine() not in ("x86_64", "AMD64") or "avx2" not in Path("/proc/cpuinfo").read_text():
         pytest.skip("packed-FMA check is for x86-64 with AVX2")
-    pytest.importorskip("numba")
+    need_numba()
     code = """
 import re, sys
 sys.path.insert(0, {tests!r})
