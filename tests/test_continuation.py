@@ -141,7 +141,9 @@ def test_sweep_extension_equals_one_run_at_the_final_horizon(t):
     row = run_trial(ctx, t)
     assert row.extensions >= 1 and row.synchronized
     p = trial_params(sw, t)
+    engine = "compiled" if HAVE_NUMBA else "numpy"  # the engine a sweep runs every trial on
     one = simulate(_tree(p), ctx.protocol, sw.scenario.exosystem, row.horizon, seed=p.state_seed,
-                   history=sw.history, tolerance=sw.tolerance, initial_scale=p.initial_scale)  # fmt: skip
+                   history=sw.history, tolerance=sw.tolerance, initial_scale=p.initial_scale,
+                   engine=engine)  # fmt: skip
     assert row.final_error == one.max_error_final and row.transient_peak == one.transient_peak
     assert row.settling_step == one.settling_step and row.verdict == one.verdict.status

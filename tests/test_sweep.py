@@ -36,6 +36,7 @@ from delaysync.sweep import (
     trial_seed_sequence,
 )
 
+from conftest import HAVE_NUMBA
 from reference_loop import reference_simulation
 
 SRC = str(Path(delaysync.__file__).resolve().parents[1])
@@ -277,7 +278,8 @@ def test_small_sweep_cli_json_plot_rerun(tmp_path, capsys):
         assert err == pytest.approx(float(rows[t]["final_error"]), rel=1e-6, abs=1e-3 * bound)
         assert bound == pytest.approx(float(rows[t]["bound"]), rel=1e-12)
         assert again["horizon"] == int(rows[t]["horizon"]) and again["final_error"] == float(rows[t]["final_error"])
-        assert main(["run", str(scen), "--json"]) == 0
+        # bit for bit on the sweep's engine (a plain `run` of a trial this small takes numpy: equal to rounding)
+        assert main(["run", str(scen), "--json", "--engine", "compiled" if HAVE_NUMBA else "numpy"]) == 0
         run = json.loads(capsys.readouterr().out)
         assert run["max_error_final"] == again["final_error"] and run["steps"] == again["horizon"]
     # the figure: a decodable PNG of the requested size (16 × 4.8 in at 110 dpi) with drawn content
@@ -300,7 +302,9 @@ def test_heterogeneous_sweep_and_rerun_scenario(tmp_path, dealing):
     row, text = rerun_trial(sw, 2, proto)
     p = tmp_path / "h2.toml"
     p.write_text(text)
-    res = load_scenario(p).simulate()
+    # bit for bit on the engine the sweep ran every trial on (compiled when numba is there; "auto" would
+    # take numpy for a run this small, equal to rounding only)
+    res = load_scenario(p).simulate(engine="compiled" if HAVE_NUMBA else "numpy")
     assert res.max_error_final == row.final_error == rows[2].final_error
     assert res.n_agents == row.N and res.steps == row.horizon
 
