@@ -1,0 +1,177 @@
+"""Issue 16: tests that kill the mutants mutmut left alive in closedloop.py and analysis/verdict.py.
+
+Every expectation is written out by hand from the definitions (paper eq. (9), SPEC §5 and §7):
+c_i = a/(2 + a) with 1/2 for the root, D̄ = I − (2I + D_in)⁻¹ L̄, the closed-loop blocks of the
+generic form, the bound tolerance·(1 + max‖ref‖) and the settling rules, never by calling the
+code under test a second way.
+"""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from delaysync import Tree
+from delaysync.analysis.horizon import HorizonInfo
+from delaysync.analysis.verdict import error_bound, is_synchronized, settling_step, verdict, verdict_from_errors
+from delaysync.closedloop import closed_loop_matrix, coefficients, coupling_coefficients, dbar, local_loop
+
+
+# ------------------------------------------------------------------ c_i and D̄ (eq. (9))
+def test_coupling_coefficients_by_hand():
+    c = coupling_coefficients([7.0, 1.0, 2.0, 0.5, 6.0])
+    assert c.tolist() == pytest.approx([0.5, 1 / 3, 1 / 2, 0.2, 0.75], rel=1e-15)  # root: 1/2 whatever its weight
+    assert coupling_coefficients([]).size == 0
+
+
+def test_dbar_of_a_small_tree_by_hand():
+    # root 1, children 2 (weight 2) and 3 (weight 1), grandchild 4 under 3 (weight 0.5)
+    tree = Tree.from_edges([(1, 2, 2.0, 0, 0), (1, 3, 1.0, 0, 0), (3, 4, 0.5, 0, 0)], root=1)
+    idx = {lab: tree.index(lab) for lab in (1, 2, 3, 4)}
+    # L̄ row i = a_ij (e_i − e_j), (2I + D_in)⁻¹ scales it by 1/(2 + a_ij): D̄ = I − that. The root has no
+    # agent in-neighbour (D_in = 0) and L̄ pins it to the exosystem with weight 1: d̄_rr = 1 − 1/2
+    want = np.eye(4)
+    for child, parent, a in ((2, 1, 2.0), (3, 1, 1.0), (4, 3, 0.5)):
+        i, j = idx[child], idx[parent]
+        want[i, i] = 1 - a / (2 + a)
+        want[i, j] = a / (2 + a)
+    want[idx[1], idx[1]] = 1 - 1 / (2 + 0)
+    assert np.allclose(dbar(tree), want, rtol=0, atol=1e-15)
+    c = coefficients(tree)
+    assert not c.flags.writeable
+    assert c[idx[4]] == pytest.approx(0.2) and c[idx[2]] == pytest.approx(0.5) and c[idx[1]] == 0.5
+
+
+# ------------------------------------------------------------------ the generic closed loop
+def _generic(rng, n=3, nc=2, m=1, p=1, nxi=2, pm=2):
+    agent = SimpleNamespace(
+        A=rng.standard_normal((n, n)), B=rng.standard_normal((n, m)), C=rng.standard_normal((p, n)),
+        Cm=rng.standard_normal((pm, n)), n=n, p=p,
+    )  # fmt: skip
+    ctrl = SimpleNamespace(
+        Ac=rng.standard_normal((nc, nc)), B1=rng.standard_normal((nc, p)), B2=rng.standard_normal((nc, nxi)),
+        Bz=rng.standard_normal((nc, pm)), Fc=rng.standard_normal((m, nc)), Hc=rng.standard_normal((nxi, nc)),
+    )  # fmt: skip
+    return agent, ctrl
+
+
+def _step_by_hand(agent, ctrl, c, x, xc, y_par, xi_par):
+    """One step of x⁺ = A x + B F_c x_c, x_c⁺ = A_c x_c + B_1 ζ̄ + B_2 ζ̂ + B_z C^m x (ζ̄, ζ̂ of eq. (8), (10))."""
+    zbar = c * (agent.C @ x - y_par)
+    zhat = c * (ctrl.Hc @ xc - xi_par)
+    return (
+        agent.A @ x + agent.B @ (ctrl.Fc @ xc),
+        ctrl.Ac @ xc + ctrl.B1 @ zbar + ctrl.B2 @ zhat + ctrl.Bz @ (agent.Cm @ x),
+    )
+
+
+@pytest.mark.parametrize("c", [0.0, 0.3, 0.5])
+def test_local_loop_is_one_step_of_the_generic_protocol(c):
+    rng = np.random.default_rng(11)
+    agent, ctrl = _generic(rng)
+    M, N, O = local_loop(agent, ctrl, c)
+    x, xc = rng.standard_normal(3), rng.standard_normal(2)
+    y_par, xi_par = rng.standard_normal(1), rng.standard_normal(2)
+    x1, xc1 = _step_by_hand(agent, ctrl, c, x, xc, y_par, xi_par)
+    W = np.concatenate([x, xc])
+    # W⁺ = M_c W − c N (y, ξ)_parent, and (y, ξ) = O W
+    assert np.allclose(M @ W - c * N @ np.concatenate([y_par, xi_par]), np.concatenate([x1, xc1]), atol=1e-12)
+    assert np.allclose(O @ W, np.concatenate([agent.C @ x, ctrl.Hc @ xc]), atol=1e-12)
+    assert M.shape == (5, 5) and N.shape == (5, 3) and O.shape == (3, 5)
+
+
+def test_closed_loop_matrix_is_the_stacked_step():
+    """Delay-free, y_r = 0: one step of the whole network by hand equals the closed-loop matrix times the state."""
+    rng = np.random.default_rng(5)
+    agents = [_generic(rng), _generic(rng, n=2, nc=3)]
+    tree = Tree.from_edges([(1, 2, 2.0, 0, 0), (1, 3, 0.5, 0, 0), (2, 4, 1.0, 0, 0)], root=1)
+    model = {tree.index(1): 0, tree.index(2): 1, tree.index(3): 0, tree.index(4): 1}
+    groups = [
+        (*agents[k], np.array(sorted(i for i, g in model.items() if g == k))) for k in (0, 1)
+    ]  # (agent, controller, indices) triples
+    c = [0.5] + [w / (2 + w) for w in tree.weight[1:]]
+    x = {i: rng.standard_normal(agents[model[i]][0].n) for i in range(4)}
+    xc = {i: rng.standard_normal(agents[model[i]][1].Ac.shape[0]) for i in range(4)}
+    want = []
+    for i in range(4):
+        agent, ctrl = agents[model[i]]
+        j = int(tree.parent[i])
+        if j < 0:  # the root's parent is the exosystem: y_r = 0, ξ = 0
+            y_par, xi_par = np.zeros(agent.p), np.zeros(ctrl.Hc.shape[0])
+        else:
+            pa, pc = agents[model[j]]
+            y_par, xi_par = pa.C @ x[j], pc.Hc @ xc[j]
+        want += list(np.concatenate(_step_by_hand(agent, ctrl, c[i], x[i], xc[i], y_par, xi_par)))
+    W = np.concatenate([np.concatenate([x[i], xc[i]]) for i in range(4)])
+    assert np.allclose(closed_loop_matrix(tree, groups) @ W, want, atol=1e-12)
+
+
+# ------------------------------------------------------------------ bound and settling (SPEC §5)
+def test_error_bound_by_hand():
+    ref = np.array([[3.0, 4.0], [1.0, 0.0], [0.0, -12.0]])  # norms 5, 1, 12
+    assert error_bound(1e-3, ref) == pytest.approx(1e-3 * 13, rel=1e-15)
+    assert error_bound(2.0, np.zeros((0, 2))) == 2.0  # no reference: 1 + 0
+
+
+def test_is_synchronized_edges():
+    assert is_synchronized(np.array([1e-7, 2e-7]), 2e-7)  # ≤, not <
+    assert not is_synchronized(np.array([1e-7, 2.1e-7]), 2e-7)
+    assert not is_synchronized(np.array([]), 1.0)
+    assert not is_synchronized(np.array([1e-9, np.nan]), 1.0)  # an agent without an error yet
+    assert not is_synchronized(np.array([1e-9]), np.inf)
+
+
+def test_settling_step_edges():
+    e = np.array([5.0, 1e-9, 3.0, 1e-9, 1e-9])
+    assert settling_step(e, 1e-6, 0) == 3
+    assert settling_step(e, 1e-6, 4) == 4  # not before every agent has an error
+    assert settling_step(e, 1e-6, 5) is None  # first_complete > T
+    assert settling_step(np.full(4, 1e-9), 1e-6, 2) == 2  # all within: from first_complete
+    assert settling_step(np.full(4, 1e-9), 1e-6, 0) == 0
+    assert settling_step(np.array([1e-9, 1e-9, 1.0]), 1e-6, 0) is None  # the last step breaks it
+    assert settling_step(np.array([2.0, 1e-6]), 1e-6, 0) == 1  # the bound itself holds
+
+
+# ------------------------------------------------------------------ the verdict's boundaries (SPEC §7)
+def _hi(H, first=0, depth=1):
+    return HorizonInfo(H, 2, "protocol", 1, first, depth, np.array([0, H]))
+
+
+def test_synchronized_exactly_at_horizon_plus_window():
+    e = np.where(np.arange(61.0) < 20, 1.0, 1e-9)  # settles at 20; T = 60
+    v = verdict_from_errors(e, 1e-6, _hi(40), 20)  # T = H + w exactly
+    assert (v.synchronized, v.settling_step, v.window, v.information_horizon) == (True, 20, 20, 40)
+    v = verdict_from_errors(e, 1e-6, _hi(41), 20)  # one step short
+    assert (v.synchronized, v.status, v.steps_needed) == (False, "horizon_short", 61)
+    e2 = np.where(np.arange(61.0) < 41, 1.0, 1e-9)  # settles at 41 > H = 30: needs s + w = 61
+    v = verdict_from_errors(e2, 1e-6, _hi(30), 20)
+    assert (v.synchronized, v.status, v.steps_needed) == (False, "not_settled", 61)
+    v = verdict_from_errors(e2[:-1], 1e-6, _hi(30), 19)  # T = 59 ≥ H + w = 49: settled at 41, needs 60
+    assert (v.status, v.steps_needed) == ("not_settled", 60)
+
+
+def test_errors_before_the_longest_path_delay_do_not_count():
+    e = np.concatenate([np.full(10, np.nan), np.full(5, 1e3), np.full(46, 1e-9)])
+    v = verdict_from_errors(e, 1e-6, _hi(12, first=10), 20)
+    assert v.synchronized and v.settling_step == 15 and v.transient_peak == 1e3
+    nan_tail = e.copy()
+    nan_tail[30] = np.nan  # an agent lost its error after κ_ir: overflow, not synchronized
+    assert verdict_from_errors(nan_tail, 1e-6, _hi(12, first=10), 20).status == "overflow"
+    assert verdict_from_errors(e, np.inf, _hi(12, first=10), 20).status == "overflow"
+
+
+def test_no_error_yet_needs_path_delay_plus_window():
+    v = verdict_from_errors(np.full(8, np.nan), 1e-6, _hi(5, first=9), 7)
+    assert (v.status, v.steps_needed, v.synchronized) == ("no_error_yet", 16, False)
+    assert "shorter than the longest path delay 9" in v.message and "run at least 16 steps" in v.message
+
+
+def test_plain_verdict_without_a_horizon():
+    ref = np.array([[3.0, 4.0]] * 6)  # bound = 1e-6 · 6
+    e = np.array([1.0, 1.0, 5e-6, 5e-6, 5e-6, 5e-6])
+    v = verdict(np.array([5e-6, 4e-6]), e, ref, 1e-6, np.array([0, 1]))
+    assert v.synchronized and v.settling_step == 2 and v.bound == pytest.approx(6e-6) and v.status == "synchronized"
+    v = verdict(np.array([7e-6, 4e-6]), e, ref, 1e-6, np.array([0, 1]))
+    assert not v.synchronized and v.settling_step is None and v.status == "above_bound"
+    v = verdict(np.array([np.nan, np.nan]), e, ref, 1e-6, np.array([0, 9]))
+    assert v.status == "no_error_yet" and not v.synchronized
