@@ -46,6 +46,15 @@ def _diff(old, new) -> list[str]:
     return diff(old, new, ignored=IGNORED)
 
 
+@pytest.fixture(autouse=True)
+def scalar_kernels(monkeypatch):
+    """The scalar kernels only: the lane kernels give the same bits (compiled_common's notes), and the
+    heterogeneous sweep's trials hold four different model subsets, so with lanes it compiled ten kernel
+    modules from an empty cache (≈ 400 s of CPU on the 2-core VM) instead of five."""
+    monkeypatch.setenv("DELAYSYNC_KERNEL", "scalar")
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["sweep-homogeneous", "sweep-heterogeneous"])
 def test_builtin_sweep_json_is_unchanged(tmp_path, capsys, name):
     rc = main(["sweep", name, "--trials", "20", "--jobs", "1", "--json", "--out", str(tmp_path / "t.csv")])
@@ -54,6 +63,7 @@ def test_builtin_sweep_json_is_unchanged(tmp_path, capsys, name):
     assert _diff(json.loads((GOLDEN / f"{name}.json").read_text()), new) == []
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["sweep-homogeneous", "sweep-heterogeneous"])
 def test_builtin_sweep_rerun_and_trial_scenario_are_unchanged(tmp_path, capsys, name):
     scen = tmp_path / "t7.toml"
