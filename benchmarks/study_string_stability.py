@@ -81,13 +81,14 @@ def depth_table(ps: dict, steps: int) -> dict:
 
 
 def big_tree(ps: dict, n: int = 10_000, steps: int = 1500) -> dict:
-    """The 10⁴-agent random tree with κ̂ = κ, random jitter [0, 1] and loss 0.1 (independent packets)."""
+    """The 10⁴-agent random tree with κ̂ = κ, random jitter [0, 1] and loss 0.1, joint and independent packets."""
     tree = ds.random_tree(n, delay=[1, 10], root_delay=2, seed=3)  # protocol_delay copies delay: κ̂ = κ
-    links = {"jitter": [0, 1], "loss": 0.1, "seed": 1}
     out = {"agents": n, "depth": int(tree.depth), "steps": steps}
-    for name, p in ps.items():
-        o, pr = floor(tree, p, steps, links)
-        out[name] = {"floor": o, "predicted": pr}
+    for packets in ("joint", "independent"):
+        links = {"jitter": [0, 1], "loss": 0.1, "seed": 1, "packets": packets}
+        for name, p in ps.items():
+            o, pr = floor(tree, p, steps, links)
+            out[f"{name}, {packets} packets"] = {"floor": o, "predicted": pr}
     return out
 
 
@@ -158,9 +159,12 @@ def main() -> None:
         big = big_tree(ps)
         out["big_tree"] = big
         print(f"\n10⁴-agent random tree (depth {big['depth']}), κ̂ = κ, jitter [0, 1], loss 0.1:")
-        for name in ps:
-            print(f"  {name:8s} floor {big[name]['floor']:.3g}, predicted {big[name]['predicted']:.3g}")
-        print(f"  tuned / paper = {big['tuned']['floor'] / big['paper']['floor']:.3g} (≤ 1e-3 asked)")
+        for packets in ("joint", "independent"):
+            for name in ps:
+                b = big[f"{name}, {packets} packets"]
+                print(f"  {packets:11s} {name:8s} floor {b['floor']:.3g}, predicted {b['predicted']:.3g}")
+            ratio = big[f"tuned, {packets} packets"]["floor"] / big[f"paper, {packets} packets"]["floor"]
+            print(f"  {packets} packets: tuned / paper = {ratio:.3g} (≤ 1e-3 asked)")
     cases = random_cases(ps, a.cases)
     out["random_cases"] = cases
     print("\n| case | design | tree | N | depth | κ̂ = κ | jitter | loss | observed floor | predicted | ratio |")

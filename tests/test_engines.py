@@ -9,7 +9,7 @@ from delaysync.network import kary_tree, path_tree, star_tree
 from delaysync.simulation import initial_states
 from delaysync.simulation.engines import EngineInput, numpy_engine
 
-from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K
+from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K, need_numba
 from reference_loop import reference_simulation
 
 RTOL = 1e-12
@@ -51,7 +51,10 @@ def assert_same(a, b):
 
 @pytest.fixture(scope="module")
 def numba():
-    return pytest.importorskip("numba")
+    need_numba()
+    import numba
+
+    return numba
 
 
 @pytest.fixture(scope="module")
@@ -222,7 +225,6 @@ def test_engine_selection(ex1_protocol, exo1, monkeypatch):
     from delaysync.simulation.engines import compiled as ec  # importable without numba
 
     tree = random_tree(30, delay=[1, 3], seed=1)
-    monkeypatch.setattr(engines, "compiled_loaded", lambda: False)  # a fresh process: no kernels loaded yet
     assert simulate(tree, ex1_protocol, exo1, 20).engine == "numpy"  # small runs stay on numpy
     with pytest.raises(DelaysyncError, match="engine must be one of"):
         simulate(tree, ex1_protocol, exo1, 20, engine="gpu")
@@ -241,15 +243,19 @@ def test_auto_picks_compiled_for_large_runs(ec, ex1_protocol, exo1, monkeypatch)
     assert simulate(tree, ex1_protocol, exo1, 20).engine == "compiled"
 
 
-def test_auto_picks_compiled_for_every_run_once_loaded(ec, ex1_protocol, exo1, monkeypatch):
+def test_auto_does_not_depend_on_the_process_past(ec, ex1_protocol, exo1):
+    """The same call gives the same numbers whether or not compiled kernels are loaded (0.2 switched
+    a small run to the compiled engine once any kernel was loaded, changing its last bits)."""
     from delaysync.simulation import engines
 
     tree = random_tree(30, delay=[1, 3], seed=1)
-    monkeypatch.setattr(engines, "compiled_loaded", lambda: False)
-    assert simulate(tree, ex1_protocol, exo1, 20).engine == "numpy"
-    monkeypatch.setattr(engines, "compiled_loaded", lambda: True)  # a sweep's later trials
-    assert engines.AUTO_MIN_AGENT_STEPS_LOADED == 0
-    assert simulate(tree, ex1_protocol, exo1, 20).engine == "compiled"
+    small = simulate(tree, ex1_protocol, exo1, 20)
+    simulate(tree, ex1_protocol, exo1, 20, engine="compiled")  # loads this model's kernels
+    assert engines.compiled_loaded()
+    again = simulate(tree, ex1_protocol, exo1, 20)
+    assert small.engine == again.engine == "numpy"
+    assert np.array_equal(small.max_error, again.max_error, equal_nan=True)
+    assert np.array_equal(small.errors_final, again.errors_final, equal_nan=True)
 
 
 # ---------------------------------------------------------------------------------- memory
@@ -270,7 +276,7 @@ def test_memory_estimate_bounds_the_measured_peak_and_refuses_below_it(engine, e
     from delaysync.simulation import estimate_memory
 
     if engine == "compiled":
-        pytest.importorskip("numba")
+        need_numba()
     tree = random_tree(4000, delay=[1, 20], protocol_delay=[1, 15], seed=0)
     T, rec = 150, [1, 2, 3]
     need = estimate_memory(
