@@ -299,7 +299,7 @@ def test_certify_and_plot_name_a_missing_argument(ex1):
     _raises_naming(TypeError, "protocol", lambda: ds.certify(sc.tree, None))
     r = ds.simulate(sc.tree, P, sc.exosystem, 10, engine="numpy")
     _raises_naming(TypeError, "result", lambda: plot_result(None, sc.tree))
-    _raises_naming(TypeError, "tree", lambda: plot_result(r, None))
+    _raises_naming(TypeError, "tree", lambda: plot_result(r, "not a tree"))
 
 
 @pytest.mark.parametrize("gen", ["random_tree", "path_tree", "star_tree", "kary_tree"])
@@ -484,7 +484,9 @@ def _padded_generic(n: int, seed: int = 0):
     def padc(X):
         return np.hstack([X, np.zeros((X.shape[0], m))])
 
-    return generic_protocol(ds.Agent(A, B, C), Ac, pad(k.B1), padc(k.Fc), padc(k.Hc), pad(k.B2), pad(k.Bz))
+    return generic_protocol(
+        ds.Agent(A, B, C), Ac=Ac, B1=pad(k.B1), B2=pad(k.B2), Bz=pad(k.Bz), Fc=padc(k.Fc), Hc=padc(k.Hc)
+    )
 
 
 def test_a_large_generic_controller_is_separated_and_its_radius_matches_the_full_eigenvalues():
@@ -510,10 +512,10 @@ def test_a_loop_that_does_not_separate_is_not_claimed_to():
 
 
 def test_hop_gain_of_a_large_loop_matches_the_dense_frequency_sweep():
-    from delaysync.analysis import cascade
+    from delaysync.analysis import cascade, string_stability
     from delaysync.closedloop import local_loop
 
-    P = _padded_generic(cascade.SCHUR_MIN + 10)
+    P = _padded_generic(string_stability.SCHUR_MIN + 10)
     ((a, k),) = P.controllers()
     c = 0.4
     Mc, N, O = (np.asarray(m) for m in local_loop(a, k, c))
@@ -547,8 +549,8 @@ def test_a_jitter_window_beyond_the_horizon_matches_the_independent_loop(monkeyp
     rings = []
     real = numpy_links._Channel
 
-    def spy(kap, keys, hi, dim, Nn):
-        ch = real(kap, keys, hi, dim, Nn)
+    def spy(kap, keys, hi, dim, Nn, pair=None):
+        ch = real(kap, keys, hi, dim, Nn, pair)
         rings.append(ch.L)
         return ch
 

@@ -38,7 +38,7 @@ KINDS = ("p2", "p1", "p3", "scaled", "hidden")
 
 def scaled(f: float):
     c = P2.controller
-    return generic_protocol(AGENT, c.Ac, c.B1, c.Fc * f, c.Hc, c.B2, c.Bz)
+    return generic_protocol(AGENT, Ac=c.Ac, B1=c.B1, B2=c.B2, Bz=c.Bz, Fc=c.Fc * f, Hc=c.Hc)
 
 
 def hidden(lam: float, eps: float):
@@ -52,7 +52,7 @@ def hidden(lam: float, eps: float):
     Bz = np.vstack([c.Bz, np.zeros((1, c.Bz.shape[1]))])
     Fc = np.hstack([c.Fc, np.ones((c.Fc.shape[0], 1))])
     Hc = np.hstack([c.Hc, np.zeros((c.Hc.shape[0], 1))])
-    return generic_protocol(AGENT, Ac, B1, Fc, Hc, B2, Bz)
+    return generic_protocol(AGENT, Ac=Ac, B1=B1, B2=B2, Bz=Bz, Fc=Fc, Hc=Hc)
 
 
 @st.composite

@@ -205,7 +205,6 @@ def cmd_run(args) -> int:
     try:
         sc = load_scenario(args.scenario)
         protocol = sc.design()
-        _string_stability(sc, protocol)  # the up-front line (stderr) when the depth makes the design fragile
         record = default_record(sc.tree) if (args.plot or args.out) else None
         res = sc.simulate(
             protocol,
@@ -220,6 +219,9 @@ def cmd_run(args) -> int:
     finally:
         if conn is not None:
             conn.close()
+    # the line (stderr) when the depth makes the design fragile: before the results, but only once the
+    # run is accepted, so that a refused run (exit 2) still says one line
+    _string_stability(sc, protocol)
     summary = _as_dict(res.summary())
     if args.out:
         write_run_file(args.out, res, sc, protocol, summary)

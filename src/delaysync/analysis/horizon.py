@@ -441,9 +441,12 @@ def predict(
     if not 0.0 < rho < 1.0:
         raise ValueError(f"rho must lie in (0, 1) for a prediction; got {rho!r}")
     g = max(1.0, float(hop_gain))
-    peak = float(initial_error) * g ** int(depth)
     d = int(depth)
-    k = decay_steps(peak, bound, rho, d)
+    # in logarithms: g^d overflows a float on deep paths (12.9^400); the estimate is then inf
+    e0 = float(initial_error)
+    log_peak = math.log(e0) + d * math.log(g) if e0 > 0 else -math.inf
+    peak = math.exp(log_peak) if log_peak < 709.0 else (math.inf if e0 > 0 else 0.0)
+    k = decay_steps(min(peak, 1e308), bound, rho, d)
     settle = max(int(max_path_delay), int(horizon) + k)
     return Prediction(
         settling_step=int(settle), transient_bound=peak, decay_rate=float(rho), depth=d, horizon=int(horizon)

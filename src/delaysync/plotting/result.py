@@ -12,6 +12,7 @@ import warnings
 
 import numpy as np
 
+from .._validate import require_type
 from ..errors import DelaysyncError
 from ..simulation.run import readable_subset
 from .common import figure, palette, save_figure
@@ -215,7 +216,11 @@ def plot_result(
     >>> ds.plot_result(result, ax=ax) is ax.figure
     True
     """
-    tree = result.tree if tree is None else tree
+    from ..network import Tree
+    from ..simulation.result import SimulationResult
+
+    require_type(result, SimulationResult, "result", " (what simulate() returns)")
+    tree = result.tree if tree is None else require_type(tree, Tree, "tree")
     if tree is None:
         raise DelaysyncError("plot_result: the result carries no tree; pass plot_result(result, tree)")
     if not result.recorded_labels and result.errors is None and agents is None:
