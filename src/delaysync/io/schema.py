@@ -144,6 +144,8 @@ KEY_DOCS = {
         "jitter_pattern": "a deterministic list of extra delays, repeated",
         "loss": "probability in [0, 1) that a sample is lost (the newest arrived sample is held)",
         "seed": "seed of the jitter and loss draws",
+        "align": "true: pair y and ξ by send step (the newest step both arrived); the link acts as max(κ, κ̂)",
+        "packets": '"independent" (default: one draw per channel) or "joint" (y and ξ in one packet, one draw)',
     },
 }
 
