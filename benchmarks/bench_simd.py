@@ -24,7 +24,7 @@ from common import example1, flops_and_bytes, tree_for  # noqa: E402
 
 from delaysync import simulate  # noqa: E402
 from delaysync.closedloop import make_groups  # noqa: E402
-from delaysync.scenarios import load_scenario  # noqa: E402
+from delaysync.io import load_scenario  # noqa: E402
 from delaysync.simulation.engines import compiled as ec  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))

@@ -130,8 +130,10 @@ def test_default_memory_does_not_grow_with_N_times_T(ex1_protocol, ex1_agent):
     a = estimate_memory(1000, 100, 3, 6, 1, 3, 10, 10)
     b = estimate_memory(1000, 100_000, 3, 6, 1, 3, 10, 10)
     assert b - a < 100_000 * 100  # only the O(T) reference grows with T
-    res = simulate(random_tree(50, delay=[1, 3], seed=1), ex1_protocol, Exosystem.for_agent(ex1_agent, [1, 0, 0]), 100)
-    assert res.errors is None and res.states is None and res.max_error.shape == (101,)
+    # the default record="auto" keeps a readable subset (at most 12 agents above 50), never N × T
+    res = simulate(random_tree(500, delay=[1, 3], seed=1), ex1_protocol, Exosystem.for_agent(ex1_agent, [1, 0, 0]), 100)
+    assert res.errors is None and res.max_error.shape == (101,)
+    assert res.states is not None and res.states.shape[:2] == (101, 12)
 
 
 def test_initial_states_seeded_and_explicit(ex1_protocol, ex1_agent):

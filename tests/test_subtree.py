@@ -66,7 +66,7 @@ def test_subtree_bitwise_compiled(monkeypatch, ex1, make, piece, history):
 def test_subtree_heterogeneous_bitwise_and_numpy(monkeypatch):
     from pathlib import Path
 
-    from delaysync.scenarios import parse_scenario
+    from delaysync.io import parse_scenario
 
     text = (Path(__file__).resolve().parents[1] / "benchmarks" / "million_hetero.toml").read_text()
     sc = parse_scenario(text.replace("agents = 1000000", "agents = 600"))

@@ -280,10 +280,40 @@ def run_forest(f: Forest, st: Setting, progress=None):
         cb_lo, cb_hi = sch["cb_lo"], sch["cb_hi"]
         cm = np.full((max(cb_lo.size, 1), T + 1), -1.0)
         t0, t1 = sch["top_batches"]
-        st.kern.run_lanes(t0, t1, cb_lo, cb_hi, sch["bat_g"], T, 0, D, st.init_hist, False, sch["seq"],
-                          sch["bat_ptr"], W, hist, st.ref.ravel(), cvec, ybase, xbase, pd, row,
-                          np.full(S + 1, -1, np.int64), np.zeros(0), np.zeros(0), cm, ef, errors, rec_row, st.states,
-                          st.outputs, LANES)  # fmt: skip
+        st.kern.run_lanes(
+            t0,
+            t1,
+            cb_lo,
+            cb_hi,
+            sch["bat_g"],
+            T,
+            0,
+            D,
+            st.init_hist,
+            False,
+            sch["seq"],
+            sch["bat_ptr"],
+            W,
+            hist,
+            st.ref.ravel(),
+            cvec,
+            ybase,
+            xbase,
+            pd,
+            row,
+            np.full(S + 1, -1, np.int64),
+            np.zeros(0),
+            np.zeros(0),
+            cm,
+            ef,
+            errors,
+            rec_row,
+            st.states,
+            st.outputs,
+            T + 1,
+            np.full(ef.size, -1.0),
+            LANES,
+        )  # fmt: skip  (tail maxima: none)
         ef_all[agents] = ef[1:]
         np.maximum(m_all, cm.max(axis=0), out=m_all)
         if errors_all is not None:
