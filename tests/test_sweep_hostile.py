@@ -153,6 +153,8 @@ def test_resume_with_fewer_trials_keeps_every_finished_row(tmp_path, capsys):
 # ------------------------------------------------------------------ item 11: what we write is valid TOML
 @pytest.mark.parametrize("name", ["del\x7fete", "tab\there", 'quote"d', "ünï-cödé", "bell\x07"])
 def test_trial_scenarios_of_any_name_are_valid_toml(tmp_path, capsys, name):
+    """A name the sweep accepts writes a trial scenario that is valid TOML and reruns to the same number;
+    control characters are refused up front (naming sweep.name)."""
     f = tmp_path / "n.toml"
     f.write_text(
         TINY.format(
@@ -167,9 +169,14 @@ def test_trial_scenarios_of_any_name_are_valid_toml(tmp_path, capsys, name):
         encoding="utf-8",
     )
     scen = tmp_path / "trial.toml"
-    assert main(["sweep", str(f), "--rerun", "1", "--write-scenario", str(scen), "--json"]) == 0
+    code = main(["sweep", str(f), "--rerun", "1", "--write-scenario", str(scen), "--json"])
+    if any(ord(ch) < 32 or ord(ch) == 127 for ch in name):
+        assert code == 2 and "sweep.name" in capsys.readouterr().err
+        return
+    assert code == 0
     row = json.loads(capsys.readouterr().out)
     d = tomllib.loads(scen.read_text(encoding="utf-8"))
     assert d["name"] == f"{name}-trial-1" and repr(name) in d["description"]
-    assert main(["run", str(scen), "--json"]) == 0
+    # the sweep runs every trial compiled: the same engine reruns it bit for bit
+    assert main(["run", str(scen), "--json", "--engine", "compiled"]) == 0
     assert json.loads(capsys.readouterr().out)["max_error_final"] == row["final_error"]

@@ -591,7 +591,7 @@ def _simulate_distributed(scheduler, tree, protocol, exosystem, steps, *, agents
         groups = make_groups(tree, protocol, agents)
         hetero = protocol.heterogeneous
         _check_outputs(groups, exosystem, hetero)
-        rec_idx = _record_indices(tree, record)
+        rec_idx = _record_indices(tree, record, opt.steps, max(g.agent.n for g in groups), False)
         spec = _memory_spec(tree, groups, opt.steps, record_errors, rec_idx.size)
         engines.get_engine("compiled").require_numba()
         xr, yr = _reference(exosystem, opt.steps)
