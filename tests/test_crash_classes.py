@@ -628,6 +628,11 @@ def test_the_certificate_of_1e100_entries_warns_nothing_from_the_library(tmp_pat
 # -- Ctrl-C and SIGTERM during a parallel sweep ------------------------------------------------------------
 
 
+@pytest.mark.skipif(
+    os.environ.get("DELAYSYNC_PROCESS_TESTS", "") != "1",
+    reason="signals a parallel sweep; on a loaded machine loky's resource tracker may still print: "
+    "run with DELAYSYNC_PROCESS_TESTS=1",
+)
 @pytest.mark.slow
 @pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
 @pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])

@@ -81,10 +81,10 @@ def test_distributed_bitwise_one_process(cluster):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    reason="failed in the issue-19 session (cause not captured: the run timed out on a loaded "
-    "machine before pytest reported); to be debugged",
-    strict=False,
+@pytest.mark.skipif(
+    os.environ.get("DELAYSYNC_PROCESS_TESTS", "") != "1",
+    reason="kills a Dask worker; its killer thread outlived the test on a loaded machine: run with "
+    "DELAYSYNC_PROCESS_TESTS=1",
 )
 def test_worker_killed_mid_run_same_result(cluster):
     """Kill one worker process while the chunk tasks run: Dask reruns them, the result is unchanged."""

@@ -113,7 +113,9 @@ def freq_response(M: np.ndarray, Nin: np.ndarray, Cout: np.ndarray, w: np.ndarra
     ndarray, shape (len(w), outputs, inputs)
     """
     Z = np.exp(1j * w)[:, None, None] * np.eye(M.shape[0]) - M
-    return Cout @ np.linalg.solve(Z, np.broadcast_to(Nin, (w.size,) + Nin.shape))
+    from .string_stability import resolvent_solve
+
+    return Cout @ resolvent_solve(Z, np.broadcast_to(Nin, (w.size,) + Nin.shape))
 
 
 def hop_amplification(

@@ -106,6 +106,39 @@ def hop_matrices(agent, controller, c: float) -> tuple[np.ndarray, np.ndarray, n
     return Mc, N, O
 
 
+def _sigma_max(G: np.ndarray) -> np.ndarray:
+    """σ_max of each matrix of a stack; inf where an entry is not finite (an unbounded gain)."""
+    out = np.full(G.shape[0], np.inf)
+    ok = np.all(np.isfinite(G), axis=(1, 2))
+    if ok.any():
+        out[ok] = np.linalg.svd(G[ok], compute_uv=False)[:, 0]
+    return out
+
+
+def _rho_max(G: np.ndarray) -> np.ndarray:
+    """Spectral radius of each matrix of a stack; inf where an entry is not finite."""
+    out = np.full(G.shape[0], np.inf)
+    ok = np.all(np.isfinite(G), axis=(1, 2))
+    if ok.any():
+        out[ok] = np.max(np.abs(np.linalg.eigvals(G[ok])), axis=1)
+    return out
+
+
+def resolvent_solve(Z: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """(zI − M)⁻¹ B for a stack of frequencies; a frequency where zI − M is singular (a pole on the
+    unit circle: an unbounded gain) gives inf instead of numpy's LinAlgError."""
+    try:
+        return np.linalg.solve(Z, B)
+    except np.linalg.LinAlgError:
+        out = np.empty(np.broadcast_shapes(Z.shape[:-2], B.shape[:-2]) + (Z.shape[-1], B.shape[-1]), complex)
+        for k in range(out.shape[0]):
+            try:
+                out[k] = np.linalg.solve(Z[k], B[k])
+            except np.linalg.LinAlgError:
+                out[k] = np.inf
+        return out
+
+
 def hop_response(agent, controller, c: float, w) -> np.ndarray:
     """c O (e^{jω} I − M_c)⁻¹ N on the frequencies ``w``: the hop G_c(e^{jω}) up to its sign.
 
@@ -129,7 +162,7 @@ def hop_response(agent, controller, c: float, w) -> np.ndarray:
     z = np.exp(1j * w)
     if n > SCHUR_MIN:
         return _hop_response_schur(Mc, N, O, c, z)
-    R = np.linalg.solve(z[:, None, None] * np.eye(n)[None] - Mc[None], np.broadcast_to(N, (w.size,) + N.shape))
+    R = resolvent_solve(z[:, None, None] * np.eye(n)[None] - Mc[None], np.broadcast_to(N, (w.size,) + N.shape))
     return c * np.einsum("ij,kjl->kil", O, R)
 
 
@@ -154,7 +187,7 @@ def _hop_response_schur(Mc, N, O, c: float, z: np.ndarray) -> np.ndarray:
 
 def hop_gain_curve(agent, controller, c: float, w) -> np.ndarray:
     """σ_max(G_c(e^{jω})) on the frequencies ``w`` (the hop's gain over frequency, any delays)."""
-    return np.linalg.svd(hop_response(agent, controller, c, w), compute_uv=False)[:, 0]
+    return _sigma_max(hop_response(agent, controller, c, w))
 
 
 def hop_hinf(agent, controller, c: float, points: int = 1024, refine: bool = True) -> tuple[float, float]:
@@ -194,6 +227,8 @@ def spectral_growth(G: np.ndarray, p: int, n_phase: int = 24) -> tuple[float, fl
         Relative phases φ tried in [0, 2π).
     """
     rate, equal = 0.0, 0.0
+    if not np.all(np.isfinite(G)):  # a pole on the unit circle: the hop's growth is unbounded
+        return float("inf"), float("inf")
     for ph in np.linspace(0.0, 2 * np.pi, n_phase, endpoint=False):
         dvec = np.ones(G.shape[-1], complex)
         dvec[p:] = np.exp(1j * ph)
@@ -207,12 +242,12 @@ def spectral_growth(G: np.ndarray, p: int, n_phase: int = 24) -> tuple[float, fl
 def _aligned_peak(agent, ctrl, c: float, n_freq: int) -> float:
     """sup_ω ρ(G_c(e^{jω})): the grid maximum, zoomed on three times between its neighbours."""
     w = np.linspace(0.0, np.pi, n_freq)
-    r = np.max(np.abs(np.linalg.eigvals(hop_response(agent, ctrl, c, w))), axis=1)
+    r = _rho_max(hop_response(agent, ctrl, c, w))
     k = int(np.argmax(r))
     val, lo, hi = float(r[k]), w[max(k - 1, 0)], w[min(k + 1, w.size - 1)]
     for _ in range(3):
         ww = np.linspace(lo, hi, 17)
-        rz = np.max(np.abs(np.linalg.eigvals(hop_response(agent, ctrl, c, ww))), axis=1)
+        rz = _rho_max(hop_response(agent, ctrl, c, ww))
         j = int(np.argmax(rz))
         val = max(val, float(rz[j]))
         lo, hi = ww[max(j - 1, 0)], ww[min(j + 1, ww.size - 1)]
@@ -346,10 +381,10 @@ def _state_peak(agent, ctrl, c: float, w) -> float:
     Mc, N, _ = hop_matrices(agent, ctrl, c)
     n, p = agent.n, agent.C.shape[0]
     z = np.exp(1j * np.asarray(w, dtype=float))
-    R = np.linalg.solve(
+    R = resolvent_solve(
         z[:, None, None] * np.eye(Mc.shape[0])[None] - Mc[None], np.broadcast_to(N[:, :p], (z.size,) + N[:, :p].shape)
     )
-    return float(np.max(np.linalg.svd(c * R[:, :n, :], compute_uv=False)[:, 0]))
+    return float(np.max(_sigma_max(c * R[:, :n, :])))
 
 
 # ------------------------------------------------------------------ error floor on non-ideal links
