@@ -385,7 +385,8 @@ def _scatter(client, data, tries: int = 5):
 def _overrides(tree, groups, initial) -> dict:
     """Explicit initial states: {(group, row): vector}, checked as :func:`~.run.initial_states` checks them."""
     from .._validate import as_vector
-    from .run import _find_label, _group_row
+    from .labels import find_label as _find_label
+    from .labels import group_row as _group_row
 
     out = {}
     for lab, vec in (initial or {}).items():

@@ -39,6 +39,8 @@ from ..network import Tree
 from . import engines, memory
 from .engines import EngineInput, EngineOutput, compiled_memory
 from .engines.base import check_state
+from .labels import find_label as _find_label
+from .labels import group_row as _group_row
 from .links import Links, aligned_tree, effective_jitter, error_floor, error_floor_by_depth
 from .result import SimulationResult
 
@@ -75,22 +77,6 @@ def _check_options(steps, seed, history, tolerance) -> _Options:
     if history not in ("zero", "initial"):
         raise DelaysyncError(f"simulation.history must be 'zero' or 'initial'; got {history!r}")
     return _Options(steps, seed, history, as_float(tolerance, "simulation.tolerance", positive=True))
-
-
-def _find_label(tree: Tree, lab, what: str = "simulation.initial") -> int:
-    i = tree.find(lab)
-    if i is None:
-        raise ModelError(f"{what}: node {lab!r} is not in the network")
-    return i
-
-
-def _group_row(groups: list[Group], i: int) -> tuple[int, int]:
-    """(group, row) of internal agent i; each ``g.index`` is sorted, so no per-agent map is built."""
-    for gi, g in enumerate(groups):
-        row = int(np.searchsorted(g.index, i))
-        if row < g.index.size and g.index[row] == i:
-            return gi, row
-    raise ModelError(f"agent {i} belongs to no model group")  # unreachable: groups cover every agent
 
 
 def initial_states(tree: Tree, groups: list[Group], initial=None, seed=0, scale: float = 1.0) -> list[np.ndarray]:
