@@ -137,6 +137,10 @@ def test_auto_in_toml_and_cli(tmp_path, capsys):
     assert main(["run", path, "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["verdict"] == "synchronized" and d["steps_auto"]["decided"] and d["steps"] >= d["steps_needed"]
+    # check reads the same file: the reference is evaluated over the first "auto" segment, not a string
+    assert main(["check", path, "--json"]) == 0
+    c = json.loads(capsys.readouterr().out)
+    assert c["conditions_met"] and c["string_stability"]["hop_gain"] > 0
     assert main(["run", "paper-ex1-case1", "--steps", "auto", "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["synchronized"] and d["steps"] == d["steps_needed"] < 200  # stops where it is decided

@@ -221,7 +221,7 @@ def cmd_run(args) -> int:
             conn.close()
     # the line (stderr) when the depth makes the design fragile: before the results, but only once the
     # run is accepted, so that a refused run (exit 2) still says one line
-    _string_stability(sc, protocol)
+    _string_stability(sc, protocol, res.steps)
     summary = _as_dict(res.summary())
     if args.out:
         write_run_file(args.out, res, sc, protocol, summary)
@@ -379,7 +379,7 @@ def cmd_check(args) -> int:
     protocol = sc.design()
     cert = _as_dict(certify(sc.tree, protocol, sc.agents_arg()))
     ok = cert["conditions_met"]
-    cert.update(_string_stability(sc, protocol))
+    cert.update(_string_stability(sc, protocol, _check_steps(sc)))
     if args.all_networks:
         from .analysis.cascade import all_networks_certificate
 
@@ -394,10 +394,20 @@ def cmd_check(args) -> int:
     return EXIT_OK if ok else EXIT_NOT_SYNC
 
 
-def _string_stability(sc, protocol, floor: float | None = None) -> dict:
+def _check_steps(sc) -> int:
+    """The horizon ``check`` evaluates the reference over: the scenario's, or the first segment of "auto"."""
+    if sc.steps == "auto":
+        from .analysis.horizon import information_horizon
+
+        return information_horizon(sc.tree).first_auto_steps
+    return sc.steps
+
+
+def _string_stability(sc, protocol, steps: int, floor: float | None = None) -> dict:
     """``string_stability`` (and, with ``[links]``, ``predicted_error_floor``); the up-front warning on stderr.
 
-    ``floor`` is a run's own prediction (``run``); ``check`` computes it over the scenario's horizon.
+    ``steps`` is the horizon the reference is evaluated over (a run's own, or :func:`_check_steps`);
+    ``floor`` is a run's own prediction (``run``); ``check`` computes it over the horizon.
     """
     from .analysis.string_stability import depth_warning, network_c_range, network_floor, string_stability_cached
 
@@ -405,12 +415,12 @@ def _string_stability(sc, protocol, floor: float | None = None) -> dict:
     stab = string_stability_cached(pairs, *network_c_range(sc.tree))
     out: dict = {"string_stability": stab.to_dict()}
     with np.errstate(all="ignore"):  # a reference that overflows has no amplitude: no floor, no warning
-        xr = sc.exosystem.trajectory(0, sc.steps + 1)
+        xr = sc.exosystem.trajectory(0, steps + 1)
         yr = xr @ np.asarray(sc.exosystem.C, dtype=float).T
         amplitude = float(np.max(np.linalg.norm(yr, axis=1)))
         if sc.links is not None:
             if floor is None and np.isfinite(amplitude):
-                floor = network_floor(pairs, sc.tree, sc.links, xr, yr, sc.steps, protocol.heterogeneous).deepest
+                floor = network_floor(pairs, sc.tree, sc.links, xr, yr, steps, protocol.heterogeneous).deepest
             out["predicted_error_floor"] = floor if floor is not None and np.isfinite(floor) else None
     if not np.isfinite(amplitude):
         return out

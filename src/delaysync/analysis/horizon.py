@@ -124,6 +124,14 @@ class HorizonInfo:
     depth: int
     per_agent: np.ndarray = field(repr=False)
 
+    @property
+    def first_auto_steps(self) -> int:
+        """The first segment of ``steps = "auto"``: past H and max κ_ir, plus one settling window.
+
+        Also the horizon that ``check`` evaluates a ``steps = "auto"`` scenario's reference over.
+        """
+        return max(self.horizon, self.max_path_delay) + max(WINDOW_MIN, self.depth + 1)
+
     def describe(self) -> str:
         """E.g. "the protocol channel of agent 3 (from agent 2) delivers at k = 201"."""
         where = f"the {self.channel} channel of agent {self.agent} (from {_who(self.sender)})"

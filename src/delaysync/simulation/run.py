@@ -30,7 +30,7 @@ from .._validate import as_float, as_int, as_vector, require_protocol, require_t
 from ..analysis import verdict
 from ..analysis.cascade import CascadeCertificate, hop_gain, rho_network
 from ..analysis.certificate import failed_conditions
-from ..analysis.horizon import WINDOW_MIN, HorizonInfo, Prediction, auto_cap, information_horizon, predict
+from ..analysis.horizon import HorizonInfo, Prediction, auto_cap, information_horizon, predict
 from ..analysis.string_stability import network_floor
 from ..closedloop import Group, make_groups
 from ..errors import DelaysyncError, ModelError
@@ -528,8 +528,7 @@ def _simulate_auto(tree, protocol, exosystem, args, record, record_errors, progr
         raise DelaysyncError("resume_from: give an integer simulation.steps to continue a run, not 'auto'")
     if not isinstance(tree, Tree):
         raise DelaysyncError(f"tree must be a delaysync Tree; got {type(tree).__name__}")
-    h = information_horizon(tree)
-    T = max(h.horizon, h.max_path_delay) + max(WINDOW_MIN, h.depth + 1)
+    T = information_horizon(tree).first_auto_steps
     res = simulate(tree, protocol, exosystem, T, **args, progress=progress, engine=engine, keep_state=True,
                    look_ahead=False)  # fmt: skip
     cap, segments = _auto_cap_of(res), 1
