@@ -420,7 +420,9 @@ def _string_stability(sc, protocol, steps: int, floor: float | None = None) -> d
         amplitude = float(np.max(np.linalg.norm(yr, axis=1)))
         if sc.links is not None:
             if floor is None and np.isfinite(amplitude):
-                floor = network_floor(pairs, sc.tree, sc.links, xr, yr, steps, protocol.heterogeneous).deepest
+                floor = network_floor(
+                    pairs, sc.tree, sc.links, xr, yr, steps, protocol.heterogeneous, sc.exosystem
+                ).deepest
             out["predicted_error_floor"] = floor if floor is not None and np.isfinite(floor) else None
     if not np.isfinite(amplitude):
         return out

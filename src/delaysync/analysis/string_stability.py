@@ -73,7 +73,7 @@ links rarely line up in the worst relative phase); it is tight when they do.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -406,6 +406,11 @@ class FloorPrediction:
         max ‖y_r‖ (the output reference) used for the cap.
     state_factor : float
         max ‖x_r‖ / max ‖y_r‖: from output deviations to state errors (1 for output errors).
+    model : {"bound", "paths"}
+        Where ``by_depth`` comes from: the bound of the module notes, or the mean-square model of
+        the tree's own hops (:mod:`.floor`, homogeneous protocols).
+    bound_by_depth : tuple of float or None
+        With ``model = "paths"``: the bound per depth, kept for comparison.
     """
 
     by_depth: tuple
@@ -414,6 +419,8 @@ class FloorPrediction:
     max_extra_age: int
     reference_amplitude: float
     state_factor: float
+    model: str = "bound"
+    bound_by_depth: tuple | None = None
 
     @property
     def deepest(self) -> float:
@@ -422,6 +429,7 @@ class FloorPrediction:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["by_depth"] = list(self.by_depth)
+        d["bound_by_depth"] = None if self.bound_by_depth is None else list(self.bound_by_depth)
         return d
 
 
@@ -536,15 +544,21 @@ def string_stability_cached(pairs, c_min: float, c_max: float) -> StringStabilit
     return hit
 
 
-def network_floor(pairs, tree, links, reference_states, reference_outputs, steps: int, hetero: bool) -> FloorPrediction:
-    """:func:`predicted_error_floor` of a protocol (its (agent, controller) pairs) on ``tree`` with ``links``.
+def network_floor(
+    pairs, tree, links, reference_states, reference_outputs, steps: int, hetero: bool, exosystem=None
+) -> FloorPrediction:
+    """The predicted floor of a protocol (its (agent, controller) pairs) on ``tree`` with ``links``.
 
-    ``links`` is a :class:`~delaysync.simulation.links.Links`-like object (``jitter``, ``loss``);
-    the reference trajectories are x_r, y_r over the run (state errors for identical agents,
-    output errors for heterogeneous ones).
+    ``links`` is a :class:`~delaysync.simulation.links.Links`-like object (``jitter``, ``loss``,
+    ``pattern``, ``packets``, ``align``); the reference trajectories are x_r, y_r over the run (state
+    errors for identical agents, output errors for heterogeneous ones). With ``exosystem`` and a
+    homogeneous protocol the floor is the mean-square model of the tree's own hops
+    (:func:`delaysync.analysis.floor.path_floor`, ``model = "paths"``), which follows the phases the
+    links realise; otherwise, or where that model does not apply, :func:`predicted_error_floor`.
     """
-    stab = string_stability_cached(list(pairs), *network_c_range(tree))
-    return predicted_error_floor(
+    pairs = list(pairs)
+    stab = string_stability_cached(pairs, *network_c_range(tree))
+    bound = predicted_error_floor(
         stab,
         tree.depth,
         reference_outputs,
@@ -554,6 +568,14 @@ def network_floor(pairs, tree, links, reference_states, reference_outputs, steps
         links=tree.n_agents,
         steps=int(steps),
     )
+    if exosystem is None or hetero or len(pairs) != 1 or bound.injected == 0.0:
+        return bound
+    from .floor import path_floor
+
+    by_depth = path_floor(pairs[0][0], pairs[0][1], tree, links, exosystem, int(steps))
+    if by_depth is None or not all(np.isfinite(by_depth)):
+        return bound
+    return replace(bound, by_depth=by_depth, model="paths", bound_by_depth=bound.by_depth)
 
 
 def depth_warning(stab: StringStability, depth: int, floor: float | None, amplitude: float) -> str | None:

@@ -468,7 +468,9 @@ def simulate(
     if lk is None:
         return res
     res = _with_links(res, lk, out, tree)
-    res.extra["predicted_error_floor"] = _finite(_predicted_floor(tree, groups, lk, xr, yr, opt.steps, hetero))
+    res.extra["predicted_error_floor"] = _finite(
+        _predicted_floor(tree, groups, lk, xr, yr, opt.steps, hetero, exosystem)
+    )
     return res
 
 
@@ -553,11 +555,11 @@ def _simulate_auto(tree, protocol, exosystem, args, record, record_errors, progr
     return res
 
 
-def _predicted_floor(tree: Tree, groups: list[Group], links: Links, xr, yr, steps: int, hetero: bool) -> float:
-    """The string-stability bound on the floor at the deepest agent (:mod:`delaysync.analysis.string_stability`)."""
+def _predicted_floor(tree: Tree, groups: list[Group], links: Links, xr, yr, steps: int, hetero: bool, exo) -> float:
+    """The predicted floor at the deepest agent (:func:`delaysync.analysis.string_stability.network_floor`)."""
     pairs = [(g.agent, g.controller) for g in groups]
     with np.errstate(all="ignore"):  # an overflowing reference gives a non-finite floor (reported as null)
-        return network_floor(pairs, tree, links, xr, yr, steps, hetero).deepest
+        return network_floor(pairs, tree, links, xr, yr, steps, hetero, exo).deepest
 
 
 def _simulate_distributed(scheduler, tree, protocol, exosystem, steps, *, agents, initial, seed, history, tolerance,
