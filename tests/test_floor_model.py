@@ -94,3 +94,19 @@ def test_random_jitter_on_a_random_tree_within_a_factor_10(paper):
     xr = EXO.trajectory(0, 1401)
     f = network_floor(paper.controllers(), tree, Links.from_table(links), xr, xr @ EXO.C.T, 1400, False, EXO)
     assert f.model == "paths" and f.bound_by_depth[-1] > 5 * f.deepest
+
+
+def test_pattern_0_1_on_a_path_is_the_periodic_loop(paper):
+    """jitter_pattern = [0, 1] on every link: a 2-periodic linear loop, whose floor grows ~2.3x per hop for
+    the paper's design; the harmonic model follows it at every depth (sum of harmonics ≥ the peak)."""
+    rng = np.random.default_rng(4)
+    k = rng.integers(1, 11, 8)
+    tree = ds.Tree.from_edges([(i + 1, i + 2, 1.0, int(k[i]), int(k[i])) for i in range(8)], root_delay=2)
+    table = {"jitter_pattern": [0, 1]}
+    steps = int(tree.path_delays.max()) + 1500
+    res = ds.simulate(tree, paper, EXO, steps, seed=0, links=table)
+    observed = np.asarray(res.extra["error_floor_by_depth"], dtype=float)
+    predicted = np.asarray(path_floor(AGENT, paper.controllers()[0][1], tree, Links.from_table(table), EXO, steps))
+    assert observed[-1] > 100 * observed[0]  # it really grows down the path
+    ratio = predicted / observed
+    assert np.all(ratio >= 1 - 1e-6) and np.all(ratio <= 2.0), ratio

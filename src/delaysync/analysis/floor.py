@@ -59,12 +59,13 @@ and the callers keep the bound.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from .string_stability import hop_matrices, resolvent_solve
 
-__all__ = ["age_distribution", "mean_filter", "reference_modes", "path_floor", "MAX_PATHS", "GRID"]
+__all__ = ["age_distribution", "mean_filter", "pattern_ages", "reference_modes", "path_floor", "MAX_PATHS", "GRID"]
 
 #: root paths followed (the deepest agents first)
 MAX_PATHS = 64
@@ -156,7 +157,10 @@ def _followed(parent: np.ndarray, depths: np.ndarray) -> np.ndarray:
 
 
 def path_floor(agent, controller, tree, links, exosystem, steps: int) -> tuple | None:
-    """The predicted floor per depth (0 … depth) of the mean-square model (module notes), or None.
+    """The predicted floor per depth (0 … depth) of the tree's own hops (module notes), or None.
+
+    Random jitter or loss: the mean-square model. A ``jitter_pattern`` without loss: the periodic
+    model (exact for the linear periodic loop it is, up to the peak of a sum of sinusoids).
 
     Parameters
     ----------
@@ -180,56 +184,84 @@ def path_floor(agent, controller, tree, links, exosystem, steps: int) -> tuple |
     modes = reference_modes(exosystem.A, exosystem.C, exosystem.x0)
     if modes is None:
         return None
-    lam, _, yamp = modes
-    lo, prob = age_distribution(links.lo, links.hi, float(links.loss), links.pattern, links.align and not links.joint)
-    p = agent.C.shape[0]
-    Mc0, N0, O0 = hop_matrices(agent, controller, 0.5)
-    m, nx, n = O0.shape[0], agent.n, Mc0.shape[0]
-    zg = np.exp(2j * np.pi * np.arange(GRID) / GRID)  # the whole circle: real signals, no symmetry to track
-    z = np.concatenate([zg, lam])  # grid, then the modes' points
-    Fz = mean_filter(lo, prob, z)
-    fluct = 1.0 - np.abs(Fz[:GRID]) ** 2
+    paths = _paths(tree, links)
+    if links.pattern is not None and float(links.loss) == 0.0:
+        return _periodic_floor(agent, controller, paths, links.pattern, modes)
+    return _mean_square_floor(agent, controller, paths, links, modes, steps)
 
+
+@dataclass(frozen=True)
+class _Paths:
+    """The followed agents (parents first) and their links' numbers under the rule in force."""
+
+    order: np.ndarray
+    parent: np.ndarray
+    depths: np.ndarray
+    kap: np.ndarray  # κ per link (the root's: κ_1r)
+    kaph: np.ndarray  # κ̂ per link (the root's: κ_1r; it carries ξ_r ≡ 0)
+    path_delay: np.ndarray  # κ_ir on the followed agents
+    coef: np.ndarray  # c_i
+
+
+def _paths(tree, links) -> _Paths:
     parent = np.asarray(tree.parent, dtype=np.int64)
     depths = np.asarray(tree.depths, dtype=np.int64)
     kap = np.asarray(tree.delay, dtype=np.int64).copy()
     kaph = np.asarray(tree.protocol_delay, dtype=np.int64).copy()
     if links.align:  # the paired link acts as κ = κ̂ = max(κ, κ̂) (the root link is not paired)
         kap = kaph = np.maximum(kap, kaph)
-    coef = np.asarray(tree.coefficients, dtype=float)
     order = _followed(parent, depths)
-    # κ_jr of the rule in force (nominal or aligned), on the followed agents (parents come first)
     path_delay = np.zeros(parent.size, dtype=np.int64)
-    for i in order:
+    for i in order:  # parents first
         path_delay[i] = int(tree.root_delay) if parent[i] < 0 else path_delay[parent[i]] + int(kap[i])
     kap, kaph = kap.copy(), kaph.copy()
-    kap[order[0]] = kaph[order[0]] = int(tree.root_delay)  # the root reads y_r with κ_1r (ξ_r ≡ 0)
+    kap[order[0]] = kaph[order[0]] = int(tree.root_delay)
+    return _Paths(order, parent, depths, kap, kaph, path_delay, np.asarray(tree.coefficients, dtype=float))
 
+
+def _hop_maps(agent, controller, z: np.ndarray):
+    """c ↦ (G, X) on the points ``z``: the hop −c O (zI − M_c)⁻¹ N and its map to the child's state, memoised."""
     maps: dict = {}
+    nx = agent.n
 
-    def hop(c: float):  # (G, X) on z: the hop and its map to the child's state
+    def hop(c: float):
         if c not in maps:
             Mc, N, O = hop_matrices(agent, controller, c)
+            n, m = N.shape
             R = resolvent_solve(z[:, None, None] * np.eye(n)[None] - Mc[None], np.broadcast_to(N, (z.size, n, m)))
             maps[c] = (-c * np.einsum("ij,kjl->kil", O, R), -c * R[:, :nx, :])
         return maps[c]
 
+    return hop
+
+
+def _mean_square_floor(agent, controller, paths: _Paths, links, modes, steps: int) -> tuple | None:
+    """The mean-square model of the module notes on the followed agents."""
+    lam, _, yamp = modes
+    lo, prob = age_distribution(links.lo, links.hi, float(links.loss), links.pattern, links.align and not links.joint)
+    p = agent.C.shape[0]
+    zg = np.exp(2j * np.pi * np.arange(GRID) / GRID)  # the whole circle: real signals, no symmetry to track
+    z = np.concatenate([zg, lam])  # grid, then the modes' points
+    Fz = mean_filter(lo, prob, z)
+    fluct = 1.0 - np.abs(Fz[:GRID]) ** 2
+    hop = _hop_maps(agent, controller, z)
+    m = hop(0.5)[0].shape[-1]
     kp = math.sqrt(2.0 * math.log(max(steps / 4.0, 2.0)))
     spec = {}  # agent -> S̃ on the grid (GRID, m, m)
     det = {}  # agent -> deterministic deviation amplitudes (modes, m)
-    best = np.zeros(int(depths.max()) + 1)
+    best = np.zeros(int(paths.depths.max()) + 1)
     last = 0
-    for i in order:
-        G, X = hop(float(coef[i]))
+    for i in paths.order:
+        G, X = hop(float(paths.coef[i]))
         if not (np.all(np.isfinite(G)) and np.all(np.isfinite(X))):
             return None
         dvec = np.empty((z.size, m), complex)
-        dvec[:, :p] = z[:, None] ** (-int(kap[i]))
-        dvec[:, p:] = z[:, None] ** (-int(kaph[i]))
-        j = int(parent[i])
+        dvec[:, :p] = z[:, None] ** (-int(paths.kap[i]))
+        dvec[:, p:] = z[:, None] ** (-int(paths.kaph[i]))
+        j = int(paths.parent[i])
         # the parent's synchronized signal s*_j = (y_r(k − κ_jr), 0) per mode; the exosystem for the root
         star = np.zeros((lam.size, m), complex)
-        star[:, :p] = yamp * (lam ** (-int(path_delay[j]) if j >= 0 else 0))[:, None]
+        star[:, :p] = yamp * (lam ** (-int(paths.path_delay[j]) if j >= 0 else 0))[:, None]
         u_par = det[j] if j >= 0 else np.zeros((lam.size, m), complex)
         S_par = spec[j] if j >= 0 else np.zeros((GRID, m, m), complex)
         dm, Fm = dvec[GRID:], Fz[GRID:]
@@ -250,10 +282,82 @@ def path_floor(agent, controller, tree, links, exosystem, steps: int) -> tuple |
         e_det = np.einsum("lab,lb->la", X[GRID:], v_det)
         var = float(np.real(np.einsum("kab,kbc,kac->", Xg, V, Xg.conj()))) / GRID
         floor = float(np.sum(np.linalg.norm(e_det, axis=1))) + kp * math.sqrt(max(var, 0.0))
-        d = int(depths[i])
+        d = int(paths.depths[i])
         best[d] = max(best[d], floor)
         if d > last:  # a new depth: the spectra two levels up are no longer read (memory ∝ paths, not depth)
-            for k in [k for k in spec if depths[k] < d - 1]:
+            for k in [k for k in spec if paths.depths[k] < d - 1]:
                 del spec[k], det[k]
             last = d
+    return tuple(float(v) for v in best)
+
+
+def pattern_ages(pattern, kappa: int) -> np.ndarray:
+    """A(q), q = k mod P: the extra age of the newest arrived sample under δ(s) = pattern[s mod P], no loss.
+
+    The sample sent at k − κ − b has arrived iff pattern[(k − κ − b) mod P] ≤ b; A is the least such b.
+    """
+    pat = np.asarray(pattern, dtype=np.int64)
+    P = pat.size
+    out = np.empty(P, dtype=np.int64)
+    for q in range(P):
+        b = 0
+        while pat[(q - kappa - b) % P] > b:
+            b += 1
+        out[q] = b
+    return out
+
+
+def _channel_operator(pattern, kappa: int, nu: np.ndarray) -> np.ndarray:
+    """T[m2, m1]: the received amplitude at ν_{m2} from a sent one at ν_{m1}, ν_m = ν_0 + 2πm/P.
+
+    r(k) = s(k − κ − A(k mod P)) takes S e^{jνk} to S e^{−jνκ} Σ_r ĝ_r(ν) e^{j(ν + 2πr/P)k}, with ĝ_r(ν) the
+    DFT over one period of e^{−jν A(q)}.
+    """
+    A = pattern_ages(pattern, kappa)
+    P = A.size
+    q = np.arange(P)
+    T = np.empty((P, P), complex)
+    for m1, v in enumerate(nu):
+        ghat = np.fft.fft(np.exp(-1j * v * A)) / P  # ĝ_r = (1/P) Σ_q g(q) e^{−j2πrq/P}
+        T[(m1 + q) % P, m1] = np.exp(-1j * v * kappa) * ghat
+    return T
+
+
+def _periodic_floor(agent, controller, paths: _Paths, pattern, modes) -> tuple | None:
+    """A ``jitter_pattern`` without loss: every link is the same P-periodic re-timing, so each reference
+    mode ω_l excites the harmonics ω_l + 2πm/P only; their amplitudes are followed down the paths exactly
+    (the harmonic transfer of a linear periodic loop), and the floor is the sum of the error's harmonics."""
+    lam, _, yamp = modes
+    P = len(pattern)
+    p = agent.C.shape[0]
+    shift = np.exp(2j * np.pi * np.arange(P) / P)
+    z = (lam[:, None] * shift[None, :]).reshape(-1)  # mode l, harmonic m at l·P + m
+    nu = np.angle(lam)[:, None] + 2 * np.pi * np.arange(P)[None, :] / P
+    hop = _hop_maps(agent, controller, z)
+    m = hop(0.5)[0].shape[-1]
+    L = lam.size
+    dev: dict = {}  # agent -> (L, P, m) deviation amplitudes at the harmonics
+    best = np.zeros(int(paths.depths.max()) + 1)
+    ops: dict = {}
+    for i in paths.order:
+        G, X = hop(float(paths.coef[i]))
+        if not (np.all(np.isfinite(G)) and np.all(np.isfinite(X))):
+            return None
+        G, X = G.reshape(L, P, m, m), X.reshape(L, P, X.shape[1], m)
+        j = int(paths.parent[i])
+        star = np.zeros((L, P, m), complex)  # s*_j: harmonic 0 only
+        star[:, 0, :p] = yamp * (lam ** (-int(paths.path_delay[j]) if j >= 0 else 0))[:, None]
+        tot = star + (dev[j] if j >= 0 else 0.0)
+        V = np.empty((L, P, m), complex)
+        for rows, kappa in ((slice(0, p), int(paths.kap[i])), (slice(p, m), int(paths.kaph[i]))):
+            for ll in range(L):
+                key = (kappa, ll)
+                if key not in ops:
+                    ops[key] = _channel_operator(pattern, kappa, nu[ll])
+                V[ll, :, rows] = ops[key] @ tot[ll, :, rows]
+            V[:, 0, rows] -= lam[:, None] ** (-kappa) * star[:, 0, rows]  # what the synchronized motion receives
+        dev[i] = np.einsum("lmab,lmb->lma", G, V)
+        err = np.einsum("lmab,lmb->lma", X, V)
+        d = int(paths.depths[i])
+        best[d] = max(best[d], float(np.sum(np.linalg.norm(err, axis=2))))
     return tuple(float(v) for v in best)
