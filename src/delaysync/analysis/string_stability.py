@@ -68,6 +68,11 @@ quasi-stationary floor), not a theorem. It is loose by what the channel's averag
 (a time-varying delay also smooths: ½(1 + z⁻¹) for the pattern [0, 1], gain cos(ω/2) < 1) and by
 the gap between ``growth_per_hop`` and the growth the draws actually realise (a random tree's
 links rarely line up in the worst relative phase); it is tight when they do.
+
+For homogeneous protocols :func:`network_floor` (what ``run``/``check`` report) uses the model of
+:mod:`delaysync.analysis.floor` instead, which follows each link's own delays and coefficient
+(20 random cases: 0.23–1.4 times the observed floor, against up to 324 for this bound); the bound
+stays for heterogeneous protocols and as ``FloorPrediction.bound_by_depth``.
 """
 
 from __future__ import annotations
