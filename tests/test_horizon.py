@@ -233,7 +233,8 @@ def trees(draw):
     return Tree.from_parents(parent, weight=w, delay=kap, protocol_delay=kaph, root_delay=draw(st.integers(0, 4)))
 
 
-@settings(max_examples=500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# 200 examples here (~40 s); the 1 000-example campaign of issue 17 is benchmarks/verdict_campaign.py
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(tree=trees(), T=st.integers(10, 200), seed=st.integers(0, 2**16), history=st.sampled_from(["zero", "initial"]))
 def test_a_synchronized_verdict_survives_a_four_times_longer_run(tree, T, seed, history):
     res = simulate(tree, PROTOCOL, EXO, 4 * T, seed=seed, history=history, engine="numpy")

@@ -62,10 +62,11 @@ def test_a_root_delay_beyond_the_horizon_is_told_at_once(engine):
 @pytest.mark.parametrize("engine", ENGINES)
 def test_a_long_root_delay_adds_no_ring_beyond_the_trajectory(engine):
     """T ≥ κ_1r: the run holds x_r(0..T) (O(T)), and κ_1r adds nothing on top of it."""
-    R, T = 200_000, 200_040
+    # the numpy engine steps in Python, ~50x slower under tracemalloc: 2·10⁴ steps (8 min at 2·10⁵)
+    R, T, limit = (200_000, 200_040, 2**20) if engine == "compiled" else (20_000, 20_040, 2**19)
     _, base = _peak(lambda: _run(0, T, engine))
     res, peak = _peak(lambda: _run(R, T, engine))
-    assert peak - base < 2**20, (base, peak)  # a ring of R slots for 5 nodes is ≥ 8 MB
+    assert peak - base < limit, (base, peak)  # a ring of R slots for 5 nodes: ≥ 40·R bytes on y alone
     assert np.all(np.isfinite(res.errors_final))
 
 
