@@ -10,6 +10,8 @@ from delaysync import Agent, Exosystem, design_heterogeneous, random_tree, simul
 from delaysync.cli import main
 from delaysync.io import builtin_text, load_scenario
 
+from conftest import HAVE_NUMBA
+
 
 def rot(th):
     return np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
@@ -233,3 +235,22 @@ def test_unlabelled_models_with_explicit_edges_are_dealt_in_label_order():
     for sc in (a, b):
         got = {lab: sc.models[i].name for lab, i in zip(sc.tree.labels, sc.model_index)}
         assert got == {1: "type-a", 2: "type-b", 3: "type-c", 4: "type-d", 5: "type-a"}
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="needs numba")
+@pytest.mark.parametrize("kernel", ["scalar", "simd"])
+@pytest.mark.parametrize("links", [None, {"jitter": [0, 2], "loss": 0.1, "seed": 1}])
+def test_a_pool_with_an_unused_model_gives_the_subsets_bits(monkeypatch, kernel, links):
+    """agents = (models, model_index) hands the compiled engine every model of the pool (empty groups for
+    the unused ones: one kernel module per pool, not per subset); against a mapping of the agents present."""
+    monkeypatch.setenv("DELAYSYNC_KERNEL", kernel)
+    sc = load_scenario("paper-ex2-case3")
+    proto = sc.design()
+    tree = random_tree(9, delay=[1, 5], protocol_delay=[1, 7], seed=2)
+    which = np.array([0, 2, 0, 2, 0, 2, 2, 0, 0])  # models 1 and 3 unused
+    pooled = simulate(tree, proto, sc.exosystem, 250, agents=(sc.models, which), engine="compiled", links=links)
+    mapping = {lab: sc.models[which[i]] for i, lab in enumerate(tree.labels)}
+    direct = simulate(tree, proto, sc.exosystem, 250, agents=mapping, engine="compiled", links=links)
+    assert np.array_equal(pooled.max_error, direct.max_error, equal_nan=True)
+    assert np.array_equal(pooled.errors_final, direct.errors_final, equal_nan=True)
+    assert pooled.verdict == direct.verdict and pooled.rho_network == direct.rho_network

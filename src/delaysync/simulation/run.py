@@ -196,6 +196,35 @@ def _run_engine(name: str, requested: str, inp: EngineInput, spec, need: dict, l
     return out
 
 
+def _engine_of(state) -> str | None:
+    return state.engine if isinstance(state, engines.EngineState) else None
+
+
+def _kernel_groups(groups: list[Group], X0, protocol, agents) -> tuple[list[Group], list | None]:
+    """The groups (and initial states) the compiled engine gets: with a model pool ``agents = (models,
+    model_index)``, one group per model of the pool, empty ones included, so every run over one pool (a
+    sweep's trials, whatever models a trial's dealing leaves out) loads one kernel module instead of
+    compiling one per subset.
+
+    The kernel's code per group does not depend on the other groups, and an empty group runs no agent,
+    so the numbers are the same to the last bit. The verdict and the certificate keep ``groups``.
+    """
+    if not (protocol.heterogeneous and isinstance(agents, tuple) and len(agents) == 2):
+        return groups, X0
+    models, which = agents
+    if len(groups) == len(models):
+        return groups, X0
+    which = np.asarray(which, dtype=np.int64)
+    present = iter(range(len(groups)))  # make_groups keeps the pool's order
+    out, x0 = [], []
+    for k, a in enumerate(models):
+        idx = np.flatnonzero(which == k)
+        out.append(Group(a, protocol.controller_for(a), idx))
+        if X0 is not None:
+            x0.append(X0[next(present)] if idx.size else np.zeros((0, a.n)))
+    return out, (x0 if X0 is not None else None)
+
+
 def _check_outputs(groups: list[Group], exosystem: Exosystem, hetero: bool) -> None:
     p = groups[0].agent.p
     if not hetero:
@@ -444,7 +473,9 @@ def simulate(
     _check_outputs(groups, exosystem, hetero)
     rec_idx = _record_indices(tree, record, opt.steps, max(g.agent.n for g in groups), resume_from is not None)
     ideal = lk is None or lk.ideal
-    _check_resume(resume_from, opt.steps, ideal, record_errors or rec_idx.size > 0, keep_state, tree, groups)
+    # a compiled run's state is laid out for its engine groups (the whole model pool: _kernel_groups)
+    sgroups = _kernel_groups(groups, None, protocol, agents)[0] if _engine_of(resume_from) == "compiled" else groups
+    _check_resume(resume_from, opt.steps, ideal, record_errors or rec_idx.size > 0, keep_state, tree, sgroups)
     spec = _memory_spec(tree, groups, opt.steps, record_errors, rec_idx.size, 0 if ideal else lk.hi, not ideal)
     limit = memory.available_memory() if memory_limit is None else memory_limit
     jit = 0 if ideal else (opt.steps + 1) * effective_jitter(lk, opt.steps)
@@ -453,8 +484,9 @@ def simulate(
         raise DelaysyncError("simulation.engine: 'subtree' runs ideal links only ([links] with jitter or loss)")
     X0 = initial_states(tree, groups, initial, opt.seed, initial_scale) if resume_from is None else None
     xr, yr = _reference(exosystem, opt.steps)
+    egroups, eX0 = _kernel_groups(groups, X0, protocol, agents) if name == "compiled" else (groups, X0)
     inp = EngineInput(
-        tree, groups, X0, xr, yr, opt.steps, hetero, opt.history, rec_idx, record_errors, progress, lk,
+        tree, egroups, eX0, xr, yr, opt.steps, hetero, opt.history, rec_idx, record_errors, progress, lk,
         resume_from, bool(keep_state), None if lk is None else -(-3 * opt.steps // 4),
         nominal if lk is not None and lk.align else None,
     )  # fmt: skip
