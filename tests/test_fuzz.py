@@ -100,7 +100,12 @@ def _alarm(signum, frame):
     raise _Slow
 
 
-def _run(argv, seconds: int = 20) -> tuple[int, str, str]:
+#: A hang guard, not a speed check: generous, because a sweep (or a compiled run) with an empty kernel cache
+#: on a loaded 2-core machine spends minutes compiling (the alarm fired inside llvmlite at 60 s).
+HANG_SECONDS = 300
+
+
+def _run(argv, seconds: int = HANG_SECONDS) -> tuple[int, str, str]:
     out, err = io.StringIO(), io.StringIO()
     old = signal.signal(signal.SIGALRM, _alarm)
     signal.alarm(seconds)
@@ -201,7 +206,7 @@ def test_mutated_sweeps(tmp_path_factory, data):
         f.write_text(tomli_w.dumps(doc))
     except (TypeError, ValueError):
         return
-    code, out, err = _run(["sweep", str(f), "--json", "--jobs", "1", "--quiet", "--out", str(folder / "t.csv")], 60)
+    code, out, err = _run(["sweep", str(f), "--json", "--jobs", "1", "--quiet", "--out", str(folder / "t.csv")])
     _check(code, out, err, original)
 
 
@@ -233,7 +238,7 @@ def test_links_extremes(tmp_path_factory, data):
     f = tmp_path_factory.mktemp("fzl") / "s.toml"
     f.write_text(tomli_w.dumps(doc))
     cmd = data.draw(st.sampled_from(["run", "check"]))
-    code, out, err = _run([cmd, str(f), "--json"] + (["--engine", "numpy", "--quiet"] if cmd == "run" else []), 30)
+    code, out, err = _run([cmd, str(f), "--json"] + (["--engine", "numpy", "--quiet"] if cmd == "run" else []))
     _check(code, out, err, original)
 
 
@@ -278,7 +283,7 @@ def test_generic_extremes(tmp_path_factory, data, capfd):
     extra = ["--engine", "numpy", "--quiet", "--steps", "60"] if cmd == "run" else []
     if cmd == "check" and data.draw(st.booleans()):
         extra = ["--all-networks"]
-    code, out, err = _run([cmd, str(f), "--json"] + extra, 30)
+    code, out, err = _run([cmd, str(f), "--json"] + extra)
     _check(code, out, err, original)
     assert "Warning" not in err and "warn" not in capfd.readouterr().err.lower(), err
 

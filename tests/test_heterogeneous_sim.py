@@ -238,8 +238,10 @@ def test_unlabelled_models_with_explicit_edges_are_dealt_in_label_order():
 
 
 @pytest.mark.skipif(not HAVE_NUMBA, reason="needs numba")
-@pytest.mark.parametrize("kernel", ["scalar", "simd"])
-@pytest.mark.parametrize("links", [None, {"jitter": [0, 2], "loss": 0.1, "seed": 1}])
+@pytest.mark.parametrize(
+    "kernel,links",
+    [("scalar", None), ("simd", None), ("auto", {"jitter": [0, 2], "loss": 0.1, "seed": 1})],
+)
 def test_a_pool_with_an_unused_model_gives_the_subsets_bits(monkeypatch, kernel, links):
     """agents = (models, model_index) hands the compiled engine every model of the pool (empty groups for
     the unused ones: one kernel module per pool, not per subset); against a mapping of the agents present."""
@@ -247,9 +249,12 @@ def test_a_pool_with_an_unused_model_gives_the_subsets_bits(monkeypatch, kernel,
     sc = load_scenario("paper-ex2-case3")
     proto = sc.design()
     tree = random_tree(9, delay=[1, 5], protocol_delay=[1, 7], seed=2)
-    which = np.array([0, 2, 0, 2, 0, 2, 2, 0, 0])  # models 1 and 3 unused
-    pooled = simulate(tree, proto, sc.exosystem, 250, agents=(sc.models, which), engine="compiled", links=links)
-    mapping = {lab: sc.models[which[i]] for i, lab in enumerate(tree.labels)}
+    # ideal links: the sweep's 4-model pool (its kernel is shared with the sweep tests), models 1 and 3 unused;
+    # lossy links: a pool of two, the second unused (a links kernel of its own: keep it small)
+    models = sc.models if links is None else sc.models[:2]
+    which = np.array([0, 2, 0, 2, 0, 2, 2, 0, 0]) if links is None else np.zeros(9, dtype=np.int64)
+    pooled = simulate(tree, proto, sc.exosystem, 250, agents=(models, which), engine="compiled", links=links)
+    mapping = {lab: models[which[i]] for i, lab in enumerate(tree.labels)}
     direct = simulate(tree, proto, sc.exosystem, 250, agents=mapping, engine="compiled", links=links)
     assert np.array_equal(pooled.max_error, direct.max_error, equal_nan=True)
     assert np.array_equal(pooled.errors_final, direct.errors_final, equal_nan=True)
