@@ -89,7 +89,7 @@ def test_random_jitter_on_a_random_tree_within_a_factor_10(paper):
     ratio = res.extra["predicted_error_floor"] / res.error_floor
     assert 0.1 <= ratio <= 10, ratio
     # the worst-phase bound is far looser on this tree: the model follows the links' own phases
-    from delaysync.analysis.string_stability import network_floor
+    from delaysync.analysis.floor import network_floor
 
     xr = EXO.trajectory(0, 1401)
     f = network_floor(paper.controllers(), tree, Links.from_table(links), xr, xr @ EXO.C.T, 1400, False, EXO)

@@ -409,7 +409,8 @@ def _string_stability(sc, protocol, steps: int, floor: float | None = None) -> d
     ``steps`` is the horizon the reference is evaluated over (a run's own, or :func:`_check_steps`);
     ``floor`` is a run's own prediction (``run``); ``check`` computes it over the horizon.
     """
-    from .analysis.string_stability import depth_warning, network_c_range, network_floor, string_stability_cached
+    from .analysis.floor import network_floor
+    from .analysis.string_stability import depth_warning, network_c_range, string_stability_cached
 
     pairs = list(protocol.controllers())
     stab = string_stability_cached(pairs, *network_c_range(sc.tree))

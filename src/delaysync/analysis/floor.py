@@ -59,13 +59,29 @@ and the callers keep the bound.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .string_stability import hop_matrices, resolvent_solve
+from .string_stability import (
+    FloorPrediction,
+    hop_matrices,
+    network_c_range,
+    predicted_error_floor,
+    resolvent_solve,
+    string_stability_cached,
+)
 
-__all__ = ["age_distribution", "mean_filter", "pattern_ages", "reference_modes", "path_floor", "MAX_PATHS", "GRID"]
+__all__ = [
+    "network_floor",
+    "age_distribution",
+    "mean_filter",
+    "pattern_ages",
+    "reference_modes",
+    "path_floor",
+    "MAX_PATHS",
+    "GRID",
+]
 
 #: root paths followed (the deepest agents first)
 MAX_PATHS = 64
@@ -361,3 +377,35 @@ def _periodic_floor(agent, controller, paths: _Paths, pattern, modes) -> tuple |
         d = int(paths.depths[i])
         best[d] = max(best[d], float(np.sum(np.linalg.norm(err, axis=2))))
     return tuple(float(v) for v in best)
+
+
+def network_floor(
+    pairs, tree, links, reference_states, reference_outputs, steps: int, hetero: bool, exosystem=None
+) -> FloorPrediction:
+    """The predicted floor of a protocol (its (agent, controller) pairs) on ``tree`` with ``links``.
+
+    ``links`` is a :class:`~delaysync.simulation.links.Links`-like object (``jitter``, ``loss``,
+    ``pattern``, ``packets``, ``align``); the reference trajectories are x_r, y_r over the run (state
+    errors for identical agents, output errors for heterogeneous ones). With ``exosystem`` and a
+    homogeneous protocol the floor is the mean-square model of the tree's own hops
+    (:func:`delaysync.analysis.floor.path_floor`, ``model = "paths"``), which follows the phases the
+    links realise; otherwise, or where that model does not apply, :func:`predicted_error_floor`.
+    """
+    pairs = list(pairs)
+    stab = string_stability_cached(pairs, *network_c_range(tree))
+    bound = predicted_error_floor(
+        stab,
+        tree.depth,
+        reference_outputs,
+        None if hetero else reference_states,
+        jitter=tuple(links.jitter),
+        loss=float(links.loss),
+        links=tree.n_agents,
+        steps=int(steps),
+    )
+    if exosystem is None or hetero or len(pairs) != 1 or bound.injected == 0.0:
+        return bound
+    by_depth = path_floor(pairs[0][0], pairs[0][1], tree, links, exosystem, int(steps))
+    if by_depth is None or not all(np.isfinite(by_depth)):
+        return bound
+    return replace(bound, by_depth=by_depth, model="paths", bound_by_depth=bound.by_depth)

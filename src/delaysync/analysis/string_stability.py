@@ -69,8 +69,8 @@ quasi-stationary floor), not a theorem. It is loose by what the channel's averag
 the gap between ``growth_per_hop`` and the growth the draws actually realise (a random tree's
 links rarely line up in the worst relative phase); it is tight when they do.
 
-For homogeneous protocols :func:`network_floor` (what ``run``/``check`` report) uses the model of
-:mod:`delaysync.analysis.floor` instead, which follows each link's own delays and coefficient
+For homogeneous protocols :func:`delaysync.analysis.floor.network_floor` (what ``run``/``check``
+report) uses the model of :mod:`delaysync.analysis.floor` instead, which follows each link's own delays and coefficient
 (20 random cases: 0.23–1.4 times the observed floor, against up to 324 for this bound); the bound
 stays for heterogeneous protocols and as ``FloorPrediction.bound_by_depth``.
 """
@@ -78,7 +78,7 @@ stays for heterogeneous protocols and as ``FloorPrediction.bound_by_depth``.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -95,7 +95,6 @@ __all__ = [
     "string_stability",
     "predicted_error_floor",
     "network_c_range",
-    "network_floor",
     "string_stability_cached",
     "depth_warning",
     "STRING_TOL",
@@ -547,40 +546,6 @@ def string_stability_cached(pairs, c_min: float, c_max: float) -> StringStabilit
             _CACHE.clear()
         hit = _CACHE[key] = string_stability(pairs, c_min, c_max, n_c=3)
     return hit
-
-
-def network_floor(
-    pairs, tree, links, reference_states, reference_outputs, steps: int, hetero: bool, exosystem=None
-) -> FloorPrediction:
-    """The predicted floor of a protocol (its (agent, controller) pairs) on ``tree`` with ``links``.
-
-    ``links`` is a :class:`~delaysync.simulation.links.Links`-like object (``jitter``, ``loss``,
-    ``pattern``, ``packets``, ``align``); the reference trajectories are x_r, y_r over the run (state
-    errors for identical agents, output errors for heterogeneous ones). With ``exosystem`` and a
-    homogeneous protocol the floor is the mean-square model of the tree's own hops
-    (:func:`delaysync.analysis.floor.path_floor`, ``model = "paths"``), which follows the phases the
-    links realise; otherwise, or where that model does not apply, :func:`predicted_error_floor`.
-    """
-    pairs = list(pairs)
-    stab = string_stability_cached(pairs, *network_c_range(tree))
-    bound = predicted_error_floor(
-        stab,
-        tree.depth,
-        reference_outputs,
-        None if hetero else reference_states,
-        jitter=tuple(links.jitter),
-        loss=float(links.loss),
-        links=tree.n_agents,
-        steps=int(steps),
-    )
-    if exosystem is None or hetero or len(pairs) != 1 or bound.injected == 0.0:
-        return bound
-    from .floor import path_floor
-
-    by_depth = path_floor(pairs[0][0], pairs[0][1], tree, links, exosystem, int(steps))
-    if by_depth is None or not all(np.isfinite(by_depth)):
-        return bound
-    return replace(bound, by_depth=by_depth, model="paths", bound_by_depth=bound.by_depth)
 
 
 def depth_warning(stab: StringStability, depth: int, floor: float | None, amplitude: float) -> str | None:

@@ -30,8 +30,8 @@ from .._validate import as_float, as_int, as_vector, require_protocol, require_t
 from ..analysis import verdict
 from ..analysis.cascade import CascadeCertificate, hop_gain, rho_network
 from ..analysis.certificate import failed_conditions
+from ..analysis.floor import network_floor
 from ..analysis.horizon import HorizonInfo, Prediction, auto_cap, information_horizon, predict
-from ..analysis.string_stability import network_floor
 from ..closedloop import Group, make_groups
 from ..errors import DelaysyncError, ModelError
 from ..models import Exosystem
@@ -588,7 +588,7 @@ def _simulate_auto(tree, protocol, exosystem, args, record, record_errors, progr
 
 
 def _predicted_floor(tree: Tree, groups: list[Group], links: Links, xr, yr, steps: int, hetero: bool, exo) -> float:
-    """The predicted floor at the deepest agent (:func:`delaysync.analysis.string_stability.network_floor`)."""
+    """The predicted floor at the deepest agent (:func:`delaysync.analysis.floor.network_floor`)."""
     pairs = [(g.agent, g.controller) for g in groups]
     with np.errstate(all="ignore"):  # an overflowing reference gives a non-finite floor (reported as null)
         return network_floor(pairs, tree, links, xr, yr, steps, hetero, exo).deepest
