@@ -375,7 +375,7 @@ def test_an_internal_invariant_is_an_internal_error_exit_3(monkeypatch, capsys):
     g1 = SimpleNamespace(agent=SimpleNamespace(n=1, p=1), controller=SimpleNamespace(n_shared=1))
     g2 = SimpleNamespace(agent=SimpleNamespace(n=1, p=2), controller=SimpleNamespace(n_shared=1))
     with pytest.raises(InternalError):
-        compiled._check_groups(SimpleNamespace(groups=[g1, g2], hetero=True), 1)
+        compiled.check_groups(SimpleNamespace(groups=[g1, g2], hetero=True), 1)
     del m
 
     def broken(*a, **k):

@@ -302,7 +302,7 @@ def run(inp: EngineInput, conn: LocalRun, *, seed=0, initial=None, scale: float 
     D = max_link_delay(tree)
     kap0, kaph0 = min(int(tree.delay[0]), T + 1), min(int(tree.protocol_delay[0]), T + 1)
     D0 = max(kap0, kaph0)
-    exo = compiled_lanes._exo_region(own(inp.yr, np.float64), D0, T, 0, q, inp.history == "initial")
+    exo = compiled_lanes.exo_region(own(inp.yr, np.float64), D0, T, 0, q, inp.history == "initial")
     models = [(g.agent, g.controller) for g in groups]
     common = {"models": models, "hetero": bool(inp.hetero), "nsig": nsig, "T": T, "D": D, "q": q, "exo": exo,
               "root_reads": (D0, kap0, kaph0), "init_hist": inp.history == "initial",

@@ -40,24 +40,30 @@ import time
 
 import numpy as np
 
-from ...closedloop import local_loop
-from ...errors import DelaysyncError, InternalError
+from ...errors import DelaysyncError
 from . import compiled_lanes
 from .base import EngineInput, EngineOutput, EngineState, Schedule
 from .compiled_common import (  # noqa: F401 - part of this engine's interface
+    AGENT_ARGS,
+    BLOCK_ARGS,
     FASTMATH,
     FMA_IMPORT,
     KERNELS,
     NUMBA_ERROR,
+    OUTPUT_ARGS,
+    PAIR_ARGS,
+    SEGMENT_ARGS,
+    agent_arrays,
+    check_groups,
     fma,
     kernel_choice,
+    max_link_delay,
     model_hash,
     numba,
+    own,
+    recordings,
+    segment_arrays,
 )
-from .compiled_common import lin as _lin
-from .compiled_common import max_link_delay as _max_link_delay
-from .compiled_common import own as _own
-from .compiled_common import recordings as _recordings
 from .compiled_memory import (  # noqa: F401 - part of this engine's interface
     DEFAULT_HISTORY_BUDGET,
     MAX_BLOCK,
@@ -79,10 +85,22 @@ from .compiled_schedule import (  # noqa: F401 - part of this engine's interface
     PARALLEL_LEVEL_WIDTH,
     PARALLEL_MIN_WORK,
     even_chunks,
+    pick_schedule,
     schedule,
     subtree_schedule,
 )
 from .kernel_cache import KERNEL_DIR_ENV, kernel_dir, load_module  # noqa: F401 - kernel_dir is public
+from .step import (
+    Args,
+    KernelBuilder,
+    Step,
+    emit_error_norm,
+    emit_error_reduction,
+    emit_load_agent,
+    emit_record,
+    emit_ring_write,
+    names,
+)
 
 NAME = "compiled"
 _NUMBA_ERROR = NUMBA_ERROR
@@ -116,77 +134,38 @@ def n_threads() -> int:
 # registers; the module is written once per set of models to a cache folder and compiled by
 # numba with cache=True, so later runs load the machine code instead of compiling it.
 
-_ARR = {
-    "i1": "int64[::1]",
-    "f1": "float64[::1]",
-    "f2": "float64[:, ::1]",
-    "f3": "float64[:, :, ::1]",
-    "b1": "boolean[::1]",
-}
-_ADV_ARGS = [
-    ("a", "int64"),
-    ("t0", "int64"),
-    ("t1", "int64"),
-    ("T", "int64"),
-    ("L", "int64"),
-    ("init_hist", "boolean"),
-    ("W", "f2"),
-    ("hist", "f3"),
-    ("ref", "f2"),
-    ("yr", "f2"),
-    ("cvec", "f1"),
-    ("kap", "i1"),
-    ("kaph", "i1"),
-    ("pd", "i1"),
-    ("hpar", "i1"),
-    ("hrow", "i1"),
-    ("cm", "f2"),
-    ("crow", "int64"),
-    ("ef", "f1"),
-    ("errors", "f2"),
-    ("rec_row", "i1"),
-    ("states", "f3"),
-    ("outputs", "f3"),
-    ("tq", "int64"),  # per agent, the largest error over k ≥ tq goes to tm (the error floor by depth)
-    ("tm", "f1"),
-]
-_RUN_ARGS = [
-    ("t0", "int64"),
-    ("t1", "int64"),
-    ("T", "int64"),
-    ("L", "int64"),
-    ("init_hist", "boolean"),
-    ("seg_lo", "i1"),
-    ("seg_hi", "i1"),
-    ("seg_par", "b1"),
-    ("chunk_ptr", "i1"),
-    ("chunk_lo", "i1"),
-    ("chunk_hi", "i1"),
-    ("pair_ok", "b1"),
-    ("gid", "i1"),
-] + [x for x in _ADV_ARGS[6:] if x[0] != "crow"]
+#: the scalar kernels' argument tables (:mod:`.compiled_common`): one agent or pair, a range, a block
+ADV_ARGS = Args(("a", "int64")) + BLOCK_ARGS + AGENT_ARGS + Args(("crow", "int64")) + OUTPUT_ARGS
+RANGE_ARGS = Args(("a0", "int64"), ("a1", "int64"), ("crow", "int64")) + BLOCK_ARGS + PAIR_ARGS + AGENT_ARGS
+RANGE_ARGS += OUTPUT_ARGS
+RUN_ARGS = BLOCK_ARGS + SEGMENT_ARGS + PAIR_ARGS + AGENT_ARGS + OUTPUT_ARGS
 
 
-def _sig(args, extra=()) -> str:
-    return "void(" + ", ".join(_ARR.get(t, t) for t in list(extra) + [t for _, t in args]) + ")"
+def _parent_reads(b: KernelBuilder, st: Step, ln: int) -> None:
+    """Lane ``ln``'s received (y, ξ): the parent's ring κ (κ̂) slots back, or y_r (ξ = 0) for the root.
 
-
-def _lane_prologue(add, lanes: int, nw: int) -> None:
-    """Each lane's agent index, state registers and per-agent parameters, loaded once per block."""
-    for ln in range(lanes):
-        add(f"    a{ln} = a + {ln}")
-        for i in range(nw):
-            add(f"    w{i}_{ln} = W[a{ln}, {i}]")
-        for nm, arr in (
-            ("ca", "cvec"),
-            ("ka", "kap"),
-            ("kh", "kaph"),
-            ("pda", "pd"),
-            ("hp", "hpar"),
-            ("hr", "hrow"),
-            ("rr", "rec_row"),
-        ):
-            add(f"    {nm}_{ln} = {arr}[a{ln}]")
+    Before step 0 (k < κ) the channel holds step 0's value (history "initial") or 0.
+    """
+    y, x = names("y", st.p, ln), names("x", st.nxi, ln)
+    for j, kk in (("jy", f"ka_{ln}"), ("jx", f"kh_{ln}")):
+        b(f"{j} = k - {kk}")
+        with b.block(f"if {j} < 0:"):
+            b(f"{j} = 0 if init_hist else -1")
+    with b.block(f"if hp_{ln} < 0:  # the exosystem: y = y_r, ξ = 0"):
+        with b.block("if jy >= 0:"):
+            b(*(f"{v} = yr[jy, {r}]" for r, v in enumerate(y)))
+        with b.block("else:"):
+            b(*(f"{v} = 0.0" for v in y))
+        b(*(f"{v} = 0.0" for v in x))
+    with b.block("else:"):
+        for j, slot, kk, dst, at in (("jy", "sy", f"ka_{ln}", y, 0), ("jx", "sx", f"kh_{ln}", x, st.p)):
+            with b.block(f"if {j} >= 0:"):
+                b(f"{slot} = sl - {kk} if k >= {kk} else 0")
+                with b.block(f"if {slot} < 0:"):
+                    b(f"{slot} += L")
+                b(*(f"{v} = hist[hp_{ln}, {slot}, {at + r}]" for r, v in enumerate(dst)))
+            with b.block("else:"):
+                b(*(f"{v} = 0.0" for v in dst))
 
 
 def _group_source(gi: int, g, err_state: bool, nsig: int, lanes: int) -> str:
@@ -196,145 +175,85 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, lanes: int) -> str:
     step every lane's outputs are stored before any lane reads its parent, so lane 1 may even be
     lane 0's child (zero delay included).
     """
-    a, k = g.agent, g.controller
-    n, nc, p, nxi = a.n, k.nc, a.p, k.n_shared
-    nw = n + nc
-    M, Nin, O = local_loop(a, k)
-    U = np.hstack([M, Nin])
-    q = p + nxi
-    out = []
-    add = out.append
-    add(f"@njit({_sig(_ADV_ARGS)!r}, cache=True, nogil=True, fastmath={FASTMATH!r})")
-    add(f"def adv{lanes}_{gi}(" + ", ".join(nm for nm, _ in _ADV_ARGS) + "):")
-    add("    rec_err = errors.shape[0] > 0")
-    _lane_prologue(add, lanes, nw)
-    add("    sl = t0 % L - 1  # ring slot of step k, advanced without a division per step")
-    add("    for k in range(t0, t1):")
-    add("        sl += 1\n        if sl == L:\n            sl = 0")
-    for ln in range(lanes):
-        w = [f"w{i}_{ln}" for i in range(nw)]
-        for r in range(q):
-            add(f"        o{r}_{ln} = {_lin(O[r], w)}")
-    for ln in range(lanes):
-        add(f"        if hr_{ln} >= 0:")
-        for r in range(q):
-            add(f"            hist[hr_{ln}, sl, {r}] = o{r}_{ln}")
-    for ln in range(lanes):
-        sig = [f"w{i}_{ln}" for i in range(nsig)] if err_state else [f"o{i}_{ln}" for i in range(nsig)]
-        add(f"        if k >= pda_{ln}:\n            jr = k - pda_{ln}\n            e = 0.0")
-        for r in range(nsig):
-            add(f"            d = {sig[r]} - ref[jr, {r}]\n            e = fma(d, d, e)")
-        add("            e = np.sqrt(e)\n            if e > cm[crow, k - t0]:\n                cm[crow, k - t0] = e")
-        add(f"            if k == T:\n                ef[a{ln}] = e")
-        add(f"            if rec_err:\n                errors[k, a{ln}] = e")
-        add(f"            if k >= tq and e > tm[a{ln}]:\n                tm[a{ln}] = e")
-        add(f"        if rr_{ln} >= 0:")
-        for i in range(n):
-            add(f"            states[k, rr_{ln}, {i}] = w{i}_{ln}")
-        for i in range(p):
-            add(f"            outputs[k, rr_{ln}, {i}] = o{i}_{ln}")
-    add("        if k == T:\n            break")
-    for ln in range(lanes):
-        add(f"        jy = k - ka_{ln}\n        if jy < 0:\n            jy = 0 if init_hist else -1")
-        add(f"        jx = k - kh_{ln}\n        if jx < 0:\n            jx = 0 if init_hist else -1")
-        add(f"        if hp_{ln} < 0:")  # the exosystem: y = y_r, ξ = 0
-        add("            if jy >= 0:")
-        for r in range(p):
-            add(f"                y{r}_{ln} = yr[jy, {r}]")
-        add("            else:")
-        for r in range(p):
-            add(f"                y{r}_{ln} = 0.0")
-        for r in range(nxi):
-            add(f"            x{r}_{ln} = 0.0")
-        add(f"        else:\n            if jy >= 0:\n                sy = sl - ka_{ln} if k >= ka_{ln} else 0")
-        add("                if sy < 0:\n                    sy += L")
-        for r in range(p):
-            add(f"                y{r}_{ln} = hist[hp_{ln}, sy, {r}]")
-        add("            else:")
-        for r in range(p):
-            add(f"                y{r}_{ln} = 0.0")
-        add(f"            if jx >= 0:\n                sx = sl - kh_{ln} if k >= kh_{ln} else 0")
-        add("                if sx < 0:\n                    sx += L")
-        for r in range(nxi):
-            add(f"                x{r}_{ln} = hist[hp_{ln}, sx, {p + r}]")
-        add("            else:")
-        for r in range(nxi):
-            add(f"                x{r}_{ln} = 0.0")
-        for r in range(p):
-            add(f"        z{r}_{ln} = (o{r}_{ln} - y{r}_{ln}) * ca_{ln}")
-        for r in range(nxi):
-            add(f"        h{r}_{ln} = (o{p + r}_{ln} - x{r}_{ln}) * ca_{ln}")
-    for r in range(nw):
-        for ln in range(lanes):
-            un = (
-                [f"w{i}_{ln}" for i in range(nw)]
-                + [f"z{i}_{ln}" for i in range(p)]
-                + [f"h{i}_{ln}" for i in range(nxi)]
-            )
-            add(f"        n{r}_{ln} = {_lin(U[r], un)}")
-    for ln in range(lanes):
-        for r in range(nw):
-            add(f"        w{r}_{ln} = n{r}_{ln}")
-    for ln in range(lanes):
-        for i in range(nw):
-            add(f"    W[a{ln}, {i}] = w{i}_{ln}")
-    return "\n".join(out) + "\n"
+    st = Step.of(g)
+    ls = range(lanes)
+    w, o = [names("w", st.nw, ln) for ln in ls], [names("o", st.q, ln) for ln in ls]
+    zb, zh = [names("z", st.p, ln) for ln in ls], [names("h", st.nxi, ln) for ln in ls]
+    b = KernelBuilder()
+    with b.kernel(f"adv{lanes}_{gi}", ADV_ARGS, fastmath=FASTMATH):
+        b("rec_err = errors.shape[0] > 0")
+        for ln in ls:
+            emit_load_agent(b, st.nw, ln)
+        b("sl = t0 % L - 1  # ring slot of step k, advanced without a division per step")
+        with b.block("for k in range(t0, t1):"):
+            b("sl += 1")
+            with b.block("if sl == L:"):
+                b("sl = 0")
+            for ln in ls:
+                st.emit_outputs(b, o[ln], w[ln])
+            for ln in ls:
+                emit_ring_write(b, f"hr_{ln}", "sl", o[ln])
+            for ln in ls:
+                with b.block(f"if k >= pda_{ln}:"):
+                    b(f"jr = k - pda_{ln}")
+                    sig = (w if err_state else o)[ln][:nsig]
+                    emit_error_norm(b, sig, [f"ref[jr, {r}]" for r in range(nsig)])
+                    emit_error_reduction(b, f"a{ln}", "k - t0")
+                with b.block(f"if rr_{ln} >= 0:"):
+                    emit_record(b, f"rr_{ln}", w[ln][: st.n], o[ln][: st.p])
+            with b.block("if k == T:"):
+                b("break")
+            for ln in ls:
+                _parent_reads(b, st, ln)
+                st.emit_innovations(
+                    b, zb[ln] + zh[ln], o[ln], names("y", st.p, ln) + names("x", st.nxi, ln), f"ca_{ln}"
+                )
+            upd = [st.update(w[ln], zb[ln], zh[ln]) for ln in ls]
+            for r in range(st.nw):  # component by component, the lanes interleaved
+                b(*(f"n{r}_{ln} = {upd[ln][r]}" for ln in ls))
+            for ln in ls:
+                b(*(f"{v} = n{r}_{ln}" for r, v in enumerate(w[ln])))
+        for ln in ls:
+            b(*(f"W[a{ln}, {i}] = {v}" for i, v in enumerate(w[ln])))
+    return b.text()
 
 
 def kernel_source(groups, hetero: bool, nsig: int) -> str:
     """The generated module: ``adv1_g``/``adv2_g`` per group, dispatchers and the block driver ``run_block``."""
-    G = len(groups)
-    parts = ["# generated by delaysync.simulation.engines.compiled: do not edit", "import numpy as np",
-             "from numba import njit, prange", FMA_IMPORT, ""]  # fmt: skip
+    b = KernelBuilder(
+        "# generated by delaysync.simulation.engines.compiled: do not edit",
+        "import numpy as np",
+        "from numba import njit, prange",
+        FMA_IMPORT,
+        "",
+    )
     for gi, g in enumerate(groups):
         for lanes in (1, 2):
-            parts.append(_group_source(gi, g, not hetero, nsig, lanes))
-    adv_names = ", ".join(nm for nm, _ in _ADV_ARGS)
+            b(_group_source(gi, g, not hetero, nsig, lanes))
+    adv = ADV_ARGS.call()
     for lanes in (1, 2):
-        parts.append(f"@njit({_sig(_ADV_ARGS, ['int64'])!r}, cache=True, nogil=True)")
-        parts.append(f"def dispatch{lanes}(g, {adv_names}):")
-        for gi in range(G):
-            parts.append(f"    {'if' if gi == 0 else 'elif'} g == {gi}:\n        adv{lanes}_{gi}({adv_names})")
-        parts.append("")
-    run_names = ", ".join(nm for nm, _ in _RUN_ARGS)
-    rr_args = (
-        [("a0", "int64"), ("a1", "int64"), ("crow", "int64")]
-        + _ADV_ARGS[1:6]
-        + [("pair_ok", "b1"), ("gid", "i1")]
-        + [x for x in _ADV_ARGS[6:] if x[0] != "crow"]
-    )
-    rr_names = ", ".join(nm for nm, _ in rr_args[3:])
-    parts.append(f"@njit({_sig(rr_args)!r}, cache=True, nogil=True)")
-    parts.append(f"def run_range({', '.join(nm for nm, _ in rr_args)}):")
-    parts.append(
-        """    a = a0
-    while a < a1:
-        if a + 1 < a1 and gid[a + 1] == gid[a] and pair_ok[a]:
-            dispatch2(gid[a], CALL)
-            a += 2
-        else:
-            dispatch1(gid[a], CALL)
-            a += 1
-""".replace("CALL", adv_names)
-    )
-    parts.append(f"@njit({_sig(_RUN_ARGS)!r}, cache=True, parallel=True, nogil=True)")
-    parts.append(f"def run_block({run_names}):")
-    rest = rr_names
-    parts.append(
-        """    for s in range(seg_lo.size):
-        if seg_par[s]:
-            c0 = chunk_ptr[s]
-            for c in prange(chunk_ptr[s + 1] - c0):
-                run_range(chunk_lo[c0 + c], chunk_hi[c0 + c], c, REST)
-        else:
-            run_range(seg_lo[s], seg_hi[s], 0, REST)
-""".replace("REST", rest)
-    )
-    return "\n".join(parts)
+        b.dispatch(f"dispatch{lanes}", ADV_ARGS, [f"adv{lanes}_{gi}" for gi in range(len(groups))], adv)
+    with b.kernel("run_range", RANGE_ARGS):
+        b("a = a0")
+        with b.block("while a < a1:"):
+            with b.block("if a + 1 < a1 and gid[a + 1] == gid[a] and pair_ok[a]:"):
+                b(f"dispatch2(gid[a], {adv})", "a += 2")
+            with b.block("else:"):
+                b(f"dispatch1(gid[a], {adv})", "a += 1")
+    rest = RANGE_ARGS.without("a0", "a1", "crow").call()
+    with b.kernel("run_block", RUN_ARGS, parallel=True):
+        with b.block("for s in range(seg_lo.size):"):
+            with b.block("if seg_par[s]:"):
+                b("c0 = chunk_ptr[s]")
+                with b.block("for c in prange(chunk_ptr[s + 1] - c0):"):
+                    b(f"run_range(chunk_lo[c0 + c], chunk_hi[c0 + c], c, {rest})")
+            with b.block("else:"):
+                b(f"run_range(seg_lo[s], seg_hi[s], 0, {rest})")
+    return b.text()
 
 
 _KERNELS: dict = {}
-_SOURCE_VERSION = 5  #: bump when the generated code changes shape (5: tail maxima tq, tm)
+_SOURCE_VERSION = 6  #: bump when the generated code changes shape (6: the step module's builder; 5: tail maxima)
 
 
 def kernels_loaded() -> bool:
@@ -360,7 +279,7 @@ def get_kernel(groups, hetero: bool, nsig: int):
 def plan(tree, groups, steps: int, history_budget: int | None = None):
     """Block length and ring sizes the run would use (for estimates and tests)."""
     q = groups[0].agent.p + groups[0].controller.n_shared
-    D = _max_link_delay(tree)
+    D = max_link_delay(tree)
     nrows = int(np.count_nonzero(np.bincount(tree.parent[1:], minlength=tree.n_agents))) if tree.n_agents > 1 else 0
     budget = DEFAULT_HISTORY_BUDGET if history_budget is None else int(history_budget)
     B = choose_block(steps, D, nrows, q, budget)
@@ -392,28 +311,6 @@ def prepare(groups, hetero: bool, nsig: int | None = None) -> float:
     return time.perf_counter() - t
 
 
-def _pick_schedule(tree, threads: int, T: int, D: int, q: int, budget: int, layout: str) -> Schedule:
-    """Depth-first subtrees with rings reused by depth (they stay in cache) when the whole horizon fits
-    for every ring; else breadth-first levels in time blocks, one ring per parent."""
-    if layout not in ("auto", "subtrees", "levels"):
-        raise DelaysyncError(f"compiled engine: layout must be 'auto', 'subtrees' or 'levels'; got {layout!r}")
-    sub = subtree_schedule(tree, threads) if layout != "levels" else None
-    if sub is not None and (layout == "subtrees" or ring_bytes(max(sub.nrows, 1), q, D + T + 1) <= budget):
-        return sub
-    return schedule(tree, threads, block_of=lambda rows: choose_block(T, D, rows, q, budget))
-
-
-def _check_groups(inp: EngineInput, nsig: int) -> tuple[int, int]:
-    groups = inp.groups
-    if not inp.hetero and any(g.agent.n != nsig for g in groups):
-        raise InternalError("compiled engine: state errors need every agent's state to match the exosystem's")
-    p = groups[0].agent.p
-    q = p + groups[0].controller.n_shared
-    if any(g.agent.p != p or g.controller.n_shared != q - p for g in groups):
-        raise InternalError("compiled engine: all groups must share the output and shared-variable sizes")
-    return p, q
-
-
 def _start(inp: EngineInput, T: int, nwmax: int) -> tuple[int, np.ndarray]:
     """(k0, W): the first step and the stacked states (N, nwmax) in internal order, from X0 or the state."""
     st, N = inp.state, inp.tree.n_agents
@@ -427,12 +324,16 @@ def _start(inp: EngineInput, T: int, nwmax: int) -> tuple[int, np.ndarray]:
             f"resume_from: the compiled engine cannot continue a run of the {st.engine} engine (rounding differs)"
         )
     kids = np.bincount(inp.tree.parent[1:], minlength=N) if N > 1 else np.zeros(N, np.int64)
-    if (not 0 <= st.step < T or st.W.shape != (N, nwmax) or st.max_delay != _max_link_delay(inp.tree)
-            or not np.array_equal(st.parents, np.flatnonzero(kids))):  # fmt: skip
+    if (
+        not 0 <= st.step < T
+        or st.W.shape != (N, nwmax)
+        or st.max_delay != max_link_delay(inp.tree)
+        or not np.array_equal(st.parents, np.flatnonzero(kids))
+    ):
         raise DelaysyncError(
             f"resume_from: the state (step {st.step}) of the compiled engine does not continue this run to T = {T}"
         )
-    return int(st.step), _own(st.W, np.float64).copy()
+    return int(st.step), own(st.W, np.float64).copy()
 
 
 def _merged_max_error(inp: EngineInput, m: np.ndarray, k0: int) -> np.ndarray:
@@ -482,16 +383,16 @@ def _run_scalar(inp: EngineInput, W0, k0: int, threads: int, budget: int, layout
     """The one- and two-agent kernels over the subtree or levels schedule (pipelined for a chain)."""
     tree, groups, progress = inp.tree, inp.groups, inp.progress
     N, T = tree.n_agents, int(inp.steps)
-    ref = _own(inp.reference, np.float64)
+    ref = own(inp.reference, np.float64)
     nsig = ref.shape[1]
-    p, q = _check_groups(inp, nsig)
+    p, q = check_groups(inp, nsig)
     kern = get_kernel(groups, inp.hetero, nsig)
-    D = _max_link_delay(tree)
+    D = max_link_delay(tree)
     stateful = inp.state is not None or inp.keep_state
     if stateful and layout == "subtrees":
         raise DelaysyncError("compiled engine: a run that keeps or continues a state needs layout 'auto' or 'levels'")
     t_setup = time.perf_counter()  # scheduling and buffers are start-up, reported apart from the run
-    sc = _pick_schedule(tree, threads, T - k0, D, q, budget, "levels" if stateful else layout)
+    sc = pick_schedule(tree, threads, T - k0, D, q, budget, "levels" if stateful else layout)
     nchunk = max(4 * threads, int(sc.chunk_lo.size)) if sc.mode == "subtrees" else max(1, 4 * threads)
     # every per-agent array is laid out in processing order, so a block streams through memory
     gid = np.empty(N, np.int64)
@@ -506,38 +407,47 @@ def _run_scalar(inp: EngineInput, W0, k0: int, threads: int, budget: int, layout
     hist.fill(0.0)  # fault the pages in now: on a VM first touch costs ~1-3 s/GB, start-up rather than simulation
     if inp.state is not None:
         _load_history(hist, sc, inp, k0, D, L)
-    order = sc.order
-    per = [_own(a[order], dt) for a, dt in ((tree.coefficients, np.float64), (tree.delay, np.int64),
-           (tree.protocol_delay, np.int64), (tree.path_delays, np.int64))]  # fmt: skip
-    yr_c = _own(inp.yr, np.float64)
-    ef = np.full(N, np.nan)
-    errors, rec_row, states, outputs = _recordings(inp, sc.pos, T, N, p)
-    init_hist = inp.history == "initial"
+    errors, rec_row, states, outputs = recordings(inp, sc.pos, T, N, p)
     tq, tm = _tail(inp, N)
+    ef = np.full(N, np.nan)
+    # every kernel argument by its name (:data:`RUN_ARGS`, :data:`RANGE_ARGS`)
+    values = dict(T=T, L=L, init_hist=inp.history == "initial", gid=gid, W=W, hist=hist, ref=ref)
+    values.update(yr=own(inp.yr, np.float64), ef=ef, errors=errors, rec_row=rec_row, states=states, outputs=outputs)
+    values.update(tq=tq, tm=tm, **agent_arrays(tree, sc), **segment_arrays(sc))
     setup_seconds = time.perf_counter() - t_setup
     if Bp is not None:
-        args = (T, L, init_hist, sc.pair_ok, gid, W, hist, ref, yr_c, *per, sc.hpar, sc.hrow)
-        m = run_pipelined(kern.run_range, pipeline_split(gid, groups), N, T, B, args,
-                          (ef, errors, rec_row, states, outputs, tq, tm), progress, slack=PIPELINE_SLACK,
-                          k0=k0)  # fmt: skip
+
+        def blocks(a0: int, a1: int, t0: int, t1: int, cm: np.ndarray) -> None:
+            kern.run_range(*RANGE_ARGS.bind(values, a0=a0, a1=a1, crow=0, t0=t0, t1=t1, cm=cm))
+
+        m = run_pipelined(blocks, pipeline_split(gid, groups), N, T, B, progress, slack=PIPELINE_SLACK, k0=k0)
     else:
-        m = _run_blocks(kern, sc, k0, T, L, B, nchunk, init_hist, gid, W, hist, ref, yr_c, per,
-                        (ef, errors, rec_row, states, outputs, tq, tm), progress)  # fmt: skip
+        m = _run_blocks(kern, values, k0, T, B, nchunk, progress)
     if progress is not None:
         progress(T, T)
-    W0[order] = W
+    W0[sc.order] = W
     state = None
     if inp.keep_state:
         parents = np.flatnonzero(sc.hrow[sc.pos] >= 0)
-        hs = _saved_history(hist, sc, parents, T, D, L, init_hist)
+        hs = _saved_history(hist, sc, parents, T, D, L, values["init_hist"])
         state = EngineState(T, W0, parents, hs, _merged_max_error(inp, m, k0), NAME)
-    return EngineOutput(ef[sc.pos], _merged_max_error(inp, m, k0), NAME,
-                        errors=errors[:, sc.pos] if inp.record_errors else None,
-                        states=states if inp.rec_idx.size else None, outputs=outputs if inp.rec_idx.size else None,
-                        setup_seconds=setup_seconds, state=state,
-                        extra={"block": B, "ring_bytes": int(hist.nbytes), "threads": threads,
-                               "schedule": sc.mode + (" pipelined" if Bp is not None else ""),
-                               **_tail_extra(inp, tm[sc.pos])})  # fmt: skip
+    return EngineOutput(
+        ef[sc.pos],
+        _merged_max_error(inp, m, k0),
+        NAME,
+        errors=errors[:, sc.pos] if inp.record_errors else None,
+        states=states if inp.rec_idx.size else None,
+        outputs=outputs if inp.rec_idx.size else None,
+        setup_seconds=setup_seconds,
+        state=state,
+        extra={
+            "block": B,
+            "ring_bytes": int(hist.nbytes),
+            "threads": threads,
+            "schedule": sc.mode + (" pipelined" if Bp is not None else ""),
+            **_tail_extra(inp, tm[sc.pos]),
+        },
+    )
 
 
 def _tail(inp: EngineInput, N: int) -> tuple[int, np.ndarray]:
@@ -551,16 +461,14 @@ def _tail_extra(inp: EngineInput, tm: np.ndarray) -> dict:
     return {} if inp.tail_from is None else {"tail_max": np.where(tm >= 0.0, tm, np.nan)}
 
 
-def _run_blocks(kern, sc: Schedule, k0, T, L, B, nchunk, init_hist, gid, W, hist, ref, yr_c, per, outs, progress):
+def _run_blocks(kern, values: dict, k0: int, T: int, B: int, nchunk: int, progress) -> np.ndarray:
     """Time blocks [t0, t0 + B) from k0, every block through the whole schedule; the per-step maximum error."""
     chunk_max = np.empty((nchunk, B))
     m = np.full(T + 1, -1.0)
     for t0 in range(k0, T + 1, B):
         t1 = min(T + 1, t0 + B)
         chunk_max.fill(-1.0)
-        kern.run_block(t0, t1, T, L, init_hist, sc.seg_lo, sc.seg_hi, sc.seg_par, sc.chunk_ptr, sc.chunk_lo,
-                       sc.chunk_hi, sc.pair_ok, gid, W, hist, ref, yr_c, *per, sc.hpar, sc.hrow, chunk_max,
-                       *outs)  # fmt: skip
+        kern.run_block(*RUN_ARGS.bind(values, t0=t0, t1=t1, cm=chunk_max))
         m[t0:t1] = chunk_max[:, : t1 - t0].max(axis=0)
         if progress is not None and t1 <= T:
             progress(t1 - 1, T)
@@ -577,16 +485,29 @@ def _lanes_output(inp: EngineInput, out: dict, W, k0: int, threads: int) -> Engi
     if inp.keep_state:
         state = EngineState(T, W, out["parents"], out["history"], max_error, NAME)
     rec = bool(inp.rec_idx.size)
-    return EngineOutput(out["errors_final"], max_error, NAME, errors=out["errors"] if inp.record_errors else None,
-                        states=out["states"] if rec else None, outputs=out["outputs"] if rec else None,
-                        setup_seconds=out["setup_seconds"], state=state,
-                        extra={"block": T + 1 - k0, "ring_bytes": out["ring_bytes"], "threads": threads,
-                               "schedule": "lanes", "lane_fill": out["lane_fill"],
-                               **_tail_extra(inp, out["tail_max"])})  # fmt: skip
+    return EngineOutput(
+        out["errors_final"],
+        max_error,
+        NAME,
+        errors=out["errors"] if inp.record_errors else None,
+        states=out["states"] if rec else None,
+        outputs=out["outputs"] if rec else None,
+        setup_seconds=out["setup_seconds"],
+        state=state,
+        extra={
+            "block": T + 1 - k0,
+            "ring_bytes": out["ring_bytes"],
+            "threads": threads,
+            "schedule": "lanes",
+            "lane_fill": out["lane_fill"],
+            **_tail_extra(inp, out["tail_max"]),
+        },
+    )
 
 
-def run(inp: EngineInput, *, history_budget: int | None = None, threads: int | None = None,
-        layout: str = "auto") -> EngineOutput:  # fmt: skip
+def run(
+    inp: EngineInput, *, history_budget: int | None = None, threads: int | None = None, layout: str = "auto"
+) -> EngineOutput:
     """The compiled, agent-major engine; same results as the numpy engine (to rounding).
 
     ``layout``: "auto" (lanes where the whole horizon's rings fit and the batches fill, else the
@@ -598,7 +519,7 @@ def run(inp: EngineInput, *, history_budget: int | None = None, threads: int | N
     if layout not in LAYOUTS:
         raise DelaysyncError(f"compiled engine: layout must be one of {', '.join(map(repr, LAYOUTS))}; got {layout!r}")
     T = int(inp.steps)
-    _check_groups(inp, inp.reference.shape[1])
+    check_groups(inp, inp.reference.shape[1])
     budget = DEFAULT_HISTORY_BUDGET if history_budget is None else int(history_budget)
     k0, W = _start(inp, T, max(g.agent.n + g.controller.nc for g in inp.groups))
     if threads is None:
@@ -608,8 +529,16 @@ def run(inp: EngineInput, *, history_budget: int | None = None, threads: int | N
     if layout == "lanes" or (kernel != "scalar" and layout == "auto"):
         forced = layout == "lanes" or kernel == "simd"
         sv_in = None if inp.state is None else inp.state.history
-        out = compiled_lanes.run_lanes(inp, W, k0, sv_in, inp.keep_state, threads=threads, history_budget=budget,
-                                       min_fill=0.0 if forced else compiled_lanes.MIN_FILL)  # fmt: skip
+        out = compiled_lanes.run_lanes(
+            inp,
+            W,
+            k0,
+            sv_in,
+            inp.keep_state,
+            threads=threads,
+            history_budget=budget,
+            min_fill=0.0 if forced else compiled_lanes.MIN_FILL,
+        )
         if out is not None:
             return _lanes_output(inp, out, W, k0, threads)
         layout = "auto"  # the rings of the whole horizon do not fit, or the lanes would stay empty: time blocks

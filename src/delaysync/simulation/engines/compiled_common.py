@@ -20,8 +20,29 @@ import sys
 import numpy as np
 
 from ...errors import DelaysyncError, InternalError
+from .step import Args
 
-__all__ = ["FASTMATH", "FMA_IMPORT", "KERNELS", "fma", "kernel_choice", "numba", "NUMBA_ERROR"]
+__all__ = [
+    "AGENT_ARGS",
+    "BLOCK_ARGS",
+    "FASTMATH",
+    "FMA_IMPORT",
+    "KERNELS",
+    "NUMBA_ERROR",
+    "OUTPUT_ARGS",
+    "PAIR_ARGS",
+    "SEGMENT_ARGS",
+    "agent_arrays",
+    "check_groups",
+    "fma",
+    "kernel_choice",
+    "max_link_delay",
+    "model_hash",
+    "numba",
+    "own",
+    "recordings",
+    "segment_arrays",
+]
 
 
 class _Disabled(ImportError):
@@ -86,23 +107,77 @@ def kernel_choice() -> str:
     return k
 
 
-def lin(row, names) -> str:
-    """Left-to-right sum of the non-zero terms coefficient · name, with exact float literals.
+# The argument tables the scalar-layout kernels (:mod:`.compiled`, :mod:`.compiled_links`) share,
+# in call order: every per-agent array is in processing order, the rings are (row, slot, component).
+#: a time block [t0, t1) of a run to T; rings of L slots; "initial" history
+BLOCK_ARGS = Args(("t0", "int64"), ("t1", "int64"), ("T", "int64"), ("L", "int64"), ("init_hist", "boolean"))
+#: states, rings, reference, y_r, per-agent c, κ, κ̂, κ_ir, parent's and own ring rows; per-chunk maxima
+AGENT_ARGS = Args(
+    ("W", "f2"),
+    ("hist", "f3"),
+    ("ref", "f2"),
+    ("yr", "f2"),
+    ("cvec", "f1"),
+    ("kap", "i1"),
+    ("kaph", "i1"),
+    ("pd", "i1"),
+    ("hpar", "i1"),
+    ("hrow", "i1"),
+    ("cm", "f2"),
+)
+#: final errors, recorded errors, record rows, recorded states and outputs; per agent, the largest
+#: error over k ≥ tq goes to tm (the error floor by depth)
+OUTPUT_ARGS = Args(
+    ("ef", "f1"),
+    ("errors", "f2"),
+    ("rec_row", "i1"),
+    ("states", "f3"),
+    ("outputs", "f3"),
+    ("tq", "int64"),
+    ("tm", "f1"),
+)
+#: the schedule's segments (levels or the subtree top, serial or split into parallel chunks)
+SEGMENT_ARGS = Args(
+    ("seg_lo", "i1"),
+    ("seg_hi", "i1"),
+    ("seg_par", "b1"),
+    ("chunk_ptr", "i1"),
+    ("chunk_lo", "i1"),
+    ("chunk_hi", "i1"),
+)
+#: which agents may run as a pair, and every agent's group
+PAIR_ARGS = Args(("pair_ok", "b1"), ("gid", "i1"))
 
-    The first term is a product (or ±name); every later one is folded in by an explicit
-    ``fma(coefficient, name, sum)`` (coefficient ±1 included: exact product, one rounding), so the
-    rounding of each step is fixed by this text, not by the compiler.
-    """
-    acc = None
-    for v, nm in zip(row, names):
-        v = float(v)
-        if v == 0.0:
-            continue
-        if acc is None:
-            acc = nm if v == 1.0 else (f"-{nm}" if v == -1.0 else f"{v!r} * {nm}")
-        else:
-            acc = f"fma({v!r}, {nm}, {acc})"
-    return acc if acc is not None else "0.0"
+
+def agent_arrays(tree, sc) -> dict:
+    """The per-agent arrays of :data:`AGENT_ARGS` in processing order (``sc``: the Schedule), by name."""
+    o = sc.order
+    return {
+        "cvec": own(tree.coefficients[o], np.float64),
+        "kap": own(tree.delay[o], np.int64),
+        "kaph": own(tree.protocol_delay[o], np.int64),
+        "pd": own(tree.path_delays[o], np.int64),
+        "hpar": sc.hpar,
+        "hrow": sc.hrow,
+    }
+
+
+def segment_arrays(sc) -> dict:
+    """The schedule's :data:`SEGMENT_ARGS` and its ``pair_ok``, by name."""
+    names = ("seg_lo", "seg_hi", "seg_par", "chunk_ptr", "chunk_lo", "chunk_hi", "pair_ok")
+    return {nm: getattr(sc, nm) for nm in names}
+
+
+def check_groups(inp, nsig: int) -> tuple[int, int]:
+    """(p, q): the output and ring sizes every group shares (the kernels' rings hold q = p + n_ξ values)."""
+    groups = inp.groups
+    if not inp.hetero and any(g.agent.n != nsig for g in groups):
+        raise InternalError("compiled engine: state errors need every agent's state to match the exosystem's")
+    p = groups[0].agent.p
+    q = p + groups[0].controller.n_shared
+    if any(g.agent.p != p or g.controller.n_shared != q - p for g in groups):
+        raise InternalError("compiled engine: all groups must share the output and shared-variable sizes")
+    return p, q
 
 
 def own(x, dtype) -> np.ndarray:
@@ -137,8 +212,8 @@ def model_hash(prefix: str, groups) -> str:
 
     h = hashlib.sha1(prefix.encode())
     for g in groups:
-        for m in (g.agent.A, g.agent.B, g.agent.C, g.agent.Cm, g.controller.Ac, g.controller.B1, g.controller.B2,
-                  g.controller.Bz, g.controller.Fc, g.controller.Hc):  # fmt: skip
+        a, k = g.agent, g.controller
+        for m in (a.A, a.B, a.C, a.Cm, k.Ac, k.B1, k.B2, k.Bz, k.Fc, k.Hc):
             m = np.ascontiguousarray(m, dtype=np.float64)
             h.update(repr(m.shape).encode())
             h.update(m.tobytes())

@@ -25,37 +25,61 @@ import time
 
 import numpy as np
 
-from .compiled_common import FASTMATH, FMA_IMPORT, lin, max_link_delay, model_hash, numba, own, recordings
+from .compiled_common import FASTMATH, FMA_IMPORT, max_link_delay, model_hash, numba, own, recordings
 from .compiled_lanes_schedule import LANES, lane_schedule
 from .compiled_memory import DEFAULT_HISTORY_BUDGET
 from .kernel_cache import load_module
+from .step import Args, KernelBuilder, Step, emit_error_norm, emit_record, names
 
-__all__ = ["LANES", "MIN_FILL", "get_kernel", "lanes_source", "run_lanes"]
+__all__ = ["LANES", "MIN_FILL", "exo_region", "get_kernel", "lanes_source", "run_lanes"]
 
 #: below this mean number of occupied lanes ``kernel="auto"`` keeps the scalar kernel (chains)
 MIN_FILL = 3.0
 
-_ARR = {"i1": "int64[::1]", "f1": "float64[::1]", "f2": "float64[:, ::1]", "f3": "float64[:, :, ::1]"}
-_ADV_ARGS = [("b", "int64"), ("T", "int64"), ("k0", "int64"), ("D", "int64"), ("init_hist", "boolean"),
-             ("cont", "boolean"), ("seq", "i1"), ("bat_ptr", "i1"), ("W", "f2"), ("hist", "f1"), ("ref", "f1"),
-             ("cvec", "f1"), ("ybase", "i1"), ("xbase", "i1"), ("pd", "i1"), ("row", "i1"), ("srow", "i1"),
-             ("sv_in", "f1"), ("sv_out", "f1"), ("crow", "int64"), ("cm", "f2"), ("ef", "f1"), ("errors", "f2"),
-             ("rec_row", "i1"), ("states", "f3"), ("outputs", "f3"), ("tq", "int64"), ("tm", "f1"), ("S", "f1"),
-             ("I", "i1")]  # fmt: skip
-_RUN_ARGS = (
-    [("top_b0", "int64"), ("top_b1", "int64"), ("cb_lo", "i1"), ("cb_hi", "i1"), ("bat_g", "i1")]
-    + [x for x in _ADV_ARGS if x[0] not in ("b", "crow", "S", "I")]
-    + [("lanes", "int64")]
+#: one batch's argument table (flat rings: hist, ref, the saved histories), in call order
+ADV_ARGS = Args(
+    ("b", "int64"),
+    ("T", "int64"),
+    ("k0", "int64"),
+    ("D", "int64"),
+    ("init_hist", "boolean"),
+    ("cont", "boolean"),
+    ("seq", "i1"),
+    ("bat_ptr", "i1"),
+    ("W", "f2"),
+    ("hist", "f1"),
+    ("ref", "f1"),
+    ("cvec", "f1"),
+    ("ybase", "i1"),
+    ("xbase", "i1"),
+    ("pd", "i1"),
+    ("row", "i1"),
+    ("srow", "i1"),
+    ("sv_in", "f1"),
+    ("sv_out", "f1"),
+    ("crow", "int64"),
+    ("cm", "f2"),
+    ("ef", "f1"),
+    ("errors", "f2"),
+    ("rec_row", "i1"),
+    ("states", "f3"),
+    ("outputs", "f3"),
+    ("tq", "int64"),
+    ("tm", "f1"),
+    ("S", "f1"),
+    ("I", "i1"),
+)
+#: the driver's: the top batches, the chunks' batch ranges and every batch's group, then the batches'
+RUN_ARGS = (
+    Args(("top_b0", "int64"), ("top_b1", "int64"), ("cb_lo", "i1"), ("cb_hi", "i1"), ("bat_g", "i1"))
+    + ADV_ARGS.without("b", "crow", "S", "I")
+    + Args(("lanes", "int64"))
 )
 #: rows of ``lanes`` integers: 0 agent, 1 own ring offset (−1: none), 2 path delay · nsig, 3/4 start of
 #: the y/ξ read at relative step 0, 5 first step with an error (T + 1: never, padding), 6 record row,
 #: 7 offset of the saved history (−1: none)
 INT_ROWS = 8
-_SOURCE_VERSION = 8  #: bump when the generated code changes shape (8: tail maxima tq, tm)
-
-
-def _sig(args) -> str:
-    return "void(" + ", ".join(_ARR.get(t, t) for _, t in args) + ")"
+_SOURCE_VERSION = 9  #: bump when the generated code changes shape (9: the step module's builder; 8: tail maxima)
 
 
 def _layout(nw: int, q: int, p: int, nxi: int, nsig: int) -> tuple[dict, int]:
@@ -69,25 +93,21 @@ def _layout(nw: int, q: int, p: int, nxi: int, nsig: int) -> tuple[dict, int]:
 
 
 class _Gen:
-    """Text of one group's lane kernel: scratch addressing and the pieces of :func:`_group_source`."""
+    """One group's lane kernel: where each operand of the step lives (scratch rows), and its pieces."""
 
     def __init__(self, g, err_state: bool, nsig: int, lanes: int):
-        from ...closedloop import local_loop
-
-        a, k = g.agent, g.controller
-        self.n, self.p, self.nxi = a.n, a.p, k.n_shared
-        self.nw, self.q, self.nsig, self.lanes, self.err_state = a.n + k.nc, a.p + k.n_shared, nsig, lanes, err_state
-        M, Nin, self.O = local_loop(a, k)
-        self.U = np.hstack([M, Nin])
+        self.step = st = Step.of(g)
+        self.n, self.p, self.nxi, self.nw, self.q = st.n, st.p, st.nxi, st.nw, st.q
+        self.nsig, self.lanes, self.err_state = nsig, lanes, err_state
         self.off, self.rows = _layout(self.nw, self.q, self.p, self.nxi, nsig)
         self.half = (self.q + nsig) * lanes  # one buffer of gathered rows: y, ξ of the parent, reference
-        self.out: list[str] = []
-
-    def add(self, text: str, ind: int = 0) -> None:
-        self.out.extend(" " * ind + ln for ln in text.split("\n"))
+        self.b = KernelBuilder()
 
     def S(self, nm: str, r: int = 0, buf: str = "") -> str:
         return f"S[{buf}{(self.off[nm] + r) * self.lanes} + l]"
+
+    def Ss(self, nm: str, count: int, buf: str = "") -> list[str]:
+        return [self.S(nm, r, buf) for r in range(count)]
 
     def G(self, r: int, buf: str) -> str:  # gathered row r (0..p-1: y, p..q-1: ξ, q..: reference)
         return self.S("g", r, buf)
@@ -95,122 +115,118 @@ class _Gen:
     def I(self, row: int) -> str:  # noqa: E743 - the integer rows of the kernel's I
         return f"I[{row * self.lanes} + l]"
 
-    def gather(self, buf: str, kk: str, rr: str, ind: int) -> None:
+    def gather(self, buf: str, kk: str, rr: str) -> None:
         """Scalar loop filling the gather rows for step ``kk`` (relative step ``rr``)."""
-        q, p = self.q, self.p
-        lines = [f"for l in range({self.lanes}):", f"    jr = {kk} * {self.nsig} - {self.I(2)}",
-                 "    if jr < 0:", "        jr = 0", f"    sy = {self.I(3)} + {rr} * {q}",
-                 f"    sx = {self.I(4)} + {rr} * {q}"]  # fmt: skip
-        lines += [f"    {self.G(r, buf)} = hist[u8(sy + {r})]" for r in range(p)]
-        lines += [f"    {self.G(p + r, buf)} = hist[u8(sx + {p + r})]" for r in range(self.nxi)]
-        lines += [f"    {self.G(q + r, buf)} = ref[u8(jr + {r})]" for r in range(self.nsig)]
-        self.add("\n".join(lines), ind)
+        b, q, p = self.b, self.q, self.p
+        with b.block(f"for l in range({self.lanes}):"):
+            b(f"jr = {kk} * {self.nsig} - {self.I(2)}")
+            with b.block("if jr < 0:"):
+                b("jr = 0")
+            b(f"sy = {self.I(3)} + {rr} * {q}", f"sx = {self.I(4)} + {rr} * {q}")
+            b(*(f"{self.G(r, buf)} = hist[u8(sy + {r})]" for r in range(p)))
+            b(*(f"{self.G(p + r, buf)} = hist[u8(sx + {p + r})]" for r in range(self.nxi)))
+            b(*(f"{self.G(q + r, buf)} = ref[u8(jr + {r})]" for r in range(self.nsig)))
 
     def prologue(self) -> None:
         """Each lane's agent, integer rows and parameters; the state; the saved history of a continued run."""
-        L, q, S, I = self.lanes, self.q, self.S, self.I
-        self.add(f"""    p0 = bat_ptr[b]
-    m = bat_ptr[b + 1] - p0
-    R = (D + T - k0 + 1) * {q}
-    rec_err = errors.shape[0] > 0
-    any_rec = False
-    for l in range({L}):
-        a = seq[p0 + min(l, m - 1)]  # padding lanes repeat the last agent; their results are dropped
-        {I(0)} = a
-        {I(1)} = row[a] * R if (l < m and row[a] >= 0) else -1
-        {I(2)} = pd[a] * {self.nsig}
-        {I(3)} = ybase[a]
-        {I(4)} = xbase[a]
-        {I(5)} = pd[a] if l < m else T + 1
-        {S("act")} = float({I(5)})
-        {I(6)} = rec_row[a] if l < m else -1
-        {I(7)} = srow[a] * D * {q} if (l < m and row[a] >= 0 and srow[a] >= 0) else -1
-        any_rec = any_rec or {I(6)} >= 0
-        {S("ca")} = cvec[a]""")
-        for i in range(self.nw):
-            self.add(f"        {S('w', i)} = W[a, {i}]")
-        self.add(f"""    if cont:  # the D slots before k0 from the state
-        for l in range(m):
-            j = {I(1)}
-            s = {I(7)}
-            if j >= 0 and s >= 0:
-                for t in range(D * {q}):
-                    hist[u8(j + t)] = sv_in[u8(s + t)]""")
+        b, L, q, S, I = self.b, self.lanes, self.q, self.S, self.I
+        b(
+            "p0 = bat_ptr[b]",
+            "m = bat_ptr[b + 1] - p0",
+            f"R = (D + T - k0 + 1) * {q}",
+            "rec_err = errors.shape[0] > 0",
+            "any_rec = False",
+        )
+        with b.block(f"for l in range({L}):"):
+            b(f"""a = seq[p0 + min(l, m - 1)]  # padding lanes repeat the last agent; their results are dropped
+{I(0)} = a
+{I(1)} = row[a] * R if (l < m and row[a] >= 0) else -1
+{I(2)} = pd[a] * {self.nsig}
+{I(3)} = ybase[a]
+{I(4)} = xbase[a]
+{I(5)} = pd[a] if l < m else T + 1
+{S("act")} = float({I(5)})
+{I(6)} = rec_row[a] if l < m else -1
+{I(7)} = srow[a] * D * {q} if (l < m and row[a] >= 0 and srow[a] >= 0) else -1
+any_rec = any_rec or {I(6)} >= 0
+{S("ca")} = cvec[a]""")
+            b(*(f"{v} = W[a, {i}]" for i, v in enumerate(self.Ss("w", self.nw))))
+        with b.block("if cont:  # the D slots before k0 from the state"):
+            with b.block("for l in range(m):"):
+                b(f"j = {I(1)}", f"s = {I(7)}")
+                with b.block("if j >= 0 and s >= 0:"), b.block(f"for t in range(D * {q}):"):
+                    b("hist[u8(j + t)] = sv_in[u8(s + t)]")
 
     def step_io(self) -> None:
         """Step k: own ring write (history 'initial' fill at k = 0), recordings, next step's gathers."""
-        q, S, I = self.q, self.S, self.I
-        self.add(f"        s = (k - k0 + D) * {q}\n        for l in range({self.lanes}):\n            j = {I(1)}")
-        self.add("            if j >= 0:")
-        for r in range(q):
-            self.add(f"                hist[u8(j + s + {r})] = {S('o', r)}")
-        self.add("        if k == 0 and init_hist and not cont:  # 'initial': the slots before step 0 hold step 0's")
-        self.add(f"            for l in range({self.lanes}):\n                j = {I(1)}\n                if j >= 0:")
-        self.add(f"                    for t in range(D):\n                        for r in range({q}):")
-        self.add(f"                            hist[u8(j + t * {q} + r)] = hist[u8(j + s + r)]")
-        self.add(f"        if any_rec:\n            for l in range(m):\n                j = {I(6)}")
-        self.add("                if j >= 0:")
-        for i in range(self.n):
-            self.add(f"                    states[k, j, {i}] = {S('w', i)}")
-        for i in range(self.p):
-            self.add(f"                    outputs[k, j, {i}] = {S('o', i)}")
-        self.add("        if k < T:  # next step's gathers: parent's (y, ξ) κ and κ̂ steps ago, reference delayed")
-        self.gather("nxt + ", "(k + 1)", "(k + 1 - k0)", 12)
-        self.add("        else:  # the state reached at T (a continuation starts from it)")
-        self.add("            for l in range(m):")
-        for i in range(self.nw):
-            self.add(f"                W[{I(0)}, {i}] = {S('w', i)}")
+        b, q, S, I = self.b, self.q, self.S, self.I
+        b(f"s = (k - k0 + D) * {q}")
+        with b.block(f"for l in range({self.lanes}):"):
+            b(f"j = {I(1)}")
+            with b.block("if j >= 0:"):
+                b(*(f"hist[u8(j + s + {r})] = {S('o', r)}" for r in range(q)))
+        with b.block("if k == 0 and init_hist and not cont:  # 'initial': the slots before step 0 hold step 0's"):
+            with b.block(f"for l in range({self.lanes}):"):
+                b(f"j = {I(1)}")
+                with b.block("if j >= 0:"), b.block("for t in range(D):"), b.block(f"for r in range({q}):"):
+                    b(f"hist[u8(j + t * {q} + r)] = hist[u8(j + s + r)]")
+        with b.block("if any_rec:"), b.block("for l in range(m):"):
+            b(f"j = {I(6)}")
+            with b.block("if j >= 0:"):
+                emit_record(b, "j", self.Ss("w", self.n), self.Ss("o", self.p))
+        with b.block("if k < T:  # next step's gathers: parent's (y, ξ) κ and κ̂ steps ago, reference delayed"):
+            self.gather("nxt + ", "(k + 1)", "(k + 1 - k0)")
+        with b.block("else:  # the state reached at T (a continuation starts from it)"):
+            with b.block("for l in range(m):"):
+                b(*(f"W[{I(0)}, {i}] = {v}" for i, v in enumerate(self.Ss("w", self.nw))))
 
     def update(self) -> None:
         """Error norm, then W⁺ = M W + N (ζ̄, ζ̂) with ζ̄ = c (y − y_parent), ζ̂ = c (ξ − ξ_parent), packed."""
-        S, G, nw, p, q = self.S, self.G, self.nw, self.p, self.q
-        self.add(f"        for l in range({self.lanes}):\n            ca = {S('ca')}")
-        for i in range(nw):
-            self.add(f"            w{i} = {S('w', i)}")
-        self.add("            e = 0.0")
-        for r in range(self.nsig):
-            sig = f"w{r}" if self.err_state else S("o", r)
-            self.add(f"            d = {sig} - {G(q + r, 'cur + ')}\n            e = fma(d, d, e)")
-        self.add(f"            e = np.sqrt(e)\n            {S('e')} = e")
-        self.add(f"            {S('em')} = e if kf >= {S('act')} else -1.0  # −1: no error yet, or a padding lane")
-        for r in range(p):
-            self.add(f"            z{r} = ({S('o', r)} - {G(r, 'cur + ')}) * ca")
-        for r in range(self.nxi):
-            self.add(f"            h{r} = ({S('o', p + r)} - {G(p + r, 'cur + ')}) * ca")
-        un = [f"w{i}" for i in range(nw)] + [f"z{i}" for i in range(p)] + [f"h{i}" for i in range(self.nxi)]
-        for r in range(nw):
-            self.add(f"            n{r} = {lin(self.U[r], un)}")
-        for r in range(nw):
-            self.add(f"            {S('w', r)} = n{r}")
-        for r in range(q):
-            self.add(f"            {S('o', r)} = {lin(self.O[r], [f'n{i}' for i in range(nw)])}")
+        b, S, G, st, p, q = self.b, self.S, self.G, self.step, self.p, self.q
+        w, n = names("w", st.nw), names("n", st.nw)
+        with b.block(f"for l in range({self.lanes}):"):
+            b(f"ca = {S('ca')}")
+            b(*(f"{v} = {S('w', i)}" for i, v in enumerate(w)))
+            sig = w[: self.nsig] if self.err_state else self.Ss("o", self.nsig)
+            emit_error_norm(b, sig, [G(q + r, "cur + ") for r in range(self.nsig)])
+            b(f"{S('e')} = e")
+            b(f"{S('em')} = e if kf >= {S('act')} else -1.0  # −1: no error yet, or a padding lane")
+            zb, zh = names("z", p), names("h", self.nxi)
+            st.emit_innovations(b, zb + zh, self.Ss("o", q), [G(r, "cur + ") for r in range(q)], "ca")
+            st.emit_update(b, n, w, zb, zh)
+            b(*(f"{S('w', r)} = {v}" for r, v in enumerate(n)))
+            st.emit_outputs(b, self.Ss("o", q), n)
 
     def epilogue(self) -> None:
         """The batch's largest error this step, final and recorded errors; after the run, the saved history."""
         S, I = self.S, self.I
-        self.add(f"""        mx = cm[crow, k]
-        for l in range({self.lanes}):
-            e = {S("em")}
-            mx = e if e > mx else mx
-        cm[crow, k] = mx
-        if rec_err or k == T:
-            for l in range(m):
-                if k >= {I(5)}:
-                    if k == T:
-                        ef[{I(0)}] = {S("e")}
-                    if rec_err:
-                        errors[k, {I(0)}] = {S("e")}
-        if k >= tq:  # the largest error over k ≥ tq, per agent (the error floor by depth)
-            for l in range(m):
-                if k >= {I(5)} and {S("e")} > tm[{I(0)}]:
-                    tm[{I(0)}] = {S("e")}
-    if sv_out.size > 0:  # steps T − D .. T − 1 of every parent, for a continuation from T
-        for l in range(m):
-            j = {I(1)}
-            s = {I(7)}
-            if j >= 0 and s >= 0:
-                for t in range(D * {self.q}):
-                    sv_out[u8(s + t)] = hist[u8(j + (T - k0) * {self.q} + t)]""")
+        self.b(f"""mx = cm[crow, k]
+for l in range({self.lanes}):
+    e = {S("em")}
+    mx = e if e > mx else mx
+cm[crow, k] = mx
+if rec_err or k == T:
+    for l in range(m):
+        if k >= {I(5)}:
+            if k == T:
+                ef[{I(0)}] = {S("e")}
+            if rec_err:
+                errors[k, {I(0)}] = {S("e")}
+if k >= tq:  # the largest error over k ≥ tq, per agent (the error floor by depth)
+    for l in range(m):
+        if k >= {I(5)} and {S("e")} > tm[{I(0)}]:
+            tm[{I(0)}] = {S("e")}""")
+
+    def saved_history(self) -> None:
+        """After the run: steps T − D .. T − 1 of every parent, for a continuation from T."""
+        I = self.I
+        self.b(f"""if sv_out.size > 0:  # steps T − D .. T − 1 of every parent, for a continuation from T
+    for l in range(m):
+        j = {I(1)}
+        s = {I(7)}
+        if j >= 0 and s >= 0:
+            for t in range(D * {self.q}):
+                sv_out[u8(s + t)] = hist[u8(j + (T - k0) * {self.q} + t)]""")
 
 
 def _scratch_rows(g, nsig: int) -> int:
@@ -229,53 +245,51 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, lanes: int) -> str:
     stores long retired (no failed store forwarding on the critical path).
     """
     gen = _Gen(g, err_state, nsig, lanes)
-    gen.add(f"@njit({_sig(_ADV_ARGS)!r}, cache=True, nogil=True, fastmath={FASTMATH!r})")
-    gen.add(f"def sadv_{gi}(" + ", ".join(nm for nm, _ in _ADV_ARGS) + "):")
-    gen.prologue()
-    gen.gather("", "k0", "0", 4)
-    # outputs (y, ξ) = O W of step k0; later steps' come with the state update, in the packed loop
-    gen.add(f"    for l in range({lanes}):")
-    for i in range(gen.nw):
-        gen.add(f"        w{i} = {gen.S('w', i)}")
-    for r in range(gen.q):
-        gen.add(f"        {gen.S('o', r)} = {lin(gen.O[r], [f'w{i}' for i in range(gen.nw)])}")
-    gen.add("    for k in range(k0, T + 1):")
-    gen.add(f"        cur = ((k - k0) & 1) * {gen.half}\n        nxt = {gen.half} - cur\n        kf = float(k)")
-    gen.step_io()
-    gen.update()
-    gen.epilogue()
-    return "\n".join(gen.out) + "\n"
+    b, w = gen.b, names("w", gen.nw)
+    with b.kernel(f"sadv_{gi}", ADV_ARGS, fastmath=FASTMATH):
+        gen.prologue()
+        gen.gather("", "k0", "0")
+        # outputs (y, ξ) = O W of step k0; later steps' come with the state update, in the packed loop
+        with b.block(f"for l in range({lanes}):"):
+            b(*(f"{v} = {gen.S('w', i)}" for i, v in enumerate(w)))
+            gen.step.emit_outputs(b, gen.Ss("o", gen.q), w)
+        with b.block("for k in range(k0, T + 1):"):
+            b(f"cur = ((k - k0) & 1) * {gen.half}", f"nxt = {gen.half} - cur", "kf = float(k)")
+            gen.step_io()
+            gen.update()
+            gen.epilogue()
+        gen.saved_history()
+    return b.text()
 
 
 def lanes_source(groups, hetero: bool, nsig: int, lanes: int = LANES) -> str:
     """The generated module: ``sadv_g`` per group, ``sdispatch`` and the parallel driver ``run_lanes``."""
-    parts = ["# generated by delaysync.simulation.engines.compiled_lanes: do not edit", "import numpy as np",
-             "from numba import njit, prange", "from numpy import uint64 as u8", FMA_IMPORT, ""]  # fmt: skip
+    b = KernelBuilder(
+        "# generated by delaysync.simulation.engines.compiled_lanes: do not edit",
+        "import numpy as np",
+        "from numba import njit, prange",
+        "from numpy import uint64 as u8",
+        FMA_IMPORT,
+        "",
+    )
     for gi, g in enumerate(groups):
-        parts.append(_group_source(gi, g, not hetero, nsig, lanes))
-    names = ", ".join(nm for nm, _ in _ADV_ARGS)
-    parts.append(f"@njit({_sig([('g', 'int64')] + _ADV_ARGS)!r}, cache=True, nogil=True)")
-    parts.append(f"def sdispatch(g, {names}):")
-    for gi in range(len(groups)):
-        parts.append(f"    {'if' if gi == 0 else 'elif'} g == {gi}:\n        sadv_{gi}({names})")
-    parts.append("")
-    call = names.replace("b, ", "bb, ", 1).replace("crow", "cc")
+        b(_group_source(gi, g, not hetero, nsig, lanes))
+    b.dispatch("sdispatch", ADV_ARGS, [f"sadv_{gi}" for gi in range(len(groups))], ADV_ARGS.call())
+    call = ADV_ARGS.call(b="bb", crow="cc")  # batch bb of chunk cc (0: the top, run serially first)
     rows = max(_scratch_rows(g, nsig) for g in groups)  # the scratch of the largest model
-    parts.append(f"@njit({_sig(_RUN_ARGS)!r}, cache=True, parallel=True, nogil=True)")
-    parts.append(f"def run_lanes({', '.join(nm for nm, _ in _RUN_ARGS)}):")
-    parts.append(f"""    S = np.empty({rows} * lanes)
+    with b.kernel("run_lanes", RUN_ARGS, parallel=True):
+        b(f"""S = np.empty({rows} * lanes)
+I = np.empty({INT_ROWS} * lanes, np.int64)
+for bb in range(top_b0, top_b1):
+    cc = 0
+    sdispatch(bat_g[bb], {call})
+for c in prange(cb_lo.size):
+    S = np.empty({rows} * lanes)
     I = np.empty({INT_ROWS} * lanes, np.int64)
-    for bb in range(top_b0, top_b1):
-        cc = 0
-        sdispatch(bat_g[bb], {call})
-    for c in prange(cb_lo.size):
-        S = np.empty({rows} * lanes)
-        I = np.empty({INT_ROWS} * lanes, np.int64)
-        cc = c
-        for bb in range(cb_lo[c], cb_hi[c]):
-            sdispatch(bat_g[bb], {call})
-""")
-    return "\n".join(parts)
+    cc = c
+    for bb in range(cb_lo[c], cb_hi[c]):
+        sdispatch(bat_g[bb], {call})""")
+    return b.text()
 
 
 _KERNELS: dict = {}
@@ -314,7 +328,7 @@ def _read_bases(tree, row, R: int, D: int, q: int, T: int, k0: int, exo_at: int)
     return ybase, xbase, D0
 
 
-def _exo_region(yr, D0: int, T: int, k0: int, q: int, initial: bool) -> np.ndarray:
+def exo_region(yr, D0: int, T: int, k0: int, q: int, initial: bool) -> np.ndarray:
     """Steps k0 − D0 .. T of (y_r, ξ = 0); before step 0 y_r(0) (history 'initial') or 0."""
     steps = np.arange(k0 - D0, T + 1)
     ex = np.zeros((steps.size, q))
@@ -333,8 +347,18 @@ def _state_rows(tree, row) -> tuple[np.ndarray, np.ndarray]:
     return parents, srow
 
 
-def run_lanes(inp, W, k0: int, sv_in, keep: bool, *, threads: int, lanes: int = LANES,
-              history_budget: int | None = None, min_fill: float = 0.0):  # fmt: skip
+def run_lanes(
+    inp,
+    W,
+    k0: int,
+    sv_in,
+    keep: bool,
+    *,
+    threads: int,
+    lanes: int = LANES,
+    history_budget: int | None = None,
+    min_fill: float = 0.0,
+):
     """The lane kernels on ``inp`` from step ``k0`` with agent states ``W`` (internal order, updated to x(T)).
 
     ``sv_in`` is a continued run's saved history (parents in internal order, D slots each), else
@@ -364,26 +388,37 @@ def run_lanes(inp, W, k0: int, sv_in, keep: bool, *, threads: int, lanes: int = 
     exo_at = sch["n_rows"] * R
     ybase, xbase, D0 = _read_bases(tree, row, R, D, q, T, k0, exo_at)
     init_hist = inp.history == "initial"
-    hist = np.concatenate([np.zeros(exo_at), _exo_region(own(inp.yr, np.float64), D0, T, k0, q, init_hist)])
+    hist = np.concatenate([np.zeros(exo_at), exo_region(own(inp.yr, np.float64), D0, T, k0, q, init_hist)])
     parents, srow = _state_rows(tree, row)
     sv_out = np.zeros(parents.size * D * q if keep else 0)
     cont = sv_in is not None
     sv_in = own(sv_in, np.float64).ravel() if cont else np.zeros(0)
-    ef = np.full(N, np.nan)
     errors, rec_row, states, outputs = recordings(inp, np.arange(N), T, N, p)
-    cb_lo, cb_hi = sch["cb_lo"], sch["cb_hi"]
-    cm = np.full((max(cb_lo.size, 1), T + 1), -1.0)
+    cm = np.full((max(sch["cb_lo"].size, 1), T + 1), -1.0)
     tq = T + 1 if inp.tail_from is None else int(inp.tail_from)
     tm = np.full(N, -1.0)  # −1: no error in the window (yet)
+    ef = np.full(N, np.nan)
+    top_b0, top_b1 = sch["top_batches"]
+    # every kernel argument by its name (:data:`RUN_ARGS`)
+    values = dict(top_b0=top_b0, top_b1=top_b1, cb_lo=sch["cb_lo"], cb_hi=sch["cb_hi"], bat_g=sch["bat_g"], T=T)
+    values.update(k0=k0, D=D, init_hist=init_hist, cont=cont, seq=sch["seq"], bat_ptr=sch["bat_ptr"], W=W, hist=hist)
+    values.update(ref=ref.ravel(), cvec=own(tree.coefficients, np.float64), ybase=ybase, xbase=xbase)
+    values.update(pd=own(tree.path_delays, np.int64), row=row, srow=srow, sv_in=sv_in, sv_out=sv_out, cm=cm, ef=ef)
+    values.update(errors=errors, rec_row=rec_row, states=states, outputs=outputs, tq=tq, tm=tm, lanes=lanes)
     setup_seconds = time.perf_counter() - t_setup
-    t0, t1 = sch["top_batches"]
-    kern.run_lanes(t0, t1, cb_lo, cb_hi, sch["bat_g"], T, k0, D, init_hist, cont, sch["seq"], sch["bat_ptr"], W, hist,
-                   ref.ravel(), own(tree.coefficients, np.float64), ybase, xbase, own(tree.path_delays, np.int64),
-                   row, srow, sv_in, sv_out, cm, ef, errors, rec_row, states, outputs, tq, tm, lanes)  # fmt: skip
+    kern.run_lanes(*RUN_ARGS.bind(values))
     m = cm.max(axis=0)
-    out = {"errors_final": ef, "max_error_raw": m, "errors": errors, "states": states,
-           "outputs": outputs, "ring_bytes": int(hist.nbytes), "lane_fill": sch["fill"],
-           "setup_seconds": setup_seconds, "tail_max": tm}  # fmt: skip
+    out = {
+        "errors_final": ef,
+        "max_error_raw": m,
+        "errors": errors,
+        "states": states,
+        "outputs": outputs,
+        "ring_bytes": int(hist.nbytes),
+        "lane_fill": sch["fill"],
+        "setup_seconds": setup_seconds,
+        "tail_max": tm,
+    }
     if keep:
         out.update(parents=parents, history=sv_out.reshape(parents.size, D, q))
     return out

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import compiled_schedule as _cs  # its numba helpers exist only with numba
+from . import compiled_schedule as cs  # its numba helpers exist only with numba
 from .compiled_common import numba
 
 __all__ = ["LANES", "lane_schedule"]
@@ -112,9 +112,9 @@ def _phases(tree, parent: np.ndarray, threads: int) -> tuple[list[np.ndarray], n
     :func:`.compiled_schedule.subtree_schedule` is needed, not its rings.
     """
     N = tree.n_agents
-    top, sub, sizes, assign, _, kid_start, kids = _cs.subtree_split(parent, np.asarray(tree.depths), threads, 1)
+    top, sub, sizes, assign, _, kid_start, kids = cs.subtree_split(parent, np.asarray(tree.depths), threads, 1)
     order, base = np.concatenate([top, sub]).astype(np.int64), top.size
-    chunk_lo, chunk_hi = _cs._chunk_bounds(base, sizes, assign)
+    chunk_lo, chunk_hi = cs.chunk_bounds(base, sizes, assign)
     phases = [order[:base]] + [order[lo:hi] for lo, hi in zip(chunk_lo, chunk_hi) if hi > lo and N > base]
     if sum(ph.size for ph in phases) != N:  # the split left agents out: one serial phase after the top
         phases = [order[:base], order[base:]]
@@ -138,7 +138,7 @@ def lane_schedule(tree, gid, threads: int, lanes: int = LANES, keep=None) -> dic
     if threads > 1:
         phases, kid_start, kids = _phases(tree, parent, threads)
     else:
-        kid_start, kids = _cs._children(parent)
+        kid_start, kids = cs.children(parent)
         phases = [np.arange(N, dtype=np.int64)]
     row = np.full(N, -1, np.int64)
     rem = np.zeros(N, np.int64)

@@ -30,15 +30,17 @@ def pipeline_split(gid, groups) -> int:
     return int(np.clip(np.searchsorted(c, c[-1] / 2), 1, gid.size - 1))
 
 
-def run_pipelined(run_range, split: int, N: int, T: int, B: int, args, outs, progress=None, slack: int = 1,
-                  k0: int = 0) -> np.ndarray:  # fmt: skip
+def run_pipelined(
+    run_range, split: int, N: int, T: int, B: int, progress=None, slack: int = 1, k0: int = 0
+) -> np.ndarray:
     """Agents [0, split) and [split, N) on two threads, in time blocks of B steps from k0, the first ahead.
 
     The second half runs block b once the first has finished it (its parents' outputs up to the
     block's end are then written); the first starts block b only once the second has finished
     block b − slack − 1, so with rings of D + (slack + 1)·B slots nothing the second half still
-    reads is overwritten. A few blocks of slack keep both threads busy when the machine is
-    shared and one of them is briefly descheduled. The kernels release the GIL, so the two
+    reads is overwritten. ``run_range(a0, a1, t0, t1, cm)`` runs agents [a0, a1) over the steps
+    [t0, t1), their per-step largest error into ``cm[0]``. A few blocks of slack keep both threads
+    busy when the machine is shared and one of them is briefly descheduled. The kernels release the GIL, so the two
     threads run at once. Returns the per-step maximum error (−1 where no agent has one).
     """
     nb = -(-(T + 1 - k0) // B)
@@ -61,7 +63,7 @@ def run_pipelined(run_range, split: int, N: int, T: int, B: int, args, outs, pro
                         return
                 t0, t1 = k0 + b * B, min(T + 1, k0 + (b + 1) * B)
                 buf.fill(-1.0)
-                run_range(lo, hi, 0, t0, t1, *args, buf, *outs)
+                run_range(lo, hi, t0, t1, buf)
                 maxes[w, t0:t1] = buf[0, : t1 - t0]
                 with cond:
                     done[w] = b

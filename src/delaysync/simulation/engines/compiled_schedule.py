@@ -12,10 +12,22 @@ import heapq
 
 import numpy as np
 
+from ...errors import DelaysyncError
 from .base import Schedule
 from .compiled_common import numba  # None without numba (or with DELAYSYNC_DISABLE_NUMBA)
+from .compiled_memory import choose_block, ring_bytes
 
-__all__ = ["schedule", "subtree_schedule", "even_chunks", "PARALLEL_LEVEL_WIDTH", "MAX_TOP", "PARALLEL_MIN_WORK"]
+__all__ = [
+    "schedule",
+    "subtree_schedule",
+    "pick_schedule",
+    "even_chunks",
+    "children",
+    "chunk_bounds",
+    "PARALLEL_LEVEL_WIDTH",
+    "MAX_TOP",
+    "PARALLEL_MIN_WORK",
+]
 
 #: a level at least this wide is split over threads; narrower runs of levels go through one thread
 PARALLEL_LEVEL_WIDTH = 512
@@ -28,7 +40,7 @@ PARALLEL_MIN_WORK = 20_000
 if numba is not None:
 
     @numba.njit(cache=True, nogil=True)
-    def _children(parent):
+    def children(parent):
         """Children of every agent in index order, as CSR: kids[start[u]:start[u + 1]]."""
         N = parent.size
         start = np.zeros(N + 1, np.int64)
@@ -47,7 +59,7 @@ if numba is not None:
     def _bfs(parent):
         """Breadth-first order (levels in turn, siblings together, in their parents' order) and depths."""
         N = parent.size
-        start, kids = _children(parent)
+        start, kids = children(parent)
         order = np.empty(N, np.int64)
         depth = np.zeros(N, np.int64)
         order[0] = 0
@@ -179,7 +191,7 @@ def subtree_schedule(tree, threads: int, chunks_per_thread: int = 1) -> Schedule
     pos = np.empty(N, np.int64)
     pos[order] = np.arange(N)
     base = top.size
-    chunk_lo, chunk_hi = _chunk_bounds(base, sizes, assign)
+    chunk_lo, chunk_hi = chunk_bounds(base, sizes, assign)
     nkids = kid_start[1:] - kid_start[:-1]
     hrow = np.full(N, -1, np.int64)
     top_par = nkids[top] > 0 if top.size else np.zeros(0, bool)
@@ -235,7 +247,7 @@ def subtree_split(parent: np.ndarray, depth: np.ndarray, threads: int, chunks_pe
     size = _subtree_sizes(parent)
     nchunk = max(1, chunks_per_thread * threads)
     target = max(N // (4 * nchunk), 1)
-    kid_start, kids_order = _children(parent)
+    kid_start, kids_order = children(parent)
     heap = [(-int(size[0]), 0)]
     top = []
     while heap and -heap[0][0] > target and len(top) < MAX_TOP:
@@ -263,10 +275,21 @@ def subtree_split(parent: np.ndarray, depth: np.ndarray, threads: int, chunks_pe
     return top, sub, sizes, assign, roots, kid_start, kids_order
 
 
-def _chunk_bounds(base: int, sizes: np.ndarray, assign: np.ndarray):
+def chunk_bounds(base: int, sizes: np.ndarray, assign: np.ndarray):
     """Position ranges [lo, hi) of the chunks that got subtrees (``assign`` sorted), after the top."""
     csum = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
     used = np.unique(assign)
     chunk_lo = np.asarray([base + csum[np.searchsorted(assign, c, "left")] for c in used], np.int64)
     chunk_hi = np.asarray([base + csum[np.searchsorted(assign, c, "right")] for c in used], np.int64)
     return chunk_lo, chunk_hi
+
+
+def pick_schedule(tree, threads: int, T: int, D: int, q: int, budget: int, layout: str) -> Schedule:
+    """Depth-first subtrees with rings reused by depth (they stay in cache) when the whole horizon fits
+    for every ring; else breadth-first levels in time blocks, one ring per parent."""
+    if layout not in ("auto", "subtrees", "levels"):
+        raise DelaysyncError(f"compiled engine: layout must be 'auto', 'subtrees' or 'levels'; got {layout!r}")
+    sub = subtree_schedule(tree, threads) if layout != "levels" else None
+    if sub is not None and (layout == "subtrees" or ring_bytes(max(sub.nrows, 1), q, D + T + 1) <= budget):
+        return sub
+    return schedule(tree, threads, block_of=lambda rows: choose_block(T, D, rows, q, budget))

@@ -1,38 +1,22 @@
 """Time-major numpy engine: all agents advance one step at a time.
 
 Agents are laid out group by group (a group = one model and its controller) so each group
-is a contiguous block; per step and group the update is two matrix products on the stacked
-state W = [x, x_c] plus one gather per delayed channel from the ring buffers.
+is a contiguous block; per step and group the update (:mod:`.step`'s array form) is three matrix
+products on the stacked state W = [x, x_c] plus one gather per delayed channel from the ring buffers.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ...closedloop import local_loop
 from ...errors import DelaysyncError
 from .base import EngineInput, EngineOutput, EngineState, MemorySpec
+from .numpy_common import Recorder, group_layout, initial_W
+from .step import error_norms, group_matrices, protocol_step
 
 __all__ = ["NAME", "run", "estimate_memory"]
 
 NAME = "numpy"
-
-
-def _layout(tree, groups):
-    perm = np.concatenate([g.index for g in groups]).astype(np.int64)
-    N = perm.size
-    pos = np.empty(N, np.int64)
-    pos[perm] = np.arange(N)
-    parent = tree.parent[perm]
-    par_node = np.where(parent >= 0, pos[np.maximum(parent, 0)] + 1, 0)  # node 0 = exosystem
-    bounds = np.concatenate([[0], np.cumsum([g.index.size for g in groups])])
-    return perm, pos, par_node, bounds
-
-
-def _group_matrices(g):
-    M, N, O = local_loop(g.agent, g.controller)  # W⁺ = M W + N (ζ̄, ζ̂), (y, ξ) = O W
-    p = g.agent.p
-    return tuple(np.ascontiguousarray(m) for m in (M, N[:, :p], N[:, p:], O))
 
 
 def _delay_tables(kap, par_node, L, Nn):
@@ -74,92 +58,10 @@ def estimate_memory(s: MemorySpec) -> int:
     return int(8 * (buffers + s.N * per_agent + network + rec + ref))
 
 
-def _error_norms(k: int, sig, refT, pd, pd_max: int, diff, sq, max_error) -> np.ndarray:
-    """‖e_i(k)‖ = ‖signal_i(k) − ref(k − κ_ir)‖ per agent (NaN for k < κ_ir); sets max_error[k]."""
-    j = k - pd
-    if k >= pd_max:
-        np.take(refT, j, axis=1, out=diff)
-        np.subtract(sig, diff, out=diff)
-        np.einsum("ij,ij->j", diff, diff, out=sq)
-        nrm = np.sqrt(sq)
-        max_error[k] = nrm.max()
-        return nrm
-    valid = j >= 0
-    np.take(refT, np.maximum(j, 0), axis=1, out=diff)
-    np.subtract(sig, diff, out=diff)
-    nrm = np.sqrt(np.einsum("ij,ij->j", diff, diff))
-    nrm[~valid] = np.nan
-    if valid.any():
-        max_error[k] = nrm[valid].max()
-    return nrm
-
-
-class _Recorder:
-    """Trajectories of the recorded agents and, if asked, every agent's error norm."""
-
-    def __init__(self, inp: EngineInput, pos, bounds, p: int):
-        steps, N, rec_idx = inp.steps, inp.tree.n_agents, inp.rec_idx
-        self.groups, self.pos, self.bounds = inp.groups, pos, bounds
-        self.n_rec = rec_idx.size
-        self.rec_pos = pos[rec_idx] if self.n_rec else rec_idx
-        n_max = max(g.agent.n for g in inp.groups)
-        self.states = np.full((steps + 1, self.n_rec, n_max), np.nan) if self.n_rec else None
-        self.outputs = np.empty((steps + 1, self.n_rec, p)) if self.n_rec else None
-        self.rec_group = np.searchsorted(bounds, self.rec_pos, side="right") - 1 if self.n_rec else None
-        self.errors = np.empty((steps + 1, N)) if inp.record_errors else None
-        self.tail_from = inp.tail_from
-        self.tail = None if inp.tail_from is None else np.full(N, np.nan)  # layout order; NaN: no error yet
-
-    def extra(self) -> dict:
-        """``tail_max`` in the tree's internal order, when asked for (:attr:`EngineInput.tail_from`)."""
-        return {} if self.tail is None else {"tail_max": self.tail[self.pos]}
-
-    def record(self, k: int, nrm, y, W) -> None:
-        if self.tail is not None and k >= self.tail_from:
-            np.fmax(self.tail, nrm, out=self.tail)  # fmax: an agent without an error yet (NaN) keeps its max
-        if self.errors is not None:
-            self.errors[k] = nrm[self.pos]
-        if self.n_rec:
-            self.outputs[k] = y[:, self.rec_pos].T
-            for r, (sp, gi) in enumerate(zip(self.rec_pos, self.rec_group)):
-                n_g = self.groups[gi].agent.n
-                self.states[k, r, :n_g] = W[gi][:n_g, sp - self.bounds[gi]]
-
-
-def _advance(W, Wn, mats, tmp, bounds, zbar, zhat) -> None:
-    """W⁺ = M W + N_1 ζ̄ + N_2 ζ̂, group by group, into Wn."""
-    for gi, (w, wn, m, t) in enumerate(zip(W, Wn, mats, tmp)):
-        s, e = bounds[gi], bounds[gi + 1]
-        np.matmul(m[0], w, out=wn)
-        np.matmul(m[1], zbar[:, s:e], out=t)
-        wn += t
-        np.matmul(m[2], zhat[:, s:e], out=t)
-        wn += t
-
-
-def _protocol_step(W, Wn, mats, tmp, bounds, c, y, ypar, xi, xipar, zbar, zhat) -> None:
-    """ζ̄ = c (y − y_par) and ζ̂ = c (ξ − ξ_par), the paper's ζ̄ and ζ̂ on a tree (c_i = 1 − d̄_ii of eq. (9),
-    y_par, ξ_par what each agent received), then :func:`_advance` into Wn; the one step both numpy loops share."""
-    np.subtract(y, ypar, out=zbar)
-    zbar *= c
-    np.subtract(xi, xipar, out=zhat)
-    zhat *= c
-    _advance(W, Wn, mats, tmp, bounds, zbar, zhat)
-
-
-def _initial_W(groups, X0) -> list[np.ndarray]:
-    W = []
-    for g, x0 in zip(groups, X0):
-        w = np.zeros((g.agent.n + g.controller.nc, g.index.size))
-        w[: g.agent.n] = x0.T
-        W.append(w)
-    return W
-
-
 def _start_W(inp: EngineInput) -> list[np.ndarray]:
     """Per group the stacked states (dim, group size): from X0, or from the state a run continues."""
     if inp.state is None:
-        return _initial_W(inp.groups, inp.X0)
+        return initial_W(inp.groups, inp.X0)
     return [np.ascontiguousarray(inp.state.W[g.index, : g.agent.n + g.controller.nc].T) for g in inp.groups]
 
 
@@ -227,7 +129,7 @@ def run(inp: EngineInput) -> EngineOutput:
     """
     tree, groups, steps = inp.tree, inp.groups, inp.steps
     N = tree.n_agents
-    perm, pos, par_node, bounds = _layout(tree, groups)
+    perm, pos, par_node, bounds = group_layout(tree, groups)
     p = groups[0].agent.p
     nxi = groups[0].controller.n_shared
     c = tree.coefficients[perm][None, :]
@@ -238,7 +140,7 @@ def run(inp: EngineInput) -> EngineOutput:
     Ly, Lx, Nn = int(kap_ring.max()) + 1, int(kaph_ring.max()) + 1, N + 1
     tab_y = _delay_tables(kap_ring, par_node, Ly, Nn)
     tab_x = _delay_tables(kaph_ring, par_node, Lx, Nn)
-    mats = [_group_matrices(g) for g in groups]
+    mats = [group_matrices(g) for g in groups]
     D = max(Ly, Lx) - 1
     k0 = _start_step(inp, D)
     W = _start_W(inp)
@@ -251,7 +153,7 @@ def run(inp: EngineInput) -> EngineOutput:
     zhat, xipar = np.empty((nxi, N)), np.empty((nxi, N))
     refT = np.ascontiguousarray(inp.reference.T)
     yrT = np.ascontiguousarray(inp.yr.T)
-    rec = _Recorder(inp, pos, bounds, p)
+    rec = Recorder(inp, pos, bounds, p)
     max_error = np.full(steps + 1, np.nan)
     if k0:
         max_error[:k0] = inp.state.max_error[:k0]
@@ -272,7 +174,7 @@ def run(inp: EngineInput) -> EngineOutput:
         Yb[:, sy] = yrT[:, k]
         Xb[:, sx + 1 : sx + Nn] = xi
         Xb[:, sx] = 0.0
-        nrm = _error_norms(k, y if inp.hetero else W[0][:n0], refT, pd, pd_max, diff, sq, max_error)
+        nrm = error_norms(k, y if inp.hetero else W[0][:n0], refT, pd, pd_max, diff, sq, max_error)
         rec.record(k, nrm, y, W)
         if k == steps:
             errors_final = nrm[pos].copy()
@@ -280,7 +182,7 @@ def run(inp: EngineInput) -> EngineOutput:
         np.take(Yb, tab_y[k % Ly], axis=1, out=ypar)
         _root_input(ypar[:, root], yrT, k - kr, inp.history)
         np.take(Xb, tab_x[k % Lx], axis=1, out=xipar)
-        _protocol_step(W, Wn, mats, tmp, bounds, c, y, ypar, xi, xipar, zbar, zhat)
+        protocol_step(W, Wn, mats, tmp, bounds, c, y, ypar, xi, xipar, zbar, zhat)
         W, Wn = Wn, W
         if inp.progress is not None and k % tick == 0:
             inp.progress(k, steps)

@@ -1,7 +1,8 @@
 """The time-major numpy engine on non-ideal links (jitter, loss; :mod:`delaysync.simulation.links`).
 
-The same loop as :mod:`.numpy_engine` (whose helpers it uses), except for what a receiver reads:
-per link and channel a *held sample* (its send step and value) replaces the gather at k − κ.
+The same loop as :mod:`.numpy_engine` (the step of :mod:`.step`, the helpers of :mod:`.numpy_common`),
+except for what a receiver reads: per link and channel a *held sample* (its send step and value)
+replaces the gather at k − κ.
 At step k the candidates are the samples s = k − κ − d, d = lo .. hi (older ones arrived earlier
 and were accepted or superseded then); the newest one that has arrived (δ(s) ≤ d) and was not
 lost replaces the held one if it is newer. The rings hold κ + hi + 1 samples. Draws come from
@@ -19,7 +20,8 @@ import numpy as np
 
 from ..links import Links, best_lag_errors, draws_array, effective_jitter, link_keys
 from .base import EngineInput, EngineOutput
-from .numpy_engine import _error_norms, _group_matrices, _initial_W, _layout, _protocol_step, _Recorder
+from .numpy_common import Recorder, group_layout, initial_W
+from .step import error_norms, group_matrices, protocol_step
 
 __all__ = ["NAME", "run"]
 
@@ -117,7 +119,7 @@ def run(inp: EngineInput) -> EngineOutput:
     """Run the closed loop on the links ``inp.links``; as :func:`.numpy_engine.run` plus ``best_lag_error``."""
     tree, groups, steps, links = inp.tree, inp.groups, inp.steps, inp.links
     N = tree.n_agents
-    perm, pos, par_node, bounds = _layout(tree, groups)
+    perm, pos, par_node, bounds = group_layout(tree, groups)
     p, nxi = groups[0].agent.p, groups[0].controller.n_shared
     c = tree.coefficients[perm][None, :]
     pd = tree.path_delays[perm]
@@ -129,14 +131,14 @@ def run(inp: EngineInput) -> EngineOutput:
     hi = effective_jitter(links, steps)  # a ring needs no slot for a sample sent before step 0
     chy = _Channel(tree.delay[perm], keys[:, 0], hi, p, N + 1, pair)
     chx = _Channel(tree.protocol_delay[perm], keys[:, 1], hi, nxi, N + 1, pair)
-    mats = [_group_matrices(g) for g in groups]
-    W = _initial_W(groups, inp.X0)
+    mats = [group_matrices(g) for g in groups]
+    W = initial_W(groups, inp.X0)
     Wn, tmp = [np.empty_like(w) for w in W], [np.empty_like(w) for w in W]
     yxi = np.empty((p + nxi, N))
     zbar, zhat = np.empty((p, N)), np.empty((nxi, N))
     refT = np.ascontiguousarray(inp.reference.T)
     yrT = np.ascontiguousarray(inp.yr.T)
-    rec = _Recorder(inp, pos, bounds, p)
+    rec = Recorder(inp, pos, bounds, p)
     max_error = np.full(steps + 1, np.nan)
     n0 = groups[0].agent.n
     tick = max(1, steps // 100)
@@ -151,14 +153,14 @@ def run(inp: EngineInput) -> EngineOutput:
             chy.hold_initial(par_node)
             chx.hold_initial(par_node)
         sig = y if inp.hetero else W[0][:n0]
-        nrm = _error_norms(k, sig, refT, pd, pd_max, diff, sq, max_error)
+        nrm = error_norms(k, sig, refT, pd, pd_max, diff, sq, max_error)
         rec.record(k, nrm, y, W)
         if k == steps:
             errors_final = nrm[pos].copy()
             sig_T = np.ascontiguousarray(sig[:, pos].T)
             break
         ypar, xipar = chy.receive(k, links, par_node), chx.receive(k, links, par_node)
-        _protocol_step(W, Wn, mats, tmp, bounds, c, y, ypar, xi, xipar, zbar, zhat)
+        protocol_step(W, Wn, mats, tmp, bounds, c, y, ypar, xi, xipar, zbar, zhat)
         W, Wn = Wn, W
         if inp.progress is not None and k % tick == 0:
             inp.progress(k, steps)

@@ -36,7 +36,7 @@ import numpy as np
 
 from ...errors import DelaysyncError
 from .base import EngineInput, EngineOutput
-from .compiled_common import max_link_delay, numba, own
+from .compiled_common import check_groups, max_link_delay, numba, own
 from .subtree_memory import PIECE_AGENTS, PIECE_BYTES_PER_AGENT, estimate_memory  # noqa: F401 - interface
 
 __all__ = ["NAME", "run", "prepare", "estimate_memory", "preorder", "PIECE_AGENTS", "PIECE_BYTES_PER_AGENT"]
@@ -168,27 +168,41 @@ class Setting:
 
 def make_setting(inp: EngineInput, threads: int, piece: int, n_rec: int | None = None) -> Setting:
     """The :class:`Setting` of ``inp`` (loads the lane kernels)."""
-    from . import compiled, compiled_lanes
+    from . import compiled_lanes
     from .compiled_lanes_schedule import LANES
 
     tree, groups = inp.tree, inp.groups
     T = int(inp.steps)
     ref = own(inp.reference, np.float64)
     nsig = ref.shape[1]
-    p, q = compiled._check_groups(inp, nsig)
+    p, q = check_groups(inp, nsig)
     kern = compiled_lanes.get_kernel(groups, inp.hetero, nsig, LANES)
     D = max_link_delay(tree)
     init_hist = inp.history == "initial"
     kap0, kaph0 = min(int(tree.delay[0]), T + 1), min(int(tree.protocol_delay[0]), T + 1)
     D0 = max(kap0, kaph0)
-    exo = compiled_lanes._exo_region(own(inp.yr, np.float64), D0, T, 0, q, init_hist)
+    exo = compiled_lanes.exo_region(own(inp.yr, np.float64), D0, T, 0, q, init_hist)
     n_rec = int(inp.rec_idx.size) if n_rec is None else n_rec
     n_max = max(g.agent.n for g in groups)
     states = np.full((T + 1, n_rec, n_max), np.nan) if n_rec else np.zeros((0, 0, 0))
     outputs = np.empty((T + 1, n_rec, p)) if n_rec else np.zeros((0, 0, 0))
     nwmax = max(g.agent.n + g.controller.nc for g in groups)
-    return Setting(T, D, q, nwmax, kern, ref, exo, (D0, kap0, kaph0), init_hist, bool(inp.record_errors), states,
-                   outputs, threads, piece)  # fmt: skip
+    return Setting(
+        T,
+        D,
+        q,
+        nwmax,
+        kern,
+        ref,
+        exo,
+        (D0, kap0, kaph0),
+        init_hist,
+        bool(inp.record_errors),
+        states,
+        outputs,
+        threads,
+        piece,
+    )
 
 
 def run_forest(f: Forest, st: Setting, progress=None):
@@ -313,7 +327,7 @@ def run_forest(f: Forest, st: Setting, progress=None):
             T + 1,
             np.full(ef.size, -1.0),
             LANES,
-        )  # fmt: skip  (tail maxima: none)
+        )  # (tail maxima: none)
         ef_all[agents] = ef[1:]
         np.maximum(m_all, cm.max(axis=0), out=m_all)
         if errors_all is not None:
@@ -360,8 +374,19 @@ def whole_tree(inp: EngineInput) -> Forest:
             raise DelaysyncError("subtree engine: recorded agents must be distinct")
         by = np.argsort(inp.rec_idx, kind="stable")
         rec = (np.asarray(inp.rec_idx, np.int64)[by], by.astype(np.int64))
-    return Forest(np.ascontiguousarray(tree.parent), tree.delay, tree.protocol_delay, tree.weight,
-                  tree.path_delays, gid_all, init, ext, [], None, rec)  # fmt: skip
+    return Forest(
+        np.ascontiguousarray(tree.parent),
+        tree.delay,
+        tree.protocol_delay,
+        tree.weight,
+        tree.path_delays,
+        gid_all,
+        init,
+        ext,
+        [],
+        None,
+        rec,
+    )
 
 
 class _ExtRoot:
@@ -375,8 +400,9 @@ class _ExtRoot:
         return np.where(idx == 0, -2, -1).astype(np.int64)
 
 
-def run(inp: EngineInput, *, piece: int | None = None, threads: int | None = None, history_budget=None,
-        layout: str = "auto") -> EngineOutput:  # fmt: skip
+def run(
+    inp: EngineInput, *, piece: int | None = None, threads: int | None = None, history_budget=None, layout: str = "auto"
+) -> EngineOutput:
     """Run ``inp`` piece by piece (see the module notes); same results as the compiled engine, bit for bit.
 
     ``piece``: agents per piece (default :data:`PIECE_AGENTS`). ``extra`` of the result: ``pieces``,
@@ -398,8 +424,19 @@ def run(inp: EngineInput, *, piece: int | None = None, threads: int | None = Non
     if inp.progress is not None:
         inp.progress(st.T, st.T)
     n_rec = int(inp.rec_idx.size)
-    return EngineOutput(ef, np.where(m >= 0.0, m, np.nan), NAME, errors=errors,
-                        states=st.states if n_rec else None, outputs=st.outputs if n_rec else None,
-                        setup_seconds=setup_seconds,
-                        extra={"pieces": -(-inp.tree.n_agents // piece), "piece_agents": piece,
-                               "max_inflow_rows": most, "threads": threads, "schedule": "subtree"})  # fmt: skip
+    return EngineOutput(
+        ef,
+        np.where(m >= 0.0, m, np.nan),
+        NAME,
+        errors=errors,
+        states=st.states if n_rec else None,
+        outputs=st.outputs if n_rec else None,
+        setup_seconds=setup_seconds,
+        extra={
+            "pieces": -(-inp.tree.n_agents // piece),
+            "piece_agents": piece,
+            "max_inflow_rows": most,
+            "threads": threads,
+            "schedule": "subtree",
+        },
+    )
