@@ -101,14 +101,13 @@ def _sim(sc, protocol, T: int, record: bool = True, **kw):
     return ds.simulate(sc.tree, protocol, sc.exosystem, T, agents=sc.agents_arg(), seed=3, **rec, **kw)
 
 
-def _input(sc, protocol, T: int, links=None, tail_from=None, tree=None) -> EngineInput:
+def _input(sc, protocol, T: int, links=None, tail_from=None, tree=None, **kw) -> EngineInput:
     """The EngineInput simulate() would build (identical agents only), to call an engine with its options."""
     tree = sc.tree if tree is None else tree
     groups = ds.make_groups(tree, protocol)
     X0 = initial_states(tree, groups, None, 3, 1.0)
     xr = sc.exosystem.trajectory(0, T + 1)
     lk = None if links is None else Links.from_table(links)
-    kw = {}
     if lk is not None and lk.align:
         kw["nominal_tree"], tree = tree, aligned_tree(tree)
         groups = ds.make_groups(tree, protocol)
@@ -121,8 +120,8 @@ def _input(sc, protocol, T: int, links=None, tail_from=None, tree=None) -> Engin
         T,
         False,
         "zero",
-        record_errors=True,
-        rec_idx=np.arange(min(4, tree.n_agents)),
+        record_errors="state" not in kw,
+        rec_idx=np.arange(min(4, tree.n_agents)) if "state" not in kw else np.zeros(0, np.int64),
         links=lk,
         tail_from=tail_from,
         **kw,
@@ -181,18 +180,15 @@ def cases() -> dict:
                 f"big/links-{lname}/{layout}-{budget}",
                 compiled_links.run(inp, layout=layout, history_budget=budget),
             )
-    # the pipelined chain: a path of 300 agents (kernel auto: the lanes would stay empty), and continued
+    # the pipelined chain (levels on two threads): a path of 300 agents over 2600 steps (kernel auto: the
+    # lanes would stay empty; at least 4 blocks of B/2), kept and continued from step 1100
     chain = path_tree(300, delay=[1, 6], protocol_delay=[0, 5], root_delay=2, seed=2)
     _kernel("auto")
-    kw = dict(engine="compiled", keep_state=True, memory_limit=None, seed=3, record=None)
-    long = ds.simulate(chain, protocol, sc.exosystem, 700, **kw)
-    _result(out, "chain/pipelined", long)
-    a = ds.simulate(chain, protocol, sc.exosystem, 300, **kw)
-    _result(
-        out,
-        "chain/pipelined-resumed",
-        ds.simulate(chain, protocol, sc.exosystem, 700, resume_from=a.engine_state, **kw),
-    )
+    long = compiled.run(_input(sc, protocol, 2600, tree=chain, keep_state=True), threads=2)
+    _engine_output(out, "chain/pipelined", long)
+    a = compiled.run(_input(sc, protocol, 1100, tree=chain, keep_state=True), threads=2)
+    resumed = compiled.run(_input(sc, protocol, 2600, tree=chain, keep_state=True, state=a.state), threads=2)
+    _engine_output(out, "chain/pipelined-resumed", resumed)
     return out
 
 

@@ -1,9 +1,10 @@
 """Compiled agent-major engine (numba): a tree is a cascade, so agents advance one after another.
 
 Once a parent's outputs over a time block [t0, t0 + B) are known, each child runs that whole
-block with its state in registers, reading the parent's (y, ξ) history. The per-agent update is
-generated straight-line code with the models' non-zero matrix entries as constants, two agents
-interleaved to hide the latency of their sums (see :func:`kernel_source`). Two schedules:
+block with its state in registers, reading the parent's (y, ξ) history. The per-agent update
+(:mod:`.step`) is generated straight-line code with the models' non-zero matrix entries as
+constants, two agents interleaved to hide the latency of their sums (see :func:`kernel_source`).
+Two schedules:
 
 * **subtrees** (:func:`subtree_schedule`, the default whenever its rings fit): a small top of
   the tree runs first; below it, independent subtrees are dealt to balanced chunks that run in
@@ -55,6 +56,7 @@ from .compiled_common import (  # noqa: F401 - part of this engine's interface
     SEGMENT_ARGS,
     agent_arrays,
     check_groups,
+    emit_block_driver,
     fma,
     kernel_choice,
     max_link_delay,
@@ -129,10 +131,11 @@ def n_threads() -> int:
 
 
 # ------------------------------------------------------------------------------- kernels
-# The per-agent update is generated as straight-line code with each group's matrices as
-# constants (only the non-zero entries, exact float literals), so an agent's state lives in
-# registers; the module is written once per set of models to a cache folder and compiled by
-# numba with cache=True, so later runs load the machine code instead of compiling it.
+# The per-agent step (:mod:`.step`) is generated as straight-line code with each group's matrices
+# as constants (only the non-zero entries, exact float literals), so an agent's state lives in
+# registers; this module only says where its operands live (registers per lane, the rings). The
+# module is written once per set of models to a cache folder and compiled by numba with
+# cache=True, so later runs load the machine code instead of compiling it.
 
 #: the scalar kernels' argument tables (:mod:`.compiled_common`): one agent or pair, a range, a block
 ADV_ARGS = Args(("a", "int64")) + BLOCK_ARGS + AGENT_ARGS + Args(("crow", "int64")) + OUTPUT_ARGS
@@ -240,15 +243,7 @@ def kernel_source(groups, hetero: bool, nsig: int) -> str:
                 b(f"dispatch2(gid[a], {adv})", "a += 2")
             with b.block("else:"):
                 b(f"dispatch1(gid[a], {adv})", "a += 1")
-    rest = RANGE_ARGS.without("a0", "a1", "crow").call()
-    with b.kernel("run_block", RUN_ARGS, parallel=True):
-        with b.block("for s in range(seg_lo.size):"):
-            with b.block("if seg_par[s]:"):
-                b("c0 = chunk_ptr[s]")
-                with b.block("for c in prange(chunk_ptr[s + 1] - c0):"):
-                    b(f"run_range(chunk_lo[c0 + c], chunk_hi[c0 + c], c, {rest})")
-            with b.block("else:"):
-                b(f"run_range(seg_lo[s], seg_hi[s], 0, {rest})")
+    emit_block_driver(b, RUN_ARGS, RANGE_ARGS)
     return b.text()
 
 

@@ -1,4 +1,6 @@
-"""What every compiled kernel family shares: numba (or why not), the explicit fused multiply-add, code pieces.
+"""What every compiled kernel family shares: numba (or why not), the explicit fused multiply-add, the
+argument tables of the scalar layout (:mod:`.compiled`, :mod:`.compiled_links`) with the arrays that
+fill them by name, and the block driver they both generate.
 
 numba is a core dependency; where it cannot be imported (or ``DELAYSYNC_DISABLE_NUMBA=1``) a
 one-line notice goes to stderr once per process and ``engine="auto"`` runs the time-major numpy
@@ -34,6 +36,7 @@ __all__ = [
     "SEGMENT_ARGS",
     "agent_arrays",
     "check_groups",
+    "emit_block_driver",
     "fma",
     "kernel_choice",
     "max_link_delay",
@@ -147,6 +150,20 @@ SEGMENT_ARGS = Args(
 )
 #: which agents may run as a pair, and every agent's group
 PAIR_ARGS = Args(("pair_ok", "b1"), ("gid", "i1"))
+
+
+def emit_block_driver(b, args: Args, range_args: Args) -> None:
+    """``run_block(args)``: the schedule's segments in order, each through ``run_range`` (its
+    ``range_args`` but the agent range and chunk row), a parallel segment's chunks over threads."""
+    rest = range_args.without("a0", "a1", "crow").call()
+    with b.kernel("run_block", args, parallel=True):
+        with b.block("for s in range(seg_lo.size):"):
+            with b.block("if seg_par[s]:"):
+                b("c0 = chunk_ptr[s]")
+                with b.block("for c in prange(chunk_ptr[s + 1] - c0):"):
+                    b(f"run_range(chunk_lo[c0 + c], chunk_hi[c0 + c], c, {rest})")
+            with b.block("else:"):
+                b(f"run_range(seg_lo[s], seg_hi[s], 0, {rest})")
 
 
 def agent_arrays(tree, sc) -> dict:

@@ -8,8 +8,9 @@ another, runs the whole horizon together. Every per-step quantity of the batch i
 the lanes that LLVM turns into packed (vfmadd…pd ymm) instructions; only the ring reads and
 writes (one parent and one own ring per lane) are per lane.
 
-Each lane computes exactly the expressions of the scalar kernel in the same order — the same
-left-to-right sums of the same non-zero constants, each fused multiply-add explicit
+Each lane computes exactly the expressions of the scalar kernel in the same order — the step of
+:mod:`.step`, its operands here the scratch rows: the same left-to-right sums of the same non-zero
+constants, each fused multiply-add explicit
 (:mod:`.compiled_common`) — so the two kernels agree bit for bit.
 
 A ring holds an agent's (y, ξ) over the run, D slots of history first (slot r + D is step
@@ -25,7 +26,7 @@ import time
 
 import numpy as np
 
-from .compiled_common import FASTMATH, FMA_IMPORT, max_link_delay, model_hash, numba, own, recordings
+from .compiled_common import FASTMATH, FMA_IMPORT, OUTPUT_ARGS, max_link_delay, model_hash, numba, own, recordings
 from .compiled_lanes_schedule import LANES, lane_schedule
 from .compiled_memory import DEFAULT_HISTORY_BUDGET
 from .kernel_cache import load_module
@@ -59,16 +60,8 @@ ADV_ARGS = Args(
     ("sv_out", "f1"),
     ("crow", "int64"),
     ("cm", "f2"),
-    ("ef", "f1"),
-    ("errors", "f2"),
-    ("rec_row", "i1"),
-    ("states", "f3"),
-    ("outputs", "f3"),
-    ("tq", "int64"),
-    ("tm", "f1"),
-    ("S", "f1"),
-    ("I", "i1"),
 )
+ADV_ARGS += OUTPUT_ARGS + Args(("S", "f1"), ("I", "i1"))  # the scratch rows of doubles and integers
 #: the driver's: the top batches, the chunks' batch ranges and every batch's group, then the batches'
 RUN_ARGS = (
     Args(("top_b0", "int64"), ("top_b1", "int64"), ("cb_lo", "i1"), ("cb_hi", "i1"), ("bat_g", "i1"))

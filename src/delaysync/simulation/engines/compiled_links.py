@@ -1,7 +1,10 @@
 """The compiled engine on non-ideal links (jitter, loss; :mod:`delaysync.simulation.links`).
 
-Same schedules, rings and error reductions as :mod:`.compiled` (whose helpers it uses), with a
-kernel of its own so the ideal kernel stays as it is. Per agent and channel the kernel keeps the
+Same schedules, rings and error reductions as :mod:`.compiled` (the argument tables and helpers
+of :mod:`.compiled_common`), the same step (:mod:`.step`: outputs, innovations, update, error,
+recordings), with kernels of their own so the ideal kernels stay as they are. Their error norm
+sums the squares unfused (``e += d * d``, where the ideal kernels fold each in by ``fma``): kept
+so that their results stay the bits they were. Per agent and channel the kernel keeps the
 *held sample* (its send step and value) in registers. At step k the sample s = k − κ − lo becomes
 a candidate (it cannot arrive earlier): one draw says whether it is lost and when it arrives, and
 it is filed under its arrival step (mod a power of two ≥ hi − lo + 1, the newest kept); then the
@@ -48,6 +51,7 @@ from .compiled_common import (
     SEGMENT_ARGS,
     agent_arrays,
     check_groups,
+    emit_block_driver,
     own,
     recordings,
     segment_arrays,
@@ -431,15 +435,7 @@ def kernel_source(groups, hetero: bool, nsig: int, width: int = 1, pair: bool = 
                     b(f"dispatch_fast{lanes}(gid[a], {fast})", f"a += {lanes}")
             with b.block("else:"):
                 b(f"dispatch_fast1(gid[a], {fast})", "a += 1")
-    rest = RANGE_ARGS.without("a0", "a1", "crow").call()
-    with b.kernel("run_block", BLOCK_RUN_ARGS, parallel=True):
-        with b.block("for s in range(seg_lo.size):"):
-            with b.block("if seg_par[s]:"):
-                b("c0 = chunk_ptr[s]")
-                with b.block("for c in prange(chunk_ptr[s + 1] - c0):"):
-                    b(f"run_range(chunk_lo[c0 + c], chunk_hi[c0 + c], c, {rest})")
-            with b.block("else:"):
-                b(f"run_range(seg_lo[s], seg_hi[s], 0, {rest})")
+    emit_block_driver(b, BLOCK_RUN_ARGS, RANGE_ARGS)
     return b.text()
 
 

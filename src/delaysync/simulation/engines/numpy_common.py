@@ -8,7 +8,7 @@ import numpy as np
 
 from .base import EngineInput
 
-__all__ = ["Recorder", "group_layout", "initial_W"]
+__all__ = ["Recorder", "group_layout", "initial_W", "report_progress"]
 
 
 def group_layout(tree, groups):
@@ -64,3 +64,9 @@ def initial_W(groups, X0) -> list[np.ndarray]:
         w[: g.agent.n] = x0.T
         W.append(w)
     return W
+
+
+def report_progress(inp: EngineInput, k: int, tick: int) -> None:
+    """``inp.progress(k, T)`` every ``tick`` steps and at T (when the run asked for progress)."""
+    if inp.progress is not None and (k % tick == 0 or k == inp.steps):
+        inp.progress(k, inp.steps)

@@ -11,7 +11,7 @@ import numpy as np
 
 from ...errors import DelaysyncError
 from .base import EngineInput, EngineOutput, EngineState, MemorySpec
-from .numpy_common import Recorder, group_layout, initial_W
+from .numpy_common import Recorder, group_layout, initial_W, report_progress
 from .step import error_norms, group_matrices, protocol_step
 
 __all__ = ["NAME", "run", "estimate_memory"]
@@ -184,10 +184,8 @@ def run(inp: EngineInput) -> EngineOutput:
         np.take(Xb, tab_x[k % Lx], axis=1, out=xipar)
         protocol_step(W, Wn, mats, tmp, bounds, c, y, ypar, xi, xipar, zbar, zhat)
         W, Wn = Wn, W
-        if inp.progress is not None and k % tick == 0:
-            inp.progress(k, steps)
-    if inp.progress is not None:
-        inp.progress(steps, steps)
+        report_progress(inp, k, tick)
+    report_progress(inp, steps, tick)
     state = _final_state(inp, W, Yb, Xb, pos, D, Ly, Lx, Nn, max_error) if inp.keep_state else None
     out = EngineOutput(
         errors_final, max_error, NAME, errors=rec.errors, states=rec.states, outputs=rec.outputs, state=state

@@ -20,7 +20,7 @@ import numpy as np
 
 from ..links import Links, best_lag_errors, draws_array, effective_jitter, link_keys
 from .base import EngineInput, EngineOutput
-from .numpy_common import Recorder, group_layout, initial_W
+from .numpy_common import Recorder, group_layout, initial_W, report_progress
 from .step import error_norms, group_matrices, protocol_step
 
 __all__ = ["NAME", "run"]
@@ -162,10 +162,8 @@ def run(inp: EngineInput) -> EngineOutput:
         ypar, xipar = chy.receive(k, links, par_node), chx.receive(k, links, par_node)
         protocol_step(W, Wn, mats, tmp, bounds, c, y, ypar, xi, xipar, zbar, zhat)
         W, Wn = Wn, W
-        if inp.progress is not None and k % tick == 0:
-            inp.progress(k, steps)
-    if inp.progress is not None:
-        inp.progress(steps, steps)
+        report_progress(inp, k, tick)
+    report_progress(inp, steps, tick)
     best = best_lag_errors(sig_T, inp.reference, tree.path_delays, tree.depths, links.lo, links.hi)
     extra = {"best_lag_errors": best, **rec.extra()}
     return EngineOutput(

@@ -334,9 +334,8 @@ def emit_record(b: KernelBuilder, row: str, x: Sequence[str], y: Sequence[str]) 
 
 def group_matrices(g) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(M, N_1, N_2, O) of group g: W⁺ = M W + N_1 ζ̄ + N_2 ζ̂, (y, ξ) = O W (contiguous, for matmul)."""
-    M, N, O = local_loop(g.agent, g.controller)
-    p = g.agent.p
-    return tuple(np.ascontiguousarray(m) for m in (M, N[:, :p], N[:, p:], O))
+    st = Step.of(g)
+    return tuple(np.ascontiguousarray(m) for m in (st.M, st.N[:, : st.p], st.N[:, st.p :], st.O))
 
 
 def _advance(W, Wn, mats, tmp, bounds, zbar, zhat) -> None:
