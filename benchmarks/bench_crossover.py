@@ -25,7 +25,7 @@ from common import example1, tree_for  # noqa: E402
 from delaysync import simulate  # noqa: E402
 from delaysync.closedloop import make_groups  # noqa: E402
 from delaysync.simulation import engines  # noqa: E402
-from delaysync.simulation.engines import compiled as ec  # noqa: E402
+from delaysync.simulation.engines.compiled import engine as ec  # noqa: E402
 
 # numba itself is imported with the engine module by every simulate call, whichever engine runs:
 # the extra start-up of the compiled engine is loading its cached kernels and helpers
@@ -34,7 +34,7 @@ import time, sys
 sys.path.insert(0, {here!r})
 from common import example1, tree_for
 from delaysync import simulate
-from delaysync.simulation.engines import compiled as ec
+from delaysync.simulation.engines.compiled import engine as ec
 from delaysync.closedloop import make_groups
 agent, protocol, exo = example1()
 t = time.perf_counter()

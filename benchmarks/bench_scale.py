@@ -42,7 +42,7 @@ from common import (  # noqa: E402
 
 from delaysync import simulate  # noqa: E402
 from delaysync.closedloop import make_groups  # noqa: E402
-from delaysync.simulation.engines import compiled as ec  # noqa: E402
+from delaysync.simulation.engines.compiled import engine as ec  # noqa: E402
 
 GOAL_NAIVE, GOAL_CONTROL, GOAL_NS, GOAL_LANES_NS = 1000, 10_000, 8.0, 2.5
 HERE = os.path.dirname(os.path.abspath(__file__))

@@ -25,7 +25,7 @@ from common import example1, flops_and_bytes, tree_for  # noqa: E402
 from delaysync import simulate  # noqa: E402
 from delaysync.closedloop import make_groups  # noqa: E402
 from delaysync.io import load_scenario  # noqa: E402
-from delaysync.simulation.engines import compiled as ec  # noqa: E402
+from delaysync.simulation.engines.compiled import engine as ec  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 GOAL_NS, GOAL_HETERO, GOAL_DEEP = 2.5, 2.0, 1.7

@@ -21,7 +21,7 @@ import numpy as np  # noqa: E402
 from common import T_DEFAULT, example1, initial_states, naive_equations_loop, naive_loop, tree_for  # noqa: E402
 
 from delaysync import simulate  # noqa: E402
-from delaysync.simulation.engines import compiled as ec  # noqa: E402
+from delaysync.simulation.engines.compiled import engine as ec  # noqa: E402
 
 NAIVE_MAX_AGENTS = 1000
 

@@ -130,7 +130,9 @@ def _input(sc, protocol, T: int, links=None, tail_from=None, tree=None, **kw) ->
 
 def cases() -> dict:
     """Run every case; {name/field: array}."""
-    from delaysync.simulation.engines import compiled, compiled_links, subtree
+    from delaysync.simulation.engines import subtree
+    from delaysync.simulation.engines.compiled import engine as compiled
+    from delaysync.simulation.engines.compiled import links as compiled_links
 
     out: dict = {}
     T = 160

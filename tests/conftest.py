@@ -14,7 +14,7 @@ NO_NUMBA_ENV = "DELAYSYNC_DISABLE_NUMBA"
 
 
 def _numba_usable() -> bool:
-    from delaysync.simulation.engines import compiled_common
+    from delaysync.simulation.engines.compiled import common as compiled_common
 
     return compiled_common.numba is not None
 
@@ -38,7 +38,7 @@ def pytest_configure(config):
     """
     if os.environ.get(NO_NUMBA_ENV, "").strip() not in ("", "0"):
         return
-    from delaysync.simulation.engines import compiled_common
+    from delaysync.simulation.engines.compiled import common as compiled_common
 
     if not HAVE_NUMBA:
         raise pytest.UsageError(

@@ -368,7 +368,7 @@ def test_an_internal_invariant_is_an_internal_error_exit_3(monkeypatch, capsys):
     from types import SimpleNamespace
 
     from delaysync.errors import DelaysyncError, InternalError
-    from delaysync.simulation.engines import compiled
+    from delaysync.simulation.engines.compiled import engine as compiled
 
     assert issubclass(InternalError, RuntimeError) and not issubclass(InternalError, DelaysyncError)
     m = np.eye(1)

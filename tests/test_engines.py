@@ -59,7 +59,7 @@ def numba():
 
 @pytest.fixture(scope="module")
 def ec(numba):
-    from delaysync.simulation.engines import compiled
+    from delaysync.simulation.engines.compiled import engine as compiled
 
     return compiled
 
@@ -222,7 +222,7 @@ def test_progress_is_called_between_blocks(ec, ex1_protocol, exo1):
 # ------------------------------------------------------------------------- engine selection
 def test_engine_selection(ex1_protocol, exo1, monkeypatch):
     from delaysync.simulation import engines
-    from delaysync.simulation.engines import compiled as ec  # importable without numba
+    from delaysync.simulation.engines.compiled import engine as ec  # importable without numba
 
     tree = random_tree(30, delay=[1, 3], seed=1)
     assert simulate(tree, ex1_protocol, exo1, 20).engine == "numpy"  # small runs stay on numpy

@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from delaysync.errors import DelaysyncError
-from delaysync.simulation.engines import compiled, kernel_cache
+from delaysync.simulation.engines import kernel_cache
+from delaysync.simulation.engines.compiled import engine as compiled
 
 from conftest import HAVE_NUMBA
 

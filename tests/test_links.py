@@ -123,8 +123,8 @@ def test_a_wide_jitter_window_and_time_blocks(engine):
     table = {"jitter": [2, 13], "loss": 0.2, "seed": 4}
     _check_against_reference(sc, p, x0, T, table, engine)
     if engine == "compiled":
-        from delaysync.simulation.engines import compiled_links
         from delaysync.simulation.engines.base import EngineInput
+        from delaysync.simulation.engines.compiled import links as compiled_links
 
         a = ds.simulate(sc.tree, p, sc.exosystem, T, initial=x0, links=table, engine="numpy", record_errors=True)
         groups = ds.make_groups(sc.tree, p)

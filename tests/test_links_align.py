@@ -68,8 +68,8 @@ def test_align_and_joint_packets_match_the_independent_loop(engine, table, histo
 @pytest.mark.parametrize("table", [TABLES[0], {"jitter": [2, 13], "loss": 0.2, "seed": 4, "align": True}])
 def test_compiled_paired_kernel_in_time_blocks_matches_the_loop(table):
     """The per-step kernel (``ladv``) in short time blocks, register slots and (hi − lo + 1 = 12) the array."""
-    from delaysync.simulation.engines import compiled_links
     from delaysync.simulation.engines.base import EngineInput
+    from delaysync.simulation.engines.compiled import links as compiled_links
     from delaysync.simulation.links import aligned_tree
 
     sc, p, x0, T = _case3(100)

@@ -25,7 +25,7 @@ KEYS = ("errors_final", "max_error", "errors", "states", "outputs")
 @pytest.fixture(scope="module")
 def ec():
     need_numba()
-    from delaysync.simulation.engines import compiled
+    from delaysync.simulation.engines.compiled import engine as compiled
 
     return compiled
 
@@ -142,7 +142,7 @@ def test_lanes_single_thread_and_tiny_trees(ec, ex1, monkeypatch):
 def test_lane_schedule_is_valid(ec, threads):
     """Independent check: every agent once, parent in an earlier batch, one model per batch, and a
     ring row never held by two agents whose lifetimes (own batch to last child's) overlap."""
-    from delaysync.simulation.engines import compiled_lanes_schedule as es
+    from delaysync.simulation.engines.compiled import lanes_schedule as es
 
     tree = random_tree(5000, delay=[1, 3], seed=7)
     rng = np.random.default_rng(0)
@@ -188,7 +188,7 @@ sys.path.insert(0, {tests!r})
 from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K
 from delaysync import Agent, design, random_tree
 from delaysync.closedloop import make_groups
-from delaysync.simulation.engines import compiled_lanes
+from delaysync.simulation.engines.compiled import lanes as compiled_lanes
 groups = make_groups(random_tree(3), design(Agent(EX1_A, EX1_B, EX1_C), K=EX1_K, H=EX1_H))
 f = compiled_lanes.get_kernel(groups, False, 3).sadv_0
 asm = f.inspect_asm(f.signatures[0])

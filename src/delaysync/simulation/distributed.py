@@ -1,7 +1,7 @@
 """One run over a Dask cluster: the tree cut into subtrees, each a task (``simulate(..., scheduler=...)``).
 
 The cascade only flows from parents to children, so the tree is cut as the compiled engine cuts
-it for threads (:func:`~delaysync.simulation.engines.compiled_schedule.subtree_split`): a small
+it for threads (:func:`~delaysync.simulation.engines.compiled.schedule.subtree_split`): a small
 *top* around the root, and independent subtrees below it dealt to balanced *chunks*. Tasks:
 
 * **draws** — the initial states, one slice of the random stream each: the driver walks the
@@ -112,7 +112,7 @@ def connect(spec, what: str = "scheduler", timeout: float = 10.0) -> LocalRun:
 def _split(tree, W: int):
     """(task of every agent: 0 the top, 1.. the chunks; number of chunks).
 
-    As :func:`~.engines.compiled_schedule.subtree_split` but lean (the driver's memory is the
+    As :func:`~.engines.compiled.schedule.subtree_split` but lean (the driver's memory is the
     point): subtree sizes as int32, the largest subtree opened up (its children found by one scan
     of the parent array: the top holds a few dozen agents) until none exceeds N / (4 · chunks),
     then the subtrees dealt largest first onto the least loaded chunk, and one parent-first sweep
@@ -120,7 +120,7 @@ def _split(tree, W: int):
     """
     import heapq
 
-    from .engines.compiled_common import numba
+    from .engines.compiled.common import numba
 
     parent = np.ascontiguousarray(tree.parent)
     N = parent.size
@@ -266,8 +266,9 @@ def run(inp: EngineInput, conn: LocalRun, *, seed=0, initial=None, scale: float 
     ``inp.X0`` is not used: the initial states are drawn on the workers from ``seed`` (standard
     normal × ``scale``, explicit ``initial`` states by label), as :func:`~.run.initial_states` draws them.
     """
-    from .engines import compiled_common, compiled_lanes
-    from .engines.compiled_common import max_link_delay, own
+    from .engines.compiled import common as compiled_common
+    from .engines.compiled import lanes as compiled_lanes
+    from .engines.compiled.common import max_link_delay, own
 
     if compiled_common.numba is None:
         raise DelaysyncError(f"{what}: a distributed run needs numba (the compiled kernels)")
@@ -419,8 +420,9 @@ _WORKER_KERNELS: dict = {}
 def _forest_task(common: dict, fa: dict, x0_parts, top_result):
     """Run one forest on a worker (one thread: the workers fill the cores)."""
     from ..closedloop import Group
-    from .engines import compiled_lanes, subtree
-    from .engines.compiled_common import numba
+    from .engines import subtree
+    from .engines.compiled import lanes as compiled_lanes
+    from .engines.compiled.common import numba
 
     if numba.get_num_threads() != 1:
         numba.set_num_threads(1)

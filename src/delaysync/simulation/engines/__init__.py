@@ -2,10 +2,10 @@
 
 An engine is a module with ``NAME``, ``run(EngineInput, **options) -> EngineOutput`` and
 ``estimate_memory(MemorySpec) -> int``. ``numpy`` (time-major, :mod:`.numpy_engine`) always
-runs; ``compiled`` (agent-major numba kernels, :mod:`.compiled`) needs numba, and so does ``subtree``
+runs; ``compiled`` (agent-major numba kernels, :mod:`.compiled.engine`) needs numba, and so does ``subtree``
 (the compiled lane kernels over the tree in preorder pieces, :mod:`.subtree`: O(N) memory of a few
 dozen bytes per agent, bit for bit the compiled engine's results). Estimating the
-compiled engine's memory does not import numba (:mod:`.compiled_memory`), so a numpy run never
+compiled engine's memory does not import numba (:mod:`.compiled.memory`), so a numpy run never
 loads it.
 
 How ``engine="auto"`` chooses (reproducible: the same call gives the same engine, hence the same
@@ -34,8 +34,9 @@ import sys
 from types import ModuleType
 
 from ...errors import DelaysyncError
-from . import compiled_memory, numpy_engine, subtree_memory
+from . import numpy_engine, subtree_memory
 from .base import EngineInput, EngineOutput, EngineState, MemorySpec, Schedule
+from .compiled import memory as compiled_memory
 
 __all__ = [
     "ENGINES",
@@ -62,9 +63,13 @@ ENGINES = ("auto", "numpy", "compiled", "subtree")
 #: The one crossover, whether or not kernels are loaded already (see the module notes).
 AUTO_MIN_AGENT_STEPS = 3_000_000
 
-_MODULES = {"numpy": f"{__name__}.numpy_engine", "compiled": f"{__name__}.compiled", "subtree": f"{__name__}.subtree"}
+_MODULES = {
+    "numpy": f"{__name__}.numpy_engine",
+    "compiled": f"{__name__}.compiled.engine",
+    "subtree": f"{__name__}.subtree",
+}
 #: the same engines on non-ideal links (jitter, loss): separate modules, the ideal paths stay untouched
-_LINK_MODULES = {"numpy": f"{__name__}.numpy_links", "compiled": f"{__name__}.compiled_links"}
+_LINK_MODULES = {"numpy": f"{__name__}.numpy_links", "compiled": f"{__name__}.compiled.links"}
 _ESTIMATORS = {
     "numpy": numpy_engine.estimate_memory,
     "compiled": compiled_memory.estimate_memory,

@@ -21,8 +21,8 @@ Two forms of that step live here:
 * **generated text** (agent-major kernels): :class:`Step` gives each quantity of one agent as an
   expression over *named* operands, the models' non-zero matrix entries as exact float literals,
   every sum a left-to-right chain of explicit ``fma`` (:func:`lin`); the ``emit_*`` functions
-  write the statements the scalar kernel (:mod:`.compiled`), the lane kernels
-  (:mod:`.compiled_lanes`) and the links kernels (:mod:`.compiled_links`) share. Each kernel
+  write the statements the scalar kernel (:mod:`.compiled.engine`), the lane kernels
+  (:mod:`.compiled.lanes`) and the links kernels (:mod:`.compiled.links`) share. Each kernel
   family only lays out where the operands live (registers per lane, a scratch row, a ring slot).
 
 Code generation is one approach: a small kernel builder (:class:`KernelBuilder`) that writes
@@ -31,7 +31,7 @@ up by name (``without``, ``call`` with renamed operands), compiled by numba. Tex
 closures because (a) the non-zero entries become literal constants in straight-line code, so each
 state component stays in a register and zeros cost nothing (a closure over the matrices would
 load them and loop over the zeros); (b) the rounding of every sum is fixed by the text itself,
-which is what keeps the kernels bit for bit equal (see :mod:`.compiled_common`); (c) the text is
+which is what keeps the kernels bit for bit equal (see :mod:`.compiled.common`); (c) the text is
 the key of the on-disk kernel cache (:mod:`.kernel_cache`), so a changed model or generator never
 loads a stale kernel.
 

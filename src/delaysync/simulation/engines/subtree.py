@@ -8,7 +8,7 @@ so a piece needs, besides its own agents, only the full-horizon (y, ξ) trajecto
 one ring row of D + T + 1 steps each) of the earlier agents that still have children at or after
 it. Those rows are copied out of a piece when it ends and dropped once their last child has run.
 
-A piece runs through exactly the lane kernels of :mod:`.compiled_lanes` (each agent's operations
+A piece runs through exactly the lane kernels of :mod:`.compiled.lanes` (each agent's operations
 are those of the one-process compiled run, in the same order), with one *virtual* agent in front
 (local index 0) whose children are the piece's agents with an outside parent; their reads are
 pointed at the inflow rows instead (the real root's at the exosystem's region). The virtual agent
@@ -36,7 +36,7 @@ import numpy as np
 
 from ...errors import DelaysyncError
 from .base import EngineInput, EngineOutput
-from .compiled_common import check_groups, max_link_delay, numba, own
+from .compiled.common import check_groups, max_link_delay, numba, own
 from .subtree_memory import PIECE_AGENTS, PIECE_BYTES_PER_AGENT, estimate_memory  # noqa: F401 - interface
 
 __all__ = ["NAME", "run", "prepare", "estimate_memory", "preorder", "PIECE_AGENTS", "PIECE_BYTES_PER_AGENT"]
@@ -89,7 +89,7 @@ def preorder(parent: np.ndarray):
 
 def prepare(groups, hetero: bool, nsig: int | None = None) -> None:
     """Load (or compile) the lane kernels a run will use, before the run's clock starts."""
-    from . import compiled_lanes
+    from .compiled import lanes as compiled_lanes
 
     if nsig is None:
         nsig = groups[0].agent.p if hetero else groups[0].agent.n
@@ -97,7 +97,7 @@ def prepare(groups, hetero: bool, nsig: int | None = None) -> None:
 
 
 class _Local:
-    """The piece as a tree for :func:`.compiled_lanes_schedule.lane_schedule` (parent, depths)."""
+    """The piece as a tree for :func:`.compiled.lanes_schedule.lane_schedule` (parent, depths)."""
 
     def __init__(self, parent: np.ndarray):
         self.parent = parent
@@ -168,8 +168,8 @@ class Setting:
 
 def make_setting(inp: EngineInput, threads: int, piece: int, n_rec: int | None = None) -> Setting:
     """The :class:`Setting` of ``inp`` (loads the lane kernels)."""
-    from . import compiled_lanes
-    from .compiled_lanes_schedule import LANES
+    from .compiled import lanes as compiled_lanes
+    from .compiled.lanes_schedule import LANES
 
     tree, groups = inp.tree, inp.groups
     T = int(inp.steps)
@@ -211,7 +211,7 @@ def run_forest(f: Forest, st: Setting, progress=None):
     ``max_error`` raw holds −1 where no agent of the forest had an error yet; ``rows`` maps local
     agents of ``keep_out`` to their full-horizon (y, ξ) row.
     """
-    from .compiled_lanes_schedule import LANES, lane_schedule
+    from .compiled.lanes_schedule import LANES, lane_schedule
 
     T, D, q, R = st.T, st.D, st.q, st.R
     M = f.parent.size
@@ -409,7 +409,7 @@ def run(
     ``piece_agents``, ``max_inflow_rows`` (most full-horizon rows held at once), ``threads``,
     ``schedule`` ("subtree").
     """
-    from . import compiled
+    from .compiled import engine as compiled
 
     compiled.require_numba()
     if inp.state is not None or inp.keep_state:

@@ -1,5 +1,5 @@
 """What every compiled kernel family shares: numba (or why not), the explicit fused multiply-add, the
-argument tables of the scalar layout (:mod:`.compiled`, :mod:`.compiled_links`) with the arrays that
+argument tables of the scalar layout (:mod:`.engine`, :mod:`.links`) with the arrays that
 fill them by name, and the block driver they both generate.
 
 numba is a core dependency; where it cannot be imported (or ``DELAYSYNC_DISABLE_NUMBA=1``) a
@@ -9,8 +9,8 @@ engine, which gives the same numbers to rounding.
 Arithmetic is IEEE double without reassociation or automatic contraction (:data:`FASTMATH` off),
 every fused multiply-add written out as :func:`fma` in the generated text: which products LLVM
 would contract on its own depends on the shape of the machine code (scalar or packed, how the code
-is split into blocks), so the scalar kernels (:mod:`.compiled`), the lane kernels
-(:mod:`.compiled_lanes`) and the pipelined chains would differ in the last bit. Written out, every
+is split into blocks), so the scalar kernels (:mod:`.engine`), the lane kernels
+(:mod:`.lanes`) and the pipelined chains would differ in the last bit. Written out, every
 kernel does the same operations in the same order and they agree bit for bit.
 """
 
@@ -21,8 +21,8 @@ import sys
 
 import numpy as np
 
-from ...errors import DelaysyncError, InternalError
-from .step import Args
+from ....errors import DelaysyncError, InternalError
+from ..step import Args
 
 __all__ = [
     "AGENT_ARGS",
@@ -110,7 +110,7 @@ def kernel_choice() -> str:
     return k
 
 
-# The argument tables the scalar-layout kernels (:mod:`.compiled`, :mod:`.compiled_links`) share,
+# The argument tables the scalar-layout kernels (:mod:`.engine`, :mod:`.links`) share,
 # in call order: every per-agent array is in processing order, the rings are (row, slot, component).
 #: a time block [t0, t1) of a run to T; rings of L slots; "initial" history
 BLOCK_ARGS = Args(("t0", "int64"), ("t1", "int64"), ("T", "int64"), ("L", "int64"), ("init_hist", "boolean"))

@@ -7,7 +7,7 @@ outputs (y, ξ) per agent with children (D the largest link delay, B the time bl
 
 from __future__ import annotations
 
-from .base import MemorySpec
+from ..base import MemorySpec
 
 __all__ = [
     "DEFAULT_HISTORY_BUDGET",

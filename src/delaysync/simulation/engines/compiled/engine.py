@@ -2,7 +2,7 @@
 
 Once a parent's outputs over a time block [t0, t0 + B) are known, each child runs that whole
 block with its state in registers, reading the parent's (y, ξ) history. The per-agent update
-(:mod:`.step`) is generated straight-line code with the models' non-zero matrix entries as
+(:mod:`~delaysync.simulation.engines.step`) is generated straight-line code with the models' non-zero matrix entries as
 constants, two agents interleaved to hide the latency of their sums (see :func:`kernel_source`).
 Two schedules:
 
@@ -15,11 +15,11 @@ Two schedules:
   every agent with children keeping a ring of its last L = D + B outputs (D the largest link
   delay), B chosen from a memory budget. Used for deep chains (a path of 10⁴ agents over 2·10⁵
   steps), where per-depth rings over the whole horizon would not fit. A serial run of levels
-  (a chain) is *pipelined* on two threads (:mod:`.compiled_pipeline`): the first half of the
+  (a chain) is *pipelined* on two threads (:mod:`.pipeline`): the first half of the
   agents runs block b + 1 while the second runs block b.
 
 With ``DELAYSYNC_KERNEL`` at "auto" (the default) a run whose whole-horizon rings fit goes to the
-lane kernels of :mod:`.compiled_lanes` instead (8 agents of one model in lock-step, packed
+lane kernels of :mod:`.lanes` instead (8 agents of one model in lock-step, packed
 instructions); "scalar" keeps the kernels described here, for comparisons in one process.
 
 Either way memory is O(rings · (D + B)), never O(N · T). Summary errors (per-agent final error
@@ -27,7 +27,7 @@ and the per-step maximum over agents) are reduced as the run goes. A run can ret
 reached (:class:`~.base.EngineState`) and a later run continue from it, bit for bit as one long
 run: the lane kernels and the levels schedule support it (the subtree schedule reuses its rings).
 
-numba is a core dependency; without it (:mod:`.compiled_common`) :func:`numba_available` is
+numba is a core dependency; without it (:mod:`.common`) :func:`numba_available` is
 False and ``engine="auto"`` runs the numpy engine. Every fused multiply-add is written out, so all
 compiled kernels (scalar, lanes, pipelined) give the same bits, and they agree with the numpy
 engine to rounding: ~1e-15 relative to the largest value the run went through (its transient
@@ -41,10 +41,22 @@ import time
 
 import numpy as np
 
-from ...errors import DelaysyncError
-from . import compiled_lanes
-from .base import EngineInput, EngineOutput, EngineState, Schedule
-from .compiled_common import (  # noqa: F401 - part of this engine's interface
+from ....errors import DelaysyncError
+from ..base import EngineInput, EngineOutput, EngineState, Schedule
+from ..kernel_cache import KERNEL_DIR_ENV, kernel_dir, load_module  # noqa: F401 - kernel_dir is public
+from ..step import (
+    Args,
+    KernelBuilder,
+    Step,
+    emit_error_norm,
+    emit_error_reduction,
+    emit_load_agent,
+    emit_record,
+    emit_ring_write,
+    names,
+)
+from . import lanes as compiled_lanes
+from .common import (  # noqa: F401 - part of this engine's interface
     AGENT_ARGS,
     BLOCK_ARGS,
     FASTMATH,
@@ -66,7 +78,7 @@ from .compiled_common import (  # noqa: F401 - part of this engine's interface
     recordings,
     segment_arrays,
 )
-from .compiled_memory import (  # noqa: F401 - part of this engine's interface
+from .memory import (  # noqa: F401 - part of this engine's interface
     DEFAULT_HISTORY_BUDGET,
     MAX_BLOCK,
     choose_block,
@@ -75,14 +87,14 @@ from .compiled_memory import (  # noqa: F401 - part of this engine's interface
     history_rows_bound,
     ring_bytes,
 )
-from .compiled_pipeline import (  # noqa: F401 - part of this engine's interface
+from .pipeline import (  # noqa: F401 - part of this engine's interface
     PIPELINE_MIN_AGENTS,
     PIPELINE_MIN_BLOCKS,
     PIPELINE_SLACK,
     pipeline_split,
     run_pipelined,
 )
-from .compiled_schedule import (  # noqa: F401 - part of this engine's interface
+from .schedule import (  # noqa: F401 - part of this engine's interface
     MAX_TOP,
     PARALLEL_LEVEL_WIDTH,
     PARALLEL_MIN_WORK,
@@ -90,18 +102,6 @@ from .compiled_schedule import (  # noqa: F401 - part of this engine's interface
     pick_schedule,
     schedule,
     subtree_schedule,
-)
-from .kernel_cache import KERNEL_DIR_ENV, kernel_dir, load_module  # noqa: F401 - kernel_dir is public
-from .step import (
-    Args,
-    KernelBuilder,
-    Step,
-    emit_error_norm,
-    emit_error_reduction,
-    emit_load_agent,
-    emit_record,
-    emit_ring_write,
-    names,
 )
 
 NAME = "compiled"
@@ -131,13 +131,13 @@ def n_threads() -> int:
 
 
 # ------------------------------------------------------------------------------- kernels
-# The per-agent step (:mod:`.step`) is generated as straight-line code with each group's matrices
-# as constants (only the non-zero entries, exact float literals), so an agent's state lives in
-# registers; this module only says where its operands live (registers per lane, the rings). The
+# The per-agent step (engines/step.py) is generated as straight-line code with each group's
+# matrices as constants (only the non-zero entries, exact float literals), so an agent's state lives
+# in registers; this module only says where its operands live (registers per lane, the rings). The
 # module is written once per set of models to a cache folder and compiled by numba with
 # cache=True, so later runs load the machine code instead of compiling it.
 
-#: the scalar kernels' argument tables (:mod:`.compiled_common`): one agent or pair, a range, a block
+#: the scalar kernels' argument tables (:mod:`.common`): one agent or pair, a range, a block
 ADV_ARGS = Args(("a", "int64")) + BLOCK_ARGS + AGENT_ARGS + Args(("crow", "int64")) + OUTPUT_ARGS
 RANGE_ARGS = Args(("a0", "int64"), ("a1", "int64"), ("crow", "int64")) + BLOCK_ARGS + PAIR_ARGS + AGENT_ARGS
 RANGE_ARGS += OUTPUT_ARGS
@@ -224,7 +224,7 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, lanes: int) -> str:
 def kernel_source(groups, hetero: bool, nsig: int) -> str:
     """The generated module: ``adv1_g``/``adv2_g`` per group, dispatchers and the block driver ``run_block``."""
     b = KernelBuilder(
-        "# generated by delaysync.simulation.engines.compiled: do not edit",
+        "# generated by delaysync.simulation.engines.compiled.engine: do not edit",
         "import numpy as np",
         "from numba import njit, prange",
         FMA_IMPORT,

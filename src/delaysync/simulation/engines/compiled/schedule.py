@@ -12,10 +12,10 @@ import heapq
 
 import numpy as np
 
-from ...errors import DelaysyncError
-from .base import Schedule
-from .compiled_common import numba  # None without numba (or with DELAYSYNC_DISABLE_NUMBA)
-from .compiled_memory import choose_block, ring_bytes
+from ....errors import DelaysyncError
+from ..base import Schedule
+from .common import numba  # None without numba (or with DELAYSYNC_DISABLE_NUMBA)
+from .memory import choose_block, ring_bytes
 
 __all__ = [
     "schedule",

@@ -1,10 +1,10 @@
-"""Batches of the lane kernels (:mod:`.compiled_lanes`): which agents run together, which ring each writes.
+"""Batches of the lane kernels (:mod:`.lanes`): which agents run together, which ring each writes.
 
 Per model a stack of *ready* agents (parent done); the fullest stack gives the next batch of up
 to ``lanes`` agents, popped from the top so the walk stays depth-first and few rings are alive at
 a time. A ring holds an agent's (y, ξ) over the whole horizon and goes back to a free list once
 all the agent's children have run, so the rings in use stay few and in cache. Independent
-subtrees (the split of :func:`.compiled_schedule.subtree_schedule`) are phases of their own, run
+subtrees (the split of :func:`.schedule.subtree_schedule`) are phases of their own, run
 in parallel, one pool of rings each.
 """
 
@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import compiled_schedule as cs  # its numba helpers exist only with numba
-from .compiled_common import numba
+from . import schedule as cs  # its numba helpers exist only with numba
+from .common import numba
 
 __all__ = ["LANES", "lane_schedule"]
 
@@ -109,7 +109,7 @@ def _phases(tree, parent: np.ndarray, threads: int) -> tuple[list[np.ndarray], n
     """The top of the tree (serial), then every non-empty chunk of independent subtrees (parallel).
 
     Also the children as CSR (kid_start, kids), computed once by the split. Only the split of
-    :func:`.compiled_schedule.subtree_schedule` is needed, not its rings.
+    :func:`.schedule.subtree_schedule` is needed, not its rings.
     """
     N = tree.n_agents
     top, sub, sizes, assign, _, kid_start, kids = cs.subtree_split(parent, np.asarray(tree.depths), threads, 1)
