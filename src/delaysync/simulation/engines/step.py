@@ -20,14 +20,19 @@ Two forms of that step live here:
   :mod:`.numpy_links`;
 * **generated text** (agent-major kernels): :class:`Step` gives each quantity of one agent as an
   expression over *named* operands, the models' non-zero matrix entries as exact float literals,
-  every sum a left-to-right chain of explicit ``fma`` (:func:`lin`); the ``emit_*`` functions
+  every sum a left-to-right chain of explicit ``fma`` (:func:`lin`); its ``emit_*`` methods
   write the statements the scalar kernel (:mod:`.compiled.engine`), the lane kernels
   (:mod:`.compiled.lanes`) and the links kernels (:mod:`.compiled.links`) share. Each kernel
   family only lays out where the operands live (registers per lane, a scratch row, a ring slot).
 
+The two forms agree to rounding, not bit for bit: the array form's matrix products sum in BLAS's
+order, the text form in the fixed left-to-right ``fma`` chains, which every kernel shares (so the
+compiled kernels agree with each other bit for bit).
+
 Code generation is one approach: a small kernel builder (:class:`KernelBuilder`) that writes
 Python source at its current indentation, with every argument list an :class:`Args` table looked
-up by name (``without``, ``call`` with renamed operands), compiled by numba. Text rather than numba
+up by name (``without``, ``call`` with renamed operands; a call's values matched by name with
+``bind``), compiled by numba. Text rather than numba
 closures because (a) the non-zero entries become literal constants in straight-line code, so each
 state component stays in a register and zeros cost nothing (a closure over the matrices would
 load them and loop over the zeros); (b) the rounding of every sum is fixed by the text itself,
@@ -55,11 +60,6 @@ __all__ = [
     "Step",
     "lin",
     "names",
-    "emit_load_agent",
-    "emit_ring_write",
-    "emit_error_norm",
-    "emit_error_reduction",
-    "emit_record",
     "group_matrices",
     "protocol_step",
     "error_norms",
@@ -196,6 +196,18 @@ def lin(row, operands: Sequence[str]) -> str:
     return acc if acc is not None else "0.0"
 
 
+#: (register, per-agent array) of :meth:`Step.emit_load_agent`
+_AGENT_PARAMETERS = (
+    ("ca", "cvec"),
+    ("ka", "kap"),
+    ("kh", "kaph"),
+    ("pda", "pd"),
+    ("hp", "hpar"),
+    ("hr", "hrow"),
+    ("rr", "rec_row"),
+)
+
+
 @dataclass(frozen=True)
 class Step:
     """One group's step as expressions over named operands (the text form; see the module notes).
@@ -219,6 +231,7 @@ class Step:
 
     @classmethod
     def of(cls, group) -> Step:
+        """The step of a group (its ``agent`` and ``controller``)."""
         a, k = group.agent, group.controller
         M, N, O = local_loop(a, k)
         return cls(a.n, k.nc, a.p, k.n_shared, M, N, O)
@@ -247,6 +260,7 @@ class Step:
         return f"({own} - {received}) * {c}"
 
     def emit_outputs(self, b: KernelBuilder, dst: Sequence[str], w: Sequence[str]) -> None:
+        """``dst`` = (y, ξ) of the state ``w``, one assignment per component."""
         for d, e in zip(dst, self.outputs(w), strict=True):
             b(f"{d} = {e}")
 
@@ -258,75 +272,60 @@ class Step:
             b(f"{d} = {self.innovation(o, r, c)}")
 
     def emit_update(self, b: KernelBuilder, dst: Sequence[str], w, zbar, zhat) -> None:
+        """``dst`` = W⁺ of the state ``w`` and innovations ``zbar`` (ζ̄), ``zhat`` (ζ̂)."""
         for d, e in zip(dst, self.update(w, zbar, zhat), strict=True):
             b(f"{d} = {e}")
 
+    def emit_load_agent(self, b: KernelBuilder, lane: int | None = None) -> None:
+        """Agent ``a`` (lane l: ``a + l``, suffix ``_l``): its state W into registers ``w``, its parameters
+        ``ca`` (c_i), ``ka``/``kh`` (κ, κ̂), ``pda`` (κ_ir), ``hp``/``hr`` (parent's and own ring rows, −1:
+        none) and ``rr`` (record row, −1: not recorded), from the per-agent arrays of the scalar layout."""
+        sfx, a = ("", "a") if lane is None else (f"_{lane}", f"a{lane}")
+        if lane is not None:
+            b(f"{a} = a + {lane}")
+        b(*(f"{w} = W[{a}, {i}]" for i, w in enumerate(names("w", self.nw, lane))))
+        for nm, arr in _AGENT_PARAMETERS:
+            b(f"{nm}{sfx} = {arr}[{a}]")
 
-def emit_load_agent(b: KernelBuilder, nw: int, lane: int | None = None) -> None:
-    """Agent ``a`` (lane l: ``a + l``, suffix ``_l``): its state W into registers ``w``, its parameters
-    ``ca`` (c_i), ``ka``/``kh`` (κ, κ̂), ``pda`` (κ_ir), ``hp``/``hr`` (parent's and own ring rows, −1:
-    none) and ``rr`` (record row, −1: not recorded), from the per-agent arrays of the scalar layout."""
-    sfx, a = ("", "a") if lane is None else (f"_{lane}", f"a{lane}")
-    if lane is not None:
-        b(f"{a} = a + {lane}")
-    b(*(f"{w} = W[{a}, {i}]" for i, w in enumerate(names("w", nw, lane))))
-    for nm, arr in _AGENT_PARAMETERS:
-        b(f"{nm}{sfx} = {arr}[{a}]")
+    def emit_ring_write(self, b: KernelBuilder, row: str, slot: str, values: Sequence[str]) -> None:
+        """The agent's (y, ξ) into its ring ``hist[row, slot]`` when it has one (``row`` ≥ 0: it has children)."""
+        with b.block(f"if {row} >= 0:"):
+            b(*(f"hist[{row}, {slot}, {r}] = {v}" for r, v in enumerate(values)))
 
+    def emit_error_norm(self, b: KernelBuilder, signal: Sequence[str], ref: Sequence[str], fused: bool = True) -> None:
+        """``e`` = ‖signal − ref‖: the squares summed in component order, then the square root.
 
-#: (register, per-agent array) of :func:`emit_load_agent`
-_AGENT_PARAMETERS = (
-    ("ca", "cvec"),
-    ("ka", "kap"),
-    ("kh", "kaph"),
-    ("pda", "pd"),
-    ("hp", "hpar"),
-    ("hr", "hrow"),
-    ("rr", "rec_row"),
-)
+        ``fused``: each square folded in by ``fma(d, d, e)`` (every ideal kernel); else ``e += d * d``
+        (a product rounded, then the sum), what the links kernels do: kept so their results stay the
+        same bits as before this module (changing it is a change of results, for its own commit).
+        """
+        b("e = 0.0")
+        for s, r in zip(signal, ref, strict=True):
+            b(f"d = {s} - {r}", "e = fma(d, d, e)" if fused else "e += d * d")
+        b("e = np.sqrt(e)")
 
+    def emit_error_reduction(self, b: KernelBuilder, agent: str, col: str) -> None:
+        """One agent's error ``e`` of step k into the run's reductions (scalar-kernel layout).
 
-def emit_ring_write(b: KernelBuilder, row: str, slot: str, values: Sequence[str]) -> None:
-    """The agent's (y, ξ) into its ring ``hist[row, slot]`` when it has one (``row`` ≥ 0: it has children)."""
-    with b.block(f"if {row} >= 0:"):
-        b(*(f"hist[{row}, {slot}, {r}] = {v}" for r, v in enumerate(values)))
+        ``cm[crow, col]`` the block's largest error at step k, ``ef[agent]`` the final error,
+        ``errors[k, agent]`` when every error is recorded, ``tm[agent]`` the largest over k ≥ tq.
+        """
+        with b.block(f"if e > cm[crow, {col}]:"):
+            b(f"cm[crow, {col}] = e")
+        with b.block("if k == T:"):
+            b(f"ef[{agent}] = e")
+        with b.block("if rec_err:"):
+            b(f"errors[k, {agent}] = e")
+        with b.block(f"if k >= tq and e > tm[{agent}]:"):
+            b(f"tm[{agent}] = e")
 
-
-def emit_error_norm(b: KernelBuilder, signal: Sequence[str], ref: Sequence[str], fused: bool = True) -> None:
-    """``e`` = ‖signal − ref‖: the squares summed in component order, then the square root.
-
-    ``fused``: each square folded in by ``fma(d, d, e)`` (every ideal kernel); else ``e += d * d``
-    (a product rounded, then the sum), what the links kernels do: kept so their results stay the
-    same bits as before this module (changing it is a change of results, for its own commit).
-    """
-    b("e = 0.0")
-    for s, r in zip(signal, ref, strict=True):
-        b(f"d = {s} - {r}", "e = fma(d, d, e)" if fused else "e += d * d")
-    b("e = np.sqrt(e)")
-
-
-def emit_error_reduction(b: KernelBuilder, agent: str, col: str) -> None:
-    """One agent's error ``e`` of step k into the run's reductions (scalar-kernel layout).
-
-    ``cm[crow, col]`` the block's largest error at step k, ``ef[agent]`` the final error,
-    ``errors[k, agent]`` when every error is recorded, ``tm[agent]`` the largest over k ≥ tq.
-    """
-    with b.block(f"if e > cm[crow, {col}]:"):
-        b(f"cm[crow, {col}] = e")
-    with b.block("if k == T:"):
-        b(f"ef[{agent}] = e")
-    with b.block("if rec_err:"):
-        b(f"errors[k, {agent}] = e")
-    with b.block(f"if k >= tq and e > tm[{agent}]:"):
-        b(f"tm[{agent}] = e")
-
-
-def emit_record(b: KernelBuilder, row: str, x: Sequence[str], y: Sequence[str]) -> None:
-    """The recorded agent's state x and output y of step k into ``states[k, row]``, ``outputs[k, row]``."""
-    for i, v in enumerate(x):
-        b(f"states[k, {row}, {i}] = {v}")
-    for i, v in enumerate(y):
-        b(f"outputs[k, {row}, {i}] = {v}")
+    def emit_record(self, b: KernelBuilder, row: str, w: Sequence[str], o: Sequence[str]) -> None:
+        """The recorded agent's state x (the first n of ``w``) and output y (the first p of ``o``) of step k
+        into ``states[k, row]``, ``outputs[k, row]``."""
+        for i, v in enumerate(w[: self.n]):
+            b(f"states[k, {row}, {i}] = {v}")
+        for i, v in enumerate(o[: self.p]):
+            b(f"outputs[k, {row}, {i}] = {v}")
 
 
 # ------------------------------------------------------------------------------- array form

@@ -48,11 +48,6 @@ from ..step import (
     Args,
     KernelBuilder,
     Step,
-    emit_error_norm,
-    emit_error_reduction,
-    emit_load_agent,
-    emit_record,
-    emit_ring_write,
     names,
 )
 from . import lanes as compiled_lanes
@@ -186,7 +181,7 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, lanes: int) -> str:
     with b.kernel(f"adv{lanes}_{gi}", ADV_ARGS, fastmath=FASTMATH):
         b("rec_err = errors.shape[0] > 0")
         for ln in ls:
-            emit_load_agent(b, st.nw, ln)
+            st.emit_load_agent(b, ln)
         b("sl = t0 % L - 1  # ring slot of step k, advanced without a division per step")
         with b.block("for k in range(t0, t1):"):
             b("sl += 1")
@@ -195,15 +190,15 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, lanes: int) -> str:
             for ln in ls:
                 st.emit_outputs(b, o[ln], w[ln])
             for ln in ls:
-                emit_ring_write(b, f"hr_{ln}", "sl", o[ln])
+                st.emit_ring_write(b, f"hr_{ln}", "sl", o[ln])
             for ln in ls:
                 with b.block(f"if k >= pda_{ln}:"):
                     b(f"jr = k - pda_{ln}")
                     sig = (w if err_state else o)[ln][:nsig]
-                    emit_error_norm(b, sig, [f"ref[jr, {r}]" for r in range(nsig)])
-                    emit_error_reduction(b, f"a{ln}", "k - t0")
+                    st.emit_error_norm(b, sig, [f"ref[jr, {r}]" for r in range(nsig)])
+                    st.emit_error_reduction(b, f"a{ln}", "k - t0")
                 with b.block(f"if rr_{ln} >= 0:"):
-                    emit_record(b, f"rr_{ln}", w[ln][: st.n], o[ln][: st.p])
+                    st.emit_record(b, f"rr_{ln}", w[ln], o[ln])
             with b.block("if k == T:"):
                 b("break")
             for ln in ls:

@@ -27,7 +27,7 @@ import time
 import numpy as np
 
 from ..kernel_cache import load_module
-from ..step import Args, KernelBuilder, Step, emit_error_norm, emit_record, names
+from ..step import Args, KernelBuilder, Step, names
 from .common import FASTMATH, FMA_IMPORT, OUTPUT_ARGS, max_link_delay, model_hash, numba, own, recordings
 from .lanes_schedule import LANES, lane_schedule
 from .memory import DEFAULT_HISTORY_BUDGET
@@ -166,7 +166,7 @@ any_rec = any_rec or {I(6)} >= 0
         with b.block("if any_rec:"), b.block("for l in range(m):"):
             b(f"j = {I(6)}")
             with b.block("if j >= 0:"):
-                emit_record(b, "j", self.Ss("w", self.n), self.Ss("o", self.p))
+                self.step.emit_record(b, "j", self.Ss("w", self.n), self.Ss("o", self.p))
         with b.block("if k < T:  # next step's gathers: parent's (y, ξ) κ and κ̂ steps ago, reference delayed"):
             self.gather("nxt + ", "(k + 1)", "(k + 1 - k0)")
         with b.block("else:  # the state reached at T (a continuation starts from it)"):
@@ -181,7 +181,7 @@ any_rec = any_rec or {I(6)} >= 0
             b(f"ca = {S('ca')}")
             b(*(f"{v} = {S('w', i)}" for i, v in enumerate(w)))
             sig = w[: self.nsig] if self.err_state else self.Ss("o", self.nsig)
-            emit_error_norm(b, sig, [G(q + r, "cur + ") for r in range(self.nsig)])
+            st.emit_error_norm(b, sig, [G(q + r, "cur + ") for r in range(self.nsig)])
             b(f"{S('e')} = e")
             b(f"{S('em')} = e if kf >= {S('act')} else -1.0  # −1: no error yet, or a padding lane")
             zb, zh = names("z", p), names("h", self.nxi)

@@ -46,11 +46,6 @@ from ..step import (
     Args,
     KernelBuilder,
     Step,
-    emit_error_norm,
-    emit_error_reduction,
-    emit_load_agent,
-    emit_record,
-    emit_ring_write,
     names,
 )
 from .common import (
@@ -277,7 +272,7 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, width: int, pair: bool
     b = KernelBuilder()
     with b.kernel(f"ladv_{gi}", ADV_ARGS, fastmath=FASTMATH):
         b("rec_err = errors.shape[0] > 0", "npat = pat.size", "span = np.uint64(hi - lo + 1)")
-        emit_load_agent(b, st.nw)
+        st.emit_load_agent(b)
         b("key0 = keys[a, 0]", "key1 = keys[a, 1]", "sh0 = held_s[a, 0]", "sh1 = held_s[a, 1]")
         if pair:  # an aligned link (the exosystem's is not paired): the pair's draws on both channels
             b("pr = hp >= 0", "of0 = koff[a, 0]", "of1 = koff[a, 1]")
@@ -295,14 +290,14 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, width: int, pair: bool
             with b.block("if sl == L:"):
                 b("sl = 0")
             st.emit_outputs(b, o, w)
-            emit_ring_write(b, "hr", "sl", o)
+            st.emit_ring_write(b, "hr", "sl", o)
             with b.block("if k >= pda:"):
                 b("jr = k - pda")
                 sig = (w if err_state else o)[:nsig]
-                emit_error_norm(b, sig, [f"ref[jr, {r}]" for r in range(nsig)], fused=False)
-                emit_error_reduction(b, "a", "k - t0")
+                st.emit_error_norm(b, sig, [f"ref[jr, {r}]" for r in range(nsig)], fused=False)
+                st.emit_error_reduction(b, "a", "k - t0")
             with b.block("if rr >= 0:"):
-                emit_record(b, "rr", w[: st.n], o[:p])
+                st.emit_record(b, "rr", w, o)
             with b.block("if k == T:"):
                 b("break")
             with b.block("if k == 0 and init_hist:  # before any arrival: the sender's value at step 0"):
@@ -372,22 +367,22 @@ def _fast_source(gi: int, g, err_state: bool, nsig: int, lanes: int, pair: bool 
     with b.kernel(f"lfast{lanes}_{gi}", FAST_ARGS, fastmath=FASTMATH):
         b("rec_err = errors.shape[0] > 0", "npat = pat.size", "span = np.uint64(hi - lo + 1)")
         for ln in ls:
-            emit_load_agent(b, st.nw, ln)
+            st.emit_load_agent(b, ln)
             _index_pass(b, ln, 0, f"ka_{ln}", f"keys[a{ln}, 0]", pair)
             _index_pass(b, ln, 1, f"kh_{ln}", f"keys[a{ln}, 1]", pair)
         with b.block("for k in range(T + 1):"):
             for ln in ls:
                 st.emit_outputs(b, o[ln], w[ln])
             for ln in ls:  # every lane stores before any lane reads: lane 1 may be lane 0's child
-                emit_ring_write(b, f"hr_{ln}", "k", o[ln])
+                st.emit_ring_write(b, f"hr_{ln}", "k", o[ln])
             for ln in ls:
                 with b.block(f"if k >= pda_{ln}:"):
                     b(f"jr = k - pda_{ln}")
                     sig = (w if err_state else o)[ln][:nsig]
-                    emit_error_norm(b, sig, [f"ref[jr, {r}]" for r in range(nsig)], fused=False)
-                    emit_error_reduction(b, f"a{ln}", "k")
+                    st.emit_error_norm(b, sig, [f"ref[jr, {r}]" for r in range(nsig)], fused=False)
+                    st.emit_error_reduction(b, f"a{ln}", "k")
                 with b.block(f"if rr_{ln} >= 0:"):
-                    emit_record(b, f"rr_{ln}", w[ln][: st.n], o[ln][:p])
+                    st.emit_record(b, f"rr_{ln}", w[ln], o[ln])
             with b.block("if k == T:"):
                 b("break")
             for ln in ls:
