@@ -276,6 +276,39 @@ class Step:
         for d, e in zip(dst, self.update(w, zbar, zhat), strict=True):
             b(f"{d} = {e}")
 
+    def emit_own_step(self, b: KernelBuilder, lanes: Sequence, w, o, slot: str, col: str, err: tuple) -> None:
+        """Step k of each lane's agent up to its parent's input (scalar-kernel layout; lane None: no suffix).
+
+        Its outputs (y, ξ) = O W into ``o``, written to its ring at ``slot`` (every lane stores
+        before any lane reads, so a lane may be an earlier lane's child), from k ≥ κ_ir its error
+        into the reductions (``col``: the step's column of ``cm``), its recorded state and output.
+        ``err`` = (state errors, the signal's size, fused squares: :meth:`emit_error_norm`).
+        """
+        state_errors, nsig, fused = err
+        sfx = [("" if ln is None else f"_{ln}") for ln in lanes]
+        for i in range(len(lanes)):
+            self.emit_outputs(b, o[i], w[i])
+        for i in range(len(lanes)):
+            self.emit_ring_write(b, f"hr{sfx[i]}", slot, o[i])
+        for i, ln in enumerate(lanes):
+            with b.block(f"if k >= pda{sfx[i]}:"):
+                b(f"jr = k - pda{sfx[i]}")
+                sig = (w if state_errors else o)[i][:nsig]
+                self.emit_error_norm(b, sig, [f"ref[jr, {r}]" for r in range(nsig)], fused)
+                self.emit_error_reduction(b, "a" if ln is None else f"a{ln}", col)
+            with b.block(f"if rr{sfx[i]} >= 0:"):
+                self.emit_record(b, f"rr{sfx[i]}", w[i], o[i])
+
+    def emit_update_lanes(self, b: KernelBuilder, lanes: Sequence, w, zbar, zhat) -> None:
+        """W⁺ of each lane into ``n…``, component by component with the lanes interleaved (independent
+        chains hide each other's latency), then W = W⁺."""
+        n = [names("n", self.nw, ln) for ln in lanes]
+        upd = [self.update(w[i], zbar[i], zhat[i]) for i in range(len(lanes))]
+        for r in range(self.nw):
+            b(*(f"{n[i][r]} = {upd[i][r]}" for i in range(len(lanes))))
+        for i in range(len(lanes)):
+            b(*(f"{v} = {n[i][r]}" for r, v in enumerate(w[i])))
+
     def emit_load_agent(self, b: KernelBuilder, lane: int | None = None) -> None:
         """Agent ``a`` (lane l: ``a + l``, suffix ``_l``): its state W into registers ``w``, its parameters
         ``ca`` (c_i), ``ka``/``kh`` (κ, κ̂), ``pda`` (κ_ir), ``hp``/``hr`` (parent's and own ring rows, −1:

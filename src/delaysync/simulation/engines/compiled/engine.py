@@ -44,12 +44,7 @@ import numpy as np
 from ....errors import DelaysyncError
 from ..base import EngineInput, EngineOutput, EngineState, Schedule
 from ..kernel_cache import KERNEL_DIR_ENV, kernel_dir, load_module  # noqa: F401 - kernel_dir is public
-from ..step import (
-    Args,
-    KernelBuilder,
-    Step,
-    names,
-)
+from ..step import Args, KernelBuilder, Step, names
 from . import lanes as compiled_lanes
 from .common import (  # noqa: F401 - part of this engine's interface
     AGENT_ARGS,
@@ -187,18 +182,7 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, lanes: int) -> str:
             b("sl += 1")
             with b.block("if sl == L:"):
                 b("sl = 0")
-            for ln in ls:
-                st.emit_outputs(b, o[ln], w[ln])
-            for ln in ls:
-                st.emit_ring_write(b, f"hr_{ln}", "sl", o[ln])
-            for ln in ls:
-                with b.block(f"if k >= pda_{ln}:"):
-                    b(f"jr = k - pda_{ln}")
-                    sig = (w if err_state else o)[ln][:nsig]
-                    st.emit_error_norm(b, sig, [f"ref[jr, {r}]" for r in range(nsig)])
-                    st.emit_error_reduction(b, f"a{ln}", "k - t0")
-                with b.block(f"if rr_{ln} >= 0:"):
-                    st.emit_record(b, f"rr_{ln}", w[ln], o[ln])
+            st.emit_own_step(b, ls, w, o, "sl", "k - t0", (err_state, nsig, True))
             with b.block("if k == T:"):
                 b("break")
             for ln in ls:
@@ -206,11 +190,7 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, lanes: int) -> str:
                 st.emit_innovations(
                     b, zb[ln] + zh[ln], o[ln], names("y", st.p, ln) + names("x", st.nxi, ln), f"ca_{ln}"
                 )
-            upd = [st.update(w[ln], zb[ln], zh[ln]) for ln in ls]
-            for r in range(st.nw):  # component by component, the lanes interleaved
-                b(*(f"n{r}_{ln} = {upd[ln][r]}" for ln in ls))
-            for ln in ls:
-                b(*(f"{v} = n{r}_{ln}" for r, v in enumerate(w[ln])))
+            st.emit_update_lanes(b, ls, w, zb, zh)
         for ln in ls:
             b(*(f"W[a{ln}, {i}] = {v}" for i, v in enumerate(w[ln])))
     return b.text()

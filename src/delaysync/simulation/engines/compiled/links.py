@@ -42,12 +42,7 @@ import numpy as np
 from ...links import Links, link_keys
 from ..base import EngineInput, EngineOutput
 from ..kernel_cache import load_module
-from ..step import (
-    Args,
-    KernelBuilder,
-    Step,
-    names,
-)
+from ..step import Args, KernelBuilder, Step, names
 from .common import (
     AGENT_ARGS,
     BLOCK_ARGS,
@@ -289,15 +284,7 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, width: int, pair: bool
             b("sl += 1")
             with b.block("if sl == L:"):
                 b("sl = 0")
-            st.emit_outputs(b, o, w)
-            st.emit_ring_write(b, "hr", "sl", o)
-            with b.block("if k >= pda:"):
-                b("jr = k - pda")
-                sig = (w if err_state else o)[:nsig]
-                st.emit_error_norm(b, sig, [f"ref[jr, {r}]" for r in range(nsig)], fused=False)
-                st.emit_error_reduction(b, "a", "k - t0")
-            with b.block("if rr >= 0:"):
-                st.emit_record(b, "rr", w, o)
+            st.emit_own_step(b, [None], [w], [o], "sl", "k - t0", (err_state, nsig, False))
             with b.block("if k == T:"):
                 b("break")
             with b.block("if k == 0 and init_hist:  # before any arrival: the sender's value at step 0"):
@@ -309,8 +296,7 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, width: int, pair: bool
             _arrival(b, 0, "ka", "sh0", v[:p], [f"yr[sv, {r}]" for r in range(p)], ring[:p], width, pair)
             _arrival(b, 1, "kh", "sh1", v[p:], ["0.0"] * st.nxi, ring[p:], width, pair)
             st.emit_innovations(b, z, o, v, "ca")
-            st.emit_update(b, names("n", st.nw), w, z[:p], z[p:])
-            b(*(f"{x} = n{r}" for r, x in enumerate(w)))
+            st.emit_update_lanes(b, [None], [w], [z[:p]], [z[p:]])
         b(*(f"W[a, {i}] = {x}" for i, x in enumerate(w)))
         b("held_s[a, 0] = sh0", "held_s[a, 1] = sh1")
         b(*(f"held[a, {r}] = {x}" for r, x in enumerate(v)))
@@ -371,18 +357,7 @@ def _fast_source(gi: int, g, err_state: bool, nsig: int, lanes: int, pair: bool 
             _index_pass(b, ln, 0, f"ka_{ln}", f"keys[a{ln}, 0]", pair)
             _index_pass(b, ln, 1, f"kh_{ln}", f"keys[a{ln}, 1]", pair)
         with b.block("for k in range(T + 1):"):
-            for ln in ls:
-                st.emit_outputs(b, o[ln], w[ln])
-            for ln in ls:  # every lane stores before any lane reads: lane 1 may be lane 0's child
-                st.emit_ring_write(b, f"hr_{ln}", "k", o[ln])
-            for ln in ls:
-                with b.block(f"if k >= pda_{ln}:"):
-                    b(f"jr = k - pda_{ln}")
-                    sig = (w if err_state else o)[ln][:nsig]
-                    st.emit_error_norm(b, sig, [f"ref[jr, {r}]" for r in range(nsig)], fused=False)
-                    st.emit_error_reduction(b, f"a{ln}", "k")
-                with b.block(f"if rr_{ln} >= 0:"):
-                    st.emit_record(b, f"rr_{ln}", w[ln], o[ln])
+            st.emit_own_step(b, ls, w, o, "k", "k", (err_state, nsig, False))  # ring slot = step, t0 = 0
             with b.block("if k == T:"):
                 b("break")
             for ln in ls:
@@ -390,11 +365,7 @@ def _fast_source(gi: int, g, err_state: bool, nsig: int, lanes: int, pair: bool 
                 _held_slot(b, ln, 1, "jx")
                 received = [f"hist[hp_{ln}, {'jy' if r < p else 'jx'}, {r}]" for r in range(q)]
                 st.emit_innovations(b, z[ln], o[ln], received, f"ca_{ln}")
-            upd = [st.update(w[ln], z[ln][:p], z[ln][p:]) for ln in ls]
-            for r in range(st.nw):  # component by component, the lanes interleaved
-                b(*(f"n{r}_{ln} = {upd[ln][r]}" for ln in ls))
-            for ln in ls:
-                b(*(f"{x} = n{r}_{ln}" for r, x in enumerate(w[ln])))
+            st.emit_update_lanes(b, ls, w, [z[ln][:p] for ln in ls], [z[ln][p:] for ln in ls])
         for ln in ls:  # the state reached, and the held samples as ladv would leave them
             b(*(f"W[a{ln}, {i}] = {x}" for i, x in enumerate(w[ln])))
             b(f"held_s[a{ln}, 0] = m0_{ln}", f"held_s[a{ln}, 1] = m1_{ln}")
