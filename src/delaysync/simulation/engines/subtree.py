@@ -205,15 +205,83 @@ def make_setting(inp: EngineInput, threads: int, piece: int, n_rec: int | None =
     )
 
 
+def _piece_rings(f: Forest, st: Setting, agents, par, inside, prow, n_rows: int, inflow: dict):
+    """A piece's flat ring array and each agent's y/ξ read bases (slot 0: the virtual agent).
+
+    After the piece's own ``n_rows`` rings (``prow``: the own-ring row of each agent's parent
+    inside the piece) come the exosystem's region, then the rows of outside parents: earlier
+    pieces of this forest (``inflow``) or the forest's own inflows. Returns (hist, ybase, xbase,
+    is_root).
+    """
+    T, D, q, R = st.T, st.D, st.q, st.R
+    D0, kap0, kaph0 = st.root_reads
+    S = agents.size
+    # outside parents: earlier pieces of this forest (``inflow``), or the forest's own inflows
+    prev = np.unique(par[~inside & (par >= 0)])
+    ext_k = np.unique(f.ext[agents][~inside & (par < 0) & (f.ext[agents] >= 0)])
+    exo_at = n_rows * R
+    in_at = exo_at + st.exo.size
+    hist = np.zeros(in_at + (prev.size + ext_k.size) * R)
+    hist[exo_at:in_at] = st.exo
+    for j, u in enumerate(prev):
+        hist[in_at + j * R : in_at + (j + 1) * R] = inflow[int(u)]
+    at_ext = in_at + prev.size * R
+    for j, k in enumerate(ext_k):
+        hist[at_ext + j * R : at_ext + (j + 1) * R] = f.inflows[int(k)]
+    kap = np.minimum(np.asarray(f.delay[agents], np.int64), T + 1)
+    kaph = np.minimum(np.asarray(f.protocol_delay[agents], np.int64), T + 1)
+    base = np.empty(S, np.int64)
+    li = np.flatnonzero(inside)
+    base[li] = prow[li] * R
+    sel = np.flatnonzero(~inside & (par >= 0))
+    base[sel] = in_at + np.searchsorted(prev, par[sel]) * R  # prev is sorted (np.unique)
+    sel = np.flatnonzero(~inside & (par < 0) & (f.ext[agents] >= 0))
+    base[sel] = at_ext + np.searchsorted(ext_k, f.ext[agents][sel]) * R
+    ybase = np.empty(S + 1, np.int64)
+    xbase = np.empty(S + 1, np.int64)
+    ybase[0] = xbase[0] = exo_at
+    ybase[1:] = base + (D - kap) * q
+    xbase[1:] = base + (D - kaph) * q
+    is_root = f.ext[agents] == -2  # the tree's root: reads the exosystem's region
+    for r in np.flatnonzero(is_root) + 1:
+        ybase[r] = exo_at + (D0 - kap0) * q
+        xbase[r] = exo_at + (D0 - kaph0) * q
+    return hist, ybase, xbase, is_root
+
+
+def _piece_parameters(f: Forest, st: Setting, agents: np.ndarray, is_root: np.ndarray) -> dict:
+    """A piece's per-agent lane-kernel arguments ``W``, ``cvec``, ``pd``, ``rec_row`` (slot 0: the
+    virtual agent in front, which feeds nothing and has no error)."""
+    S, T = agents.size, st.T
+    W = np.zeros((S + 1, st.nwmax))
+    W[1:] = f.init(agents)
+    w = np.asarray(f.weight[agents], dtype=float)
+    cvec = np.empty(S + 1)
+    cvec[0] = 0.5
+    cvec[1:] = w / (2.0 + w)  # coupling_coefficients, elementwise: the same bits
+    cvec[1:][is_root] = 0.5
+    pd = np.empty(S + 1, np.int64)
+    pd[0] = T + 1
+    pd[1:] = f.pd[agents]
+    rec_row = np.full(S + 1, -1, np.int64)
+    if f.rec is not None and f.rec[0].size:
+        rs, rr = f.rec
+        at = np.minimum(np.searchsorted(rs, agents), rs.size - 1)
+        hit = rs[at] == agents
+        rec_row[1:][hit] = rr[at[hit]]
+    return {"W": W, "cvec": cvec, "pd": pd, "rec_row": rec_row}
+
+
 def run_forest(f: Forest, st: Setting, progress=None):
     """Run forest ``f`` piece by piece; (errors_final, max_error raw, errors or None, rows kept out, most rows).
 
     ``max_error`` raw holds −1 where no agent of the forest had an error yet; ``rows`` maps local
     agents of ``keep_out`` to their full-horizon (y, ξ) row.
     """
+    from .compiled.lanes import RUN_ARGS
     from .compiled.lanes_schedule import LANES, lane_schedule
 
-    T, D, q, R = st.T, st.D, st.q, st.R
+    T, D, R = st.T, st.D, st.R
     M = f.parent.size
     order, pos, last = preorder(f.parent)
     ef_all = np.full(M, np.nan)
@@ -221,7 +289,6 @@ def run_forest(f: Forest, st: Setting, progress=None):
     errors_all = np.full((T + 1, M), np.nan) if st.record_errors else None
     inflow: dict[int, np.ndarray] = {}  # agent → its (y, ξ) ring row over the horizon (D slots first)
     rows_out: dict[int, np.ndarray] = {}
-    D0, kap0, kaph0 = st.root_reads
     most = 0
     for a in range(0, M, st.piece):
         b = min(M, a + st.piece)
@@ -242,92 +309,22 @@ def run_forest(f: Forest, st: Setting, progress=None):
             keep[1:] |= f.keep_out[agents]
         sch = lane_schedule(_Local(lpar), gid, st.threads if S * (T + 1) >= 100_000 else 1, LANES, keep)
         row = sch["row"]
-        n_rows = int(sch["n_rows"])
-        # outside parents: earlier pieces of this forest (``inflow``), or the forest's own inflows
-        prev = np.unique(par[~inside & (par >= 0)])
-        ext_k = np.unique(f.ext[agents][~inside & (par < 0) & (f.ext[agents] >= 0)])
-        exo_at = n_rows * R
-        in_at = exo_at + st.exo.size
-        hist = np.zeros(in_at + (prev.size + ext_k.size) * R)
-        hist[exo_at:in_at] = st.exo
-        for j, u in enumerate(prev):
-            hist[in_at + j * R : in_at + (j + 1) * R] = inflow[int(u)]
-        at_ext = in_at + prev.size * R
-        for j, k in enumerate(ext_k):
-            hist[at_ext + j * R : at_ext + (j + 1) * R] = f.inflows[int(k)]
-        kap = np.minimum(np.asarray(f.delay[agents], np.int64), T + 1)
-        kaph = np.minimum(np.asarray(f.protocol_delay[agents], np.int64), T + 1)
-        base = np.empty(S, np.int64)
-        li = np.flatnonzero(inside)
-        base[li] = row[lpar[1:][li]] * R
-        sel = np.flatnonzero(~inside & (par >= 0))
-        base[sel] = in_at + np.searchsorted(prev, par[sel]) * R  # prev is sorted (np.unique)
-        sel = np.flatnonzero(~inside & (par < 0) & (f.ext[agents] >= 0))
-        base[sel] = at_ext + np.searchsorted(ext_k, f.ext[agents][sel]) * R
-        ybase = np.empty(S + 1, np.int64)
-        xbase = np.empty(S + 1, np.int64)
-        ybase[0] = xbase[0] = exo_at
-        ybase[1:] = base + (D - kap) * q
-        xbase[1:] = base + (D - kaph) * q
-        is_root = f.ext[agents] == -2  # the tree's root: reads the exosystem's region
-        for r in np.flatnonzero(is_root) + 1:
-            ybase[r] = exo_at + (D0 - kap0) * q
-            xbase[r] = exo_at + (D0 - kaph0) * q
-        W = np.zeros((S + 1, st.nwmax))
-        W[1:] = f.init(agents)
-        w = np.asarray(f.weight[agents], dtype=float)
-        cvec = np.empty(S + 1)
-        cvec[0] = 0.5
-        cvec[1:] = w / (2.0 + w)  # coupling_coefficients, elementwise: the same bits
-        cvec[1:][is_root] = 0.5
-        pd = np.empty(S + 1, np.int64)
-        pd[0] = T + 1
-        pd[1:] = f.pd[agents]
+        hist, ybase, xbase, is_root = _piece_rings(
+            f, st, agents, par, inside, row[lpar[1:]], int(sch["n_rows"]), inflow
+        )
         ef = np.full(S + 1, np.nan)
         errors = np.full((T + 1, S + 1), np.nan) if st.record_errors else np.zeros((0, 0))
-        rec_row = np.full(S + 1, -1, np.int64)
-        if f.rec is not None and f.rec[0].size:
-            rs, rr = f.rec
-            at = np.minimum(np.searchsorted(rs, agents), rs.size - 1)
-            hit = rs[at] == agents
-            rec_row[1:][hit] = rr[at[hit]]
-        cb_lo, cb_hi = sch["cb_lo"], sch["cb_hi"]
-        cm = np.full((max(cb_lo.size, 1), T + 1), -1.0)
-        t0, t1 = sch["top_batches"]
-        st.kern.run_lanes(
-            t0,
-            t1,
-            cb_lo,
-            cb_hi,
-            sch["bat_g"],
-            T,
-            0,
-            D,
-            st.init_hist,
-            False,
-            sch["seq"],
-            sch["bat_ptr"],
-            W,
-            hist,
-            st.ref.ravel(),
-            cvec,
-            ybase,
-            xbase,
-            pd,
-            row,
-            np.full(S + 1, -1, np.int64),
-            np.zeros(0),
-            np.zeros(0),
-            cm,
-            ef,
-            errors,
-            rec_row,
-            st.states,
-            st.outputs,
-            T + 1,
-            np.full(ef.size, -1.0),
-            LANES,
-        )  # (tail maxima: none)
+        cm = np.full((max(sch["cb_lo"].size, 1), T + 1), -1.0)
+        top_b0, top_b1 = sch["top_batches"]
+        # the lane kernel's arguments by name (tail maxima: none, tq = T + 1)
+        values = dict(top_b0=top_b0, top_b1=top_b1, cb_lo=sch["cb_lo"], cb_hi=sch["cb_hi"], bat_g=sch["bat_g"])
+        values.update(T=T, k0=0, D=D, init_hist=st.init_hist, cont=False, seq=sch["seq"], bat_ptr=sch["bat_ptr"])
+        values.update(
+            hist=hist, ref=st.ref.ravel(), ybase=ybase, xbase=xbase, row=row, srow=np.full(S + 1, -1, np.int64)
+        )
+        values.update(sv_in=np.zeros(0), sv_out=np.zeros(0), cm=cm, ef=ef, errors=errors, states=st.states)
+        values.update(outputs=st.outputs, tq=T + 1, tm=np.full(S + 1, -1.0), lanes=LANES)
+        st.kern.run_lanes(*RUN_ARGS.bind(values, **_piece_parameters(f, st, agents, is_root)))
         ef_all[agents] = ef[1:]
         np.maximum(m_all, cm.max(axis=0), out=m_all)
         if errors_all is not None:
@@ -344,7 +341,7 @@ def run_forest(f: Forest, st: Setting, progress=None):
         most = max(most, len(inflow))
         if progress is not None and b < M:
             progress(int(st.T * b // M), st.T)
-        del hist, W, sch, errors
+        del hist, sch, errors
     return ef_all, m_all, errors_all, rows_out, most
 
 
