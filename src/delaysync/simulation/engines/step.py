@@ -276,15 +276,17 @@ class Step:
         for d, e in zip(dst, self.update(w, zbar, zhat), strict=True):
             b(f"{d} = {e}")
 
-    def emit_own_step(self, b: KernelBuilder, lanes: Sequence, w, o, slot: str, col: str, err: tuple) -> None:
+    def emit_own_step(
+        self, b: KernelBuilder, lanes: Sequence, w, o, *, slot: str, col: str, state_errors: bool, nsig: int, fused=True
+    ) -> None:
         """Step k of each lane's agent up to its parent's input (scalar-kernel layout; lane None: no suffix).
 
         Its outputs (y, ξ) = O W into ``o``, written to its ring at ``slot`` (every lane stores
         before any lane reads, so a lane may be an earlier lane's child), from k ≥ κ_ir its error
         into the reductions (``col``: the step's column of ``cm``), its recorded state and output.
-        ``err`` = (state errors, the signal's size, fused squares: :meth:`emit_error_norm`).
+        The error's signal is W's first ``nsig`` components (``state_errors``) or (y, ξ)'s; ``fused``:
+        see :meth:`emit_error_norm`.
         """
-        state_errors, nsig, fused = err
         sfx = [("" if ln is None else f"_{ln}") for ln in lanes]
         for i in range(len(lanes)):
             self.emit_outputs(b, o[i], w[i])

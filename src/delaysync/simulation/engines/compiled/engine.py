@@ -182,7 +182,7 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, lanes: int) -> str:
             b("sl += 1")
             with b.block("if sl == L:"):
                 b("sl = 0")
-            st.emit_own_step(b, ls, w, o, "sl", "k - t0", (err_state, nsig, True))
+            st.emit_own_step(b, ls, w, o, slot="sl", col="k - t0", state_errors=err_state, nsig=nsig, fused=True)
             with b.block("if k == T:"):
                 b("break")
             for ln in ls:

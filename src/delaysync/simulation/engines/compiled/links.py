@@ -284,7 +284,8 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, width: int, pair: bool
             b("sl += 1")
             with b.block("if sl == L:"):
                 b("sl = 0")
-            st.emit_own_step(b, [None], [w], [o], "sl", "k - t0", (err_state, nsig, False))
+            own = dict(state_errors=err_state, nsig=nsig, fused=False)
+            st.emit_own_step(b, [None], [w], [o], slot="sl", col="k - t0", **own)
             with b.block("if k == T:"):
                 b("break")
             with b.block("if k == 0 and init_hist:  # before any arrival: the sender's value at step 0"):
@@ -357,7 +358,8 @@ def _fast_source(gi: int, g, err_state: bool, nsig: int, lanes: int, pair: bool 
             _index_pass(b, ln, 0, f"ka_{ln}", f"keys[a{ln}, 0]", pair)
             _index_pass(b, ln, 1, f"kh_{ln}", f"keys[a{ln}, 1]", pair)
         with b.block("for k in range(T + 1):"):
-            st.emit_own_step(b, ls, w, o, "k", "k", (err_state, nsig, False))  # ring slot = step, t0 = 0
+            # a whole-run block: ring slot = step, t0 = 0
+            st.emit_own_step(b, ls, w, o, slot="k", col="k", state_errors=err_state, nsig=nsig, fused=False)
             with b.block("if k == T:"):
                 b("break")
             for ln in ls:
