@@ -48,7 +48,7 @@ def _diff(old, new) -> list[str]:
 
 @pytest.fixture(autouse=True)
 def scalar_kernels(monkeypatch):
-    """The scalar kernels only: the lane kernels give the same bits (compiled_common's notes), and the
+    """The scalar kernels only: the lane kernels give the same bits (compiled.common's notes), and the
     heterogeneous sweep's trials hold four different model subsets, so with lanes it compiled ten kernel
     modules from an empty cache (≈ 400 s of CPU on the 2-core VM) instead of five."""
     monkeypatch.setenv("DELAYSYNC_KERNEL", "scalar")
