@@ -368,14 +368,14 @@ def test_an_internal_invariant_is_an_internal_error_exit_3(monkeypatch, capsys):
     from types import SimpleNamespace
 
     from delaysync.errors import DelaysyncError, InternalError
-    from delaysync.simulation.engines import compiled
+    from delaysync.simulation.engines.compiled import engine as compiled
 
     assert issubclass(InternalError, RuntimeError) and not issubclass(InternalError, DelaysyncError)
     m = np.eye(1)
     g1 = SimpleNamespace(agent=SimpleNamespace(n=1, p=1), controller=SimpleNamespace(n_shared=1))
     g2 = SimpleNamespace(agent=SimpleNamespace(n=1, p=2), controller=SimpleNamespace(n_shared=1))
     with pytest.raises(InternalError):
-        compiled._check_groups(SimpleNamespace(groups=[g1, g2], hetero=True), 1)
+        compiled.check_groups(SimpleNamespace(groups=[g1, g2], hetero=True), 1)
     del m
 
     def broken(*a, **k):

@@ -1,0 +1,417 @@
+"""Lane kernels of the compiled engine: up to ``LANES`` agents of one model advance in lock-step (SIMD).
+
+The scalar agent-major kernel (:mod:`.engine`) runs one or two agents at a time with their
+states in registers: its ≈ 110 flops per agent-step run at the scalar FMA peak. Here a *batch*
+of up to :data:`~.lanes_schedule.LANES` agents of the same model, none the parent of
+another, runs the whole horizon together. Every per-step quantity of the batch is a row of
+``lanes`` contiguous doubles in one scratch array, and each piece of the update is a loop over
+the lanes that LLVM turns into packed (vfmadd…pd ymm) instructions; only the ring reads and
+writes (one parent and one own ring per lane) are per lane.
+
+Each lane computes exactly the expressions of the scalar kernel in the same order — the step of
+:mod:`~delaysync.simulation.engines.step`, its operands here the scratch rows: the same
+left-to-right sums of the same non-zero constants, each fused multiply-add explicit
+(:mod:`.common`) — so the two kernels agree bit for bit.
+
+A ring holds an agent's (y, ξ) over the run, D slots of history first (slot r + D is step
+k0 + r); the exosystem's y_r, read by the root with its delay κ_1r, has a region of its own after
+the agents' rings. A run may continue an earlier one (:class:`~.base.EngineState`): it starts at
+k0 = the state's step, with the D slots before k0 loaded from the state, and a run asked to keep
+its state copies each parent's last D slots out when the parent has finished.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..kernel_cache import load_module
+from ..step import Args, KernelBuilder, Step, names
+from .common import FASTMATH, FMA_IMPORT, OUTPUT_ARGS, max_link_delay, model_hash, numba, own, recordings
+from .lanes_schedule import LANES, lane_schedule
+from .memory import DEFAULT_HISTORY_BUDGET
+
+__all__ = ["LANES", "MIN_FILL", "exo_region", "get_kernel", "lanes_source", "run_lanes"]
+
+#: below this mean number of occupied lanes ``kernel="auto"`` keeps the scalar kernel (chains)
+MIN_FILL = 3.0
+
+#: one batch's argument table (flat rings: hist, ref, the saved histories), in call order
+ADV_ARGS = Args(
+    ("b", "int64"),
+    ("T", "int64"),
+    ("k0", "int64"),
+    ("D", "int64"),
+    ("init_hist", "boolean"),
+    ("cont", "boolean"),
+    ("seq", "i1"),
+    ("bat_ptr", "i1"),
+    ("W", "f2"),
+    ("hist", "f1"),
+    ("ref", "f1"),
+    ("cvec", "f1"),
+    ("ybase", "i1"),
+    ("xbase", "i1"),
+    ("pd", "i1"),
+    ("row", "i1"),
+    ("srow", "i1"),
+    ("sv_in", "f1"),
+    ("sv_out", "f1"),
+    ("crow", "int64"),
+    ("cm", "f2"),
+)
+ADV_ARGS += OUTPUT_ARGS + Args(("S", "f1"), ("I", "i1"))  # the scratch rows of doubles and integers
+#: the driver's: the top batches, the chunks' batch ranges and every batch's group, then the batches'
+RUN_ARGS = (
+    Args(("top_b0", "int64"), ("top_b1", "int64"), ("cb_lo", "i1"), ("cb_hi", "i1"), ("bat_g", "i1"))
+    + ADV_ARGS.without("b", "crow", "S", "I")
+    + Args(("lanes", "int64"))
+)
+#: rows of ``lanes`` integers: 0 agent, 1 own ring offset (−1: none), 2 path delay · nsig, 3/4 start of
+#: the y/ξ read at relative step 0, 5 first step with an error (T + 1: never, padding), 6 record row,
+#: 7 offset of the saved history (−1: none)
+INT_ROWS = 8
+_SOURCE_VERSION = 9  #: bump when the generated code changes shape (9: the step module's builder; 8: tail maxima)
+
+
+def _layout(nw: int, q: int, p: int, nxi: int, nsig: int) -> tuple[dict, int]:
+    """Row offsets (in rows) of the scratch quantities; the gathered ones twice (double buffer)."""
+    rows = [("w", nw), ("o", q), ("e", 1), ("em", 1), ("act", 1), ("ca", 1), ("g", 2 * (p + nxi + nsig))]
+    off, at = {}, 0
+    for nm, cnt in rows:
+        off[nm] = at
+        at += cnt
+    return off, at
+
+
+class _Gen:
+    """One group's lane kernel: where each operand of the step lives (scratch rows), and its pieces."""
+
+    def __init__(self, g, err_state: bool, nsig: int, lanes: int):
+        self.step = st = Step.of(g)
+        self.n, self.p, self.nxi, self.nw, self.q = st.n, st.p, st.nxi, st.nw, st.q
+        self.nsig, self.lanes, self.err_state = nsig, lanes, err_state
+        self.off, self.rows = _layout(self.nw, self.q, self.p, self.nxi, nsig)
+        self.half = (self.q + nsig) * lanes  # one buffer of gathered rows: y, ξ of the parent, reference
+        self.b = KernelBuilder()
+
+    def S(self, nm: str, r: int = 0, buf: str = "") -> str:
+        return f"S[{buf}{(self.off[nm] + r) * self.lanes} + l]"
+
+    def Ss(self, nm: str, count: int, buf: str = "") -> list[str]:
+        return [self.S(nm, r, buf) for r in range(count)]
+
+    def G(self, r: int, buf: str) -> str:  # gathered row r (0..p-1: y, p..q-1: ξ, q..: reference)
+        return self.S("g", r, buf)
+
+    def I(self, row: int) -> str:  # noqa: E743 - the integer rows of the kernel's I
+        return f"I[{row * self.lanes} + l]"
+
+    def gather(self, buf: str, kk: str, rr: str) -> None:
+        """Scalar loop filling the gather rows for step ``kk`` (relative step ``rr``)."""
+        b, q, p = self.b, self.q, self.p
+        with b.block(f"for l in range({self.lanes}):"):
+            b(f"jr = {kk} * {self.nsig} - {self.I(2)}")
+            with b.block("if jr < 0:"):
+                b("jr = 0")
+            b(f"sy = {self.I(3)} + {rr} * {q}", f"sx = {self.I(4)} + {rr} * {q}")
+            b(*(f"{self.G(r, buf)} = hist[u8(sy + {r})]" for r in range(p)))
+            b(*(f"{self.G(p + r, buf)} = hist[u8(sx + {p + r})]" for r in range(self.nxi)))
+            b(*(f"{self.G(q + r, buf)} = ref[u8(jr + {r})]" for r in range(self.nsig)))
+
+    def prologue(self) -> None:
+        """Each lane's agent, integer rows and parameters; the state; the saved history of a continued run."""
+        b, L, q, S, I = self.b, self.lanes, self.q, self.S, self.I
+        b(
+            "p0 = bat_ptr[b]",
+            "m = bat_ptr[b + 1] - p0",
+            f"R = (D + T - k0 + 1) * {q}",
+            "rec_err = errors.shape[0] > 0",
+            "any_rec = False",
+        )
+        with b.block(f"for l in range({L}):"):
+            b(f"""a = seq[p0 + min(l, m - 1)]  # padding lanes repeat the last agent; their results are dropped
+{I(0)} = a
+{I(1)} = row[a] * R if (l < m and row[a] >= 0) else -1
+{I(2)} = pd[a] * {self.nsig}
+{I(3)} = ybase[a]
+{I(4)} = xbase[a]
+{I(5)} = pd[a] if l < m else T + 1
+{S("act")} = float({I(5)})
+{I(6)} = rec_row[a] if l < m else -1
+{I(7)} = srow[a] * D * {q} if (l < m and row[a] >= 0 and srow[a] >= 0) else -1
+any_rec = any_rec or {I(6)} >= 0
+{S("ca")} = cvec[a]""")
+            b(*(f"{v} = W[a, {i}]" for i, v in enumerate(self.Ss("w", self.nw))))
+        with b.block("if cont:  # the D slots before k0 from the state"):
+            with b.block("for l in range(m):"):
+                b(f"j = {I(1)}", f"s = {I(7)}")
+                with b.block("if j >= 0 and s >= 0:"), b.block(f"for t in range(D * {q}):"):
+                    b("hist[u8(j + t)] = sv_in[u8(s + t)]")
+
+    def step_io(self) -> None:
+        """Step k: own ring write (history 'initial' fill at k = 0), recordings, next step's gathers."""
+        b, q, S, I = self.b, self.q, self.S, self.I
+        b(f"s = (k - k0 + D) * {q}")
+        with b.block(f"for l in range({self.lanes}):"):
+            b(f"j = {I(1)}")
+            with b.block("if j >= 0:"):
+                b(*(f"hist[u8(j + s + {r})] = {S('o', r)}" for r in range(q)))
+        with b.block("if k == 0 and init_hist and not cont:  # 'initial': the slots before step 0 hold step 0's"):
+            with b.block(f"for l in range({self.lanes}):"):
+                b(f"j = {I(1)}")
+                with b.block("if j >= 0:"), b.block("for t in range(D):"), b.block(f"for r in range({q}):"):
+                    b(f"hist[u8(j + t * {q} + r)] = hist[u8(j + s + r)]")
+        with b.block("if any_rec:"), b.block("for l in range(m):"):
+            b(f"j = {I(6)}")
+            with b.block("if j >= 0:"):
+                self.step.emit_record(b, "j", self.Ss("w", self.n), self.Ss("o", self.p))
+        with b.block("if k < T:  # next step's gathers: parent's (y, ξ) κ and κ̂ steps ago, reference delayed"):
+            self.gather("nxt + ", "(k + 1)", "(k + 1 - k0)")
+        with b.block("else:  # the state reached at T (a continuation starts from it)"):
+            with b.block("for l in range(m):"):
+                b(*(f"W[{I(0)}, {i}] = {v}" for i, v in enumerate(self.Ss("w", self.nw))))
+
+    def update(self) -> None:
+        """Error norm, then W⁺ = M W + N (ζ̄, ζ̂) with ζ̄ = c (y − y_parent), ζ̂ = c (ξ − ξ_parent), packed."""
+        b, S, G, st, p, q = self.b, self.S, self.G, self.step, self.p, self.q
+        w, n = names("w", st.nw), names("n", st.nw)
+        with b.block(f"for l in range({self.lanes}):"):
+            b(f"ca = {S('ca')}")
+            b(*(f"{v} = {S('w', i)}" for i, v in enumerate(w)))
+            sig = w[: self.nsig] if self.err_state else self.Ss("o", self.nsig)
+            st.emit_error_norm(b, sig, [G(q + r, "cur + ") for r in range(self.nsig)])
+            b(f"{S('e')} = e")
+            b(f"{S('em')} = e if kf >= {S('act')} else -1.0  # −1: no error yet, or a padding lane")
+            zb, zh = names("z", p), names("h", self.nxi)
+            st.emit_innovations(b, zb + zh, self.Ss("o", q), [G(r, "cur + ") for r in range(q)], "ca")
+            st.emit_update(b, n, w, zb, zh)
+            b(*(f"{S('w', r)} = {v}" for r, v in enumerate(n)))
+            st.emit_outputs(b, self.Ss("o", q), n)
+
+    def epilogue(self) -> None:
+        """The batch's largest error this step, final and recorded errors; after the run, the saved history."""
+        S, I = self.S, self.I
+        self.b(f"""mx = cm[crow, k]
+for l in range({self.lanes}):
+    e = {S("em")}
+    mx = e if e > mx else mx
+cm[crow, k] = mx
+if rec_err or k == T:
+    for l in range(m):
+        if k >= {I(5)}:
+            if k == T:
+                ef[{I(0)}] = {S("e")}
+            if rec_err:
+                errors[k, {I(0)}] = {S("e")}
+if k >= tq:  # the largest error over k ≥ tq, per agent (the error floor by depth)
+    for l in range(m):
+        if k >= {I(5)} and {S("e")} > tm[{I(0)}]:
+            tm[{I(0)}] = {S("e")}""")
+
+    def saved_history(self) -> None:
+        """After the run: steps T − D .. T − 1 of every parent, for a continuation from T."""
+        I = self.I
+        self.b(f"""if sv_out.size > 0:  # steps T − D .. T − 1 of every parent, for a continuation from T
+    for l in range(m):
+        j = {I(1)}
+        s = {I(7)}
+        if j >= 0 and s >= 0:
+            for t in range(D * {self.q}):
+                sv_out[u8(s + t)] = hist[u8(j + (T - k0) * {self.q} + t)]""")
+
+
+def _scratch_rows(g, nsig: int) -> int:
+    """Rows of ``lanes`` doubles that group g's kernel keeps in its scratch."""
+    a, k = g.agent, g.controller
+    return _layout(a.n + k.nc, a.p + k.n_shared, a.p, k.n_shared, nsig)[1]
+
+
+def _group_source(gi: int, g, err_state: bool, nsig: int, lanes: int) -> str:
+    """``sadv_{gi}``: batch ``b`` (agents of group gi) over steps k0..T.
+
+    Scratch ``S`` holds one row of ``lanes`` doubles per quantity (state W, outputs o, error,
+    coefficient, and the gathered parent values and reference); a loop ``for l in range(lanes)``
+    touching only S has no aliasing to rule out, so LLVM packs it. The gathers for step k + 1 go
+    into the other half of a double buffer during step k, so the packed loads of step k + 1 read
+    stores long retired (no failed store forwarding on the critical path).
+    """
+    gen = _Gen(g, err_state, nsig, lanes)
+    b, w = gen.b, names("w", gen.nw)
+    with b.kernel(f"sadv_{gi}", ADV_ARGS, fastmath=FASTMATH):
+        gen.prologue()
+        gen.gather("", "k0", "0")
+        # outputs (y, ξ) = O W of step k0; later steps' come with the state update, in the packed loop
+        with b.block(f"for l in range({lanes}):"):
+            b(*(f"{v} = {gen.S('w', i)}" for i, v in enumerate(w)))
+            gen.step.emit_outputs(b, gen.Ss("o", gen.q), w)
+        with b.block("for k in range(k0, T + 1):"):
+            b(f"cur = ((k - k0) & 1) * {gen.half}", f"nxt = {gen.half} - cur", "kf = float(k)")
+            gen.step_io()
+            gen.update()
+            gen.epilogue()
+        gen.saved_history()
+    return b.text()
+
+
+def lanes_source(groups, hetero: bool, nsig: int, lanes: int = LANES) -> str:
+    """The generated module: ``sadv_g`` per group, ``sdispatch`` and the parallel driver ``run_lanes``."""
+    b = KernelBuilder(
+        "# generated by delaysync.simulation.engines.compiled.lanes: do not edit",
+        "import numpy as np",
+        "from numba import njit, prange",
+        "from numpy import uint64 as u8",
+        FMA_IMPORT,
+        "",
+    )
+    for gi, g in enumerate(groups):
+        b(_group_source(gi, g, not hetero, nsig, lanes))
+    b.dispatch("sdispatch", ADV_ARGS, [f"sadv_{gi}" for gi in range(len(groups))], ADV_ARGS.call())
+    call = ADV_ARGS.call(b="bb", crow="cc")  # batch bb of chunk cc (0: the top, run serially first)
+    rows = max(_scratch_rows(g, nsig) for g in groups)  # the scratch of the largest model
+    with b.kernel("run_lanes", RUN_ARGS, parallel=True):
+        b(f"""S = np.empty({rows} * lanes)
+I = np.empty({INT_ROWS} * lanes, np.int64)
+for bb in range(top_b0, top_b1):
+    cc = 0
+    sdispatch(bat_g[bb], {call})
+for c in prange(cb_lo.size):
+    S = np.empty({rows} * lanes)
+    I = np.empty({INT_ROWS} * lanes, np.int64)
+    cc = c
+    for bb in range(cb_lo[c], cb_hi[c]):
+        sdispatch(bat_g[bb], {call})""")
+    return b.text()
+
+
+_KERNELS: dict = {}
+
+
+def get_kernel(groups, hetero: bool, nsig: int, lanes: int = LANES):
+    """The lane-kernel module for these models (generated and compiled/loaded once per process)."""
+    fast = model_hash(f"lanes {_SOURCE_VERSION} {lanes} {bool(hetero)} {int(nsig)} {numba.__version__}", groups)
+    mod = _KERNELS.get(fast)
+    if mod is None:
+        import hashlib
+
+        src = lanes_source(groups, hetero, nsig, lanes)
+        key = hashlib.sha1((src + numba.__version__).encode()).hexdigest()[:20]
+        mod = _KERNELS[fast] = load_module(src, f"dss_{key}.py", f"_delaysync_lanes_kernel_{key}")
+    return mod
+
+
+def _read_bases(tree, row, R: int, D: int, q: int, T: int, k0: int, exo_at: int):
+    """Where each agent's y and ξ reads of relative step 0 start in ``hist``, and the exosystem region's D0.
+
+    A non-root agent reads its parent's ring κ (κ̂) slots before its own step; the root reads the
+    exosystem's region, whose κ_1r is clipped at T + 1 (every read before step 0 then: a constant).
+    """
+    N = tree.n_agents
+    kap = np.minimum(np.asarray(tree.delay, np.int64), T + 1)
+    kaph = np.minimum(np.asarray(tree.protocol_delay, np.int64), T + 1)
+    ybase, xbase = np.empty(N, np.int64), np.empty(N, np.int64)
+    if N > 1:
+        prow = row[tree.parent[1:]] * R
+        ybase[1:] = prow + (D - kap[1:]) * q
+        xbase[1:] = prow + (D - kaph[1:]) * q
+    D0 = int(max(kap[0], kaph[0]))
+    ybase[0] = exo_at + (D0 - kap[0]) * q
+    xbase[0] = exo_at + (D0 - kaph[0]) * q
+    return ybase, xbase, D0
+
+
+def exo_region(yr, D0: int, T: int, k0: int, q: int, initial: bool) -> np.ndarray:
+    """Steps k0 − D0 .. T of (y_r, ξ = 0); before step 0 y_r(0) (history 'initial') or 0."""
+    steps = np.arange(k0 - D0, T + 1)
+    ex = np.zeros((steps.size, q))
+    p = yr.shape[1]
+    ex[:, :p] = yr[np.maximum(steps, 0)]
+    if not initial:
+        ex[steps < 0, :p] = 0.0
+    return ex.ravel()
+
+
+def _state_rows(tree, row) -> tuple[np.ndarray, np.ndarray]:
+    """The agents with children (internal order) and each agent's rank among them (−1: a leaf)."""
+    parents = np.flatnonzero(row >= 0)
+    srow = np.full(tree.n_agents, -1, np.int64)
+    srow[parents] = np.arange(parents.size)
+    return parents, srow
+
+
+def run_lanes(
+    inp,
+    W,
+    k0: int,
+    sv_in,
+    keep: bool,
+    *,
+    threads: int,
+    lanes: int = LANES,
+    history_budget: int | None = None,
+    min_fill: float = 0.0,
+):
+    """The lane kernels on ``inp`` from step ``k0`` with agent states ``W`` (internal order, updated to x(T)).
+
+    ``sv_in`` is a continued run's saved history (parents in internal order, D slots each), else
+    None. Returns None (the caller takes the scalar kernel) when the rings would exceed
+    ``history_budget`` or the batches would be mostly padding (mean fill below ``min_fill``);
+    else a dict of the run's arrays: ``errors_final``, ``max_error`` (steps k0..T meaningful),
+    ``errors``, ``states``, ``outputs``, ``ring_bytes``, ``lane_fill``, ``setup_seconds`` and, with
+    ``keep``, ``parents``/``history`` (steps T − D .. T − 1 of every agent with children).
+    """
+    tree, groups = inp.tree, inp.groups
+    N, T = tree.n_agents, int(inp.steps)
+    ref = own(inp.reference, np.float64)
+    nsig, p = ref.shape[1], groups[0].agent.p
+    q = p + groups[0].controller.n_shared
+    kern = get_kernel(groups, inp.hetero, nsig, lanes)
+    D = max_link_delay(tree)
+    budget = DEFAULT_HISTORY_BUDGET if history_budget is None else int(history_budget)
+    t_setup = time.perf_counter()
+    gid = np.empty(N, np.int64)
+    for gi, g in enumerate(groups):
+        gid[g.index] = gi
+    sch = lane_schedule(tree, gid, threads, lanes)
+    R = (D + T - k0 + 1) * q
+    if 8 * R * sch["n_rows"] > budget or sch["fill"] < min_fill:
+        return None  # rings too large (time blocks), or mostly empty lanes (chains): the scalar kernel
+    row = sch["row"]
+    exo_at = sch["n_rows"] * R
+    ybase, xbase, D0 = _read_bases(tree, row, R, D, q, T, k0, exo_at)
+    init_hist = inp.history == "initial"
+    hist = np.concatenate([np.zeros(exo_at), exo_region(own(inp.yr, np.float64), D0, T, k0, q, init_hist)])
+    parents, srow = _state_rows(tree, row)
+    sv_out = np.zeros(parents.size * D * q if keep else 0)
+    cont = sv_in is not None
+    sv_in = own(sv_in, np.float64).ravel() if cont else np.zeros(0)
+    errors, rec_row, states, outputs = recordings(inp, np.arange(N), T, N, p)
+    cm = np.full((max(sch["cb_lo"].size, 1), T + 1), -1.0)
+    tq = T + 1 if inp.tail_from is None else int(inp.tail_from)
+    tm = np.full(N, -1.0)  # −1: no error in the window (yet)
+    ef = np.full(N, np.nan)
+    top_b0, top_b1 = sch["top_batches"]
+    # every kernel argument by its name (:data:`RUN_ARGS`)
+    values = dict(top_b0=top_b0, top_b1=top_b1, cb_lo=sch["cb_lo"], cb_hi=sch["cb_hi"], bat_g=sch["bat_g"], T=T)
+    values.update(k0=k0, D=D, init_hist=init_hist, cont=cont, seq=sch["seq"], bat_ptr=sch["bat_ptr"], W=W, hist=hist)
+    values.update(ref=ref.ravel(), cvec=own(tree.coefficients, np.float64), ybase=ybase, xbase=xbase)
+    values.update(pd=own(tree.path_delays, np.int64), row=row, srow=srow, sv_in=sv_in, sv_out=sv_out, cm=cm, ef=ef)
+    values.update(errors=errors, rec_row=rec_row, states=states, outputs=outputs, tq=tq, tm=tm, lanes=lanes)
+    setup_seconds = time.perf_counter() - t_setup
+    kern.run_lanes(*RUN_ARGS.bind(values))
+    m = cm.max(axis=0)
+    out = {
+        "errors_final": ef,
+        "max_error_raw": m,
+        "errors": errors,
+        "states": states,
+        "outputs": outputs,
+        "ring_bytes": int(hist.nbytes),
+        "lane_fill": sch["fill"],
+        "setup_seconds": setup_seconds,
+        "tail_max": tm,
+    }
+    if keep:
+        out.update(parents=parents, history=sv_out.reshape(parents.size, D, q))
+    return out
