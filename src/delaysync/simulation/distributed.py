@@ -96,8 +96,9 @@ def connect(spec, what: str = "scheduler", timeout: float = 10.0) -> LocalRun:
         logging.getLogger("distributed").setLevel(logging.ERROR)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # dashboard port in use etc.
-            cluster = LocalCluster(n_workers=val, threads_per_worker=1, processes=True, dashboard_address=None,
-                                   silence_logs=logging.ERROR)  # fmt: skip
+            cluster = LocalCluster(
+                n_workers=val, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=logging.ERROR
+            )
         return LocalRun(Client(cluster), cluster, what=what)
     try:
         with warnings.catch_warnings():
@@ -259,8 +260,9 @@ def check_cluster_memory(conn: LocalRun, spec, W: int, what: str = "scheduler") 
         )
 
 
-def run(inp: EngineInput, conn: LocalRun, *, seed=0, initial=None, scale: float = 1.0, spec=None,
-        what: str = "scheduler") -> EngineOutput:  # fmt: skip
+def run(
+    inp: EngineInput, conn: LocalRun, *, seed=0, initial=None, scale: float = 1.0, spec=None, what: str = "scheduler"
+) -> EngineOutput:
     """The run of ``inp`` on the cluster of ``conn`` (ideal links, no continuation): bitwise one process.
 
     ``inp.X0`` is not used: the initial states are drawn on the workers from ``seed`` (standard
@@ -305,11 +307,22 @@ def run(inp: EngineInput, conn: LocalRun, *, seed=0, initial=None, scale: float 
     D0 = max(kap0, kaph0)
     exo = compiled_lanes.exo_region(own(inp.yr, np.float64), D0, T, 0, q, inp.history == "initial")
     models = [(g.agent, g.controller) for g in groups]
-    common = {"models": models, "hetero": bool(inp.hetero), "nsig": nsig, "T": T, "D": D, "q": q, "exo": exo,
-              "root_reads": (D0, kap0, kaph0), "init_hist": inp.history == "initial",
-              "record_errors": bool(inp.record_errors), "ref": own(inp.reference, np.float64),
-              "n_rec": int(rec_idx.size), "n_max": max(g.agent.n for g in groups),
-              "nwmax": max(g.agent.n + g.controller.nc for g in groups)}  # fmt: skip
+    common = {
+        "models": models,
+        "hetero": bool(inp.hetero),
+        "nsig": nsig,
+        "T": T,
+        "D": D,
+        "q": q,
+        "exo": exo,
+        "root_reads": (D0, kap0, kaph0),
+        "init_hist": inp.history == "initial",
+        "record_errors": bool(inp.record_errors),
+        "ref": own(inp.reference, np.float64),
+        "n_rec": int(rec_idx.size),
+        "n_max": max(g.agent.n for g in groups),
+        "nwmax": max(g.agent.n + g.controller.nc for g in groups),
+    }
     plan = _draw_plan(groups, seed)
     common["draw_groups"] = [gi for gi, *_ in plan]
     over = _overrides(tree, groups, initial)
@@ -323,8 +336,20 @@ def run(inp: EngineInput, conn: LocalRun, *, seed=0, initial=None, scale: float 
             g = groups[gi]
             rows_task = task[g.index[lo:hi]]
             mine = {r - lo: v for (gj, r), v in over.items() if gj == gi and lo <= r < hi}
-            draws.append(client.submit(_draw_task, state, hi - lo, g.agent.n, float(scale), rows_task,
-                                       nchunk + 1, mine, pure=False, retries=3))  # fmt: skip
+            draws.append(
+                client.submit(
+                    _draw_task,
+                    state,
+                    hi - lo,
+                    g.agent.n,
+                    float(scale),
+                    rows_task,
+                    nchunk + 1,
+                    mine,
+                    pure=False,
+                    retries=3,
+                )
+            )
         ids_of, rec_of, fa_futs = [], [], []
         for t in range(nchunk + 1):  # every forest on the workers before any forest task starts
             fa = _forest_args(tree, task, t, pd, gid, rec_idx, from_top if t == 0 else None)
@@ -361,10 +386,16 @@ def run(inp: EngineInput, conn: LocalRun, *, seed=0, initial=None, scale: float 
             ids_of[t] = None
             fut.release()
     n_rec = int(rec_idx.size)
-    return EngineOutput(ef, np.where(m >= 0.0, m, np.nan), "subtree", errors=errors,
-                        states=states if n_rec else None, outputs=outputs if n_rec else None,
-                        setup_seconds=setup_seconds,
-                        extra={"tasks": nchunk + 1, "workers": W, "schedule": "subtree (dask)"})  # fmt: skip
+    return EngineOutput(
+        ef,
+        np.where(m >= 0.0, m, np.nan),
+        "subtree",
+        errors=errors,
+        states=states if n_rec else None,
+        outputs=outputs if n_rec else None,
+        setup_seconds=setup_seconds,
+        extra={"tasks": nchunk + 1, "workers": W, "schedule": "subtree (dask)"},
+    )
 
 
 def _scatter(client, data, tries: int = 5):
@@ -433,9 +464,22 @@ def _forest_task(common: dict, fa: dict, x0_parts, top_result):
     states = np.full((T + 1, n_rec, common["n_max"]), np.nan) if n_rec else np.zeros((0, 0, 0))
     p = groups[0].agent.p
     outputs = np.empty((T + 1, n_rec, p)) if n_rec else np.zeros((0, 0, 0))
-    st = subtree.Setting(T, common["D"], common["q"], common["nwmax"], kern, common["ref"], common["exo"],
-                         common["root_reads"], common["init_hist"], common["record_errors"], states, outputs, 1,
-                         subtree.PIECE_AGENTS)  # fmt: skip
+    st = subtree.Setting(
+        T,
+        common["D"],
+        common["q"],
+        common["nwmax"],
+        kern,
+        common["ref"],
+        common["exo"],
+        common["root_reads"],
+        common["init_hist"],
+        common["record_errors"],
+        states,
+        outputs,
+        1,
+        subtree.PIECE_AGENTS,
+    )
     ids = fa["ids"]
     M = ids.size
     gid = fa["gid"]
@@ -458,8 +502,19 @@ def _forest_task(common: dict, fa: dict, x0_parts, top_result):
     if fa["need"].size:
         rows = top_result["rows"]
         inflows = [rows[int(u)] for u in fa["need"]]
-    f = subtree.Forest(fa["parent"], fa["delay"], fa["protocol_delay"], weight, fa["pd"], gid, init, fa["ext"],
-                       inflows, None, fa["rec"])  # fmt: skip
+    f = subtree.Forest(
+        fa["parent"],
+        fa["delay"],
+        fa["protocol_delay"],
+        weight,
+        fa["pd"],
+        gid,
+        init,
+        fa["ext"],
+        inflows,
+        None,
+        fa["rec"],
+    )
     keep = fa["keep_out"]
     if keep is not None:
         f.keep_out = keep

@@ -17,10 +17,9 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 import time
 import warnings
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,17 +30,19 @@ from ..analysis import verdict
 from ..analysis.cascade import CascadeCertificate, hop_gain, rho_network
 from ..analysis.certificate import failed_conditions
 from ..analysis.floor import network_floor
-from ..analysis.horizon import HorizonInfo, Prediction, auto_cap, information_horizon, predict
+from ..analysis.horizon import HorizonInfo, Prediction, information_horizon, predict
 from ..closedloop import Group, make_groups
 from ..errors import DelaysyncError, ModelError
 from ..models import Exosystem
 from ..network import Tree
 from . import engines, memory
+from .auto import LOOK_AHEAD_FACTOR, continue_undecided, simulate_auto
 from .engines import EngineInput, EngineOutput, compiled_memory
 from .engines.base import check_state
 from .labels import find_label as _find_label
 from .labels import group_row as _group_row
 from .links import Links, aligned_tree, effective_jitter, error_floor, error_floor_by_depth
+from .records import DEFAULT_RECORD_LIMIT, default_record, readable_subset, record_indices
 from .result import SimulationResult
 
 __all__ = [
@@ -52,12 +53,6 @@ __all__ = [
     "DEFAULT_RECORD_LIMIT",
     "LOOK_AHEAD_FACTOR",
 ]
-
-DEFAULT_RECORD_LIMIT = 50  #: "all" trajectories are recorded by default only up to this many agents
-AUTO_RECORD_AGENTS = 12  #: ``record="auto"`` on a larger network: this many agents (:func:`readable_subset`)
-AUTO_RECORD_FLOATS = 4_000_000  #: ``record="auto"`` keeps at most this many recorded state values (32 MB)
-#: A look-ahead continues a run by at most this many times its horizon T (so it at most doubles the work).
-LOOK_AHEAD_FACTOR = 1
 
 
 @dataclass(frozen=True)
@@ -91,16 +86,6 @@ def initial_states(tree: Tree, groups: list[Group], initial=None, seed=0, scale:
         gi, row = _group_row(groups, _find_label(tree, lab))
         states[gi][row] = as_vector(vec, f"simulation.initial[{str(lab)!r}]", size=groups[gi].agent.n)
     return states
-
-
-def _record_indices(tree: Tree, record, steps: int, n: int, resume: bool) -> np.ndarray:
-    if isinstance(record, str) and record == "auto":
-        return _auto_record(tree, steps, n, resume)
-    if record == "all":
-        return np.arange(tree.n_agents)
-    if record is None:
-        return np.zeros(0, np.int64)
-    return np.array([_find_label(tree, lab, "record") for lab in record], dtype=np.int64)
 
 
 def _memory_spec(
@@ -297,9 +282,14 @@ def _judge(tree: Tree, groups: list[Group], out: EngineOutput, reference: np.nda
         p = pred()  # the hint needs the certificate's estimate of a transient not yet seen
         if p is not None:
             v = verdict(
-                out.errors_final, out.max_error, reference, tolerance, tree.path_delays,
-                peak_estimate=p.transient_bound, **kw,
-            )  # fmt: skip
+                out.errors_final,
+                out.max_error,
+                reference,
+                tolerance,
+                tree.path_delays,
+                peak_estimate=p.transient_bound,
+                **kw,
+            )
     return _Judged(v, hinfo, cascade, pred)
 
 
@@ -449,18 +439,39 @@ def simulate(
     'synchronized'
     """
     if scheduler is not None:
-        return _simulate_distributed(scheduler, tree, protocol, exosystem, steps, agents=agents, initial=initial,
-                                     seed=seed, history=history, tolerance=tolerance, record=record,
-                                     record_errors=record_errors, initial_scale=initial_scale, progress=progress,
-                                     links=links, keep_state=keep_state, resume_from=resume_from)  # fmt: skip
+        return _simulate_distributed(
+            scheduler,
+            tree,
+            protocol,
+            exosystem,
+            steps,
+            agents=agents,
+            initial=initial,
+            seed=seed,
+            history=history,
+            tolerance=tolerance,
+            record=record,
+            record_errors=record_errors,
+            initial_scale=initial_scale,
+            progress=progress,
+            links=links,
+            keep_state=keep_state,
+            resume_from=resume_from,
+        )
     _check_arguments(tree, protocol, exosystem, initial)
     args = dict(
-        agents=agents, initial=initial, seed=seed, history=history, tolerance=tolerance, initial_scale=initial_scale,
-        memory_limit=memory_limit, links=links,
-    )  # fmt: skip
+        agents=agents,
+        initial=initial,
+        seed=seed,
+        history=history,
+        tolerance=tolerance,
+        initial_scale=initial_scale,
+        memory_limit=memory_limit,
+        links=links,
+    )
     if isinstance(steps, str) and steps == "auto":
-        return _simulate_auto(
-            tree, protocol, exosystem, args, record, record_errors, progress, engine, keep_state, resume_from
+        return simulate_auto(
+            simulate, tree, protocol, exosystem, args, record, record_errors, progress, engine, keep_state, resume_from
         )
     opt = _check_options(steps, seed, history, tolerance)
     progress = as_callback(progress, "steps")
@@ -471,7 +482,7 @@ def simulate(
     groups = make_groups(tree, protocol, agents)
     hetero = protocol.heterogeneous
     _check_outputs(groups, exosystem, hetero)
-    rec_idx = _record_indices(tree, record, opt.steps, max(g.agent.n for g in groups), resume_from is not None)
+    rec_idx = record_indices(tree, record, opt.steps, max(g.agent.n for g in groups), resume_from is not None)
     ideal = lk is None or lk.ideal
     # a compiled run's state is laid out for its engine groups (the whole model pool: _kernel_groups)
     sgroups = _kernel_groups(groups, None, protocol, agents)[0] if _engine_of(resume_from) == "compiled" else groups
@@ -486,16 +497,30 @@ def simulate(
     xr, yr = _reference(exosystem, opt.steps)
     egroups, eX0 = _kernel_groups(groups, X0, protocol, agents) if name == "compiled" else (groups, X0)
     inp = EngineInput(
-        tree, egroups, eX0, xr, yr, opt.steps, hetero, opt.history, rec_idx, record_errors, progress, lk,
-        resume_from, bool(keep_state), None if lk is None else -(-3 * opt.steps // 4),
+        tree,
+        egroups,
+        eX0,
+        xr,
+        yr,
+        opt.steps,
+        hetero,
+        opt.history,
+        rec_idx,
+        record_errors,
+        progress,
+        lk,
+        resume_from,
+        bool(keep_state),
+        None if lk is None else -(-3 * opt.steps // 4),
         nominal if lk is not None and lk.align else None,
-    )  # fmt: skip
+    )
     t0 = time.perf_counter()
     out = _run_engine(name, engine, inp, spec, need, limit)
     secs = time.perf_counter() - t0 - out.setup_seconds  # allocating the engine's buffers is start-up
     j = _judge(tree, groups, out, inp.reference, opt.tolerance, protocol)
     if look_ahead and ideal and j.verdict.status == "not_settled":
-        j = dataclasses.replace(j, verdict=_look_ahead(j.verdict, opt.steps, out, (tree, protocol, exosystem), args))
+        v = continue_undecided(simulate, j.verdict, opt.steps, out, (tree, protocol, exosystem), args)
+        j = dataclasses.replace(j, verdict=v)
     res = _make_result(tree, protocol, opt, inp, out, j, secs, rec_idx, yr)
     if lk is None:
         return res
@@ -506,87 +531,6 @@ def simulate(
     return res
 
 
-def _look_ahead(v, T: int, out: EngineOutput, system: tuple, args: dict):
-    """Decide a ``not_settled`` verdict at T by continuing the run to max(s, H) + window (≤ 2T).
-
-    The continuation gives bit for bit the errors of one longer run; its verdict on [0, T_L] is
-    the one no longer run overturns, and the bound's holding on [T, T_L] is checked, not assumed.
-    """
-    target = int(v.steps_needed)
-    if target - T > LOOK_AHEAD_FACTOR * max(T, 1):
-        return v
-    try:
-        ext = simulate(
-            *system, target, **args, engine=out.engine, resume_from=out.state, look_ahead=False
-        )  # fmt: skip
-    except DelaysyncError:  # e.g. the longer run does not fit in memory now: the verdict stays undecided
-        return v
-    lv = ext.verdict
-    if lv.status == "synchronized":
-        return dataclasses.replace(
-            lv,
-            message=(
-                f"{lv.message} (checked by continuing the run to k = {target}: the bound held "
-                f"{lv.window} steps after max(s, H) = {target - lv.window})"
-            ),
-        )
-    broke = np.flatnonzero(~(ext.max_error[T + 1 :] <= v.bound))
-    at = f" but not at k = {T + 1 + int(broke[0])}" if broke.size else ""
-    steps = max(target + 1, lv.steps_needed or 0)
-    return dataclasses.replace(
-        v,
-        steps_needed=steps,
-        message=f"not synchronized yet: the bound holds at T = {T}{at} (checked by continuing the run); "
-        f"run at least {steps} steps",
-    )
-
-
-def _auto_cap_of(res: SimulationResult) -> int:
-    """:func:`auto_cap` from a result: its horizon, ρ_network and the larger of its peak and the estimate."""
-    h, p = res.horizon_info, res.prediction
-    peak = res.transient_peak if np.isfinite(res.transient_peak) else 0.0
-    if p is not None and np.isfinite(p.transient_bound):
-        peak = max(peak, p.transient_bound)
-    return auto_cap(h.horizon, h.max_path_delay, h.depth, res.rho_network, res.bound, peak)
-
-
-def _simulate_auto(tree, protocol, exosystem, args, record, record_errors, progress, engine, keep_state, resume_from):
-    """``simulate(steps="auto")``: continue from the state until the verdict is decided or the cap is reached."""
-    lk = None if args["links"] is None else Links.from_table(args["links"])
-    if lk is not None and not lk.ideal:
-        raise DelaysyncError(
-            "simulation.steps = 'auto' needs ideal links: on non-ideal links the result is an error floor, "
-            "which no horizon decides; give an integer number of steps"
-        )
-    if resume_from is not None:
-        raise DelaysyncError("resume_from: give an integer simulation.steps to continue a run, not 'auto'")
-    if not isinstance(tree, Tree):
-        raise DelaysyncError(f"tree must be a delaysync Tree; got {type(tree).__name__}")
-    T = information_horizon(tree).first_auto_steps
-    res = simulate(tree, protocol, exosystem, T, **args, progress=progress, engine=engine, keep_state=True,
-                   look_ahead=False)  # fmt: skip
-    cap, segments = _auto_cap_of(res), 1
-    while not res.verdict.decided and res.steps < cap:
-        want = res.verdict.steps_needed or 0
-        stride = max(res.settling_window, math.ceil(res.steps / 2))
-        nxt = min(cap, want if want > res.steps else res.steps + stride, res.steps + stride)
-        nxt = max(nxt, res.steps + 1)
-        res = simulate(tree, protocol, exosystem, nxt, **args, progress=progress, engine=res.engine, keep_state=True,
-                       resume_from=res.engine_state, look_ahead=False)  # fmt: skip
-        segments += 1
-        cap = max(cap, _auto_cap_of(res))
-    if record is not None or record_errors:  # continuations record nothing: one more run, recording
-        res = simulate(tree, protocol, exosystem, res.steps, **args, record=record, record_errors=record_errors,
-                       engine=res.engine, keep_state=keep_state, look_ahead=False)  # fmt: skip
-    elif not keep_state:
-        res = dataclasses.replace(res, engine_state=None)
-    if not res.verdict.decided:
-        message = f"{res.message} (steps = 'auto' stopped at its cap {cap})"
-        res = dataclasses.replace(res, verdict=dataclasses.replace(res.verdict, message=message))
-    res.extra["steps_auto"] = {"cap": int(cap), "segments": segments, "decided": res.verdict.decided}
-    return res
-
-
 def _predicted_floor(tree: Tree, groups: list[Group], links: Links, xr, yr, steps: int, hetero: bool, exo) -> float:
     """The predicted floor at the deepest agent (:func:`delaysync.analysis.floor.network_floor`)."""
     pairs = [(g.agent, g.controller) for g in groups]
@@ -594,8 +538,26 @@ def _predicted_floor(tree: Tree, groups: list[Group], links: Links, xr, yr, step
         return network_floor(pairs, tree, links, xr, yr, steps, hetero, exo).deepest
 
 
-def _simulate_distributed(scheduler, tree, protocol, exosystem, steps, *, agents, initial, seed, history, tolerance,
-                          record, record_errors, initial_scale, progress, links, keep_state, resume_from):  # fmt: skip
+def _simulate_distributed(
+    scheduler,
+    tree,
+    protocol,
+    exosystem,
+    steps,
+    *,
+    agents,
+    initial,
+    seed,
+    history,
+    tolerance,
+    record,
+    record_errors,
+    initial_scale,
+    progress,
+    links,
+    keep_state,
+    resume_from,
+):
     """:func:`simulate` with ``scheduler``: options checked and the cluster reached before any work."""
     from . import distributed
 
@@ -610,12 +572,26 @@ def _simulate_distributed(scheduler, tree, protocol, exosystem, steps, *, agents
         groups = make_groups(tree, protocol, agents)
         hetero = protocol.heterogeneous
         _check_outputs(groups, exosystem, hetero)
-        rec_idx = _record_indices(tree, record, opt.steps, max(g.agent.n for g in groups), False)
+        rec_idx = record_indices(tree, record, opt.steps, max(g.agent.n for g in groups), False)
         spec = _memory_spec(tree, groups, opt.steps, record_errors, rec_idx.size)
         engines.get_engine("compiled").require_numba()
         xr, yr = _reference(exosystem, opt.steps)
-        inp = EngineInput(tree, groups, None, xr, yr, opt.steps, hetero, opt.history, rec_idx, record_errors,
-                          progress, None, None, False)  # fmt: skip
+        inp = EngineInput(
+            tree,
+            groups,
+            None,
+            xr,
+            yr,
+            opt.steps,
+            hetero,
+            opt.history,
+            rec_idx,
+            record_errors,
+            progress,
+            None,
+            None,
+            False,
+        )
         t0 = time.perf_counter()
         with np.errstate(all="ignore"):
             out = distributed.run(inp, conn, seed=opt.seed, initial=initial, scale=initial_scale, spec=spec, what=what)
@@ -732,49 +708,3 @@ def _with_links(res: SimulationResult, links: Links, out: EngineOutput, tree: Tr
 
 def _finite(v: float) -> float | None:
     return float(v) if np.isfinite(v) else None
-
-
-def default_record(tree: Tree, limit: int = DEFAULT_RECORD_LIMIT) -> Sequence | str:
-    """ "all" for small networks, else the root and a handful of the deepest agents."""
-    if tree.n_agents <= limit:
-        return "all"
-    deepest = np.argsort(tree.path_delays)[-(limit - 1) :]
-    return [tree.labels[0]] + [tree.labels[i] for i in deepest if i != 0]
-
-
-def readable_subset(path_delays: np.ndarray, count: int = AUTO_RECORD_AGENTS) -> np.ndarray:
-    """Internal indices of a few agents worth drawing: the root, the deepest, and some in between.
-
-    Half of ``count`` are the agents with the largest path delay κ_ir (the last to synchronize),
-    the rest spread evenly over the others ranked by κ_ir, the root (index 0) first.
-
-    Parameters
-    ----------
-    path_delays : ndarray (N,)
-        κ_ir of every agent, internal order.
-    count : int
-        How many to pick (all of them when N ≤ count).
-
-    Returns
-    -------
-    ndarray of int
-        Sorted internal indices.
-    """
-    N = len(path_delays)
-    if N <= count:
-        return np.arange(N)
-    order = np.argsort(path_delays, kind="stable")
-    deep = order[-(count // 2) :]
-    rest = order[: -(count // 2)]
-    spread = rest[np.linspace(0, rest.size - 1, count - deep.size).round().astype(int)]
-    return np.unique(np.concatenate([[0], spread, deep]))[:count]
-
-
-def _auto_record(tree: Tree, steps: int, n: int, resume: bool) -> np.ndarray:
-    """``record="auto"``: every agent up to :data:`DEFAULT_RECORD_LIMIT`, else :func:`readable_subset`,
-    as many as :data:`AUTO_RECORD_FLOATS` allows over T + 1 steps (none when continuing a run)."""
-    if resume:
-        return np.zeros(0, np.int64)
-    fit = AUTO_RECORD_FLOATS // max(1, (steps + 1) * max(n, 1))
-    idx = np.arange(tree.n_agents) if tree.n_agents <= DEFAULT_RECORD_LIMIT else readable_subset(tree.path_delays)
-    return idx[: min(idx.size, fit)].astype(np.int64)
