@@ -438,27 +438,55 @@ def simulate(
     >>> ds.simulate(ds.path_tree(5, delay=2), ds.design(sc.agent), sc.exosystem, steps=400).verdict.status
     'synchronized'
     """
+    kw = dict(agents=agents, initial=initial, seed=seed, history=history, tolerance=tolerance)
+    kw.update(record=record, record_errors=record_errors, initial_scale=initial_scale, progress=progress)
+    kw.update(links=links, keep_state=keep_state, resume_from=resume_from)
     if scheduler is not None:
-        return _simulate_distributed(
-            scheduler,
+        return _simulate_distributed(scheduler, tree, protocol, exosystem, steps, **kw)
+    _check_arguments(tree, protocol, exosystem, initial)
+    if isinstance(steps, str) and steps == "auto":
+        args = {k: kw[k] for k in ("agents", "initial", "seed", "history", "tolerance", "initial_scale", "links")}
+        return simulate_auto(
+            simulate,
             tree,
             protocol,
             exosystem,
-            steps,
-            agents=agents,
-            initial=initial,
-            seed=seed,
-            history=history,
-            tolerance=tolerance,
-            record=record,
-            record_errors=record_errors,
-            initial_scale=initial_scale,
-            progress=progress,
-            links=links,
-            keep_state=keep_state,
-            resume_from=resume_from,
+            {**args, "memory_limit": memory_limit},
+            record,
+            record_errors,
+            progress,
+            engine,
+            keep_state,
+            resume_from,
         )
-    _check_arguments(tree, protocol, exosystem, initial)
+    return _simulate_steps(
+        tree, protocol, exosystem, steps, memory_limit=memory_limit, engine=engine, look_ahead=look_ahead, **kw
+    )
+
+
+def _simulate_steps(
+    tree,
+    protocol,
+    exosystem,
+    steps,
+    *,
+    agents,
+    initial,
+    seed,
+    history,
+    tolerance,
+    record,
+    record_errors,
+    initial_scale,
+    progress,
+    memory_limit,
+    engine,
+    links,
+    keep_state,
+    resume_from,
+    look_ahead,
+):
+    """:func:`simulate` over an integer horizon on one machine (the arguments checked as it documents)."""
     args = dict(
         agents=agents,
         initial=initial,
@@ -469,10 +497,6 @@ def simulate(
         memory_limit=memory_limit,
         links=links,
     )
-    if isinstance(steps, str) and steps == "auto":
-        return simulate_auto(
-            simulate, tree, protocol, exosystem, args, record, record_errors, progress, engine, keep_state, resume_from
-        )
     opt = _check_options(steps, seed, history, tolerance)
     progress = as_callback(progress, "steps")
     lk = None if links is None else Links.from_table(links)
