@@ -444,24 +444,13 @@ def simulate(
     if scheduler is not None:
         return _simulate_distributed(scheduler, tree, protocol, exosystem, steps, **kw)
     _check_arguments(tree, protocol, exosystem, initial)
+    # what every continuation of this run (look-ahead, "auto" segments) passes on unchanged
+    args = {k: kw[k] for k in ("agents", "initial", "seed", "history", "tolerance", "initial_scale", "links")}
+    args["memory_limit"] = memory_limit
     if isinstance(steps, str) and steps == "auto":
-        args = {k: kw[k] for k in ("agents", "initial", "seed", "history", "tolerance", "initial_scale", "links")}
-        return simulate_auto(
-            simulate,
-            tree,
-            protocol,
-            exosystem,
-            {**args, "memory_limit": memory_limit},
-            record,
-            record_errors,
-            progress,
-            engine,
-            keep_state,
-            resume_from,
-        )
-    return _simulate_steps(
-        tree, protocol, exosystem, steps, memory_limit=memory_limit, engine=engine, look_ahead=look_ahead, **kw
-    )
+        auto = (record, record_errors, progress, engine, keep_state, resume_from)
+        return simulate_auto(simulate, tree, protocol, exosystem, args, *auto)
+    return _simulate_steps(tree, protocol, exosystem, steps, args, engine=engine, look_ahead=look_ahead, **kw)
 
 
 def _simulate_steps(
@@ -469,6 +458,7 @@ def _simulate_steps(
     protocol,
     exosystem,
     steps,
+    args: dict,
     *,
     agents,
     initial,
@@ -479,24 +469,14 @@ def _simulate_steps(
     record_errors,
     initial_scale,
     progress,
-    memory_limit,
     engine,
     links,
     keep_state,
     resume_from,
     look_ahead,
 ):
-    """:func:`simulate` over an integer horizon on one machine (the arguments checked as it documents)."""
-    args = dict(
-        agents=agents,
-        initial=initial,
-        seed=seed,
-        history=history,
-        tolerance=tolerance,
-        initial_scale=initial_scale,
-        memory_limit=memory_limit,
-        links=links,
-    )
+    """:func:`simulate` over an integer horizon on one machine; ``args``: what a continuation passes on."""
+    memory_limit = args["memory_limit"]
     opt = _check_options(steps, seed, history, tolerance)
     progress = as_callback(progress, "steps")
     lk = None if links is None else Links.from_table(links)
