@@ -16,7 +16,9 @@ modulus 0.97–1.08; horizons T in 10..250; both history rules). For each case:
 * the estimates: observed transient peak (max over the 4T and auto runs) against
   ``predicted_transient_peak``, observed settling step against ``predicted_settling_step``.
 
-Prints one JSON object (and writes it with ``--out``).
+Prints one JSON object (and writes it with ``--out``). ``--rows FILE`` appends each case's row as it is done
+(hypothesis is derandomized, so a cut-off campaign is a prefix of the full one) and ``--summarize FILE`` prints
+the summary of such a file.
 """
 
 from __future__ import annotations
@@ -135,7 +137,17 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--examples", type=int, default=1000)
     ap.add_argument("--out")
+    ap.add_argument(
+        "--rows",
+        help="append each case's row to this JSON-lines file as it is done (a cut-off campaign keeps what it did)",
+    )
+    ap.add_argument("--summarize", metavar="ROWS", help="only summarize a --rows file (no new cases)")
     args = ap.parse_args(argv)
+    if args.summarize:
+        with open(args.summarize) as f:
+            ROWS.extend(json.loads(line) for line in f if line.strip())
+        sys.stdout.write(json.dumps({"summary": summarize(ROWS)}, indent=1, default=float) + "\n")
+        return 0
 
     quiet = list(HealthCheck)
 
@@ -143,6 +155,9 @@ def main(argv=None) -> int:
     @given(case=cases())
     def campaign(case):
         ROWS.append(one(case))
+        if args.rows:
+            with open(args.rows, "a") as f:
+                f.write(json.dumps(ROWS[-1], default=float) + "\n")
 
     campaign()
     result = {"summary": summarize(ROWS), "paper": paper()}

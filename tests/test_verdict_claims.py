@@ -31,6 +31,8 @@ from delaysync.cli import main
 from delaysync.closedloop import make_groups
 from delaysync.io.scenario import load_scenario
 
+from conftest import HAVE_NUMBA
+
 EXAMPLES = int(os.environ.get("DELAYSYNC_VERDICT_EXAMPLES", "0")) or 30
 PAPER = load_scenario("paper-ex1-case3")
 
@@ -202,3 +204,19 @@ def test_predictions_are_labelled_estimates(capsys):
     assert d["prediction_kind"] == "estimate" and math.isfinite(d["predicted_transient_peak"])
     # synchronized: the shortest deciding horizon, max(s, H) + window
     assert d["steps_needed"] == max(d["settling_step"], d["information_horizon"]) + d["settling_window"]
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="needs numba")
+def test_auto_continues_on_the_compiled_engine_past_the_crossover(monkeypatch):
+    """steps = "auto" with engine="auto": once the next segment is past the crossover N·(T + 1), the run
+    restarts on the compiled engine (a continuation would keep the numpy engine, stepping in Python)."""
+    from delaysync.simulation import engines
+
+    protocol = scaled(0.9)
+    first = simulate(PAPER.tree, protocol, EXO, "auto", seed=1, engine="numpy")
+    assert first.engine == "numpy" and first.extra["steps_auto"]["segments"] > 1  # it needs continuations
+    monkeypatch.setattr(engines, "AUTO_MIN_AGENT_STEPS", PAPER.tree.n_agents * (first.steps // 2))
+    res = simulate(PAPER.tree, protocol, EXO, "auto", seed=1)
+    assert res.engine == "compiled" and res.verdict.status == first.verdict.status == "synchronized"
+    plain = simulate(PAPER.tree, protocol, EXO, res.steps, seed=1, engine="compiled", look_ahead=False)
+    assert np.array_equal(plain.max_error, res.max_error, equal_nan=True)  # one compiled run, bit for bit

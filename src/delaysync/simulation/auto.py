@@ -15,6 +15,7 @@ import numpy as np
 from ..analysis.horizon import auto_cap, information_horizon
 from ..errors import DelaysyncError
 from ..network import Tree
+from . import engines
 from .engines import EngineOutput
 from .links import Links
 from .result import SimulationResult
@@ -68,6 +69,12 @@ def _auto_cap_of(res: SimulationResult) -> int:
     return auto_cap(h.horizon, h.max_path_delay, h.depth, res.rho_network, res.bound, peak)
 
 
+def _switch_to_compiled(engine: str, res: SimulationResult, n_agents: int, steps: int) -> bool:
+    """engine="auto", a numpy segment, and the next horizon past the compiled engine's crossover."""
+    big = n_agents * (steps + 1) >= engines.AUTO_MIN_AGENT_STEPS
+    return engine == "auto" and res.engine == "numpy" and big and engines.compiled_available()
+
+
 def simulate_auto(
     simulate, tree, protocol, exosystem, args, record, record_errors, progress, engine, keep_state, resume_from
 ):
@@ -95,18 +102,33 @@ def simulate_auto(
         stride = max(res.settling_window, math.ceil(res.steps / 2))
         nxt = min(cap, want if want > res.steps else res.steps + stride, res.steps + stride)
         nxt = max(nxt, res.steps + 1)
-        res = simulate(
-            tree,
-            protocol,
-            exosystem,
-            nxt,
-            **args,
-            progress=progress,
-            engine=res.engine,
-            keep_state=True,
-            resume_from=res.engine_state,
-            look_ahead=False,
-        )
+        if _switch_to_compiled(engine, res, tree.n_agents, nxt):
+            # past the crossover engine="auto" runs compiled, as a plain run of nxt steps would: restart there
+            # (a continuation keeps its engine, and the numpy engine steps in Python: minutes at 10⁶ steps)
+            res = simulate(
+                tree,
+                protocol,
+                exosystem,
+                nxt,
+                **args,
+                progress=progress,
+                engine="compiled",
+                keep_state=True,
+                look_ahead=False,
+            )
+        else:
+            res = simulate(
+                tree,
+                protocol,
+                exosystem,
+                nxt,
+                **args,
+                progress=progress,
+                engine=res.engine,
+                keep_state=True,
+                resume_from=res.engine_state,
+                look_ahead=False,
+            )
         segments += 1
         cap = max(cap, _auto_cap_of(res))
     if record is not None or record_errors:  # continuations record nothing: one more run, recording
