@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 from collections import Counter
 
@@ -45,10 +46,13 @@ def one(case: dict) -> dict:
     rho = rho_network(case["tree"], make_groups(case["tree"], case["protocol"], case["agents"])).rho_network
     short = run(case, T)
     long = run(case, 4 * T, look_ahead=False)
-    auto = run(case, "auto")
-    row = {"kind": case["kind"], "T": T, "rho": rho, "status": short.verdict.status, "auto": auto.verdict.status}
-    row["auto_steps"], row["auto_decided"] = auto.steps, auto.verdict.decided
-    row["auto_cap"] = auto.extra["steps_auto"]["cap"]
+    auto = _with_alarm(lambda: run(case, "auto"), AUTO_SECONDS)
+    row = {"kind": case["kind"], "T": T, "rho": rho, "status": short.verdict.status}
+    if auto is None:  # a run this campaign could not wait for (the numpy engine through a huge cap)
+        row.update(auto="timeout", auto_steps=None, auto_decided=None, auto_cap=None)
+    else:
+        row["auto"], row["auto_steps"], row["auto_decided"] = auto.verdict.status, auto.steps, auto.verdict.decided
+        row["auto_cap"] = auto.extra["steps_auto"]["cap"]
     if short.synchronized:
         tail = long.max_error[T:]
         row["property_ok"] = bool(
@@ -64,8 +68,10 @@ def one(case: dict) -> dict:
         R = short.verdict.steps_needed
         at_R = run(case, R)
         row["hint"], row["hint_decided"], row["hint_status"] = R, at_R.verdict.decided, at_R.verdict.status
-        if auto.synchronized:
+        if auto is not None and auto.synchronized:
             row["hint_over_needed"] = R / auto.verdict.steps_needed
+    if auto is None:
+        return row
     p = auto.prediction
     observed = max(np.nan_to_num(long.transient_peak), np.nan_to_num(auto.transient_peak))
     if p is not None and rho < 1:
@@ -73,6 +79,31 @@ def one(case: dict) -> dict:
         if auto.synchronized:
             row["settle"], row["settle_estimate"] = auto.settling_step, p.settling_step
     return row
+
+
+#: the campaign's patience with one ``steps = "auto"`` run (the numpy engine through a cap of 10⁶+ steps)
+AUTO_SECONDS = 120
+
+
+class _Timeout(BaseException):
+    pass
+
+
+def _with_alarm(fn, seconds: int):
+    """fn(), or None when it runs past ``seconds`` (SIGALRM)."""
+
+    def _raise(signum, frame):
+        raise _Timeout
+
+    old = signal.signal(signal.SIGALRM, _raise)
+    signal.alarm(seconds)
+    try:
+        return fn()
+    except _Timeout:
+        return None
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
 
 
 def _quantiles(x) -> dict:
@@ -105,9 +136,11 @@ def summarize(rows: list[dict]) -> dict:
         "hint_decides_rate": sum(r["hint_decided"] for r in hint) / max(len(hint), 1),
         "hint_failures": [{k: r[k] for k in HINT_KEYS} for r in hint if not r["hint_decided"]][:20],
         "hint_over_needed": _quantiles([r["hint_over_needed"] for r in hint if "hint_over_needed" in r]),
-        "auto_decides": sum(r["auto_decided"] for r in rows),
-        "auto_decides_rate": sum(r["auto_decided"] for r in rows) / max(n, 1),
-        "auto_steps_over_cap": _quantiles([r["auto_steps"] / r["auto_cap"] for r in rows]),
+        "auto_timeouts": sum(r["auto_decided"] is None for r in rows),
+        "auto_decides": sum(bool(r["auto_decided"]) for r in rows),
+        "auto_decides_rate": sum(bool(r["auto_decided"]) for r in rows)
+        / max(sum(r["auto_decided"] is not None for r in rows), 1),
+        "auto_steps_over_cap": _quantiles([r["auto_steps"] / r["auto_cap"] for r in rows if r["auto_cap"]]),
         "transient_estimate_cases": len(est),
         "transient_estimate_exceeded": sum(r["peak"] > r["peak_estimate"] for r in est),
         "observed_over_estimate": _quantiles(ratio),
