@@ -66,8 +66,11 @@ def one(case: dict) -> dict:
     )
     if not short.verdict.decided:
         R = short.verdict.steps_needed
-        at_R = run(case, R)
-        row["hint"], row["hint_decided"], row["hint_status"] = R, at_R.verdict.decided, at_R.verdict.status
+        at_R = _with_alarm(lambda: run(case, R), AUTO_SECONDS)
+        if at_R is None:  # R steps on the numpy engine past the campaign's patience: counted apart
+            row["hint"], row["hint_decided"], row["hint_status"] = R, None, "timeout"
+        else:
+            row["hint"], row["hint_decided"], row["hint_status"] = R, at_R.verdict.decided, at_R.verdict.status
         if auto is not None and auto.synchronized:
             row["hint_over_needed"] = R / auto.verdict.steps_needed
     if auto is None:
@@ -81,7 +84,8 @@ def one(case: dict) -> dict:
     return row
 
 
-#: the campaign's patience with one ``steps = "auto"`` run (the numpy engine through a cap of 10⁶+ steps)
+#: the campaign's patience with one ``steps = "auto"`` run or one run at the hint R (the numpy engine through
+#: 10⁶+ steps); such runs are counted apart (``auto_timeouts``, ``hint_timeouts``), not waited for
 AUTO_SECONDS = 120
 
 
@@ -117,7 +121,7 @@ def _quantiles(x) -> dict:
 def summarize(rows: list[dict]) -> dict:
     n = len(rows)
     syn = [r for r in rows if "property_ok" in r]
-    hint = [r for r in rows if "hint_decided" in r]
+    hint = [r for r in rows if r.get("hint_decided") is not None]
     est = [r for r in rows if "peak_estimate" in r]
     settle = [r for r in rows if "settle_estimate" in r]
     ratio = [r["peak"] / r["peak_estimate"] for r in est if r["peak_estimate"] > 0]
@@ -131,7 +135,8 @@ def summarize(rows: list[dict]) -> dict:
         "false_not_settled": sum(r["false_not_settled"] for r in rows),
         "false_not_settled_rate": sum(r["false_not_settled"] for r in rows) / max(n, 1),
         "false_horizon_short": sum(r["false_horizon_short"] for r in rows),
-        "undecided_at_T": len(hint),
+        "undecided_at_T": sum("hint_decided" in r for r in rows),
+        "hint_timeouts": sum("hint_decided" in r and r["hint_decided"] is None for r in rows),
         "hint_decides": sum(r["hint_decided"] for r in hint),
         "hint_decides_rate": sum(r["hint_decided"] for r in hint) / max(len(hint), 1),
         "hint_failures": [{k: r[k] for k in HINT_KEYS} for r in hint if not r["hint_decided"]][:20],
