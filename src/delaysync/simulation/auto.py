@@ -102,33 +102,21 @@ def simulate_auto(
         stride = max(res.settling_window, math.ceil(res.steps / 2))
         nxt = min(cap, want if want > res.steps else res.steps + stride, res.steps + stride)
         nxt = max(nxt, res.steps + 1)
-        if _switch_to_compiled(engine, res, tree.n_agents, nxt):
-            # past the crossover engine="auto" runs compiled, as a plain run of nxt steps would: restart there
-            # (a continuation keeps its engine, and the numpy engine steps in Python: minutes at 10⁶ steps)
-            res = simulate(
-                tree,
-                protocol,
-                exosystem,
-                nxt,
-                **args,
-                progress=progress,
-                engine="compiled",
-                keep_state=True,
-                look_ahead=False,
-            )
-        else:
-            res = simulate(
-                tree,
-                protocol,
-                exosystem,
-                nxt,
-                **args,
-                progress=progress,
-                engine=res.engine,
-                keep_state=True,
-                resume_from=res.engine_state,
-                look_ahead=False,
-            )
+        # past the crossover engine="auto" runs compiled, as a plain run of nxt steps would: restart there
+        # (a continuation keeps its engine, and the numpy engine steps in Python: minutes at 10⁶ steps)
+        restart = _switch_to_compiled(engine, res, tree.n_agents, nxt)
+        res = simulate(
+            tree,
+            protocol,
+            exosystem,
+            nxt,
+            **args,
+            progress=progress,
+            engine="compiled" if restart else res.engine,
+            keep_state=True,
+            resume_from=None if restart else res.engine_state,
+            look_ahead=False,
+        )
         segments += 1
         cap = max(cap, _auto_cap_of(res))
     if record is not None or record_errors:  # continuations record nothing: one more run, recording
