@@ -149,3 +149,24 @@ def test_run_json_predicted_floor_with_links(tmp_path, capsys):
     assert d["predicted_error_floor"] > 0 and d["error_floor"] > 0
     # within the bound's stated accuracy on this shallow tree
     assert d["error_floor"] / 10 <= d["predicted_error_floor"] <= 10 * d["error_floor"]
+
+
+def test_a_deep_path_overflowing_the_growth_warns_and_does_not_crash(tmp_path, capsys):
+    """2.56 per hop over 1 000 hops is past any float: `run` and `check` warned with exit 3 (OverflowError)."""
+    assert depth_warning(_ss(12.9, 2.56), 10_000, None, 0.5).count("beyond 1e308x") == 1
+    f = predicted_error_floor(_ss(12.9, 2.56), 1000, np.ones((50, 1)) * np.cos(np.arange(50))[:, None], jitter=(0, 1))
+    assert math.isfinite(f.by_depth[10]) and f.by_depth[-1] == math.inf  # capped by the amplitude, also past floats
+    text = ds.io.scenario.builtin_text("paper-ex1-case1")
+    net = text.index("[network]")
+    end = text.index("\n[protocol]")
+    body = '[network]\ngenerator = "path"\nagents = 1000\ndelay = [2, 2]\nprotocol_delay = [3, 3]\nroot_delay = 1\n'
+    scen = tmp_path / "deep.toml"
+    scen.write_text(text[:net] + body + text[end:])
+    for cmd in (["run", str(scen), "--json", "--steps", "30"], ["check", str(scen)]):
+        code = main(cmd)
+        out = capsys.readouterr()
+        assert code in (0, 1), out.err
+        assert out.err.count("\n") == 1 and "beyond 1e308x from the root to depth 999" in out.err
+    scen.write_text(scen.read_text() + "\n[links]\njitter = [0, 1]\n")
+    assert main(["check", str(scen), "--json"]) == 0
+    assert "internal error" not in capsys.readouterr().err

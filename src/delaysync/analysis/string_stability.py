@@ -514,9 +514,9 @@ def predicted_error_floor(
     gx = float(stab.state_gain) if np.isfinite(stab.state_gain) else sf * G
     out = []
     for d in range(int(depth) + 1):
-        total = W * (d + 1) if abs(g - 1.0) <= STRING_TOL else W * (g ** (d + 1) - 1.0) / (g - 1.0)
+        total = W * (d + 1) if abs(g - 1.0) <= STRING_TOL else W * (_power(g, d + 1) - 1.0) / (g - 1.0)
         # the agent's amplitude: its input is a re-timed copy of its parent's output, ≤ G^d · Y
-        cap = (Y + G ** (d + 1) * Y) if X is None else (X + gx * G**d * Y)
+        cap = (Y + _power(G, d + 1) * Y) if X is None else (X + gx * _power(G, d) * Y)
         cap = cap if W > 0 else 0.0
         out.append(min(sf * total, cap) if np.isfinite(total) else cap)
     return FloorPrediction(tuple(out), W, g, int(m_hi), Y, float(sf))
@@ -548,6 +548,14 @@ def string_stability_cached(pairs, c_min: float, c_max: float) -> StringStabilit
     return hit
 
 
+def _power(x: float, k: int) -> float:
+    """x**k, inf past the largest float (Python's float power raises OverflowError there)."""
+    try:
+        return x**k
+    except OverflowError:
+        return math.inf
+
+
 def depth_warning(stab: StringStability, depth: int, floor: float | None, amplitude: float) -> str | None:
     """The one up-front line of ``check``/``run`` when the design is not string-stable and the depth matters.
 
@@ -556,10 +564,11 @@ def depth_warning(stab: StringStability, depth: int, floor: float | None, amplit
     """
     if stab.string_stable or amplitude <= 0:
         return None
-    growth = stab.growth_per_hop ** int(depth)
+    growth = _power(stab.growth_per_hop, int(depth))  # a path of 10⁴ hops at 2.56 per hop: past any float
     if growth <= 10.0 and (floor is None or floor <= 10.0 * amplitude):
         return None
-    what = f"transients may grow {growth:.3g}x from the root to depth {depth}"
+    size = f"{growth:.3g}x" if math.isfinite(growth) else "beyond 1e308x"
+    what = f"transients may grow {size} from the root to depth {depth}"
     if floor is not None and floor > 10.0 * amplitude:
         what += f", predicted error floor {floor:.3g} on these links"
     return (
