@@ -170,9 +170,21 @@ def _first_settled(ok: np.ndarray) -> int | None:
     return int(bad[-1]) + 1 if bad.size else 0
 
 
-def _peak(e: np.ndarray) -> float:
+def nan_max(x: np.ndarray) -> float:
+    """max of ``x`` ignoring NaN (NaN when all are NaN or ``x`` is empty), as ``np.nanmax`` gives it.
+
+    ``np.fmax.reduce`` skips NaN without the N-sized copy and masks that ``np.nanmax`` makes: a
+    verdict over 10⁸ agents' final errors would otherwise allocate 0.8 GB to find one number.
+    """
+    x = np.asarray(x)
+    if x.size == 0:
+        return float("nan")
     with np.errstate(all="ignore"):
-        return float(np.nanmax(e)) if np.any(~np.isnan(e)) else float("nan")
+        return float(np.fmax.reduce(x, axis=None))
+
+
+def _peak(e: np.ndarray) -> float:
+    return nan_max(e)
 
 
 def _bound_ok(e: np.ndarray, bound: float) -> np.ndarray:
@@ -345,7 +357,7 @@ def _plain_verdict(errors_final, max_error, bound, tolerance, first_complete) ->
         status, msg = "synchronized", f"synchronized: max_i ||e_i(T)|| <= {bound:.3g} from step {settle} on"
     else:
         status = "above_bound"
-        msg = f"not synchronized: max_i ||e_i(T)|| = {np.nanmax(errors_final):.3g} > {bound:.3g}"
+        msg = f"not synchronized: max_i ||e_i(T)|| = {nan_max(errors_final):.3g} > {bound:.3g}"
     return Verdict(sync, settle, bound, float(tolerance), peak, msg, status, roundoff_floor=roundoff_floor(peak))
 
 

@@ -193,14 +193,21 @@ def _draw_plan(groups, seed):
     return plan
 
 
-def _forest_args(tree, task, t: int, pd, gid, rec_idx, rows_from_top):
-    """The arrays of task ``t``'s forest (global ids sorted, so parents come first)."""
+def _forest_args(tree, task, t: int, pd, gid, rec_idx, rows_from_top, local=None):
+    """The arrays of task ``t``'s forest (global ids sorted, so parents come first).
+
+    ``local`` (N entries, reused for every task) maps global ids to the task's local ones by one
+    scatter and one gather: a binary search of 5·10⁶ parents took 4 s of the driver's time per task.
+    """
     ids = np.flatnonzero(task == t)
     par = np.asarray(tree.parent[ids], np.int64)
     small = np.int32 if tree.n_agents < 2**31 else np.int64
-    lp = np.searchsorted(ids, par)
-    inside = (par >= 0) & (lp < ids.size) & (ids[np.minimum(lp, ids.size - 1)] == par)
-    lpar = np.where(inside, lp, -1).astype(small)
+    if local is None:
+        local = np.empty(tree.n_agents, small)
+    local[ids] = np.arange(ids.size, dtype=local.dtype)
+    safe = np.maximum(par, 0)
+    inside = (par >= 0) & (task[safe] == t)
+    lpar = np.where(inside, local[safe], -1).astype(small)
     ext = np.full(ids.size, -1, small)
     ext[(par < 0)] = -2
     outside = np.flatnonzero(~inside & (par >= 0))
@@ -296,9 +303,9 @@ def run(
     chunk_agents = task > 0
     from_top = np.zeros(0, np.int64)
     if N > 1:
-        sel = np.flatnonzero(chunk_agents[1:]) + 1
-        pa = par_all[sel]
+        pa = par_all[1:][chunk_agents[1:]]  # a boolean gather: no N-sized int64 index (160 MB at 2·10⁷)
         from_top = np.unique(pa[task[pa] == 0]).astype(np.int64)
+        pa = None
     nsig = inp.reference.shape[1]
     p = groups[0].agent.p
     q = p + groups[0].controller.n_shared
@@ -351,12 +358,14 @@ def run(
                 )
             )
         ids_of, rec_of, fa_futs = [], [], []
+        local = np.empty(N, np.int32 if N < 2**31 else np.int64)
         for t in range(nchunk + 1):  # every forest on the workers before any forest task starts
-            fa = _forest_args(tree, task, t, pd, gid, rec_idx, from_top if t == 0 else None)
+            fa = _forest_args(tree, task, t, pd, gid, rec_idx, from_top if t == 0 else None, local)
             ids_of.append(fa["ids"])
             rec_of.append(fa["rec"])
             fa_futs.append(_scatter(client, fa))
             del fa
+        local = None
         futs = []
         top = None
         for t in range(nchunk + 1):

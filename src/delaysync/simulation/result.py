@@ -11,6 +11,7 @@ import numpy as np
 from .._display import fmt, html_table, one_line, png_base64
 from .._version import __version__
 from ..analysis import HorizonInfo, Prediction, Verdict
+from ..analysis.verdict import nan_max
 from ..errors import DelaysyncError
 from ..network import Tree
 from .engines.base import EngineState
@@ -208,7 +209,7 @@ class SimulationResult:
 
     @property
     def max_error_final(self) -> float:
-        return float(np.nanmax(self.errors_final)) if np.any(~np.isnan(self.errors_final)) else float("nan")
+        return nan_max(self.errors_final)
 
     def error_of(self, label) -> np.ndarray:
         """‖e_i(k)‖ of one agent over the run.
