@@ -104,3 +104,42 @@ def test_protocol_3_tuned_on_its_target_model():
     assert all_networks_certificate(tp).all_below_one
     r = ds.simulate(sc.tree, tp, sc.exosystem, 2000, agents=sc.agents_arg(), seed=0)
     assert r.synchronized, r.message
+
+
+def test_noise_gain_is_the_hops_h2_norm_by_parseval():
+    """The Gramian route of _Loop.noise_gain against the mean of |G(e^{jω})|² over the circle (Parseval)."""
+    from delaysync.design.gains import dare_gain, observer_gain
+    from delaysync.tuning import _Loop
+
+    a = example1_agent()
+    K, H = dare_gain(a.A, a.B, 0.1 * np.eye(3)), observer_gain(a.A, a.C)
+    loop = _Loop(a, (1 / 3, 1 / 2), (1 / 3, 1 / 3))
+    got = loop.noise_gain(np.concatenate([K.ravel(), H.ravel()]))
+    c = 1 / 3
+    M = _M(K, H, c)
+    w = 2 * np.pi * np.arange(4096) / 4096
+    Nin = np.vstack([np.zeros((3, 1)), c * H])
+    G = [np.hstack([a.C, np.zeros((1, 3))]) @ np.linalg.solve(np.exp(1j * x) * np.eye(6) - M, Nin) for x in w]
+    want = np.sqrt(np.mean([abs(g[0, 0]) ** 2 for g in G]))
+    assert got == pytest.approx(want, rel=1e-9) and got > 0
+
+
+def _pt(rho, gain, noise):
+    from delaysync.tuning import TunePoint
+
+    z = np.zeros((1, 1))
+    return TunePoint(rho, rho, gain, gain <= 1 + 1e-6, True, noise, z, z)
+
+
+def test_choice_among_string_stable_designs_is_the_least_noise_gain():
+    from delaysync.tuning import TuneResult, _choose
+
+    fast, slow, unstable = _pt(0.76, 1 + 1e-8, 0.6), _pt(0.94, 1 + 4e-7, 0.24), _pt(0.70, 1.004, 0.55)
+    assert _choose([fast, slow, unstable]) is slow
+    assert _choose([unstable, _pt(0.72, 1.002, 0.5)]).hop_gain == 1.002  # none stable: the least hop gain
+    assert _choose([fast, _pt(0.8, 1.0, 0.6)]) is fast  # equal noise gains: the faster one
+    res = TuneResult((unstable, fast, slow), slow, None, 0.95, (1 / 3, 1 / 2), (1 / 3, 1 / 3))
+    # each is best in something: speed, speed among string-stable designs, noise
+    assert res.pareto == (True, True, True)
+    worse = _pt(0.95, 1.0, 0.3)  # slower than `slow` and noisier
+    assert TuneResult((fast, slow, worse), slow, None, 0.95, (0, 1), (0, 1)).pareto == (True, True, False)

@@ -29,7 +29,11 @@ recomputed by :func:`~delaysync.analysis.string_stability.string_stability` for 
 
 The trade-off (measured, see the theory page): the front is flat at hop gain 1 down to
 ρ ≈ 0.75 on Example 1 with unit weights; a faster loop needs more loop gain near the reference
-frequency, and the least hop gain found then rises above 1.
+frequency, and the least hop gain found then rises above 1. Among the string-stable designs
+(hop gain 1: a tie) the chosen one has the least *noise gain* ‖G_c‖₂, the H₂ norm of the hop,
+which sets the error floor on jittered and lossy links (:mod:`~delaysync.analysis.floor`): a
+slower loop passes less of the injected noise, so ``max_rho`` also bounds how much floor the
+user trades for speed.
 
 Heterogeneous agents (Protocol 3, :func:`tune_heterogeneous`): every compensated agent
 behaves from v to y as the target model (Ǎ_r, B̌_r, Č_r) (Step 2, eqs. (43)–(45)), and the
@@ -43,7 +47,7 @@ models, so ``delaysync tune`` refuses heterogeneous scenarios.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -85,6 +89,10 @@ class TunePoint:
     string_stable : bool
     all_networks : bool
         ρ(M(c)) < 1 on the all-networks certificate's full grid of (0, 1).
+    noise_gain : float
+        The hop's H₂ norm ‖G_c‖₂ (max over the weights' range): how much white noise injected at a
+        hop (jitter, loss: :mod:`~delaysync.analysis.floor`) reaches the child's output. Among
+        string-stable designs the error floor on such links grows with it.
     K, H : ndarray
         The gains (u = −K x̂, observer gain H).
     """
@@ -94,6 +102,7 @@ class TunePoint:
     hop_gain: float
     string_stable: bool
     all_networks: bool
+    noise_gain: float
     K: np.ndarray = field(repr=False)
     H: np.ndarray = field(repr=False)
 
@@ -102,6 +111,7 @@ class TunePoint:
             "max_rho": self.max_rho,
             "rho": self.rho,
             "hop_gain": self.hop_gain,
+            "noise_gain": self.noise_gain,
             "string_stable": self.string_stable,
             "all_networks": self.all_networks,
             "parameters": {"K": self.K.tolist(), "H": self.H.tolist()},
@@ -119,7 +129,8 @@ class TuneResult:
         tighter one); non-dominated ones are flagged in ``pareto``.
     chosen : TunePoint
         The least hop gain with ρ ≤ ``max_rho`` that passes the all-networks certificate; the
-        string-stable designs (hop gain ≤ 1 + 1e-6, a tie) are ranked by ρ, the fastest first.
+        string-stable designs (hop gain ≤ 1 + 1e-6, a tie) are ranked by their noise gain (the
+        least error floor on jittered and lossy links), then by ρ.
     protocol : GenericProtocol
         ``chosen`` in the generic form.
     max_rho : float
@@ -140,9 +151,15 @@ class TuneResult:
 
     @property
     def pareto(self) -> tuple:
-        """Flags: the front's points that no other point beats in both ρ and hop gain."""
-        pts = [(p.rho, p.hop_gain) for p in self.front]
-        return tuple(not any((r2 <= r and g2 <= g) and (r2 < r or g2 < g) for r2, g2 in pts) for r, g in pts)
+        """Flags: the front's points that no other point beats in ρ, hop gain and noise gain.
+
+        String-stable hop gains (1 within 1e-6) count as equal, so that among string-stable designs
+        the trade-off left is speed (ρ) against the floor on noisy links (noise gain).
+        """
+        pts = [(p.rho, 1.0 if p.string_stable else p.hop_gain, p.noise_gain) for p in self.front]
+        return tuple(
+            not any(all(b <= a for a, b in zip(x, y)) and any(b < a for a, b in zip(x, y)) for y in pts) for x in pts
+        )
 
     def to_dict(self) -> dict:
         return {
@@ -217,6 +234,21 @@ class _Loop:
             G = np.einsum("ij,kjl->kil", self.Cout, R)
         return np.linalg.svd(G, compute_uv=False)[:, 0] if self.p > 1 else np.abs(G[:, 0, 0])
 
+    def noise_gain(self, theta) -> float:
+        """max over the weights' range of the hop's H₂ norm: ‖c C_out (zI − M_c)⁻¹ [0; H]‖₂ by the Gramian.
+
+        P = M_c P M_cᵀ + N Nᵀ (the controllability Gramian), ‖G‖₂² = tr(C_out P C_outᵀ).
+        """
+        from scipy.linalg import solve_discrete_lyapunov
+
+        _, H = self.unpack(theta)
+        best = 0.0
+        for c, Mc in zip(self.c_gain, self.mats(theta, self.c_gain)):
+            Nin = np.vstack([np.zeros((self.n, self.p)), c * H])
+            P = solve_discrete_lyapunov(Mc, Nin @ Nin.T)
+            best = max(best, float(np.sqrt(max(np.trace(self.Cout @ P @ self.Cout.T), 0.0))))
+        return best
+
     def gain(self, theta) -> float:
         """sup over the grid and c of σ_max(G_c), each grid maximum refined by three zooms."""
         best = 0.0
@@ -289,7 +321,7 @@ def _point(agent: Agent, theta, R: float, loop: _Loop, c_range, gain_range) -> T
     s = string_stability(proto, gain_range[0], gain_range[1], n_c=3, n_freq=2048)
     rho = float(np.max(loop.rho(theta, np.unique(np.linspace(c_range[0], c_range[1], 9)))))
     ok = all_networks_certificate(proto).all_below_one
-    return TunePoint(float(R), rho, s.hop_gain, s.string_stable, bool(ok), K.copy(), H.copy())
+    return TunePoint(float(R), rho, s.hop_gain, s.string_stable, bool(ok), loop.noise_gain(theta), K.copy(), H.copy())
 
 
 def _envelope(points: list[TunePoint], levels) -> list[TunePoint]:
@@ -299,14 +331,23 @@ def _envelope(points: list[TunePoint], levels) -> list[TunePoint]:
         fit = [p for p in points if p.rho <= L + 1e-9 and p.all_networks]
         if fit:
             b = _choose(fit)
-            out.append(TunePoint(float(L), b.rho, b.hop_gain, b.string_stable, b.all_networks, b.K, b.H))
+            out.append(replace(b, max_rho=float(L)))
     return out
 
 
 def _choose(points: list[TunePoint]) -> TunePoint:
-    """The least hop gain; among string-stable designs (hop gain 1 within 1e-6: a tie) the fastest (least ρ)."""
+    """The least hop gain; among string-stable designs (hop gain 1 within 1e-6: a tie) the least noise gain.
+
+    Why the noise gain: string-stable designs all pass a disturbance with gain ≤ 1, so the floor on
+    jittered or lossy links is what the hops add, white noise filtered by G_c: ∝ ‖G_c‖₂ per hop. On
+    Example 1 (10⁴ agents, random jitter [0, 1], loss 0.1, joint packets) the fastest string-stable
+    design (ρ 0.760, noise gain 0.596) has a floor of 1.19, the one with the least noise gain (ρ 0.942,
+    noise gain 0.240) 0.64. Ties there (within 1e-9) go to the fastest.
+    """
     stable = [p for p in points if p.string_stable]
-    return min(stable, key=lambda p: p.rho) if stable else min(points, key=lambda p: (p.hop_gain, p.rho))
+    if stable:
+        return min(stable, key=lambda p: (round(p.noise_gain, 9), p.rho))
+    return min(points, key=lambda p: (p.hop_gain, p.rho))
 
 
 def tune(
