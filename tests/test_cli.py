@@ -194,12 +194,12 @@ def test_bad_cli_arguments_and_files(tmp_path, capsys):
 def test_out_is_written_whole_or_not_at_all(tmp_path, capsys, monkeypatch):
     out = tmp_path / "r.npz"
     out.write_bytes(b"old")
-    import delaysync.cli as cli
+    import delaysync.io.npz as npz
 
     def boom(*a, **k):
         raise OSError("disk full")
 
-    monkeypatch.setattr(cli.np, "savez_compressed", boom)
+    monkeypatch.setattr(npz.np, "savez_compressed", boom)
     code, o = run_cli("run", "paper-ex1-case1", "--out", str(out), capsys=capsys)
     assert code == 2 and out.read_bytes() == b"old"
     assert [p.name for p in tmp_path.iterdir()] == ["r.npz"]  # no temporary left behind

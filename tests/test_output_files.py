@@ -24,7 +24,8 @@ def no_simulation(monkeypatch):
     def _boom(*args, **kwargs):
         raise AssertionError("the simulation started before the output option was checked")
 
-    monkeypatch.setattr(cli, "_progress_bar", _boom)
+    monkeypatch.setattr(cli.run, "_progress_bar", _boom)
+    monkeypatch.setattr(cli.sweep, "_progress_bar", _boom)
 
 
 def _one_line(err: str, *needles: str) -> None:
