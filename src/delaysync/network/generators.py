@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._docstrings import shared_sections
 from .._validate import as_int
 from ..errors import NetworkError
 from .convert import EXOSYSTEM, check_delay, check_weight
@@ -109,36 +110,48 @@ def _check_n(n) -> int:
     return as_int(n, "network.agents", low=1, high=MAX_AGENTS, error=NetworkError)
 
 
+#: What the generators' docstrings say alike: a ``{SECTIONS}`` line stands for the Parameters (n and
+#: the links), Returns and Raises sections; ``kary_tree`` (one more parameter) uses the two parts.
+_SHARED_DOC = shared_sections(
+    {
+        "SECTIONS": """Parameters
+----------
+n : int
+    Number of agents N ≥ 1.
+{LINK_PARAMETERS}
+
+{RETURNS_RAISES}""",
+        "LINK_PARAMETERS": """delay : int or [min, max]
+    Output-channel delay κ_ij of every link: a constant, or integers drawn uniformly per link.
+protocol_delay : int or [min, max], optional
+    Protocol-channel delay κ̂_ij, the same way; None copies each link's κ.
+root_delay : int
+    κ_1r, the delay of the exosystem → root channel.
+weight : float or [min, max]
+    Link weight a_ij > 0: a constant, or drawn uniformly per link.
+seed : None, int or numpy.random.Generator
+    Seed of the draws, as for :func:`numpy.random.default_rng`.""",
+        "RETURNS_RAISES": """Returns
+-------
+Tree
+    Labels 1..n, agent 1 the root.
+
+Raises
+------
+NetworkError
+    If n < 1, a delay is not an integer ≥ 0, a weight is not positive, or a range is
+    not ``[min, max]`` with min ≤ max.""",
+    }
+)
+
+
+@_SHARED_DOC
 def random_tree(n: int, *, delay=0, protocol_delay=None, root_delay: int = 0, weight=1.0, seed=None) -> Tree:
     """Random recursive tree: agent i (i ≥ 2) picks its parent uniformly among agents 1..i−1.
 
     Its depth grows logarithmically with n (about e·ln n for large n).
 
-    Parameters
-    ----------
-    n : int
-        Number of agents N ≥ 1.
-    delay : int or [min, max]
-        Output-channel delay κ_ij of every link: a constant, or integers drawn uniformly per link.
-    protocol_delay : int or [min, max], optional
-        Protocol-channel delay κ̂_ij, the same way; None copies each link's κ.
-    root_delay : int
-        κ_1r, the delay of the exosystem → root channel.
-    weight : float or [min, max]
-        Link weight a_ij > 0: a constant, or drawn uniformly per link.
-    seed : None, int or numpy.random.Generator
-        Seed of the draws, as for :func:`numpy.random.default_rng`.
-
-    Returns
-    -------
-    Tree
-        Labels 1..n, agent 1 the root.
-
-    Raises
-    ------
-    NetworkError
-        If n < 1, a delay is not an integer ≥ 0, a weight is not positive, or a range is
-        not ``[min, max]`` with min ≤ max.
+    {SECTIONS}
 
     Examples
     --------
@@ -163,34 +176,11 @@ def random_tree(n: int, *, delay=0, protocol_delay=None, root_delay: int = 0, we
     return _finish(parent, delay, protocol_delay, root_delay, weight, rng)
 
 
+@_SHARED_DOC
 def path_tree(n: int, *, delay=0, protocol_delay=None, root_delay: int = 0, weight=1.0, seed=None) -> Tree:
     """The path 1 → 2 → … → n (depth n − 1, the deepest tree of n agents).
 
-    Parameters
-    ----------
-    n : int
-        Number of agents N ≥ 1.
-    delay : int or [min, max]
-        Output-channel delay κ_ij of every link: a constant, or integers drawn uniformly per link.
-    protocol_delay : int or [min, max], optional
-        Protocol-channel delay κ̂_ij, the same way; None copies each link's κ.
-    root_delay : int
-        κ_1r, the delay of the exosystem → root channel.
-    weight : float or [min, max]
-        Link weight a_ij > 0: a constant, or drawn uniformly per link.
-    seed : None, int or numpy.random.Generator
-        Seed of the draws, as for :func:`numpy.random.default_rng`.
-
-    Returns
-    -------
-    Tree
-        Labels 1..n, agent 1 the root.
-
-    Raises
-    ------
-    NetworkError
-        If n < 1, a delay is not an integer ≥ 0, a weight is not positive, or a range is
-        not ``[min, max]`` with min ≤ max.
+    {SECTIONS}
 
     Examples
     --------
@@ -203,34 +193,11 @@ def path_tree(n: int, *, delay=0, protocol_delay=None, root_delay: int = 0, weig
     return _finish(parent, delay, protocol_delay, root_delay, weight, seed)
 
 
+@_SHARED_DOC
 def star_tree(n: int, *, delay=0, protocol_delay=None, root_delay: int = 0, weight=1.0, seed=None) -> Tree:
     """The star: agent 1 is the parent of every other agent (depth 1).
 
-    Parameters
-    ----------
-    n : int
-        Number of agents N ≥ 1.
-    delay : int or [min, max]
-        Output-channel delay κ_ij of every link: a constant, or integers drawn uniformly per link.
-    protocol_delay : int or [min, max], optional
-        Protocol-channel delay κ̂_ij, the same way; None copies each link's κ.
-    root_delay : int
-        κ_1r, the delay of the exosystem → root channel.
-    weight : float or [min, max]
-        Link weight a_ij > 0: a constant, or drawn uniformly per link.
-    seed : None, int or numpy.random.Generator
-        Seed of the draws, as for :func:`numpy.random.default_rng`.
-
-    Returns
-    -------
-    Tree
-        Labels 1..n, agent 1 the root.
-
-    Raises
-    ------
-    NetworkError
-        If n < 1, a delay is not an integer ≥ 0, a weight is not positive, or a range is
-        not ``[min, max]`` with min ≤ max.
+    {SECTIONS}
 
     Examples
     --------
@@ -244,6 +211,7 @@ def star_tree(n: int, *, delay=0, protocol_delay=None, root_delay: int = 0, weig
     return _finish(parent, delay, protocol_delay, root_delay, weight, seed)
 
 
+@_SHARED_DOC
 def kary_tree(
     n: int, branching: int = 2, *, delay=0, protocol_delay=None, root_delay: int = 0, weight=1.0, seed=None
 ) -> Tree:
@@ -255,27 +223,9 @@ def kary_tree(
         Number of agents N ≥ 1.
     branching : int
         k ≥ 1, the number of children of every inner agent (k = 1 is the path).
-    delay : int or [min, max]
-        Output-channel delay κ_ij of every link: a constant, or integers drawn uniformly per link.
-    protocol_delay : int or [min, max], optional
-        Protocol-channel delay κ̂_ij, the same way; None copies each link's κ.
-    root_delay : int
-        κ_1r, the delay of the exosystem → root channel.
-    weight : float or [min, max]
-        Link weight a_ij > 0: a constant, or drawn uniformly per link.
-    seed : None, int or numpy.random.Generator
-        Seed of the draws, as for :func:`numpy.random.default_rng`.
+    {LINK_PARAMETERS}
 
-    Returns
-    -------
-    Tree
-        Labels 1..n, agent 1 the root.
-
-    Raises
-    ------
-    NetworkError
-        If n < 1, a delay is not an integer ≥ 0, a weight is not positive, or a range is
-        not ``[min, max]`` with min ≤ max.
+    {RETURNS_RAISES}
 
     Examples
     --------
@@ -308,6 +258,7 @@ def generate(generator: str, agents: int, **kw) -> Tree:
     Returns
     -------
     Tree
+        What the named generator returns for ``agents`` and ``kw``.
 
     Raises
     ------
