@@ -336,6 +336,7 @@ class Tree:
         Returns
         -------
         Tree
+            The tree of the links, each agent under the label the links give it.
 
         Raises
         ------
@@ -374,6 +375,7 @@ class Tree:
         Returns
         -------
         Tree
+            The tree of ``G``, its node labels kept.
 
         Raises
         ------
