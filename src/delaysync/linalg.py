@@ -40,6 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
+from ._docstrings import shared_sections
 from ._validate import as_matrix
 from .errors import DesignError, ModelError
 
@@ -65,6 +66,18 @@ __all__ = [
 # ----------------------------------------------------------------------------------------------
 # input handling
 # ----------------------------------------------------------------------------------------------
+
+
+#: The parameters the functions of one system (A, B, C[, D]) document alike (``{NAME}`` lines)
+_SYSTEM_DOC = shared_sections(
+    {
+        "ABC": "A, B, C : array_like\n    State, input and output matrices (n×n, n×m, p×n).",
+        "SYSTEM": "{ABC}\nD : array_like, optional\n    Feed-through (p×m); zero when omitted.",
+        "TOL": "tol : float, optional\n    Absolute rank tolerance; default :func:`design_tolerance`.",
+        "PARAMETERS": "Parameters\n----------\n{SYSTEM}\n{TOL}",
+        "PARAMETERS_ABC": "Parameters\n----------\n{ABC}\n{TOL}",
+    }
+)
 
 
 def _system(A, B, C, D=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -94,15 +107,13 @@ def _system(A, B, C, D=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
     return A, B, C, D
 
 
+@_SYSTEM_DOC
 def design_tolerance(A, B, C, D=None) -> float:
     """Absolute rank tolerance for all decisions about one system.
 
     Parameters
     ----------
-    A, B, C : array_like
-        State, input and output matrices (n×n, n×m, p×n).
-    D : array_like, optional
-        Feed-through (p×m); zero when omitted.
+    {SYSTEM}
 
     Returns
     -------
@@ -118,6 +129,12 @@ def design_tolerance(A, B, C, D=None) -> float:
 
 def _tol(A, B, C, D, tol: float | None) -> float:
     return design_tolerance(A, B, C, D) if tol is None else float(tol)
+
+
+def _system_tol(A, B, C, D, tol: float | None):
+    """:func:`_system` and the rank tolerance of the system (``tol``, else :func:`design_tolerance`)."""
+    A, B, C, D = _system(A, B, C, D)
+    return A, B, C, D, _tol(A, B, C, D, tol)
 
 
 def _rank(s: np.ndarray, tol: float) -> int:
@@ -191,17 +208,11 @@ class InfiniteZeroStructure:
         return max(self.orders, default=0)
 
 
+@_SYSTEM_DOC
 def infinite_zero_structure(A, B, C, D=None, tol: float | None = None) -> InfiniteZeroStructure:
     """Orders of the infinite zeros and the normal rank, by the orthogonal structure algorithm.
 
-    Parameters
-    ----------
-    A, B, C : array_like
-        State, input and output matrices (n×n, n×m, p×n).
-    D : array_like, optional
-        Feed-through (p×m); zero when omitted.
-    tol : float, optional
-        Absolute rank tolerance; default :func:`design_tolerance`.
+    {PARAMETERS}
 
     Returns
     -------
@@ -216,8 +227,7 @@ def infinite_zero_structure(A, B, C, D=None, tol: float | None = None) -> Infini
     >>> infinite_zero_structure(A, [[0], [0], [1]], [[1, 0, 0]]).orders
     (3,)
     """
-    A, B, C, D = _system(A, B, C, D)
-    tol = _tol(A, B, C, D, tol)
+    A, B, C, D, tol = _system_tol(A, B, C, D, tol)
     *_, rhos = _structure_reduce(A, B, C, D, tol)
     orders: list[int] = []
     prev = 0
@@ -243,20 +253,14 @@ def max_infinite_zero_order(A, B, C, D=None, tol: float | None = None) -> int:
     return infinite_zero_structure(A, B, C, D, tol).max_order
 
 
+@_SYSTEM_DOC
 def invariant_zeros(A, B, C, D=None, tol: float | None = None) -> np.ndarray:
     """Invariant zeros: finite z where the Rosenbrock matrix drops below its normal rank.
 
     Works for square and non-square systems and includes input- and output-decoupling zeros
     (uncontrollable or unobservable modes), like SLICOT's AB08ND.
 
-    Parameters
-    ----------
-    A, B, C : array_like
-        State, input and output matrices (n×n, n×m, p×n).
-    D : array_like, optional
-        Feed-through (p×m); zero when omitted.
-    tol : float, optional
-        Absolute rank tolerance; default :func:`design_tolerance`.
+    {PARAMETERS}
 
     Returns
     -------
@@ -270,8 +274,7 @@ def invariant_zeros(A, B, C, D=None, tol: float | None = None) -> np.ndarray:
     ``[C D] W = [0 D̄]`` the zeros are the generalized eigenvalues of the regular pencil
     ``([A B] W₁, [I 0] W₁)`` with W₁ the first n_f columns of W (QZ).
     """
-    A, B, C, D = _system(A, B, C, D)
-    tol = _tol(A, B, C, D, tol)
+    A, B, C, D, tol = _system_tol(A, B, C, D, tol)
     A1, B1, C1, D1, _ = _structure_reduce(A, B, C, D, tol)
     A2, B2, C2, D2, _ = _structure_reduce(A1.T, C1.T, B1.T, D1.T, tol)
     Af, Bf, Cf, Df = A2.T, C2.T, B2.T, D2.T
@@ -358,26 +361,21 @@ def is_observable(C, A, tol: float | None = None) -> bool:
 # ----------------------------------------------------------------------------------------------
 
 
+@_SYSTEM_DOC
 def vstar(A, B, C, tol: float | None = None) -> np.ndarray:
     """Orthonormal basis of V*, the largest output-nulling controlled-invariant subspace.
 
     V₀ = ℝⁿ, V_{k+1} = ker [C; Q_kᵀ A] with Q_k spanning (V_k + im B)^⊥, until the dimension
     stops falling.
 
-    Parameters
-    ----------
-    A, B, C : array_like
-        State, input and output matrices (n×n, n×m, p×n).
-    tol : float, optional
-        Absolute rank tolerance; default :func:`design_tolerance`.
+    {PARAMETERS_ABC}
 
     Returns
     -------
     numpy.ndarray
         Z, n×d with orthonormal columns (d may be 0).
     """
-    A, B, C, D = _system(A, B, C)
-    tol = _tol(A, B, C, D, tol)
+    A, B, C, D, tol = _system_tol(A, B, C, None, tol)
     n = A.shape[0]
     Z = np.eye(n)
     while True:
@@ -392,15 +390,11 @@ def vstar(A, B, C, tol: float | None = None) -> np.ndarray:
             return Z
 
 
+@_SYSTEM_DOC
 def stabilizing_friend(A, B, C, tol: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Basis of V* and a friend that makes the motion on V* as stable as possible.
 
-    Parameters
-    ----------
-    A, B, C : array_like
-        State, input and output matrices (n×n, n×m, p×n).
-    tol : float, optional
-        Absolute rank tolerance; default :func:`design_tolerance`.
+    {PARAMETERS_ABC}
 
     Returns
     -------
@@ -420,8 +414,7 @@ def stabilizing_friend(A, B, C, tol: float | None = None) -> tuple[np.ndarray, n
     of (F₀, N₁), found by an orthogonal controllability staircase; the uncontrollable part keeps
     its eigenvalues (the invariant zeros).
     """
-    A, B, C, D = _system(A, B, C)
-    tol = _tol(A, B, C, D, tol)
+    A, B, C, D, tol = _system_tol(A, B, C, None, tol)
     m = B.shape[1]
     Z = vstar(A, B, C, tol)
     d = Z.shape[1]
