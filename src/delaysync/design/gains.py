@@ -93,32 +93,48 @@ def check_schur(M: np.ndarray, what: str) -> float:
 
 def gain_K(A, B, K, method: str, poles, Q, R, what: str = "A − BK") -> tuple[np.ndarray, str]:
     """K with ``what`` = A − BK Schur: checked if given, else by pole placement or DARE; and how."""
-    if K is not None:
-        K = as_matrix(K, "protocol.K", rows=B.shape[1], cols=A.shape[0], error=DesignError)
-        check_schur(A - B @ K, f"{what} with the given protocol.K")
-        return K, "given"
-    if method == "place":
-        if poles is None:
-            raise DesignError(f"protocol.poles_K: pole placement needs poles for {what}")
-        return place_gain(A, B, poles, "K"), "place"
-    if method != "dare":
-        raise DesignError(f"protocol.method: unknown method {method!r}; choose 'dare' or 'place'")
-    return dare_gain(A, B, Q, R, "protocol.K"), "dare"
+    return _gain(
+        "K",
+        K,
+        (B.shape[1], A.shape[0]),
+        lambda K: A - B @ K,
+        lambda: place_gain(A, B, poles, "K"),
+        lambda: dare_gain(A, B, Q, R, "protocol.K"),
+        method,
+        poles,
+        what,
+    )
 
 
 def gain_H(A, C, H, method: str, poles, Q, R, what: str = "A − HC") -> tuple[np.ndarray, str]:
     """H with ``what`` = A − HC Schur (the dual of :func:`gain_K`); and how it was obtained."""
-    if H is not None:
-        H = as_matrix(H, "protocol.H", rows=A.shape[0], cols=C.shape[0], error=DesignError)
-        check_schur(A - H @ C, f"{what} with the given protocol.H")
-        return H, "given"
+    return _gain(
+        "H",
+        H,
+        (A.shape[0], C.shape[0]),
+        lambda H: A - H @ C,
+        lambda: place_gain(A.T, C.T, poles, "H").T,
+        lambda: observer_gain(A, C, Q, R, "protocol.H"),
+        method,
+        poles,
+        what,
+    )
+
+
+def _gain(name: str, given, shape, closed_loop, place, dare, method: str, poles, what: str):
+    """The rule of :func:`gain_K` and :func:`gain_H`: a given gain (``shape``) is checked to make
+    ``closed_loop(gain)`` Schur; else ``place()`` (which needs poles) or ``dare()`` computes it."""
+    if given is not None:
+        G = as_matrix(given, f"protocol.{name}", rows=shape[0], cols=shape[1], error=DesignError)
+        check_schur(closed_loop(G), f"{what} with the given protocol.{name}")
+        return G, "given"
     if method == "place":
         if poles is None:
-            raise DesignError(f"protocol.poles_H: pole placement needs poles for {what}")
-        return place_gain(A.T, C.T, poles, "H").T, "place"
+            raise DesignError(f"protocol.poles_{name}: pole placement needs poles for {what}")
+        return place(), "place"
     if method != "dare":
         raise DesignError(f"protocol.method: unknown method {method!r}; choose 'dare' or 'place'")
-    return observer_gain(A, C, Q, R, "protocol.H"), "dare"
+    return dare(), "dare"
 
 
 def gains_method(how_K: str, how_H: str) -> str:
