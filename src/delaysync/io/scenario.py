@@ -326,6 +326,7 @@ def load_scenario(source: str | Path) -> Scenario:
     Returns
     -------
     Scenario
+        The resolved scenario, ready to design and simulate.
 
     Raises
     ------
@@ -360,6 +361,7 @@ def parse_scenario(text: str, default_name: str = "scenario", base: str | Path |
     Returns
     -------
     Scenario
+        The resolved scenario of ``text``.
 
     Raises
     ------

@@ -217,6 +217,7 @@ def load_sweep(source, trials: int | None = None) -> Sweep:
     Returns
     -------
     Sweep
+        The validated sweep (its base scenario, ranges and simulation rule).
 
     Raises
     ------
@@ -400,10 +401,12 @@ def parse_sweep(text: str, default_name: str = "sweep", trials: int | None = Non
     Returns
     -------
     Sweep
+        The validated sweep of ``text``.
 
     Raises
     ------
     SweepError
+        As :func:`load_sweep`.
     """
     d = parse_toml(text, "sweep", SweepError)
     check_keys(d, TOP_KEYS, "sweep", SweepError)
