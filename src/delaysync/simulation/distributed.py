@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -260,6 +261,23 @@ def check_cluster_memory(conn: LocalRun, spec, W: int, what: str = "scheduler") 
         )
 
 
+@dataclass
+class _Plan:
+    """What the driver works out before sending anything: the cut, the forests' inputs, the draws."""
+
+    N: int
+    T: int
+    task: np.ndarray  # task of every agent: 0 the top, 1.. the chunks
+    nchunk: int
+    gid: np.ndarray | None  # group of every agent (None: one group)
+    pd: np.ndarray  # path delays
+    rec_idx: np.ndarray  # recorded agents
+    from_top: np.ndarray  # top agents with a child in a chunk: their rows go to the chunks
+    common: dict  # what every forest task shares
+    draws: list  # (group, lo, hi, generator state) per initial-state slice
+    over: dict  # explicit initial states {(group, row): vector}
+
+
 def run(
     inp: EngineInput, conn: LocalRun, *, seed=0, initial=None, scale: float = 1.0, spec=None, what: str = "scheduler"
 ) -> EngineOutput:
@@ -267,20 +285,53 @@ def run(
 
     ``inp.X0`` is not used: the initial states are drawn on the workers from ``seed`` (standard
     normal × ``scale``, explicit ``initial`` states by label), as :func:`~.run.initial_states` draws them.
+    Steps: check the run and the cluster, plan it (the cut, the forests' shared inputs, the draws),
+    submit the draws, scatter every forest's arrays, submit the forest tasks, merge their results.
     """
+    client = conn.client
+    W = _check_run(inp, conn, spec, what)
+    t_setup = time.perf_counter()
+    plan = _plan(inp, W, seed, initial)
+    setup_seconds = time.perf_counter() - t_setup
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*[Ll]arge object.*")
+        warnings.filterwarnings("ignore", message=".*[Ss]ending large graph.*")
+        draws = _submit_draws(client, plan, inp.groups, scale)
+        ids_of, rec_of, fa_futs = _scatter_forests(client, inp.tree, plan)
+        futs = _submit_forests(client, plan, draws, fa_futs)
+        ef, m, errors, states, outputs = _merge(futs, ids_of, rec_of, plan, bool(inp.record_errors))
+    n_rec = int(plan.rec_idx.size)
+    return EngineOutput(
+        ef,
+        np.where(m >= 0.0, m, np.nan),
+        "subtree",
+        errors=errors,
+        states=states if n_rec else None,
+        outputs=outputs if n_rec else None,
+        setup_seconds=setup_seconds,
+        extra={"tasks": plan.nchunk + 1, "workers": W, "schedule": "subtree (dask)"},
+    )
+
+
+def _check_run(inp: EngineInput, conn: LocalRun, spec, what: str) -> int:
+    """The number of workers, once the run is one the cluster can take (numba, no continuation, memory)."""
     from .engines.compiled import common as compiled_common
-    from .engines.compiled import lanes as compiled_lanes
-    from .engines.compiled.common import max_link_delay, own
 
     if compiled_common.numba is None:
         raise DelaysyncError(f"{what}: a distributed run needs numba (the compiled kernels)")
     if inp.state is not None or inp.keep_state:
         raise DelaysyncError(f"{what}: continuing a run (keep_state, resume_from) runs in one process only")
-    client = conn.client
-    W = max(1, len(client.scheduler_info().get("workers", {})))
+    W = max(1, len(conn.client.scheduler_info().get("workers", {})))
     if spec is not None:
         check_cluster_memory(conn, spec, W, what)
-    t_setup = time.perf_counter()
+    return W
+
+
+def _plan(inp: EngineInput, W: int, seed, initial) -> _Plan:
+    """The tree cut into a top and chunks for ``W`` workers, what the forest tasks share, the draws."""
+    from .engines.compiled import lanes as compiled_lanes
+    from .engines.compiled.common import max_link_delay, own
+
     tree, groups = inp.tree, inp.groups
     N, T = tree.n_agents, int(inp.steps)
     task, nchunk = _split(tree, W)
@@ -323,79 +374,85 @@ def run(
         "n_max": max(g.agent.n for g in groups),
         "nwmax": max(g.agent.n + g.controller.nc for g in groups),
     }
-    plan = _draw_plan(groups, seed)
-    common["draw_groups"] = [gi for gi, *_ in plan]
+    draws = _draw_plan(groups, seed)
+    common["draw_groups"] = [gi for gi, *_ in draws]
     over = _overrides(tree, groups, initial)
-    setup_seconds = time.perf_counter() - t_setup
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*[Ll]arge object.*")
-        warnings.filterwarnings("ignore", message=".*[Ss]ending large graph.*")
-        c_common = common
-        draws = []
-        for gi, lo, hi, state in plan:
-            g = groups[gi]
-            rows_task = task[g.index[lo:hi]]
-            mine = {r - lo: v for (gj, r), v in over.items() if gj == gi and lo <= r < hi}
-            draws.append(
-                client.submit(
-                    _draw_task,
-                    state,
-                    hi - lo,
-                    g.agent.n,
-                    float(scale),
-                    rows_task,
-                    nchunk + 1,
-                    mine,
-                    pure=False,
-                    retries=3,
-                )
+    return _Plan(N, T, task, nchunk, gid, pd, rec_idx, from_top, common, draws, over)
+
+
+def _submit_draws(client, plan: _Plan, groups, scale: float) -> list:
+    """One draw task per initial-state slice, each returning its rows per task."""
+    draws = []
+    for gi, lo, hi, state in plan.draws:
+        g = groups[gi]
+        rows_task = plan.task[g.index[lo:hi]]
+        mine = {r - lo: v for (gj, r), v in plan.over.items() if gj == gi and lo <= r < hi}
+        draws.append(
+            client.submit(
+                _draw_task,
+                state,
+                hi - lo,
+                g.agent.n,
+                float(scale),
+                rows_task,
+                plan.nchunk + 1,
+                mine,
+                pure=False,
+                retries=3,
             )
-        ids_of, rec_of, fa_futs = [], [], []
-        for t in range(nchunk + 1):  # every forest on the workers before any forest task starts
-            fa = _forest_args(tree, task, t, pd, gid, rec_idx, from_top if t == 0 else None)
-            ids_of.append(fa["ids"])
-            rec_of.append(fa["rec"])
-            fa_futs.append(_scatter(client, fa))
-            del fa
-        futs = []
-        top = None
-        for t in range(nchunk + 1):
-            x0 = [client.submit(_pick, d, t, pure=False, retries=3) for d in draws]
-            fut = client.submit(_forest_task, c_common, fa_futs[t], x0, top, pure=False, retries=3)
-            top = fut if t == 0 else top
-            futs.append(fut)
-        ef = np.full(N, np.nan)
-        m = np.full(T + 1, -1.0)
-        errors = np.full((T + 1, N), np.nan) if inp.record_errors else None
-        states = outputs = None
-        for t, fut in enumerate(futs):
-            r = fut.result()
-            ids = ids_of[t]
-            ef[ids] = r["ef"]
-            np.maximum(m, r["m"], out=m)
-            if errors is not None:
-                errors[:, ids] = r["errors"]
-            if rec_idx.size:
-                if states is None:
-                    states, outputs = r["states"], r["outputs"]
-                else:
-                    if rec_of[t] is not None:
-                        rows = rec_of[t][1]
-                        states[:, rows] = r["states"][:, rows]
-                        outputs[:, rows] = r["outputs"][:, rows]
-            ids_of[t] = None
-            fut.release()
-    n_rec = int(rec_idx.size)
-    return EngineOutput(
-        ef,
-        np.where(m >= 0.0, m, np.nan),
-        "subtree",
-        errors=errors,
-        states=states if n_rec else None,
-        outputs=outputs if n_rec else None,
-        setup_seconds=setup_seconds,
-        extra={"tasks": nchunk + 1, "workers": W, "schedule": "subtree (dask)"},
-    )
+        )
+    return draws
+
+
+def _scatter_forests(client, tree, plan: _Plan):
+    """Every forest's arrays on the workers before any forest task starts: (ids, rec, futures) per task."""
+    ids_of, rec_of, fa_futs = [], [], []
+    for t in range(plan.nchunk + 1):
+        fa = _forest_args(tree, plan.task, t, plan.pd, plan.gid, plan.rec_idx, plan.from_top if t == 0 else None)
+        ids_of.append(fa["ids"])
+        rec_of.append(fa["rec"])
+        fa_futs.append(_scatter(client, fa))
+        del fa
+    return ids_of, rec_of, fa_futs
+
+
+def _submit_forests(client, plan: _Plan, draws: list, fa_futs: list) -> list:
+    """The forest tasks: the top first, each chunk reading the top's rows."""
+    futs = []
+    top = None
+    for t in range(plan.nchunk + 1):
+        x0 = [client.submit(_pick, d, t, pure=False, retries=3) for d in draws]
+        fut = client.submit(_forest_task, plan.common, fa_futs[t], x0, top, pure=False, retries=3)
+        top = fut if t == 0 else top
+        futs.append(fut)
+    return futs
+
+
+def _merge(futs: list, ids_of: list, rec_of: list, plan: _Plan, record_errors: bool):
+    """The per-agent results and the per-step maximum of every task, each released once merged."""
+    N, T, rec_idx = plan.N, plan.T, plan.rec_idx
+    ef = np.full(N, np.nan)
+    m = np.full(T + 1, -1.0)
+    errors = np.full((T + 1, N), np.nan) if record_errors else None
+    states = outputs = None
+    for t, fut in enumerate(futs):
+        r = fut.result()
+        ids = ids_of[t]
+        ef[ids] = r["ef"]
+        np.maximum(m, r["m"], out=m)
+        if errors is not None:
+            errors[:, ids] = r["errors"]
+        if rec_idx.size:
+            if states is None:
+                states, outputs = r["states"], r["outputs"]
+            else:
+                if rec_of[t] is not None:
+                    rows = rec_of[t][1]
+                    states[:, rows] = r["states"][:, rows]
+                    outputs[:, rows] = r["outputs"][:, rows]
+        ids_of[t] = None
+        fut.release()
+    return ef, m, errors, states, outputs
 
 
 def _scatter(client, data, tries: int = 5):
