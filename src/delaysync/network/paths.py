@@ -11,7 +11,7 @@ import os
 
 import numpy as np
 
-__all__ = ["path_sums", "jsonable_label"]
+__all__ = ["path_sums", "subtree_sizes", "jsonable_label"]
 
 
 def _doubling(parent: np.ndarray, value: np.ndarray) -> np.ndarray:
@@ -84,14 +84,11 @@ def path_sums(parent: np.ndarray, value: np.ndarray | None, root_value: int | No
 def _sweep(parent, value, root_value: int, out) -> None:
     """out[0] = root_value, out[i] = out[parent[i]] + value[i] (1 when ``value`` is None)."""
     if _numba() is not None:
-        _sweep_numba()(parent, np.ones(1, np.uint8) if value is None else value, value is None, root_value, out)
+        _kernels()["sweep"](parent, np.ones(1, np.uint8) if value is None else value, value is None, root_value, out)
         return
     v = np.ones(parent.size, np.int64) if value is None else np.asarray(value).astype(np.int64)  # no numba
     v[0] = root_value
     out[:] = _doubling(parent.astype(np.int64), v)
-
-
-_SWEEP = []
 
 
 def _numba():
@@ -105,8 +102,13 @@ def _numba():
     return numba
 
 
-def _sweep_numba():
-    if not _SWEEP:
+_KERNELS: dict = {}
+
+
+def _kernels() -> dict:
+    """The numba sweeps (compiled at their first call): ``sweep`` of :func:`_sweep`, ``sizes`` of
+    :func:`subtree_sizes`."""
+    if not _KERNELS:
         numba = _numba()
 
         @numba.njit(cache=True, nogil=True)
@@ -115,8 +117,28 @@ def _sweep_numba():
             for i in range(1, parent.size):
                 out[i] = out[parent[i]] + (1 if ones else value[i])
 
-        _SWEEP.append(sweep)
-    return _SWEEP[0]
+        @numba.njit(cache=True, nogil=True)
+        def sizes(parent, size):
+            for i in range(parent.size - 1, 0, -1):
+                size[parent[i]] += size[i]
+
+        _KERNELS.update(sweep=sweep, sizes=sizes)
+    return _KERNELS
+
+
+def subtree_sizes(parent: np.ndarray, dtype=np.int64) -> np.ndarray:
+    """The number of agents in each agent's subtree, itself included, as ``dtype``.
+
+    ``parent`` is parent-first (parent[i] < i), so one reverse sweep adds each agent's size to its
+    parent's: numba where it can be imported, else a Python loop (small trees only).
+    """
+    size = np.ones(parent.size, dtype)
+    if _numba() is not None:
+        _kernels()["sizes"](parent, size)
+    else:
+        for i in range(parent.size - 1, 0, -1):
+            size[parent[i]] += size[i]
+    return size
 
 
 def jsonable_label(x):

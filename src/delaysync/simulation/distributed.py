@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import DelaysyncError
+from ..network.paths import subtree_sizes
 from .engines import EngineInput, EngineOutput
 
 __all__ = ["parse_scheduler", "connect", "run", "LocalRun", "DRAW_SLICE"]
@@ -127,7 +128,7 @@ def _split(tree, W: int):
     parent = np.ascontiguousarray(tree.parent)
     N = parent.size
     nchunk = max(1, CHUNKS_PER_WORKER * W)
-    size = _sizes(numba)(parent)
+    size = subtree_sizes(parent, np.int32)
     target = max(N // (4 * nchunk), 1)
     heap = [(-int(size[0]), 0)]
     top = []
@@ -156,15 +157,9 @@ def _split(tree, W: int):
 _SWEEPS: list = []
 
 
-def _sizes(numba):
+def _sweep_tasks(numba):
+    """The numba sweep giving every agent that is not a subtree's root its parent's task."""
     if not _SWEEPS:
-
-        @numba.njit(cache=True, nogil=True)
-        def sizes(parent):
-            size = np.ones(parent.size, np.int32)
-            for i in range(parent.size - 1, 0, -1):
-                size[parent[i]] += size[i]
-            return size
 
         @numba.njit(cache=True, nogil=True)
         def sweep(parent, is_root, task):
@@ -172,13 +167,8 @@ def _sizes(numba):
                 if not is_root[i]:
                     task[i] = task[parent[i]]
 
-        _SWEEPS.extend([sizes, sweep])
+        _SWEEPS.append(sweep)
     return _SWEEPS[0]
-
-
-def _sweep_tasks(numba):
-    _sizes(numba)
-    return _SWEEPS[1]
 
 
 def _draw_plan(groups, seed):

@@ -13,6 +13,7 @@ import heapq
 import numpy as np
 
 from ....errors import DelaysyncError
+from ....network.paths import subtree_sizes
 from ..base import Schedule
 from .common import numba  # None without numba (or with DELAYSYNC_DISABLE_NUMBA)
 from .memory import choose_block, ring_bytes
@@ -225,17 +226,6 @@ def subtree_schedule(tree, threads: int, chunks_per_thread: int = 1) -> Schedule
     )
 
 
-if numba is not None:
-
-    @numba.njit(cache=True, nogil=True)
-    def _subtree_sizes(parent):
-        """Agents in each agent's subtree (parent[i] < i, so one reverse sweep)."""
-        size = np.ones(parent.size, np.int64)
-        for i in range(parent.size - 1, 0, -1):
-            size[parent[i]] += size[i]
-        return size
-
-
 def subtree_split(parent: np.ndarray, depth: np.ndarray, threads: int, chunks_per_thread: int = 1):
     """The split of :func:`subtree_schedule`: (top, sub, sizes, assign, roots, kid_start, kids).
 
@@ -244,7 +234,7 @@ def subtree_split(parent: np.ndarray, depth: np.ndarray, threads: int, chunks_pe
     ``kid_start``/``kids`` the children as CSR (the lane schedule reuses them).
     """
     N = parent.size
-    size = _subtree_sizes(parent)
+    size = subtree_sizes(parent)
     nchunk = max(1, chunks_per_thread * threads)
     target = max(N // (4 * nchunk), 1)
     kid_start, kids_order = children(parent)
