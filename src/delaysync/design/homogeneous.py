@@ -110,7 +110,7 @@ class HomogeneousProtocol(DesignedProtocol):
         Parameters
         ----------
         dt : float or True
-            Sampling period (True: discrete time, unspecified period).
+            Sampling period (True: discrete time with an unspecified period), passed on to the controller.
 
         Returns
         -------
