@@ -438,68 +438,73 @@ def simulate(
     >>> ds.simulate(ds.path_tree(5, delay=2), ds.design(sc.agent), sc.exosystem, steps=400).verdict.status
     'synchronized'
     """
-    kw = dict(agents=agents, initial=initial, seed=seed, history=history, tolerance=tolerance)
-    kw.update(record=record, record_errors=record_errors, initial_scale=initial_scale, progress=progress)
-    kw.update(links=links, keep_state=keep_state, resume_from=resume_from)
+    o = _RunOptions(
+        agents,
+        initial,
+        seed,
+        history,
+        tolerance,
+        record,
+        record_errors,
+        initial_scale,
+        progress,
+        links,
+        keep_state,
+        resume_from,
+    )
     if scheduler is not None:
-        return _simulate_distributed(scheduler, tree, protocol, exosystem, steps, **kw)
+        return _simulate_distributed(scheduler, tree, protocol, exosystem, steps, o)
     _check_arguments(tree, protocol, exosystem, initial)
     # what every continuation of this run (look-ahead, "auto" segments) passes on unchanged
-    args = {k: kw[k] for k in ("agents", "initial", "seed", "history", "tolerance", "initial_scale", "links")}
+    args = {k: getattr(o, k) for k in ("agents", "initial", "seed", "history", "tolerance", "initial_scale", "links")}
     args["memory_limit"] = memory_limit
     if isinstance(steps, str) and steps == "auto":
         auto = (record, record_errors, progress, engine, keep_state, resume_from)
         return simulate_auto(simulate, tree, protocol, exosystem, args, *auto)
-    return _simulate_steps(tree, protocol, exosystem, steps, args, engine=engine, look_ahead=look_ahead, **kw)
+    return _simulate_steps(tree, protocol, exosystem, steps, args, o, engine=engine, look_ahead=look_ahead)
 
 
-def _simulate_steps(
-    tree,
-    protocol,
-    exosystem,
-    steps,
-    args: dict,
-    *,
-    agents,
-    initial,
-    seed,
-    history,
-    tolerance,
-    record,
-    record_errors,
-    initial_scale,
-    progress,
-    engine,
-    links,
-    keep_state,
-    resume_from,
-    look_ahead,
-):
+@dataclass(frozen=True)
+class _RunOptions:
+    """The keyword arguments of :func:`simulate` that both of its paths (one machine, a cluster) take."""
+
+    agents: object
+    initial: object
+    seed: object
+    history: str
+    tolerance: float
+    record: object
+    record_errors: bool
+    initial_scale: float
+    progress: object
+    links: object
+    keep_state: bool
+    resume_from: object
+
+
+def _simulate_steps(tree, protocol, exosystem, steps, args: dict, o: _RunOptions, *, engine, look_ahead):
     """:func:`simulate` over an integer horizon on one machine; ``args``: what a continuation passes on."""
     memory_limit = args["memory_limit"]
-    opt = _check_options(steps, seed, history, tolerance)
-    progress = as_callback(progress, "steps")
-    lk = None if links is None else Links.from_table(links)
+    opt = _check_options(steps, o.seed, o.history, o.tolerance)
+    progress = as_callback(o.progress, "steps")
+    lk = None if o.links is None else Links.from_table(o.links)
     nominal = tree
     if lk is not None and lk.align:  # paired by send step: the links act as κ = κ̂ := max(κ, κ̂)
         tree = aligned_tree(tree)
-    groups = make_groups(tree, protocol, agents)
-    hetero = protocol.heterogeneous
-    _check_outputs(groups, exosystem, hetero)
-    rec_idx = record_indices(tree, record, opt.steps, max(g.agent.n for g in groups), resume_from is not None)
+    groups, hetero, rec_idx = _groups(tree, protocol, exosystem, o, opt.steps, o.resume_from is not None)
     ideal = lk is None or lk.ideal
     # a compiled run's state is laid out for its engine groups (the whole model pool: _kernel_groups)
-    sgroups = _kernel_groups(groups, None, protocol, agents)[0] if _engine_of(resume_from) == "compiled" else groups
-    _check_resume(resume_from, opt.steps, ideal, record_errors or rec_idx.size > 0, keep_state, tree, sgroups)
-    spec = _memory_spec(tree, groups, opt.steps, record_errors, rec_idx.size, 0 if ideal else lk.hi, not ideal)
+    sgroups = _kernel_groups(groups, None, protocol, o.agents)[0] if _engine_of(o.resume_from) == "compiled" else groups
+    _check_resume(o.resume_from, opt.steps, ideal, o.record_errors or rec_idx.size > 0, o.keep_state, tree, sgroups)
+    spec = _memory_spec(tree, groups, opt.steps, o.record_errors, rec_idx.size, 0 if ideal else lk.hi, not ideal)
     limit = memory.available_memory() if memory_limit is None else memory_limit
     jit = 0 if ideal else (opt.steps + 1) * effective_jitter(lk, opt.steps)
-    name, need = _choose_engine(engine, spec, limit, resume_from, jit)
+    name, need = _choose_engine(engine, spec, limit, o.resume_from, jit)
     if name == "subtree" and not ideal:
         raise DelaysyncError("simulation.engine: 'subtree' runs ideal links only ([links] with jitter or loss)")
-    X0 = initial_states(tree, groups, initial, opt.seed, initial_scale) if resume_from is None else None
+    X0 = initial_states(tree, groups, o.initial, opt.seed, o.initial_scale) if o.resume_from is None else None
     xr, yr = _reference(exosystem, opt.steps)
-    egroups, eX0 = _kernel_groups(groups, X0, protocol, agents) if name == "compiled" else (groups, X0)
+    egroups, eX0 = _kernel_groups(groups, X0, protocol, o.agents) if name == "compiled" else (groups, X0)
     inp = EngineInput(
         tree,
         egroups,
@@ -510,11 +515,11 @@ def _simulate_steps(
         hetero,
         opt.history,
         rec_idx,
-        record_errors,
+        o.record_errors,
         progress,
         lk,
-        resume_from,
-        bool(keep_state),
+        o.resume_from,
+        bool(o.keep_state),
         None if lk is None else -(-3 * opt.steps // 4),
         nominal if lk is not None and lk.align else None,
     )
@@ -535,6 +540,15 @@ def _simulate_steps(
     return res
 
 
+def _groups(tree, protocol, exosystem, o: _RunOptions, steps: int, resuming: bool):
+    """The agents' groups (checked against the exosystem), whether errors are on outputs, the recorded agents."""
+    groups = make_groups(tree, protocol, o.agents)
+    hetero = protocol.heterogeneous
+    _check_outputs(groups, exosystem, hetero)
+    rec_idx = record_indices(tree, o.record, steps, max(g.agent.n for g in groups), resuming)
+    return groups, hetero, rec_idx
+
+
 def _predicted_floor(tree: Tree, groups: list[Group], links: Links, xr, yr, steps: int, hetero: bool, exo) -> float:
     """The predicted floor at the deepest agent (:func:`delaysync.analysis.floor.network_floor`)."""
     pairs = [(g.agent, g.controller) for g in groups]
@@ -542,63 +556,30 @@ def _predicted_floor(tree: Tree, groups: list[Group], links: Links, xr, yr, step
         return network_floor(pairs, tree, links, xr, yr, steps, hetero, exo).deepest
 
 
-def _simulate_distributed(
-    scheduler,
-    tree,
-    protocol,
-    exosystem,
-    steps,
-    *,
-    agents,
-    initial,
-    seed,
-    history,
-    tolerance,
-    record,
-    record_errors,
-    initial_scale,
-    progress,
-    links,
-    keep_state,
-    resume_from,
-):
+def _simulate_distributed(scheduler, tree, protocol, exosystem, steps, o: _RunOptions):
     """:func:`simulate` with ``scheduler``: options checked and the cluster reached before any work."""
     from . import distributed
 
     what = scheduler.what if isinstance(scheduler, distributed.LocalRun) else "scheduler"
     distributed.parse_scheduler(scheduler, what)  # local:0, '' and the like: before connecting
-    opt = _check_options(steps, seed, history, tolerance)
-    lk = None if links is None else Links.from_table(links)
-    if not (lk is None or lk.ideal) or keep_state or resume_from is not None:
+    opt = _check_options(steps, o.seed, o.history, o.tolerance)
+    lk = None if o.links is None else Links.from_table(o.links)
+    if not (lk is None or lk.ideal) or o.keep_state or o.resume_from is not None:
         raise DelaysyncError(f"{what}: a distributed run takes ideal links and no keep_state/resume_from")
     conn = distributed.connect(scheduler, what)  # an unreachable address: before any work
     try:
-        groups = make_groups(tree, protocol, agents)
-        hetero = protocol.heterogeneous
-        _check_outputs(groups, exosystem, hetero)
-        rec_idx = record_indices(tree, record, opt.steps, max(g.agent.n for g in groups), False)
-        spec = _memory_spec(tree, groups, opt.steps, record_errors, rec_idx.size)
+        groups, hetero, rec_idx = _groups(tree, protocol, exosystem, o, opt.steps, False)
+        spec = _memory_spec(tree, groups, opt.steps, o.record_errors, rec_idx.size)
         engines.get_engine("compiled").require_numba()
         xr, yr = _reference(exosystem, opt.steps)
         inp = EngineInput(
-            tree,
-            groups,
-            None,
-            xr,
-            yr,
-            opt.steps,
-            hetero,
-            opt.history,
-            rec_idx,
-            record_errors,
-            progress,
-            None,
-            None,
-            False,
+            tree, groups, None, xr, yr, opt.steps, hetero, opt.history, rec_idx, o.record_errors, o.progress
         )
         t0 = time.perf_counter()
         with np.errstate(all="ignore"):
-            out = distributed.run(inp, conn, seed=opt.seed, initial=initial, scale=initial_scale, spec=spec, what=what)
+            out = distributed.run(
+                inp, conn, seed=opt.seed, initial=o.initial, scale=o.initial_scale, spec=spec, what=what
+            )
         secs = time.perf_counter() - t0 - out.setup_seconds
     finally:
         conn.close()
