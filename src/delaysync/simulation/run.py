@@ -16,9 +16,7 @@ cap derived from the certificate (:func:`delaysync.analysis.horizon.auto_cap`).
 from __future__ import annotations
 
 import dataclasses
-import functools
 import time
-import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
@@ -26,11 +24,6 @@ import numpy as np
 
 from .._progress import as_callback
 from .._validate import as_float, as_int, as_vector, require_protocol, require_type
-from ..analysis import verdict
-from ..analysis.cascade import CascadeCertificate, hop_gain, rho_network
-from ..analysis.certificate import failed_conditions
-from ..analysis.floor import network_floor
-from ..analysis.horizon import HorizonInfo, Prediction, information_horizon, predict
 from ..closedloop import Group, make_groups
 from ..errors import DelaysyncError, ModelError
 from ..models import Exosystem
@@ -39,9 +32,14 @@ from . import engines, memory
 from .auto import LOOK_AHEAD_FACTOR, continue_undecided, simulate_auto
 from .engines import EngineInput, EngineOutput, compiled_memory
 from .engines.base import check_state
+from .judge import finite as _finite
+from .judge import judge as _judge
+from .judge import make_result as _make_result
+from .judge import predicted_floor as _predicted_floor
+from .judge import with_links as _with_links
 from .labels import find_label as _find_label
 from .labels import group_row as _group_row
-from .links import Links, aligned_tree, effective_jitter, error_floor, error_floor_by_depth
+from .links import Links, aligned_tree, effective_jitter
 from .records import DEFAULT_RECORD_LIMIT, default_record, readable_subset, record_indices
 from .result import SimulationResult
 
@@ -217,120 +215,6 @@ def _check_outputs(groups: list[Group], exosystem: Exosystem, hetero: bool) -> N
     for g in groups:
         if g.agent.p != (exosystem.p if hetero else p):
             raise ModelError(f"{g.agent.name}.C has {g.agent.p} outputs; the exosystem has {exosystem.p}")
-
-
-@dataclass(frozen=True)
-class _Judged:
-    verdict: object
-    horizon: HorizonInfo
-    cascade: CascadeCertificate
-    prediction: Callable[[], Prediction | None]  #: computed when asked for (a sweep never asks)
-
-
-def _prediction(groups, cascade, horizon: HorizonInfo, max_error: np.ndarray, bound: float) -> Prediction | None:
-    """The certificate's prediction of the settling step and transient (None when ρ ∉ (0, 1) or no error yet)."""
-    rho = cascade.rho_network
-    early = max_error[: horizon.max_path_delay + 1]
-    if not (0.0 < rho < 1.0 and np.isfinite(bound) and bound > 0 and np.any(np.isfinite(early))):
-        return None
-    e0 = float(np.nanmax(early))
-    if not (np.isfinite(e0) and e0 > 0):
-        return None
-    g = groups[cascade.worst_model]
-    gain = hop_gain(g.agent, g.controller, cascade.worst_coefficient)
-    return predict(rho, horizon.depth, horizon.horizon, bound, e0, gain, horizon.max_path_delay)
-
-
-def _design_checks(protocol):
-    """The design certificate of ``protocol`` (computed once per protocol object: a sweep reuses one)."""
-    cached = getattr(protocol, "_delaysync_design_certificate", None)
-    if cached is not None:
-        return cached
-    cert = protocol.design_certificate() if hasattr(protocol, "design_certificate") else None
-    try:
-        object.__setattr__(protocol, "_delaysync_design_certificate", cert)
-    except (AttributeError, TypeError):  # pragma: no cover - a protocol with __slots__
-        pass
-    return cert
-
-
-def _stability(tree: Tree, protocol, cascade: CascadeCertificate) -> tuple[bool, str | None]:
-    """Whether every certificate condition holds on this network, and which fail (``delaysync check``'s)."""
-    failed = [] if cascade.rho_network < 1.0 else [f"rho_network = {cascade.rho_network:.6g} >= 1"]
-    design = _design_checks(protocol)
-    if design is not None:
-        dbar = float(np.max(np.abs(1.0 - np.asarray(tree.coefficients, dtype=float))))
-        failed = failed_conditions(design, dbar * design.rho_A, cascade.rho_network)
-    if not failed:
-        return True, None
-    worst = f"agent {cascade.worst_agent}'s local loop, c = {cascade.worst_coefficient:.4g}"
-    return False, "; ".join(failed) + (f"; {worst}" if cascade.rho_network >= 1.0 else "")
-
-
-def _judge(tree: Tree, groups: list[Group], out: EngineOutput, reference: np.ndarray, tolerance: float, protocol=None):
-    """The verdict against the certificate, the information horizon and the settling window from ρ_network."""
-    hinfo = information_horizon(tree)
-    cascade = rho_network(tree, groups)
-    stable, reason = (cascade.rho_network < 1.0, None) if protocol is None else _stability(tree, protocol, cascade)
-    rho = cascade.rho_network
-    kw = dict(horizon=hinfo, rho=rho, stable=stable, reason=reason)
-    v = verdict(out.errors_final, out.max_error, reference, tolerance, tree.path_delays, **kw)
-    pred = functools.lru_cache(maxsize=1)(
-        functools.partial(_prediction, groups, cascade, hinfo, out.max_error, v.bound)
-    )
-    if not v.decided and 0.0 < rho < 1.0:
-        p = pred()  # the hint needs the certificate's estimate of a transient not yet seen
-        if p is not None:
-            v = verdict(
-                out.errors_final,
-                out.max_error,
-                reference,
-                tolerance,
-                tree.path_delays,
-                peak_estimate=p.transient_bound,
-                **kw,
-            )
-    return _Judged(v, hinfo, cascade, pred)
-
-
-def _make_result(tree, protocol, opt, inp: EngineInput, out: EngineOutput, j: _Judged, secs, rec_idx, yr):
-    """The SimulationResult of a judged run."""
-    v = j.verdict
-    return SimulationResult(
-        labels=tree.labels,
-        path_delays=tree.path_delays,
-        steps=opt.steps,
-        error_kind="output" if inp.hetero else "state",
-        errors_final=out.errors_final,
-        max_error=out.max_error,
-        reference=inp.reference,
-        reference_output=yr,
-        simulate_seconds=secs,
-        seed=opt.seed,
-        protocol_kind=protocol.kind,
-        errors=out.errors,
-        recorded_labels=tuple(tree.labels[i] for i in rec_idx),
-        states=out.states,
-        outputs=out.outputs,
-        engine=out.engine,
-        extra={"setup_seconds": out.setup_seconds},
-        verdict=v,
-        horizon_info=j.horizon,
-        rho_network=j.cascade.rho_network,
-        prediction_source=j.prediction,
-        engine_state=out.state,
-        tree=tree,
-        model_index=_model_index(tree.n_agents, inp.groups),
-        model_names=tuple(g.agent.name for g in inp.groups),
-    )
-
-
-def _model_index(N: int, groups: list[Group]) -> np.ndarray:
-    """The group (model) of every agent, internal order (what the tree panel colours by)."""
-    out = np.zeros(N, np.int32 if len(groups) > 1 else np.int8)
-    for gi, g in enumerate(groups):
-        out[g.index] = gi
-    return out
 
 
 def simulate(
@@ -549,13 +433,6 @@ def _groups(tree, protocol, exosystem, o: _RunOptions, steps: int, resuming: boo
     return groups, hetero, rec_idx
 
 
-def _predicted_floor(tree: Tree, groups: list[Group], links: Links, xr, yr, steps: int, hetero: bool, exo) -> float:
-    """The predicted floor at the deepest agent (:func:`delaysync.analysis.floor.network_floor`)."""
-    pairs = [(g.agent, g.controller) for g in groups]
-    with np.errstate(all="ignore"):  # an overflowing reference gives a non-finite floor (reported as null)
-        return network_floor(pairs, tree, links, xr, yr, steps, hetero, exo).deepest
-
-
 def _simulate_distributed(scheduler, tree, protocol, exosystem, steps, o: _RunOptions):
     """:func:`simulate` with ``scheduler``: options checked and the cluster reached before any work."""
     from . import distributed
@@ -648,48 +525,3 @@ def _check_resume(state, steps: int, ideal: bool, records: bool, keep: bool, tre
         raise DelaysyncError(f"resume_from: simulation.steps ({steps}) must exceed the state's step ({state.step})")
     if records:
         raise DelaysyncError("resume_from: recordings (record, record_errors) would cover only the continued steps")
-
-
-def _tail_max(out: EngineOutput, steps: int) -> np.ndarray | None:
-    """Per agent, max over k ≥ ⌈3T/4⌉ of ‖e_i(k)‖: from the engine, else from recorded errors (else None)."""
-    tm = out.extra.pop("tail_max", None)
-    if tm is None and out.errors is not None:
-        tail = out.errors[-(-3 * steps // 4) :]
-        with np.errstate(all="ignore"), warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns: no error in the window
-            tm = np.nanmax(tail, axis=0) if tail.size else None
-    return tm
-
-
-def _with_links(res: SimulationResult, links: Links, out: EngineOutput, tree: Tree) -> SimulationResult:
-    """Add ``error_floor``, ``error_floor_by_depth``, ``best_lag_error`` (the max over agents at T),
-    ``path_delay_rule`` and the links table to the result.
-
-    On non-ideal links an unsynchronized run's message gives the floor rather than a plain "not synchronized".
-    """
-    best = out.extra.pop("best_lag_errors", None)
-    best = res.errors_final if best is None else best  # ideal links: the window is the nominal lag alone
-    floor = error_floor(res.max_error)
-    tm = _tail_max(out, res.steps)
-    by_depth = None if tm is None else error_floor_by_depth(tm, tree.depths)
-    worst = float(np.nanmax(best)) if np.any(np.isfinite(best)) else float("nan")
-    extra = {
-        **res.extra,
-        "error_floor": _finite(floor),
-        "error_floor_by_depth": by_depth,
-        "best_lag_error": _finite(worst),
-        "path_delay_rule": links.path_delay_rule,
-        "links": links.to_dict(),
-    }
-    v = res.verdict
-    if not links.ideal and not res.synchronized and np.isfinite(floor):
-        v = dataclasses.replace(
-            v,
-            message=f"non-ideal links (jitter {list(links.jitter)}, loss {links.loss:g}): steady-state error floor "
-            f"{floor:.3g} (max over the last quarter), best-lag error at T {worst:.3g}, bound {res.bound:.3g}",
-        )
-    return dataclasses.replace(res, error_floor=floor, best_lag_errors=np.asarray(best), extra=extra, verdict=v)
-
-
-def _finite(v: float) -> float | None:
-    return float(v) if np.isfinite(v) else None
