@@ -1,6 +1,7 @@
 """Simulation of the delayed closed loop: :func:`simulate`, its result and the engines behind it.
 
-``run`` (the entry point, cut into small steps), ``result`` (:class:`SimulationResult`),
+``run`` (the entry point, cut into small steps), ``judge`` (the verdict of a run and its
+result), ``result`` (:class:`SimulationResult`),
 ``memory`` (estimates and refusals before allocation) and ``engines`` (the registry: ``numpy``,
 ``compiled``). Imports ``analysis``, ``closedloop``, ``network``, ``models`` — never ``design``.
 """
