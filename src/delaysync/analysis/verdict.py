@@ -180,6 +180,24 @@ def _bound_ok(e: np.ndarray, bound: float) -> np.ndarray:
         return np.asarray(e <= bound)
 
 
+#: The message of an ``overflow`` verdict (both rules).
+_OVERFLOW_MESSAGE = (
+    "not synchronized: the run overflowed double precision (non-finite reference or errors); "
+    "scale down exosystem.x0 or the initial states"
+)
+
+
+def _no_error_message(T: int, first: int) -> str:
+    return f"the horizon T = {T} is shorter than the longest path delay {first}: some agents have no error yet"
+
+
+def _not_settled_message(s: int, w: int, H: int, steps: int) -> str:
+    return (
+        f"not synchronized yet: the bound has held only since k = {s} (it must hold {w} steps after the "
+        f"information horizon {H}); run at least {steps} steps"
+    )
+
+
 def _horizon_short_message(horizon: HorizonInfo, T: int, w: int, steps: int) -> str:
     H = int(horizon.horizon)
     late = "delivers" if H > T else "delivered"
@@ -198,7 +216,8 @@ def _roundoff_message(floor: float, peak: float, bound: float, final: float) -> 
     )
 
 
-def _unstable_message(rho: float, reason: str | None, final: float, bound: float) -> str:
+def _unstable_message(rho: float | None, reason: str | None, final: float, bound: float) -> str:
+    rho = float("nan") if rho is None else rho
     why = reason or f"rho_network = {rho:.6g} >= 1"
     if "rho_network" not in why:
         why += f" (rho_network = {rho:.6g})"
@@ -269,9 +288,7 @@ def verdict_from_errors(
 
     final = float(e[-1]) if e.size else float("nan")
     if not stable:
-        return out(
-            False, "unstable", None, None, _unstable_message(float("nan") if r is None else r, reason, final, bound)
-        )
+        return out(False, "unstable", None, None, _unstable_message(r, reason, final, bound))
     big = peak if peak_estimate is None or not np.isfinite(peak_estimate) else max(peak, float(peak_estimate))
     big = big if np.isfinite(big) else float(peak_estimate or 0.0)
 
@@ -280,24 +297,10 @@ def verdict_from_errors(
 
     if first > T:
         steps = max(need, hint())
-        return out(
-            False,
-            "no_error_yet",
-            None,
-            steps,
-            f"the horizon T = {T} is shorter than the longest path delay {first}: some agents have no error "
-            f"yet; run at least {steps} steps",
-        )
+        return out(False, "no_error_yet", None, steps, f"{_no_error_message(T, first)}; run at least {steps} steps")
     tail = e[first:]
     if not np.isfinite(bound) or not np.all(np.isfinite(tail)):
-        return out(
-            False,
-            "overflow",
-            None,
-            None,
-            "not synchronized: the run overflowed double precision (non-finite reference or errors); "
-            "scale down exosystem.x0 or the initial states",
-        )
+        return out(False, "overflow", None, None, _OVERFLOW_MESSAGE)
     s = _first_settled(_bound_ok(tail, bound))
     s = None if s is None else s + first
     final = float(tail[-1])
@@ -312,14 +315,7 @@ def verdict_from_errors(
         return out(False, "above_bound", None, steps, msg + (f"; run at least {steps} steps" if r is not None else ""))
     start = max(s, H)
     if T < start + w:
-        return out(
-            False,
-            "not_settled",
-            None,
-            start + w,
-            f"not synchronized yet: the bound has held only since k = {s} (it must hold {w} steps after the "
-            f"information horizon {H}); run at least {start + w} steps",
-        )
+        return out(False, "not_settled", None, start + w, _not_settled_message(s, w, H, start + w))
     return out(True, "synchronized", s, start + w, f"synchronized: max_i ||e_i(T)|| <= {bound:.3g} from step {s} on")
 
 
@@ -330,17 +326,9 @@ def _plain_verdict(errors_final, max_error, bound, tolerance, first_complete) ->
     settle = settling_step(max_error, bound, first_complete) if sync else None
     peak = _peak(max_error)
     if first_complete > steps:
-        status = "no_error_yet"
-        msg = (
-            f"the horizon T = {steps} is shorter than the longest path delay {first_complete}: "
-            "some agents have no error yet"
-        )
+        status, msg = "no_error_yet", _no_error_message(steps, first_complete)
     elif not np.isfinite(bound) or not np.all(np.isfinite(errors_final)):
-        status = "overflow"
-        msg = (
-            "not synchronized: the run overflowed double precision (non-finite reference or errors); "
-            "scale down exosystem.x0 or the initial states"
-        )
+        status, msg = "overflow", _OVERFLOW_MESSAGE
     elif sync:
         status, msg = "synchronized", f"synchronized: max_i ||e_i(T)|| <= {bound:.3g} from step {settle} on"
     else:
