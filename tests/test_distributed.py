@@ -79,6 +79,10 @@ def test_distributed_bitwise_one_process(cluster):
     assert sa.keys() == sb.keys()
     assert (a.verdict.status, a.settling_step) == (b.verdict.status, b.settling_step)
 
+    # an ideal [links] table runs on the cluster too (it raised TypeError: with_links without the tree)
+    c = simulate(tree, protocol, exo, 150, scheduler=client, links={"jitter": [0, 0], "loss": 0.0}, **kw)
+    assert np.array_equal(c.errors_final, a.errors_final, equal_nan=True) and c.verdict.status == a.verdict.status
+
 
 @pytest.mark.slow
 @pytest.mark.skipif(
