@@ -85,14 +85,15 @@ def cmd_tune(args) -> int:
         print(dumps_json(d))
     else:
         print(f"{sc.name}: tuned {result.family}")
-        print(f"  front (rho over c in [{result.c_range[0]:.4g}, {result.c_range[1]:.4g}], hop gain):")
+        print(f"  front (rho over c in [{result.c_range[0]:.4g}, {result.c_range[1]:.4g}], hop gain, noise gain):")
         for p in result.front:
             print(
                 f"    R = {p.max_rho:<5g} rho = {p.rho:.6g}  hop gain = {p.hop_gain:.9g}"
+                f"  noise gain = {p.noise_gain:.4g}"
                 f"{'  string-stable' if p.string_stable else ''}{'' if p.all_networks else '  (fails all-networks)'}"
             )
         print(
-            f"  chosen: rho = {ch.rho:.6g}, hop gain = {ch.hop_gain:.9g} "
+            f"  chosen: rho = {ch.rho:.6g}, hop gain = {ch.hop_gain:.9g}, noise gain = {ch.noise_gain:.4g} "
             f"({'string-stable' if ch.string_stable else 'not string-stable'}), all-networks certificate passes"
         )
         print(f"  K = {ch.K.tolist()}\n  H = {ch.H.tolist()}")
