@@ -191,7 +191,7 @@ def _forest_args(tree, task, t: int, pd, gid, rec_idx, rows_from_top, local=None
     scatter and one gather: a binary search of 5·10⁶ parents took 4 s of the driver's time per task.
     """
     ids = np.flatnonzero(task == t)
-    par = np.asarray(tree.parent[ids], np.int64)
+    par = np.asarray(tree.parent[ids])  # the tree's own dtype: int32 for a compact tree, no int64 copy
     small = np.int32 if tree.n_agents < 2**31 else np.int64
     if local is None:
         local = np.empty(tree.n_agents, small)
@@ -202,7 +202,7 @@ def _forest_args(tree, task, t: int, pd, gid, rec_idx, rows_from_top, local=None
     ext = np.full(ids.size, -1, small)
     ext[(par < 0)] = -2
     outside = np.flatnonzero(~inside & (par >= 0))
-    need = np.unique(par[outside])
+    need = np.unique(par[outside]).astype(np.int64)
     ext[outside] = np.searchsorted(need, par[outside])
     w = tree.weight
     from ..network.tree import is_constant
