@@ -131,7 +131,9 @@ def test_cli_local2_same_json(tmp_path):
     text = (ROOT / "benchmarks" / "million.toml").read_text().replace("agents = 1000000", "agents = 3000")
     f = tmp_path / "s.toml"
     f.write_text(text)
-    a = _cli("run", str(f), "--json")
+    # the cluster runs the compiled lane kernels: bitwise the one-process compiled run (at 3 000 agents
+    # engine="auto" would pick the numpy engine, which agrees only to rounding)
+    a = _cli("run", str(f), "--json", "--engine", "compiled")
     b = _cli("run", str(f), "--json", "--scheduler", "local:2")
     assert a.returncode == b.returncode and b.stderr.strip() == "" or "Traceback" not in b.stderr
     ja, jb = json.loads(a.stdout), json.loads(b.stdout)
