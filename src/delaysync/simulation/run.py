@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._docstrings import shared_sections
 from .._progress import as_callback
 from .._validate import as_float, as_int, as_vector, require_protocol, require_type
 from ..closedloop import Group, make_groups
@@ -217,6 +218,79 @@ def _check_outputs(groups: list[Group], exosystem: Exosystem, hetero: bool) -> N
             raise ModelError(f"{g.agent.name}.C has {g.agent.p} outputs; the exosystem has {exosystem.p}")
 
 
+#: the parameters of :func:`simulate` (numpydoc), kept out of its body so the function reads as its dispatch
+_SIMULATE_DOCS = {
+    "SIMULATE_PARAMETERS": """Parameters
+----------
+tree : Tree
+    The network (any directed spanning tree, any delays).
+protocol : HomogeneousProtocol or HeterogeneousProtocol
+    Designed beforehand from the agent models alone.
+exosystem : Exosystem
+    The reference generator (homogeneous: the agents' own A and C, paper eq. (5)).
+steps : int or "auto"
+    Horizon T; k = 0 .. T. ``"auto"``: run until the verdict is decided (synchronized,
+    round-off, unstable or overflow; :attr:`Verdict.decided`), continuing the run from its
+    state (``keep_state``/``resume_from``, bit for bit one run) from the shortest horizon that
+    could decide, max(H, max κ_ir) + max(10, depth + 1), towards the verdict's
+    ``steps_needed``, but never past the cap :func:`~delaysync.analysis.horizon.auto_cap`:
+    max(H, max κ_ir) + 4 · (k + w), with k the steps a Jordan chain of order depth needs to
+    decay at the rate ρ_network from the transient peak (the larger of the one seen and the
+    certificate's estimate initial error · hop_gain^depth) to the bound, and w the settling
+    window at that peak; at most 10⁷ steps. ``result.steps`` is the horizon reached and
+    ``result.extra["steps_auto"]`` holds the cap. Ideal links only. With recordings the run
+    is made once more from k = 0 to that horizon, recording.
+agents : optional
+    Heterogeneous: mapping label → Agent, or (models, model_index per internal agent).
+initial : mapping label → state, optional
+    Explicit agent states; the others are drawn N(0, initial_scale²) with ``seed``.
+history : {"zero", "initial"}
+    What a not-yet-arrived value counts as: zero, or the sender's initial value.
+record : "auto", None, "all" or sequence of labels
+    Whose trajectories to keep. "auto": all up to 50 agents, else the root, the deepest and a
+    few between (:func:`readable_subset`, ≤ 32 MB; none when resuming); None: nobody.
+record_errors : bool
+    Keep ‖e_i(k)‖ for all agents and steps ((T+1)·N floats).
+progress : callable(k, T) or True, optional
+    Called now and then; ``True``: a ``tqdm.auto`` bar (Jupyter or terminal; extra ``progress``).
+memory_limit : int, optional
+    Bytes the run may use (default: the memory available now).
+engine : {"auto", "numpy", "compiled"}
+    "auto": compiled when numba is available and N·(T + 1) ≥
+    :data:`~delaysync.simulation.engines.AUTO_MIN_AGENT_STEPS` (or the numpy engine would not fit
+    in ``memory_limit``), numpy otherwise; a continued run keeps its engine. The choice depends on
+    the problem and the installation only, never on what the process ran before, so the same call
+    gives the same numbers in any process (the engines agree to rounding, not bit for bit).
+links : Links or dict, optional
+    Non-ideal links (jitter, loss, ``packets``, ``align``; :mod:`delaysync.simulation.links`):
+    adds ``error_floor``, ``error_floor_by_depth``, ``best_lag_error`` and ``path_delay_rule``.
+    Zero jitter and loss run the ideal path, bitwise; ``align`` runs on the aligned tree
+    (κ = κ̂ := max(κ, κ̂), path delays κ_1r + Σ max(κ, κ̂)), whose path delays the result has.
+keep_state : bool
+    Keep the engine's state at T in ``result.engine_state`` (O(N · max delay) memory), so that
+    a longer horizon can continue from it instead of starting again from k = 0.
+resume_from : EngineState, optional
+    ``engine_state`` of an earlier run of the same network, protocol, exosystem, seed and
+    history with a shorter horizon: this run continues it from its last step to ``steps``, with
+    the same engine, and gives bit for bit what one run to ``steps`` gives (initial states are
+    the state's; recordings are refused, they would cover only the continued steps).
+look_ahead : bool
+    When the bound holds at T, T is past the information horizon, but the bound has not yet
+    held for the whole settling window (the verdict would be ``not_settled``), continue the
+    run (from its state with ``keep_state``, else once more from k = 0, without recordings) to
+    max(s, H) + window — at most T more steps — and give the verdict that decides: the
+    reported horizon, errors and recordings stay those of T. False: judge [0, T] alone.
+
+scheduler : str or dask Client, optional
+    Spread this one run over a Dask cluster (:mod:`delaysync.simulation.distributed`): an
+    address, ``"local:W"`` (a LocalCluster of W workers, started and closed here) or a Client.
+    The tree is cut into subtrees, one task each; the results are bitwise those of one process
+    (engine ``subtree``). Ideal links only; no ``keep_state``/``resume_from``.
+"""
+}
+
+
+@shared_sections(_SIMULATE_DOCS)
 def simulate(
     tree: Tree,
     protocol,
@@ -242,72 +316,7 @@ def simulate(
 ) -> SimulationResult:
     """Simulate the delayed closed loop for ``steps`` steps (or until its verdict is decided).
 
-    Parameters
-    ----------
-    tree : Tree
-        The network (any directed spanning tree, any delays).
-    protocol : HomogeneousProtocol or HeterogeneousProtocol
-        Designed beforehand from the agent models alone.
-    exosystem : Exosystem
-        The reference generator (homogeneous: the agents' own A and C, paper eq. (5)).
-    steps : int or "auto"
-        Horizon T; k = 0 .. T. ``"auto"``: run until the verdict is decided (synchronized,
-        round-off, unstable or overflow; :attr:`Verdict.decided`), continuing the run from its
-        state (``keep_state``/``resume_from``, bit for bit one run) from the shortest horizon that
-        could decide, max(H, max κ_ir) + max(10, depth + 1), towards the verdict's
-        ``steps_needed``, but never past the cap :func:`~delaysync.analysis.horizon.auto_cap`:
-        max(H, max κ_ir) + 4 · (k + w), with k the steps a Jordan chain of order depth needs to
-        decay at the rate ρ_network from the transient peak (the larger of the one seen and the
-        certificate's estimate initial error · hop_gain^depth) to the bound, and w the settling
-        window at that peak; at most 10⁷ steps. ``result.steps`` is the horizon reached and
-        ``result.extra["steps_auto"]`` holds the cap. Ideal links only. With recordings the run
-        is made once more from k = 0 to that horizon, recording.
-    agents : optional
-        Heterogeneous: mapping label → Agent, or (models, model_index per internal agent).
-    initial : mapping label → state, optional
-        Explicit agent states; the others are drawn N(0, initial_scale²) with ``seed``.
-    history : {"zero", "initial"}
-        What a not-yet-arrived value counts as: zero, or the sender's initial value.
-    record : "auto", None, "all" or sequence of labels
-        Whose trajectories to keep. "auto": all up to 50 agents, else the root, the deepest and a
-        few between (:func:`readable_subset`, ≤ 32 MB; none when resuming); None: nobody.
-    record_errors : bool
-        Keep ‖e_i(k)‖ for all agents and steps ((T+1)·N floats).
-    progress : callable(k, T) or True, optional
-        Called now and then; ``True``: a ``tqdm.auto`` bar (Jupyter or terminal; extra ``progress``).
-    memory_limit : int, optional
-        Bytes the run may use (default: the memory available now).
-    engine : {"auto", "numpy", "compiled"}
-        "auto": compiled when numba is available and N·(T + 1) ≥
-        :data:`~delaysync.simulation.engines.AUTO_MIN_AGENT_STEPS` (or the numpy engine would not fit
-        in ``memory_limit``), numpy otherwise; a continued run keeps its engine. The choice depends on
-        the problem and the installation only, never on what the process ran before, so the same call
-        gives the same numbers in any process (the engines agree to rounding, not bit for bit).
-    links : Links or dict, optional
-        Non-ideal links (jitter, loss, ``packets``, ``align``; :mod:`delaysync.simulation.links`):
-        adds ``error_floor``, ``error_floor_by_depth``, ``best_lag_error`` and ``path_delay_rule``.
-        Zero jitter and loss run the ideal path, bitwise; ``align`` runs on the aligned tree
-        (κ = κ̂ := max(κ, κ̂), path delays κ_1r + Σ max(κ, κ̂)), whose path delays the result has.
-    keep_state : bool
-        Keep the engine's state at T in ``result.engine_state`` (O(N · max delay) memory), so that
-        a longer horizon can continue from it instead of starting again from k = 0.
-    resume_from : EngineState, optional
-        ``engine_state`` of an earlier run of the same network, protocol, exosystem, seed and
-        history with a shorter horizon: this run continues it from its last step to ``steps``, with
-        the same engine, and gives bit for bit what one run to ``steps`` gives (initial states are
-        the state's; recordings are refused, they would cover only the continued steps).
-    look_ahead : bool
-        When the bound holds at T, T is past the information horizon, but the bound has not yet
-        held for the whole settling window (the verdict would be ``not_settled``), continue the
-        run (from its state with ``keep_state``, else once more from k = 0, without recordings) to
-        max(s, H) + window — at most T more steps — and give the verdict that decides: the
-        reported horizon, errors and recordings stay those of T. False: judge [0, T] alone.
-
-    scheduler : str or dask Client, optional
-        Spread this one run over a Dask cluster (:mod:`delaysync.simulation.distributed`): an
-        address, ``"local:W"`` (a LocalCluster of W workers, started and closed here) or a Client.
-        The tree is cut into subtrees, one task each; the results are bitwise those of one process
-        (engine ``subtree``). Ideal links only; no ``keep_state``/``resume_from``.
+    {SIMULATE_PARAMETERS}
 
     Returns
     -------
