@@ -6,29 +6,26 @@ import from ``delaysync`` or ``delaysync.io`` instead.
 
 import warnings
 
-from .io.scenario import (
-    Scenario,
-    build_scenario,
-    builtin_names,
-    builtin_text,
-    load_scenario,
-    parse_scenario,
-    read_scenario_text,
-)
-from .io.toml import builtin_files, check_keys, read_toml_source
+from .io import scenario as _scenario
+from .io import toml as _toml
 
-__all__ = [
-    "Scenario",
-    "build_scenario",
-    "builtin_files",
-    "builtin_names",
-    "builtin_text",
-    "check_keys",
-    "load_scenario",
-    "parse_scenario",
-    "read_scenario_text",
-    "read_toml_source",
-]
+# 0.2's names, each forwarded to the module that holds it now (the lists live there, once)
+_HOME = dict.fromkeys(
+    ("Scenario", "build_scenario", "builtin_names", "builtin_text", "load_scenario", "parse_scenario"), _scenario
+)
+_HOME.update(read_scenario_text=_scenario, builtin_files=_toml, check_keys=_toml, read_toml_source=_toml)
+__all__ = sorted(_HOME)
+
+
+def __getattr__(name: str):
+    if name in _HOME:
+        return getattr(_HOME[name], name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return __all__
+
 
 warnings.warn(
     "delaysync.scenarios is deprecated and removed in 0.4; import from delaysync.io (or delaysync)",
