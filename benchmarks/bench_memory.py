@@ -44,9 +44,12 @@ def main():
     kw = {"scheduler": sched} if sched != "-" else {"engine": engine}
     r = ds.simulate(tree, proto, exo, 200, **kw)
     wall = time.perf_counter() - t
-    h = hashlib.sha1(np.ascontiguousarray(r.errors_final).tobytes() + np.ascontiguousarray(r.max_error).tobytes())
+    # the peaks before hashing; the hash reads the arrays in place (tobytes() copies would add 2 x 8 B per agent)
     self_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     kids_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    h = hashlib.sha1()
+    for a in (r.errors_final, r.max_error):
+        h.update(memoryview(np.ascontiguousarray(a)).cast("B"))
     print(json.dumps({"build": build, "sim": r.simulate_seconds, "run_wall": wall, "rss_gb": self_kb / 2**20,
                       "worker_rss_gb": kids_kb / 2**20, "est_gb": est / 2**30, "hash": h.hexdigest()[:12],
                       "verdict": r.verdict.status}))

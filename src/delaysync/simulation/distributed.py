@@ -296,6 +296,7 @@ def run(
         draws = _submit_draws(client, plan, inp.groups, scale)
         ids_of, rec_of, fa_futs = _scatter_forests(client, inp.tree, plan)
         futs = _submit_forests(client, plan, draws, fa_futs)
+        plan.task = None  # N entries the merge no longer reads (the driver's memory is the point)
         ef, m, errors, states, outputs = _merge(futs, ids_of, rec_of, plan, bool(inp.record_errors))
     n_rec = int(plan.rec_idx.size)
     return EngineOutput(
@@ -450,6 +451,7 @@ def _merge(futs: list, ids_of: list, rec_of: list, plan: _Plan, record_errors: b
                     states[:, rows] = r["states"][:, rows]
                     outputs[:, rows] = r["outputs"][:, rows]
         ids_of[t] = None
+        del r  # before the next task's result arrives: one task's arrays in the driver at a time
         fut.release()
     return ef, m, errors, states, outputs
 
