@@ -91,8 +91,8 @@ class TunePoint:
         ρ(M(c)) < 1 on the all-networks certificate's full grid of (0, 1).
     noise_gain : float
         The hop's H₂ norm ‖G_c‖₂ (max over the weights' range): how much white noise injected at a
-        hop (jitter, loss: :mod:`~delaysync.analysis.floor`) reaches the child's output. Among
-        string-stable designs the error floor on such links grows with it.
+        hop (jitter, loss: :mod:`~delaysync.analysis.floor`) reaches the child's output; in that
+        module's mean-square model a string-stable chain's floor grows with it.
     K, H : ndarray
         The gains (u = −K x̂, observer gain H).
     """

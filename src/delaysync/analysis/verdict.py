@@ -183,10 +183,6 @@ def nan_max(x: np.ndarray) -> float:
         return float(np.fmax.reduce(x, axis=None))
 
 
-def _peak(e: np.ndarray) -> float:
-    return nan_max(e)
-
-
 def _bound_ok(e: np.ndarray, bound: float) -> np.ndarray:
     with np.errstate(invalid="ignore"):
         return np.asarray(e <= bound)
@@ -289,7 +285,7 @@ def verdict_from_errors(
     e = np.asarray(max_error, dtype=float)
     T, H, first, w = e.size - 1, int(horizon.horizon), int(horizon.max_path_delay), int(window)
     need = max(H, first) + w
-    peak = _peak(e)
+    peak = nan_max(e)
     floor = roundoff_floor(peak) if floor is None else float(floor)
     r = None if rho is None else float(rho)
     if stable is None:
@@ -336,7 +332,7 @@ def _plain_verdict(errors_final, max_error, bound, tolerance, first_complete) ->
     steps = max_error.size - 1
     sync = is_synchronized(errors_final, bound)
     settle = settling_step(max_error, bound, first_complete) if sync else None
-    peak = _peak(max_error)
+    peak = nan_max(max_error)
     if first_complete > steps:
         status, msg = "no_error_yet", _no_error_message(steps, first_complete)
     elif not np.isfinite(bound) or not np.all(np.isfinite(errors_final)):
@@ -390,7 +386,7 @@ def verdict(
     first_complete = int(np.max(path_delays))
     if horizon is None:
         return _plain_verdict(errors_final, max_error, bound, tolerance, first_complete)
-    peak = _peak(max_error)
+    peak = nan_max(max_error)
     window = settling_window(rho, peak, bound, horizon.depth) if math.isfinite(bound) else settling_window(None, 0, 0)
     return verdict_from_errors(
         max_error,
