@@ -50,7 +50,7 @@ def one(case: dict) -> dict:
     # moves to the compiled engine (on numpy a 10⁶-step continuation ran past the campaign's patience)
     auto = _with_alarm(lambda: run(case, "auto", engine="auto"), AUTO_SECONDS)
     row = {"kind": case["kind"], "T": T, "rho": rho, "status": short.verdict.status}
-    if auto is None:  # a run this campaign could not wait for (the numpy engine through a huge cap)
+    if auto is None:  # a run this campaign could not wait for (past AUTO_SECONDS)
         row.update(auto="timeout", auto_steps=None, auto_decided=None, auto_cap=None)
     else:
         row["auto"], row["auto_steps"], row["auto_decided"] = auto.verdict.status, auto.steps, auto.verdict.decided
@@ -69,7 +69,7 @@ def one(case: dict) -> dict:
     if not short.verdict.decided:
         R = short.verdict.steps_needed
         at_R = _with_alarm(lambda: run(case, R, engine="auto"), AUTO_SECONDS)
-        if at_R is None:  # R steps on the numpy engine past the campaign's patience: counted apart
+        if at_R is None:  # R steps past the campaign's patience: counted apart
             row["hint"], row["hint_decided"], row["hint_status"] = R, None, "timeout"
         else:
             row["hint"], row["hint_decided"], row["hint_status"] = R, at_R.verdict.decided, at_R.verdict.status
@@ -86,8 +86,8 @@ def one(case: dict) -> dict:
     return row
 
 
-#: the campaign's patience with one ``steps = "auto"`` run or one run at the hint R (the numpy engine through
-#: 10⁶+ steps); such runs are counted apart (``auto_timeouts``, ``hint_timeouts``), not waited for
+#: the campaign's patience with one ``steps = "auto"`` run or one run at the hint R; such runs are counted apart
+#: (``auto_timeouts``, ``hint_timeouts``), not waited for (0 of each in the 1 000-case run of stop 23)
 AUTO_SECONDS = 120
 
 
@@ -182,16 +182,7 @@ def main(argv=None) -> int:
         help="append each case's row to this JSON-lines file as it is done (a cut-off campaign keeps what it did)",
     )
     ap.add_argument("--summarize", metavar="ROWS", help="only summarize a --rows file (no new cases)")
-    ap.add_argument(
-        "--redo-timeouts",
-        metavar="ROWS",
-        help="rerun only the cases of a complete --rows file that timed out (same case order), keep the other rows",
-    )
     args = ap.parse_args(argv)
-    old = None
-    if args.redo_timeouts:
-        with open(args.redo_timeouts) as f:
-            old = [json.loads(line) for line in f if line.strip()]
     if args.summarize:
         with open(args.summarize) as f:
             ROWS.extend(json.loads(line) for line in f if line.strip())
@@ -200,30 +191,15 @@ def main(argv=None) -> int:
 
     quiet = list(HealthCheck)
 
-    todo = {}  # (kind, T, ρ) of a timed-out row → its index in ``old``
-    for i, r in enumerate(old or []):
-        if r.get("auto") == "timeout" or r.get("hint_status") == "timeout":
-            todo.setdefault((r["kind"], r["T"], round(float(r["rho"]), 12)), []).append(i)
-
     @settings(max_examples=args.examples, deadline=None, suppress_health_check=quiet, derandomize=True, database=None)
     @given(case=cases())
     def campaign(case):
-        if old is not None:  # only the cases that timed out, found by their kind, T and ρ_network
-            rho = rho_network(case["tree"], make_groups(case["tree"], case["protocol"], case["agents"])).rho_network
-            at = todo.get((case["kind"], case["T"], round(float(rho), 12)))
-            if at:
-                old[at.pop(0)] = one(case)
-            return
         ROWS.append(one(case))
         if args.rows:
             with open(args.rows, "a") as f:
                 f.write(json.dumps(ROWS[-1], default=float) + "\n")
 
     campaign()
-    if old is not None:
-        ROWS.extend(old)
-        left = sum(len(v) for v in todo.values())
-        sys.stderr.write(f"timed-out rows not found again among the generated cases: {left}\n")
     result = {"summary": summarize(ROWS), "paper": paper()}
     text = json.dumps(result, indent=1, default=float)
     if args.out:
