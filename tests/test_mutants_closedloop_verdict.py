@@ -176,3 +176,26 @@ def test_plain_verdict_without_a_horizon():
     assert not v.synchronized and v.settling_step is None and v.status == "above_bound"
     v = verdict(np.array([np.nan, np.nan]), e, ref, 1e-6, np.array([0, 9]))
     assert v.status == "no_error_yet" and not v.synchronized
+
+
+# ------------------------------------------------------------------ the plain rule (no horizon: 0.1's verdict)
+def test_plain_verdict_by_hand():
+    """verdict() without a horizon, field by field (mutmut of stop 23 left 15 mutants of it alive)."""
+    ref = np.zeros((6, 1))  # T = 5, bound = tolerance · (1 + 0)
+    tol = 1e-3
+    m = np.array([np.nan, 2.0, 0.5, 1e-4, 1e-5, 1e-6])
+    v = verdict(np.array([1e-6, 5e-7]), m, ref, tol, np.array([1, 1]))
+    assert (v.status, v.synchronized, v.settling_step) == ("synchronized", True, 3)
+    assert (v.tolerance, v.bound, v.transient_peak) == (1e-3, 1e-3, 2.0)
+    assert v.roundoff_floor > 0 and v.message == "synchronized: max_i ||e_i(T)|| <= 0.001 from step 3 on"
+    # every agent has an error exactly at T: decided by the bound, not "no error yet"
+    assert verdict(np.array([1e-6]), m, ref, tol, np.array([5])).status == "synchronized"
+    late = verdict(np.array([np.nan]), m, ref, tol, np.array([6]))
+    assert (late.status, late.synchronized) == ("no_error_yet", False)
+    assert late.message == "the horizon T = 5 is shorter than the longest path delay 6: some agents have no error yet"
+    # a finite bound with a non-finite error: overflow (either condition alone suffices)
+    over = verdict(np.array([np.inf, 1e-6]), m, ref, tol, np.array([1, 1]))
+    assert over.status == "overflow" and over.message.startswith("not synchronized: the run overflowed")
+    big = verdict(np.array([0.25, 1e-6]), m, ref, tol, np.array([1, 1]))
+    assert (big.status, big.settling_step) == ("above_bound", None)
+    assert big.message == "not synchronized: max_i ||e_i(T)|| = 0.25 > 0.001"
