@@ -199,3 +199,19 @@ def test_plain_verdict_by_hand():
     big = verdict(np.array([0.25, 1e-6]), m, ref, tol, np.array([1, 1]))
     assert (big.status, big.settling_step) == ("above_bound", None)
     assert big.message == "not synchronized: max_i ||e_i(T)|| = 0.25 > 0.001"
+
+
+def test_boundaries_of_no_error_yet_and_roundoff_by_hand():
+    """The edges mutmut found unguarded in verdict_from_errors: κ_ir = T, and the round-off rule's two comparisons."""
+    # the longest path delay equals T: every agent has an error at T, so the run is judged (here: horizon_short,
+    # T < H + w), never "no error yet"; one step more and it is no_error_yet
+    e = np.full(11, 1e-9)
+    assert verdict_from_errors(e, 1e-6, _hi(5, first=10), 20).status == "horizon_short"
+    late = verdict_from_errors(e, 1e-6, _hi(5, first=11), 20)
+    assert (late.status, late.synchronized) == ("no_error_yet", False)
+    # round-off: a floor above the bound and a final error at most the floor (equality included) is "roundoff"
+    # (floor ≥ bound would be the same rule: with floor = bound a final error ≤ floor meets the bound and settles)
+    e = np.full(61, 5e-6)
+    v = verdict_from_errors(e, 1e-6, _hi(10), 20, floor=5e-6)  # final == floor > bound
+    assert (v.status, v.synchronized, v.roundoff_floor) == ("roundoff", False, 5e-6)
+    assert verdict_from_errors(e, 1e-6, _hi(10), 20, floor=4e-6).status == "above_bound"  # final > floor
