@@ -184,7 +184,7 @@ def _draw_plan(groups, seed):
     return plan
 
 
-def _forest_args(tree, task, t: int, pd, gid, rec_idx, rows_from_top, local=None):
+def _forest_args(tree, task, t: int, pd, gid, rec_idx, rows_from_top, local: np.ndarray):
     """The arrays of task ``t``'s forest (global ids sorted, so parents come first).
 
     ``local`` (N entries, reused for every task) maps global ids to the task's local ones by one
@@ -193,8 +193,6 @@ def _forest_args(tree, task, t: int, pd, gid, rec_idx, rows_from_top, local=None
     ids = np.flatnonzero(task == t)
     par = np.asarray(tree.parent[ids])  # the tree's own dtype: int32 for a compact tree, no int64 copy
     small = np.int32 if tree.n_agents < 2**31 else np.int64
-    if local is None:
-        local = np.empty(tree.n_agents, small)
     local[ids] = np.arange(ids.size, dtype=local.dtype)
     safe = np.maximum(par, 0)
     inside = (par >= 0) & (task[safe] == t)
