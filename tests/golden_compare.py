@@ -14,6 +14,17 @@ engine (numpy vs compiled kernels, a BLAS, a numpy version). So an error is comp
 The tolerance is derived from the floor of the document itself (its transient peak), never a
 fixed absolute number: a fixed ``abs_tol = 1e-12`` let a 100× wrong round-off floor (6e-14 vs
 6e-16) pass.
+
+Three more quantities are zero in exact arithmetic, so their digits are round-off too (they
+changed between two machines with the same numpy and scipy, from OpenBLAS's kernels alone):
+
+* a matrix entry is judged against the *whole matrix's* largest entry (a structural zero of a
+  column vector ``[[1e-15], [0.07]]`` comes out 8e-16 on one machine and 1.5e-15 on another);
+* a residual of :data:`RESIDUAL_KEYS` (``tf_deviation``: how far a model's transfer is from the
+  target's, 1e-14 when it matches) is compared as "at most its tolerance" or its value;
+* a spectral radius (keys of :data:`UNIT_SCALE`: ρ, ``hidden_spectral_radius``) is judged on the
+  scale of the unit circle it is compared with: to 1e-9 absolute (2e-17 and 1.9e-17 are one
+  nilpotent block).
 """
 
 from __future__ import annotations
@@ -28,6 +39,13 @@ FLOOR_FACTOR = 100.0
 REL = 1e-9
 #: keys whose values are delayed-regulation errors ‖e_i(k)‖ (or dicts / lists of them)
 ERROR_KEYS = frozenset({"max_error_final", "errors_final", "final_error", "worst_error"})
+#: residuals that are zero in exact arithmetic → the tolerance below which their digits mean nothing
+RESIDUAL_KEYS = {"tf_deviation": 1e-9}
+
+
+def unit_scale(key: str) -> bool:
+    """Spectral radii: their scale is the unit circle (stability), not their own size."""
+    return key.startswith("rho") or key.endswith("spectral_radius")
 
 
 def roundoff_floor(peak) -> float:
@@ -106,12 +124,17 @@ def diff(want, got, *, ignored=frozenset(), floor: float | None = None, error=Fa
             sub_floor, sub_error = floor, error or k in ERROR_KEYS
             if k == "worst_error_over_bound" and _is_number(want.get("worst_error")) and want[k]:
                 sub_floor, sub_error = floor * want[k] / want["worst_error"], True  # floor / bound
-            out += diff(want[k], got[k], ignored=ignored, floor=sub_floor, error=sub_error, path=f"{path}.{k}")
+            if k in RESIDUAL_KEYS:
+                sub_floor, sub_error = RESIDUAL_KEYS[k], True
+            sub_scale = 1e3 if unit_scale(str(k)) else 0.0  # a matrix of scale 1e3 has abs_tol REL·1e-3·1e3 = REL
+            out += diff(
+                want[k], got[k], ignored=ignored, floor=sub_floor, error=sub_error, scale=sub_scale, path=f"{path}.{k}"
+            )
         return out
     if isinstance(want, list):
         if not isinstance(got, list) or len(want) != len(got):
             return [f"{path}: {want!r} vs {got!r}"]
-        s = _scale(want)
+        s = max(scale, _scale(want))  # a row of a matrix is judged against the whole matrix
         return [
             d
             for i, (w, g) in enumerate(zip(want, got))

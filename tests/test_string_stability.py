@@ -86,6 +86,26 @@ def test_issue_numbers_and_structure(paper, classic):
     assert hop_gain(agent, ctrl, 1 / 3) == pytest.approx(s.hop_gain, rel=1e-9)
 
 
+def test_one_transfer_stands_for_the_models_that_realise_it(paper):
+    # Protocol 3: every model realises the target's hop, so the design's numbers are each model's alone
+    proto = ds.load_scenario("paper-ex2-case3").design()
+    pairs = list(proto.controllers())
+    each = [string_stability([pair], 0.2, 0.5, n_c=3) for pair in pairs]
+    whole = string_stability(proto, 0.2, 0.5, n_c=3)
+    for field in ("hop_gain", "hop_gain_aligned", "growth_per_hop", "state_gain"):
+        assert getattr(whole, field) == pytest.approx(max(getattr(s, field) for s in each), rel=1e-12), field
+    assert len({round(s.state_gain, 6) for s in each}) > 1  # the states are the models' own: not one number
+    # two different transfers of the same sizes (Example 1, the paper's gains and the default design:
+    # hop gains 12.9 and 7.4) are both counted, in either order
+    other = ds.design(example1_agent()).controllers()[0]
+    assert string_stability([other], 1 / 3, 1 / 3).hop_gain < 8.0
+    mixed = [other, paper.controllers()[0]]
+    for pairs in (mixed, mixed[::-1]):
+        s = string_stability(pairs, 1 / 3, 1 / 3)
+        assert s.hop_gain == pytest.approx(12.9458, rel=1e-4)
+        assert s.growth_per_hop == pytest.approx(2.564, rel=1e-3)
+
+
 def _ss(gain, growth):
     return StringStability(gain, 1.0, growth, gain <= 1 + STRING_TOL, 1 / 3, 0.0, (1 / 3, 1 / 3))
 

@@ -356,16 +356,15 @@ def string_stability(
     wg = np.linspace(0.0, np.pi, max(64, n_freq // 4))
     best = (-1.0, c_min, 0.0)
     aligned = growth = state = 0.0
-    for agent, ctrl in _pairs(protocol):
-        p = agent.C.shape[0]
-        for c in _c_samples(c_min, c_max, n_c):
-            val, om = hop_hinf(agent, ctrl, float(c), n_freq)
-            if val > best[0]:
-                best = (val, float(c), om)
-            r, _ = spectral_growth(hop_response(agent, ctrl, float(c), wg), p, n_phase)
-            growth = max(growth, r)
-            aligned = max(aligned, _aligned_peak(agent, ctrl, float(c), n_freq))
-            state = max(state, _state_peak(agent, ctrl, float(c), wg))
+    pairs, cs = _pairs(protocol), _c_samples(c_min, c_max, n_c)
+    for agent, ctrl, c, G in _distinct_hops(pairs, cs, wg):
+        val, om = hop_hinf(agent, ctrl, c, n_freq)
+        if val > best[0]:
+            best = (val, c, om)
+        growth = max(growth, spectral_growth(G, agent.C.shape[0], n_phase)[0])
+        aligned = max(aligned, _aligned_peak(agent, ctrl, c, n_freq))
+    for agent, ctrl in pairs:  # the agents' states are their own: every model counts
+        state = max([state] + [_state_peak(agent, ctrl, float(c), wg) for c in cs])
     growth = max(growth, aligned)  # φ = 0 is one of the relative phases
     gain, c_at, om = best
     return StringStability(
@@ -378,6 +377,39 @@ def string_stability(
         c_range=(float(c_min), float(c_max)),
         state_gain=state,
     )
+
+
+#: Two hops whose responses differ by at most this (relative to their size) on the grid are one transfer.
+SAME_HOP_RTOL = 1e-10
+
+
+def _distinct_hops(pairs, cs, w):
+    """(agent, controller, c, G_c on ``w``) for each hop, less those whose transfer is one already seen.
+
+    Protocol 3 gives every model the target's transfer from the parent's (y, ξ) to its own
+    (``check``'s ``tf_deviation``, about 1e-14): one hop stands for all of them, a quarter of the cost
+    of a 4-model run's up-front line. Two rational responses of McMillan degrees n₁, n₂ that agree
+    at more than n₁ + n₂ points on the circle are equal, so the check is made on the grid only when
+    it has that many points, and the y and ξ sizes must match. The numbers kept are the first hop's:
+    they differ from the skipped hops' in the last bits only. (``state_gain`` is not a property of
+    the transfer: it is taken over every model.)
+    """
+    seen: list = []  # (c, G, order) of the hops evaluated
+    for agent, ctrl in pairs:
+        order = agent.n + ctrl.Ac.shape[0]
+        for c in cs:
+            G = hop_response(agent, ctrl, float(c), w)
+            if any(_same_hop(G, order, G2, o2) for c2, G2, o2 in seen if c2 == c):
+                continue
+            seen.append((c, G, order))
+            yield agent, ctrl, float(c), G
+
+
+def _same_hop(G: np.ndarray, order: int, G2: np.ndarray, order2: int) -> bool:
+    if G.shape != G2.shape or order + order2 >= G.shape[0] or not np.all(np.isfinite(G)):
+        return False
+    scale = float(np.max(np.abs(G))) if G.size else 0.0
+    return float(np.max(np.abs(G - G2), initial=0.0)) <= SAME_HOP_RTOL * scale
 
 
 def _state_peak(agent, ctrl, c: float, w) -> float:
