@@ -1,4 +1,4 @@
-"""The golden comparer's rules (tests/golden_compare.py), each on a hand-made pair that must pass and one that must not."""
+"""The golden comparer's rules (tests/golden_compare.py), each on a hand-made pair that passes and one that fails."""
 
 from golden_compare import diff
 
