@@ -98,7 +98,7 @@ def _scenario(name: str):
 
 def _sim(sc, protocol, T: int, record: bool = True, **kw):
     rec = dict(record="all", record_errors=True) if record else dict(record=None)
-    return ds.simulate(sc.tree, protocol, sc.exosystem, T, agents=sc.agents_arg(), seed=3, **rec, **kw)
+    return ds.simulate(sc.tree, protocol, sc.exosystem, T, models=sc.models_arg(), seed=3, **rec, **kw)
 
 
 def _input(sc, protocol, T: int, links=None, tail_from=None, tree=None, **kw) -> EngineInput:

@@ -30,7 +30,7 @@ print("target: n_q =", protocol.target.n_q, ", A =", protocol.target.A.tolist())
 # (:func:`delaysync.certify`; ``rho_network`` is the spectral radius of the whole delayed
 # error cascade, :ref:`theory-certificate`).
 print(dict(zip(sc.tree.labels, sc.tree.path_delays.tolist())))
-cert = ds.certify(sc.tree, protocol, sc.agents_arg())
+cert = ds.certify(sc.tree, protocol, sc.models_arg())
 for name in ("rho_A_minus_BK", "rho_A_minus_HC", "max_dbar_ii_times_rho_A", "rho_network"):
     print(f"{name:24s} {getattr(cert, name):<8.4g} (< 1 required)")
 print("conditions met:", cert.conditions_met)

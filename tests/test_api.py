@@ -135,6 +135,30 @@ def test_deprecated_names_warn_and_still_work():
         assert proto.verify() == [m.to_dict() for m in proto.check_models()]
 
 
+def test_agents_keyword_renamed_models_warns_and_gives_the_same_run():
+    # 0.3: the per-agent models are models= (agents is a count in generate() and scenario files)
+    sc = delaysync.load_scenario("paper-ex2-case3")
+    proto = sc.design()
+    new = delaysync.simulate(sc.tree, proto, sc.exosystem, 60, models=sc.models_arg())
+    with pytest.warns(DeprecationWarning, match=r"simulate\(agents=\.\.\.\) is deprecated and removed in 0.4"):
+        old = delaysync.simulate(sc.tree, proto, sc.exosystem, 60, agents=sc.models_arg())
+    assert np.array_equal(new.errors_final, old.errors_final) and new.settling_step == old.settling_step
+    with pytest.warns(DeprecationWarning, match=r"certify\(agents="):
+        assert delaysync.certify(sc.tree, proto, agents=sc.models_arg()).rho_network == pytest.approx(
+            delaysync.certify(sc.tree, proto, sc.models_arg()).rho_network, rel=0
+        )
+    with pytest.warns(DeprecationWarning, match=r"make_groups\(agents="):
+        assert len(delaysync.make_groups(sc.tree, proto, agents=sc.models_arg())) == len(
+            delaysync.make_groups(sc.tree, proto, models=sc.models_arg())
+        )
+    with pytest.warns(DeprecationWarning, match="models_arg"):
+        assert sc.agents_arg()[1].tolist() == sc.models_arg()[1].tolist()
+    with pytest.raises(TypeError, match="both models= and its deprecated name agents="):
+        delaysync.simulate(sc.tree, proto, sc.exosystem, 60, models=sc.models_arg(), agents=sc.models_arg())
+    with pytest.raises(delaysync.ModelError, match="heterogeneous agents need"):  # models= is what is read
+        delaysync.simulate(sc.tree, proto, sc.exosystem, 60)
+
+
 def test_no_deprecation_warning_on_the_main_path():
     with warnings.catch_warnings():
         warnings.simplefilter("error")

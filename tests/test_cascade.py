@@ -156,7 +156,7 @@ def test_rho_network_heterogeneous_equals_full_generic_delayed_matrix():
         protocol_delay=tree.protocol_delay,
         root_delay=tree.root_delay,
     )
-    groups = make_groups(tree, pr, sc.agents_arg())
+    groups = make_groups(tree, pr, sc.models_arg())
     model = {}
     for g in groups:
         for i in g.index:

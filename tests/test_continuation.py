@@ -67,7 +67,7 @@ def test_extension_heterogeneous(monkeypatch, engine, kernel, schedule):
     monkeypatch.setenv("DELAYSYNC_KERNEL", kernel)
     sc = load_scenario("paper-ex2-case3")
     protocol = sc.design()
-    kw = dict(agents=sc.agents_arg(), engine=engine, seed=1)
+    kw = dict(models=sc.models_arg(), engine=engine, seed=1)
     long = simulate(sc.tree, protocol, sc.exosystem, 300, keep_state=True, **kw)
     a = simulate(sc.tree, protocol, sc.exosystem, 120, keep_state=True, **kw)
     b = simulate(sc.tree, protocol, sc.exosystem, 300, keep_state=True, resume_from=a.engine_state, **kw)

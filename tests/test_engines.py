@@ -171,7 +171,7 @@ def test_heterogeneous_groups(numba):
         proto,
         sc.exosystem,
         150,
-        agents=(sc.models, which),
+        models=(sc.models, which),
         record=[1, 2, 3, 50],
         record_errors=True,
         history="initial",

@@ -102,7 +102,7 @@ def test_random_trees_over_a_model_pool_synchronize(name):
         which = rng.integers(0, len(models), N)
         which[: len(models)] = np.arange(len(models))[:N]  # every model appears
         T = int(tree.path_delays.max()) + 250 + 40 * tree.depth
-        res = simulate(tree, protocol, exo, T, agents=(models, which), seed=seed, initial_scale=0.5)
+        res = simulate(tree, protocol, exo, T, models=(models, which), seed=seed, initial_scale=0.5)
         assert res.error_kind == "output"
         assert res.synchronized, (name, trial, res.message, res.transient_peak)
 
@@ -113,7 +113,7 @@ def test_output_errors_use_path_delays():
     protocol = design_heterogeneous(models, exo)
     tree = random_tree(6, delay=[1, 5], protocol_delay=[1, 5], root_delay=3, seed=2)
     which = np.arange(6) % 2
-    res = simulate(tree, protocol, exo, 500, agents=(models, which), record="all")
+    res = simulate(tree, protocol, exo, 500, models=(models, which), record="all")
     assert res.synchronized
     for r, lab in enumerate(res.recorded_labels):
         kap = int(tree.path_delays[tree.index(lab)])
@@ -253,9 +253,9 @@ def test_a_pool_with_an_unused_model_gives_the_subsets_bits(monkeypatch, kernel,
     # lossy links: a pool of two, the second unused (a links kernel of its own: keep it small)
     models = sc.models if links is None else sc.models[:2]
     which = np.array([0, 2, 0, 2, 0, 2, 2, 0, 0]) if links is None else np.zeros(9, dtype=np.int64)
-    pooled = simulate(tree, proto, sc.exosystem, 250, agents=(models, which), engine="compiled", links=links)
+    pooled = simulate(tree, proto, sc.exosystem, 250, models=(models, which), engine="compiled", links=links)
     mapping = {lab: models[which[i]] for i, lab in enumerate(tree.labels)}
-    direct = simulate(tree, proto, sc.exosystem, 250, agents=mapping, engine="compiled", links=links)
+    direct = simulate(tree, proto, sc.exosystem, 250, models=mapping, engine="compiled", links=links)
     assert np.array_equal(pooled.max_error, direct.max_error, equal_nan=True)
     assert np.array_equal(pooled.errors_final, direct.errors_final, equal_nan=True)
     assert pooled.verdict == direct.verdict and pooled.rho_network == direct.rho_network

@@ -178,10 +178,10 @@ def test_issue_case_with_protocol_3():
         root=labels[0],
         root_delay=2,
     )
-    res = simulate(tree, pr, sc.exosystem, 700, agents=sc.agents_arg(), engine="numpy")
+    res = simulate(tree, pr, sc.exosystem, 700, models=sc.models_arg(), engine="numpy")
     hi = information_horizon(tree)
     assert hi.horizon == 252
-    rho = rho_network(tree, make_groups(tree, pr, sc.agents_arg())).rho_network
+    rho = rho_network(tree, make_groups(tree, pr, sc.models_arg())).rho_network
     for T, want in ((240, False), (700, True)):
         e = res.max_error[: T + 1]
         b = _bound(res.reference, T)

@@ -115,7 +115,7 @@ def test_lanes_bitwise_equal_to_scalar_heterogeneous(ec, monkeypatch, seed):
     sc = hetero_case(777 + 101 * seed, seed)
     protocol = sc.design()
     T = 90
-    groups, X0, xr, yr = inputs(sc.tree, protocol, sc.exosystem, T, sc.agents_arg(), seed)
+    groups, X0, xr, yr = inputs(sc.tree, protocol, sc.exosystem, T, sc.models_arg(), seed)
     assert len(groups) == 4
     rec = np.array([0, 5, sc.tree.n_agents - 1])
     args = (sc.tree, groups, X0, xr, yr, T, True, "initial" if seed % 2 else "zero", rec, True)

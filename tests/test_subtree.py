@@ -71,9 +71,9 @@ def test_subtree_heterogeneous_bitwise_and_numpy(monkeypatch):
     text = (Path(__file__).resolve().parents[1] / "benchmarks" / "million_hetero.toml").read_text()
     sc = parse_scenario(text.replace("agents = 1000000", "agents = 600"))
     proto = sc.design()
-    a, b = _both(monkeypatch, sc.tree, proto, sc.exosystem, 80, 53, agents=sc.agents_arg(), record=[1, 600])
+    a, b = _both(monkeypatch, sc.tree, proto, sc.exosystem, 80, 53, models=sc.models_arg(), record=[1, 600])
     _same_bits(a, b)
-    c = simulate(sc.tree, proto, sc.exosystem, 80, agents=sc.agents_arg(), engine="numpy")
+    c = simulate(sc.tree, proto, sc.exosystem, 80, models=sc.models_arg(), engine="numpy")
     peak = np.nanmax(c.max_error)
     assert np.nanmax(np.abs(c.errors_final - b.errors_final)) <= 1e-12 * max(peak, 1.0)
 

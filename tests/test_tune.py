@@ -102,7 +102,7 @@ def test_protocol_3_tuned_on_its_target_model():
     got = ds.string_stability(tp, 1 / 3, 1 / 3).hop_gain
     assert got == pytest.approx(res.chosen.hop_gain, rel=1e-6) and got < 1.1 < 6.3
     assert all_networks_certificate(tp).all_below_one
-    r = ds.simulate(sc.tree, tp, sc.exosystem, 2000, agents=sc.agents_arg(), seed=0)
+    r = ds.simulate(sc.tree, tp, sc.exosystem, 2000, models=sc.models_arg(), seed=0)
     assert r.synchronized, r.message
 
 

@@ -105,7 +105,7 @@ def run(case: dict, steps, **kw):
         case["protocol"],
         case["exosystem"],
         steps,
-        agents=case["agents"],
+        models=case["agents"],
         seed=case["seed"],
         history=case["history"],
         **kw,

@@ -88,7 +88,7 @@ for check in protocol.check_models():
 # %%
 # Simulate on a random tree
 # -------------------------
-# 60 agents, the three models dealt in turn; ``agents=(models, model_index)`` tells the
+# 60 agents, the three models dealt in turn; ``models=(models, model_index)`` tells the
 # simulator which model each agent (in the tree's internal order) has.
 tree = ds.random_tree(60, delay=[1, 6], protocol_delay=[1, 6], root_delay=2, seed=5)
 model_index = np.arange(tree.n_agents) % len(models)
@@ -97,7 +97,7 @@ res = ds.simulate(
     protocol,
     exo,
     steps=500,
-    agents=(models, model_index),
+    models=(models, model_index),
     record=[1, 2, 3, 30, 60],
     seed=0,
 )

@@ -11,12 +11,23 @@ from __future__ import annotations
 
 import math
 import numbers
+import warnings
 
 import numpy as np
 
 from .errors import DelaysyncError, ModelError
 
-__all__ = ["MAX_ENTRY", "as_matrix", "as_vector", "as_int", "as_float", "as_bool", "require_protocol", "require_type"]
+__all__ = [
+    "MAX_ENTRY",
+    "as_matrix",
+    "as_vector",
+    "as_int",
+    "as_float",
+    "as_bool",
+    "require_protocol",
+    "require_type",
+    "models_keyword",
+]
 
 _INT64 = 2**63
 
@@ -221,3 +232,21 @@ def as_bool(value, name: str, *, error: type[DelaysyncError] = DelaysyncError) -
     if not isinstance(value, (bool, np.bool_)):
         raise error(f"{name} must be true or false; got {value!r}")
     return bool(value)
+
+
+def models_keyword(func: str, models, agents):
+    """``models=``, or 0.3's ``agents=`` with a DeprecationWarning (removed in 0.4).
+
+    ``agents`` was a count in ``generate()`` and scenario files but the per-agent models in
+    ``simulate``/``certify``/``make_groups``; the models are now ``models=``.
+    """
+    if agents is None:
+        return models
+    if models is not None:
+        raise TypeError(f"{func}() got both models= and its deprecated name agents=; pass models= only")
+    warnings.warn(
+        f"{func}(agents=...) is deprecated and removed in 0.4; pass the models as models=",
+        DeprecationWarning,
+        stacklevel=3,
+    )
+    return agents

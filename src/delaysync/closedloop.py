@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._validate import models_keyword
 from .errors import ModelError
 from .models import Agent
 from .network.weights import coefficients, coupling_coefficients, dbar
@@ -166,16 +167,17 @@ def _models_by_label(tree, agents: Mapping) -> tuple[list[Agent], np.ndarray]:
     return models, which
 
 
-def make_groups(tree, protocol, agents=None) -> list[Group]:
+def make_groups(tree, protocol, models=None, *, agents=None) -> list[Group]:
     """Pair every agent with its model and controller.
 
     Parameters
     ----------
     tree : Tree
     protocol : HomogeneousProtocol or HeterogeneousProtocol
-    agents : optional
+    models : optional
         None or an Agent (identical agents: the protocol's model), a mapping label → Agent, or a
         pair (models, model_index) with model_index[i] the model of internal agent i.
+        (``agents=``, its name until 0.3, still works with a DeprecationWarning; removed in 0.4.)
 
     Returns
     -------
@@ -197,19 +199,20 @@ def make_groups(tree, protocol, agents=None) -> list[Group]:
     >>> [g.index.tolist() for g in ds.make_groups(ds.path_tree(4), protocol)]
     [[0, 1, 2, 3]]
     """
+    given = models_keyword("make_groups", models, agents)
     N = tree.n_agents
     if not protocol.heterogeneous:
         agent, ctrl = protocol.controllers()[0]
-        if agent is not None and isinstance(agents, Agent) and not agents.same_model(agent):
+        if agent is not None and isinstance(given, Agent) and not given.same_model(agent):
             raise ModelError("agent: the agents' model differs from the one the protocol was designed for")
         # a compact (large) tree's one group: int32 indices (4 bytes per agent, not 8)
         big = getattr(tree.parent, "dtype", None) == np.int32
         return [Group(agent, ctrl, np.arange(N, dtype=np.int32 if big else np.int64))]
-    if isinstance(agents, tuple) and len(agents) == 2:
-        models, which = agents
+    if isinstance(given, tuple) and len(given) == 2:
+        models, which = given
         which = np.asarray(which, dtype=np.int64)
-    elif isinstance(agents, Mapping):
-        models, which = _models_by_label(tree, agents)
+    elif isinstance(given, Mapping):
+        models, which = _models_by_label(tree, given)
     else:
         raise ModelError("models: heterogeneous agents need a mapping label → Agent or (models, model_index)")
     if which.shape != (N,):

@@ -20,8 +20,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from .._docstrings import shared_sections
 from ..closedloop import local_loop
-from .string_stability import hop_hinf, hop_response, spectral_growth
+from .string_stability import HOP_SECTIONS, hop_hinf, hop_response, spectral_growth
 
 __all__ = ["Amplification", "freq_response", "hop_amplification", "hop_system"]
 
@@ -78,15 +79,13 @@ class Amplification:
         return d
 
 
+@shared_sections(HOP_SECTIONS)
 def hop_system(agent, controller, c: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One hop as a state-space system: the agent and its protocol driven by its parent's (y, ξ).
 
     Parameters
     ----------
-    agent : Agent
-    controller : GenericController
-    c : float
-        The agent's coefficient c_i = 1 − d̄_ii.
+    {HOP_PARAMETERS}
 
     Returns
     -------

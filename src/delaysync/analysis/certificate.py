@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._display import fmt, html_table, one_line
-from .._validate import require_protocol, require_type
+from .._validate import models_keyword, require_protocol, require_type
 from ..closedloop import coefficients, make_groups
 from ..network import Tree
 from .cascade import CascadeCertificate, rho_network
@@ -201,15 +201,16 @@ def _conditions_met(design, max_dbar_rho: float, rho_net: float) -> bool:
     return not failed_conditions(design, max_dbar_rho, rho_net)
 
 
-def certify(tree, protocol, agents=None, dense_limit: int | None = None) -> Certificate:
+def certify(tree, protocol, models=None, dense_limit: int | None = None, *, agents=None) -> Certificate:
     """The certificate of a designed protocol on a network.
 
     Parameters
     ----------
     tree : Tree
     protocol : HomogeneousProtocol or HeterogeneousProtocol
-    agents : optional
-        Heterogeneous: the agents' models, as for :func:`delaysync.simulate`.
+    models : optional
+        Heterogeneous: the agents' models, as for :func:`delaysync.simulate` (``agents=``, the
+        name until 0.3, still works with a DeprecationWarning; removed in 0.4).
     dense_limit : None
         Deprecated and ignored (0.1 formed the dense delay-free closed loop up to this N;
         ``rho_network`` is exact for every N).
@@ -222,7 +223,7 @@ def certify(tree, protocol, agents=None, dense_limit: int | None = None) -> Cert
     Raises
     ------
     ModelError
-        If ``agents`` does not give every agent a model of the design.
+        If ``models`` does not give every agent a model of the design.
 
     Notes
     -----
@@ -250,12 +251,13 @@ def certify(tree, protocol, agents=None, dense_limit: int | None = None) -> Cert
             DeprecationWarning,
             stacklevel=2,
         )
+    models = models_keyword("certify", models, agents)
     require_type(tree, Tree, "certify: tree")
     require_protocol(protocol, "certify: protocol")
     design = protocol.design_certificate()
     dii = np.abs(1.0 - coefficients(tree))
     max_dii = float(np.max(dii))
-    cascade = rho_network(tree, make_groups(tree, protocol, agents))
+    cascade = rho_network(tree, make_groups(tree, protocol, models))
     max_dbar_rho = float(np.max(dii) * design.rho_A)
     ok = _conditions_met(design, max_dbar_rho, cascade.rho_network)
     return Certificate(design, max_dii, max_dbar_rho, cascade, ok, tree.summary())

@@ -213,8 +213,8 @@ class _Paths:
     order: np.ndarray
     parent: np.ndarray
     depths: np.ndarray
-    kap: np.ndarray  # κ per link (the root's: κ_1r)
-    kaph: np.ndarray  # κ̂ per link (the root's: κ_1r; it carries ξ_r ≡ 0)
+    kappa: np.ndarray  # κ per link (the root's: κ_1r)
+    kappa_hat: np.ndarray  # κ̂ per link (the root's: κ_1r; it carries ξ_r ≡ 0)
     path_delay: np.ndarray  # κ_ir on the followed agents
     coef: np.ndarray  # c_i
 
@@ -222,17 +222,17 @@ class _Paths:
 def _paths(tree, links) -> _Paths:
     parent = np.asarray(tree.parent, dtype=np.int64)
     depths = np.asarray(tree.depths, dtype=np.int64)
-    kap = np.asarray(tree.delay, dtype=np.int64).copy()
-    kaph = np.asarray(tree.protocol_delay, dtype=np.int64).copy()
+    kappa = np.asarray(tree.delay, dtype=np.int64).copy()
+    kappa_hat = np.asarray(tree.protocol_delay, dtype=np.int64).copy()
     if links.align:  # the paired link acts as κ = κ̂ = max(κ, κ̂) (the root link is not paired)
-        kap = kaph = np.maximum(kap, kaph)
+        kappa = kappa_hat = np.maximum(kappa, kappa_hat)
     order = _followed(parent, depths)
     path_delay = np.zeros(parent.size, dtype=np.int64)
     for i in order:  # parents first
-        path_delay[i] = int(tree.root_delay) if parent[i] < 0 else path_delay[parent[i]] + int(kap[i])
-    kap, kaph = kap.copy(), kaph.copy()
-    kap[order[0]] = kaph[order[0]] = int(tree.root_delay)
-    return _Paths(order, parent, depths, kap, kaph, path_delay, np.asarray(tree.coefficients, dtype=float))
+        path_delay[i] = int(tree.root_delay) if parent[i] < 0 else path_delay[parent[i]] + int(kappa[i])
+    kappa, kappa_hat = kappa.copy(), kappa_hat.copy()
+    kappa[order[0]] = kappa_hat[order[0]] = int(tree.root_delay)
+    return _Paths(order, parent, depths, kappa, kappa_hat, path_delay, np.asarray(tree.coefficients, dtype=float))
 
 
 def _hop_maps(agent, controller, z: np.ndarray):
@@ -272,8 +272,8 @@ def _mean_square_floor(agent, controller, paths: _Paths, links, modes, steps: in
         if not (np.all(np.isfinite(G)) and np.all(np.isfinite(X))):
             return None
         dvec = np.empty((z.size, m), complex)
-        dvec[:, :p] = z[:, None] ** (-int(paths.kap[i]))
-        dvec[:, p:] = z[:, None] ** (-int(paths.kaph[i]))
+        dvec[:, :p] = z[:, None] ** (-int(paths.kappa[i]))
+        dvec[:, p:] = z[:, None] ** (-int(paths.kappa_hat[i]))
         j = int(paths.parent[i])
         # the parent's synchronized signal s*_j = (y_r(k − κ_jr), 0) per mode; the exosystem for the root
         star = np.zeros((lam.size, m), complex)
@@ -365,7 +365,7 @@ def _periodic_floor(agent, controller, paths: _Paths, pattern, modes) -> tuple |
         star[:, 0, :p] = yamp * (lam ** (-int(paths.path_delay[j]) if j >= 0 else 0))[:, None]
         tot = star + (dev[j] if j >= 0 else 0.0)
         V = np.empty((L, P, m), complex)
-        for rows, kappa in ((slice(0, p), int(paths.kap[i])), (slice(p, m), int(paths.kaph[i]))):
+        for rows, kappa in ((slice(0, p), int(paths.kappa[i])), (slice(p, m), int(paths.kappa_hat[i]))):
             for ll in range(L):
                 key = (kappa, ll)
                 if key not in ops:

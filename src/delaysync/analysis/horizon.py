@@ -182,8 +182,8 @@ def information_horizon(tree) -> HorizonInfo:
         max_path, depth = int(tree.path_delays.max()), int(path_sums(tree.parent, None, 0).max())
     else:
         parent = np.asarray(tree.parent, np.int64)
-        kap = np.asarray(tree.delay, np.int64)
-        path = path_sums(parent, np.concatenate([[int(tree.root_delay)], kap[1:]]))
+        kappa = np.asarray(tree.delay, np.int64)
+        path = path_sums(parent, np.concatenate([[int(tree.root_delay)], kappa[1:]]))
         max_path, depth = int(path.max()), int(_depths(parent).max())
     return HorizonInfo(
         horizon=int(H[i]),

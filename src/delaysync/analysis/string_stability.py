@@ -82,6 +82,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from .._docstrings import shared_sections
 from ..closedloop import local_loop
 
 __all__ = [
@@ -143,15 +144,22 @@ def resolvent_solve(Z: np.ndarray, B: np.ndarray) -> np.ndarray:
         return out
 
 
+#: the numpydoc parameters of every function of one hop (``{HOP_PARAMETERS}`` in its docstring)
+HOP_SECTIONS = {
+    "HOP_PARAMETERS": """agent : Agent
+controller : GenericController
+c : float
+    The child's coefficient c_i = 1 − d̄_ii (D̄ of the paper's eq. (9)).""",
+}
+
+
+@shared_sections(HOP_SECTIONS)
 def hop_response(agent, controller, c: float, w) -> np.ndarray:
     """c O (e^{jω} I − M_c)⁻¹ N on the frequencies ``w``: the hop G_c(e^{jω}) up to its sign.
 
     Parameters
     ----------
-    agent : Agent
-    controller : GenericController
-    c : float
-        The child's coefficient c_i = 1 − d̄_ii.
+    {HOP_PARAMETERS}
     w : array_like
         Frequencies ω in rad/sample.
 
@@ -294,12 +302,7 @@ class StringStability:
 
     def to_dict(self) -> dict:
         """The four keys of ``check --json``'s ``string_stability`` (the rest with ``full=True``)."""
-        return {
-            "hop_gain": self.hop_gain,
-            "hop_gain_aligned": self.hop_gain_aligned,
-            "growth_per_hop": self.growth_per_hop,
-            "string_stable": self.string_stable,
-        }
+        return {k: getattr(self, k) for k in ("hop_gain", "hop_gain_aligned", "growth_per_hop", "string_stable")}
 
     def to_full_dict(self) -> dict:
         d = asdict(self)

@@ -122,7 +122,7 @@ def cmd_check(args) -> int:
 
     sc = load_scenario(args.scenario)
     protocol = sc.design()
-    cert = _as_dict(certify(sc.tree, protocol, sc.agents_arg()))
+    cert = _as_dict(certify(sc.tree, protocol, sc.models_arg()))
     ok = cert["conditions_met"]
     cert.update(_string_stability(sc, protocol, _check_steps(sc)))
     if args.all_networks:

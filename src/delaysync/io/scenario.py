@@ -9,6 +9,7 @@ with every key, the file format's best reference).
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -192,8 +193,8 @@ class Scenario:
         """
         return design_protocol(self.agent, self.models, self.exosystem, self.protocol_options)
 
-    def agents_arg(self):
-        """The ``agents`` argument of :func:`delaysync.simulate` and :func:`delaysync.certify`.
+    def models_arg(self):
+        """The ``models`` argument of :func:`delaysync.simulate` and :func:`delaysync.certify`.
 
         Returns
         -------
@@ -201,6 +202,15 @@ class Scenario:
             None for identical agents, ``(models, model_index)`` for heterogeneous ones.
         """
         return None if not self.heterogeneous else (self.models, self.model_index)
+
+    def agents_arg(self):
+        """Deprecated name of :meth:`models_arg` (until 0.3; removed in 0.4)."""
+        warnings.warn(
+            "Scenario.agents_arg() is deprecated and removed in 0.4; use Scenario.models_arg()",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return self.models_arg()
 
     def simulate(
         self,
@@ -247,7 +257,7 @@ class Scenario:
             protocol,
             self.exosystem,
             self.steps if steps is None else steps,
-            agents=self.agents_arg(),
+            models=self.models_arg(),
             initial=self.initial,
             seed=self.seed if seed is None else seed,
             history=self.history,
@@ -449,13 +459,13 @@ def _precheck_memory(net: NetworkSpec, steps: int, agent, models) -> None:
     N = net.table.get("agents")
     if not net.generated or isinstance(N, bool) or not isinstance(N, int) or not 1 <= N <= MAX_AGENTS:
         return  # the generator reports a malformed size, naming network.agents
-    kap = _largest(net.table.get("delay"), 1)
-    kaph = None if kap is None else _largest(net.table.get("protocol_delay"), kap)
-    if kaph is None:
+    kappa = _largest(net.table.get("delay"), 1)
+    kappa_hat = None if kappa is None else _largest(net.table.get("protocol_delay"), kappa)
+    if kappa_hat is None:
         return
     from ..simulation.memory import check_system_memory
 
-    check_system_memory(N, steps, agent, models, kap, kaph)
+    check_system_memory(N, steps, agent, models, kappa, kappa_hat)
 
 
 def build_network(net: NetworkSpec) -> Tree:

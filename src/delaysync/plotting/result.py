@@ -48,15 +48,15 @@ def recorded_errors(result, tree=None) -> np.ndarray:
     R = len(result.recorded_labels)
     out = np.full((T + 1, R), np.nan)
     for r, lab in enumerate(result.recorded_labels):
-        kap = int(tree.path_delays[tree.index(lab)])
-        if kap > T:
+        kappa = int(tree.path_delays[tree.index(lab)])
+        if kappa > T:
             continue
         if result.error_kind == "state":
             sig = result.states[:, r, : result.reference.shape[1]]
         else:
             sig = result.outputs[:, r]
-        e = sig[kap:] - result.reference[: T + 1 - kap]
-        out[kap:, r] = np.linalg.norm(e, axis=1)
+        e = sig[kappa:] - result.reference[: T + 1 - kappa]
+        out[kappa:, r] = np.linalg.norm(e, axis=1)
     return out
 
 
@@ -72,8 +72,8 @@ def _shown(result, tree, agents) -> list:
     rec = list(result.recorded_labels)
     if len(rec) <= MAX_DRAWN:
         return rec
-    kap = np.array([tree.path_delays[tree.index(lab)] for lab in rec])
-    return [rec[i] for i in readable_subset(kap, MAX_DRAWN)]
+    kappa = np.array([tree.path_delays[tree.index(lab)] for lab in rec])
+    return [rec[i] for i in readable_subset(kappa, MAX_DRAWN)]
 
 
 def _errors_of(result, tree, labels) -> np.ndarray:

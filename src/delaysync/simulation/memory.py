@@ -209,24 +209,17 @@ def tree_bytes(N: int) -> int:
     return int((8 if N >= COMPACT_MIN_AGENTS else TREE_BYTES_PER_AGENT) * N)
 
 
-def check_scenario_memory(
-    N: int,
-    steps: int,
-    n_state: int,
-    p: int,
-    max_delay: int,
-    max_protocol_delay: int,
-    memory_limit: int | None = None,
-    **kw,
-) -> int:
+def check_scenario_memory(*size: int, memory_limit: int | None = None, **kw) -> int:
     """Raise :class:`MemoryEstimateError` (with the estimate) if a generated scenario cannot fit; else its bytes.
 
+    ``size`` and ``kw`` are the arguments of :func:`estimate_scenario_memory` (N, steps, n_state,
+    p, max_delay, max_protocol_delay, …); ``memory_limit`` defaults to :func:`available_memory`.
     Cheap (no allocation): call it before generating the tree, e.g. for ``agents = 10**9``.
     """
-    need = estimate_scenario_memory(N, steps, n_state, p, max_delay, max_protocol_delay, **kw)
+    need = estimate_scenario_memory(*size, **kw)
     limit = available_memory() if memory_limit is None else memory_limit
     if need > limit:
-        raise memory_error(need, limit, f"a network of {N} agents over {steps} steps")
+        raise memory_error(need, limit, f"a network of {size[0]} agents over {size[1]} steps")
     return need
 
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from .._docstrings import shared_sections
 from .._progress import as_callback
-from .._validate import as_float, as_int, as_vector, require_protocol, require_type
+from .._validate import as_float, as_int, as_vector, models_keyword, require_protocol, require_type
 from ..closedloop import Group, make_groups
 from ..errors import DelaysyncError, ModelError
 from ..models import Exosystem
@@ -184,8 +184,8 @@ def _engine_of(state) -> str | None:
     return state.engine if isinstance(state, engines.EngineState) else None
 
 
-def _kernel_groups(groups: list[Group], X0, protocol, agents) -> tuple[list[Group], list | None]:
-    """The groups (and initial states) the compiled engine gets: with a model pool ``agents = (models,
+def _kernel_groups(groups: list[Group], X0, protocol, models) -> tuple[list[Group], list | None]:
+    """The groups (and initial states) the compiled engine gets: with a model pool ``models = (models,
     model_index)``, one group per model of the pool, empty ones included, so every run over one pool (a
     sweep's trials, whatever models a trial's dealing leaves out) loads one kernel module instead of
     compiling one per subset.
@@ -193,9 +193,9 @@ def _kernel_groups(groups: list[Group], X0, protocol, agents) -> tuple[list[Grou
     The kernel's code per group does not depend on the other groups, and an empty group runs no agent,
     so the numbers are the same to the last bit. The verdict and the certificate keep ``groups``.
     """
-    if not (protocol.heterogeneous and isinstance(agents, tuple) and len(agents) == 2):
+    if not (protocol.heterogeneous and isinstance(models, tuple) and len(models) == 2):
         return groups, X0
-    models, which = agents
+    models, which = models
     if len(groups) == len(models):
         return groups, X0
     which = np.asarray(which, dtype=np.int64)
@@ -240,8 +240,9 @@ steps : int or "auto"
     window at that peak; at most 10⁷ steps. ``result.steps`` is the horizon reached and
     ``result.extra["steps_auto"]`` holds the cap. Ideal links only. With recordings the run
     is made once more from k = 0 to that horizon, recording.
-agents : optional
+models : optional
     Heterogeneous: mapping label → Agent, or (models, model_index per internal agent).
+    (``agents=``, its name until 0.3, still works with a DeprecationWarning; removed in 0.4.)
 initial : mapping label → state, optional
     Explicit agent states; the others are drawn N(0, initial_scale²) with ``seed``.
 history : {"zero", "initial"}
@@ -297,7 +298,7 @@ def simulate(
     exosystem: Exosystem,
     steps: int,
     *,
-    agents=None,
+    models=None,
     initial=None,
     seed=0,
     history: str = "zero",
@@ -313,6 +314,7 @@ def simulate(
     resume_from=None,
     look_ahead: bool = True,
     scheduler=None,
+    agents=None,
 ) -> SimulationResult:
     """Simulate the delayed closed loop for ``steps`` steps (or until its verdict is decided).
 
@@ -331,8 +333,9 @@ def simulate(
     >>> ds.simulate(ds.path_tree(5, delay=2), ds.design(sc.agent), sc.exosystem, steps=400).verdict.status
     'synchronized'
     """
+    models = models_keyword("simulate", models, agents)
     o = _RunOptions(
-        agents,
+        models,
         initial,
         seed,
         history,
@@ -349,7 +352,7 @@ def simulate(
         return _simulate_distributed(scheduler, tree, protocol, exosystem, steps, o)
     _check_arguments(tree, protocol, exosystem, initial)
     # what every continuation of this run (look-ahead, "auto" segments) passes on unchanged
-    args = {k: getattr(o, k) for k in ("agents", "initial", "seed", "history", "tolerance", "initial_scale", "links")}
+    args = {k: getattr(o, k) for k in ("models", "initial", "seed", "history", "tolerance", "initial_scale", "links")}
     args["memory_limit"] = memory_limit
     if isinstance(steps, str) and steps == "auto":
         auto = (record, record_errors, progress, engine, keep_state, resume_from)
@@ -361,7 +364,7 @@ def simulate(
 class _RunOptions:
     """The keyword arguments of :func:`simulate` that both of its paths (one machine, a cluster) take."""
 
-    agents: object
+    models: object
     initial: object
     seed: object
     history: str
@@ -387,7 +390,7 @@ def _simulate_steps(tree, protocol, exosystem, steps, args: dict, o: _RunOptions
     groups, hetero, rec_idx = _groups(tree, protocol, exosystem, o, opt.steps, o.resume_from is not None)
     ideal = lk is None or lk.ideal
     # a compiled run's state is laid out for its engine groups (the whole model pool: _kernel_groups)
-    sgroups = _kernel_groups(groups, None, protocol, o.agents)[0] if _engine_of(o.resume_from) == "compiled" else groups
+    sgroups = _kernel_groups(groups, None, protocol, o.models)[0] if _engine_of(o.resume_from) == "compiled" else groups
     _check_resume(o.resume_from, opt.steps, ideal, o.record_errors or rec_idx.size > 0, o.keep_state, tree, sgroups)
     spec = _memory_spec(tree, groups, opt.steps, o.record_errors, rec_idx.size, 0 if ideal else lk.hi, not ideal)
     limit = memory.available_memory() if memory_limit is None else memory_limit
@@ -397,7 +400,7 @@ def _simulate_steps(tree, protocol, exosystem, steps, args: dict, o: _RunOptions
         raise DelaysyncError("simulation.engine: 'subtree' runs ideal links only ([links] with jitter or loss)")
     X0 = initial_states(tree, groups, o.initial, opt.seed, o.initial_scale) if o.resume_from is None else None
     xr, yr = _reference(exosystem, opt.steps)
-    egroups, eX0 = _kernel_groups(groups, X0, protocol, o.agents) if name == "compiled" else (groups, X0)
+    egroups, eX0 = _kernel_groups(groups, X0, protocol, o.models) if name == "compiled" else (groups, X0)
     inp = EngineInput(
         tree,
         egroups,
@@ -435,7 +438,7 @@ def _simulate_steps(tree, protocol, exosystem, steps, args: dict, o: _RunOptions
 
 def _groups(tree, protocol, exosystem, o: _RunOptions, steps: int, resuming: bool):
     """The agents' groups (checked against the exosystem), whether errors are on outputs, the recorded agents."""
-    groups = make_groups(tree, protocol, o.agents)
+    groups = make_groups(tree, protocol, o.models)
     hetero = protocol.heterogeneous
     _check_outputs(groups, exosystem, hetero)
     rec_idx = record_indices(tree, o.record, steps, max(g.agent.n for g in groups), resuming)

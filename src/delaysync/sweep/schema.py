@@ -453,7 +453,7 @@ def _precheck_memory(sweep: Sweep) -> None:
 
     sc = sweep.scenario
     for r in sweep.ranges.values():
-        kap = max(r.delay) if isinstance(r.delay, list) else r.delay
-        pd = r.protocol_delay if r.protocol_delay is not None else kap
-        kaph = max(pd) if isinstance(pd, list) else pd
-        check_system_memory(r.agents[1], r.root_delay[0] + 10, sc.agent, sc.models, kap, kaph)
+        kappa = max(r.delay) if isinstance(r.delay, list) else r.delay
+        pd = r.protocol_delay if r.protocol_delay is not None else kappa
+        kappa_hat = max(pd) if isinstance(pd, list) else pd
+        check_system_memory(r.agents[1], r.root_delay[0] + 10, sc.agent, sc.models, kappa, kappa_hat)

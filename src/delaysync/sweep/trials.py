@@ -231,8 +231,8 @@ def prepare_worker(ctx: Context) -> bool:
         return False
     sw = ctx.sweep
     n = max(2, sw.n_models if sw.heterogeneous else 1)
-    agents = (sw.scenario.models, np.arange(n, dtype=np.int64) % sw.n_models) if sw.heterogeneous else None
-    groups = make_groups(path_tree(n), ctx.protocol, agents)
+    models = (sw.scenario.models, np.arange(n, dtype=np.int64) % sw.n_models) if sw.heterogeneous else None
+    groups = make_groups(path_tree(n), ctx.protocol, models)
     hetero = bool(ctx.protocol.heterogeneous)
     engines.get_engine("compiled").prepare(groups, hetero)
     _PREPARED.add(key)
@@ -258,7 +258,7 @@ def run_trial(ctx: Context, t: int) -> TrialRow:
     t0 = time.perf_counter()
     tree = _tree(p)
     idx = model_index(sw, p)
-    agents = None if idx is None else (sw.scenario.models, idx)
+    models = None if idx is None else (sw.scenario.models, idx)
     pdmax, depth = int(tree.path_delays.max()), int(tree.depth)
     H = information_horizon(tree).horizon
     ext, needed, state = 0, 0, None
@@ -271,7 +271,7 @@ def run_trial(ctx: Context, t: int) -> TrialRow:
             ctx.protocol,
             sw.scenario.exosystem,
             T,
-            agents=agents,
+            models=models,
             seed=p.state_seed,
             history=sw.history,
             tolerance=sw.tolerance,

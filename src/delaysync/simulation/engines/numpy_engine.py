@@ -19,16 +19,16 @@ __all__ = ["NAME", "run", "estimate_memory"]
 NAME = "numpy"
 
 
-def _delay_tables(kap, par_node, L, Nn):
+def _delay_tables(kappa, par_node, L, Nn):
     """Flat ring-buffer indices for every slot k mod L: table[s][i] = ((s − κ_i) mod L)·Nn + parent_i."""
     slots = np.arange(L, dtype=np.int64)[:, None]
     dtype = np.int32 if L * Nn < 2**31 else np.int64
-    return (((slots - kap[None, :]) % L) * Nn + par_node[None, :]).astype(dtype)
+    return (((slots - kappa[None, :]) % L) * Nn + par_node[None, :]).astype(dtype)
 
 
-def _without_root(kap: np.ndarray, root: int) -> np.ndarray:
+def _without_root(kappa: np.ndarray, root: int) -> np.ndarray:
     """Ring delays: the root's channel (κ_1r) is left out, so κ_1r = 10⁸ costs no ring of 10⁸ slots."""
-    out = kap.copy()
+    out = kappa.copy()
     out[root] = 0
     return out
 
@@ -133,10 +133,10 @@ def run(inp: EngineInput) -> EngineOutput:
     p = groups[0].agent.p
     nxi = groups[0].controller.n_shared
     c = tree.coefficients[perm][None, :]
-    kap, kaph, pd = tree.delay[perm], tree.protocol_delay[perm], tree.path_delays[perm]
+    kappa, kappa_hat, pd = tree.delay[perm], tree.protocol_delay[perm], tree.path_delays[perm]
     pd_max = int(pd.max())
     root, kr = int(pos[0]), tree.root_delay
-    kap_ring, kaph_ring = _without_root(kap, root), _without_root(kaph, root)
+    kap_ring, kaph_ring = _without_root(kappa, root), _without_root(kappa_hat, root)
     Ly, Lx, Nn = int(kap_ring.max()) + 1, int(kaph_ring.max()) + 1, N + 1
     tab_y = _delay_tables(kap_ring, par_node, Ly, Nn)
     tab_x = _delay_tables(kaph_ring, par_node, Lx, Nn)

@@ -31,15 +31,15 @@ NAME = "numpy"
 class _Channel:
     """One channel of every link: nominal delays, draw keys, ring buffer and held samples."""
 
-    def __init__(self, kap: np.ndarray, keys: np.ndarray, hi: int, dim: int, Nn: int, pair=None):
-        self.kap, self.keys = kap, keys
+    def __init__(self, kappa: np.ndarray, keys: np.ndarray, hi: int, dim: int, Nn: int, pair=None):
+        self.kappa, self.keys = kappa, keys
         self.pair = pair  # None, or (paired mask, keys of both channels (N, 2), offsets κ − m, κ̂ − m (N, 2))
-        self.kap_min = int(kap.min()) if kap.size else 0
-        self.L = int(kap.max()) + hi + 1 if kap.size else hi + 1
+        self.kap_min = int(kappa.min()) if kappa.size else 0
+        self.L = int(kappa.max()) + hi + 1 if kappa.size else hi + 1
         self.Nn = Nn
         self.buf = np.zeros((dim, self.L * Nn))  # node j at slot s sits in column s·Nn + j (node 0 = exosystem)
-        self.held_s = np.full(kap.size, -1, np.int64)
-        self.held = np.zeros((dim, kap.size))
+        self.held_s = np.full(kappa.size, -1, np.int64)
+        self.held = np.zeros((dim, kappa.size))
 
     def write(self, k: int, own: np.ndarray, exo) -> None:
         s = (k % self.L) * self.Nn
@@ -70,13 +70,13 @@ class _Channel:
 
     def receive(self, k: int, links: Links, par_node: np.ndarray) -> np.ndarray:
         """The held values after the arrivals of step k (newest arrived sample wins)."""
-        base = k - self.kap
-        best = np.full(self.kap.size, -1, np.int64)
+        base = k - self.kappa
+        best = np.full(self.kappa.size, -1, np.int64)
         # the smallest d that arrived wins (the largest s); d > k − min κ would be a sample s < 0, sent
         # before the run: the window is cut there, exactly (issue 17: cost ∝ min(hi, T), not hi). The
         # window is scanned in blocks of d, ascending, each block in one vectorised draw
         d_all = np.arange(links.lo, min(links.hi, k - self.kap_min) + 1)
-        step = max(1, _SCAN_BLOCK // max(self.kap.size, 1))
+        step = max(1, _SCAN_BLOCK // max(self.kappa.size, 1))
         for b in range(0, d_all.size, step):
             d = d_all[None, b : b + step]
             s = base[:, None] - d

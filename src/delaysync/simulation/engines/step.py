@@ -199,11 +199,11 @@ def lin(row, operands: Sequence[str]) -> str:
 #: (register, per-agent array) of :meth:`Step.emit_load_agent`
 _AGENT_PARAMETERS = (
     ("ca", "cvec"),
-    ("ka", "kap"),
-    ("kh", "kaph"),
-    ("pda", "pd"),
-    ("hp", "hpar"),
-    ("hr", "hrow"),
+    ("kappa_i", "kappa"),
+    ("kappa_hat_i", "kappa_hat"),
+    ("kappa_ir", "pd"),
+    ("parent_row", "hpar"),
+    ("own_row", "hrow"),
     ("rr", "rec_row"),
 )
 
@@ -291,10 +291,10 @@ class Step:
         for i in range(len(lanes)):
             self.emit_outputs(b, o[i], w[i])
         for i in range(len(lanes)):
-            self.emit_ring_write(b, f"hr{sfx[i]}", slot, o[i])
+            self.emit_ring_write(b, f"own_row{sfx[i]}", slot, o[i])
         for i, ln in enumerate(lanes):
-            with b.block(f"if k >= pda{sfx[i]}:"):
-                b(f"jr = k - pda{sfx[i]}")
+            with b.block(f"if k >= kappa_ir{sfx[i]}:"):
+                b(f"jr = k - kappa_ir{sfx[i]}")
                 sig = (w if state_errors else o)[i][:nsig]
                 self.emit_error_norm(b, sig, [f"ref[jr, {r}]" for r in range(nsig)], fused)
                 self.emit_error_reduction(b, "a" if ln is None else f"a{ln}", col)
@@ -313,8 +313,9 @@ class Step:
 
     def emit_load_agent(self, b: KernelBuilder, lane: int | None = None) -> None:
         """Agent ``a`` (lane l: ``a + l``, suffix ``_l``): its state W into registers ``w``, its parameters
-        ``ca`` (c_i), ``ka``/``kh`` (κ, κ̂), ``pda`` (κ_ir), ``hp``/``hr`` (parent's and own ring rows, −1:
-        none) and ``rr`` (record row, −1: not recorded), from the per-agent arrays of the scalar layout."""
+        ``ca`` (c_i), ``kappa_i``/``kappa_hat_i`` (κ, κ̂), ``kappa_ir`` (κ_ir), ``parent_row``/``own_row``
+        (parent's and own ring rows, −1: none) and ``rr`` (record row, −1: not recorded), from the
+        per-agent arrays of the scalar layout."""
         sfx, a = ("", "a") if lane is None else (f"_{lane}", f"a{lane}")
         if lane is not None:
             b(f"{a} = a + {lane}")

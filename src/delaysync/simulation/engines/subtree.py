@@ -228,8 +228,8 @@ def _piece_rings(f: Forest, st: Setting, agents, par, inside, prow, n_rows: int,
     at_ext = in_at + prev.size * R
     for j, k in enumerate(ext_k):
         hist[at_ext + j * R : at_ext + (j + 1) * R] = f.inflows[int(k)]
-    kap = np.minimum(np.asarray(f.delay[agents], np.int64), T + 1)
-    kaph = np.minimum(np.asarray(f.protocol_delay[agents], np.int64), T + 1)
+    kappa = np.minimum(np.asarray(f.delay[agents], np.int64), T + 1)
+    kappa_hat = np.minimum(np.asarray(f.protocol_delay[agents], np.int64), T + 1)
     base = np.empty(S, np.int64)
     li = np.flatnonzero(inside)
     base[li] = prow[li] * R
@@ -240,8 +240,8 @@ def _piece_rings(f: Forest, st: Setting, agents, par, inside, prow, n_rows: int,
     ybase = np.empty(S + 1, np.int64)
     xbase = np.empty(S + 1, np.int64)
     ybase[0] = xbase[0] = exo_at
-    ybase[1:] = base + (D - kap) * q
-    xbase[1:] = base + (D - kaph) * q
+    ybase[1:] = base + (D - kappa) * q
+    xbase[1:] = base + (D - kappa_hat) * q
     is_root = f.ext[agents] == -2  # the tree's root: reads the exosystem's region
     for r in np.flatnonzero(is_root) + 1:
         ybase[r] = exo_at + (D0 - kap0) * q

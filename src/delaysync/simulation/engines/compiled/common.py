@@ -121,8 +121,8 @@ AGENT_ARGS = Args(
     ("ref", "f2"),
     ("yr", "f2"),
     ("cvec", "f1"),
-    ("kap", "i1"),
-    ("kaph", "i1"),
+    ("kappa", "i1"),
+    ("kappa_hat", "i1"),
     ("pd", "i1"),
     ("hpar", "i1"),
     ("hrow", "i1"),
@@ -171,8 +171,8 @@ def agent_arrays(tree, sc) -> dict:
     o = sc.order
     return {
         "cvec": own(tree.coefficients[o], np.float64),
-        "kap": own(tree.delay[o], np.int64),
-        "kaph": own(tree.protocol_delay[o], np.int64),
+        "kappa": own(tree.delay[o], np.int64),
+        "kappa_hat": own(tree.protocol_delay[o], np.int64),
         "pd": own(tree.path_delays[o], np.int64),
         "hpar": sc.hpar,
         "hrow": sc.hrow,

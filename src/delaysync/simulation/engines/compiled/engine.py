@@ -140,23 +140,23 @@ def _parent_reads(b: KernelBuilder, st: Step, ln: int) -> None:
     Before step 0 (k < κ) the channel holds step 0's value (history "initial") or 0.
     """
     y, x = names("y", st.p, ln), names("x", st.nxi, ln)
-    for j, kk in (("jy", f"ka_{ln}"), ("jx", f"kh_{ln}")):
+    for j, kk in (("jy", f"kappa_i_{ln}"), ("jx", f"kappa_hat_i_{ln}")):
         b(f"{j} = k - {kk}")
         with b.block(f"if {j} < 0:"):
             b(f"{j} = 0 if init_hist else -1")
-    with b.block(f"if hp_{ln} < 0:  # the exosystem: y = y_r, ξ = 0"):
+    with b.block(f"if parent_row_{ln} < 0:  # the exosystem: y = y_r, ξ = 0"):
         with b.block("if jy >= 0:"):
             b(*(f"{v} = yr[jy, {r}]" for r, v in enumerate(y)))
         with b.block("else:"):
             b(*(f"{v} = 0.0" for v in y))
         b(*(f"{v} = 0.0" for v in x))
     with b.block("else:"):
-        for j, slot, kk, dst, at in (("jy", "sy", f"ka_{ln}", y, 0), ("jx", "sx", f"kh_{ln}", x, st.p)):
+        for j, slot, kk, dst, at in (("jy", "sy", f"kappa_i_{ln}", y, 0), ("jx", "sx", f"kappa_hat_i_{ln}", x, st.p)):
             with b.block(f"if {j} >= 0:"):
                 b(f"{slot} = sl - {kk} if k >= {kk} else 0")
                 with b.block(f"if {slot} < 0:"):
                     b(f"{slot} += L")
-                b(*(f"{v} = hist[hp_{ln}, {slot}, {at + r}]" for r, v in enumerate(dst)))
+                b(*(f"{v} = hist[parent_row_{ln}, {slot}, {at + r}]" for r, v in enumerate(dst)))
             with b.block("else:"):
                 b(*(f"{v} = 0.0" for v in dst))
 

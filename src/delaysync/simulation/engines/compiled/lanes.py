@@ -308,16 +308,16 @@ def _read_bases(tree, row, R: int, D: int, q: int, T: int, k0: int, exo_at: int)
     exosystem's region, whose κ_1r is clipped at T + 1 (every read before step 0 then: a constant).
     """
     N = tree.n_agents
-    kap = np.minimum(np.asarray(tree.delay, np.int64), T + 1)
-    kaph = np.minimum(np.asarray(tree.protocol_delay, np.int64), T + 1)
+    kappa = np.minimum(np.asarray(tree.delay, np.int64), T + 1)
+    kappa_hat = np.minimum(np.asarray(tree.protocol_delay, np.int64), T + 1)
     ybase, xbase = np.empty(N, np.int64), np.empty(N, np.int64)
     if N > 1:
         prow = row[tree.parent[1:]] * R
-        ybase[1:] = prow + (D - kap[1:]) * q
-        xbase[1:] = prow + (D - kaph[1:]) * q
-    D0 = int(max(kap[0], kaph[0]))
-    ybase[0] = exo_at + (D0 - kap[0]) * q
-    xbase[0] = exo_at + (D0 - kaph[0]) * q
+        ybase[1:] = prow + (D - kappa[1:]) * q
+        xbase[1:] = prow + (D - kappa_hat[1:]) * q
+    D0 = int(max(kappa[0], kappa_hat[0]))
+    ybase[0] = exo_at + (D0 - kappa[0]) * q
+    xbase[0] = exo_at + (D0 - kappa_hat[0]) * q
     return ybase, xbase, D0
 
 

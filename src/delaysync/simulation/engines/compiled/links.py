@@ -184,28 +184,28 @@ def _draw(b: KernelBuilder, ch: int, smp: str, pair: bool) -> None:
         _one_draw(b, f"key{ch}", smp)
 
 
-def _pending_at_start(b: KernelBuilder, ch: int, kap: str, sh: str, pair: bool) -> None:
+def _pending_at_start(b: KernelBuilder, ch: int, kappa: str, sh: str, pair: bool) -> None:
     """Block start: the samples that became candidates before t0 but arrive at t0 or later, back in ``pend``."""
-    b(f"s = t0 - {kap} - hi")
+    b(f"s = t0 - {kappa} - hi")
     with b.block("if s < 0:"):
         b("s = 0")
-    with b.block(f"while s <= t0 - 1 - {kap} - lo:"):
+    with b.block(f"while s <= t0 - 1 - {kappa} - lo:"):
         _draw(b, ch, "s", pair)
-        b(f"ar = s + {kap} + dl", f"j = {ch} * wn + (ar & wm)")
+        b(f"ar = s + {kappa} + dl", f"j = {ch} * wn + (ar & wm)")
         with b.block(f"if nl and ar >= t0 and s > {sh} and s > pend[j]:"):
             b("pend[j] = s")
         b("s += 1")
 
 
-def _pending_regs_at_start(b: KernelBuilder, ch: int, kap: str, sh: str, width: int, pair: bool) -> None:
+def _pending_regs_at_start(b: KernelBuilder, ch: int, kappa: str, sh: str, width: int, pair: bool) -> None:
     """Register variant of :func:`_pending_at_start`: slot r holds the newest sample arriving at t0 + r."""
     b(*(f"p{ch}_{r} = -1" for r in range(width)))
-    b(f"s = t0 - {kap} - hi")
+    b(f"s = t0 - {kappa} - hi")
     with b.block("if s < 0:"):
         b("s = 0")
-    with b.block(f"while s <= t0 - 1 - {kap} - lo:"):
+    with b.block(f"while s <= t0 - 1 - {kappa} - lo:"):
         _draw(b, ch, "s", pair)
-        b(f"r = s + {kap} + dl - t0")
+        b(f"r = s + {kappa} + dl - t0")
         with b.block(f"if nl and r >= 0 and s > {sh}:"):
             for r in range(width - 1):  # r ≤ width − 2 here: the sample was a candidate before t0
                 with b.block(f"{'if' if r == 0 else 'elif'} r == {r}:"):
@@ -215,11 +215,11 @@ def _pending_regs_at_start(b: KernelBuilder, ch: int, kap: str, sh: str, width: 
         b("s += 1")
 
 
-def _arrival_regs(b: KernelBuilder, ch: int, kap: str, width: int, pair: bool) -> None:
+def _arrival_regs(b: KernelBuilder, ch: int, kappa: str, width: int, pair: bool) -> None:
     """Register variant of the filing in :func:`_arrival`: slots by arrival step relative to k, shifted each
     step. The new candidate is newer than every filed sample (candidates come in send order), so filing is
     a select per slot; the slot of "now" is read, then every slot moves one step closer."""
-    b(f"se = k - {kap} - lo")
+    b(f"se = k - {kappa} - lo")
     _draw(b, ch, "se", pair)
     b("r = dl - lo", "ok = (se >= 0) & nl")
     b(*(f"p{ch}_{r} += (se - p{ch}_{r}) * np.int64(ok & (r == {r}))" for r in range(width)))
@@ -228,29 +228,29 @@ def _arrival_regs(b: KernelBuilder, ch: int, kap: str, width: int, pair: bool) -
     b(f"p{ch}_{width - 1} = -1")
 
 
-def _arrival_memory(b: KernelBuilder, ch: int, kap: str, pair: bool) -> None:
+def _arrival_memory(b: KernelBuilder, ch: int, kappa: str, pair: bool) -> None:
     """Filing in ``pend`` (by arrival step mod wn) for wide jitter windows; sets ``s``, the sample due now."""
-    b(f"se = k - {kap} - lo")
+    b(f"se = k - {kappa} - lo")
     _draw(b, ch, "se", pair)
-    b(f"j = {ch} * wn + ((se + {kap} + dl) & wm)", "cur = pend[j]")
+    b(f"j = {ch} * wn + ((se + {kappa} + dl) & wm)", "cur = pend[j]")
     b("ok = (se >= 0) & (se > cur) & nl  # & rather than and: no branches", "pend[j] = cur + (se - cur) * np.int64(ok)")
     b(f"j = {ch} * wn + (k & wm)", "s = pend[j]", "pend[j] = -1")
 
 
 def _arrival(
-    b: KernelBuilder, ch: int, kap: str, sh: str, dst: list, src_root: list, src_ring: list, width: int, pair: bool
+    b: KernelBuilder, ch: int, kappa: str, sh: str, dst: list, src_root: list, src_ring: list, width: int, pair: bool
 ) -> None:
     """One channel at step k, without data-dependent branches (they would mispredict at random):
     draw the sample that just became a candidate (s = k − κ − lo), file it under its arrival step in
     ``pend`` unless lost; then the newest sample arriving now replaces the held one if it is newer."""
     if width <= MAX_REGISTER_SLOTS:
-        _arrival_regs(b, ch, kap, width, pair)
+        _arrival_regs(b, ch, kappa, width, pair)
     else:
-        _arrival_memory(b, ch, kap, pair)
+        _arrival_memory(b, ch, kappa, pair)
     # numba compiles `a if c else b` to a branch, which mispredicts on random arrivals: select by
     # arithmetic instead (exact: x·1 + y·0 = x for finite y, and integers are exact anyway)
     b(f"acc = np.int64(s > {sh})", f"{sh} += (s - {sh}) * acc", "fa = np.float64(acc)")
-    with b.block("if hp < 0:"):
+    with b.block("if parent_row < 0:"):
         b("sv = s * acc")
         b(*(f"ld{i} = {v}" for i, v in enumerate(src_root)))
     with b.block("else:"):
@@ -270,15 +270,15 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, width: int, pair: bool
         st.emit_load_agent(b)
         b("key0 = keys[a, 0]", "key1 = keys[a, 1]", "sh0 = held_s[a, 0]", "sh1 = held_s[a, 1]")
         if pair:  # an aligned link (the exosystem's is not paired): the pair's draws on both channels
-            b("pr = hp >= 0", "of0 = koff[a, 0]", "of1 = koff[a, 1]")
+            b("pr = parent_row >= 0", "of0 = koff[a, 0]", "of1 = koff[a, 1]")
         b(*(f"{x} = held[a, {r}]" for r, x in enumerate(v)))
         if width <= MAX_REGISTER_SLOTS:
-            _pending_regs_at_start(b, 0, "ka", "sh0", width, pair)
-            _pending_regs_at_start(b, 1, "kh", "sh1", width, pair)
+            _pending_regs_at_start(b, 0, "kappa_i", "sh0", width, pair)
+            _pending_regs_at_start(b, 1, "kappa_hat_i", "sh1", width, pair)
         else:
             b("wm = wn - 1", "pend = np.full(2 * wn, -1, np.int64)  # by arrival step mod wn: the newest due then")
-            _pending_at_start(b, 0, "ka", "sh0", pair)
-            _pending_at_start(b, 1, "kh", "sh1", pair)
+            _pending_at_start(b, 0, "kappa_i", "sh0", pair)
+            _pending_at_start(b, 1, "kappa_hat_i", "sh1", pair)
         b("sl = t0 % L - 1")
         with b.block("for k in range(t0, t1):"):
             b("sl += 1")
@@ -289,13 +289,13 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, width: int, pair: bool
             with b.block("if k == T:"):
                 b("break")
             with b.block("if k == 0 and init_hist:  # before any arrival: the sender's value at step 0"):
-                with b.block("if hp < 0:"):
+                with b.block("if parent_row < 0:"):
                     b(*(f"{x} = {f'yr[0, {r}]' if r < p else '0.0'}" for r, x in enumerate(v)))
                 with b.block("else:"):
-                    b(*(f"{x} = hist[hp, sl, {r}]" for r, x in enumerate(v)))
-            ring = [f"hist[hp, ss, {r}]" for r in range(q)]
-            _arrival(b, 0, "ka", "sh0", v[:p], [f"yr[sv, {r}]" for r in range(p)], ring[:p], width, pair)
-            _arrival(b, 1, "kh", "sh1", v[p:], ["0.0"] * st.nxi, ring[p:], width, pair)
+                    b(*(f"{x} = hist[parent_row, sl, {r}]" for r, x in enumerate(v)))
+            ring = [f"hist[parent_row, ss, {r}]" for r in range(q)]
+            _arrival(b, 0, "kappa_i", "sh0", v[:p], [f"yr[sv, {r}]" for r in range(p)], ring[:p], width, pair)
+            _arrival(b, 1, "kappa_hat_i", "sh1", v[p:], ["0.0"] * st.nxi, ring[p:], width, pair)
             st.emit_innovations(b, z, o, v, "ca")
             st.emit_update_lanes(b, [None], [w], [z[:p]], [z[p:]])
         b(*(f"W[a, {i}] = {x}" for i, x in enumerate(w)))
@@ -304,7 +304,7 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, width: int, pair: bool
     return b.text()
 
 
-def _index_pass(b: KernelBuilder, ln: int, ch: int, kap: str, key: str, pair: bool = False) -> None:
+def _index_pass(b: KernelBuilder, ln: int, ch: int, kappa: str, key: str, pair: bool = False) -> None:
     """Lane ``ln``, channel ``ch`` of a whole-run block: ``ix[3·ln + ch, k]`` = the ring slot of the newest
     sample arrived by step k (row 3·ln + 2 is scratch).
 
@@ -314,18 +314,18 @@ def _index_pass(b: KernelBuilder, ln: int, ch: int, kap: str, key: str, pair: bo
     over k: the newest sample with s + κ + δ(s) ≤ k. No sample yet: slot L − 1, never written (zeros),
     or sample 0 (the sender's value at step 0) under ``history = "initial"``."""
     row, tmp, m = 3 * ln + ch, 3 * ln + 2, f"m{ch}_{ln}"
-    b(f"n = T - {kap} - lo")
+    b(f"n = T - {kappa} - lo")
     with b.block("if n < 0:"):
         b("n = 0")
     if pair:  # below the root every link is paired: the pair's draws (both channels alike)
         keys, offs = (f"keys[a{ln}, 0]", f"keys[a{ln}, 1]"), (f"koff[a{ln}, 0]", f"koff[a{ln}, 1]")
         with b.block("for s in range(n):"):
             _pair_draw(b, keys, offs, "s")
-            b(f"ar = s + {kap} + dl", "ok = np.int64(nl & (ar < T))", f"ix[{tmp}, s] = ar * ok + (T + 1) * (1 - ok)")
+            b(f"ar = s + {kappa} + dl", "ok = np.int64(nl & (ar < T))", f"ix[{tmp}, s] = ar * ok + (T + 1) * (1 - ok)")
     else:
         for cond, jit in (("if npat > 0:", "pat[s % npat]"), ("else:", "lo + np.int64(((h & M32) * span) >> U32)")):
             with b.block(cond), b.block("for s in range(n):"):
-                b(f"h = mix({key} + np.uint64(s + 1) * GOLD)", f"ar = s + {kap} + {jit}")
+                b(f"h = mix({key} + np.uint64(s + 1) * GOLD)", f"ar = s + {kappa} + {jit}")
                 b("ok = np.int64(((h >> U32) >= thr) & (ar < T))", f"ix[{tmp}, s] = ar * ok + (T + 1) * (1 - ok)")
     with b.block("for s in range(n):"):
         b(f"ix[{row}, ix[{tmp}, s]] = s")
@@ -355,8 +355,8 @@ def _fast_source(gi: int, g, err_state: bool, nsig: int, lanes: int, pair: bool 
         b("rec_err = errors.shape[0] > 0", "npat = pat.size", "span = np.uint64(hi - lo + 1)")
         for ln in ls:
             st.emit_load_agent(b, ln)
-            _index_pass(b, ln, 0, f"ka_{ln}", f"keys[a{ln}, 0]", pair)
-            _index_pass(b, ln, 1, f"kh_{ln}", f"keys[a{ln}, 1]", pair)
+            _index_pass(b, ln, 0, f"kappa_i_{ln}", f"keys[a{ln}, 0]", pair)
+            _index_pass(b, ln, 1, f"kappa_hat_i_{ln}", f"keys[a{ln}, 1]", pair)
         with b.block("for k in range(T + 1):"):
             # a whole-run block: ring slot = step, t0 = 0
             st.emit_own_step(b, ls, w, o, slot="k", col="k", state_errors=err_state, nsig=nsig, fused=False)
@@ -365,14 +365,14 @@ def _fast_source(gi: int, g, err_state: bool, nsig: int, lanes: int, pair: bool 
             for ln in ls:
                 _held_slot(b, ln, 0, "jy")
                 _held_slot(b, ln, 1, "jx")
-                received = [f"hist[hp_{ln}, {'jy' if r < p else 'jx'}, {r}]" for r in range(q)]
+                received = [f"hist[parent_row_{ln}, {'jy' if r < p else 'jx'}, {r}]" for r in range(q)]
                 st.emit_innovations(b, z[ln], o[ln], received, f"ca_{ln}")
             st.emit_update_lanes(b, ls, w, [z[ln][:p] for ln in ls], [z[ln][p:] for ln in ls])
         for ln in ls:  # the state reached, and the held samples as ladv would leave them
             b(*(f"W[a{ln}, {i}] = {x}" for i, x in enumerate(w[ln])))
             b(f"held_s[a{ln}, 0] = m0_{ln}", f"held_s[a{ln}, 1] = m1_{ln}")
             b(f"jy = m0_{ln} + L * np.int64(m0_{ln} < 0)", f"jx = m1_{ln} + L * np.int64(m1_{ln} < 0)")
-            b(*(f"held[a{ln}, {r}] = hist[hp_{ln}, {'jy' if r < p else 'jx'}, {r}]" for r in range(q)))
+            b(*(f"held[a{ln}, {r}] = hist[parent_row_{ln}, {'jy' if r < p else 'jx'}, {r}]" for r in range(q)))
     return b.text()
 
 
