@@ -292,10 +292,10 @@ def run(
         warnings.filterwarnings("ignore", message=".*[Ll]arge object.*")
         warnings.filterwarnings("ignore", message=".*[Ss]ending large graph.*")
         draws = _submit_draws(client, plan, inp.groups, scale)
-        ids_of, rec_of, fa_futs = _scatter_forests(client, inp.tree, plan)
+        rec_of, fa_futs = _scatter_forests(client, inp.tree, plan)
         futs = _submit_forests(client, plan, draws, fa_futs)
         plan.task = None  # N entries the merge no longer reads (the driver's memory is the point)
-        ef, m, errors, states, outputs = _merge(futs, ids_of, rec_of, plan, bool(inp.record_errors))
+        ef, m, errors, states, outputs = _merge(futs, rec_of, plan, bool(inp.record_errors))
     n_rec = int(plan.rec_idx.size)
     return EngineOutput(
         ef,
@@ -401,17 +401,20 @@ def _submit_draws(client, plan: _Plan, groups, scale: float) -> list:
 
 
 def _scatter_forests(client, tree, plan: _Plan):
-    """Every forest's arrays on the workers before any forest task starts: (ids, rec, futures) per task."""
-    ids_of, rec_of, fa_futs = [], [], []
+    """Every forest's arrays on the workers before any forest task starts: (rec, futures) per task.
+
+    The tasks' global ids are not kept here: each task returns its own with its results (4 bytes per
+    agent back over the network), so the driver never holds N ids while it merges.
+    """
+    rec_of, fa_futs = [], []
     local = np.empty(plan.N, np.int32 if plan.N < 2**31 else np.int64)  # global → local ids, reused per task
     for t in range(plan.nchunk + 1):
         top_rows = plan.from_top if t == 0 else None
         fa = _forest_args(tree, plan.task, t, plan.pd, plan.gid, plan.rec_idx, top_rows, local)
-        ids_of.append(fa["ids"])
         rec_of.append(fa["rec"])
         fa_futs.append(_scatter(client, fa))
         del fa
-    return ids_of, rec_of, fa_futs
+    return rec_of, fa_futs
 
 
 def _submit_forests(client, plan: _Plan, draws: list, fa_futs: list) -> list:
@@ -426,7 +429,7 @@ def _submit_forests(client, plan: _Plan, draws: list, fa_futs: list) -> list:
     return futs
 
 
-def _merge(futs: list, ids_of: list, rec_of: list, plan: _Plan, record_errors: bool):
+def _merge(futs: list, rec_of: list, plan: _Plan, record_errors: bool):
     """The per-agent results and the per-step maximum of every task, each released once merged."""
     N, T, rec_idx = plan.N, plan.T, plan.rec_idx
     ef = np.full(N, np.nan)
@@ -435,7 +438,7 @@ def _merge(futs: list, ids_of: list, rec_of: list, plan: _Plan, record_errors: b
     states = outputs = None
     for t, fut in enumerate(futs):
         r = fut.result()
-        ids = ids_of[t]
+        ids = r["ids"]
         ef[ids] = r["ef"]
         np.maximum(m, r["m"], out=m)
         if errors is not None:
@@ -448,8 +451,7 @@ def _merge(futs: list, ids_of: list, rec_of: list, plan: _Plan, record_errors: b
                     rows = rec_of[t][1]
                     states[:, rows] = r["states"][:, rows]
                     outputs[:, rows] = r["outputs"][:, rows]
-        ids_of[t] = None
-        del r  # before the next task's result arrives: one task's arrays in the driver at a time
+        del r, ids  # before the next task's result arrives: one task's arrays in the driver at a time
         fut.release()
     return ef, m, errors, states, outputs
 
@@ -575,7 +577,7 @@ def _forest_task(common: dict, fa: dict, x0_parts, top_result):
     if keep is not None:
         f.keep_out = keep
     ef, m, errors, rows_out, _ = subtree.run_forest(f, st)
-    out = {"ef": ef, "m": m, "errors": errors, "states": states, "outputs": outputs}
+    out = {"ids": ids, "ef": ef, "m": m, "errors": errors, "states": states, "outputs": outputs}
     if keep is not None:
         out["rows"] = {int(ids[k]): r for k, r in rows_out.items()}
     return out
