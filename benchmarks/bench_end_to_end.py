@@ -5,7 +5,8 @@ design, kernel loads, schedule, simulation, verdict), alternating between this t
 baseline ``--repeat`` times, so that both see the same machine. It prints the medians of the JSON's
 ``simulate_seconds``, of the whole process's wall time and of its CPU time (user + system, less
 sensitive than wall time to other work on a shared machine), and the ratios baseline / this tree.
-The results must agree: ``max_error_final``, ``settling_step`` and ``verdict`` are compared.
+The results must agree: ``max_error_final``, ``settling_step`` and (where both print it; 0.1 has
+none) ``verdict`` are compared.
 
 The baseline is a copy of an older ``src`` tree, e.g. ``git archive a45f2ac src | tar -x -C
 /tmp/ds-base`` (or ``pip install --target /tmp/ds-base/src .`` of a release); it runs with
@@ -75,7 +76,7 @@ def run_once(src: str, scenario: str, kernel_dir: str) -> dict:
     d = json.loads(proc.stdout)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return {"sim": d["simulate_seconds"], "wall": wall, "cpu": cpu, "rss_mb": after.ru_maxrss / 1024,
-            "key": (d["max_error_final"], d["settling_step"], d.get("verdict"))}  # fmt: skip
+            "key": (d["max_error_final"], d["settling_step"]), "verdict": d.get("verdict")}  # fmt: skip
 
 
 def main(argv=None) -> int:
@@ -105,7 +106,10 @@ def main(argv=None) -> int:
             m = med[s]
             print(f"{case:<10} {s:<5} {m['sim']:10.3f} {m['wall']:8.2f} {m['cpu']:8.2f}")
         r = {k: med["base"][k] / med["new"][k] for k in ("sim", "wall", "cpu")}
+        # 0.1 has no "verdict" key: the verdicts are compared where both sides print one
         same = {r_["key"] for r_ in res["new"]} == {r_["key"] for r_ in res["base"]}
+        verdicts = {r_["verdict"] for s in sides for r_ in res[s]} - {None}
+        same = same and len(verdicts) <= 1
         print(f"{case:<10} ratio base/new: simulate {r['sim']:.2f}x  wall {r['wall']:.2f}x  cpu {r['cpu']:.2f}x"
               f"  results {'identical' if same else 'DIFFER'}")  # fmt: skip
     return 0
