@@ -20,6 +20,7 @@ __all__ = [
     "default_record",
     "readable_subset",
     "record_indices",
+    "at_ranks",
 ]
 
 DEFAULT_RECORD_LIMIT = 50  #: "all" trajectories are recorded by default only up to this many agents
@@ -67,11 +68,37 @@ def readable_subset(path_delays: np.ndarray, count: int = AUTO_RECORD_AGENTS) ->
     N = len(path_delays)
     if N <= count:
         return np.arange(N)
-    order = np.argsort(path_delays, kind="stable")
-    deep = order[-(count // 2) :]
-    rest = order[: -(count // 2)]
-    spread = rest[np.linspace(0, rest.size - 1, count - deep.size).round().astype(int)]
-    return np.unique(np.concatenate([[0], spread, deep]))[:count]
+    n_deep = count // 2
+    # ranks in the stable ascending order of κ_ir: the last n_deep, and an even spread over the rest
+    spread = np.linspace(0, N - n_deep - 1, count - n_deep).round().astype(np.int64)
+    ranks = np.concatenate([spread, np.arange(N - n_deep, N)])
+    picked = at_ranks(np.asarray(path_delays), ranks)
+    return np.unique(np.concatenate([[0], picked]))[:count]
+
+
+#: :func:`at_ranks` counts (one bincount) up to this many distinct values; above, it sorts
+MAX_COUNTED_VALUE = 1 << 24
+
+
+def at_ranks(values: np.ndarray, ranks: np.ndarray) -> np.ndarray:
+    """``np.argsort(values, kind="stable")[ranks]`` without sorting N values, for integers ≥ 0.
+
+    κ_ir are small integers (a few hundred on a random tree of 10⁸ agents): one bincount gives the
+    value at each rank, and one scan per value picked gives the index, ties in index order (as
+    the stable sort has them). At 10⁸ agents the sort took about 10 s of ``record="auto"``'s choice
+    of a dozen agents; the counts take well under one. Other values (negative, float, larger than
+    :data:`MAX_COUNTED_VALUE`) are sorted.
+    """
+    ranks = np.asarray(ranks, np.int64)
+    if values.dtype.kind not in "iu" or values.size == 0 or values.min() < 0 or values.max() > MAX_COUNTED_VALUE:
+        return np.argsort(values, kind="stable")[ranks]
+    first = np.concatenate([[0], np.cumsum(np.bincount(values))])  # first[v]: rank of the first value v
+    value_at = np.searchsorted(first, ranks, side="right") - 1
+    out = np.empty(ranks.size, np.int64)
+    for v in np.unique(value_at):
+        sel = np.flatnonzero(value_at == v)
+        out[sel] = np.flatnonzero(values == v)[ranks[sel] - first[v]]
+    return out
 
 
 def _auto_record(tree: Tree, steps: int, n: int, resume: bool) -> np.ndarray:
