@@ -4,7 +4,9 @@ Each point is a fresh process running ``delaysync.simulate`` on a random recursi
 Example-1 agents (delays 1–10, T = 200, the scenario of ``benchmarks/million.toml``), with
 ``engine="subtree"`` or ``scheduler="local:W"``. It prints the estimate (``engine="subtree"``:
 ``estimate_memory``), the measured peak RSS of the process (the driver, for a cluster; and the
-largest worker), its ratio to the estimate, the build and simulate seconds and the wall time.
+largest worker), its ratio to the estimate, the build seconds, ``simulate_seconds`` (the engine),
+the wall time of the ``simulate`` call ("run s": the engine plus drawing the initial states,
+scheduling and judging) and of the whole process (imports and the result's hash included).
 ``--compare`` also runs the compiled engine where it fits, and checks the results are bitwise equal.
 
     python benchmarks/bench_memory.py [--n 1e6,1e7] [--path 1e7] [--workers 2] [--compare]
@@ -79,7 +81,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     cases = [(float(n), "random") for n in a.n.split(",") if n] + [(float(n), "path") for n in a.path.split(",") if n]
     print(f"{'N':>10} {'tree':<6} {'how':<12} {'est GB':>7} {'peak GB':>8} {'peak/est':>8} {'worker GB':>9} "
-          f"{'build s':>8} {'sim s':>8} {'wall s':>8}  result")  # fmt: skip
+          f"{'build s':>8} {'sim s':>8} {'run s':>8} {'wall s':>8}  result")  # fmt: skip
     for N, gen in cases:
         hows = [("subtree", "-")] + ([("compiled", "-")] if a.compare else [])
         if gen == "random" and a.workers:
@@ -94,7 +96,7 @@ def main(argv=None) -> int:
             hashes.add(d["hash"])
             print(f"{N:>10.0e} {gen:<6} {how:<12} {d['est_gb']:7.2f} {d['rss_gb']:8.2f} "
                   f"{d['rss_gb'] / d['est_gb']:8.2f} {d['worker_rss_gb']:9.2f} {d['build']:8.1f} {d['sim']:8.1f} "
-                  f"{d['wall']:8.1f}  {d['hash']} {d['verdict']}")  # fmt: skip
+                  f"{d['run_wall']:8.1f} {d['wall']:8.1f}  {d['hash']} {d['verdict']}")  # fmt: skip
         print(f"{'':>10} {'':<6} results {'bitwise equal' if len(hashes) == 1 else 'DIFFER'} across {len(hashes)}")
     return 0
 
