@@ -60,6 +60,9 @@ __all__ = [
     "is_observable",
     "vstar",
     "stabilizing_friend",
+    "resolvent_solve",
+    "stack_sigma_max",
+    "stack_spectral_radius",
 ]
 
 
@@ -522,3 +525,38 @@ def cluster_values(eigs, scale: float, max_size: int | None = None) -> list[np.n
         clusters.append(eigs[chosen])
         left = left[~np.isin(left, chosen)]
     return clusters
+
+
+# ----------------------------------------------------------------------------------------------
+# stacks of frequency responses (the hop's, :mod:`delaysync.analysis.string_stability`)
+def stack_sigma_max(G: np.ndarray) -> np.ndarray:
+    """σ_max of each matrix of a stack; inf where an entry is not finite (an unbounded gain)."""
+    out = np.full(G.shape[0], np.inf)
+    ok = np.all(np.isfinite(G), axis=(1, 2))
+    if ok.any():
+        out[ok] = np.linalg.svd(G[ok], compute_uv=False)[:, 0]
+    return out
+
+
+def stack_spectral_radius(G: np.ndarray) -> np.ndarray:
+    """Spectral radius of each matrix of a stack; inf where an entry is not finite."""
+    out = np.full(G.shape[0], np.inf)
+    ok = np.all(np.isfinite(G), axis=(1, 2))
+    if ok.any():
+        out[ok] = np.max(np.abs(np.linalg.eigvals(G[ok])), axis=1)
+    return out
+
+
+def resolvent_solve(Z: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """(zI − M)⁻¹ B for a stack of frequencies; a frequency where zI − M is singular (a pole on the
+    unit circle: an unbounded gain) gives inf instead of numpy's LinAlgError."""
+    try:
+        return np.linalg.solve(Z, B)
+    except np.linalg.LinAlgError:
+        out = np.empty(np.broadcast_shapes(Z.shape[:-2], B.shape[:-2]) + (Z.shape[-1], B.shape[-1]), complex)
+        for k in range(out.shape[0]):
+            try:
+                out[k] = np.linalg.solve(Z[k], B[k])
+            except np.linalg.LinAlgError:
+                out[k] = np.inf
+        return out

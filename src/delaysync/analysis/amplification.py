@@ -112,7 +112,7 @@ def freq_response(M: np.ndarray, Nin: np.ndarray, Cout: np.ndarray, w: np.ndarra
     ndarray, shape (len(w), outputs, inputs)
     """
     Z = np.exp(1j * w)[:, None, None] * np.eye(M.shape[0]) - M
-    from .string_stability import resolvent_solve
+    from ..linalg import resolvent_solve
 
     return Cout @ resolvent_solve(Z, np.broadcast_to(Nin, (w.size,) + Nin.shape))
 

@@ -63,12 +63,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..linalg import resolvent_solve
 from .string_stability import (
     FloorPrediction,
     hop_matrices,
     network_c_range,
     predicted_error_floor,
-    resolvent_solve,
     string_stability_cached,
 )
 

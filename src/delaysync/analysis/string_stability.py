@@ -84,6 +84,7 @@ import numpy as np
 
 from .._docstrings import shared_sections
 from ..closedloop import local_loop
+from ..linalg import resolvent_solve, stack_sigma_max, stack_spectral_radius
 
 __all__ = [
     "StringStability",
@@ -109,39 +110,6 @@ def hop_matrices(agent, controller, c: float) -> tuple[np.ndarray, np.ndarray, n
     """(M_c, N, O) of one hop: W⁺ = M_c W − c N (y, ξ)_parent, (y, ξ) = O W (:func:`~delaysync.local_loop`)."""
     Mc, N, O = (np.asarray(m, dtype=float) for m in local_loop(agent, controller, c))
     return Mc, N, O
-
-
-def _sigma_max(G: np.ndarray) -> np.ndarray:
-    """σ_max of each matrix of a stack; inf where an entry is not finite (an unbounded gain)."""
-    out = np.full(G.shape[0], np.inf)
-    ok = np.all(np.isfinite(G), axis=(1, 2))
-    if ok.any():
-        out[ok] = np.linalg.svd(G[ok], compute_uv=False)[:, 0]
-    return out
-
-
-def _rho_max(G: np.ndarray) -> np.ndarray:
-    """Spectral radius of each matrix of a stack; inf where an entry is not finite."""
-    out = np.full(G.shape[0], np.inf)
-    ok = np.all(np.isfinite(G), axis=(1, 2))
-    if ok.any():
-        out[ok] = np.max(np.abs(np.linalg.eigvals(G[ok])), axis=1)
-    return out
-
-
-def resolvent_solve(Z: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """(zI − M)⁻¹ B for a stack of frequencies; a frequency where zI − M is singular (a pole on the
-    unit circle: an unbounded gain) gives inf instead of numpy's LinAlgError."""
-    try:
-        return np.linalg.solve(Z, B)
-    except np.linalg.LinAlgError:
-        out = np.empty(np.broadcast_shapes(Z.shape[:-2], B.shape[:-2]) + (Z.shape[-1], B.shape[-1]), complex)
-        for k in range(out.shape[0]):
-            try:
-                out[k] = np.linalg.solve(Z[k], B[k])
-            except np.linalg.LinAlgError:
-                out[k] = np.inf
-        return out
 
 
 #: the numpydoc parameters of every function of one hop (``{HOP_PARAMETERS}`` in its docstring)
@@ -199,7 +167,7 @@ def _hop_response_schur(Mc, N, O, c: float, z: np.ndarray) -> np.ndarray:
 
 def hop_gain_curve(agent, controller, c: float, w) -> np.ndarray:
     """σ_max(G_c(e^{jω})) on the frequencies ``w`` (the hop's gain over frequency, any delays)."""
-    return _sigma_max(hop_response(agent, controller, c, w))
+    return stack_sigma_max(hop_response(agent, controller, c, w))
 
 
 def hop_hinf(agent, controller, c: float, points: int = 1024, refine: bool = True) -> tuple[float, float]:
@@ -254,12 +222,12 @@ def spectral_growth(G: np.ndarray, p: int, n_phase: int = 24) -> tuple[float, fl
 def _aligned_peak(agent, ctrl, c: float, n_freq: int) -> float:
     """sup_ω ρ(G_c(e^{jω})): the grid maximum, zoomed on three times between its neighbours."""
     w = np.linspace(0.0, np.pi, n_freq)
-    r = _rho_max(hop_response(agent, ctrl, c, w))
+    r = stack_spectral_radius(hop_response(agent, ctrl, c, w))
     k = int(np.argmax(r))
     val, lo, hi = float(r[k]), w[max(k - 1, 0)], w[min(k + 1, w.size - 1)]
     for _ in range(3):
         ww = np.linspace(lo, hi, 17)
-        rz = _rho_max(hop_response(agent, ctrl, c, ww))
+        rz = stack_spectral_radius(hop_response(agent, ctrl, c, ww))
         j = int(np.argmax(rz))
         val = max(val, float(rz[j]))
         lo, hi = ww[max(j - 1, 0)], ww[min(j + 1, ww.size - 1)]
@@ -423,7 +391,7 @@ def _state_peak(agent, ctrl, c: float, w) -> float:
     R = resolvent_solve(
         z[:, None, None] * np.eye(Mc.shape[0])[None] - Mc[None], np.broadcast_to(N[:, :p], (z.size,) + N[:, :p].shape)
     )
-    return float(np.max(_sigma_max(c * R[:, :n, :])))
+    return float(np.max(stack_sigma_max(c * R[:, :n, :])))
 
 
 # ------------------------------------------------------------------ error floor on non-ideal links
