@@ -551,8 +551,8 @@ def _forest_task(common: dict, fa: dict, x0_parts, top_result):
         if sel.size:
             W0[sel, : a.n] = np.concatenate(mine)
 
-    def init(idx):
-        return W0[idx]
+    def init(idx, out):
+        np.take(W0, idx, axis=0, out=out)
 
     w = fa["weight"]
     weight = np.broadcast_to(np.float64(w[1]), (M,)) if isinstance(w, tuple) else w

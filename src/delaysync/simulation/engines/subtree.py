@@ -123,7 +123,8 @@ class Forest:
     ``parent`` is local (−1: outside the forest, or the exosystem for the tree's root); ``ext[i]``
     says where a root's inputs come from: −2 the exosystem (the tree's root), k ≥ 0 the row
     ``inflows[k]`` (its parent's (y, ξ) over the horizon), −1 an agent whose parent is inside.
-    ``init(idx)`` gives the stacked initial states [x_i(0), 0] of local agents ``idx``; ``pd`` the
+    ``init(idx, out)`` writes the stacked initial states [x_i(0), 0] of local agents ``idx`` into
+    ``out`` (zeros: only the x_i part is written; no second piece-sized array); ``pd`` the
     path delays κ_ir; ``keep_out`` the agents whose rows the caller wants back (parents of agents
     in other forests); ``rec`` (sorted local indices, their recording rows) or None.
     """
@@ -254,7 +255,7 @@ def _piece_parameters(f: Forest, st: Setting, agents: np.ndarray, is_root: np.nd
     virtual agent in front, which feeds nothing and has no error)."""
     S, T = agents.size, st.T
     W = np.zeros((S + 1, st.nwmax))
-    W[1:] = f.init(agents)
+    f.init(agents, W[1:])
     w = np.asarray(f.weight[agents], dtype=float)
     cvec = np.empty(S + 1)
     cvec[0] = 0.5
@@ -350,19 +351,17 @@ def whole_tree(inp: EngineInput) -> Forest:
     tree, groups = inp.tree, inp.groups
     N = tree.n_agents
     gid_all = _group_rows(inp)
-    nwmax = max(g.agent.n + g.controller.nc for g in groups)
 
-    def init(agents: np.ndarray) -> np.ndarray:
-        W = np.zeros((agents.size, nwmax))
+    def init(agents: np.ndarray, W: np.ndarray) -> None:
+        # np.take gathers the rows 3x faster than fancy indexing (a preorder piece reads them scattered)
         if gid_all is None:
-            W[:, : groups[0].agent.n] = inp.X0[0][agents]
-            return W
+            W[:, : groups[0].agent.n] = np.take(inp.X0[0], agents, axis=0)
+            return
         gl = gid_all[agents]
         for gi, (g, x0) in enumerate(zip(groups, inp.X0)):
             sel = np.flatnonzero(gl == gi)
             if sel.size:
-                W[sel, : g.agent.n] = x0[np.searchsorted(g.index, agents[sel])]
-        return W
+                W[sel, : g.agent.n] = np.take(x0, np.searchsorted(g.index, agents[sel]), axis=0)
 
     ext = _ExtRoot(N)
     rec = None
