@@ -184,8 +184,8 @@ def _engine_of(state) -> str | None:
     return state.engine if isinstance(state, engines.EngineState) else None
 
 
-def _kernel_groups(groups: list[Group], X0, protocol, models) -> tuple[list[Group], list | None]:
-    """The groups (and initial states) the compiled engine gets: with a model pool ``models = (models,
+def _kernel_groups(groups: list[Group], X0, protocol, pool) -> tuple[list[Group], list | None]:
+    """The groups (and initial states) the compiled engine gets: with a model pool ``pool = (models,
     model_index)``, one group per model of the pool, empty ones included, so every run over one pool (a
     sweep's trials, whatever models a trial's dealing leaves out) loads one kernel module instead of
     compiling one per subset.
@@ -193,9 +193,9 @@ def _kernel_groups(groups: list[Group], X0, protocol, models) -> tuple[list[Grou
     The kernel's code per group does not depend on the other groups, and an empty group runs no agent,
     so the numbers are the same to the last bit. The verdict and the certificate keep ``groups``.
     """
-    if not (protocol.heterogeneous and isinstance(models, tuple) and len(models) == 2):
+    if not (protocol.heterogeneous and isinstance(pool, tuple) and len(pool) == 2):
         return groups, X0
-    models, which = models
+    models, which = pool
     if len(groups) == len(models):
         return groups, X0
     which = np.asarray(which, dtype=np.int64)
