@@ -11,10 +11,20 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from delaysync import Tree
+import delaysync.network.tree as tree_module
+from delaysync import Tree, design, design_heterogeneous
 from delaysync.analysis.horizon import HorizonInfo
 from delaysync.analysis.verdict import error_bound, is_synchronized, settling_step, verdict, verdict_from_errors
-from delaysync.closedloop import closed_loop_matrix, coefficients, coupling_coefficients, dbar, local_loop
+from delaysync.closedloop import (
+    closed_loop_matrix,
+    coefficients,
+    coupling_coefficients,
+    dbar,
+    local_loop,
+    make_groups,
+)
+from delaysync.errors import ModelError
+from delaysync.examples import EX1_H, EX1_K, example1_agent, example2_exosystem, example2_models
 
 
 # ------------------------------------------------------------------ c_i and D̄ (eq. (9))
@@ -215,3 +225,63 @@ def test_boundaries_of_no_error_yet_and_roundoff_by_hand():
     v = verdict_from_errors(e, 1e-6, _hi(10), 20, floor=5e-6)  # final == floor > bound
     assert (v.status, v.synchronized, v.roundoff_floor) == ("roundoff", False, 5e-6)
     assert verdict_from_errors(e, 1e-6, _hi(10), 20, floor=4e-6).status == "above_bound"  # final > floor
+
+
+# ------------------------------------------------------------------ make_groups (the pairing rules)
+def _pool():
+    models = example2_models()
+    return models, design_heterogeneous(models, example2_exosystem())
+
+
+def test_make_groups_homogeneous_checks_the_model_and_index_dtype(monkeypatch):
+
+    agent = example1_agent()
+    protocol = design(agent, K=EX1_K, H=EX1_H)
+    tree = Tree.from_edges([(1, 2), (1, 3), (3, 4)], root=1)
+    (g,) = make_groups(tree, protocol, agent)  # the same model: accepted
+    assert g.index.tolist() == [0, 1, 2, 3] and g.index.dtype == np.int64 and g.agent is not None
+    other = type(agent)(agent.A * 0.5, agent.B, agent.C)
+    with pytest.raises(
+        ModelError, match="^agent: the agents' model differs from the one the protocol was designed for$"
+    ):
+        make_groups(tree, protocol, other)
+    # a compact tree (int32 parents) gets int32 indices: 4 bytes per agent
+    monkeypatch.setattr(tree_module, "COMPACT_MIN_AGENTS", 4)
+    big = Tree.from_parents([-1, 0, 0, 1, 3])
+    assert big.parent.dtype == np.int32
+    (gb,) = make_groups(big, protocol)
+    assert gb.index.dtype == np.int32 and gb.index.tolist() == [0, 1, 2, 3, 4]
+
+
+def test_make_groups_heterogeneous_pairs_and_messages():
+
+    models, proto = _pool()
+    tree = Tree.from_edges([(1, 2)], root=1)
+    # a mapping with two entries is a mapping, not a (models, model_index) pair
+    groups = make_groups(tree, proto, {1: models[1], 2: models[3]})
+    assert {g.agent.name: g.index.tolist() for g in groups} == {"type-b": [0], "type-d": [1]}
+    # labels as written in a file: "1", "2" for integer labels
+    groups = make_groups(tree, proto, {"1": models[0], "2": models[0]})
+    assert [(g.agent.name, g.index.tolist()) for g in groups] == [("type-a", [0, 1])]
+    # (models, model_index)
+    groups = make_groups(tree, proto, (models[:2], [1, 0]))
+    assert {g.agent.name: g.index.tolist() for g in groups} == {"type-a": [1], "type-b": [0]}
+    with pytest.raises(
+        ModelError, match=r"^models: heterogeneous agents need a mapping label → Agent or \(models, model_index\)$"
+    ):
+        make_groups(tree, proto)
+    with pytest.raises(ModelError, match=r"^models: model_index has 3 entries for 2 agents$"):
+        make_groups(tree, proto, (models, [0, 1, 2]))
+    with pytest.raises(ModelError, match=r"^models: node 2 has no model$"):
+        make_groups(tree, proto, {1: models[0]})
+    with pytest.raises(ModelError, match=r"^models: node 2 is mapped to str, not an Agent$"):
+        make_groups(tree, proto, {1: models[0], 2: "type-a"})
+
+
+def test_make_groups_deprecated_agents_keyword():
+
+    models, proto = _pool()
+    tree = Tree.from_edges([(1, 2)], root=1)
+    with pytest.warns(DeprecationWarning, match=r"^make_groups\(agents=\.\.\.\) is deprecated"):
+        groups = make_groups(tree, proto, agents={1: models[2], 2: models[2]})
+    assert [(g.agent.name, g.index.tolist()) for g in groups] == [("type-c", [0, 1])]
