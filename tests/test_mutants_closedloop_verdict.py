@@ -6,6 +6,7 @@ generic form, the bound tolerance·(1 + max‖ref‖) and the settling rules, ne
 code under test a second way.
 """
 
+import math
 from types import SimpleNamespace
 
 import numpy as np
@@ -285,3 +286,128 @@ def test_make_groups_deprecated_agents_keyword():
     with pytest.warns(DeprecationWarning, match=r"^make_groups\(agents=\.\.\.\) is deprecated"):
         groups = make_groups(tree, proto, agents={1: models[2], 2: models[2]})
     assert [(g.agent.name, g.index.tolist()) for g in groups] == [("type-c", [0, 1])]
+
+
+# ------------------------------------------------------------------ verdict_from_errors: steps_needed by hand
+def _k_by_loop(level, bound, rho, d):
+    """Smallest k ≥ 0 with level · max(1, C(k, d)) · ρ^k ≤ bound (a Jordan chain of order d)."""
+    k = 0
+    while level * max(1, math.comb(k, d)) * rho**k > bound:
+        k += 1
+    return k
+
+
+def _w_by_loop(rho, peak, bound, d):
+    """The hint's window: max(10, d + 1, smallest w with peak · ρ^w ≤ bound)."""
+    w = 0
+    while peak * rho**w > bound:
+        w += 1
+    return max(10, d + 1, w)
+
+
+def test_steps_needed_of_no_error_yet_by_hand():
+    e = np.full(8, np.nan)  # T = 7 < κ_ir = 9
+    v = verdict_from_errors(e, 1e-6, _hi(5, first=9), 7)
+    assert (v.status, v.steps_needed) == ("no_error_yet", 9 + 10)  # no ρ: max(H, κ) + max(10, d + 1)
+    assert v.message == (
+        "the horizon T = 7 is shorter than the longest path delay 9: some agents have no error yet; "
+        "run at least 19 steps"
+    )
+    # with ρ and no error seen: the peak counts as 0 (no decay); window max(10, 2) → max(9, 5 + 0) + 10
+    v = verdict_from_errors(e, 1e-6, _hi(5, first=9), 7, rho=0.5)
+    assert v.steps_needed == 19
+    # the certificate's peak estimate 1e3 stands in for the unseen transient: s = max(9, 5 + k), w from 1e3
+    k, w = _k_by_loop(1e3, 1e-6, 0.5, 1), _w_by_loop(0.5, 1e3, 1e-6, 1)
+    # 1e3 · 35 · 0.5^35 = 1.02e-6 > 1e-6 ≥ 1e3 · 36 · 0.5^36 = 5.2e-7; 1e3 · 0.5^30 = 9.3e-7 ≤ 1e-6 < 1e3 · 0.5^29
+    assert (k, w) == (36, 30)
+    v = verdict_from_errors(e, 1e-6, _hi(5, first=9), 7, rho=0.5, peak_estimate=1e3)
+    assert v.steps_needed == max(9, 5 + k) + w
+    # the window passed in counts too: need = max(H, κ) + 40 beats the hint
+    assert verdict_from_errors(e, 1e-6, _hi(5, first=9), 40, rho=0.5).steps_needed == 49
+
+
+def test_steps_needed_of_horizon_short_by_hand():
+    # settled at s = 50 > H = 41, T = 60 < H + w = 61: needs max(s, H) + w = 70 (not H + w = 61)
+    e = np.where(np.arange(61.0) < 50, 1.0, 1e-9)
+    v = verdict_from_errors(e, 1e-6, _hi(41), 20)
+    assert (v.status, v.steps_needed) == ("horizon_short", 70)
+    assert v.message.endswith("run at least 70 steps")
+    # T = 60 ≥ H = 50, errors 1e-3 throughout (never settled), ρ = 0.5, depth 0, bound 1e-6:
+    # the hint reads the decay from the run: j = 10 (1e-3 · 0.5^10 ≤ 1e-6), τ = 10; the peak-based s is
+    # 50 + 10 = 60; s = max(60 + 10, min(60, 60 + 40)) = 70; window max(10, ⌈log2 1e3⌉ = 10) → 80
+    e = np.full(61, 1e-3)
+    v = verdict_from_errors(e, 1e-6, _hi(50, depth=0), 20, rho=0.5)
+    assert (v.status, v.steps_needed) == ("horizon_short", 80)
+    # T < H: the final error is not the decay after H, the hint does not read it: s = 70 + 10, need = 90
+    v = verdict_from_errors(e, 1e-6, _hi(70, depth=0), 20, rho=0.5)
+    assert (v.status, v.steps_needed) == ("horizon_short", 90)
+
+
+def test_steps_needed_of_above_bound_by_hand():
+    e = np.full(201, 1e-3)  # T = 200 ≥ H + w: decided on the bound, never met
+    v = verdict_from_errors(e, 1e-6, _hi(30, depth=0), 20, rho=0.5)
+    # j = 10 from the run (τ = 170); s = max(210, min(30 + 10, 240)) = 210; w = 10 → 220
+    assert (v.status, v.steps_needed) == ("above_bound", 220)
+    assert v.message == "not synchronized: max_i ||e_i(T)|| = 0.001 > 1e-06; run at least 220 steps"
+    # a peak estimate above the seen peak enters the window (not the run-based j): w = ⌈log2 1e12⌉ = 40
+    v = verdict_from_errors(e, 1e-6, _hi(30, depth=0), 20, rho=0.5, peak_estimate=1e6)
+    assert v.steps_needed == max(30 + 40, 200 + 10 + 40, 201)
+    # a non-finite estimate is ignored
+    assert verdict_from_errors(e, 1e-6, _hi(30, depth=0), 20, rho=0.5, peak_estimate=np.inf).steps_needed == 220
+    # without ρ: no hint in the message (steps_needed is the rule of 0.2, max(H, κ) + 10)
+    v = verdict_from_errors(e, 1e-6, _hi(30, depth=0), 20)
+    assert v.message == "not synchronized: max_i ||e_i(T)|| = 0.001 > 1e-06" and v.steps_needed == 40
+    assert (v.rho, v.window, v.information_horizon, v.tolerance) == (None, 20, 30, pytest.approx(np.nan, nan_ok=True))
+
+
+def test_steps_needed_of_settled_verdicts_and_the_fields():
+    e = np.where(np.arange(101.0) < 50, 1.0, 1e-9)
+    v = verdict_from_errors(e, 1e-6, _hi(30), 20, tolerance=1e-7, rho=0.5)
+    assert (v.status, v.synchronized, v.settling_step, v.steps_needed) == ("synchronized", True, 50, 70)
+    assert v.message == "synchronized: max_i ||e_i(T)|| <= 1e-06 from step 50 on"
+    assert (v.tolerance, v.bound, v.rho, v.window, v.information_horizon) == (1e-7, 1e-6, 0.5, 20, 30)
+    assert v.roundoff_floor == pytest.approx(100 * 2.0**-52, rel=1e-15, abs=0)  # peak 1 → 100 ε
+    # settled at 90 > H: not settled until 90 + 20
+    e = np.where(np.arange(101.0) < 90, 1.0, 1e-9)
+    v = verdict_from_errors(e, 1e-6, _hi(30), 20, rho=0.5)
+    assert (v.status, v.steps_needed) == ("not_settled", 110)
+    assert v.message == (
+        "not synchronized yet: the bound has held only since k = 90 (it must hold 20 steps after the "
+        "information horizon 30); run at least 110 steps"
+    )
+    # stable defaults to ρ < 1; an explicit stable=True overrides ρ ≥ 1
+    assert verdict_from_errors(np.full(101, 1e-9), 1e-6, _hi(30), 20, rho=0.999).status == "synchronized"
+    assert verdict_from_errors(np.full(101, 1e-9), 1e-6, _hi(30), 20, rho=1.2, stable=True).status == "synchronized"
+
+
+def test_decided_failures_are_not_synchronized_and_say_why():
+    e = np.full(201, 1e-3)
+    v = verdict_from_errors(e, 1e-6, _hi(30), 20, rho=0.5)
+    assert v.status == "above_bound" and v.synchronized is False and v.exit_code == 1
+    e2 = e.copy()
+    e2[150] = np.inf
+    v = verdict_from_errors(e2, 1e-6, _hi(30), 20)
+    assert v.status == "overflow" and v.synchronized is False and v.steps_needed is None
+    assert v.message == (
+        "not synchronized: the run overflowed double precision (non-finite reference or errors); "
+        "scale down exosystem.x0 or the initial states"
+    )
+    # unstable: the message reports the error at T (the last entry), NaN for an empty run
+    v = verdict_from_errors(np.array([4.0, 0.5, 0.25]), 1e-6, _hi(0), 10, rho=1.2)
+    assert v.message.endswith("(max_i ||e_i(T)|| = 0.25, bound 1e-06)")
+    v = verdict_from_errors(np.array([]), 1e-6, _hi(0), 10, rho=1.2)
+    assert v.status == "unstable" and v.message.endswith("(max_i ||e_i(T)|| = nan, bound 1e-06)")
+
+
+def test_steps_needed_of_horizon_short_edges_by_hand():
+    # κ_ir = 30 > H = 20, window 25, T = 35 < H + w = 45, never below the bound, no ρ:
+    # max(H, κ) + w = 55 beats H + w = 45 and the hint max(H, κ) + 10 = 40
+    v = verdict_from_errors(np.full(36, 1.0), 1e-6, _hi(20, first=30), 25)
+    assert (v.status, v.steps_needed) == ("horizon_short", 55)
+    assert "the bound must then hold for 25 steps" in v.message
+    # T = H = 50: the run's own decay counts from T = H on (τ = max(T − H, 1) = 1). Peak 1e30, final 1e-3,
+    # ρ = 0.5, depth 0, bound 1e-6: the peak-based s = 50 + ⌈log2 1e36⌉ = 50 + 120 = 170; from the run
+    # j = 10 (1e-3 · 2^-10 ≤ 1e-6), s = max(60, min(170, 50 + 40)) = 90; window ⌈log2 1e36⌉ = 120 → 210
+    e = np.concatenate([[1e30], np.full(50, 1e-3)])
+    v = verdict_from_errors(e, 1e-6, _hi(50, depth=0), 20, rho=0.5)
+    assert (v.status, v.steps_needed) == ("horizon_short", 90 + 120)
