@@ -292,7 +292,7 @@ def test_verdict_rules_on_synthetic_errors():
 def test_roundoff_verdict_and_its_exit_code():
     # the floor is 100·ε·max(peak, 1), ε = 2⁻⁵² (numbers written out, not the module's constants)
     assert roundoff_floor(1e12) == pytest.approx(100 * 2.0**-52 * 1e12, rel=1e-15)  # ≈ 2.22e-2
-    assert roundoff_floor(0.25) == pytest.approx(100 * 2.0**-52, rel=1e-15)  # a peak below 1 counts as 1
+    assert roundoff_floor(0.25) == pytest.approx(100 * 2.0**-52, rel=1e-15, abs=0)  # a peak below 1 counts as 1
     assert roundoff_floor(float("inf")) == float("inf") and roundoff_floor(float("nan")) == float("inf")
     peak = 1e12
     # errors that settle at 1.5e-2: above the bound 1e-2, below the floor 2.2e-2 (but far above 1·ε·peak)
