@@ -5,8 +5,8 @@ design, kernel loads, schedule, simulation, verdict), alternating between this t
 baseline ``--repeat`` times, so that both see the same machine. It prints the medians of the JSON's
 ``simulate_seconds``, of the whole process's wall time and of its CPU time (user + system, less
 sensitive than wall time to other work on a shared machine), and the ratios baseline / this tree.
-The results must agree: ``max_error_final``, ``settling_step`` and (where both print it; 0.1 has
-none) ``verdict`` are compared.
+The results must agree: ``max_error_final`` (to 10 significant digits: fma rounds the last bits
+differently from 0.1), ``settling_step`` and (where both print it; 0.1 has none) ``verdict``.
 
 The baseline is a copy of an older ``src`` tree, e.g. ``git archive a45f2ac src | tar -x -C
 /tmp/ds-base`` (or ``pip install --target /tmp/ds-base/src .`` of a release); it runs with
@@ -76,7 +76,12 @@ def run_once(src: str, scenario: str, kernel_dir: str) -> dict:
     d = json.loads(proc.stdout)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return {"sim": d["simulate_seconds"], "wall": wall, "cpu": cpu, "rss_mb": after.ru_maxrss / 1024,
-            "key": (d["max_error_final"], d["settling_step"]), "verdict": d.get("verdict")}  # fmt: skip
+            "key": (_meaning(d["max_error_final"]), d["settling_step"]), "verdict": d.get("verdict")}  # fmt: skip
+
+
+def _meaning(x):
+    """An error to 10 significant digits: the compiled kernels' fma rounds the last bits unlike 0.1's."""
+    return None if x is None else float(f"{x:.10g}")
 
 
 def main(argv=None) -> int:
