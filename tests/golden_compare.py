@@ -22,9 +22,10 @@ changed between two machines with the same numpy and scipy, from OpenBLAS's kern
   column vector ``[[1e-15], [0.07]]`` comes out 8e-16 on one machine and 1.5e-15 on another);
 * a residual of :data:`RESIDUAL_KEYS` (``tf_deviation``: how far a model's transfer is from the
   target's, 1e-14 when it matches) is compared as "at most its tolerance" or its value;
-* a spectral radius (keys of :data:`UNIT_SCALE`: ρ, ``hidden_spectral_radius``) is judged on the
-  scale of the unit circle it is compared with: to 1e-9 absolute (2e-17 and 1.9e-17 are one
-  nilpotent block).
+* a spectral radius that may be zero (keys for which :func:`unit_scale` holds:
+  ``hidden_spectral_radius``) is judged on the scale of the unit circle it is compared with: to
+  1e-9 absolute (2e-17 and 1.9e-17 are one nilpotent block). The ``rho_*`` keys (ρ(A), ρ_network,
+  …, never near zero) keep 1e-9 relative.
 """
 
 from __future__ import annotations
@@ -44,8 +45,8 @@ RESIDUAL_KEYS = {"tf_deviation": 1e-9}
 
 
 def unit_scale(key: str) -> bool:
-    """Spectral radii: their scale is the unit circle (stability), not their own size."""
-    return key.startswith("rho") or key.endswith("spectral_radius")
+    """Spectral radii that may be zero: their scale is the unit circle (stability), not their own size."""
+    return key.endswith("spectral_radius")
 
 
 def roundoff_floor(peak) -> float:
