@@ -35,7 +35,7 @@ from .design import (
 )
 from .errors import DelaysyncError, DesignError, MemoryEstimateError, ModelError, NetworkError, ScenarioError
 from .models import Agent, Exosystem
-from .network import Tree, generate, kary_tree, path_tree, random_tree, star_tree
+from .network import Tree, generate, kary_tree, path_tree, random_counter_tree, random_tree, star_tree
 from .simulation import SimulationResult, simulate
 
 __all__ = [
@@ -53,6 +53,7 @@ __all__ = [
     "simulate",
     "SimulationResult",
     "random_tree",
+    "random_counter_tree",
     "path_tree",
     "star_tree",
     "kary_tree",

@@ -313,27 +313,51 @@ def rho_network(tree, groups) -> CascadeCertificate:
     t0 = time.perf_counter()
     # one broadcast weight (a compact tree's unit weights): two coefficients, no N-sized array
     c_all = None if is_constant(np.asarray(tree.weight)) else np.asarray(tree.coefficients, dtype=float)
+    entries = []
+    for gi, (agent, ctrl, idx) in enumerate(_as_groups(groups)):
+        if idx.size == 0:
+            continue
+        cu, first = np.unique(c_all[idx], return_index=True) if c_all is not None else _constant_unique(tree, idx)
+        entries.append((gi, agent, ctrl, cu, np.asarray(idx)[first]))
+    return certificate_of_coefficients(entries, lambda i: tree.labels[i], t0)
+
+
+def certificate_of_coefficients(entries, label_of, t0: float | None = None) -> CascadeCertificate:
+    """The certificate from each model's distinct coefficients: what :func:`rho_network` reduces a tree to.
+
+    Parameters
+    ----------
+    entries : list of (model index, agent, controller, distinct c (sorted), first agent of each c)
+        Per model with agents: the distinct c_i of its agents and, for each, the internal index
+        of the first agent that has it (the worst agent reported).
+    label_of : callable
+        Internal index → label.
+    t0 : float, optional
+        ``time.perf_counter()`` at the start (the certificate's ``seconds``).
+
+    Returns
+    -------
+    CascadeCertificate
+    """
+    t0 = time.perf_counter() if t0 is None else t0
     best = (-1.0, 0, 0.0, 0)  # (ρ, model, c, internal index)
     count = 0
     rho_fixed = 0.0
     per_model = []
-    for gi, (agent, ctrl, idx) in enumerate(_as_groups(groups)):
-        if idx.size == 0:
-            continue
+    for gi, agent, ctrl, cu, first in entries:
         loops = local_loops(agent, ctrl)
-        cu, first = np.unique(c_all[idx], return_index=True) if c_all is not None else _constant_unique(tree, idx)
         r = loops.radius(cu)
         j = int(np.argmax(r))
         count += cu.size
         rho_fixed = max(rho_fixed, loops.rho_fixed)
         per_model.append({"model": gi, "distinct": int(cu.size), "rho": float(r[j]), "separated": loops.separated})
         if r[j] > best[0]:
-            best = (float(r[j]), gi, float(cu[j]), int(idx[first[j]]))
+            best = (float(r[j]), gi, float(cu[j]), int(first[j]))
     rho, gi, c, i = best
     return CascadeCertificate(
         rho_network=rho,
         distinct_local_loops=count,
-        worst_agent=tree.labels[i],
+        worst_agent=label_of(i),
         worst_coefficient=c,
         worst_model=gi,
         rho_fixed=rho_fixed,

@@ -148,17 +148,28 @@ def _check_steps(sc) -> int:
     return sc.steps
 
 
-def _string_stability(sc, protocol, steps: int, floor: float | None = None) -> dict:
+def _recipe_c_range(recipe) -> tuple[float, float]:
+    """The children's c = a/(2 + a) range of a tree not built: the ends of its weights' range (c increases with a)."""
+    from ..network.weights import coupling_coefficients
+
+    c = coupling_coefficients(np.array([1.0, *recipe.weight]))
+    return float(c[1]), float(c[2])
+
+
+def _string_stability(sc, protocol, steps: int, floor: float | None = None, res=None) -> dict:
     """``string_stability`` (and, with ``[links]``, ``predicted_error_floor``); the up-front warning on stderr.
 
     ``steps`` is the horizon the reference is evaluated over (a run's own, or :func:`_check_steps`);
-    ``floor`` is a run's own prediction (``run``); ``check`` computes it over the horizon.
+    ``floor`` is a run's own prediction (``run``); ``check`` computes it over the horizon. ``res``
+    (``run``): a run whose counter-based tree was never built gives the depth it found.
     """
     from ..analysis.floor import network_floor
     from ..analysis.string_stability import depth_warning, network_c_range, string_stability_cached
 
     pairs = list(protocol.controllers())
-    stab = string_stability_cached(pairs, *network_c_range(sc.tree))
+    lazy = res is not None and sc.recipe is not None and not sc.tree_built and sc.links is None
+    c_range = _recipe_c_range(sc.recipe) if lazy else network_c_range(sc.tree)
+    stab = string_stability_cached(pairs, *c_range)
     out: dict = {"string_stability": stab.to_dict()}
     with np.errstate(all="ignore"):  # a reference that overflows has no amplitude: no floor, no warning
         xr = sc.exosystem.trajectory(0, steps + 1)
@@ -172,7 +183,7 @@ def _string_stability(sc, protocol, steps: int, floor: float | None = None) -> d
             out["predicted_error_floor"] = floor if floor is not None and np.isfinite(floor) else None
     if not np.isfinite(amplitude):
         return out
-    line = depth_warning(stab, sc.tree.depth, floor, amplitude)
+    line = depth_warning(stab, res.horizon_info.depth if lazy else sc.tree.depth, floor, amplitude)
     if line:
         sys.stderr.write(f"delaysync: {line}\n")
     return out

@@ -44,7 +44,7 @@ def cmd_run(args) -> int:
             conn.close()
     # the line (stderr) when the depth makes the design fragile: before the results, but only once the
     # run is accepted, so that a refused run (exit 2) still says one line
-    _string_stability(sc, protocol, res.steps)
+    _string_stability(sc, protocol, res.steps, res=res)
     summary = _as_dict(res.summary())
     if args.out:
         write_run_file(args.out, res, sc, protocol, summary)

@@ -19,6 +19,7 @@ from .._validate import as_int, as_vector
 from ..errors import ScenarioError
 from ..models import Agent, Exosystem
 from ..network import Tree, generate
+from ..network.counter import CounterTree
 from ..network.generators import MAX_AGENTS
 from ..simulation.links import Links
 from .matfile import resolve_mat_tables
@@ -166,6 +167,32 @@ class Scenario:
     description: str = ""
     spec: ScenarioSpec | None = field(default=None, repr=False)
     links: Links | None = None  #: non-ideal links of the ``[links]`` table (None: ideal)
+    #: ``generator = "random-counter"``: the tree's recipe; ``tree`` is then built on first read, and a
+    #: run over a cluster (``scheduler=``) never builds it (:mod:`delaysync.simulation.distributed_counter`)
+    recipe: CounterTree | None = field(default=None, repr=False)
+
+    def __post_init__(self):
+        if self.tree is None and self.recipe is not None:
+            del self.tree  # built on first read: see __getattr__
+
+    def __getattr__(self, name):
+        # only reached when ``tree`` was left to the recipe and has not been read yet
+        if name == "tree" and self.__dict__.get("recipe") is not None:
+            self._check_memory()
+            tree = self.__dict__["tree"] = self.recipe.build()
+            return tree
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    def _check_memory(self) -> None:
+        """The load-time memory check of a generated network, done when a lazy tree is built."""
+        if self.spec is not None:
+            steps = self.spec.simulation.steps
+            _precheck_memory(self.spec.network, 0 if steps == "auto" else steps, self.agent, self.models)
+
+    @property
+    def tree_built(self) -> bool:
+        """False while a ``"random-counter"`` tree is only its recipe (a cluster run never builds it)."""
+        return "tree" in self.__dict__
 
     @property
     def heterogeneous(self) -> bool:
@@ -252,8 +279,9 @@ class Scenario:
         from ..simulation import simulate
 
         protocol = self.design() if protocol is None else protocol
+        lazy = scheduler is not None and self.recipe is not None and not self.heterogeneous
         res = simulate(
-            self.tree,
+            self.recipe if lazy else self.tree,
             protocol,
             self.exosystem,
             self.steps if steps is None else steps,
@@ -403,11 +431,16 @@ def build_scenario(spec: ScenarioSpec, text: str = "") -> Scenario:
     # a generated network is sized first: refuse before allocating
     # steps = "auto" continues from the state, whose memory does not grow with T: sized as a short run
     steps = spec.simulation.steps
-    _precheck_memory(spec.network, 0 if steps == "auto" else steps, agent, models)
-    tree = build_network(spec.network)
-    model_index = None if agent is not None else assign_models(tree, [m.labels for m in system.models])
     sim = spec.simulation
-    initial = None if sim.initial is None else _resolve_initial(tree, sim.initial, agent, models, model_index)
+    recipe = counter_recipe(spec.network) if agent is not None else None
+    if recipe is None:
+        _precheck_memory(spec.network, 0 if steps == "auto" else steps, agent, models)
+        tree = build_network(spec.network)
+        model_index = None if agent is not None else assign_models(tree, [m.labels for m in system.models])
+        initial = None if sim.initial is None else _resolve_initial(tree, sim.initial, agent, models, model_index)
+    else:  # identical agents on a counter-based tree: the tree is built when first read, if ever
+        tree, model_index = None, None
+        initial = None if sim.initial is None else _resolve_initial(_Labels(recipe.n), sim.initial, agent, models, None)
     return Scenario(
         name=spec.name,
         text=text,
@@ -426,6 +459,44 @@ def build_scenario(spec: ScenarioSpec, text: str = "") -> Scenario:
         description=spec.description,
         spec=spec,
         links=spec.links,
+        recipe=recipe,
+    )
+
+
+@dataclass(frozen=True)
+class _Labels:
+    """The labels 1..N of a tree not built yet: what :func:`_resolve_initial` looks labels up in."""
+
+    n_agents: int
+
+    @property
+    def labels(self):
+        return range(1, self.n_agents + 1)
+
+    def find(self, label):
+        """As :meth:`Tree.find`: the internal index of ``label`` or of its text (``"3"``), else None."""
+        if isinstance(label, str) and label.isdigit() and str(int(label)) == label:
+            label = int(label)
+        ok = isinstance(label, (int, np.integer)) and not isinstance(label, bool) and 1 <= label <= self.n_agents
+        return int(label) - 1 if ok else None
+
+
+def counter_recipe(net: NetworkSpec) -> CounterTree | None:
+    """The :class:`CounterTree` of a ``generator = "random-counter"`` table (None for any other network)."""
+    t = net.table
+    if not net.generated or t.get("generator") != "random-counter":
+        return None
+    agents = as_int(t["agents"], "network.agents", low=1, error=ScenarioError)
+    seed = t.get("seed")
+    if seed is not None:
+        as_int(seed, "network.seed", low=0, error=ScenarioError)
+    return CounterTree.make(
+        agents,
+        delay=t.get("delay", 1),
+        protocol_delay=t.get("protocol_delay"),
+        root_delay=t.get("root_delay", 0),
+        weight=t.get("weight", 1.0),
+        seed=seed,
     )
 
 

@@ -103,7 +103,8 @@ KEY_DOCS = {
         "root": "label of the root, the agent that hears the exosystem",
         "root_delay": "κ_1r, the delay of the exosystem → root channel (integer ≥ 0)",
         "edges": "list of { parent, child, weight = 1.0, delay = 0, protocol_delay = delay } tables",
-        "generator": '"random" (random recursive tree), "path", "star" or "kary"',
+        "generator": '"random" (random recursive tree), "random-counter" (the same law, preorder labels, '
+        'any subtree drawn alone: a run over a cluster never builds it), "path", "star" or "kary"',
         "agents": "number of agents of a generated tree (labels 1..agents)",
         "branching": 'children per node, generator = "kary" only',
         "delay": "κ of every generated link: an integer, or [min, max] drawn uniformly per link",

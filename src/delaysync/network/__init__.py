@@ -6,13 +6,16 @@ lists and networkx graphs, ``generators`` the random and regular trees. Imports 
 """
 
 from .convert import EXOSYSTEM, MAX_DELAY, to_networkx
-from .generators import GENERATORS, generate, kary_tree, path_tree, random_tree, star_tree
+from .counter import CounterTree
+from .generators import GENERATORS, generate, kary_tree, path_tree, random_counter_tree, random_tree, star_tree
 from .tree import Tree
 
 __all__ = [
     "Tree",
     "generate",
     "random_tree",
+    "random_counter_tree",
+    "CounterTree",
     "path_tree",
     "star_tree",
     "kary_tree",

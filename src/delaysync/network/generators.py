@@ -16,7 +16,7 @@ from .tree import COMPACT_MIN_AGENTS, Tree
 
 _SLICE = 1 << 22  #: agents per slice of a large tree's parent draws
 
-__all__ = ["random_tree", "path_tree", "star_tree", "kary_tree", "generate", "GENERATORS"]
+__all__ = ["random_tree", "random_counter_tree", "path_tree", "star_tree", "kary_tree", "generate", "GENERATORS"]
 
 
 def _draw_delays(spec, size: int, rng: np.random.Generator, what: str) -> np.ndarray:
@@ -240,7 +240,37 @@ def kary_tree(
     return _finish(parent, delay, protocol_delay, root_delay, weight, seed)
 
 
-GENERATORS = {"random": random_tree, "path": path_tree, "star": star_tree, "kary": kary_tree}
+@_SHARED_DOC
+def random_counter_tree(n: int, *, delay=0, protocol_delay=None, root_delay: int = 0, weight=1.0, seed=None) -> Tree:
+    """Random recursive tree drawn top-down from counter-based draws, labels 1..n in preorder.
+
+    The distribution of :func:`random_tree` (its depth grows like e·ln n), drawn so that any
+    subtree can be built alone from the seed (:class:`~delaysync.network.counter.CounterTree`): the
+    generator for one run over a Dask cluster, where no process ever holds the whole tree. The
+    same seed gives a different tree than :func:`random_tree` (other draws, other labels).
+
+    {SECTIONS}
+
+    Examples
+    --------
+    >>> import delaysync as ds
+    >>> tree = ds.random_counter_tree(1000, delay=[1, 10], seed=1)
+    >>> tree.n_agents, bool(tree.parent[1] == 0)  # preorder: agent 2 is a child of the root
+    (1000, True)
+    """
+    from .counter import CounterTree
+
+    kw = dict(delay=delay, protocol_delay=protocol_delay, root_delay=root_delay, weight=weight, seed=seed)
+    return CounterTree.make(n, **kw).build()
+
+
+GENERATORS = {
+    "random": random_tree,
+    "random-counter": random_counter_tree,
+    "path": path_tree,
+    "star": star_tree,
+    "kary": kary_tree,
+}
 
 
 def generate(generator: str, agents: int, **kw) -> Tree:

@@ -61,12 +61,15 @@ def _design_checks(protocol):
     return cert
 
 
-def _stability(tree: Tree, protocol, cascade: CascadeCertificate) -> tuple[bool, str | None]:
-    """Whether every certificate condition holds on this network, and which fail (``delaysync check``'s)."""
+def _stability(coefficients: np.ndarray, protocol, cascade: CascadeCertificate) -> tuple[bool, str | None]:
+    """Whether every certificate condition holds on this network, and which fail (``delaysync check``'s).
+
+    ``coefficients``: the c_i of the network (all of them, or only their distinct values).
+    """
     failed = [] if cascade.rho_network < 1.0 else [f"rho_network = {cascade.rho_network:.6g} >= 1"]
     design = _design_checks(protocol)
     if design is not None:
-        dbar = float(np.max(np.abs(1.0 - np.asarray(tree.coefficients, dtype=float))))
+        dbar = float(np.max(np.abs(1.0 - np.asarray(coefficients, dtype=float))))
         failed = failed_conditions(design, dbar * design.rho_A, cascade.rho_network)
     if not failed:
         return True, None
@@ -78,10 +81,22 @@ def judge(tree: Tree, groups: list[Group], out: EngineOutput, reference: np.ndar
     """The verdict against the certificate, the information horizon and the settling window from ρ_network."""
     hinfo = information_horizon(tree)
     cascade = rho_network(tree, groups)
-    stable, reason = (cascade.rho_network < 1.0, None) if protocol is None else _stability(tree, protocol, cascade)
+    return judge_reduced(
+        hinfo, cascade, tree.coefficients, tree.path_delays, groups, out, reference, tolerance, protocol
+    )
+
+
+def judge_reduced(hinfo, cascade, coefficients, path_delays, groups, out, reference, tolerance: float, protocol=None):
+    """:func:`judge` from what it reduces the tree to: a run whose tree no process holds uses it alone.
+
+    ``coefficients`` may be the network's distinct c_i only; ``path_delays`` κ_ir of every agent.
+    """
+    stable, reason = (
+        (cascade.rho_network < 1.0, None) if protocol is None else _stability(coefficients, protocol, cascade)
+    )
     rho = cascade.rho_network
     kw = dict(horizon=hinfo, rho=rho, stable=stable, reason=reason)
-    v = verdict(out.errors_final, out.max_error, reference, tolerance, tree.path_delays, **kw)
+    v = verdict(out.errors_final, out.max_error, reference, tolerance, path_delays, **kw)
     pred = functools.lru_cache(maxsize=1)(
         functools.partial(_prediction, groups, cascade, hinfo, out.max_error, v.bound)
     )
@@ -93,7 +108,7 @@ def judge(tree: Tree, groups: list[Group], out: EngineOutput, reference: np.ndar
                 out.max_error,
                 reference,
                 tolerance,
-                tree.path_delays,
+                path_delays,
                 peak_estimate=p.transient_bound,
                 **kw,
             )
@@ -126,7 +141,7 @@ def make_result(tree, protocol, opt, inp: EngineInput, out: EngineOutput, j: Jud
         rho_network=j.cascade.rho_network,
         prediction_source=j.prediction,
         engine_state=out.state,
-        tree=tree,
+        tree=tree if isinstance(tree, Tree) else None,  # a counter-based run's tree was never built
         model_index=_model_index(tree.n_agents, inp.groups),
         model_names=tuple(g.agent.name for g in inp.groups),
     )
@@ -135,6 +150,8 @@ def make_result(tree, protocol, opt, inp: EngineInput, out: EngineOutput, j: Jud
 def _model_index(N: int, groups: list[Group]) -> np.ndarray:
     """The group (model) of every agent, internal order (what the tree panel colours by)."""
     out = np.zeros(N, np.int32 if len(groups) > 1 else np.int8)
+    if len(groups) == 1:
+        return out
     for gi, g in enumerate(groups):
         out[g.index] = gi
     return out

@@ -29,6 +29,7 @@ from ..closedloop import Group, make_groups
 from ..errors import DelaysyncError, ModelError
 from ..models import Exosystem
 from ..network import Tree
+from ..network.counter import CounterTree
 from . import engines, memory
 from .auto import LOOK_AHEAD_FACTOR, continue_undecided, simulate_auto
 from .engines import EngineInput, EngineOutput, compiled_memory
@@ -350,6 +351,8 @@ def simulate(
     )
     if scheduler is not None:
         return _simulate_distributed(scheduler, tree, protocol, exosystem, steps, o)
+    if isinstance(tree, CounterTree):  # one process: the whole tree, built here
+        tree = tree.build()
     _check_arguments(tree, protocol, exosystem, initial)
     # what every continuation of this run (look-ahead, "auto" segments) passes on unchanged
     args = {k: getattr(o, k) for k in ("models", "initial", "seed", "history", "tolerance", "initial_scale", "links")}
@@ -456,6 +459,16 @@ def _simulate_distributed(scheduler, tree, protocol, exosystem, steps, o: _RunOp
     if not (lk is None or lk.ideal) or o.keep_state or o.resume_from is not None:
         raise DelaysyncError(f"{what}: a distributed run takes ideal links and no keep_state/resume_from")
     conn = distributed.connect(scheduler, what)  # an unreachable address: before any work
+    if isinstance(tree, CounterTree):
+        if not protocol.heterogeneous:
+            try:
+                from . import distributed_counter
+
+                xr, yr = _reference(exosystem, opt.steps)
+                return distributed_counter.simulate(tree, protocol, exosystem, opt, o, conn, what, xr, yr)
+            finally:
+                conn.close()
+        tree = tree.build()  # heterogeneous agents: the driver builds the tree and cuts it
     try:
         groups, hetero, rec_idx = _groups(tree, protocol, exosystem, o, opt.steps, False)
         spec = _memory_spec(tree, groups, opt.steps, o.record_errors, rec_idx.size)

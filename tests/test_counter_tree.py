@@ -1,0 +1,205 @@
+"""Issue 19: a random recursive tree whose subtrees are built alone (``generator = "random-counter"``),
+and one run over a cluster whose driver never builds the tree.
+
+The law of the tree is checked against :func:`random_tree` (the uniform-parent definition) on
+the exact distribution of small shapes; every subtree built alone against the whole tree; the
+cluster run bitwise against the one-process run of the built tree.
+"""
+
+from collections import Counter
+
+import numpy as np
+import pytest
+
+import delaysync as ds
+from delaysync import Agent, Exosystem, design, simulate
+from delaysync.errors import DelaysyncError, NetworkError
+from delaysync.network.counter import CounterTree
+from delaysync.network.paths import subtree_sizes
+from delaysync.simulation import distributed, distributed_counter
+
+from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K
+
+KEYS = ("errors_final", "max_error", "errors", "states", "outputs", "path_delays")
+
+
+def _shape(parent) -> str:
+    """Canonical form of an unordered rooted tree (AHU): equal strings iff isomorphic."""
+    kids = [[] for _ in parent]
+    for i, p in enumerate(parent):
+        if p >= 0:
+            kids[p].append(i)
+
+    def code(v):
+        return "(" + "".join(sorted(code(c) for c in kids[v])) + ")"
+
+    return code(0)
+
+
+def test_law_of_small_trees_is_the_random_recursive_tree():
+    """n = 5: the 24 recursive trees fall on 9 shapes; both generators give the same frequencies."""
+    n, draws = 5, 6000
+    exact = Counter()  # every parent choice (1·2·3·4 of them) is equally likely: the RRT law, by enumeration
+    for p2 in range(1):
+        for p3 in range(2):
+            for p4 in range(3):
+                for p5 in range(4):
+                    exact[_shape([-1, p2, p3, p4, p5])] += 1 / 24
+    counter = Counter(_shape(ds.random_counter_tree(n, seed=s).parent.tolist()) for s in range(draws))
+    assert set(counter) <= set(exact)
+    for shape, p in exact.items():
+        se = np.sqrt(p * (1 - p) / draws)
+        assert abs(counter[shape] / draws - p) < 5 * se, shape
+
+
+def test_mean_depth_matches_the_rrt_formula():
+    """E[depth of agent i] = H_{i−1} (harmonic number) in a random recursive tree."""
+    n = 20_000
+    want = np.mean(np.concatenate([[0.0], np.cumsum(1.0 / np.arange(1, n))]))
+    got = np.mean([ds.random_counter_tree(n, seed=s).depths.mean() for s in range(10)])
+    assert abs(got - want) < 0.1
+
+
+@pytest.mark.parametrize("weight", [1.0, 2.5, [0.5, 3.0]])
+def test_subtrees_built_alone_equal_the_whole_tree(weight):
+    rec = CounterTree.make(3000, delay=[1, 10], protocol_delay=[0, 4], root_delay=3, weight=weight, seed=11)
+    tree = rec.build()
+    size = subtree_sizes(np.asarray(tree.parent), np.int64)
+    assert tree.root_delay == 3 and int(tree.delay[0]) == 3
+    rng = np.random.default_rng(0)
+    for v in [0, *rng.integers(1, 3000, 40).tolist()]:
+        s = int(size[v])
+        # the recipe's children are the tree's, with their subtree sizes
+        kids = rec.children(v, s)
+        assert [c for c, _ in kids] == np.flatnonzero(np.asarray(tree.parent) == v).tolist()
+        assert all(int(size[c]) == k for c, k in kids)
+        sub = rec.subtree(v, s, int(tree.parent[v]))
+        assert np.array_equal(sub.parent, tree.parent[v : v + s])
+        if v:
+            assert np.array_equal(sub.delay, tree.delay[v : v + s])
+            assert np.array_equal(sub.protocol_delay, tree.protocol_delay[v : v + s])
+        w = np.asarray(tree.weight)[v : v + s]
+        got = np.full(s, float(weight)) if sub.weight is None else sub.weight
+        lo = 1 if v == 0 else 0  # the root's entry: the exosystem link (1.0 in the tree, not a drawn weight)
+        assert np.array_equal(got[lo:], w[lo:])
+        assert np.array_equal(sub.depth + int(tree.depths[v]), tree.depths[v : v + s])
+
+
+def test_delays_are_uniform_over_the_range():
+    tree = ds.random_counter_tree(200_000, delay=[1, 10], seed=2)
+    counts = np.bincount(np.asarray(tree.delay[1:], np.int64), minlength=11)[1:]
+    assert counts.min() > 0.97 * 200_000 / 10 and counts.max() < 1.03 * 200_000 / 10
+
+
+def test_bad_arguments_name_the_field():
+    with pytest.raises(NetworkError, match=r"network\.delay"):
+        ds.random_counter_tree(10, delay=[5, 1])
+    with pytest.raises(NetworkError, match=r"network\.agents"):
+        ds.random_counter_tree(0)
+    with pytest.raises(NetworkError, match="seed"):
+        ds.random_counter_tree(10, seed=-1)
+
+
+def test_split_is_the_built_trees_split():
+    """The driver's cut from the recipe alone gives every agent the task the built tree's cut gives it."""
+    rec = CounterTree.make(50_000, delay=[1, 10], seed=4)
+    task, nchunk = distributed._split(rec.build(), 2)
+    top, _, chunks, n2 = distributed_counter.split(rec, 2)
+    assert n2 == nchunk
+    got = np.zeros(rec.n, np.int64)
+    for c, ch in enumerate(chunks):
+        for v, s, _ in ch:
+            got[v : v + s] = c + 1
+    assert np.array_equal(np.flatnonzero(got == 0), top)
+    assert np.array_equal(got, task)
+
+
+def test_scenario_tree_is_built_on_first_read(tmp_path):
+    f = tmp_path / "c.toml"
+    f.write_text(_SCENARIO.format(agents=2000))
+    sc = ds.load_scenario(f)
+    assert sc.recipe is not None and not sc.tree_built
+    tree = sc.tree
+    assert sc.tree_built and tree.n_agents == 2000 and sc.tree is tree
+    assert np.array_equal(tree.parent, CounterTree.make(2000, delay=[1, 10], root_delay=2, seed=5).build().parent)
+
+
+_SCENARIO = """
+[exosystem]
+A = [[0.5, 1.0, 1.0], [0.0, 0.8660254037844386, -0.5], [0.0, 0.5, 0.8660254037844386]]
+C = [[1.0, 0.0, 1.0]]
+x0 = [0.3, 0.1, 0.1]
+[agent]
+A = [[0.5, 1.0, 1.0], [0.0, 0.8660254037844386, -0.5], [0.0, 0.5, 0.8660254037844386]]
+B = [[1.0], [1.0], [0.0]]
+C = [[1.0, 0.0, 1.0]]
+[network]
+generator = "random-counter"
+agents = {agents}
+delay = [1, 10]
+root_delay = 2
+seed = 5
+[protocol]
+kind = "partial-state"
+K = [[0.0695, 1.7625, 1.2051]]
+H = [[1.4327], [0.4143], [0.6993]]
+[simulation]
+steps = 150
+initial = {{ "7" = [1.0, -2.0, 0.5] }}
+"""
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    dd = pytest.importorskip("distributed")
+    pytest.importorskip("numba")
+    with dd.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
+        with dd.Client(cl) as client:
+            yield client
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("weight", [1.0, [0.5, 3.0]])
+def test_cluster_run_never_builds_the_tree_and_is_bitwise(cluster, weight, monkeypatch):
+    N = 6000
+    protocol = design(Agent(EX1_A, EX1_B, EX1_C), K=EX1_K, H=EX1_H)
+    exo = Exosystem(EX1_A, EX1_C, [0.3, 0.1, 0.1])
+    rec = CounterTree.make(N, delay=[1, 10], protocol_delay=[0, 12], root_delay=2, weight=weight, seed=9)
+    kw = dict(record=[1, 17, N], record_errors=True, seed=3, initial={17: [1.0, -2.0, 0.5]}, initial_scale=2.0)
+    a = simulate(rec.build(), protocol, exo, 150, engine="compiled", **kw)
+
+    def no_build(self):  # the driver must not build the tree (workers are other processes)
+        raise AssertionError("the driver built the tree")
+
+    monkeypatch.setattr(CounterTree, "build", no_build)
+    b = simulate(rec, protocol, exo, 150, scheduler=cluster, **kw)
+    monkeypatch.undo()
+    for k in KEYS:
+        assert np.array_equal(getattr(a, k), getattr(b, k), equal_nan=True), k
+    da, db = a.to_dict(), b.to_dict()
+    assert da.keys() == db.keys()
+    skip = {"simulate_seconds", "setup_seconds", "engine"}
+    assert {k: v for k, v in da.items() if k not in skip} == {k: v for k, v in db.items() if k not in skip}
+    assert b.tree is None and b.horizon_info.horizon == a.horizon_info.horizon
+    assert b.rho_network == a.rho_network and a.horizon_info.agent == b.horizon_info.agent
+
+
+@pytest.mark.slow
+def test_scenario_on_cluster_keeps_the_tree_unbuilt(cluster, tmp_path):
+    f = tmp_path / "c.toml"
+    f.write_text(_SCENARIO.format(agents=4000))
+    sc = ds.load_scenario(f)
+    b = sc.simulate(record=None, scheduler=cluster)
+    assert not sc.tree_built
+    a = ds.load_scenario(f).simulate(record=None, engine="compiled")
+    assert np.array_equal(a.errors_final, b.errors_final, equal_nan=True)
+    assert a.message == b.message
+
+
+@pytest.mark.slow
+def test_bad_record_label_names_record(cluster):
+    protocol = design(Agent(EX1_A, EX1_B, EX1_C), K=EX1_K, H=EX1_H)
+    exo = Exosystem(EX1_A, EX1_C, [0.3, 0.1, 0.1])
+    rec = CounterTree.make(100, delay=[1, 3], seed=1)
+    with pytest.raises(DelaysyncError, match="record"):
+        simulate(rec, protocol, exo, 20, scheduler=cluster, record=[101])
