@@ -9,7 +9,10 @@ the wall time of the ``simulate`` call ("run s": the engine plus drawing the ini
 scheduling and judging) and of the whole process (imports and the result's hash included).
 ``--compare`` also runs the compiled engine where it fits, and checks the results are bitwise equal.
 
-    python benchmarks/bench_memory.py [--n 1e6,1e7] [--path 1e7] [--workers 2] [--compare]
+    python benchmarks/bench_memory.py [--n 1e6,1e7] [--path 1e7] [--counter 2e7] [--workers 2] [--compare]
+
+``--counter``: ``generator = "random-counter"`` trees; one process builds the tree, the cluster
+run gets only the recipe (its driver's peak is then the per-agent results alone).
 
 The machine is shared: timings vary with its load; run one size at a time under ``nice``.
 """
@@ -36,8 +39,13 @@ def main():
     from delaysync.examples import example1_agent
     agent = example1_agent()
     t = time.perf_counter()
-    make = ds.random_tree if gen == "random" else ds.path_tree
-    tree = make(N, delay=[1, 10], protocol_delay=[1, 10], root_delay=2, seed=1)
+    links = dict(delay=[1, 10], protocol_delay=[1, 10], root_delay=2, seed=1)
+    if gen == "counter":  # a cluster run gets the recipe: the driver never builds the tree
+        from delaysync.network.counter import CounterTree
+        rec = CounterTree.make(N, **links)
+        tree = rec if sched != "-" else rec.build()
+    else:
+        tree = (ds.random_tree if gen == "random" else ds.path_tree)(N, **links)
     build = time.perf_counter() - t
     proto = ds.design(agent, "partial-state", K=[[0.0695, 1.7625, 1.2051]], H=[[1.4327], [0.4143], [0.6993]])
     exo = ds.Exosystem(agent.A, agent.C, [0.3, 0.1, 0.1])
@@ -76,28 +84,30 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", default="1e5,1e6,1e7", help="sizes of the random trees")
     ap.add_argument("--path", default="", help="sizes of paths (one process only)")
+    ap.add_argument("--counter", default="", help='sizes of "random-counter" trees (the cluster never builds them)')
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--compare", action="store_true", help="also the compiled engine (bitwise check)")
     a = ap.parse_args(argv)
-    cases = [(float(n), "random") for n in a.n.split(",") if n] + [(float(n), "path") for n in a.path.split(",") if n]
-    print(f"{'N':>10} {'tree':<6} {'how':<12} {'est GB':>7} {'peak GB':>8} {'peak/est':>8} {'worker GB':>9} "
+    cases = [(float(n), g) for arg, g in ((a.n, "random"), (a.path, "path"), (a.counter, "counter"))
+             for n in arg.split(",") if n]  # fmt: skip
+    print(f"{'N':>10} {'tree':<7} {'how':<12} {'est GB':>7} {'peak GB':>8} {'peak/est':>8} {'worker GB':>9} "
           f"{'build s':>8} {'sim s':>8} {'run s':>8} {'wall s':>8}  result")  # fmt: skip
     for N, gen in cases:
         hows = [("subtree", "-")] + ([("compiled", "-")] if a.compare else [])
-        if gen == "random" and a.workers:
+        if gen in ("random", "counter") and a.workers:
             hows.append(("subtree", f"local:{a.workers}"))
         hashes = set()
         for engine, sched in hows:
             d = point(N, gen, engine, sched)
             how = engine if sched == "-" else sched
             if "error" in d:
-                print(f"{N:>10.0e} {gen:<6} {how:<12} {d['error']}")
+                print(f"{N:>10.0e} {gen:<7} {how:<12} {d['error']}")
                 continue
             hashes.add(d["hash"])
-            print(f"{N:>10.0e} {gen:<6} {how:<12} {d['est_gb']:7.2f} {d['rss_gb']:8.2f} "
+            print(f"{N:>10.0e} {gen:<7} {how:<12} {d['est_gb']:7.2f} {d['rss_gb']:8.2f} "
                   f"{d['rss_gb'] / d['est_gb']:8.2f} {d['worker_rss_gb']:9.2f} {d['build']:8.1f} {d['sim']:8.1f} "
                   f"{d['run_wall']:8.1f} {d['wall']:8.1f}  {d['hash']} {d['verdict']}")  # fmt: skip
-        print(f"{'':>10} {'':<6} results {'bitwise equal' if len(hashes) == 1 else 'DIFFER'} across {len(hashes)}")
+        print(f"{'':>10} {'':<7} results {'bitwise equal' if len(hashes) == 1 else 'DIFFER'} across {len(hashes)}")
     return 0
 
 

@@ -440,7 +440,7 @@ def build_scenario(spec: ScenarioSpec, text: str = "") -> Scenario:
         initial = None if sim.initial is None else _resolve_initial(tree, sim.initial, agent, models, model_index)
     else:  # identical agents on a counter-based tree: the tree is built when first read, if ever
         tree, model_index = None, None
-        initial = None if sim.initial is None else _resolve_initial(_Labels(recipe.n), sim.initial, agent, models, None)
+        initial = None if sim.initial is None else _resolve_initial(recipe, sim.initial, agent, models, None)
     return Scenario(
         name=spec.name,
         text=text,
@@ -463,41 +463,12 @@ def build_scenario(spec: ScenarioSpec, text: str = "") -> Scenario:
     )
 
 
-@dataclass(frozen=True)
-class _Labels:
-    """The labels 1..N of a tree not built yet: what :func:`_resolve_initial` looks labels up in."""
-
-    n_agents: int
-
-    @property
-    def labels(self):
-        return range(1, self.n_agents + 1)
-
-    def find(self, label):
-        """As :meth:`Tree.find`: the internal index of ``label`` or of its text (``"3"``), else None."""
-        if isinstance(label, str) and label.isdigit() and str(int(label)) == label:
-            label = int(label)
-        ok = isinstance(label, (int, np.integer)) and not isinstance(label, bool) and 1 <= label <= self.n_agents
-        return int(label) - 1 if ok else None
-
-
 def counter_recipe(net: NetworkSpec) -> CounterTree | None:
     """The :class:`CounterTree` of a ``generator = "random-counter"`` table (None for any other network)."""
-    t = net.table
-    if not net.generated or t.get("generator") != "random-counter":
+    if not net.generated or net.table.get("generator") != "random-counter":
         return None
-    agents = as_int(t["agents"], "network.agents", low=1, error=ScenarioError)
-    seed = t.get("seed")
-    if seed is not None:
-        as_int(seed, "network.seed", low=0, error=ScenarioError)
-    return CounterTree.make(
-        agents,
-        delay=t.get("delay", 1),
-        protocol_delay=t.get("protocol_delay"),
-        root_delay=t.get("root_delay", 0),
-        weight=t.get("weight", 1.0),
-        seed=seed,
-    )
+    agents, kw = _generator_args(net.table)
+    return CounterTree.make(agents, **kw)
 
 
 def _resolve_initial(tree, initial, agent, models, model_index) -> dict:
@@ -552,21 +523,21 @@ def build_network(net: NetworkSpec) -> Tree:
     """
     t = net.table
     if net.generated:
-        agents = as_int(t["agents"], "network.agents", low=1, error=ScenarioError)
-        seed = t.get("seed")
-        if seed is not None:
-            as_int(seed, "network.seed", low=0, error=ScenarioError)
-        kw = dict(
-            delay=t.get("delay", 1),
-            protocol_delay=t.get("protocol_delay"),
-            root_delay=t.get("root_delay", 0),
-            weight=t.get("weight", 1.0),
-            seed=seed,
-        )
+        agents, kw = _generator_args(t)
         if t["generator"] == "kary":
             kw["branching"] = as_int(t.get("branching", 2), "network.branching", low=1, error=ScenarioError)
         return generate(t["generator"], agents, **kw)
     return Tree.from_edges(t.get("edges", []), root=t.get("root"), root_delay=t.get("root_delay", 0))
+
+
+def _generator_args(t: dict) -> tuple[int, dict]:
+    """(agents, the generator's keywords) of a generated ``[network]`` table, defaults filled in."""
+    agents = as_int(t["agents"], "network.agents", low=1, error=ScenarioError)
+    seed = t.get("seed")
+    if seed is not None:
+        as_int(seed, "network.seed", low=0, error=ScenarioError)
+    keys = (("delay", 1), ("protocol_delay", None), ("root_delay", 0), ("weight", 1.0))
+    return agents, {**{k: t.get(k, d) for k, d in keys}, "seed": seed}
 
 
 def _label_key(lab) -> tuple:

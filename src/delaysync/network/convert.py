@@ -25,6 +25,9 @@ __all__ = [
 ]
 
 MAX_DELAY = 2**40  #: larger delays are refused (int64 path sums stay exact; no horizon reaches them)
+
+#: Largest generated network (a bound on the number, before any memory estimate).
+MAX_AGENTS = 2**40
 EXOSYSTEM = -1  #: parent index of the root: the exosystem (node 0 of the paper's extended graph)
 EDGE_KEYS = ("parent", "child", "weight", "delay", "protocol_delay")
 

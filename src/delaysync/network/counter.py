@@ -26,7 +26,7 @@ import numpy as np
 
 from .._validate import as_int
 from ..errors import NetworkError
-from .convert import EXOSYSTEM, check_delay, check_weight
+from .convert import EXOSYSTEM, MAX_AGENTS, check_delay, check_weight
 
 __all__ = ["CounterTree", "Subtree"]
 
@@ -142,8 +142,6 @@ class CounterTree:
     @classmethod
     def make(cls, n, *, delay=0, protocol_delay=None, root_delay: int = 0, weight=1.0, seed=None) -> CounterTree:
         """Check the generator's arguments (as :func:`~.generators.random_tree` names them) into a recipe."""
-        from .generators import MAX_AGENTS
-
         n = as_int(n, "network.agents", low=1, high=MAX_AGENTS, error=NetworkError)
         if seed is None:  # fresh entropy, as numpy's default_rng(None); the recipe then holds the seed drawn
             seed = int(np.random.default_rng().integers(2**63))
@@ -151,6 +149,22 @@ class CounterTree:
         pd = None if protocol_delay is None else _range(protocol_delay, "protocol_delay")
         rd = check_delay(root_delay, "network.root_delay")
         return cls(n, _range(delay, "delay"), pd, rd, _weight_range(weight), seed)
+
+    # ------------------------------------------------------------------ labels (1..N, as a generated Tree's)
+    @property
+    def n_agents(self) -> int:
+        return self.n
+
+    @property
+    def labels(self) -> range:
+        return range(1, self.n + 1)
+
+    def find(self, key) -> int | None:
+        """As :meth:`Tree.find`: the internal index of a label or of its text (``"3"``), else None."""
+        if isinstance(key, str) and key.isdigit() and str(int(key)) == key:
+            key = int(key)
+        ok = isinstance(key, (int, np.integer)) and not isinstance(key, bool) and 1 <= key <= self.n
+        return int(key) - 1 if ok else None
 
     # ------------------------------------------------------------------ draws
     def _sizes(self, v: np.ndarray, s: np.ndarray, j: np.ndarray) -> np.ndarray:

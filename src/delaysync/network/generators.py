@@ -11,7 +11,7 @@ import numpy as np
 from .._docstrings import shared_sections
 from .._validate import as_int
 from ..errors import NetworkError
-from .convert import EXOSYSTEM, check_delay, check_weight
+from .convert import EXOSYSTEM, MAX_AGENTS, check_delay, check_weight
 from .tree import COMPACT_MIN_AGENTS, Tree
 
 _SLICE = 1 << 22  #: agents per slice of a large tree's parent draws
@@ -100,10 +100,6 @@ def _compact(draws: np.ndarray, first: int) -> np.ndarray:
     out[0] = first
     out[1:] = draws
     return out
-
-
-#: Largest generated network (a bound on the number, before any memory estimate).
-MAX_AGENTS = 2**40
 
 
 def _check_n(n) -> int:
