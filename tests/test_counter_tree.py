@@ -203,3 +203,15 @@ def test_bad_record_label_names_record(cluster):
     rec = CounterTree.make(100, delay=[1, 3], seed=1)
     with pytest.raises(DelaysyncError, match="record"):
         simulate(rec, protocol, exo, 20, scheduler=cluster, record=[101])
+
+
+def test_numba_sweep_and_numpy_levels_draw_the_same_tree(monkeypatch):
+    """The two builders (a sequential numba sweep, numpy level by level) share only the hash: same arrays."""
+    pytest.importorskip("numba")
+    rec = CounterTree.make(30_000, delay=[1, 10], protocol_delay=[0, 3], weight=[0.5, 2.0], seed=3)
+    a = [rec.subtree(0, rec.n), rec.subtree(17, 50, 3)]
+    monkeypatch.setenv("DELAYSYNC_DISABLE_NUMBA", "1")
+    b = [rec.subtree(0, rec.n), rec.subtree(17, 50, 3)]
+    for x, y in zip(a, b):
+        for k in ("parent", "delay", "protocol_delay", "weight", "depth"):
+            assert np.array_equal(getattr(x, k), getattr(y, k)), k

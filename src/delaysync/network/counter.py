@@ -54,6 +54,16 @@ def _uniform(seed: int, stream: int, node: np.ndarray, j: np.ndarray | int = 0) 
     return (h >> _U(11)).astype(np.float64) * 2.0**-53
 
 
+def _draw(seed: int, stream: int, nodes: np.ndarray, contiguous: bool) -> np.ndarray:
+    """:func:`_uniform` with j = 0; for a range of nodes by one numba loop where numba is there (same numbers)."""
+    kern = _shape_kernel() if contiguous and nodes.size else None
+    if kern is None:
+        return _uniform(seed, stream, nodes)
+    out = np.empty(nodes.size)
+    _SHAPE[1](_U((int(seed) * _GOLD + stream) % 2**64), int(nodes[0]), out)
+    return out
+
+
 def _below(u: np.ndarray, m: np.ndarray) -> np.ndarray:
     """⌊u·m⌋ clamped to m − 1: an integer uniform on 0..m−1 (m ≥ 1); the clamp covers u·m rounding up to m."""
     m = np.asarray(m, dtype=np.int64)
@@ -171,11 +181,11 @@ class CounterTree:
         """The j-th child's subtree size of nodes ``v`` that have ``s`` ≥ 2 agents not yet given away."""
         return 1 + _below(_uniform(self.seed, CHILD, v, j), s - 1)
 
-    def _delays(self, labels: np.ndarray, spec: tuple[int, int], stream: int) -> np.ndarray:
+    def _delays(self, labels: np.ndarray, spec: tuple[int, int], stream: int, contiguous: bool = False):
         lo, hi = spec
         if lo == hi:
             return np.full(labels.size, lo, np.int64)
-        return lo + _below(_uniform(self.seed, stream, labels), hi - lo + 1)
+        return lo + _below(_draw(self.seed, stream, labels, contiguous), hi - lo + 1)
 
     @property
     def max_delay(self) -> int:
@@ -203,15 +213,31 @@ class CounterTree:
     def subtree(self, v: int, s: int, parent_of_v: int = EXOSYSTEM) -> Subtree:
         """The arrays of the subtree of ``v`` (its ``s`` agents, labels v+1 .. v+s), built alone.
 
-        Level by level: every node of a level draws its children's sizes together (one vector draw
-        per child rank), so the work is O(s) vector operations over O(depth × max children) rounds.
         ``parent_of_v`` is what ``parent[0]`` holds (the caller knows v's parent; −1 for the root).
         """
-        size = np.empty(s, np.int64)
-        par = np.empty(s, np.int64)
-        depth = np.zeros(s, np.int32)
-        size[0] = s
+        par, depth = self._shape(v, s, parent_of_v, np.int64, True)
+        kappa, kappa_hat, w = self._links_range(v, s)
+        return Subtree(v, par, kappa, kappa_hat, w, depth)
+
+    def _shape(self, v: int, s: int, parent_of_v: int, dtype, with_depth: bool):
+        """(parent, depth) of the subtree of ``v``: one sequential numba sweep, else numpy level by level.
+
+        Sweep: in label order every node's subtree size is known when it is reached (its parent came
+        first), and its children's sizes are drawn one after the other. Levels: every node of a level
+        draws its j-th child's size together (one vector draw per child rank): O(s) vector work over
+        O(depth × most children) rounds. The draws are the same numbers either way.
+        """
+        par = np.empty(s, dtype)
         par[0] = parent_of_v
+        depth = np.zeros(s if with_depth else 0, np.int32)
+        kern = _shape_kernel()
+        if kern is not None:
+            size = np.empty(s, np.int32 if s < 2**31 else np.int64)
+            kern(_U((self.seed * _GOLD + CHILD) % 2**64), v, s, par, size, depth)
+            return par, depth
+        depth = np.zeros(s, np.int32)
+        size = np.empty(s, np.int64)
+        size[0] = s
         front = np.array([0], np.int64) if s > 1 else np.zeros(0, np.int64)
         while front.size:
             nxt = []
@@ -227,20 +253,43 @@ class CounterTree:
                 live = rem > 1
                 node, rem, pos, j = node[live], rem[live], pos[live], j[live]
             front = np.concatenate(nxt) if nxt else np.zeros(0, np.int64)
-        kappa, kappa_hat, w = self.links_of(np.arange(v, v + s, dtype=np.int64))
-        return Subtree(v, par, kappa, kappa_hat, w, depth)
+        return par, (depth if with_depth else np.zeros(0, np.int32))
 
-    def links_of(self, nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-        """(κ, κ̂, a) of the links into ``nodes`` (internal indices; the root's: κ_1r, 0, 1.0); a None when constant."""
+    def _links_range(self, v: int, s: int, compact: bool = False):
+        """(κ, κ̂, a or None) of agents v..v+s−1, drawn slice by slice into their final arrays."""
+        dt = np.int64
+        if compact:
+            hi = max(self.max_delay, self.max_protocol_delay)
+            dt = next((t for t in (np.uint8, np.uint16, np.uint32) if hi <= np.iinfo(t).max), np.int64)
+        kappa = np.empty(s, dt)
+        kappa_hat = None if self.protocol_delay is None and compact else np.empty(s, dt)
+        w = None if self.constant_weight is not None else np.empty(s)
+        for lo in range(0, s, _SLICE):
+            hi = min(s, lo + _SLICE)
+            k, kh, ww = self.links_of(np.arange(v + lo, v + hi, dtype=np.int64), contiguous=True)
+            kappa[lo:hi] = k
+            if kappa_hat is not None:
+                kappa_hat[lo:hi] = kh
+            if w is not None:
+                w[lo:hi] = ww
+        return kappa, kappa_hat, w
+
+    def links_of(self, nodes: np.ndarray, contiguous: bool = False):
+        """(κ, κ̂, a) of the links into ``nodes`` (internal indices; the root's: κ_1r, 0, 1.0); a None when constant.
+
+        ``contiguous``: ``nodes`` is a range v, v+1, … (the draws then run in one numba loop).
+        """
         nodes = np.asarray(nodes, dtype=np.int64)
-        kappa = self._delays(nodes, self.delay, DELAY)
+        kappa = self._delays(nodes, self.delay, DELAY, contiguous)
         kappa_hat = (
-            kappa.copy() if self.protocol_delay is None else self._delays(nodes, self.protocol_delay, PROTOCOL_DELAY)
+            kappa.copy()
+            if self.protocol_delay is None
+            else self._delays(nodes, self.protocol_delay, PROTOCOL_DELAY, contiguous)
         )
         w = None
         if self.constant_weight is None:
             lo, hi = self.weight
-            w = lo + _uniform(self.seed, WEIGHT, nodes) * (hi - lo)
+            w = lo + _draw(self.seed, WEIGHT, nodes, contiguous) * (hi - lo)
         root = nodes == 0  # the whole tree's root: the exosystem channel
         if root.any():
             kappa[root], kappa_hat[root] = self.root_delay, 0
@@ -250,12 +299,65 @@ class CounterTree:
 
     def build(self):
         """The whole tree (a :class:`~.tree.Tree`, compact for large N) — for a run in one process."""
-        from .tree import Tree
+        from .tree import COMPACT_MIN_AGENTS, Tree
 
-        sub = self.subtree(0, self.n)
-        w = sub.weight
-        if w is None:
-            c = self.constant_weight
-            w = None if c == 1.0 else np.full(self.n, c)
-        kappa_hat = None if self.protocol_delay is None else sub.protocol_delay
-        return Tree.from_parents(sub.parent, w, sub.delay, kappa_hat, root_delay=self.root_delay)
+        compact = COMPACT_MIN_AGENTS <= self.n < 2**31
+        par, _ = self._shape(0, self.n, EXOSYSTEM, np.int32 if compact else np.int64, False)
+        kappa, kappa_hat, w = self._links_range(0, self.n, compact)
+        if w is None and self.constant_weight != 1.0:
+            w = np.full(self.n, self.constant_weight)
+        if self.protocol_delay is None:
+            kappa_hat = None  # from_parents copies κ
+        return Tree.from_parents(par, w, kappa, kappa_hat, root_delay=self.root_delay)
+
+
+_SLICE = 1 << 22  #: agents per slice of the link draws (bounded temporaries)
+_SHAPE: list = []
+
+
+def _shape_kernel():
+    """The numba sweep of :meth:`CounterTree._shape` (compiled at its first call), or None without numba."""
+    from .paths import _numba
+
+    numba = _numba()
+    if numba is None:
+        return None
+    if not _SHAPE:
+        G, M1, M2 = _U(_GOLD), _U(_MIX1), _U(_MIX2)
+
+        @numba.njit(cache=True, nogil=True, inline="always")
+        def mix(z):
+            z = (z ^ (z >> _U(30))) * M1
+            z = (z ^ (z >> _U(27))) * M2
+            return z ^ (z >> _U(31))
+
+        @numba.njit(cache=True, nogil=True)
+        def shape(base, v, s, par, size, depth):
+            size[0] = s
+            keep_depth = depth.size > 0
+            for u in range(s):
+                r = np.int64(size[u])
+                if r < 2:
+                    continue
+                a = mix(base ^ mix((_U(u + v) + _U(1)) * G))
+                c, j = u + 1, 0
+                while r > 1:
+                    h = mix(a + (_U(j) + _U(1)) * G)
+                    m = r - 1
+                    k = np.int64(float(h >> _U(11)) * 2.0**-53 * float(m))
+                    k = min(k, m - 1) + 1
+                    par[c] = u + v
+                    size[c] = k
+                    if keep_depth:
+                        depth[c] = depth[u] + 1
+                    c, r, j = c + k, r - k, j + 1
+
+        @numba.njit(cache=True, nogil=True)
+        def uniforms(base, v, out):
+            one = (_U(0) + _U(1)) * G  # j = 0
+            for i in range(out.size):
+                h = mix(mix(base ^ mix((_U(v + i) + _U(1)) * G)) + one)
+                out[i] = float(h >> _U(11)) * 2.0**-53
+
+        _SHAPE.extend([shape, uniforms])
+    return _SHAPE[0]
