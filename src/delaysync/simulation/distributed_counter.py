@@ -516,7 +516,7 @@ def simulate(rec: CounterTree, protocol, exosystem, opt, o, conn, what: str, xr,
     cu, first = summ.c_unique
     cascade = certificate_of_coefficients([(0, agent, ctrl, cu, first)], lambda k: k + 1)
     groups = [_LazyGroup(agent, ctrl, rec.n)]
-    j = judge_reduced(hinfo, cascade, cu, pd, groups, out, reference, opt.tolerance, protocol)
+    j = judge_reduced(hinfo, cascade, lambda: cu, pd, groups, out, reference, opt.tolerance, protocol)
     inp = EngineInput(
         _Labels(rec.n, pd), groups, None, xr, yr, opt.steps, hetero, opt.history, rec_idx, o.record_errors, None
     )

@@ -61,15 +61,18 @@ def _design_checks(protocol):
     return cert
 
 
-def _stability(coefficients: np.ndarray, protocol, cascade: CascadeCertificate) -> tuple[bool, str | None]:
+def _stability(
+    coefficients: Callable[[], np.ndarray], protocol, cascade: CascadeCertificate
+) -> tuple[bool, str | None]:
     """Whether every certificate condition holds on this network, and which fail (``delaysync check``'s).
 
-    ``coefficients``: the c_i of the network (all of them, or only their distinct values).
+    ``coefficients()``: the c_i of the network (all of them, or only their distinct values), asked
+    for only when the design has conditions on D̄ (a tree's c_i are N doubles).
     """
     failed = [] if cascade.rho_network < 1.0 else [f"rho_network = {cascade.rho_network:.6g} >= 1"]
     design = _design_checks(protocol)
     if design is not None:
-        dbar = float(np.max(np.abs(1.0 - np.asarray(coefficients, dtype=float))))
+        dbar = float(np.max(np.abs(1.0 - np.asarray(coefficients(), dtype=float))))
         failed = failed_conditions(design, dbar * design.rho_A, cascade.rho_network)
     if not failed:
         return True, None
@@ -82,14 +85,14 @@ def judge(tree: Tree, groups: list[Group], out: EngineOutput, reference: np.ndar
     hinfo = information_horizon(tree)
     cascade = rho_network(tree, groups)
     return judge_reduced(
-        hinfo, cascade, tree.coefficients, tree.path_delays, groups, out, reference, tolerance, protocol
+        hinfo, cascade, lambda: tree.coefficients, tree.path_delays, groups, out, reference, tolerance, protocol
     )
 
 
 def judge_reduced(hinfo, cascade, coefficients, path_delays, groups, out, reference, tolerance: float, protocol=None):
     """:func:`judge` from what it reduces the tree to: a run whose tree no process holds uses it alone.
 
-    ``coefficients`` may be the network's distinct c_i only; ``path_delays`` κ_ir of every agent.
+    ``coefficients()`` may give the network's distinct c_i only; ``path_delays`` κ_ir of every agent.
     """
     stable, reason = (
         (cascade.rho_network < 1.0, None) if protocol is None else _stability(coefficients, protocol, cascade)
