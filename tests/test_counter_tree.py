@@ -215,3 +215,45 @@ def test_numba_sweep_and_numpy_levels_draw_the_same_tree(monkeypatch):
     for x, y in zip(a, b):
         for k in ("parent", "delay", "protocol_delay", "weight", "depth"):
             assert np.array_equal(getattr(x, k), getattr(y, k)), k
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    __import__("os").environ.get("DELAYSYNC_PROCESS_TESTS", "") != "1",
+    reason="kills a Dask worker (as test_distributed's): run with DELAYSYNC_PROCESS_TESTS=1",
+)
+def test_worker_killed_mid_counter_run_same_result(cluster):
+    """Kill a worker while the chunk tasks build and run their subtrees: Dask reruns them, same result."""
+    import os
+    import signal
+    import threading
+    import time
+
+    protocol = design(Agent(EX1_A, EX1_B, EX1_C), K=EX1_K, H=EX1_H)
+    exo = Exosystem(EX1_A, EX1_C, [0.3, 0.1, 0.1])
+    rec = CounterTree.make(300_000, delay=[1, 10], root_delay=2, seed=9)
+    ref = simulate(rec.build(), protocol, exo, 200, engine="compiled")
+    pids = cluster.run(os.getpid)
+    killed = []
+
+    def killer():
+        t_end = time.time() + 300
+        while time.time() < t_end and not killed:
+            busy = [w for w, tasks in cluster.processing().items() if any("chunk" in str(t) for t in tasks)]
+            if busy:
+                time.sleep(0.3)
+                pid = pids.get(busy[0])
+                if pid is not None:
+                    os.kill(pid, signal.SIGKILL)
+                    killed.append(pid)
+                return
+            time.sleep(0.02)
+
+    th = threading.Thread(target=killer, daemon=True)
+    th.start()
+    got = simulate(rec, protocol, exo, 200, scheduler=cluster)
+    th.join(5)
+    assert killed, "no worker was killed while the run's tasks ran"
+    assert np.array_equal(ref.errors_final, got.errors_final, equal_nan=True)
+    assert np.array_equal(ref.max_error, got.max_error, equal_nan=True)
+    assert ref.message == got.message

@@ -292,10 +292,10 @@ def run(
         warnings.filterwarnings("ignore", message=".*[Ll]arge object.*")
         warnings.filterwarnings("ignore", message=".*[Ss]ending large graph.*")
         draws = _submit_draws(client, plan, inp.groups, scale)
-        rec_of, fa_futs = _scatter_forests(client, inp.tree, plan)
-        futs = _submit_forests(client, plan, draws, fa_futs)
+        rec_of, futs, held = _scatter_and_submit(client, inp.tree, plan, draws)
         plan.task = None  # N entries the merge no longer reads (the driver's memory is the point)
         ef, m, errors, states, outputs = _merge(futs, rec_of, plan, bool(inp.record_errors))
+        del held  # the scattered arrays: held until every task is merged (a rerun task needs them)
     n_rec = int(plan.rec_idx.size)
     return EngineOutput(
         ef,
@@ -400,33 +400,29 @@ def _submit_draws(client, plan: _Plan, groups, scale: float) -> list:
     return draws
 
 
-def _scatter_forests(client, tree, plan: _Plan):
-    """Every forest's arrays on the workers before any forest task starts: (rec, futures) per task.
+def _scatter_and_submit(client, tree, plan: _Plan, draws: list):
+    """Every forest's arrays sent to the workers and its task submitted at once, the top first.
 
+    Task by task, so the workers run the top and the first chunks while the driver cuts out the
+    next chunk's arrays (cutting all of them first left the workers idle for seconds at 2·10⁷).
     The tasks' global ids are not kept here: each task returns its own with its results (4 bytes per
     agent back over the network), so the driver never holds N ids while it merges.
     """
-    rec_of, fa_futs = [], []
+    rec_of, futs, held = [], [], []
     local = np.empty(plan.N, np.int32 if plan.N < 2**31 else np.int64)  # global → local ids, reused per task
+    top = None
     for t in range(plan.nchunk + 1):
         top_rows = plan.from_top if t == 0 else None
         fa = _forest_args(tree, plan.task, t, plan.pd, plan.gid, plan.rec_idx, top_rows, local)
         rec_of.append(fa["rec"])
-        fa_futs.append(_scatter(client, fa))
+        fa_fut = _scatter(client, fa)
+        held.append(fa_fut)  # a future released here lets Dask forget data a rerun of the task needs
         del fa
-    return rec_of, fa_futs
-
-
-def _submit_forests(client, plan: _Plan, draws: list, fa_futs: list) -> list:
-    """The forest tasks: the top first, each chunk reading the top's rows."""
-    futs = []
-    top = None
-    for t in range(plan.nchunk + 1):
         x0 = [client.submit(_pick, d, t, pure=False, retries=3) for d in draws]
-        fut = client.submit(_forest_task, plan.common, fa_futs[t], x0, top, pure=False, retries=3)
+        fut = client.submit(_forest_task, plan.common, fa_fut, x0, top, pure=False, retries=3)
         top = fut if t == 0 else top
         futs.append(fut)
-    return futs
+    return rec_of, futs, held
 
 
 def _merge(futs: list, rec_of: list, plan: _Plan, record_errors: bool):
