@@ -257,3 +257,48 @@ def test_worker_killed_mid_counter_run_same_result(cluster):
     assert np.array_equal(ref.errors_final, got.errors_final, equal_nan=True)
     assert np.array_equal(ref.max_error, got.max_error, equal_nan=True)
     assert ref.message == got.message
+
+
+@pytest.mark.slow
+def test_heterogeneous_models_dealt_in_turn_on_the_cluster(cluster, monkeypatch):
+    """Example 2's four models dealt in turn (agent i has model i mod 4): bitwise, the tree never built."""
+    from pathlib import Path
+
+    sc = ds.load_scenario(Path(__file__).resolve().parents[1] / "benchmarks" / "million_hetero.toml")
+    protocol = sc.design()
+    N, M = 9001, len(sc.models)
+    rec = CounterTree.make(N, delay=[1, 10], protocol_delay=[0, 5], root_delay=2, weight=[0.5, 2.0], seed=5)
+    kw = dict(seed=3, record=[1, 2, 7, N], record_errors=True, initial={7: [0.5] * sc.models[6 % M].n})
+    one = simulate(rec.build(), protocol, sc.exosystem, 150, models=(sc.models, np.arange(N) % M), engine="compiled",
+                   **kw)  # fmt: skip
+    monkeypatch.setattr(CounterTree, "build", lambda self: pytest.fail("the driver built the tree"))
+    two = simulate(rec, protocol, sc.exosystem, 150, models=list(sc.models), scheduler=cluster, **kw)
+    monkeypatch.undo()
+    for k in (*KEYS, "model_index"):
+        assert np.array_equal(getattr(one, k), getattr(two, k), equal_nan=True), k
+    skip = {"simulate_seconds", "setup_seconds", "engine"}
+    d1, d2 = one.to_dict(), two.to_dict()
+    assert {k: v for k, v in d1.items() if k not in skip} == {k: v for k, v in d2.items() if k not in skip}
+
+
+def test_scenario_models_with_labels_build_the_tree(tmp_path):
+    """[[models]] with labels need the tree to deal the rest: the scenario builds it at load, as before."""
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "benchmarks" / "million_hetero.toml").read_text()
+    text = text.replace('generator = "random"', 'generator = "random-counter"').replace(
+        "agents = 1000000", "agents = 50"
+    )
+    lazy = tmp_path / "lazy.toml"
+    lazy.write_text(text)
+    sc = ds.load_scenario(lazy)
+    assert sc.recipe is not None and not sc.tree_built
+    mi = sc.models_arg()[1]  # made without the tree: i mod M
+    from delaysync.io.scenario import assign_models
+
+    assert np.array_equal(mi, assign_models(sc.tree, [None] * len(sc.models)))  # the loader's own dealing
+    first = text.index("[[models]]") + len("[[models]]")
+    labelled = tmp_path / "labelled.toml"
+    labelled.write_text(text[:first] + "\nlabels = [3]" + text[first:])
+    sc2 = ds.load_scenario(labelled)
+    assert sc2.recipe is None and sc2.tree_built and sc2.model_index[2] == 0

@@ -116,7 +116,8 @@ class Scenario:
     models : list of Agent
         The distinct introspective models (eq. (37)) of a heterogeneous scenario.
     model_index : ndarray of int or None
-        Model of each agent, in the tree's internal order (heterogeneous only).
+        Model of each agent, in the tree's internal order (heterogeneous only; on a
+        ``"random-counter"`` tree made by :meth:`models_arg` when first needed: agent i has model i mod M).
     protocol_options : dict
         The ``[protocol]`` table: ``kind`` and the design options of :func:`delaysync.design`
         or :func:`delaysync.design_heterogeneous`.
@@ -228,7 +229,12 @@ class Scenario:
         None or tuple
             None for identical agents, ``(models, model_index)`` for heterogeneous ones.
         """
-        return None if not self.heterogeneous else (self.models, self.model_index)
+        if not self.heterogeneous:
+            return None
+        if self.model_index is None and self.recipe is not None:
+            # label-less models on a counter tree (labels 1..N): what assign_models deals, i mod M
+            self.model_index = np.arange(self.recipe.n, dtype=np.int64) % len(self.models)
+        return (self.models, self.model_index)
 
     def agents_arg(self):
         """Deprecated name of :meth:`models_arg` (until 0.3; removed in 0.4)."""
@@ -279,13 +285,13 @@ class Scenario:
         from ..simulation import simulate
 
         protocol = self.design() if protocol is None else protocol
-        lazy = scheduler is not None and self.recipe is not None and not self.heterogeneous
+        lazy = scheduler is not None and self.recipe is not None
         res = simulate(
             self.recipe if lazy else self.tree,
             protocol,
             self.exosystem,
             self.steps if steps is None else steps,
-            models=self.models_arg(),
+            models=list(self.models) if (lazy and self.heterogeneous) else self.models_arg(),
             initial=self.initial,
             seed=self.seed if seed is None else seed,
             history=self.history,
@@ -432,15 +438,18 @@ def build_scenario(spec: ScenarioSpec, text: str = "") -> Scenario:
     # steps = "auto" continues from the state, whose memory does not grow with T: sized as a short run
     steps = spec.simulation.steps
     sim = spec.simulation
-    recipe = counter_recipe(spec.network) if agent is not None else None
+    dealt = agent is not None or all(m.labels is None for m in system.models)  # model i mod M: no tree needed
+    recipe = counter_recipe(spec.network) if dealt else None
     if recipe is None:
         _precheck_memory(spec.network, 0 if steps == "auto" else steps, agent, models)
         tree = build_network(spec.network)
         model_index = None if agent is not None else assign_models(tree, [m.labels for m in system.models])
-        initial = None if sim.initial is None else _resolve_initial(tree, sim.initial, agent, models, model_index)
-    else:  # identical agents on a counter-based tree: the tree is built when first read, if ever
+        model_of = None if model_index is None else model_index.__getitem__
+    else:  # a counter-based tree: built when first read, if ever; label-less models are dealt in turn
         tree, model_index = None, None
-        initial = None if sim.initial is None else _resolve_initial(recipe, sim.initial, agent, models, None)
+        model_of = (lambda i: i % len(models)) if agent is None else None
+    where = recipe if tree is None else tree
+    initial = None if sim.initial is None else _resolve_initial(where, sim.initial, agent, models, model_of)
     return Scenario(
         name=spec.name,
         text=text,
@@ -471,13 +480,13 @@ def counter_recipe(net: NetworkSpec) -> CounterTree | None:
     return CounterTree.make(agents, **kw)
 
 
-def _resolve_initial(tree, initial, agent, models, model_index) -> dict:
+def _resolve_initial(tree, initial, agent, models, model_of) -> dict:
     out = {}
     for key, vec in initial.items():
         i = tree.find(key)
         if i is None:
             raise ScenarioError(f"simulation.initial: node {key!r} is not in the network")
-        n = agent.n if agent is not None else models[model_index[i]].n
+        n = agent.n if agent is not None else models[model_of(i)].n
         if not isinstance(vec, list) or any(isinstance(v, (list, dict)) for v in vec):
             raise ScenarioError(f"simulation.initial[{key!r}] must be a list of {n} finite numbers")
         out[tree.labels[i]] = as_vector(vec, f"simulation.initial[{key!r}]", size=n, error=ScenarioError)

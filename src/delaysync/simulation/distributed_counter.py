@@ -18,12 +18,15 @@ builds alone, so here the driver never builds the tree:
   :mod:`.distributed`): a draw task finds each row's task from the chunks' label ranges itself.
 
 So the results are bitwise those of ``simulate(recipe.build(), ...)`` in one process. The driver
-holds per agent only the final errors (8 bytes) and κ_ir (4 bytes). Identical agents only (one
-model): heterogeneous scenarios with this generator build their tree on the driver.
+holds per agent only the final errors (8 bytes) and κ_ir (4 bytes). Identical agents, or
+heterogeneous ones given as a list of M models dealt in turn (agent i has model i mod M, as
+label-less ``[[models]]`` are dealt); models given per agent (by label, or ``(models,
+model_index)``) need the tree, which the driver then builds.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import time
 import warnings
@@ -31,7 +34,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import DelaysyncError
 from ..network.counter import CounterTree
 from ..network.paths import path_sums
 from . import distributed as dist
@@ -191,8 +193,16 @@ def _reduce(fa: dict, depth: np.ndarray, H: np.ndarray) -> dict:
         "H_parent": -1 if ids[k] == 0 else (int(ids[lp]) if lp >= 0 else int(fa["need"][fa["ext"][k]])),
         "depth": int(depth.max()),
         "max_pd": int(np.max(fa["pd"])),
-        "c_unique": _first_of_each(c, ids),
+        "c_unique": _by_group(c, ids, fa["gid"]),
     }
+
+
+def _by_group(c: np.ndarray, ids: np.ndarray, gid) -> dict:
+    """{group: (distinct c, first agent of each)} of these agents."""
+    if gid is None:
+        return {0: _first_of_each(c, ids)}
+    g = np.asarray(gid)
+    return {int(k): _first_of_each(c[g == k], ids[g == k]) for k in np.unique(g)}
 
 
 def _first_of_each(c: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -204,6 +214,8 @@ def _first_of_each(c: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, np.ndarr
 # ---------------------------------------------------------------------------------- worker side
 def _chunk_task(common: dict, rec: CounterTree, roots: list, above: dict, x0_parts, top_result):
     fa, depth, H = chunk_forest_args(rec, roots, above, common["rec_idx"])
+    if common["n_models"] > 1:
+        fa["gid"] = _gid(fa["ids"], common["n_models"])
     red = _reduce(fa, depth, H)
     del depth, H
     out = dist._forest_task(common, fa, x0_parts, top_result)
@@ -219,17 +231,23 @@ def _top_task(common: dict, fa: dict, red: dict, x0_parts):
     return out
 
 
-def _rows_task(lo: int, hi: int, starts: np.ndarray, ends: np.ndarray, chunk: np.ndarray) -> np.ndarray:
-    """The task of agents lo..hi−1: the chunk whose label range holds it (1..), else the top (0)."""
-    i = np.arange(lo, hi, dtype=np.int64)
+def _rows_task(lo, hi, starts: np.ndarray, ends: np.ndarray, chunk: np.ndarray, g: int = 0, M: int = 1):
+    """The task of rows lo..hi−1 of group g (agents g + r·M): the chunk whose label range holds it (1..), else 0."""
+    i = g + np.arange(lo, hi, dtype=np.int64) * M
     k = np.searchsorted(starts, i, side="right") - 1
     kk = np.maximum(k, 0)
     inside = (k >= 0) & (i < ends[kk])
     return np.where(inside, chunk[kk], 0).astype(np.int16)
 
 
-def _draw_task(state, lo: int, hi: int, n: int, scale: float, ranges, n_tasks: int, override):
-    return dist._draw_task(state, hi - lo, n, scale, _rows_task(lo, hi, *ranges), n_tasks, override)
+def _draw_task(state, lo: int, hi: int, n: int, scale: float, ranges, n_tasks: int, override, g: int = 0, M: int = 1):
+    """Rows lo..hi−1 of group g (agents g + r·M) redrawn; each row's task from the chunks' label ranges."""
+    return dist._draw_task(state, hi - lo, n, scale, _rows_task(lo, hi, *ranges, g, M), n_tasks, override)
+
+
+def _gid(ids: np.ndarray, M: int) -> np.ndarray:
+    """The group (model) of agents ``ids`` when M label-less models are dealt in turn: i mod M."""
+    return (np.asarray(ids, np.int64) % M).astype(np.int8 if M < 128 else np.int32)
 
 
 # ---------------------------------------------------------------------------------- driver side
@@ -243,13 +261,43 @@ class CounterSummary:
     horizon_parent: int
     depth: int
     max_path_delay: int
-    c_unique: tuple  #: (distinct c_i sorted, the first agent with each)
+    c_unique: dict  #: per group: (distinct c_i sorted, the first agent with each)
+
+
+def _common(rec: CounterTree, pairs: list, T: int, yr, reference, hetero, history, rec_idx, record_errors) -> dict:
+    """What every forest task of the run shares (the arguments :func:`.distributed._forest_task` reads)."""
+    from .engines.compiled import lanes as compiled_lanes
+    from .engines.compiled.common import own
+
+    N, M = rec.n, len(pairs)
+    agent, controller = pairs[0]
+    q = agent.p + controller.n_shared
+    D = max(rec.delay[1], (rec.protocol_delay or rec.delay)[1]) if N > 1 else 0
+    kap0 = min(rec.root_delay, T + 1)
+    exo = compiled_lanes.exo_region(own(yr, np.float64), kap0, T, 0, q, history == "initial")
+    return {
+        "models": list(pairs),
+        "n_models": M,
+        "hetero": bool(hetero),
+        "nsig": reference.shape[1],
+        "T": T,
+        "D": D,
+        "q": q,
+        "exo": exo,
+        "root_reads": (kap0, kap0, 0),
+        "init_hist": history == "initial",
+        "record_errors": bool(record_errors),
+        "ref": own(reference, np.float64),
+        "n_rec": int(rec_idx.size),
+        "n_max": max(a.n for a, _ in pairs),
+        "nwmax": max(a.n + k.nc for a, k in pairs),
+        "rec_idx": rec_idx,
+    }
 
 
 def run(
     rec: CounterTree,
-    agent,
-    controller,
+    pairs: list,
     conn,
     *,
     steps,
@@ -266,9 +314,11 @@ def run(
     spec,
     what="scheduler",
 ):
-    """The run of ``rec`` on the cluster of ``conn``; (EngineOutput with κ_ir in ``extra``, CounterSummary)."""
-    from .engines.compiled import lanes as compiled_lanes
-    from .engines.compiled.common import own
+    """The run of ``rec`` on the cluster of ``conn``; (EngineOutput with κ_ir in ``extra``, CounterSummary).
+
+    ``pairs``: (agent, controller) per model; with M > 1 models, agent i has model i mod M (label-less
+    ``[[models]]`` dealt in turn), so group g's row r is agent g + r·M.
+    """
 
     client = conn.client
     W = max(1, len(client.scheduler_info().get("workers", {})))
@@ -279,31 +329,14 @@ def run(
     top, top_par, chunks, nchunk = split(rec, W)
     keep = np.array(sorted({p for ch in chunks for _, _, p in ch}), np.int64)
     rec_idx = np.asarray(rec_idx, np.int64)
+    M = len(pairs)
     top_fa, above = top_forest_args(rec, top, top_par, keep, rec_idx)
-    q = agent.p + controller.n_shared
-    D = max(rec.delay[1], (rec.protocol_delay or rec.delay)[1]) if N > 1 else 0
-    kap0 = min(rec.root_delay, T + 1)
-    exo = compiled_lanes.exo_region(own(yr, np.float64), kap0, T, 0, q, history == "initial")
-    common = {
-        "models": [(agent, controller)],
-        "hetero": bool(hetero),
-        "nsig": reference.shape[1],
-        "T": T,
-        "D": D,
-        "q": q,
-        "exo": exo,
-        "root_reads": (kap0, kap0, 0),
-        "init_hist": history == "initial",
-        "record_errors": bool(record_errors),
-        "ref": own(reference, np.float64),
-        "n_rec": int(rec_idx.size),
-        "n_max": agent.n,
-        "nwmax": agent.n + controller.nc,
-        "rec_idx": rec_idx,
-    }
-    draws = dist._draw_plan([_Rows(N, agent)], seed)
-    common["draw_groups"] = [0] * len(draws)
-    over = {r: v for (_, r), v in (initial or {}).items()}
+    if M > 1:
+        top_fa["gid"] = _gid(top_fa["ids"], M)
+    common = _common(rec, pairs, T, yr, reference, hetero, history, rec_idx, record_errors)
+    draws = dist._draw_plan([_Rows((N - g + M - 1) // M, a) for g, (a, _) in enumerate(pairs)], seed)
+    common["draw_groups"] = [gi for gi, *_ in draws]
+    over = dict(initial or {})  # {(group, row): vector}
     starts = np.array([v for ch in chunks for v, _, _ in ch], np.int64)
     ends = np.array([v + s for ch in chunks for v, s, _ in ch], np.int64)
     which = np.array([c + 1 for c, ch in enumerate(chunks) for _ in ch], np.int64)
@@ -315,13 +348,11 @@ def run(
         warnings.filterwarnings("ignore", message=".*[Ss]ending large graph.*")
         rng_f = client.scatter(ranges, broadcast=True, hash=False)
         dfuts = []
-        for _, lo, hi, state in draws:
-            mine = {r - lo: v for r, v in over.items() if lo <= r < hi}
-            dfuts.append(
-                client.submit(
-                    _draw_task, state, lo, hi, agent.n, float(scale), rng_f, nchunk + 1, mine, pure=False, retries=3
-                )
-            )
+        for gi, lo, hi, state in draws:
+            mine = {r - lo: v for (gj, r), v in over.items() if gj == gi and lo <= r < hi}
+            n = pairs[gi][0].n
+            args = (state, lo, hi, n, float(scale), rng_f, nchunk + 1, mine, gi, M)
+            dfuts.append(client.submit(_draw_task, *args, pure=False, retries=3))
         top_red = _reduce(top_fa, np.array([above[int(v)][1] for v in top]), np.array([above[int(v)][2] for v in top]))
         x0 = [client.submit(dist._pick, d, 0, pure=False, retries=3) for d in dfuts]
         topf = client.submit(_top_task, common, top_fa, top_red, x0, pure=False, retries=3)
@@ -348,6 +379,17 @@ class _Rows:
         return np.broadcast_to(np.int64(0), (self.N,))
 
 
+def _merge_first(parts: list) -> tuple[np.ndarray, np.ndarray]:
+    """Merge (distinct c, first agent) pairs of several tasks: each value once, with its smallest agent."""
+    vals = np.concatenate([v for v, _ in parts])
+    who = np.concatenate([i for _, i in parts])
+    o = np.lexsort((who, vals))  # by value, then the smallest agent first
+    vals, who = vals[o], who[o]
+    lead = np.ones(vals.size, bool)
+    lead[1:] = vals[1:] != vals[:-1]
+    return vals[lead], who[lead]
+
+
 def _merge(futs, chunks, top, N: int, T: int, rec_idx, record_errors: bool):
     ef = np.full(N, np.nan)
     pd = np.zeros(N, np.int32)
@@ -356,7 +398,7 @@ def _merge(futs, chunks, top, N: int, T: int, rec_idx, record_errors: bool):
     states = outputs = None
     best = None
     depth = max_pd = 0
-    cu = []
+    cu: dict = {}
     for t, fut in enumerate(futs):
         r = fut.result()
         if t == 0:
@@ -389,18 +431,14 @@ def _merge(futs, chunks, top, N: int, T: int, rec_idx, record_errors: bool):
         if best is None or key > (best["H"], -best["H_agent"]):
             best = red
         depth, max_pd = max(depth, red["depth"]), max(max_pd, red["max_pd"])
-        cu.append(red["c_unique"])
+        for g, pair in red["c_unique"].items():
+            cu.setdefault(g, []).append(pair)
         del r
         fut.release()
-    vals = np.concatenate([v for v, _ in cu])
-    who = np.concatenate([i for _, i in cu])
-    o = np.lexsort((who, vals))  # by value, then the smallest agent first
-    vals, who = vals[o], who[o]
-    lead = np.ones(vals.size, bool)
-    lead[1:] = vals[1:] != vals[:-1]
     summary = CounterSummary(
-        best["H"], best["H_agent"], best["H_kappa"], best["H_parent"], depth, max_pd, (vals[lead], who[lead])
-    )
+        best["H"], best["H_agent"], best["H_kappa"], best["H_parent"], depth, max_pd,
+        {g: _merge_first(parts) for g, parts in sorted(cu.items())},
+    )  # fmt: skip
     out = EngineOutput(
         ef,
         np.where(m >= 0.0, m, np.nan),
@@ -411,11 +449,6 @@ def _merge(futs, chunks, top, N: int, T: int, rec_idx, record_errors: bool):
     )
     out.extra["path_delays"] = pd
     return out, summary
-
-
-def require_homogeneous(protocol, what: str) -> None:
-    if protocol.heterogeneous:
-        raise DelaysyncError(f"{what}: a counter-based tree runs over a cluster for identical agents only")
 
 
 def _record(rec: CounterTree, record) -> np.ndarray:
@@ -433,29 +466,30 @@ def _record(rec: CounterTree, record) -> np.ndarray:
     return np.array([as_int(lab, "record", low=1, high=rec.n) - 1 for lab in record], np.int64)
 
 
-def _initial(rec: CounterTree, agent, initial) -> dict:
-    """Explicit initial states {(0, internal index): vector}, labels 1..N."""
+def _initial(rec: CounterTree, pairs: list, initial) -> dict:
+    """Explicit initial states {(group, row): vector}: label u is agent i = u − 1, group i mod M, row i // M."""
     from .._validate import as_int, as_vector
 
-    return {
-        (0, as_int(lab, "simulation.initial", low=1, high=rec.n) - 1): as_vector(
-            vec, f"simulation.initial[{lab!r}]", size=agent.n
-        )
-        for lab, vec in (initial or {}).items()
-    }
+    M, out = len(pairs), {}
+    for lab, vec in (initial or {}).items():
+        i = rec.find(lab)
+        if i is None:
+            as_int(lab, "simulation.initial", low=1, high=rec.n)  # names the field; a label outside 1..N
+        out[(i % M, i // M)] = as_vector(vec, f"simulation.initial[{lab!r}]", size=pairs[i % M][0].n)
+    return out
 
 
-def memory_spec(rec: CounterTree, agent, controller, steps: int, record_errors: bool, n_rec: int):
+def memory_spec(rec: CounterTree, pairs: list, steps: int, record_errors: bool, n_rec: int):
     """The run's sizes from the recipe (the largest delays the ranges allow)."""
     from .engines import MemorySpec
 
     return MemorySpec(
         rec.n,
         steps,
-        agent.n,
-        controller.nc,
-        agent.p,
-        controller.n_shared,
+        max(a.n for a, _ in pairs),
+        max(k.nc for _, k in pairs),
+        pairs[0][0].p,
+        pairs[0][1].n_shared,
         rec.delay[1] if rec.n > 1 else 0,
         rec.max_protocol_delay,
         record_errors,
@@ -463,39 +497,40 @@ def memory_spec(rec: CounterTree, agent, controller, steps: int, record_errors: 
     )
 
 
-def simulate(rec: CounterTree, protocol, exosystem, opt, o, conn, what: str, xr, yr):
-    """:func:`delaysync.simulate` of a :class:`CounterTree` on a cluster: the judged :class:`SimulationResult`."""
+def simulate(rec: CounterTree, pairs: list, protocol, opt, o, conn, what: str, xr, yr):
+    """:func:`delaysync.simulate` of a :class:`CounterTree` on a cluster: the judged :class:`SimulationResult`.
+
+    ``pairs``: (agent, controller) per model (agent i has model i mod M); ``opt``/``o`` the checked
+    options of :func:`~.run.simulate`; ``xr``, ``yr`` the exosystem's trajectory.
+    """
     from ..analysis.cascade import certificate_of_coefficients
     from ..analysis.horizon import HorizonInfo
     from .engines import EngineInput
     from .judge import judge_reduced, make_result
 
-    require_homogeneous(protocol, what)
-    agent, ctrl = protocol.controllers()[0]
-    agent = agent if agent is not None else o.models
-    if agent is None or not hasattr(agent, "n"):
-        raise DelaysyncError(f"{what}: the protocol's agent model is needed")
+    M = len(pairs)
+    hetero = bool(protocol.heterogeneous)
     rec_idx = _record(rec, o.record)
-    spec = memory_spec(rec, agent, ctrl, opt.steps, o.record_errors, rec_idx.size)
-    hetero = False
-    reference = xr
+    spec = memory_spec(rec, pairs, opt.steps, o.record_errors, rec_idx.size)
+    groups = [_LazyGroup(a, k, rec.n, g, M) for g, (a, k) in enumerate(pairs)]
+    labels = _Labels(rec.n, np.zeros(0, np.int32))
+    inp = EngineInput(labels, groups, None, xr, yr, opt.steps, hetero, opt.history, rec_idx, o.record_errors, None)
     t0 = time.perf_counter()
     with np.errstate(all="ignore"):
         out, summ = run(
             rec,
-            agent,
-            ctrl,
+            pairs,
             conn,
             steps=opt.steps,
             xr=xr,
             yr=yr,
-            reference=reference,
+            reference=inp.reference,
             hetero=hetero,
             history=opt.history,
             rec_idx=rec_idx,
             record_errors=o.record_errors,
             seed=opt.seed,
-            initial=_initial(rec, agent, o.initial),
+            initial=_initial(rec, pairs, o.initial),
             scale=o.initial_scale,
             spec=spec,
             what=what,
@@ -513,27 +548,27 @@ def simulate(rec: CounterTree, protocol, exosystem, opt, o, conn, what: str, xr,
         depth=summ.depth,
         per_agent=np.zeros(0, np.int64),
     )
-    cu, first = summ.c_unique
-    cascade = certificate_of_coefficients([(0, agent, ctrl, cu, first)], lambda k: k + 1)
-    groups = [_LazyGroup(agent, ctrl, rec.n)]
-    j = judge_reduced(hinfo, cascade, lambda: cu, pd, groups, out, reference, opt.tolerance, protocol)
-    inp = EngineInput(
-        _Labels(rec.n, pd), groups, None, xr, yr, opt.steps, hetero, opt.history, rec_idx, o.record_errors, None
-    )
-    return make_result(_Labels(rec.n, pd), protocol, opt, inp, out, j, secs, rec_idx, yr)
+    entries = [(g, *pairs[g], cu, first) for g, (cu, first) in summ.c_unique.items()]
+    cascade = certificate_of_coefficients(entries, lambda k: k + 1)
+    every_c = np.concatenate([cu for cu, _ in summ.c_unique.values()])
+    j = judge_reduced(hinfo, cascade, lambda: every_c, pd, groups, out, inp.reference, opt.tolerance, protocol)
+    labels = _Labels(rec.n, pd)
+    return make_result(labels, protocol, opt, dataclasses.replace(inp, tree=labels), out, j, secs, rec_idx, yr)
 
 
 @dataclass(frozen=True)
 class _LazyGroup:
-    """A group of all N agents whose index is never stored (one model)."""
+    """Group g of M models dealt in turn (agents g, g + M, …); its index is made only when read."""
 
     agent: object
     controller: object
     N: int
+    g: int = 0
+    M: int = 1
 
     @property
     def index(self):
-        return np.broadcast_to(np.int64(0), (self.N,))
+        return np.arange(self.g, self.N, self.M, dtype=np.int64)
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,7 @@ from .._progress import as_callback
 from .._validate import as_float, as_int, as_vector, models_keyword, require_protocol, require_type
 from ..closedloop import Group, make_groups
 from ..errors import DelaysyncError, ModelError
-from ..models import Exosystem
+from ..models import Agent, Exosystem
 from ..network import Tree
 from ..network.counter import CounterTree
 from . import engines, memory
@@ -460,15 +460,18 @@ def _simulate_distributed(scheduler, tree, protocol, exosystem, steps, o: _RunOp
         raise DelaysyncError(f"{what}: a distributed run takes ideal links and no keep_state/resume_from")
     conn = distributed.connect(scheduler, what)  # an unreachable address: before any work
     if isinstance(tree, CounterTree):
-        if not protocol.heterogeneous:
+        pairs = _counter_pairs(protocol, o.models)
+        if pairs is not None:
             try:
                 from . import distributed_counter
 
+                hetero = protocol.heterogeneous
+                _check_outputs([Group(a, k, np.zeros(0, np.int64)) for a, k in pairs], exosystem, hetero)
                 xr, yr = _reference(exosystem, opt.steps)
-                return distributed_counter.simulate(tree, protocol, exosystem, opt, o, conn, what, xr, yr)
+                return distributed_counter.simulate(tree, pairs, protocol, opt, o, conn, what, xr, yr)
             finally:
                 conn.close()
-        tree = tree.build()  # heterogeneous agents: the driver builds the tree and cuts it
+        tree = tree.build()  # models given per agent: the driver builds the tree and cuts it
     try:
         groups, hetero, rec_idx = _groups(tree, protocol, exosystem, o, opt.steps, False)
         spec = _memory_spec(tree, groups, opt.steps, o.record_errors, rec_idx.size)
@@ -488,6 +491,20 @@ def _simulate_distributed(scheduler, tree, protocol, exosystem, steps, o: _RunOp
     j = _judge(tree, groups, out, inp.reference, opt.tolerance)
     res = _make_result(tree, protocol, opt, inp, out, j, secs, rec_idx, yr)
     return res if lk is None else _with_links(res, lk, out, tree)
+
+
+def _counter_pairs(protocol, models):
+    """(agent, controller) per model of a run over a :class:`CounterTree` that never builds it, or None.
+
+    Identical agents: the protocol's one pair. Heterogeneous ones given as a list of Agents: agent i
+    has model i mod M (label-less ``[[models]]`` dealt in turn). Any per-agent form (a mapping by
+    label, ``(models, model_index)``) needs the tree: None.
+    """
+    if not protocol.heterogeneous:
+        return [protocol.controllers()[0]]
+    if isinstance(models, (list, tuple)) and models and all(isinstance(m, Agent) for m in models):
+        return [(m, protocol.controller_for(m)) for m in models]
+    return None
 
 
 def _outputs(C: np.ndarray, xr: np.ndarray) -> np.ndarray:
