@@ -53,11 +53,19 @@ def test_law_of_small_trees_is_the_random_recursive_tree():
 
 
 def test_mean_depth_matches_the_rrt_formula():
-    """E[depth of agent i] = H_{i−1} (harmonic number) in a random recursive tree."""
-    n = 20_000
+    """E[depth of agent i] = H_{i−1} (harmonic number) in a random recursive tree; 4 standard errors."""
+    n, trees = 2000, 200
     want = np.mean(np.concatenate([[0.0], np.cumsum(1.0 / np.arange(1, n))]))
-    got = np.mean([ds.random_counter_tree(n, seed=s).depths.mean() for s in range(10)])
-    assert abs(got - want) < 0.1
+    means = np.array([ds.random_counter_tree(n, seed=s).depths.mean() for s in range(trees)])
+    assert abs(means.mean() - want) < 4 * means.std(ddof=1) / np.sqrt(trees)
+
+
+def test_root_degree_matches_the_rrt_formula():
+    """E[children of the root] = H_{n−1} in a random recursive tree (agent i is its child w.p. 1/(i−1))."""
+    n, trees = 2000, 400
+    want = np.sum(1.0 / np.arange(1, n))
+    deg = np.array([len(CounterTree.make(n, seed=s).children(0, n)) for s in range(trees)])
+    assert abs(deg.mean() - want) < 4 * deg.std(ddof=1) / np.sqrt(trees)
 
 
 @pytest.mark.parametrize("weight", [1.0, 2.5, [0.5, 3.0]])
@@ -112,6 +120,9 @@ def test_split_is_the_built_trees_split():
             got[v : v + s] = c + 1
     assert np.array_equal(np.flatnonzero(got == 0), top)
     assert np.array_equal(got, task)
+    tree = rec.build()
+    assert all(int(tree.parent[v]) == p for ch in chunks for v, _, p in ch)
+    assert np.array_equal(distributed_counter.split(rec, 2)[1], np.asarray(tree.parent)[top])
 
 
 def test_scenario_tree_is_built_on_first_read(tmp_path):
@@ -302,3 +313,108 @@ def test_scenario_models_with_labels_build_the_tree(tmp_path):
     labelled.write_text(text[:first] + "\nlabels = [3]" + text[first:])
     sc2 = ds.load_scenario(labelled)
     assert sc2.recipe is None and sc2.tree_built and sc2.model_index[2] == 0
+
+
+def _reduced(rec, W, M):
+    """The driver's merge of every task's reductions, computed without Dask (the tasks' own functions)."""
+    dc = distributed_counter
+    top, par, chunks, _ = dc.split(rec, W)
+    keep = np.array(sorted({p for ch in chunks for _, _, p in ch}), np.int64)
+    fa, above = dc.top_forest_args(rec, top, par, keep, np.zeros(0, np.int64))
+    pd = np.zeros(rec.n, np.int64)
+    pd[top] = fa["pd"]
+    if M > 1:
+        fa["gid"] = dc._gid(fa["ids"], M)
+    depth = np.array([above[int(v)][1] for v in top])
+    reds = [dc._reduce(fa, depth, np.array([above[int(v)][2] for v in top]))]
+    for ch in chunks:
+        if ch:
+            f, d, H = dc.chunk_forest_args(rec, ch, {p: above[p] for _, _, p in ch}, np.zeros(0, np.int64))
+            pd[np.asarray(f["ids"], np.int64)] = f["pd"]
+            if M > 1:
+                f["gid"] = dc._gid(f["ids"], M)
+            reds.append(dc._reduce(f, d, H))
+    best = max(reds, key=lambda r: (r["H"], -r["H_agent"]))
+    cu = {}
+    for r in reds:
+        for g, pair in r["c_unique"].items():
+            cu.setdefault(g, []).append(pair)
+    return best, reds, pd, {g: dc._merge_first(p) for g, p in cu.items()}
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 50, 3000])
+@pytest.mark.parametrize("W", [1, 3, 16])
+@pytest.mark.parametrize("M", [1, 3])
+def test_reductions_equal_the_built_trees_horizon_and_certificate(n, W, M):
+    """What the tasks reduce (no Dask): the horizon (agent, channel, sender), depth, κ_ir and each model's
+    distinct c_i with its first agent — against information_horizon and np.unique on the built tree."""
+    from delaysync.analysis.horizon import information_horizon
+
+    rec = CounterTree.make(n, delay=[1, 4], protocol_delay=[0, 6], root_delay=2, weight=[0.5, 3.0], seed=n + W)
+    tree = rec.build()
+    h = information_horizon(tree)
+    best, reds, pd, cu = _reduced(rec, W, M)
+    i = best["H_agent"]
+    kap, kaph = best["H_kappa"]
+    got = (
+        best["H"],
+        i + 1,
+        "protocol" if i and kaph > kap else "output",
+        "exosystem" if i == 0 else best["H_parent"] + 1,
+    )
+    assert got == (h.horizon, h.agent, h.channel, h.sender)
+    assert max(r["depth"] for r in reds) == h.depth and max(r["max_pd"] for r in reds) == h.max_path_delay
+    assert np.array_equal(pd, tree.path_delays)
+    c = np.asarray(tree.coefficients)
+    for g in range(min(M, n)):
+        idx = np.arange(g, n, M)
+        u, first = np.unique(c[idx], return_index=True)
+        assert np.array_equal(cu[g][0], u) and np.array_equal(cu[g][1], idx[first])
+
+
+def test_path_delays_beyond_int32():
+    """Delays near 2³¹: κ_ir no longer fits int32; the tasks' sums must not wrap."""
+    big = 2**31
+    rec = CounterTree.make(400, delay=[big, big + 5], root_delay=2, seed=1)
+    _, reds, pd, _ = _reduced(rec, 2, 1)
+    tree = rec.build()
+    assert np.array_equal(pd, tree.path_delays) and max(r["max_pd"] for r in reds) == int(tree.path_delays.max())
+
+
+def test_models_dealt_in_turn_run_in_one_process_too():
+    """``models=[...]`` on a CounterTree without a scheduler: the tree is built, agent i gets model i mod M."""
+    from pathlib import Path
+
+    sc = ds.load_scenario(Path(__file__).resolve().parents[1] / "benchmarks" / "million_hetero.toml")
+    protocol = sc.design()
+    rec = CounterTree.make(300, delay=[1, 3], seed=2)
+    a = simulate(rec, protocol, sc.exosystem, 40, models=list(sc.models), engine="numpy")
+    b = simulate(rec.build(), protocol, sc.exosystem, 40, models=(sc.models, np.arange(300) % len(sc.models)),
+                 engine="numpy")  # fmt: skip
+    assert np.array_equal(a.errors_final, b.errors_final, equal_nan=True)
+    assert np.array_equal(a.model_index, np.arange(300) % len(sc.models))
+
+
+@pytest.mark.slow
+def test_compact_build_equals_the_numpy_levels(monkeypatch):
+    """N ≥ 2²² (compact arrays: int32 parents, uint8 κ, κ̂ copied): the numba build against the numpy one."""
+    pytest.importorskip("numba")
+    rec = CounterTree.make(2**22 + 5, delay=[1, 10], root_delay=2, seed=8)
+    a = rec.build()
+    monkeypatch.setenv("DELAYSYNC_DISABLE_NUMBA", "1")
+    b = rec.build()
+    assert a.parent.dtype == np.int32 and a.delay.dtype == np.uint8
+    for k in ("parent", "delay", "protocol_delay"):
+        assert np.array_equal(getattr(a, k), getattr(b, k)), k
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("n", [1, 5, 40])
+def test_small_trees_on_the_cluster(cluster, n):
+    """A tree smaller than the cluster's chunks (empty chunks, the root alone): the same as one process."""
+    protocol = design(Agent(EX1_A, EX1_B, EX1_C), K=EX1_K, H=EX1_H)
+    exo = Exosystem(EX1_A, EX1_C, [0.3, 0.1, 0.1])
+    rec = CounterTree.make(n, delay=[1, 3], root_delay=1, seed=3)
+    a = simulate(rec.build(), protocol, exo, 30, engine="compiled", record=None, look_ahead=False)
+    b = simulate(rec, protocol, exo, 30, scheduler=cluster, record=None)  # a cluster run never looks ahead
+    assert np.array_equal(a.errors_final, b.errors_final, equal_nan=True) and a.message == b.message

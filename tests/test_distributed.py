@@ -158,3 +158,25 @@ def test_cluster_too_small_is_refused():
     spec = MemorySpec(10**8, 200, 3, 6, 1, 3, 10, 10)
     with pytest.raises(DelaysyncError, match="scheduler: a task of this run needs about"):
         distributed.check_cluster_memory(conn, spec, 2)
+
+
+def test_lost_scattered_data_is_sent_again():
+    """A task whose scattered arrays went down with a worker (Dask forgets it): the driver resubmits it,
+    and gives up with an error naming the scheduler after RESUBMITS tries."""
+    dd = pytest.importorskip("distributed")
+    from distributed.client import FutureCancelledError
+
+    class Lost:
+        def result(self):
+            raise FutureCancelledError("k", reason="already forgotten")
+
+    class Done:
+        def result(self):
+            return {"ok": 1}
+
+    calls = []
+    got = distributed._result(Lost(), 3, lambda t: calls.append(t) or (Lost() if len(calls) < 2 else Done()))
+    assert got == {"ok": 1} and calls == [3, 3]
+    with pytest.raises(DelaysyncError, match="scheduler: task 2 was lost"):
+        distributed._result(Lost(), 2, lambda t: Lost())
+    assert dd is not None

@@ -148,14 +148,6 @@ def _check_steps(sc) -> int:
     return sc.steps
 
 
-def _recipe_c_range(recipe) -> tuple[float, float]:
-    """The children's c = a/(2 + a) range of a tree not built: the ends of its weights' range (c increases with a)."""
-    from ..network.weights import coupling_coefficients
-
-    c = coupling_coefficients(np.array([1.0, *recipe.weight]))
-    return float(c[1]), float(c[2])
-
-
 def _string_stability(sc, protocol, steps: int, floor: float | None = None, res=None) -> dict:
     """``string_stability`` (and, with ``[links]``, ``predicted_error_floor``); the up-front warning on stderr.
 
@@ -167,8 +159,8 @@ def _string_stability(sc, protocol, steps: int, floor: float | None = None, res=
     from ..analysis.string_stability import depth_warning, network_c_range, string_stability_cached
 
     pairs = list(protocol.controllers())
-    lazy = res is not None and sc.recipe is not None and not sc.tree_built and sc.links is None
-    c_range = _recipe_c_range(sc.recipe) if lazy else network_c_range(sc.tree)
+    lazy = res is not None and res.network_c_range is not None and not sc.tree_built and sc.links is None
+    c_range = res.network_c_range if lazy else network_c_range(sc.tree)
     stab = string_stability_cached(pairs, *c_range)
     out: dict = {"string_stability": stab.to_dict()}
     with np.errstate(all="ignore"):  # a reference that overflows has no amplitude: no floor, no warning

@@ -154,7 +154,7 @@ class Scenario:
     name: str
     text: str
     exosystem: Exosystem
-    tree: Tree
+    tree: Tree = field(repr=False)  # not in the repr: reading it builds a "random-counter" tree
     agent: Agent | None = None
     models: list[Agent] = field(default_factory=list)
     model_index: np.ndarray | None = None

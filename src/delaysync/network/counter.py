@@ -1,9 +1,10 @@
 """A random recursive tree whose every subtree can be built alone: counter-based draws, preorder labels.
 
-``generator = "random-counter"``. The tree has the distribution of :func:`~.generators.random_tree`
-(agent i picks its parent uniformly among 1..i−1) but is drawn top-down, so that a worker of a
-cluster can build the subtree it runs from the seed without the rest of the tree ever existing
-in one process (:mod:`delaysync.simulation.distributed`).
+``generator = "random-counter"``. As an unlabelled rooted tree it has the law of
+:func:`~.generators.random_tree` (where agent i picks its parent uniformly among 1..i−1), but it
+is drawn top-down and labelled in preorder — so the labels carry structure (label v + 1 is always
+v's first child) — and a worker of a cluster can build the subtree it runs from the seed without
+the rest of the tree ever existing in one process (:mod:`delaysync.simulation.distributed_counter`).
 
 The construction rests on the *splitting property* of random recursive trees: in an RRT of size
 s, the subtree of the oldest child of the root has a size K uniform on 1..s−1, and conditioned on

@@ -240,10 +240,11 @@ def kary_tree(
 def random_counter_tree(n: int, *, delay=0, protocol_delay=None, root_delay: int = 0, weight=1.0, seed=None) -> Tree:
     """Random recursive tree drawn top-down from counter-based draws, labels 1..n in preorder.
 
-    The distribution of :func:`random_tree` (its depth grows like e·ln n), drawn so that any
-    subtree can be built alone from the seed (:class:`~delaysync.network.counter.CounterTree`): the
-    generator for one run over a Dask cluster, where no process ever holds the whole tree. The
-    same seed gives a different tree than :func:`random_tree` (other draws, other labels).
+    As an unlabelled tree, the law of :func:`random_tree` (its depth grows like e·ln n); the labels
+    are preorder (label v + 1 is v's first child), and any subtree can be built alone from the
+    seed (:class:`~delaysync.network.counter.CounterTree`): the generator for one run over a Dask
+    cluster, where no process ever holds the whole tree. The same seed gives a different tree than
+    :func:`random_tree` (other draws, other labels).
 
     {SECTIONS}
 

@@ -292,10 +292,10 @@ def run(
         warnings.filterwarnings("ignore", message=".*[Ll]arge object.*")
         warnings.filterwarnings("ignore", message=".*[Ss]ending large graph.*")
         draws = _submit_draws(client, plan, inp.groups, scale)
-        rec_of, futs, held = _scatter_and_submit(client, inp.tree, plan, draws)
-        plan.task = None  # N entries the merge no longer reads (the driver's memory is the point)
-        ef, m, errors, states, outputs = _merge(futs, rec_of, plan, bool(inp.record_errors))
-        del held  # the scattered arrays: held until every task is merged (a rerun task needs them)
+        rec_of, fa_futs = _scatter_forests(client, inp.tree, plan)
+        futs = _submit_forests(client, plan, draws, fa_futs)
+        redo = _Resubmit(client, inp.tree, plan, draws, futs, fa_futs)
+        ef, m, errors, states, outputs = _merge(futs, rec_of, plan, bool(inp.record_errors), redo)
     n_rec = int(plan.rec_idx.size)
     return EngineOutput(
         ef,
@@ -400,40 +400,101 @@ def _submit_draws(client, plan: _Plan, groups, scale: float) -> list:
     return draws
 
 
-def _scatter_and_submit(client, tree, plan: _Plan, draws: list):
-    """Every forest's arrays sent to the workers and its task submitted at once, the top first.
+def _scatter_forests(client, tree, plan: _Plan):
+    """Every forest's arrays on the workers before any forest task starts: (rec, futures) per task.
 
-    Task by task, so the workers run the top and the first chunks while the driver cuts out the
-    next chunk's arrays (cutting all of them first left the workers idle for seconds at 2·10⁷).
+    All of them first, on purpose: a worker lost while a broadcast scatter is under way can leave
+    that data nowhere, and the task reading it is then forgotten rather than rerun (submitting task
+    by task to overlap the cutting with the first tasks failed the kill test 1 time in 4).
+
     The tasks' global ids are not kept here: each task returns its own with its results (4 bytes per
     agent back over the network), so the driver never holds N ids while it merges.
     """
-    rec_of, futs, held = [], [], []
+    rec_of, fa_futs = [], []
     local = np.empty(plan.N, np.int32 if plan.N < 2**31 else np.int64)  # global → local ids, reused per task
-    top = None
     for t in range(plan.nchunk + 1):
         top_rows = plan.from_top if t == 0 else None
         fa = _forest_args(tree, plan.task, t, plan.pd, plan.gid, plan.rec_idx, top_rows, local)
         rec_of.append(fa["rec"])
-        fa_fut = _scatter(client, fa)
-        held.append(fa_fut)  # a future released here lets Dask forget data a rerun of the task needs
+        fa_futs.append(_scatter(client, fa))
         del fa
+    return rec_of, fa_futs
+
+
+def _submit_forests(client, plan: _Plan, draws: list, fa_futs: list) -> list:
+    """The forest tasks: the top first, each chunk reading the top's rows."""
+    futs = []
+    top = None
+    for t in range(plan.nchunk + 1):
         x0 = [client.submit(_pick, d, t, pure=False, retries=3) for d in draws]
-        fut = client.submit(_forest_task, plan.common, fa_fut, x0, top, pure=False, retries=3)
+        fut = client.submit(_forest_task, plan.common, fa_futs[t], x0, top, pure=False, retries=3)
         top = fut if t == 0 else top
         futs.append(fut)
-    return rec_of, futs, held
+    return futs
 
 
-def _merge(futs: list, rec_of: list, plan: _Plan, record_errors: bool):
+class _Resubmit:
+    """A forest task sent again when its scattered arrays were lost with a worker (Dask cannot redo those).
+
+    Dask reruns the tasks of a lost worker from their inputs, but scattered data it cannot recompute:
+    its active memory manager keeps one replica of a broadcast, and when that worker dies the task
+    reading it is forgotten. The driver still has the tree, so it cuts the task's arrays again,
+    scatters them and resubmits — after the top, whose rows a chunk reads (it is small).
+    """
+
+    def __init__(self, client, tree, plan: _Plan, draws: list, futs: list, fa_futs: list):
+        self.client, self.tree, self.plan, self.draws, self.futs, self.fa_futs = (
+            client,
+            tree,
+            plan,
+            draws,
+            futs,
+            fa_futs,
+        )
+        self.local = None
+
+    def __call__(self, t: int):
+        plan, client = self.plan, self.client
+        if self.local is None:
+            self.local = np.empty(plan.N, np.int32 if plan.N < 2**31 else np.int64)
+        for u in [0] if t == 0 else [0, t]:  # a chunk reads the top's rows: the top again first
+            rows = plan.from_top if u == 0 else None
+            fa = _forest_args(self.tree, plan.task, u, plan.pd, plan.gid, plan.rec_idx, rows, self.local)
+            self.fa_futs[u] = _scatter(client, fa)
+            del fa
+            x0 = [client.submit(_pick, d, u, pure=False, retries=3) for d in self.draws]
+            top = None if u == 0 else self.futs[0]
+            self.futs[u] = client.submit(_forest_task, plan.common, self.fa_futs[u], x0, top, pure=False, retries=3)
+        return self.futs[t]
+
+
+#: how often one forest task is sent again after its data was lost with a worker
+RESUBMITS = 3
+
+
+def _result(fut, t: int, redo):
+    """The result of task ``t``, sending it again (``redo``) when a lost worker took its data along."""
+    from distributed.client import FutureCancelledError
+
+    for k in range(RESUBMITS + 1):
+        try:
+            return fut.result()
+        except FutureCancelledError:
+            if redo is None or k == RESUBMITS:
+                raise DelaysyncError(f"scheduler: task {t} was lost with its workers {k + 1} times") from None
+            fut = redo(t)
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def _merge(futs: list, rec_of: list, plan: _Plan, record_errors: bool, redo=None):
     """The per-agent results and the per-step maximum of every task, each released once merged."""
     N, T, rec_idx = plan.N, plan.T, plan.rec_idx
     ef = np.full(N, np.nan)
     m = np.full(T + 1, -1.0)
     errors = np.full((T + 1, N), np.nan) if record_errors else None
     states = outputs = None
-    for t, fut in enumerate(futs):
-        r = fut.result()
+    for t in range(len(futs)):  # ``redo`` may replace an entry: read it each time
+        r = _result(futs[t], t, redo)
         ids = r["ids"]
         ef[ids] = r["ef"]
         np.maximum(m, r["m"], out=m)
@@ -448,7 +509,7 @@ def _merge(futs: list, rec_of: list, plan: _Plan, record_errors: bool):
                     states[:, rows] = r["states"][:, rows]
                     outputs[:, rows] = r["outputs"][:, rows]
         del r, ids  # before the next task's result arrives: one task's arrays in the driver at a time
-        fut.release()
+        futs[t].release()
     return ef, m, errors, states, outputs
 
 

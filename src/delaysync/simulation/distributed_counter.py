@@ -8,7 +8,7 @@ builds alone, so here the driver never builds the tree:
   :func:`.distributed._split` does on a built tree (the children of a node and their subtree
   sizes come from the recipe's draws: O(ln s) work per node opened), and deals the subtrees left
   to the chunks the same way — so the tasks are those of the built tree's run;
-* **the top** (a few dozen agents) is built on the driver from the recipe, path delays included;
+* **the top** (about four agents per chunk) is built on the driver from the recipe, path delays included;
 * **a chunk task** gets its subtrees as (root, size, parent) triples and its parents' path
   delays, depths and horizons; it builds its forest (:meth:`CounterTree.subtree`), runs it with
   the same code as :mod:`.distributed`, and returns, besides its final errors and per-step
@@ -17,8 +17,11 @@ builds alone, so here the driver never builds the tree:
 * **the initial states** are the one-process draws (one numpy stream, sliced as in
   :mod:`.distributed`): a draw task finds each row's task from the chunks' label ranges itself.
 
-So the results are bitwise those of ``simulate(recipe.build(), ...)`` in one process. The driver
-holds per agent only the final errors (8 bytes) and κ_ir (4 bytes). Identical agents, or
+So the results are bitwise those of ``simulate(recipe.build(), ...)`` in one process over the same
+steps (a one-process run that looks ahead past T, or records the deepest agents for
+``record="auto"``, differs by those). The driver holds per agent the final errors (8 bytes), κ_ir
+(4) and the result's model index (1; 4 with several models), plus all errors when asked for
+(``record_errors``). Identical agents, or
 heterogeneous ones given as a list of M models dealt in turn (agent i has model i mod M, as
 label-less ``[[models]]`` are dealt); models given per agent (by label, or ``(models,
 model_index)``) need the tree, which the driver then builds.
@@ -34,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import DelaysyncError
 from ..network.counter import CounterTree
 from ..network.paths import path_sums
 from . import distributed as dist
@@ -53,7 +57,7 @@ def split(rec: CounterTree, W: int):
     heap = [(-N, 0)]
     parent_of = {0: -1}
     top = []
-    while heap and -heap[0][0] > target and len(top) < 20_000:
+    while heap and (-heap[0][0] > target or not top) and len(top) < 20_000:  # the root always (N = 1)
         negs, v = heapq.heappop(heap)
         top.append(v)
         for c, k in rec.children(v, -negs):
@@ -69,6 +73,11 @@ def split(rec: CounterTree, W: int):
         heapq.heappush(load, (ld + size_of[r], c))
     top = np.asarray(sorted(top), np.int64)
     return top, np.array([parent_of[int(v)] for v in top], np.int64), [sorted(ch) for ch in chunks], nchunk
+
+
+def _pd_dtype(rec: CounterTree):
+    """int32 for κ_ir where the largest possible sum fits (the rule of :func:`~delaysync.network.paths.path_sums`)."""
+    return np.int32 if rec.root_delay + rec.delay[1] * (rec.n - 1) < 2**31 else np.int64
 
 
 def _compact_delays(d: np.ndarray) -> np.ndarray:
@@ -113,7 +122,7 @@ def top_forest_args(rec: CounterTree, top: np.ndarray, par: np.ndarray, keep: np
         "delay": _compact_delays(np.asarray(kappa)),
         "protocol_delay": _compact_delays(np.asarray(kappa_hat)),
         "weight": ("const", rec.constant_weight) if w is None else w,
-        "pd": pd.astype(np.int32),
+        "pd": pd.astype(_pd_dtype(rec)),
         "gid": None,
         "ext": ext,
         "need": np.zeros(0, np.int64),
@@ -162,7 +171,7 @@ def chunk_forest_args(rec: CounterTree, roots: list, above: dict, rec_idx: np.nd
         "delay": _compact_delays(cat["delay"]),
         "protocol_delay": _compact_delays(cat["protocol_delay"]),
         "weight": ("const", rec.constant_weight) if cat["weight"] is None else cat["weight"],
-        "pd": cat["pd"].astype(np.int32),
+        "pd": cat["pd"].astype(_pd_dtype(rec)),
         "gid": None,
         "ext": cat["ext"],
         "need": need,
@@ -194,6 +203,7 @@ def _reduce(fa: dict, depth: np.ndarray, H: np.ndarray) -> dict:
         "depth": int(depth.max()),
         "max_pd": int(np.max(fa["pd"])),
         "c_unique": _by_group(c, ids, fa["gid"]),
+        "c_kids": (float(c[kid].min()), float(c[kid].max())) if (kid := ids != 0).any() else None,
     }
 
 
@@ -234,6 +244,8 @@ def _top_task(common: dict, fa: dict, red: dict, x0_parts):
 def _rows_task(lo, hi, starts: np.ndarray, ends: np.ndarray, chunk: np.ndarray, g: int = 0, M: int = 1):
     """The task of rows lo..hi−1 of group g (agents g + r·M): the chunk whose label range holds it (1..), else 0."""
     i = g + np.arange(lo, hi, dtype=np.int64) * M
+    if starts.size == 0:  # the root alone: every agent in the top
+        return np.zeros(i.size, np.int16)
     k = np.searchsorted(starts, i, side="right") - 1
     kk = np.maximum(k, 0)
     inside = (k >= 0) & (i < ends[kk])
@@ -262,6 +274,7 @@ class CounterSummary:
     depth: int
     max_path_delay: int
     c_unique: dict  #: per group: (distinct c_i sorted, the first agent with each)
+    c_kids: tuple | None  #: (min, max) of the children's c_i (None: the root alone)
 
 
 def _common(rec: CounterTree, pairs: list, T: int, yr, reference, hetero, history, rec_idx, record_errors) -> dict:
@@ -346,7 +359,8 @@ def run(
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*[Ll]arge object.*")
         warnings.filterwarnings("ignore", message=".*[Ss]ending large graph.*")
-        rng_f = client.scatter(ranges, broadcast=True, hash=False)
+        # the ranges go in the tasks' arguments, not scattered: Dask can rerun every task of a lost worker
+        rng_f = ranges
         dfuts = []
         for gi, lo, hi, state in draws:
             mine = {r - lo: v for (gj, r), v in over.items() if gj == gi and lo <= r < hi}
@@ -357,11 +371,13 @@ def run(
         x0 = [client.submit(dist._pick, d, 0, pure=False, retries=3) for d in dfuts]
         topf = client.submit(_top_task, common, top_fa, top_red, x0, pure=False, retries=3)
         futs = [topf]
-        for c, ch in enumerate(chunks):
+        live = [(c, ch) for c, ch in enumerate(chunks) if ch]  # a small tree leaves chunks empty: no task
+        for c, ch in live:
             ab = {p: above[p] for p in {p for _, _, p in ch}}
             x0 = [client.submit(dist._pick, d, c + 1, pure=False, retries=3) for d in dfuts]
             futs.append(client.submit(_chunk_task, common, rec, ch, ab, x0, topf, pure=False, retries=3))
-        out, summary = _merge(futs, [None] + chunks, top, N, T, rec_idx, bool(record_errors))
+        pd_dtype = _pd_dtype(rec)
+        out, summary = _merge(futs, [None] + [ch for _, ch in live], top, N, T, rec_idx, bool(record_errors), pd_dtype)
     out.setup_seconds = setup_seconds
     out.extra.update({"tasks": nchunk + 1, "workers": W, "schedule": "subtree (dask, counter-based tree)"})
     return out, summary
@@ -390,15 +406,16 @@ def _merge_first(parts: list) -> tuple[np.ndarray, np.ndarray]:
     return vals[lead], who[lead]
 
 
-def _merge(futs, chunks, top, N: int, T: int, rec_idx, record_errors: bool):
+def _merge(futs, chunks, top, N: int, T: int, rec_idx, record_errors: bool, pd_dtype=np.int32):
     ef = np.full(N, np.nan)
-    pd = np.zeros(N, np.int32)
+    pd = np.zeros(N, pd_dtype)
     m = np.full(T + 1, -1.0)
     errors = np.full((T + 1, N), np.nan) if record_errors else None
     states = outputs = None
     best = None
     depth = max_pd = 0
     cu: dict = {}
+    c_kids = None
     for t, fut in enumerate(futs):
         r = fut.result()
         if t == 0:
@@ -431,6 +448,9 @@ def _merge(futs, chunks, top, N: int, T: int, rec_idx, record_errors: bool):
         if best is None or key > (best["H"], -best["H_agent"]):
             best = red
         depth, max_pd = max(depth, red["depth"]), max(max_pd, red["max_pd"])
+        if red["c_kids"] is not None:
+            lo, hi = red["c_kids"]
+            c_kids = (lo, hi) if c_kids is None else (min(c_kids[0], lo), max(c_kids[1], hi))
         for g, pair in red["c_unique"].items():
             cu.setdefault(g, []).append(pair)
         del r
@@ -438,6 +458,7 @@ def _merge(futs, chunks, top, N: int, T: int, rec_idx, record_errors: bool):
     summary = CounterSummary(
         best["H"], best["H_agent"], best["H_kappa"], best["H_parent"], depth, max_pd,
         {g: _merge_first(parts) for g, parts in sorted(cu.items())},
+        c_kids,
     )  # fmt: skip
     out = EngineOutput(
         ef,
@@ -463,7 +484,12 @@ def _record(rec: CounterTree, record) -> np.ndarray:
         return np.zeros(0, np.int64)
     if isinstance(record, str) and record == "all":
         return np.arange(rec.n, dtype=np.int64)
-    return np.array([as_int(lab, "record", low=1, high=rec.n) - 1 for lab in record], np.int64)
+    found = [rec.find(lab) for lab in record]
+    for lab, i in zip(record, found):
+        if i is None:
+            as_int(lab, "record", low=1, high=rec.n)  # names the field, as one process does
+            raise DelaysyncError(f"record: node {lab!r} is not in the network")
+    return np.array(found, np.int64)
 
 
 def _initial(rec: CounterTree, pairs: list, initial) -> dict:
@@ -475,6 +501,7 @@ def _initial(rec: CounterTree, pairs: list, initial) -> dict:
         i = rec.find(lab)
         if i is None:
             as_int(lab, "simulation.initial", low=1, high=rec.n)  # names the field; a label outside 1..N
+            raise DelaysyncError(f"simulation.initial: node {lab!r} is not in the network")
         out[(i % M, i // M)] = as_vector(vec, f"simulation.initial[{lab!r}]", size=pairs[i % M][0].n)
     return out
 
@@ -553,7 +580,9 @@ def simulate(rec: CounterTree, pairs: list, protocol, opt, o, conn, what: str, x
     every_c = np.concatenate([cu for cu, _ in summ.c_unique.values()])
     j = judge_reduced(hinfo, cascade, lambda: every_c, pd, groups, out, inp.reference, opt.tolerance, protocol)
     labels = _Labels(rec.n, pd)
-    return make_result(labels, protocol, opt, dataclasses.replace(inp, tree=labels), out, j, secs, rec_idx, yr)
+    res = make_result(labels, protocol, opt, dataclasses.replace(inp, tree=labels), out, j, secs, rec_idx, yr)
+    c_range = summ.c_kids if summ.c_kids is not None else (0.5, 0.5)  # as network_c_range: the root's 1/2 alone
+    return dataclasses.replace(res, network_c_range=c_range)
 
 
 @dataclass(frozen=True)

@@ -116,6 +116,8 @@ class SimulationResult:
     #: the model (group) of every agent, internal order, and the models' names
     model_index: np.ndarray | None = field(default=None, repr=False)
     model_names: tuple = ()
+    #: (min, max) of the children's c_i, set by a run whose tree was never built (the CLI's string-stability line)
+    network_c_range: tuple | None = field(default=None, repr=False)
 
     # ------------------------------------------------------------------ the verdict, held once
     @property

@@ -352,7 +352,7 @@ def simulate(
     if scheduler is not None:
         return _simulate_distributed(scheduler, tree, protocol, exosystem, steps, o)
     if isinstance(tree, CounterTree):  # one process: the whole tree, built here
-        tree = tree.build()
+        tree, o = _built(tree, protocol, o)
     _check_arguments(tree, protocol, exosystem, initial)
     # what every continuation of this run (look-ahead, "auto" segments) passes on unchanged
     args = {k: getattr(o, k) for k in ("models", "initial", "seed", "history", "tolerance", "initial_scale", "links")}
@@ -465,13 +465,14 @@ def _simulate_distributed(scheduler, tree, protocol, exosystem, steps, o: _RunOp
             try:
                 from . import distributed_counter
 
+                engines.get_engine("compiled").require_numba()
                 hetero = protocol.heterogeneous
                 _check_outputs([Group(a, k, np.zeros(0, np.int64)) for a, k in pairs], exosystem, hetero)
                 xr, yr = _reference(exosystem, opt.steps)
                 return distributed_counter.simulate(tree, pairs, protocol, opt, o, conn, what, xr, yr)
             finally:
                 conn.close()
-        tree = tree.build()  # models given per agent: the driver builds the tree and cuts it
+        tree, o = _built(tree, protocol, o)  # models given per agent: the driver builds the tree and cuts it
     try:
         groups, hetero, rec_idx = _groups(tree, protocol, exosystem, o, opt.steps, False)
         spec = _memory_spec(tree, groups, opt.steps, o.record_errors, rec_idx.size)
@@ -488,7 +489,7 @@ def _simulate_distributed(scheduler, tree, protocol, exosystem, steps, o: _RunOp
         secs = time.perf_counter() - t0 - out.setup_seconds
     finally:
         conn.close()
-    j = _judge(tree, groups, out, inp.reference, opt.tolerance)
+    j = _judge(tree, groups, out, inp.reference, opt.tolerance, protocol)  # the design conditions too, as one process
     res = _make_result(tree, protocol, opt, inp, out, j, secs, rec_idx, yr)
     return res if lk is None else _with_links(res, lk, out, tree)
 
@@ -501,10 +502,26 @@ def _counter_pairs(protocol, models):
     label, ``(models, model_index)``) needs the tree: None.
     """
     if not protocol.heterogeneous:
-        return [protocol.controllers()[0]]
-    if isinstance(models, (list, tuple)) and models and all(isinstance(m, Agent) for m in models):
+        agent, ctrl = protocol.controllers()[0]
+        if agent is not None and isinstance(models, Agent) and not models.same_model(agent):
+            raise ModelError("agent: the agents' model differs from the one the protocol was designed for")
+        return [(agent, ctrl)]
+    if _dealt(models):
         return [(m, protocol.controller_for(m)) for m in models]
     return None
+
+
+def _dealt(models) -> bool:
+    """A plain list of Agents: on a :class:`CounterTree`, models dealt in turn (agent i has model i mod M)."""
+    return isinstance(models, (list, tuple)) and bool(models) and all(isinstance(m, Agent) for m in models)
+
+
+def _built(rec: CounterTree, protocol, o: _RunOptions):
+    """The tree of ``rec``, built, and the options with a dealt list of models made per agent (i mod M)."""
+    tree = rec.build()
+    if protocol.heterogeneous and _dealt(o.models):
+        o = dataclasses.replace(o, models=(list(o.models), np.arange(rec.n, dtype=np.int64) % len(o.models)))
+    return tree, o
 
 
 def _outputs(C: np.ndarray, xr: np.ndarray) -> np.ndarray:
