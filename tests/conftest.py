@@ -96,3 +96,33 @@ def random_assumption1_agent(rng, full_state=False):
     B = rng.standard_normal((n, m))
     C = np.eye(n) if full_state else rng.standard_normal((int(rng.integers(1, 3)), n))
     return Agent(A, B, C)
+
+
+def kill_a_worker_during(client, task_name: str, delay: float = 0.3):
+    """Start a thread that SIGKILLs the worker process running a task whose key contains ``task_name``.
+
+    Returns (thread, killed): ``killed`` gets the pid once a worker was killed (Dask's nanny restarts it).
+    """
+    import signal
+    import threading
+    import time
+
+    pids = client.run(os.getpid)
+    killed: list = []
+
+    def killer():
+        t_end = time.time() + 300
+        while time.time() < t_end and not killed:
+            busy = [w for w, tasks in client.processing().items() if any(task_name in str(t) for t in tasks)]
+            if busy:
+                time.sleep(delay)
+                pid = pids.get(busy[0])
+                if pid is not None:
+                    os.kill(pid, signal.SIGKILL)
+                    killed.append(pid)
+                return
+            time.sleep(0.02)
+
+    th = threading.Thread(target=killer, daemon=True)
+    th.start()
+    return th, killed

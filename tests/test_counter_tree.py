@@ -7,6 +7,7 @@ cluster run bitwise against the one-process run of the built tree.
 """
 
 from collections import Counter
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,7 +19,7 @@ from delaysync.network.counter import CounterTree
 from delaysync.network.paths import subtree_sizes
 from delaysync.simulation import distributed, distributed_counter
 
-from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K
+from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K, kill_a_worker_during
 
 KEYS = ("errors_final", "max_error", "errors", "states", "outputs", "path_delays")
 
@@ -132,32 +133,21 @@ def test_scenario_tree_is_built_on_first_read(tmp_path):
     assert sc.recipe is not None and not sc.tree_built
     tree = sc.tree
     assert sc.tree_built and tree.n_agents == 2000 and sc.tree is tree
-    assert np.array_equal(tree.parent, CounterTree.make(2000, delay=[1, 10], root_delay=2, seed=5).build().parent)
+    assert np.array_equal(
+        tree.parent, CounterTree.make(2000, delay=[1, 10], protocol_delay=[1, 10], root_delay=2, seed=1).build().parent
+    )
 
 
-_SCENARIO = """
-[exosystem]
-A = [[0.5, 1.0, 1.0], [0.0, 0.8660254037844386, -0.5], [0.0, 0.5, 0.8660254037844386]]
-C = [[1.0, 0.0, 1.0]]
-x0 = [0.3, 0.1, 0.1]
-[agent]
-A = [[0.5, 1.0, 1.0], [0.0, 0.8660254037844386, -0.5], [0.0, 0.5, 0.8660254037844386]]
-B = [[1.0], [1.0], [0.0]]
-C = [[1.0, 0.0, 1.0]]
-[network]
-generator = "random-counter"
-agents = {agents}
-delay = [1, 10]
-root_delay = 2
-seed = 5
-[protocol]
-kind = "partial-state"
-K = [[0.0695, 1.7625, 1.2051]]
-H = [[1.4327], [0.4143], [0.6993]]
-[simulation]
-steps = 150
-initial = {{ "7" = [1.0, -2.0, 0.5] }}
-"""
+BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
+_MILLION = (BENCH / "million.toml").read_text()
+#: benchmarks/million.toml on a random-counter tree of {agents} agents, 150 steps, one explicit initial state
+_SCENARIO = (
+    _MILLION.replace("{", "{{")
+    .replace("}", "}}")
+    .replace('generator = "random"', 'generator = "random-counter"')
+    .replace("agents = 1000000", "agents = {agents}")
+    .replace("steps = 200", 'steps = 150\ninitial = {{ "7" = [1.0, -2.0, 0.5] }}')
+)
 
 
 @pytest.fixture(scope="module")
@@ -235,33 +225,11 @@ def test_numba_sweep_and_numpy_levels_draw_the_same_tree(monkeypatch):
 )
 def test_worker_killed_mid_counter_run_same_result(cluster):
     """Kill a worker while the chunk tasks build and run their subtrees: Dask reruns them, same result."""
-    import os
-    import signal
-    import threading
-    import time
-
     protocol = design(Agent(EX1_A, EX1_B, EX1_C), K=EX1_K, H=EX1_H)
     exo = Exosystem(EX1_A, EX1_C, [0.3, 0.1, 0.1])
     rec = CounterTree.make(300_000, delay=[1, 10], root_delay=2, seed=9)
     ref = simulate(rec.build(), protocol, exo, 200, engine="compiled")
-    pids = cluster.run(os.getpid)
-    killed = []
-
-    def killer():
-        t_end = time.time() + 300
-        while time.time() < t_end and not killed:
-            busy = [w for w, tasks in cluster.processing().items() if any("chunk" in str(t) for t in tasks)]
-            if busy:
-                time.sleep(0.3)
-                pid = pids.get(busy[0])
-                if pid is not None:
-                    os.kill(pid, signal.SIGKILL)
-                    killed.append(pid)
-                return
-            time.sleep(0.02)
-
-    th = threading.Thread(target=killer, daemon=True)
-    th.start()
+    th, killed = kill_a_worker_during(cluster, "chunk")
     got = simulate(rec, protocol, exo, 200, scheduler=cluster)
     th.join(5)
     assert killed, "no worker was killed while the run's tasks ran"
@@ -273,9 +241,7 @@ def test_worker_killed_mid_counter_run_same_result(cluster):
 @pytest.mark.slow
 def test_heterogeneous_models_dealt_in_turn_on_the_cluster(cluster, monkeypatch):
     """Example 2's four models dealt in turn (agent i has model i mod 4): bitwise, the tree never built."""
-    from pathlib import Path
-
-    sc = ds.load_scenario(Path(__file__).resolve().parents[1] / "benchmarks" / "million_hetero.toml")
+    sc = ds.load_scenario(BENCH / "million_hetero.toml")
     protocol = sc.design()
     N, M = 9001, len(sc.models)
     rec = CounterTree.make(N, delay=[1, 10], protocol_delay=[0, 5], root_delay=2, weight=[0.5, 2.0], seed=5)
@@ -294,9 +260,7 @@ def test_heterogeneous_models_dealt_in_turn_on_the_cluster(cluster, monkeypatch)
 
 def test_scenario_models_with_labels_build_the_tree(tmp_path):
     """[[models]] with labels need the tree to deal the rest: the scenario builds it at load, as before."""
-    from pathlib import Path
-
-    text = (Path(__file__).resolve().parents[1] / "benchmarks" / "million_hetero.toml").read_text()
+    text = (BENCH / "million_hetero.toml").read_text()
     text = text.replace('generator = "random"', 'generator = "random-counter"').replace(
         "agents = 1000000", "agents = 50"
     )
@@ -383,9 +347,7 @@ def test_path_delays_beyond_int32():
 
 def test_models_dealt_in_turn_run_in_one_process_too():
     """``models=[...]`` on a CounterTree without a scheduler: the tree is built, agent i gets model i mod M."""
-    from pathlib import Path
-
-    sc = ds.load_scenario(Path(__file__).resolve().parents[1] / "benchmarks" / "million_hetero.toml")
+    sc = ds.load_scenario(BENCH / "million_hetero.toml")
     protocol = sc.design()
     rec = CounterTree.make(300, delay=[1, 3], seed=2)
     a = simulate(rec, protocol, sc.exosystem, 40, models=list(sc.models), engine="numpy")

@@ -7,11 +7,8 @@ option before any work.
 
 import json
 import os
-import signal
 import subprocess
 import sys
-import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +18,7 @@ from delaysync import Agent, Exosystem, design, random_tree, simulate
 from delaysync.errors import DelaysyncError
 from delaysync.simulation import distributed
 
-from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K
+from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K, kill_a_worker_during
 
 ROOT = Path(__file__).resolve().parents[1]
 KEYS = ("errors_final", "max_error", "errors", "states", "outputs")
@@ -95,24 +92,7 @@ def test_worker_killed_mid_run_same_result(cluster):
     cl, client = cluster
     tree, protocol, exo = _problem(200_000)
     ref = simulate(tree, protocol, exo, 200, engine="compiled")
-    pids = client.run(os.getpid)
-    killed = []
-
-    def killer():
-        t_end = time.time() + 300
-        while time.time() < t_end and not killed:
-            busy = [w for w, tasks in client.processing().items() if any("forest" in str(t) for t in tasks)]
-            if busy:
-                time.sleep(0.5)
-                pid = pids.get(busy[0])
-                if pid is not None:
-                    os.kill(pid, signal.SIGKILL)
-                    killed.append(pid)
-                return
-            time.sleep(0.05)
-
-    th = threading.Thread(target=killer, daemon=True)
-    th.start()
+    th, killed = kill_a_worker_during(client, "forest", delay=0.5)
     got = simulate(tree, protocol, exo, 200, scheduler=client)
     th.join(5)
     assert killed, "no worker was killed while the run's tasks ran"

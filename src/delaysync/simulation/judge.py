@@ -85,8 +85,27 @@ def judge(tree: Tree, groups: list[Group], out: EngineOutput, reference: np.ndar
     hinfo = information_horizon(tree)
     cascade = rho_network(tree, groups)
     return judge_reduced(
-        hinfo, cascade, lambda: tree.coefficients, tree.path_delays, groups, out, reference, tolerance, protocol
+        hinfo,
+        cascade,
+        lambda: _distinct_coefficients(tree),
+        tree.path_delays,
+        groups,
+        out,
+        reference,
+        tolerance,
+        protocol,
     )
+
+
+def _distinct_coefficients(tree: Tree) -> np.ndarray:
+    """The c_i of ``tree``, or only their two values when every link has one weight (no N doubles)."""
+    from ..network.tree import is_constant
+    from ..network.weights import coupling_coefficients
+
+    w = np.asarray(tree.weight)
+    if is_constant(w) or w.size <= 2:
+        return coupling_coefficients(np.asarray(w[:2], dtype=float))
+    return np.asarray(tree.coefficients)
 
 
 def judge_reduced(hinfo, cascade, coefficients, path_delays, groups, out, reference, tolerance: float, protocol=None):
