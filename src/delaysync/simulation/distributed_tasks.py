@@ -1,0 +1,109 @@
+"""The worker side of a run over a Dask cluster: the tasks :mod:`.distributed` and :mod:`.distributed_counter` submit.
+
+Pure functions of their arguments (so Dask can rerun them on another worker): redraw a slice of
+the initial states from a generator state, pick one task's rows, run one forest with the compiled
+lane kernels on one thread.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["draw_task", "pick", "forest_task"]
+
+
+def draw_task(state, rows: int, n: int, scale: float, task_of_row, n_tasks: int, override):
+    """Redraw one slice of the initial states from the generator's ``state``; rows per task."""
+    rng = np.random.default_rng()
+    rng.bit_generator.state = state
+    x = rng.standard_normal((rows, n))
+    if scale != 1.0:
+        with np.errstate(over="ignore"):
+            np.multiply(x, scale, out=x)
+    for r, vec in (override or {}).items():
+        x[r] = vec
+    return [x[task_of_row == t] for t in range(n_tasks)]
+
+
+def pick(parts, t: int):
+    return parts[t]
+
+
+_WORKER_KERNELS: dict = {}
+
+
+def forest_task(common: dict, fa: dict, x0_parts, top_result):
+    """Run one forest on a worker (one thread: the workers fill the cores)."""
+    from ..closedloop import Group
+    from .engines import subtree
+    from .engines.compiled import lanes as compiled_lanes
+    from .engines.compiled.common import numba
+
+    if numba.get_num_threads() != 1:
+        numba.set_num_threads(1)
+    groups = [Group(a, k, np.zeros(0, np.int64)) for a, k in common["models"]]
+    kern = compiled_lanes.get_kernel(groups, common["hetero"], common["nsig"])
+    T = common["T"]
+    n_rec = common["n_rec"]
+    states = np.full((T + 1, n_rec, common["n_max"]), np.nan) if n_rec else np.zeros((0, 0, 0))
+    p = groups[0].agent.p
+    outputs = np.empty((T + 1, n_rec, p)) if n_rec else np.zeros((0, 0, 0))
+    st = subtree.Setting(
+        T,
+        common["D"],
+        common["q"],
+        common["nwmax"],
+        kern,
+        common["ref"],
+        common["exo"],
+        common["root_reads"],
+        common["init_hist"],
+        common["record_errors"],
+        states,
+        outputs,
+        1,
+        subtree.PIECE_AGENTS,
+    )
+    ids = fa["ids"]
+    M = ids.size
+    gid = fa["gid"]
+    # initial states: the draws' rows of this task, in increasing global index within each group
+    nwmax = common["nwmax"]
+    W0 = np.zeros((M, nwmax))
+    gl = np.zeros(M, np.int64) if gid is None else np.asarray(gid, np.int64)
+    for gi, (a, _) in enumerate(common["models"]):
+        mine = [x for x, g_ in zip(x0_parts, common["draw_groups"]) if g_ == gi]
+        sel = np.flatnonzero(gl == gi)
+        if sel.size:
+            W0[sel, : a.n] = np.concatenate(mine)
+
+    def init(idx, out):
+        np.take(W0, idx, axis=0, out=out)
+
+    w = fa["weight"]
+    weight = np.broadcast_to(np.float64(w[1]), (M,)) if isinstance(w, tuple) else w
+    inflows = []
+    if fa["need"].size:
+        rows = top_result["rows"]
+        inflows = [rows[int(u)] for u in fa["need"]]
+    f = subtree.Forest(
+        fa["parent"],
+        fa["delay"],
+        fa["protocol_delay"],
+        weight,
+        fa["pd"],
+        gid,
+        init,
+        fa["ext"],
+        inflows,
+        None,
+        fa["rec"],
+    )
+    keep = fa["keep_out"]
+    if keep is not None:
+        f.keep_out = keep
+    ef, m, errors, rows_out, _ = subtree.run_forest(f, st)
+    out = {"ids": ids, "ef": ef, "m": m, "errors": errors, "states": states, "outputs": outputs}
+    if keep is not None:
+        out["rows"] = {int(ids[k]): r for k, r in rows_out.items()}
+    return out
