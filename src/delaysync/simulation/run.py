@@ -352,7 +352,7 @@ def simulate(
     if scheduler is not None:
         return _simulate_distributed(scheduler, tree, protocol, exosystem, steps, o)
     if isinstance(tree, CounterTree):  # one process: the whole tree, built here
-        tree, o = _built(tree, protocol, o)
+        tree, o = _built(tree, protocol, o, steps)
     _check_arguments(tree, protocol, exosystem, initial)
     # what every continuation of this run (look-ahead, "auto" segments) passes on unchanged
     args = {k: getattr(o, k) for k in ("models", "initial", "seed", "history", "tolerance", "initial_scale", "links")}
@@ -472,7 +472,7 @@ def _simulate_distributed(scheduler, tree, protocol, exosystem, steps, o: _RunOp
                 return distributed_counter.simulate(tree, pairs, protocol, opt, o, conn, what, xr, yr)
             finally:
                 conn.close()
-        tree, o = _built(tree, protocol, o)  # models given per agent: the driver builds the tree and cuts it
+        tree, o = _built(tree, protocol, o, steps)  # models given per agent: the driver builds the tree and cuts it
     try:
         groups, hetero, rec_idx = _groups(tree, protocol, exosystem, o, opt.steps, False)
         spec = _memory_spec(tree, groups, opt.steps, o.record_errors, rec_idx.size)
@@ -516,8 +516,15 @@ def _dealt(models) -> bool:
     return isinstance(models, (list, tuple)) and bool(models) and all(isinstance(m, Agent) for m in models)
 
 
-def _built(rec: CounterTree, protocol, o: _RunOptions):
-    """The tree of ``rec``, built, and the options with a dealt list of models made per agent (i mod M)."""
+def _built(rec: CounterTree, protocol, o: _RunOptions, steps):
+    """The tree of ``rec``, built, and the options with a dealt list of models made per agent (i mod M).
+
+    The run's memory is checked first, as the loader checks a generated network's: refuse before building.
+    """
+    T = 0 if isinstance(steps, str) else int(steps)  # "auto": sized as a short run, as the loader does
+    agent = None if protocol.heterogeneous else protocol.controllers()[0][0]
+    models = list(o.models) if _dealt(o.models) else [m for m, _ in protocol.controllers()]
+    memory.check_system_memory(rec.n, T, agent, models, rec.max_delay, rec.max_protocol_delay)
     tree = rec.build()
     if protocol.heterogeneous and _dealt(o.models):
         o = dataclasses.replace(o, models=(list(o.models), np.arange(rec.n, dtype=np.int64) % len(o.models)))
