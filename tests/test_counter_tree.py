@@ -380,3 +380,14 @@ def test_small_trees_on_the_cluster(cluster, n):
     a = simulate(rec.build(), protocol, exo, 30, engine="compiled", record=None, look_ahead=False)
     b = simulate(rec, protocol, exo, 30, scheduler=cluster, record=None)  # a cluster run never looks ahead
     assert np.array_equal(a.errors_final, b.errors_final, equal_nan=True) and a.message == b.message
+
+
+def test_one_process_run_too_large_is_refused_before_building(monkeypatch):
+    """simulate(recipe) in one process checks the run's memory before it builds the tree."""
+    from delaysync.errors import MemoryEstimateError
+
+    protocol = design(Agent(EX1_A, EX1_B, EX1_C), K=EX1_K, H=EX1_H)
+    exo = Exosystem(EX1_A, EX1_C, [0.3, 0.1, 0.1])
+    monkeypatch.setattr(CounterTree, "build", lambda self: pytest.fail("built before the memory check"))
+    with pytest.raises(MemoryEstimateError, match="needs about"):
+        simulate(CounterTree.make(10**10, delay=[1, 10]), protocol, exo, 200)
