@@ -391,3 +391,141 @@ def test_one_process_run_too_large_is_refused_before_building(monkeypatch):
     monkeypatch.setattr(CounterTree, "build", lambda self: pytest.fail("built before the memory check"))
     with pytest.raises(MemoryEstimateError, match="needs about"):
         simulate(CounterTree.make(10**10, delay=[1, 10]), protocol, exo, 200)
+
+
+# ---------------------------------------------------------------- mutation-test additions (recipe, dtypes, edges)
+
+
+def test_make_defaults_and_fresh_seeds():
+    """make's defaults are random_tree's (κ = 0, κ_1r = 0, a = 1, κ̂ copies κ); a fresh seed spans 0..2⁶³−1."""
+    rec = CounterTree.make(5, seed=0)
+    assert (rec.delay, rec.protocol_delay, rec.root_delay, rec.weight) == ((0, 0), None, 0, (1.0, 1.0))
+    # 50 fresh seeds uniform on 0..2⁶³−1: all below 2⁴⁰ has probability 2⁻¹¹⁵⁰
+    assert max(CounterTree.make(3).seed for _ in range(50)) >= 2**40
+    assert CounterTree.make(3, delay=[4, 4], weight=[2.0, 2.0], seed=1).delay == (4, 4)  # equal ends are allowed
+    assert CounterTree.make(3, weight=[2.0, 2.0], seed=1).constant_weight == 2.0
+
+
+@pytest.mark.parametrize(
+    "kw, field",
+    [
+        (dict(delay=[1, 2, 3]), r"network\.delay must be an integer or \[min, max\]"),
+        (dict(delay=[-1, 3]), r"network\.delay\[0\]"),
+        (dict(delay=[1, -3]), r"network\.delay\[1\]"),
+        (dict(delay=-1), r"network\.delay"),
+        (dict(protocol_delay=[5, 1]), r"network\.protocol_delay: max 1 < min 5"),
+        (dict(root_delay=-1), r"network\.root_delay"),
+        (dict(weight=[1.0, 2.0, 3.0]), r"network\.weight must be a number or \[min, max\]"),
+        (dict(weight=[-1.0, 2.0]), r"network\.weight\[0\]"),
+        (dict(weight=[1.0, -2.0]), r"network\.weight\[1\]"),
+        (dict(weight=[3.0, 2.0]), r"network\.weight: max 2\.0 < min 3\.0"),
+        (dict(weight=-1.0), r"network\.weight"),
+    ],
+)
+def test_bad_ranges_name_their_field(kw, field):
+    with pytest.raises(NetworkError, match=field):
+        CounterTree.make(10, seed=1, **kw)
+
+
+def test_too_many_agents_is_refused():
+    from delaysync.network.convert import MAX_AGENTS
+
+    with pytest.raises(NetworkError, match=r"network\.agents"):
+        CounterTree.make(MAX_AGENTS + 1, seed=1)
+    with pytest.raises(NetworkError, match="seed"):
+        CounterTree.make(3, seed=-5)
+
+
+def test_find_maps_labels_to_indices():
+    rec = CounterTree.make(7, seed=1)
+    assert [rec.find(k) for k in (1, 7, np.int64(3), "3")] == [0, 6, 2, 2]
+    assert [rec.find(k) for k in (0, 8, -1, "03", "x", "", True, 2.0, None)] == [None] * 9
+
+
+def test_links_are_in_their_ranges_and_the_root_gets_the_exosystem_link():
+    """κ, κ̂ and a each uniform over their own ranges (κ̂ drawn, not copied); agent 1 gets (κ_1r, 0, 1.0)."""
+    n = 20_000
+    rec = CounterTree.make(n, delay=[1, 10], protocol_delay=[0, 4], root_delay=3, weight=[0.5, 3.0], seed=5)
+    sub = rec.subtree(0, n)
+    assert (int(sub.delay[0]), int(sub.protocol_delay[0]), float(sub.weight[0])) == (3, 0, 1.0)
+    assert np.array_equal(np.unique(sub.delay[1:]), np.arange(1, 11))
+    assert np.array_equal(np.unique(sub.protocol_delay[1:]), np.arange(0, 5))
+    w = sub.weight[1:]
+    assert w.min() >= 0.5 and w.max() < 3.0 and w.min() < 0.51 and w.max() > 2.99
+    assert abs(w.mean() - 1.75) < 4 * 2.5 / np.sqrt(12 * w.size)  # uniform on [0.5, 3): mean 1.75
+    k, kh, a = rec.links_of(np.array([0, 1]))
+    assert (int(k[0]), int(kh[0]), float(a[0])) == (3, 0, 1.0) and 0.5 <= a[1] < 3.0
+    tree = rec.build()
+    assert np.array_equal(tree.protocol_delay, sub.protocol_delay)
+    assert np.array_equal(np.asarray(tree.weight)[1:], w)
+
+
+def test_constant_weight_other_than_one_reaches_the_tree():
+    tree = CounterTree.make(50, weight=2.0, seed=1).build()
+    assert np.array_equal(np.asarray(tree.weight)[1:], np.full(49, 2.0))
+
+
+def test_subtree_dtypes_and_start():
+    """Parents and κ are integer indices (int64), depths int32, whichever builder ran."""
+    rec = CounterTree.make(500, delay=[1, 10], protocol_delay=[0, 3], seed=2)
+    sub = rec.subtree(3, 40, 0)
+    assert sub.start == 3
+    assert sub.parent.dtype == np.int64 and sub.depth.dtype == np.int32
+    assert sub.delay.dtype == np.int64 and sub.protocol_delay.dtype == np.int64
+
+
+def test_numpy_levels_dtypes_and_tiny_subtrees(monkeypatch):
+    """The numpy builder on subtrees of 1 and 2 agents (hand-computed) and its dtypes."""
+    rec = CounterTree.make(500, delay=[1, 10], seed=2)
+    monkeypatch.setenv("DELAYSYNC_DISABLE_NUMBA", "1")
+    one = rec.subtree(9, 1, 4)
+    assert one.parent.tolist() == [4] and one.depth.tolist() == [0]
+    two = rec.subtree(9, 2, 4)  # a node with one agent below it: that agent is its only child, label v + 1
+    assert two.parent.tolist() == [4, 9] and two.depth.tolist() == [0, 1]
+    sub = rec.subtree(0, 500)
+    assert sub.parent.dtype == np.int64 and sub.depth.dtype == np.int32
+    par, depth = rec._shape(0, 500, -1, np.int64, False)
+    assert par.dtype == np.int64 and depth.size == 0
+    assert np.array_equal(par, sub.parent)
+
+
+def test_link_slices_join_up(monkeypatch):
+    """Links drawn slice by slice (a tiny slice) equal one draw over the whole range."""
+    from delaysync.network import counter
+
+    rec = CounterTree.make(300, delay=[1, 10], protocol_delay=[0, 6], weight=[0.5, 2.0], seed=6)
+    want = rec.links_of(np.arange(40, 140))
+    monkeypatch.setattr(counter, "_SLICE", 7)
+    got = rec._links_range(40, 100)
+    for x, y in zip(got, want):
+        assert np.array_equal(x, y)
+
+
+def test_shape_kernel_compiles_afresh_and_matches_numpy(monkeypatch):
+    """The numba kernels built from nothing (an empty cache list) draw what the numpy builder draws."""
+    pytest.importorskip("numba")
+    from delaysync.network import counter
+
+    rec = CounterTree.make(2000, delay=[1, 10], weight=[0.5, 2.0], seed=7)
+    monkeypatch.setattr(counter, "_SHAPE", [])
+    a = rec.subtree(0, rec.n)
+    assert len(counter._SHAPE) == 2
+    monkeypatch.setenv("DELAYSYNC_DISABLE_NUMBA", "1")
+    b = rec.subtree(0, rec.n)
+    for k in ("parent", "delay", "weight", "depth"):
+        assert np.array_equal(getattr(a, k), getattr(b, k)), k
+
+
+@pytest.mark.parametrize("hi, dt", [(255, np.uint8), (256, np.uint16), (65_536, np.uint32), (2**32, np.int64)])
+def test_compact_build_picks_the_smallest_delay_type(hi, dt):
+    """The compact link arrays (what a large build hands to the tree): κ in the smallest unsigned type that
+    holds the largest possible κ, the same values as the int64 draws, κ̂ left out when it copies κ."""
+    for pd_spec in ([0, 2], None):
+        rec = CounterTree.make(3000, delay=[hi - 3, hi], protocol_delay=pd_spec, root_delay=1, seed=3)
+        k, kh, w = rec._links_range(0, rec.n, compact=True)
+        k64, kh64, _ = rec._links_range(0, rec.n)
+        assert k.dtype == dt and np.array_equal(k.astype(np.int64), k64) and w is None
+        if pd_spec is None:
+            assert kh is None
+        else:
+            assert kh.dtype == dt and np.array_equal(kh.astype(np.int64), kh64)
