@@ -214,13 +214,12 @@ def run(
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*[Ll]arge object.*")
         warnings.filterwarnings("ignore", message=".*[Ss]ending large graph.*")
-        # the ranges go in the tasks' arguments, not scattered: Dask can rerun every task of a lost worker
-        rng_f = ranges
         dfuts = []
         for gi, lo, hi, state in draws:
             mine = {r - lo: v for (gj, r), v in over.items() if gj == gi and lo <= r < hi}
             n = pairs[gi][0].n
-            args = (state, lo, hi, n, float(scale), rng_f, nchunk + 1, mine, gi, M)
+            # the ranges go in the tasks' arguments, not scattered: Dask can rerun every task of a lost worker
+            args = (state, lo, hi, n, float(scale), ranges, nchunk + 1, mine, gi, M)
             dfuts.append(client.submit(_draw_task, *args, pure=False, retries=3))
         top_red = _reduce(top_fa, np.array([above[int(v)][1] for v in top]), np.array([above[int(v)][2] for v in top]))
         x0 = [client.submit(tasks.pick, d, 0, pure=False, retries=3) for d in dfuts]
@@ -273,19 +272,18 @@ def _merge(futs, chunks, top, N: int, T: int, rec_idx, record_errors: bool, pd_d
     c_kids = None
     for t, fut in enumerate(futs):
         r = fut.result()
-        if t == 0:
-            slots = [(np.asarray(top, np.int64), None)]
-        else:
-            slots = [(v, s) for v, s, _ in chunks[t]]
         np.maximum(m, r["m"], out=m)
         if t == 0:
             ef[top] = r["ef"]
             pd[top] = r["pd"]
             if errors is not None:
                 errors[:, top] = r["errors"]
+            mine = np.isin(rec_idx, top)
         else:
             off = 0
-            for v, s in slots:
+            mine = np.zeros(rec_idx.size, bool)
+            for v, s, _ in chunks[t]:
+                mine |= (rec_idx >= v) & (rec_idx < v + s)
                 ef[v : v + s] = r["ef"][off : off + s]
                 pd[v : v + s] = r["pd"][off : off + s]
                 if errors is not None:
@@ -294,10 +292,9 @@ def _merge(futs, chunks, top, N: int, T: int, rec_idx, record_errors: bool, pd_d
         if rec_idx.size:
             if states is None:
                 states, outputs = r["states"], r["outputs"]
-            else:
-                got = np.isfinite(r["states"][:, :, 0]).any(axis=0)
-                states[:, got] = r["states"][:, got]
-                outputs[:, got] = r["outputs"][:, got]
+            else:  # this task's recorded agents (the other rows of its arrays are not theirs)
+                states[:, mine] = r["states"][:, mine]
+                outputs[:, mine] = r["outputs"][:, mine]
         red = r["reduced"]
         key = (red["H"], -red["H_agent"])
         if best is None or key > (best["H"], -best["H_agent"]):
