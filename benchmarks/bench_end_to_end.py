@@ -79,9 +79,16 @@ def run_once(src: str, scenario: str, kernel_dir: str) -> dict:
             "key": (_meaning(d["max_error_final"]), d["settling_step"]), "verdict": d.get("verdict")}  # fmt: skip
 
 
+#: below this a final error is round-off (the scenarios' tolerance is 1e-6): its digits carry no meaning
+ROUNDOFF = 1e-10
+
+
 def _meaning(x):
-    """An error to 10 significant digits: the compiled kernels' fma rounds the last bits unlike 0.1's."""
-    return None if x is None else float(f"{x:.10g}")
+    """An error to 10 significant digits (the compiled kernels' fma rounds the last bits unlike 0.1's);
+    "round-off" below :data:`ROUNDOFF` (deep_path ends at 4.8e-13: fma and 0.1 differ in its 4th digit)."""
+    if x is None:
+        return None
+    return "round-off" if abs(x) < ROUNDOFF else float(f"{x:.10g}")
 
 
 def main(argv=None) -> int:
