@@ -88,3 +88,25 @@ def test_generators():
         random_tree(0)
     with pytest.raises(NetworkError, match=r"network.delay: max 1 < min 3"):
         random_tree(5, delay=[3, 1])
+
+
+def test_path_sums_sweep_equals_pointer_doubling_on_int64_trees():
+    """Above 2¹⁴ agents an int64 tree's path sums come from the numba sweep: the doubling's sums, exactly."""
+    from delaysync.network import paths
+
+    pytest.importorskip("numba")
+    tree = random_tree(40_000, delay=[0, 9], seed=4)
+    parent, value = np.asarray(tree.parent), np.asarray(tree.delay)
+    assert parent.dtype == np.int64
+    want = paths._doubling(parent, np.concatenate([[3], value[1:].astype(np.int64)]))
+    got = paths.path_sums(parent, value, 3)
+    assert got.dtype == np.int64 and np.array_equal(got, want)
+    depth = paths.path_sums(parent, None, 0)
+    assert np.array_equal(depth, paths._doubling(parent, np.r_[0, np.ones(parent.size - 1, np.int64)]))
+    # the same tree with agents 1..N−1 numbered backwards: not parent-first, so the doubling (which needs no
+    # order) must answer, with the same sums per agent
+    N = parent.size
+    new = np.r_[0, N - np.arange(1, N)]  # new index of old agent i
+    rev_parent, rev_value = np.empty_like(parent), np.empty_like(value)
+    rev_parent[new], rev_value[new] = np.where(parent >= 0, new[np.maximum(parent, 0)], -1), value
+    assert np.array_equal(paths.path_sums(rev_parent, rev_value, 3)[new], want)

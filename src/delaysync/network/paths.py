@@ -63,14 +63,20 @@ def path_sums(parent: np.ndarray, value: np.ndarray | None, root_value: int | No
     """Σ ``value`` over every root path (the agent and the root included), ``value[0]`` replaced by
     ``root_value`` when given (``value`` None: 1 per link).
 
-    Small trees: :func:`_doubling` (pointer doubling, int64). Compact trees (int32 parents):
-    one parent-first sweep (parent[i] < i) into int32 when the largest possible sum fits, so
-    there are no N-sized int64 temporaries; numba runs the sweep where it can be imported.
+    Compact trees (int32 parents): one parent-first sweep (parent[i] < i) into int32 when the
+    largest possible sum fits, so there are no N-sized int64 temporaries; numba runs the sweep
+    where it can be imported. Other int64 trees of more than 2¹⁴ agents: the same sweep into
+    int64 where numba is there (pointer doubling took 0.1 s per call at 10⁶, and a run makes
+    several); else, and for small trees, :func:`_doubling` (pointer doubling, int64).
     """
     N = parent.size
     if root_value is None:
         root_value = int(value[0]) if N else 0
     if parent.dtype != np.int32:
+        if N > _SWEEP_MIN and _numba() is not None and parent.dtype == np.int64 and _parents_first(parent):
+            out = np.empty(N, np.int64)  # the same int64 sums as the doubling, by one O(N) sweep
+            _sweep(parent, value, int(root_value), out)
+            return out
         v = np.ones(N, np.int64) if value is None else np.asarray(value).astype(np.int64)
         v[0] = root_value
         return _doubling(parent, v)
@@ -79,6 +85,15 @@ def path_sums(parent: np.ndarray, value: np.ndarray | None, root_value: int | No
     out = np.empty(N, dt)
     _sweep(parent, value, int(root_value), out)
     return out
+
+
+#: below this many agents pointer doubling is as fast as the sweep (and needs no compiled kernel)
+_SWEEP_MIN = 1 << 14
+
+
+def _parents_first(parent: np.ndarray) -> bool:
+    """parent[0] < 0 and 0 ≤ parent[i] < i: what the sweep needs (a tree's internal order has it)."""
+    return bool(parent[0] < 0 and np.all(parent[1:] < np.arange(1, parent.size)) and np.all(parent[1:] >= 0))
 
 
 def _sweep(parent, value, root_value: int, out) -> None:
