@@ -377,9 +377,12 @@ def test_small_trees_on_the_cluster(cluster, n):
     protocol = design(Agent(EX1_A, EX1_B, EX1_C), K=EX1_K, H=EX1_H)
     exo = Exosystem(EX1_A, EX1_C, [0.3, 0.1, 0.1])
     rec = CounterTree.make(n, delay=[1, 3], root_delay=1, seed=3)
-    a = simulate(rec.build(), protocol, exo, 30, engine="compiled", record=None, look_ahead=False)
-    b = simulate(rec, protocol, exo, 30, scheduler=cluster, record=None)  # a cluster run never looks ahead
+    a = simulate(rec.build(), protocol, exo, 30, engine="compiled", record=None)
+    b = simulate(rec, protocol, exo, 30, scheduler=cluster, record=None)  # undecided at 30 for n = 1: a longer run
     assert np.array_equal(a.errors_final, b.errors_final, equal_nan=True) and a.message == b.message
+    assert a.verdict == b.verdict
+    if n == 1:  # the case that needs the look-ahead: decided by it on both sides
+        assert "checked by continuing the run" in b.message
 
 
 def test_one_process_run_too_large_is_refused_before_building(monkeypatch):

@@ -33,11 +33,20 @@ def continue_undecided(simulate, v, T: int, out: EngineOutput, system: tuple, ar
     the one no longer run overturns, and the bound's holding on [T, T_L] is checked, not assumed.
     ``simulate`` is :func:`~.run.simulate` (passed in: this module sits below it).
     """
+
+    def longer(target: int):
+        return simulate(*system, target, **args, engine=out.engine, resume_from=out.state, look_ahead=False)
+
+    return decide_by_longer_run(v, T, longer)
+
+
+def decide_by_longer_run(v, T: int, longer):
+    """:func:`continue_undecided`'s rule, the longer run given as ``longer(target)`` (a cluster reruns it afresh)."""
     target = int(v.steps_needed)
     if target - T > LOOK_AHEAD_FACTOR * max(T, 1):
         return v
     try:
-        ext = simulate(*system, target, **args, engine=out.engine, resume_from=out.state, look_ahead=False)
+        ext = longer(target)
     except DelaysyncError:  # e.g. the longer run does not fit in memory now: the verdict stays undecided
         return v
     lv = ext.verdict

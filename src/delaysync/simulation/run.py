@@ -31,7 +31,7 @@ from ..models import Agent, Exosystem
 from ..network import Tree
 from ..network.counter import CounterTree
 from . import engines, memory
-from .auto import LOOK_AHEAD_FACTOR, continue_undecided, simulate_auto
+from .auto import LOOK_AHEAD_FACTOR, continue_undecided, decide_by_longer_run, simulate_auto
 from .engines import EngineInput, EngineOutput, compiled_memory
 from .engines.base import check_state
 from .judge import finite as _finite
@@ -350,7 +350,7 @@ def simulate(
         resume_from,
     )
     if scheduler is not None:
-        return _simulate_distributed(scheduler, tree, protocol, exosystem, steps, o)
+        return _simulate_distributed(scheduler, tree, protocol, exosystem, steps, o, look_ahead)
     if isinstance(tree, CounterTree):  # one process: the whole tree, built here
         tree, o = _built(tree, protocol, o, steps)
     _check_arguments(tree, protocol, exosystem, initial)
@@ -448,8 +448,13 @@ def _groups(tree, protocol, exosystem, o: _RunOptions, steps: int, resuming: boo
     return groups, hetero, rec_idx
 
 
-def _simulate_distributed(scheduler, tree, protocol, exosystem, steps, o: _RunOptions):
-    """:func:`simulate` with ``scheduler``: options checked and the cluster reached before any work."""
+def _simulate_distributed(scheduler, tree, protocol, exosystem, steps, o: _RunOptions, look_ahead: bool = True):
+    """:func:`simulate` with ``scheduler``: options checked and the cluster reached before any work.
+
+    A ``not_settled`` verdict is decided as one process decides it (:func:`.auto.continue_undecided`):
+    by a longer run on the same cluster — run afresh, since no engine state leaves the workers; its
+    errors are bit for bit those of a continuation.
+    """
     from . import distributed
 
     what = scheduler.what if isinstance(scheduler, distributed.LocalRun) else "scheduler"
@@ -459,39 +464,52 @@ def _simulate_distributed(scheduler, tree, protocol, exosystem, steps, o: _RunOp
     if not (lk is None or lk.ideal) or o.keep_state or o.resume_from is not None:
         raise DelaysyncError(f"{what}: a distributed run takes ideal links and no keep_state/resume_from")
     conn = distributed.connect(scheduler, what)  # an unreachable address: before any work
-    if isinstance(tree, CounterTree):
-        pairs = _counter_pairs(protocol, o.models)
-        if pairs is not None:
-            try:
-                from . import distributed_counter
-
-                engines.get_engine("compiled").require_numba()
-                hetero = protocol.heterogeneous
-                _check_outputs([Group(a, k, np.zeros(0, np.int64)) for a, k in pairs], exosystem, hetero)
-                xr, yr = _reference(exosystem, opt.steps)
-                return distributed_counter.simulate(tree, pairs, protocol, opt, o, conn, what, xr, yr)
-            finally:
-                conn.close()
-        tree, o = _built(tree, protocol, o, steps)  # models given per agent: the driver builds the tree and cuts it
     try:
-        groups, hetero, rec_idx = _groups(tree, protocol, exosystem, o, opt.steps, False)
-        spec = _memory_spec(tree, groups, opt.steps, o.record_errors, rec_idx.size)
-        engines.get_engine("compiled").require_numba()
-        xr, yr = _reference(exosystem, opt.steps)
-        inp = EngineInput(
-            tree, groups, None, xr, yr, opt.steps, hetero, opt.history, rec_idx, o.record_errors, o.progress
-        )
-        t0 = time.perf_counter()
-        with np.errstate(all="ignore"):
-            out = distributed.run(
-                inp, conn, seed=opt.seed, initial=o.initial, scale=o.initial_scale, spec=spec, what=what
-            )
-        secs = time.perf_counter() - t0 - out.setup_seconds
+        res, tree, o = _distributed_once(conn, what, tree, protocol, exosystem, steps, opt, o)
+        if look_ahead and res.verdict.status == "not_settled":
+
+            def longer(target: int):
+                quiet = dataclasses.replace(o, record=None, record_errors=False, progress=None)
+                return _simulate_distributed(conn, tree, protocol, exosystem, target, quiet, look_ahead=False)
+
+            res = dataclasses.replace(res, verdict=decide_by_longer_run(res.verdict, opt.steps, longer))
     finally:
         conn.close()
+    out = res.extra.pop("_out")
+    return res if lk is None else _with_links(res, lk, out, tree)
+
+
+def _distributed_once(conn, what, tree, protocol, exosystem, steps, opt, o: _RunOptions):
+    """One cluster run of ``steps``: (result, the tree or recipe it ran on, the options as used)."""
+    from . import distributed
+
+    if isinstance(tree, CounterTree):
+        # an ideal [links] table adds floors by depth, which read the tree: then it is built
+        pairs = _counter_pairs(protocol, o.models) if o.links is None else None
+        if pairs is not None:
+            from . import distributed_counter
+
+            engines.get_engine("compiled").require_numba()
+            hetero = protocol.heterogeneous
+            _check_outputs([Group(a, k, np.zeros(0, np.int64)) for a, k in pairs], exosystem, hetero)
+            xr, yr = _reference(exosystem, opt.steps)
+            res = distributed_counter.simulate(tree, pairs, protocol, opt, o, conn, what, xr, yr)
+            res.extra["_out"] = None
+            return res, tree, o
+        tree, o = _built(tree, protocol, o, steps)  # models given per agent: the driver builds the tree and cuts it
+    groups, hetero, rec_idx = _groups(tree, protocol, exosystem, o, opt.steps, False)
+    spec = _memory_spec(tree, groups, opt.steps, o.record_errors, rec_idx.size)
+    engines.get_engine("compiled").require_numba()
+    xr, yr = _reference(exosystem, opt.steps)
+    inp = EngineInput(tree, groups, None, xr, yr, opt.steps, hetero, opt.history, rec_idx, o.record_errors, o.progress)
+    t0 = time.perf_counter()
+    with np.errstate(all="ignore"):
+        out = distributed.run(inp, conn, seed=opt.seed, initial=o.initial, scale=o.initial_scale, spec=spec, what=what)
+    secs = time.perf_counter() - t0 - out.setup_seconds
     j = _judge(tree, groups, out, inp.reference, opt.tolerance, protocol)  # the design conditions too, as one process
     res = _make_result(tree, protocol, opt, inp, out, j, secs, rec_idx, yr)
-    return res if lk is None else _with_links(res, lk, out, tree)
+    res.extra["_out"] = out  # for the links' floors (with_links), taken out before the result is returned
+    return res, tree, o
 
 
 def _counter_pairs(protocol, models):
