@@ -17,11 +17,11 @@ builds alone, so here the driver never builds the tree:
 * **the initial states** are the one-process draws (one numpy stream, sliced as in
   :mod:`.distributed`): a draw task finds each row's task from the chunks' label ranges itself.
 
-So the results are bitwise those of ``simulate(recipe.build(), ...)`` in one process over the same
-steps (a one-process run that looks ahead past T, or records the deepest agents for
-``record="auto"``, differs by those). The driver holds per agent the final errors (8 bytes), κ_ir
-(4) and the result's model index (1; 4 with several models), plus all errors when asked for
-(``record_errors``). Identical agents, or
+So the results are bitwise those of ``simulate(recipe.build(), ...)`` in one process (the
+recordings too, unless ``record="auto"``: the deepest agents are known only from the whole tree);
+an undecided verdict is decided by a longer run, as one process does (:mod:`.run`). The driver
+holds per agent the final errors (8 bytes), κ_ir (4) and the result's model index (1; 4 with
+several models), plus all errors when asked for (``record_errors``). Identical agents, or
 heterogeneous ones given as a list of M models dealt in turn (agent i has model i mod M, as
 label-less ``[[models]]`` are dealt); models given per agent (by label, or ``(models,
 model_index)``) need the tree, which the driver then builds.
