@@ -79,6 +79,10 @@ def test_distributed_bitwise_one_process(cluster):
     # an ideal [links] table runs on the cluster too (it raised TypeError: with_links without the tree)
     c = simulate(tree, protocol, exo, 150, scheduler=client, links={"jitter": [0, 0], "loss": 0.0}, **kw)
     assert np.array_equal(c.errors_final, a.errors_final, equal_nan=True) and c.verdict.status == a.verdict.status
+    # the same JSON keys as one process with that table, the predicted floor included (it was missing)
+    d = simulate(tree, protocol, exo, 150, engine="compiled", links={"jitter": [0, 0], "loss": 0.0}, **kw)
+    assert c.to_dict().keys() == d.to_dict().keys()
+    assert c.extra["predicted_error_floor"] == d.extra["predicted_error_floor"]
 
 
 @pytest.mark.slow

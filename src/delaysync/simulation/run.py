@@ -509,6 +509,10 @@ def _distributed_once(conn, what, tree, protocol, exosystem, steps, opt, o: _Run
     j = _judge(tree, groups, out, inp.reference, opt.tolerance, protocol)  # the design conditions too, as one process
     res = _make_result(tree, protocol, opt, inp, out, j, secs, rec_idx, yr)
     res.extra["_out"] = out  # for the links' floors (with_links), taken out before the result is returned
+    if o.links is not None:  # as one process: the floor predicted at the deepest agent
+        lk = Links.from_table(o.links)
+        floor = _predicted_floor(tree, groups, lk, xr, yr, opt.steps, hetero, exosystem)
+        res.extra["predicted_error_floor"] = _finite(floor)
     return res, tree, o
 
 
