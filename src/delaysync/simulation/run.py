@@ -27,10 +27,11 @@ from .._progress import as_callback
 from .._validate import as_float, as_int, as_vector, models_keyword, require_protocol, require_type
 from ..closedloop import Group, make_groups
 from ..errors import DelaysyncError, ModelError
-from ..models import Agent, Exosystem
+from ..models import Exosystem
 from ..network import Tree
 from ..network.counter import CounterTree
 from . import engines, memory
+from . import recipe as recipe_runs
 from .auto import LOOK_AHEAD_FACTOR, continue_undecided, decide_by_longer_run, simulate_auto
 from .engines import EngineInput, EngineOutput, compiled_memory
 from .engines.base import check_state
@@ -352,7 +353,8 @@ def simulate(
     if scheduler is not None:
         return _simulate_distributed(scheduler, tree, protocol, exosystem, steps, o, look_ahead)
     if isinstance(tree, CounterTree):  # one process: the whole tree, built here
-        tree, o = _built(tree, protocol, o, steps)
+        tree, models = recipe_runs.built(tree, protocol, o.models, steps)
+        o = dataclasses.replace(o, models=models)
     _check_arguments(tree, protocol, exosystem, initial)
     # what every continuation of this run (look-ahead, "auto" segments) passes on unchanged
     args = {k: getattr(o, k) for k in ("models", "initial", "seed", "history", "tolerance", "initial_scale", "links")}
@@ -485,7 +487,7 @@ def _distributed_once(conn, what, tree, protocol, exosystem, steps, opt, o: _Run
 
     if isinstance(tree, CounterTree):
         # an ideal [links] table adds floors by depth, which read the tree: then it is built
-        pairs = _counter_pairs(protocol, o.models) if o.links is None else None
+        pairs = recipe_runs.model_pairs(protocol, o.models) if o.links is None else None
         if pairs is not None:
             from . import distributed_counter
 
@@ -496,7 +498,9 @@ def _distributed_once(conn, what, tree, protocol, exosystem, steps, opt, o: _Run
             res = distributed_counter.simulate(tree, pairs, protocol, opt, o, conn, what, xr, yr)
             res.extra["_out"] = None
             return res, tree, o
-        tree, o = _built(tree, protocol, o, steps)  # models given per agent: the driver builds the tree and cuts it
+        # models given per agent: the driver builds the tree and cuts it
+        tree, models = recipe_runs.built(tree, protocol, o.models, steps)
+        o = dataclasses.replace(o, models=models)
     groups, hetero, rec_idx = _groups(tree, protocol, exosystem, o, opt.steps, False)
     spec = _memory_spec(tree, groups, opt.steps, o.record_errors, rec_idx.size)
     engines.get_engine("compiled").require_numba()
@@ -514,43 +518,6 @@ def _distributed_once(conn, what, tree, protocol, exosystem, steps, opt, o: _Run
         floor = _predicted_floor(tree, groups, lk, xr, yr, opt.steps, hetero, exosystem)
         res.extra["predicted_error_floor"] = _finite(floor)
     return res, tree, o
-
-
-def _counter_pairs(protocol, models):
-    """(agent, controller) per model of a run over a :class:`CounterTree` that never builds it, or None.
-
-    Identical agents: the protocol's one pair. Heterogeneous ones given as a list of Agents: agent i
-    has model i mod M (label-less ``[[models]]`` dealt in turn). Any per-agent form (a mapping by
-    label, ``(models, model_index)``) needs the tree: None.
-    """
-    if not protocol.heterogeneous:
-        agent, ctrl = protocol.controllers()[0]
-        if agent is not None and isinstance(models, Agent) and not models.same_model(agent):
-            raise ModelError("agent: the agents' model differs from the one the protocol was designed for")
-        return [(agent, ctrl)]
-    if _dealt(models):
-        return [(m, protocol.controller_for(m)) for m in models]
-    return None
-
-
-def _dealt(models) -> bool:
-    """A plain list of Agents: on a :class:`CounterTree`, models dealt in turn (agent i has model i mod M)."""
-    return isinstance(models, (list, tuple)) and bool(models) and all(isinstance(m, Agent) for m in models)
-
-
-def _built(rec: CounterTree, protocol, o: _RunOptions, steps):
-    """The tree of ``rec``, built, and the options with a dealt list of models made per agent (i mod M).
-
-    The run's memory is checked first, as the loader checks a generated network's: refuse before building.
-    """
-    T = 0 if isinstance(steps, str) else int(steps)  # "auto": sized as a short run, as the loader does
-    agent = None if protocol.heterogeneous else protocol.controllers()[0][0]
-    models = list(o.models) if _dealt(o.models) else [m for m, _ in protocol.controllers()]
-    memory.check_system_memory(rec.n, T, agent, models, rec.max_delay, rec.max_protocol_delay)
-    tree = rec.build()
-    if protocol.heterogeneous and _dealt(o.models):
-        o = dataclasses.replace(o, models=(list(o.models), np.arange(rec.n, dtype=np.int64) % len(o.models)))
-    return tree, o
 
 
 def _outputs(C: np.ndarray, xr: np.ndarray) -> np.ndarray:
