@@ -126,3 +126,27 @@ def kill_a_worker_during(client, task_name: str, delay: float = 0.3):
     th = threading.Thread(target=killer, daemon=True)
     th.start()
     return th, killed
+
+
+@pytest.fixture(scope="session")
+def dask_cluster():
+    """(LocalCluster, Client) of 2 worker processes, one per test process (xdist worker), shared by the
+    cluster tests. ``dashboard_address=":0"``: a free port — None still binds 8787, and two test
+    processes starting a cluster at once then failed ("Port 8787 is already in use")."""
+    dd = pytest.importorskip("distributed")
+    pytest.importorskip("numba")
+    with dd.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cl:
+        with dd.Client(cl) as client:
+            yield cl, client
+
+
+def assert_unchanged_when_a_worker_dies(client, task_name: str, ref, run, delay: float = 0.3) -> None:
+    """``run()`` on the cluster of ``client`` while a worker running ``task_name`` is killed: a worker
+    really died, and the final errors, the per-step maximum and the verdict's message are ``ref``'s."""
+    th, killed = kill_a_worker_during(client, task_name, delay)
+    got = run()
+    th.join(5)
+    assert killed, "no worker was killed while the run's tasks ran"
+    assert np.array_equal(ref.errors_final, got.errors_final, equal_nan=True)
+    assert np.array_equal(ref.max_error, got.max_error, equal_nan=True)
+    assert ref.message == got.message

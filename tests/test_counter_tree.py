@@ -19,7 +19,7 @@ from delaysync.network.counter import CounterTree
 from delaysync.network.paths import subtree_sizes
 from delaysync.simulation import distributed, distributed_counter
 
-from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K, kill_a_worker_during
+from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K, assert_unchanged_when_a_worker_dies
 
 KEYS = ("errors_final", "max_error", "errors", "states", "outputs", "path_delays")
 
@@ -151,12 +151,8 @@ _SCENARIO = (
 
 
 @pytest.fixture(scope="module")
-def cluster():
-    dd = pytest.importorskip("distributed")
-    pytest.importorskip("numba")
-    with dd.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
-        with dd.Client(cl) as client:
-            yield client
+def cluster(dask_cluster):
+    return dask_cluster[1]  # the client
 
 
 @pytest.mark.slow
@@ -229,13 +225,9 @@ def test_worker_killed_mid_counter_run_same_result(cluster):
     exo = Exosystem(EX1_A, EX1_C, [0.3, 0.1, 0.1])
     rec = CounterTree.make(300_000, delay=[1, 10], root_delay=2, seed=9)
     ref = simulate(rec.build(), protocol, exo, 200, engine="compiled")
-    th, killed = kill_a_worker_during(cluster, "chunk")
-    got = simulate(rec, protocol, exo, 200, scheduler=cluster)
-    th.join(5)
-    assert killed, "no worker was killed while the run's tasks ran"
-    assert np.array_equal(ref.errors_final, got.errors_final, equal_nan=True)
-    assert np.array_equal(ref.max_error, got.max_error, equal_nan=True)
-    assert ref.message == got.message
+    assert_unchanged_when_a_worker_dies(
+        cluster, "chunk", ref, lambda: simulate(rec, protocol, exo, 200, scheduler=cluster)
+    )
 
 
 @pytest.mark.slow

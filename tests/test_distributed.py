@@ -18,7 +18,7 @@ from delaysync import Agent, Exosystem, design, random_tree, simulate
 from delaysync.errors import DelaysyncError
 from delaysync.simulation import distributed
 
-from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K, kill_a_worker_during
+from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K, assert_unchanged_when_a_worker_dies
 
 ROOT = Path(__file__).resolve().parents[1]
 KEYS = ("errors_final", "max_error", "errors", "states", "outputs")
@@ -49,12 +49,8 @@ def test_cli_unreachable_exits_2():
 
 
 @pytest.fixture(scope="module")
-def cluster():
-    dd = pytest.importorskip("distributed")
-    pytest.importorskip("numba")
-    with dd.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
-        with dd.Client(cl) as client:
-            yield cl, client
+def cluster(dask_cluster):
+    return dask_cluster
 
 
 def _problem(N=20_000):
@@ -96,13 +92,8 @@ def test_worker_killed_mid_run_same_result(cluster):
     cl, client = cluster
     tree, protocol, exo = _problem(200_000)
     ref = simulate(tree, protocol, exo, 200, engine="compiled")
-    th, killed = kill_a_worker_during(client, "forest", delay=0.5)
-    got = simulate(tree, protocol, exo, 200, scheduler=client)
-    th.join(5)
-    assert killed, "no worker was killed while the run's tasks ran"
-    assert np.array_equal(ref.errors_final, got.errors_final, equal_nan=True)
-    assert np.array_equal(ref.max_error, got.max_error, equal_nan=True)
-    assert ref.message == got.message
+    run = lambda: simulate(tree, protocol, exo, 200, scheduler=client)  # noqa: E731
+    assert_unchanged_when_a_worker_dies(client, "forest", ref, run, delay=0.5)
 
 
 @pytest.mark.slow

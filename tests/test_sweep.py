@@ -371,7 +371,7 @@ def test_joblib_parallel_and_dask_give_identical_results(tmp_path, small):
     sw, proto = small
     seq = run_sweep(sw, tmp_path / "seq.csv", jobs=1, protocol=proto)
     par = run_sweep(sw, tmp_path / "par.csv", jobs=2, protocol=proto)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cl:
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=":0") as cl:
         dsk = run_sweep(sw, tmp_path / "dask.csv", scheduler=cl.scheduler_address, protocol=proto)
     assert _strip(seq) == _strip(par) == _strip(dsk)
     assert _strip(_read_csv(tmp_path / "seq.csv")) == _strip(_read_csv(tmp_path / "dask.csv"))

@@ -102,7 +102,7 @@ def connect(spec, what: str = "scheduler", timeout: float = 10.0) -> LocalRun:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # dashboard port in use etc.
             cluster = LocalCluster(
-                n_workers=val, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=logging.ERROR
+                n_workers=val, threads_per_worker=1, processes=True, dashboard_address=":0", silence_logs=logging.ERROR
             )
         return LocalRun(Client(cluster), cluster, what=what)
     try:
