@@ -233,7 +233,7 @@ class Scenario:
             return None
         if self.model_index is None and self.recipe is not None:
             # label-less models on a counter tree (labels 1..N): what assign_models deals, i mod M
-            self.model_index = np.arange(self.recipe.n, dtype=np.int64) % len(self.models)
+            self.model_index = self.recipe.dealt_models(len(self.models))
         return (self.models, self.model_index)
 
     def agents_arg(self):

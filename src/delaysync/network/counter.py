@@ -177,6 +177,14 @@ class CounterTree:
         ok = isinstance(key, (int, np.integer)) and not isinstance(key, bool) and 1 <= key <= self.n
         return int(key) - 1 if ok else None
 
+    def dealt_models(self, M: int) -> np.ndarray:
+        """The model of every agent (internal order) when M label-less models are dealt in turn: i mod M.
+
+        What a scenario's loader deals on labels 1..N (:func:`delaysync.io.scenario.assign_models`),
+        without the tree: a cluster run uses the rule, a one-process run this array.
+        """
+        return np.arange(self.n, dtype=np.int64) % M
+
     # ------------------------------------------------------------------ draws
     def _sizes(self, v: np.ndarray, s: np.ndarray, j: np.ndarray) -> np.ndarray:
         """The j-th child's subtree size of nodes ``v`` that have ``s`` ≥ 2 agents not yet given away."""

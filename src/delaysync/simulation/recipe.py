@@ -8,8 +8,6 @@ models need no tree (:func:`model_pairs`) runs without ever being built
 
 from __future__ import annotations
 
-import numpy as np
-
 from ..errors import ModelError
 from ..models import Agent
 from ..network.counter import CounterTree
@@ -51,5 +49,5 @@ def built(rec: CounterTree, protocol, models, steps):
     memory.check_system_memory(rec.n, T, agent, counted, rec.max_delay, rec.max_protocol_delay)
     tree = rec.build()
     if protocol.heterogeneous and dealt(models):
-        models = (list(models), np.arange(rec.n, dtype=np.int64) % len(models))
+        models = (list(models), rec.dealt_models(len(models)))
     return tree, models
