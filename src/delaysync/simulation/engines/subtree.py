@@ -279,6 +279,7 @@ def run_forest(f: Forest, st: Setting, progress=None):
     ``max_error`` raw holds −1 where no agent of the forest had an error yet; ``rows`` maps local
     agents of ``keep_out`` to their full-horizon (y, ξ) row.
     """
+    from .compiled import lanes as compiled_lanes
     from .compiled.lanes import RUN_ARGS
     from .compiled.lanes_schedule import LANES, lane_schedule
 
@@ -288,6 +289,7 @@ def run_forest(f: Forest, st: Setting, progress=None):
     ef_all = np.full(M, np.nan)
     m_all = np.full(T + 1, -1.0)
     errors_all = np.full((T + 1, M), np.nan) if st.record_errors else None
+    lane_ref = compiled_lanes.lane_reference(st.ref, T)
     inflow: dict[int, np.ndarray] = {}  # agent → its (y, ξ) ring row over the horizon (D slots first)
     rows_out: dict[int, np.ndarray] = {}
     most = 0
@@ -315,19 +317,17 @@ def run_forest(f: Forest, st: Setting, progress=None):
         )
         ef = np.full(S + 1, np.nan)
         errors = np.full((T + 1, S + 1), np.nan) if st.record_errors else np.zeros((0, 0))
-        cm = np.full((max(sch["cb_lo"].size, 1), T + 1), -1.0)
+        cm = compiled_lanes.error_maxima(sch, T, LANES)
         top_b0, top_b1 = sch["top_batches"]
         # the lane kernel's arguments by name (tail maxima: none, tq = T + 1)
         values = dict(top_b0=top_b0, top_b1=top_b1, cb_lo=sch["cb_lo"], cb_hi=sch["cb_hi"], bat_g=sch["bat_g"])
         values.update(T=T, k0=0, D=D, init_hist=st.init_hist, cont=False, seq=sch["seq"], bat_ptr=sch["bat_ptr"])
-        values.update(
-            hist=hist, ref=st.ref.ravel(), ybase=ybase, xbase=xbase, row=row, srow=np.full(S + 1, -1, np.int64)
-        )
+        values.update(hist=hist, ref=lane_ref, ybase=ybase, xbase=xbase, row=row, srow=np.full(S + 1, -1, np.int64))
         values.update(sv_in=np.zeros(0), sv_out=np.zeros(0), cm=cm, ef=ef, errors=errors, states=st.states)
         values.update(outputs=st.outputs, tq=T + 1, tm=np.full(S + 1, -1.0), lanes=LANES)
         st.kern.run_lanes(*RUN_ARGS.bind(values, **_piece_parameters(f, st, agents, is_root)))
         ef_all[agents] = ef[1:]
-        np.maximum(m_all, cm.max(axis=0), out=m_all)
+        np.maximum(m_all, compiled_lanes.largest_errors(cm, T, LANES), out=m_all)
         if errors_all is not None:
             errors_all[:, agents] = errors[:, 1:]
         for u in [u for u in inflow if last[u] < b]:  # every child has run: the row is no longer read

@@ -22,17 +22,29 @@ its state copies each parent's last D slots out when the parent has finished.
 
 from __future__ import annotations
 
+import ast
 import time
 
 import numpy as np
 
 from ..kernel_cache import load_module
 from ..step import Args, KernelBuilder, Step, names
+from . import vec4
 from .common import FASTMATH, FMA_IMPORT, OUTPUT_ARGS, max_link_delay, model_hash, numba, own, recordings
 from .lanes_schedule import LANES, lane_schedule
 from .memory import DEFAULT_HISTORY_BUDGET
 
-__all__ = ["LANES", "MIN_FILL", "exo_region", "get_kernel", "lanes_source", "run_lanes"]
+__all__ = [
+    "LANES",
+    "MIN_FILL",
+    "error_maxima",
+    "exo_region",
+    "get_kernel",
+    "lane_reference",
+    "lanes_source",
+    "largest_errors",
+    "run_lanes",
+]
 
 #: below this mean number of occupied lanes ``kernel="auto"`` keeps the scalar kernel (chains)
 MIN_FILL = 3.0
@@ -59,7 +71,7 @@ ADV_ARGS = Args(
     ("sv_in", "f1"),
     ("sv_out", "f1"),
     ("crow", "int64"),
-    ("cm", "f2"),
+    ("cm", "f1"),
 )
 ADV_ARGS += OUTPUT_ARGS + Args(("S", "f1"), ("I", "i1"))  # the scratch rows of doubles and integers
 #: the driver's: the top batches, the chunks' batch ranges and every batch's group, then the batches'
@@ -72,12 +84,52 @@ RUN_ARGS = (
 #: the y/ξ read at relative step 0, 5 first step with an error (T + 1: never, padding), 6 record row,
 #: 7 offset of the saved history (−1: none)
 INT_ROWS = 8
-_SOURCE_VERSION = 9  #: bump when the generated code changes shape (9: the step module's builder; 8: tail maxima)
+_SOURCE_VERSION = 10  #: bump when the generated code changes shape (10: explicit vectors; 9: the step module's builder)
+#: the names :func:`_vector_text` gives the operations of a scalar expression
+_VECTOR_OPS = {ast.Add: "vadd", ast.Sub: "vsub", ast.Mult: "vmul"}
 
 
-def _layout(nw: int, q: int, p: int, nxi: int, nsig: int) -> tuple[dict, int]:
-    """Row offsets (in rows) of the scratch quantities; the gathered ones twice (double buffer)."""
-    rows = [("w", nw), ("o", q), ("e", 1), ("em", 1), ("act", 1), ("ca", 1), ("g", 2 * (p + nxi + nsig))]
+def _vector_text(expr: str) -> str:
+    """A scalar expression of :class:`~..step.Step` as the same operations on vectors (:mod:`.vec4`).
+
+    ``fma`` → ``vfma`` (with a coefficient ±1 the sum ``vadd``/``vsub``: the same single rounding, on
+    the adders instead of the multipliers), ``a - b`` → ``vsub(a, b)`` (likewise ``+``, ``*``),
+    ``-name`` → ``vneg(name)``;
+    literals stay scalars (broadcast by the intrinsics). An expression without operands (a row of
+    zeros: ``0.0``) becomes a vector literal, so that its lanes can be read like any other's.
+    """
+
+    class _ToVectors(ast.NodeTransformer):
+        def visit_BinOp(self, node):
+            self.generic_visit(node)
+            return ast.Call(ast.Name(_VECTOR_OPS[type(node.op)]), [node.left, node.right], [])
+
+        def visit_UnaryOp(self, node):
+            self.generic_visit(node)
+            if isinstance(node.op, ast.USub) and not isinstance(node.operand, ast.Constant):
+                return ast.Call(ast.Name("vneg"), [node.operand], [])
+            return node
+
+        def visit_Call(self, node):
+            self.generic_visit(node)
+            if isinstance(node.func, ast.Name) and node.func.id == "fma":
+                c, x, acc = node.args
+                if isinstance(c, ast.Constant) and c.value == 1.0:  # 1·x + acc rounded once is acc + x
+                    return ast.Call(ast.Name("vadd"), [acc, x], [])
+                if isinstance(c, ast.UnaryOp) and isinstance(c.operand, ast.Constant) and c.operand.value == 1.0:
+                    return ast.Call(ast.Name("vsub"), [acc, x], [])  # −1·x + acc is acc − x
+                node.func = ast.Name("vfma")
+            return node
+
+    tree = ast.parse(expr, mode="eval")
+    if not any(isinstance(n, ast.Name) for n in ast.walk(tree)):
+        return f"({expr}, {expr}, {expr}, {expr})"
+    return ast.unparse(_ToVectors().visit(tree))
+
+
+def _layout(nw: int) -> tuple[dict, int]:
+    """Row offsets (in rows) of the scratch quantities: state, squared error, first error step, c_i."""
+    rows = [("w", nw), ("e", 1), ("act", 1), ("ca", 1)]
     off, at = {}, 0
     for nm, cnt in rows:
         off[nm] = at
@@ -89,36 +141,26 @@ class _Gen:
     """One group's lane kernel: where each operand of the step lives (scratch rows), and its pieces."""
 
     def __init__(self, g, err_state: bool, nsig: int, lanes: int):
+        if lanes % 4:
+            raise ValueError(f"lanes must be a multiple of 4, got {lanes}")
         self.step = st = Step.of(g)
         self.n, self.p, self.nxi, self.nw, self.q = st.n, st.p, st.nxi, st.nw, st.q
         self.nsig, self.lanes, self.err_state = nsig, lanes, err_state
-        self.off, self.rows = _layout(self.nw, self.q, self.p, self.nxi, nsig)
-        self.half = (self.q + nsig) * lanes  # one buffer of gathered rows: y, ξ of the parent, reference
+        self.off, self.rows = _layout(self.nw)
         self.b = KernelBuilder()
 
-    def S(self, nm: str, r: int = 0, buf: str = "") -> str:
-        return f"S[{buf}{(self.off[nm] + r) * self.lanes} + l]"
+    def S(self, nm: str, r: int = 0) -> str:
+        return f"S[{(self.off[nm] + r) * self.lanes} + l]"
 
-    def Ss(self, nm: str, count: int, buf: str = "") -> list[str]:
-        return [self.S(nm, r, buf) for r in range(count)]
+    def Ss(self, nm: str, count: int) -> list[str]:
+        return [self.S(nm, r) for r in range(count)]
 
-    def G(self, r: int, buf: str) -> str:  # gathered row r (0..p-1: y, p..q-1: ξ, q..: reference)
-        return self.S("g", r, buf)
+    def at(self, nm: str, r: int = 0) -> str:
+        """Where the vector of lanes v .. v + 3 of row r of ``nm`` starts in S."""
+        return f"{(self.off[nm] + r) * self.lanes} + v"
 
-    def I(self, row: int) -> str:  # noqa: E743 - the integer rows of the kernel's I
-        return f"I[{row * self.lanes} + l]"
-
-    def gather(self, buf: str, kk: str, rr: str) -> None:
-        """Scalar loop filling the gather rows for step ``kk`` (relative step ``rr``)."""
-        b, q, p = self.b, self.q, self.p
-        with b.block(f"for l in range({self.lanes}):"):
-            b(f"jr = {kk} * {self.nsig} - {self.I(2)}")
-            with b.block("if jr < 0:"):
-                b("jr = 0")
-            b(f"sy = {self.I(3)} + {rr} * {q}", f"sx = {self.I(4)} + {rr} * {q}")
-            b(*(f"{self.G(r, buf)} = hist[u8(sy + {r})]" for r in range(p)))
-            b(*(f"{self.G(p + r, buf)} = hist[u8(sx + {p + r})]" for r in range(self.nxi)))
-            b(*(f"{self.G(q + r, buf)} = ref[u8(jr + {r})]" for r in range(self.nsig)))
+    def I(self, row: int, lane: str = "l") -> str:  # noqa: E743 - the integer rows of the kernel's I
+        return f"I[{row * self.lanes} + {lane}]"
 
     def prologue(self) -> None:
         """Each lane's agent, integer rows and parameters; the state; the saved history of a continued run."""
@@ -134,7 +176,7 @@ class _Gen:
             b(f"""a = seq[p0 + min(l, m - 1)]  # padding lanes repeat the last agent; their results are dropped
 {I(0)} = a
 {I(1)} = row[a] * R if (l < m and row[a] >= 0) else -1
-{I(2)} = pd[a] * {self.nsig}
+{I(2)} = (T + 1 - min(pd[a], T + 1)) * {self.nsig}  # the reference's row k − κ_ir, padded by T + 1 rows
 {I(3)} = ybase[a]
 {I(4)} = xbase[a]
 {I(5)} = pd[a] if l < m else T + 1
@@ -150,62 +192,78 @@ any_rec = any_rec or {I(6)} >= 0
                 with b.block("if j >= 0 and s >= 0:"), b.block(f"for t in range(D * {q}):"):
                     b("hist[u8(j + t)] = sv_in[u8(s + t)]")
 
-    def step_io(self) -> None:
-        """Step k: own ring write (history 'initial' fill at k = 0), recordings, next step's gathers."""
-        b, q, S, I = self.b, self.q, self.S, self.I
-        b(f"s = (k - k0 + D) * {q}")
-        with b.block(f"for l in range({self.lanes}):"):
-            b(f"j = {I(1)}")
-            with b.block("if j >= 0:"):
-                b(*(f"hist[u8(j + s + {r})] = {S('o', r)}" for r in range(q)))
-        with b.block("if k == 0 and init_hist and not cont:  # 'initial': the slots before step 0 hold step 0's"):
+    def initial_history(self) -> None:
+        """History 'initial': the slots before step 0 hold step 0's (y, ξ) (just written)."""
+        b, q = self.b, self.q
+        with b.block("if k == 0 and init_hist and not cont:"):
             with b.block(f"for l in range({self.lanes}):"):
-                b(f"j = {I(1)}")
+                b(f"j = {self.I(1)}")
                 with b.block("if j >= 0:"), b.block("for t in range(D):"), b.block(f"for r in range({q}):"):
-                    b(f"hist[u8(j + t * {q} + r)] = hist[u8(j + s + r)]")
+                    b(f"hist[u8(j + t * {q} + r)] = hist[u8(j + D * {q} + r)]")
+
+    def step_records(self) -> None:
+        """Step k's recorded states and outputs; at T the state reached (a continuation starts from it)."""
+        b, I = self.b, self.I
         with b.block("if any_rec:"), b.block("for l in range(m):"):
             b(f"j = {I(6)}")
             with b.block("if j >= 0:"):
-                self.step.emit_record(b, "j", self.Ss("w", self.n), self.Ss("o", self.p))
-        with b.block("if k < T:  # next step's gathers: parent's (y, ξ) κ and κ̂ steps ago, reference delayed"):
-            self.gather("nxt + ", "(k + 1)", "(k + 1 - k0)")
-        with b.block("else:  # the state reached at T (a continuation starts from it)"):
-            with b.block("for l in range(m):"):
-                b(*(f"W[{I(0)}, {i}] = {v}" for i, v in enumerate(self.Ss("w", self.nw))))
+                self.step.emit_record(b, "j", self.Ss("w", self.n), self.step.outputs(self.Ss("w", self.nw))[: self.p])
+        with b.block("if k == T:"), b.block("for l in range(m):"):
+            b(*(f"W[{I(0)}, {i}] = {v}" for i, v in enumerate(self.Ss("w", self.nw))))
 
-    def update(self) -> None:
-        """Error norm, then W⁺ = M W + N (ζ̄, ζ̂) with ζ̄ = c (y − y_parent), ζ̂ = c (ξ − ξ_parent), packed."""
-        b, S, G, st, p, q = self.b, self.S, self.G, self.step, self.p, self.q
-        w, n = names("w", st.nw), names("n", st.nw)
-        with b.block(f"for l in range({self.lanes}):"):
-            b(f"ca = {S('ca')}")
-            b(*(f"{v} = {S('w', i)}" for i, v in enumerate(w)))
-            sig = w[: self.nsig] if self.err_state else self.Ss("o", self.nsig)
-            st.emit_error_norm(b, sig, [G(q + r, "cur + ") for r in range(self.nsig)])
-            b(f"{S('e')} = e")
-            b(f"{S('em')} = e if kf >= {S('act')} else -1.0  # −1: no error yet, or a padding lane")
+    def vector_step(self) -> None:
+        """Four lanes at a time: (y, ξ) into the rings, the squared error, ζ̄ and ζ̂, and W⁺.
+
+        (y, ξ) = O W of step k is computed from the state (cheaper than keeping it) and written to
+        each lane's ring at step k's slot; the parent's (y, ξ) κ and κ̂ steps ago and the reference
+        delayed by κ_ir are loaded lane by lane straight into vectors; W⁺ = M W + N (ζ̄, ζ̂) with
+        ζ̄ = c (y − y_parent), ζ̂ = c (ξ − ξ_parent) — the scalar kernel's expressions on vectors. The
+        error is kept squared: the square root is monotone, so maxima are taken on squares and the
+        root once (exactly the maximum of the roots).
+        """
+        b, st, p, q, L, I = self.b, self.step, self.p, self.q, self.lanes, self.I
+        w, o, n = names("w", self.nw), names("o", q), names("n", self.nw)
+        lanes4 = range(4)
+        with b.block(f"for v in range(0, {L}, 4):"):
+            b(*(f"{x} = vld(S, {self.at('w', i)})" for i, x in enumerate(w)))
+            b(*(f"{x} = {_vector_text(e)}" for x, e in zip(o, st.outputs(w))))
+            for i in lanes4:
+                b(f"j = {I(1, f'v + {i}')}")
+                with b.block("if j >= 0:"):
+                    b(*(f"hist[u8(j + s0 + {r})] = {o[r]}[{i}]" for r in range(q)))
+            b(f"ca = vld(S, {self.at('ca')})", f"act = vld(S, {self.at('act')})")
+            for i in lanes4:
+                b(
+                    f"sy{i} = {I(3, f'v + {i}')} + rq",
+                    f"sx{i} = {I(4, f'v + {i}')} + rq",
+                    f"jr{i} = kr + {I(2, f'v + {i}')}",
+                )
+            sig = w[: self.nsig] if self.err_state else o[: self.nsig]
+            for r, x in enumerate(sig):
+                b(f"d = vsub({x}, ({', '.join(f'ref[u8(jr{i} + {r})]' for i in lanes4)}))")
+                b("e = vfma(d, d, 0.0)" if r == 0 else "e = vfma(d, d, e)")
+            b(f"vst(S, {self.at('e')}, e)", "em = vge_select(kf, act, e, -1.0)  # −1: no error yet, or a padding lane")
+            b("vst(cm, cmk + v, vmax(em, vld(cm, cmk + v)))")
             zb, zh = names("z", p), names("h", self.nxi)
-            st.emit_innovations(b, zb + zh, self.Ss("o", q), [G(r, "cur + ") for r in range(q)], "ca")
-            st.emit_update(b, n, w, zb, zh)
-            b(*(f"{S('w', r)} = {v}" for r, v in enumerate(n)))
-            st.emit_outputs(b, self.Ss("o", q), n)
+            for r, (d, x) in enumerate(zip(zb + zh, o)):
+                base = "sy" if r < p else "sx"
+                b(f"g = ({', '.join(f'hist[u8({base}{i} + {r})]' for i in lanes4)})")
+                b(f"{d} = {_vector_text(st.innovation(x, 'g', 'ca'))}")
+            for d, e in zip(n, st.update(w, zb, zh)):
+                b(f"{d} = {_vector_text(e)}")
+            b(*(f"vst(S, {self.at('w', i)}, {x})" for i, x in enumerate(n)))
 
     def epilogue(self) -> None:
-        """The batch's largest error this step, final and recorded errors; after the run, the saved history."""
+        """Final and recorded errors (square roots taken here); the tail maxima, squared."""
         S, I = self.S, self.I
-        self.b(f"""mx = cm[crow, k]
-for l in range({self.lanes}):
-    e = {S("em")}
-    mx = e if e > mx else mx
-cm[crow, k] = mx
-if rec_err or k == T:
+        self.b(f"""if rec_err or k == T:
     for l in range(m):
         if k >= {I(5)}:
             if k == T:
-                ef[{I(0)}] = {S("e")}
+                ef[{I(0)}] = np.sqrt({S("e")})
             if rec_err:
-                errors[k, {I(0)}] = {S("e")}
-if k >= tq:  # the largest error over k ≥ tq, per agent (the error floor by depth)
+                errors[k, {I(0)}] = np.sqrt({S("e")})
+if k >= tq:  # the largest squared error over k ≥ tq, per agent (the error floor by depth)
     for l in range(m):
         if k >= {I(5)} and {S("e")} > tm[{I(0)}]:
             tm[{I(0)}] = {S("e")}""")
@@ -225,31 +283,31 @@ if k >= tq:  # the largest error over k ≥ tq, per agent (the error floor by de
 def _scratch_rows(g, nsig: int) -> int:
     """Rows of ``lanes`` doubles that group g's kernel keeps in its scratch."""
     a, k = g.agent, g.controller
-    return _layout(a.n + k.nc, a.p + k.n_shared, a.p, k.n_shared, nsig)[1]
+    return _layout(a.n + k.nc)[1]
 
 
 def _group_source(gi: int, g, err_state: bool, nsig: int, lanes: int) -> str:
     """``sadv_{gi}``: batch ``b`` (agents of group gi) over steps k0..T.
 
-    Scratch ``S`` holds one row of ``lanes`` doubles per quantity (state W, outputs o, error,
-    coefficient, and the gathered parent values and reference); a loop ``for l in range(lanes)``
-    touching only S has no aliasing to rule out, so LLVM packs it. The gathers for step k + 1 go
-    into the other half of a double buffer during step k, so the packed loads of step k + 1 read
-    stores long retired (no failed store forwarding on the critical path).
+    Scratch ``S`` holds one row of ``lanes`` doubles per quantity (state W, squared error, first
+    error step, coefficient); each step reads and writes them four lanes at a time
+    (:mod:`.vec4`), the parents' outputs and the reference gathered into registers.
     """
     gen = _Gen(g, err_state, nsig, lanes)
-    b, w = gen.b, names("w", gen.nw)
+    b, q = gen.b, gen.q
     with b.kernel(f"sadv_{gi}", ADV_ARGS, fastmath=FASTMATH):
         gen.prologue()
-        gen.gather("", "k0", "0")
-        # outputs (y, ξ) = O W of step k0; later steps' come with the state update, in the packed loop
-        with b.block(f"for l in range({lanes}):"):
-            b(*(f"{v} = {gen.S('w', i)}" for i, v in enumerate(w)))
-            gen.step.emit_outputs(b, gen.Ss("o", gen.q), w)
         with b.block("for k in range(k0, T + 1):"):
-            b(f"cur = ((k - k0) & 1) * {gen.half}", f"nxt = {gen.half} - cur", "kf = float(k)")
-            gen.step_io()
-            gen.update()
+            b(
+                "kf = float(k)",
+                f"rq = (k - k0) * {q}",
+                f"kr = k * {nsig}",
+                f"s0 = (k - k0 + D) * {q}",
+                f"cmk = (crow * (T + 1) + k) * {lanes}",
+            )
+            gen.step_records()
+            gen.vector_step()
+            gen.initial_history()
             gen.epilogue()
         gen.saved_history()
     return b.text()
@@ -259,10 +317,12 @@ def lanes_source(groups, hetero: bool, nsig: int, lanes: int = LANES) -> str:
     """The generated module: ``sadv_g`` per group, ``sdispatch`` and the parallel driver ``run_lanes``."""
     b = KernelBuilder(
         "# generated by delaysync.simulation.engines.compiled.lanes: do not edit",
+        f"# vector intrinsics: {vec4.__name__} version {vec4.CODEGEN_VERSION} ({'vmaxpd' if vec4.MAXPD else 'select'})",
         "import numpy as np",
         "from numba import njit, prange",
         "from numpy import uint64 as u8",
         FMA_IMPORT,
+        f"from {vec4.__name__} import vadd, vfma, vge_select, vld, vmax, vmul, vneg, vst, vsub",
         "",
     )
     for gi, g in enumerate(groups):
@@ -340,6 +400,35 @@ def _state_rows(tree, row) -> tuple[np.ndarray, np.ndarray]:
     return parents, srow
 
 
+def lane_reference(ref: np.ndarray, T: int) -> np.ndarray:
+    """The kernels' ``ref``: T + 1 rows of zeros, then the reference (row k − κ_ir + T + 1 for step k).
+
+    The rows in front are what an agent reads before its first error step (k < κ_ir, errors not
+    counted): the read needs no clamp.
+    """
+    ref = np.asarray(ref, np.float64)
+    return np.concatenate([np.zeros((T + 1, ref.shape[1])), ref]).ravel()
+
+
+def error_maxima(sch: dict, T: int, lanes: int = LANES) -> np.ndarray:
+    """The kernels' ``cm``: per chunk (the top's included), step and lane the largest squared error (−1: none)."""
+    return np.full(max(sch["cb_lo"].size, 1) * (T + 1) * lanes, -1.0)
+
+
+def _roots(x: np.ndarray) -> np.ndarray:
+    """√x where x ≥ 0 (the squared errors), −1 kept (no error)."""
+    return np.where(x >= 0.0, np.sqrt(np.maximum(x, 0.0)), -1.0)
+
+
+def largest_errors(cm: np.ndarray, T: int, lanes: int = LANES) -> np.ndarray:
+    """Per step the largest error of the run from the kernels' ``cm`` (−1: no agent had one).
+
+    The root of the largest square is the largest root (√ is monotone and correctly rounded), so
+    this is the scalar kernel's maximum bit for bit.
+    """
+    return _roots(cm.reshape(-1, T + 1, lanes).max(axis=(0, 2)))
+
+
 def run_lanes(
     inp,
     W,
@@ -387,7 +476,7 @@ def run_lanes(
     cont = sv_in is not None
     sv_in = own(sv_in, np.float64).ravel() if cont else np.zeros(0)
     errors, rec_row, states, outputs = recordings(inp, np.arange(N), T, N, p)
-    cm = np.full((max(sch["cb_lo"].size, 1), T + 1), -1.0)
+    cm = error_maxima(sch, T, lanes)
     tq = T + 1 if inp.tail_from is None else int(inp.tail_from)
     tm = np.full(N, -1.0)  # −1: no error in the window (yet)
     ef = np.full(N, np.nan)
@@ -395,22 +484,21 @@ def run_lanes(
     # every kernel argument by its name (:data:`RUN_ARGS`)
     values = dict(top_b0=top_b0, top_b1=top_b1, cb_lo=sch["cb_lo"], cb_hi=sch["cb_hi"], bat_g=sch["bat_g"], T=T)
     values.update(k0=k0, D=D, init_hist=init_hist, cont=cont, seq=sch["seq"], bat_ptr=sch["bat_ptr"], W=W, hist=hist)
-    values.update(ref=ref.ravel(), cvec=own(tree.coefficients, np.float64), ybase=ybase, xbase=xbase)
+    values.update(ref=lane_reference(ref, T), cvec=own(tree.coefficients, np.float64), ybase=ybase, xbase=xbase)
     values.update(pd=own(tree.path_delays, np.int64), row=row, srow=srow, sv_in=sv_in, sv_out=sv_out, cm=cm, ef=ef)
     values.update(errors=errors, rec_row=rec_row, states=states, outputs=outputs, tq=tq, tm=tm, lanes=lanes)
     setup_seconds = time.perf_counter() - t_setup
     kern.run_lanes(*RUN_ARGS.bind(values))
-    m = cm.max(axis=0)
     out = {
         "errors_final": ef,
-        "max_error_raw": m,
+        "max_error_raw": largest_errors(cm, T, lanes),
         "errors": errors,
         "states": states,
         "outputs": outputs,
         "ring_bytes": int(hist.nbytes),
         "lane_fill": sch["fill"],
         "setup_seconds": setup_seconds,
-        "tail_max": tm,
+        "tail_max": _roots(tm),
     }
     if keep:
         out.update(parents=parents, history=sv_out.reshape(parents.size, D, q))
