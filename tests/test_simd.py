@@ -126,6 +126,37 @@ def test_lanes_bitwise_equal_to_scalar_heterogeneous(ec, monkeypatch, seed):
     assert_close_to_numpy(args, b)
 
 
+#: agents whose ring slot (y, ξ) is not Example 1's four components: q = 3 (no packed slot), q = 4 with
+#: y two wide (the packed read takes y from one slot, ξ from another), q = 5 (one packed, one single)
+OTHER_SLOTS = {
+    "q3": (np.array([[1.0, 1.0], [0.0, 1.0]]), np.array([[0.0], [1.0]]), np.array([[1.0, 0.0]])),
+    "q4-p2": (np.array([[1.0, 1.0], [0.0, 1.0]]), np.array([[0.0], [1.0]]), np.eye(2)),
+    "q5": (
+        np.array([[1.0, 1.0, 0.0], [0.0, 1.0, 1.0], [0.0, 0.0, 1.0]]),
+        np.array([[0.0], [0.0], [1.0]]),
+        np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]),
+    ),
+}
+
+
+@pytest.mark.parametrize("slot", sorted(OTHER_SLOTS))
+def test_lanes_bitwise_for_other_slot_widths(ec, monkeypatch, slot):
+    A, B, C = OTHER_SLOTS[slot]
+    agent = Agent(A, B, C)
+    protocol = design(agent, "partial-state")
+    q = agent.p + protocol.controller.n_shared
+    assert q == {"q3": 3, "q4-p2": 4, "q5": 5}[slot]
+    exo = Exosystem.for_agent(agent, np.ones(agent.n))
+    tree = random_tree(613, delay=[0, 7], protocol_delay=[0, 5], root_delay=3, weight=[0.5, 2.0], seed=q)
+    groups, X0, xr, yr = inputs(tree, protocol, exo, 70, seed=q)
+    args = (tree, groups, X0, xr, yr, 70, False, "initial", np.array([0, 3, 612]), True)
+    a = run(ec, monkeypatch, "scalar", *args)
+    b = run(ec, monkeypatch, "simd", *args, threads=2)
+    assert b.extra["schedule"] == "lanes"
+    assert_bitwise(a, b)
+    assert_close_to_numpy(args, b)
+
+
 def test_lanes_single_thread_and_tiny_trees(ec, ex1, monkeypatch):
     protocol, exo = ex1
     for N in (1, 2, 7, 9):

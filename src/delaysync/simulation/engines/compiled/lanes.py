@@ -171,6 +171,7 @@ class _Gen:
             f"R = (D + T - k0 + 1) * {q}",
             "rec_err = errors.shape[0] > 0",
             "any_rec = False",
+            "rings = False  # some lane has children (the schedule batches leaves apart)",
         )
         with b.block(f"for l in range({L}):"):
             b(f"""a = seq[p0 + min(l, m - 1)]  # padding lanes repeat the last agent; their results are dropped
@@ -184,6 +185,7 @@ class _Gen:
 {I(6)} = rec_row[a] if l < m else -1
 {I(7)} = srow[a] * D * {q} if (l < m and row[a] >= 0 and srow[a] >= 0) else -1
 any_rec = any_rec or {I(6)} >= 0
+rings = rings or {I(1)} >= 0
 {S("ca")} = cvec[a]""")
             b(*(f"{v} = W[a, {i}]" for i, v in enumerate(self.Ss("w", self.nw))))
         with b.block("if cont:  # the D slots before k0 from the state"):
@@ -227,10 +229,11 @@ any_rec = any_rec or {I(6)} >= 0
         with b.block(f"for v in range(0, {L}, 4):"):
             b(*(f"{x} = vld(S, {self.at('w', i)})" for i, x in enumerate(w)))
             b(*(f"{x} = {_vector_text(e)}" for x, e in zip(o, st.outputs(w))))
-            for i in lanes4:
-                b(f"j = {I(1, f'v + {i}')}")
-                with b.block("if j >= 0:"):
-                    b(*(f"hist[u8(j + s0 + {r})] = {o[r]}[{i}]" for r in range(q)))
+            with b.block("if rings:"):
+                for i in lanes4:
+                    b(f"j = {I(1, f'v + {i}')}")
+                    with b.block("if j >= 0:"):
+                        b(*self._ring_write(o, i))
             b(f"ca = vld(S, {self.at('ca')})", f"act = vld(S, {self.at('act')})")
             for i in lanes4:
                 b(
@@ -245,13 +248,39 @@ any_rec = any_rec or {I(6)} >= 0
             b(f"vst(S, {self.at('e')}, e)", "em = vge_select(kf, act, e, -1.0)  # −1: no error yet, or a padding lane")
             b("vst(cm, cmk + v, vmax(em, vld(cm, cmk + v)))")
             zb, zh = names("z", p), names("h", self.nxi)
-            for r, (d, x) in enumerate(zip(zb + zh, o)):
-                base = "sy" if r < p else "sx"
-                b(f"g = ({', '.join(f'hist[u8({base}{i} + {r})]' for i in lanes4)})")
-                b(f"{d} = {_vector_text(st.innovation(x, 'g', 'ca'))}")
+            received = self._received(b)
+            for d, x, g in zip(zb + zh, o, received):
+                b(f"{d} = {_vector_text(st.innovation(x, g, 'ca'))}")
             for d, e in zip(n, st.update(w, zb, zh)):
                 b(f"{d} = {_vector_text(e)}")
             b(*(f"vst(S, {self.at('w', i)}, {x})" for i, x in enumerate(n)))
+
+    def _ring_write(self, o, i: int) -> list[str]:
+        """Lane i's (y, ξ) into its ring slot: four components at a time with one packed store (a
+        store per component filled the store queue), the rest one by one."""
+        q, full = self.q, self.q // 4 * 4
+        out = [
+            f"vst(hist, j + s0 + {c}, ({', '.join(f'{o[c + t]}[{i}]' for t in range(4))}))" for c in range(0, full, 4)
+        ]
+        return out + [f"hist[u8(j + s0 + {r})] = {o[r]}[{i}]" for r in range(full, q)]
+
+    def _received(self, b) -> list[str]:
+        """The parents' (y, ξ) as received, one vector per component: y κ steps ago (ring offset ``sy``),
+        ξ κ̂ steps ago (``sx``). Where four components of a slot lie side by side, each lane loads
+        them with one packed load (from the y read where they hold y, else from the ξ read) and the
+        vectors are assembled from those lanes; the rest are loaded one by one."""
+        p, q, full = self.p, self.q, self.q // 4 * 4
+        for c in range(0, full, 4):
+            srcs = sorted({"sy" if r < p else "sx" for r in range(c, c + 4)})
+            for base in srcs:
+                b(*(f"p{base}{i} = vld(hist, {base}{i} + {c})" for i in range(4)))
+            for r in range(c, c + 4):
+                base = "sy" if r < p else "sx"
+                b(f"g{r} = ({', '.join(f'p{base}{i}[{r - c}]' for i in range(4))})")
+        for r in range(full, q):
+            base = "sy" if r < p else "sx"
+            b(f"g{r} = ({', '.join(f'hist[u8({base}{i} + {r})]' for i in range(4))})")
+        return [f"g{r}" for r in range(q)]
 
     def epilogue(self) -> None:
         """Final and recorded errors (square roots taken here); the tail maxima, squared."""

@@ -23,10 +23,20 @@ LANES = 8
 if numba is not None:
 
     @numba.njit(cache=True, nogil=True)
+    def _stack_of(a, gid, kid_start, keep):
+        """The ready stack of agent a: 2·model, + 1 for a leaf (no children, not kept)."""
+        leaf = kid_start[a + 1] == kid_start[a] and not (keep.size > 0 and keep[a])
+        return 2 * gid[a] + (1 if leaf else 0)
+
+    @numba.njit(cache=True, nogil=True)
     def _lane_batches(
         agents, seeds, parent, kid_start, kids, gid, G, lanes, member, permanent, row, rem, row_base, keep
     ):
         """Batches of up to ``lanes`` ready agents of one model, and ring rows from a free list.
+
+        Ready agents wait in two stacks per model, leaves (no ring: nothing reads their outputs)
+        apart from agents with children, so that most batches are all leaves or all parents and a
+        batch of leaves skips the ring writes altogether.
 
         ``agents`` are this phase's agents (``member[a]``), ``seeds`` those whose parent ran
         before the phase. Returns (seq, bat_n, bat_g, row, n_rows): the agents in batch order, each
@@ -36,15 +46,16 @@ if numba is not None:
         ``keep[a]`` (``keep`` empty: none) counts one child more, never run: it gets a row even as a
         leaf and its row is never reused (the subtree engine copies such rings out after the run).
         """
-        cnt = np.zeros(G + 1, np.int64)
+        G2 = 2 * G  # stack 2g: model g's agents with a ring, 2g + 1: its leaves
+        cnt = np.zeros(G2 + 1, np.int64)
         for a in agents:
-            cnt[gid[a] + 1] += 1
-        for g in range(G):
+            cnt[_stack_of(a, gid, kid_start, keep) + 1] += 1
+        for g in range(G2):
             cnt[g + 1] += cnt[g]
         stack = np.empty(max(agents.size, 1), np.int64)
-        top = np.zeros(G, np.int64)
+        top = np.zeros(G2, np.int64)
         for a in seeds:
-            g = gid[a]
+            g = _stack_of(a, gid, kid_start, keep)
             stack[cnt[g] + top[g]] = a
             top[g] += 1
         nmax = agents.size
@@ -58,17 +69,23 @@ if numba is not None:
         done = 0
         release = np.empty(lanes, np.int64)
         while done < agents.size:
-            g = 0
-            for h in range(1, G):
-                if top[h] > top[g]:
+            g = -1
+            for h in range(1, G2, 2):  # a full batch of leaves first: their parents' rings go back soonest
+                if top[h] >= lanes:
                     g = h
+                    break
+            if g < 0:
+                g = 0
+                for h in range(1, G2):
+                    if top[h] > top[g]:
+                        g = h
             m = min(lanes, top[g])
             top[g] -= m
             base = cnt[g] + top[g]
             for l in range(m):
                 seq[done + l] = stack[base + l]
             bat_n[nb] = m
-            bat_g[nb] = g
+            bat_g[nb] = g // 2
             nb += 1
             nrel = 0
             for l in range(m):
@@ -98,7 +115,7 @@ if numba is not None:
                 for j in range(kid_start[a], kid_start[a + 1]):
                     c = kids[j]
                     if member[c]:
-                        h = gid[c]
+                        h = _stack_of(c, gid, kid_start, keep)
                         stack[cnt[h] + top[h]] = c
                         top[h] += 1
             done += m
