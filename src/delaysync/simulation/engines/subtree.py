@@ -322,7 +322,7 @@ def run_forest(f: Forest, st: Setting, progress=None):
         # the lane kernel's arguments by name (tail maxima: none, tq = T + 1)
         values = dict(top_b0=top_b0, top_b1=top_b1, cb_lo=sch["cb_lo"], cb_hi=sch["cb_hi"], bat_g=sch["bat_g"])
         values.update(T=T, k0=0, D=D, init_hist=st.init_hist, cont=False, seq=sch["seq"], bat_ptr=sch["bat_ptr"])
-        values.update(hist=hist, ref=lane_ref, ybase=ybase, xbase=xbase, row=row, srow=np.full(S + 1, -1, np.int64))
+        values.update(hist=hist, ref=lane_ref, ybase=ybase, xbase=xbase, row=row, srow=np.zeros(0, np.int64))
         values.update(sv_in=np.zeros(0), sv_out=np.zeros(0), cm=cm, ef=ef, errors=errors, states=st.states)
         values.update(outputs=st.outputs, tq=T + 1, tm=np.full(S + 1, -1.0), lanes=LANES)
         st.kern.run_lanes(*RUN_ARGS.bind(values, **_piece_parameters(f, st, agents, is_root)))

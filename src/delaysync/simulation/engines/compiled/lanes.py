@@ -182,12 +182,17 @@ class _Gen:
 {I(4)} = xbase[a]
 {I(5)} = pd[a] if l < m else T + 1
 {S("act")} = float({I(5)})
-{I(6)} = rec_row[a] if l < m else -1
-{I(7)} = srow[a] * D * {q} if (l < m and row[a] >= 0 and srow[a] >= 0) else -1
+{I(6)} = rec_row[a] if (l < m and rec_row.size > 0) else -1
+{I(7)} = srow[a] * D * {q} if (l < m and row[a] >= 0 and srow.size > 0 and srow[a] >= 0) else -1
 any_rec = any_rec or {I(6)} >= 0
 rings = rings or {I(1)} >= 0
 {S("ca")} = cvec[a]""")
             b(*(f"{v} = W[a, {i}]" for i, v in enumerate(self.Ss("w", self.nw))))
+        with b.block("if b + 2 < bat_ptr.size:  # the next batch's parameters and states, read in while this one runs"):
+            with b.block(f"for t in range(bat_ptr[b + 1], min(bat_ptr[b + 2], bat_ptr[b + 1] + {L})):"):
+                b("a = seq[t]")
+                b(*(f"prefetch({arr}, a)" for arr in ("row", "pd", "ybase", "xbase", "cvec", "ef")))
+                b("prefetch(W, a * W.shape[1])", "prefetch(W, a * W.shape[1] + W.shape[1] - 1)")
         with b.block("if cont:  # the D slots before k0 from the state"):
             with b.block("for l in range(m):"):
                 b(f"j = {I(1)}", f"s = {I(7)}")
@@ -351,7 +356,7 @@ def lanes_source(groups, hetero: bool, nsig: int, lanes: int = LANES) -> str:
         "from numba import njit, prange",
         "from numpy import uint64 as u8",
         FMA_IMPORT,
-        f"from {vec4.__name__} import vadd, vfma, vge_select, vld, vmax, vmul, vneg, vst, vsub",
+        f"from {vec4.__name__} import prefetch, vadd, vfma, vge_select, vld, vmax, vmul, vneg, vst, vsub",
         "",
     )
     for gi, g in enumerate(groups):
@@ -500,11 +505,14 @@ def run_lanes(
     ybase, xbase, D0 = _read_bases(tree, row, R, D, q, T, k0, exo_at)
     init_hist = inp.history == "initial"
     hist = np.concatenate([np.zeros(exo_at), exo_region(own(inp.yr, np.float64), D0, T, k0, q, init_hist)])
-    parents, srow = _state_rows(tree, row)
-    sv_out = np.zeros(parents.size * D * q if keep else 0)
+    # the rows of the saved history and of the recordings: empty when there is none (not read per agent)
     cont = sv_in is not None
+    parents, srow = _state_rows(tree, row) if keep or cont else (np.zeros(0, np.int64), np.zeros(0, np.int64))
+    sv_out = np.zeros(parents.size * D * q if keep else 0)
     sv_in = own(sv_in, np.float64).ravel() if cont else np.zeros(0)
     errors, rec_row, states, outputs = recordings(inp, np.arange(N), T, N, p)
+    if not inp.rec_idx.size:
+        rec_row = np.zeros(0, np.int64)
     cm = error_maxima(sch, T, lanes)
     tq = T + 1 if inp.tail_from is None else int(inp.tail_from)
     tm = np.full(N, -1.0)  # −1: no error in the window (yet)

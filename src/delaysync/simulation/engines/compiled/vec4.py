@@ -199,6 +199,28 @@ if numba is not None:
 
         return types.none(arr, i, v), codegen
 
+    @intrinsic
+    def prefetch(typingctx, arr, i):
+        """Ask for the cache line of ``arr.flat[i]`` (a contiguous array; a hint: never faults, returns nothing).
+
+        A batch of the lane kernels reads its agents' parameters and states scattered over arrays of
+        N entries — in a large tree a memory access each — and then runs for microseconds; it
+        announces the next batch's, which arrive while it runs.
+        """
+        if not (isinstance(arr, types.Array) and arr.layout == "C" and isinstance(i, types.Integer)):
+            return None
+
+        def codegen(context, builder, sig, args):
+            a = context.make_array(sig.args[0])(context, builder, args[0])
+            ptr = builder.bitcast(builder.gep(a.data, [args[1]]), ir.IntType(8).as_pointer())
+            i32 = ir.IntType(32)
+            fnty = ir.FunctionType(ir.VoidType(), [ir.IntType(8).as_pointer(), i32, i32, i32])
+            builder.call(_function(builder.module, "llvm.prefetch.p0i8", fnty), [ptr, i32(0), i32(3), i32(1)])
+            return context.get_dummy_value()
+
+        return types.none(arr, i), codegen
+
 else:  # pragma: no cover - without numba no kernel is generated
     V4 = vadd = vfma = vge_select = vgt_select = vld = vmax = vmul = vneg = vst = vsub = None
     MAXPD = False
+    prefetch = None
