@@ -6,7 +6,8 @@ numpy run never loads it. The modules:
 
 * :mod:`.engine` — the engine (``NAME``, ``run``, ``prepare``, the scalar one- and two-agent
   kernels over the subtree or levels schedule);
-* :mod:`.lanes` and :mod:`.lanes_schedule` — up to eight agents of one model in lock-step (SIMD);
+* :mod:`.lanes` and :mod:`.lanes_schedule` — up to eight agents of one model in lock-step (SIMD),
+  written with the packed operations of :mod:`.vec4`;
 * :mod:`.links` — the engine on non-ideal links (jitter, loss, joint packets, aligned links);
 * :mod:`.schedule` — the processing orders (depth-first subtrees, breadth-first levels);
 * :mod:`.pipeline` — a deep chain's levels on two threads;

@@ -3,21 +3,29 @@
 The scalar agent-major kernel (:mod:`.engine`) runs one or two agents at a time with their
 states in registers: its ≈ 110 flops per agent-step run at the scalar FMA peak. Here a *batch*
 of up to :data:`~.lanes_schedule.LANES` agents of the same model, none the parent of
-another, runs the whole horizon together. Every per-step quantity of the batch is a row of
-``lanes`` contiguous doubles in one scratch array, and each piece of the update is a loop over
-the lanes that LLVM turns into packed (vfmadd…pd ymm) instructions; only the ring reads and
-writes (one parent and one own ring per lane) are per lane.
+another, runs the whole horizon together, four lanes to a vector (:mod:`.vec4`): each step
+loads the lanes' states from a scratch row per quantity, computes (y, ξ) and writes it to each
+lane's ring (one packed store per four components), gathers the parents' delayed (y, ξ) and the
+reference delayed by κ_ir straight into vectors, and runs the update as packed fused
+multiply-adds (``vfmadd…pd ymm``). The per-step largest error is kept per lane (``cm``, squared);
+the square roots are taken once, on the maxima, the final and the recorded errors.
 
 Each lane computes exactly the expressions of the scalar kernel in the same order — the step of
-:mod:`~delaysync.simulation.engines.step`, its operands here the scratch rows: the same
-left-to-right sums of the same non-zero constants, each fused multiply-add explicit
-(:mod:`.common`) — so the two kernels agree bit for bit.
+:mod:`~delaysync.simulation.engines.step`, translated to vector operations by
+:func:`_vector_text`: the same left-to-right sums of the same non-zero constants, each fused
+multiply-add explicit (:mod:`.common`) — so the two kernels agree bit for bit (the square root
+is monotone and correctly rounded: the root of the largest square is the largest root).
 
 A ring holds an agent's (y, ξ) over the run, D slots of history first (slot r + D is step
 k0 + r); the exosystem's y_r, read by the root with its delay κ_1r, has a region of its own after
 the agents' rings. A run may continue an earlier one (:class:`~.base.EngineState`): it starts at
 k0 = the state's step, with the D slots before k0 loaded from the state, and a run asked to keep
 its state copies each parent's last D slots out when the parent has finished.
+
+Where the time goes (Example 1, 10⁶ agents, T = 200, one core of this project's 2-core test
+machine, 0.3): ≈ 2 ns per agent-step of packed arithmetic at the FMA ports' rate, the rest the
+gathers, the ring and scratch traffic and LLVM's register spills; a batch's start (its agents'
+parameters, scattered over N-sized arrays) is prefetched during the batch before.
 """
 
 from __future__ import annotations
