@@ -157,6 +157,24 @@ def test_lanes_bitwise_for_other_slot_widths(ec, monkeypatch, slot):
     assert_close_to_numpy(args, b)
 
 
+def test_lanes_portable_maximum(ec, ex1, monkeypatch):
+    """Off x86 the running maxima are a compare and select instead of ``vmaxpd``: the same numbers."""
+    from delaysync.simulation.engines.compiled import lanes as compiled_lanes
+    from delaysync.simulation.engines.compiled import vec4
+
+    protocol, exo = ex1
+    tree = random_tree(301, delay=[0, 6], protocol_delay=[0, 4], root_delay=2, seed=5)
+    groups, X0, xr, yr = inputs(tree, protocol, exo, 50)
+    args = (tree, groups, X0, xr, yr, 50, False, "zero", np.array([1, 300]), True)
+    a = run(ec, monkeypatch, "scalar", *args)
+    monkeypatch.setattr(vec4, "MAXPD", False)
+    monkeypatch.setattr(compiled_lanes, "_KERNELS", {})
+    assert "(select)" in compiled_lanes.lanes_source(groups, False, exo.n)
+    b = run(ec, monkeypatch, "simd", *args, threads=2)
+    assert b.extra["schedule"] == "lanes"
+    assert_bitwise(a, b)
+
+
 def test_lanes_single_thread_and_tiny_trees(ec, ex1, monkeypatch):
     protocol, exo = ex1
     for N in (1, 2, 7, 9):

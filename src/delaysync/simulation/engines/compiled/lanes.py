@@ -392,7 +392,8 @@ _KERNELS: dict = {}
 
 def get_kernel(groups, hetero: bool, nsig: int, lanes: int = LANES):
     """The lane-kernel module for these models (generated and compiled/loaded once per process)."""
-    fast = model_hash(f"lanes {_SOURCE_VERSION} {lanes} {bool(hetero)} {int(nsig)} {numba.__version__}", groups)
+    version = f"{_SOURCE_VERSION} {vec4.CODEGEN_VERSION} {vec4.MAXPD} {numba.__version__}"
+    fast = model_hash(f"lanes {version} {lanes} {bool(hetero)} {int(nsig)}", groups)
     mod = _KERNELS.get(fast)
     if mod is None:
         import hashlib

@@ -117,7 +117,13 @@ if numba is not None:
         return V4(a, b, c), codegen
 
     #: x86 with AVX: the running maxima use ``vmaxpd`` itself (see :func:`vmax`)
-    MAXPD = platform.machine().lower() in ("x86_64", "amd64") and "+avx" in _binding.get_host_cpu_features().flatten()
+    def _has_avx() -> bool:
+        try:
+            return "+avx" in _binding.get_host_cpu_features().flatten()
+        except RuntimeError:  # llvmlite cannot read this host's features: the portable select
+            return False
+
+    MAXPD = platform.machine().lower() in ("x86_64", "amd64") and _has_avx()
 
     @intrinsic
     def vmax(typingctx, a, b):
