@@ -8,8 +8,10 @@ __all__ = ["PIECE_AGENTS", "PIECE_BYTES_PER_AGENT", "DRIVER_BYTES_PER_AGENT", "I
 
 #: agents per piece: big enough that the kernels' start-up per piece is small against its work
 PIECE_AGENTS = 1 << 20
-#: bytes per agent of one piece in flight (lane schedule, kernel arrays, W, CSR)
-PIECE_BYTES_PER_AGENT = 640
+#: bytes per agent of one piece in flight (lane schedule, kernel arrays, W, CSR): an upper bound (≈ 300
+#: measured); 640 until the lane kernels stopped allocating per-agent recording and saved-history
+#: rows, when the whole estimate came to 1.59× the measured peak at 10⁶ agents (1.43× now)
+PIECE_BYTES_PER_AGENT = 560
 #: bytes per agent kept by the driver besides the initial states: parent 4, κ and κ̂ 2, final
 #: error 8, κ_ir 4, preorder position, agent and last child 12, the model groups' index 8
 DRIVER_BYTES_PER_AGENT = 38
