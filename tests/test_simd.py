@@ -224,6 +224,15 @@ def test_lane_schedule_is_valid(ec, threads):
         for (_, e0, _), (s1, _, _) in zip(spans, spans[1:]):
             assert s1 > e0  # reused only after the last reader's batch
     assert np.all(sch["row"][par] >= 0)  # every parent has a ring
+    # leaves are batched apart (a batch of leaves writes no ring): no batch mixes leaves and parents
+    has_kids = np.bincount(par, minlength=tree.n_agents) > 0
+    mixed = [
+        b
+        for b in range(len(sch["bat_n"]))
+        if len(set(has_kids[sch["seq"][sch["bat_ptr"][b] : sch["bat_ptr"][b + 1]]])) > 1
+    ]
+    assert mixed == []
+    assert 0.3 < np.mean([not has_kids[sch["seq"][sch["bat_ptr"][b]]] for b in range(len(sch["bat_n"]))]) < 0.7
 
 
 def test_lane_kernel_is_packed(tmp_path):

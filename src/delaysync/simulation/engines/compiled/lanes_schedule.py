@@ -29,6 +29,19 @@ if numba is not None:
         return 2 * gid[a] + (1 if leaf else 0)
 
     @numba.njit(cache=True, nogil=True)
+    def _next_stack(top, lanes):
+        """The stack the next batch comes from: a full batch of leaves first (their parents' rings go
+        back soonest), else the fullest stack."""
+        for h in range(1, top.size, 2):
+            if top[h] >= lanes:
+                return h
+        g = 0
+        for h in range(1, top.size):
+            if top[h] > top[g]:
+                g = h
+        return g
+
+    @numba.njit(cache=True, nogil=True)
     def _lane_batches(
         agents, seeds, parent, kid_start, kids, gid, G, lanes, member, permanent, row, rem, row_base, keep
     ):
@@ -69,16 +82,7 @@ if numba is not None:
         done = 0
         release = np.empty(lanes, np.int64)
         while done < agents.size:
-            g = -1
-            for h in range(1, G2, 2):  # a full batch of leaves first: their parents' rings go back soonest
-                if top[h] >= lanes:
-                    g = h
-                    break
-            if g < 0:
-                g = 0
-                for h in range(1, G2):
-                    if top[h] > top[g]:
-                        g = h
+            g = _next_stack(top, lanes)
             m = min(lanes, top[g])
             top[g] -= m
             base = cnt[g] + top[g]
