@@ -235,6 +235,22 @@ def test_lane_schedule_is_valid(ec, threads):
     assert 0.3 < np.mean([not has_kids[sch["seq"][sch["bat_ptr"][b]]] for b in range(len(sch["bat_n"]))]) < 0.7
 
 
+@pytest.mark.parametrize("threads", [2, 3])
+def test_lane_schedule_made_on_threads_is_the_serial_one(ec, monkeypatch, threads):
+    """The chunks' batches made on threads (row numbers shifted afterwards) are the ones made in turn."""
+    from delaysync.simulation.engines.compiled import lanes_schedule as es
+
+    tree = random_tree(20000, delay=[1, 3], seed=11)
+    gid = np.random.default_rng(1).integers(0, 2, tree.n_agents)
+    monkeypatch.setattr(es, "_PARALLEL_MIN", 1 << 40)
+    serial = es.lane_schedule(tree, gid, threads=threads)
+    monkeypatch.setattr(es, "_PARALLEL_MIN", 0)
+    made = es.lane_schedule(tree, gid, threads=threads)
+    assert len(serial["cb_lo"]) == threads  # one chunk per thread: the threads really split the work
+    for key, value in serial.items():
+        assert np.array_equal(np.asarray(made[key]), np.asarray(value)), key
+
+
 def test_lane_kernel_is_packed(tmp_path):
     """The generated lane kernel compiles to packed FMA on an AVX2 machine (fresh caches: inspect_asm)."""
     if platform.machine() not in ("x86_64", "AMD64") or "avx2" not in Path("/proc/cpuinfo").read_text():

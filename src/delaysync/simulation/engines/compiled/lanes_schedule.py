@@ -142,6 +142,26 @@ def _phases(tree, parent: np.ndarray, threads: int) -> tuple[list[np.ndarray], n
     return phases, kid_start, kids
 
 
+#: below this many agents the chunks' batches are made one after the other (threads cost more)
+_PARALLEL_MIN = 1 << 16
+
+
+def _phase_batches(agents, permanent, member, parent, kid_start, kids, gid, G, lanes, row, rem, keep_):
+    """One phase's batches (:func:`_lane_batches`), its rows numbered from 0; ``member`` is all False
+    before and after (a phase marks its own agents), so one array serves phases run in turn."""
+    agents = np.ascontiguousarray(agents, dtype=np.int64)
+    member[agents] = True
+    par = parent[agents]
+    seeds = agents[(par < 0) | ~member[np.maximum(par, 0)]]
+    out = _lane_batches(agents, seeds, parent, kid_start, kids, gid, G, lanes, member, permanent, row, rem, 0, keep_)
+    member[agents] = False
+    return out
+
+
+def _phases_in_turn(phases, member, shared):
+    return [_phase_batches(ph, False, member, *shared) for ph in phases]
+
+
 def lane_schedule(tree, gid, threads: int, lanes: int = LANES, keep=None) -> dict:
     """Batches and ring rows: the top of the tree first (one thread), then subtree chunks in parallel.
 
@@ -163,21 +183,27 @@ def lane_schedule(tree, gid, threads: int, lanes: int = LANES, keep=None) -> dic
         phases = [np.arange(N, dtype=np.int64)]
     row = np.full(N, -1, np.int64)
     rem = np.zeros(N, np.int64)
-    member = np.zeros(N, np.bool_)
-    n_rows = 0
-    ba, bn, bg, bounds = [], [], [], []
-    nb = 0
-    many = len(phases) > 1  # the top's rows are read by later phases: never reused
     keep_ = np.zeros(0, np.bool_) if keep is None else np.ascontiguousarray(keep, dtype=np.bool_)
-    for i, agents in enumerate(phases):
-        agents = np.ascontiguousarray(agents, dtype=np.int64)
-        member[:] = False
-        member[agents] = True
-        par = parent[agents]
-        seeds = agents[(par < 0) | ~member[np.maximum(par, 0)]]
-        a_, n_, g_, nr = _lane_batches(
-            agents, seeds, parent, kid_start, kids, gid, G, lanes, member, many and i == 0, row, rem, n_rows, keep_
-        )
+    # the top's rows are read by later phases: never reused
+    shared = (parent, kid_start, kids, gid, G, lanes, row, rem, keep_)
+    results = [_phase_batches(phases[0], len(phases) > 1, np.zeros(N, np.bool_), *shared)]
+    chunks = phases[1:]
+    if len(chunks) > 1 and N >= _PARALLEL_MIN:  # independent subtrees: their batches on threads (nogil)
+        from concurrent.futures import ThreadPoolExecutor
+
+        W = min(threads, len(chunks))  # worker w makes chunks w, w + W, ... with a member array of its own
+        with ThreadPoolExecutor(max_workers=W) as pool:
+            parts = list(pool.map(lambda w: _phases_in_turn(chunks[w::W], np.zeros(N, np.bool_), shared), range(W)))
+        results += [parts[i % W][i // W] for i in range(len(chunks))]
+    else:
+        member = np.zeros(N, np.bool_)
+        results += _phases_in_turn(chunks, member, shared)
+    ba, bn, bg, bounds = [], [], [], []
+    nb = n_rows = 0
+    for ph, (a_, n_, g_, nr) in zip(phases, results):
+        if n_rows:  # each phase numbered its rows from 0: shift them after the earlier phases'
+            mine = ph[row[ph] >= 0]
+            row[mine] += n_rows
         n_rows += int(nr)
         ba.append(a_)
         bn.append(n_)
