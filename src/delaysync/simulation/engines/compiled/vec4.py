@@ -33,7 +33,6 @@ __all__ = [
     "vadd",
     "vfma",
     "vge_select",
-    "vgt_select",
     "vld",
     "vmax",
     "vmul",
@@ -171,7 +170,6 @@ if numba is not None:
         f.__doc__ = doc
         return f
 
-    vgt_select = _select(">", "c where a > b else d, lane by lane (false where either is NaN).")
     vge_select = _select(">=", "c where a ≥ b else d, lane by lane (false where either is NaN).")
 
     def _contiguous_1d(t) -> bool:
@@ -227,6 +225,6 @@ if numba is not None:
         return types.none(arr, i), codegen
 
 else:  # pragma: no cover - without numba no kernel is generated
-    V4 = vadd = vfma = vge_select = vgt_select = vld = vmax = vmul = vneg = vst = vsub = None
+    V4 = vadd = vfma = vge_select = vld = vmax = vmul = vneg = vst = vsub = None
     MAXPD = False
     prefetch = None
