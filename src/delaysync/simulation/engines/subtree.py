@@ -264,8 +264,9 @@ def _piece_parameters(f: Forest, st: Setting, agents: np.ndarray, is_root: np.nd
     pd = np.empty(S + 1, np.int64)
     pd[0] = T + 1
     pd[1:] = f.pd[agents]
-    rec_row = np.full(S + 1, -1, np.int64)
-    if f.rec is not None and f.rec[0].size:
+    recorded = f.rec is not None and f.rec[0].size
+    rec_row = np.full(S + 1, -1, np.int64) if recorded else np.zeros(0, np.int64)  # empty: the kernel reads none
+    if recorded:
         rs, rr = f.rec
         at = np.minimum(np.searchsorted(rs, agents), rs.size - 1)
         hit = rs[at] == agents

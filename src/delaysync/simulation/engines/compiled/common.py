@@ -208,11 +208,14 @@ def max_link_delay(tree) -> int:
     return max(int(tree.delay[1:].max(initial=0)), int(tree.protocol_delay[1:].max(initial=0)))
 
 
-def recordings(inp, pos, T: int, N: int, p: int):
-    """(errors, rec_row, states, outputs) buffers of a run, in processing order ``pos`` where per agent."""
+def recordings(inp, pos, T: int, N: int, p: int, all_rows: bool = True):
+    """(errors, rec_row, states, outputs) buffers of a run, in processing order ``pos`` where per agent.
+
+    ``all_rows=False``: ``rec_row`` is empty when no agent is recorded (the lane kernels then read none).
+    """
     n_rec = int(inp.rec_idx.size)
     errors = np.full((T + 1, N), np.nan) if inp.record_errors else np.zeros((0, 0))
-    rec_row = np.full(N, -1, np.int64)
+    rec_row = np.full(N, -1, np.int64) if n_rec or all_rows else np.zeros(0, np.int64)
     if n_rec:
         if np.unique(inp.rec_idx).size != n_rec:
             raise InternalError("compiled engine: recorded agents must be distinct")

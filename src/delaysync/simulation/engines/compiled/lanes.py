@@ -514,14 +514,12 @@ def run_lanes(
     ybase, xbase, D0 = _read_bases(tree, row, R, D, q, T, k0, exo_at)
     init_hist = inp.history == "initial"
     hist = np.concatenate([np.zeros(exo_at), exo_region(own(inp.yr, np.float64), D0, T, k0, q, init_hist)])
-    # the rows of the saved history and of the recordings: empty when there is none (not read per agent)
+    # the rows of the saved history and of the recordings: empty when there are none (not read per agent)
     cont = sv_in is not None
     parents, srow = _state_rows(tree, row) if keep or cont else (np.zeros(0, np.int64), np.zeros(0, np.int64))
     sv_out = np.zeros(parents.size * D * q if keep else 0)
     sv_in = own(sv_in, np.float64).ravel() if cont else np.zeros(0)
-    errors, rec_row, states, outputs = recordings(inp, np.arange(N), T, N, p)
-    if not inp.rec_idx.size:
-        rec_row = np.zeros(0, np.int64)
+    errors, rec_row, states, outputs = recordings(inp, np.arange(N), T, N, p, all_rows=False)
     cm = error_maxima(sch, T, lanes)
     tq = T + 1 if inp.tail_from is None else int(inp.tail_from)
     tm = np.full(N, -1.0)  # −1: no error in the window (yet)
