@@ -42,9 +42,7 @@ if numba is not None:
         return g
 
     @numba.njit(cache=True, nogil=True)
-    def _lane_batches(
-        agents, seeds, parent, kid_start, kids, gid, G, lanes, member, permanent, row, rem, row_base, keep
-    ):
+    def _lane_batches(agents, seeds, parent, kid_start, kids, gid, G, lanes, member, permanent, row, rem, keep):
         """Batches of up to ``lanes`` ready agents of one model, and ring rows from a free list.
 
         Ready agents wait in two stacks per model, leaves (no ring: nothing reads their outputs)
@@ -53,7 +51,7 @@ if numba is not None:
 
         ``agents`` are this phase's agents (``member[a]``), ``seeds`` those whose parent ran
         before the phase. Returns (seq, bat_n, bat_g, row, n_rows): the agents in batch order, each
-        batch's size and model, and fills ``row[a]`` (from ``row_base`` on) for every phase agent with
+        batch's size and model, and fills ``row[a]`` (numbered from 0) for every phase agent with
         children; ``rem`` counts children still to run. With ``permanent`` rows are never reused (the
         top of the tree, read by later phases); n_rows is the number of rows taken. An agent with
         ``keep[a]`` (``keep`` empty: none) counts one child more, never run: it gets a row even as a
@@ -102,7 +100,7 @@ if numba is not None:
                         nfree -= 1
                         row[a] = free[nfree]
                     else:
-                        row[a] = row_base + n_rows
+                        row[a] = n_rows
                         n_rows += 1
                     rem[a] = nk
                 pa = parent[a]
@@ -153,7 +151,7 @@ def _phase_batches(agents, permanent, member, parent, kid_start, kids, gid, G, l
     member[agents] = True
     par = parent[agents]
     seeds = agents[(par < 0) | ~member[np.maximum(par, 0)]]
-    out = _lane_batches(agents, seeds, parent, kid_start, kids, gid, G, lanes, member, permanent, row, rem, 0, keep_)
+    out = _lane_batches(agents, seeds, parent, kid_start, kids, gid, G, lanes, member, permanent, row, rem, keep_)
     member[agents] = False
     return out
 
@@ -186,7 +184,8 @@ def lane_schedule(tree, gid, threads: int, lanes: int = LANES, keep=None) -> dic
     keep_ = np.zeros(0, np.bool_) if keep is None else np.ascontiguousarray(keep, dtype=np.bool_)
     # the top's rows are read by later phases: never reused
     shared = (parent, kid_start, kids, gid, G, lanes, row, rem, keep_)
-    results = [_phase_batches(phases[0], len(phases) > 1, np.zeros(N, np.bool_), *shared)]
+    member = np.zeros(N, np.bool_)
+    results = [_phase_batches(phases[0], len(phases) > 1, member, *shared)]
     chunks = phases[1:]
     if len(chunks) > 1 and N >= _PARALLEL_MIN:  # independent subtrees: their batches on threads (nogil)
         from concurrent.futures import ThreadPoolExecutor
@@ -196,7 +195,6 @@ def lane_schedule(tree, gid, threads: int, lanes: int = LANES, keep=None) -> dic
             parts = list(pool.map(lambda w: _phases_in_turn(chunks[w::W], np.zeros(N, np.bool_), shared), range(W)))
         results += [parts[i % W][i // W] for i in range(len(chunks))]
     else:
-        member = np.zeros(N, np.bool_)
         results += _phases_in_turn(chunks, member, shared)
     ba, bn, bg, bounds = [], [], [], []
     nb = n_rows = 0
