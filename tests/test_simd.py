@@ -187,16 +187,18 @@ def test_lanes_single_thread_and_tiny_trees(ec, ex1, monkeypatch):
         assert_bitwise(a, b)
 
 
+@pytest.mark.parametrize("relabel", [False, True])
 @pytest.mark.parametrize("threads", [1, 2])
-def test_lane_schedule_is_valid(ec, threads):
+def test_lane_schedule_is_valid(ec, threads, relabel):
     """Independent check: every agent once, parent in an earlier batch, one model per batch, and a
-    ring row never held by two agents whose lifetimes (own batch to last child's) overlap."""
+    ring row never held by two agents whose lifetimes (own batch to last child's) overlap; made on
+    the tree as labelled and on the tree relabelled in preorder (mapped back)."""
     from delaysync.simulation.engines.compiled import lanes_schedule as es
 
     tree = random_tree(5000, delay=[1, 3], seed=7)
     rng = np.random.default_rng(0)
     gid = rng.integers(0, 3, tree.n_agents)
-    sch = es.lane_schedule(tree, gid, threads=threads)
+    sch = es.lane_schedule(tree, gid, threads=threads, relabel=relabel)
     batch_of = np.full(tree.n_agents, -1)
     assert np.array_equal(np.diff(sch["bat_ptr"]), sch["bat_n"]) and sch["bat_ptr"][-1] == tree.n_agents
     for b, m in enumerate(sch["bat_n"]):
@@ -235,6 +237,38 @@ def test_lane_schedule_is_valid(ec, threads):
     assert 0.3 < np.mean([not has_kids[sch["seq"][sch["bat_ptr"][b]]] for b in range(len(sch["bat_n"]))]) < 0.7
 
 
+def test_lane_schedule_relabelled_in_preorder_is_the_same_walk(ec):
+    """On one thread (one phase, no split) the schedule made in preorder and mapped back is the one made
+    on the labels as given, batch for batch and ring for ring, kept agents included; with threads only
+    subtrees of equal size may be opened in another order, so it is checked for validity above."""
+    from delaysync.simulation.engines.compiled import lanes_schedule as es
+
+    tree = random_tree(3000, delay=[1, 4], seed=3)
+    rng = np.random.default_rng(2)
+    gid = rng.integers(0, 2, tree.n_agents)
+    keep = rng.random(tree.n_agents) < 0.01
+    plain = es.lane_schedule(tree, gid, threads=1, keep=keep, relabel=False)
+    pre = es.lane_schedule(tree, gid, threads=1, keep=keep, relabel=True)
+    for key, value in plain.items():
+        assert np.array_equal(np.asarray(pre[key]), np.asarray(value)), key
+    assert pre["n_rows"] > 0 and np.count_nonzero(pre["row"] >= 0) > np.count_nonzero(keep)
+
+
+def test_lanes_bitwise_with_the_preorder_schedule(ec, ex1, monkeypatch):
+    """The lane kernels on the relabelled schedule (forced on a small tree) give the scalar kernel's numbers."""
+    from delaysync.simulation.engines.compiled import lanes_schedule as es
+
+    protocol, exo = ex1
+    tree = random_tree(4000, delay=[1, 6], protocol_delay=[0, 5], root_delay=2, seed=9)
+    groups, X0, xr, yr = inputs(tree, protocol, exo, 60)
+    args = (tree, groups, X0, xr, yr, 60, False, "initial", np.array([0, 17, 3999]), True)
+    a = run(ec, monkeypatch, "scalar", *args, threads=2)
+    monkeypatch.setattr(es, "_RELABEL_MIN", 0)
+    b = run(ec, monkeypatch, "simd", *args, threads=2)
+    assert b.extra["schedule"] == "lanes"
+    assert_bitwise(a, b)
+
+
 @pytest.mark.parametrize("threads", [2, 3])
 def test_lane_schedule_made_on_threads_is_the_serial_one(ec, monkeypatch, threads):
     """The chunks' batches made on threads (row numbers shifted afterwards) are the ones made in turn."""
@@ -243,9 +277,9 @@ def test_lane_schedule_made_on_threads_is_the_serial_one(ec, monkeypatch, thread
     tree = random_tree(20000, delay=[1, 3], seed=11)
     gid = np.random.default_rng(1).integers(0, 2, tree.n_agents)
     monkeypatch.setattr(es, "_PARALLEL_MIN", 1 << 40)
-    serial = es.lane_schedule(tree, gid, threads=threads)
+    serial = es.lane_schedule(tree, gid, threads=threads, relabel=False)
     monkeypatch.setattr(es, "_PARALLEL_MIN", 0)
-    made = es.lane_schedule(tree, gid, threads=threads)
+    made = es.lane_schedule(tree, gid, threads=threads, relabel=False)
     assert len(serial["cb_lo"]) == threads  # one chunk per thread: the threads really split the work
     for key, value in serial.items():
         assert np.array_equal(np.asarray(made[key]), np.asarray(value)), key

@@ -36,56 +36,13 @@ import numpy as np
 
 from ...errors import DelaysyncError
 from .base import EngineInput, EngineOutput
-from .compiled.common import check_groups, max_link_delay, numba, own
+from .compiled.common import check_groups, max_link_delay, own
+from .compiled.schedule import local_depths, preorder
 from .subtree_memory import PIECE_AGENTS, PIECE_BYTES_PER_AGENT, estimate_memory  # noqa: F401 - interface
 
 __all__ = ["NAME", "run", "prepare", "estimate_memory", "preorder", "PIECE_AGENTS", "PIECE_BYTES_PER_AGENT"]
 
 NAME = "subtree"
-
-if numba is not None:
-
-    @numba.njit(cache=True, nogil=True)
-    def _preorder(parent):
-        """(order, pos, last) of a forest (parent[i] < i; roots have parent −1, taken in index order):
-        depth-first preorder with children in index order, its inverse, and the preorder position of
-        every agent's last child (−1 for a leaf)."""
-        N = parent.size
-        nxt = np.ones(N, np.int32)  # subtree sizes, then the next free preorder slot under each agent
-        for i in range(N - 1, -1, -1):
-            if parent[i] >= 0:
-                nxt[parent[i]] += nxt[i]
-        pos = np.empty(N, np.int32)
-        last = np.full(N, -1, np.int32)
-        off = 0
-        for i in range(N):
-            p = parent[i]
-            s = nxt[i]
-            if p < 0:
-                pos[i] = off
-                off += s
-            else:
-                pos[i] = nxt[p]
-                nxt[p] += s
-                last[p] = pos[i]  # children in increasing index get increasing slots: the last one wins
-            nxt[i] = pos[i] + 1
-        order = nxt  # reuse the buffer
-        for i in range(N):
-            order[pos[i]] = i
-        return order, pos, last
-
-    @numba.njit(cache=True, nogil=True)
-    def _local_depths(parent):
-        d = np.zeros(parent.size, np.int64)
-        for i in range(1, parent.size):
-            d[i] = d[parent[i]] + 1
-        return d
-
-
-def preorder(parent: np.ndarray):
-    """(order, pos, last) of :func:`_preorder` as int32 arrays (numba needed)."""
-    return _preorder(np.ascontiguousarray(parent))
-
 
 def prepare(groups, hetero: bool, nsig: int | None = None) -> None:
     """Load (or compile) the lane kernels a run will use, before the run's clock starts."""
@@ -102,7 +59,7 @@ class _Local:
     def __init__(self, parent: np.ndarray):
         self.parent = parent
         self.n_agents = parent.size
-        self.depths = _local_depths(parent)
+        self.depths = local_depths(parent)
 
 
 def _group_rows(inp: EngineInput):
@@ -311,7 +268,7 @@ def run_forest(f: Forest, st: Setting, progress=None):
         keep[1:] = last[agents] >= b  # a child after this piece: the ring is copied out at the end
         if f.keep_out is not None:
             keep[1:] |= f.keep_out[agents]
-        sch = lane_schedule(_Local(lpar), gid, st.threads if S * (T + 1) >= 100_000 else 1, LANES, keep)
+        sch = lane_schedule(_Local(lpar), gid, st.threads if S * (T + 1) >= 100_000 else 1, LANES, keep, relabel=False)
         row = sch["row"]
         hist, ybase, xbase, is_root = _piece_rings(
             f, st, agents, par, inside, row[lpar[1:]], int(sch["n_rows"]), inflow

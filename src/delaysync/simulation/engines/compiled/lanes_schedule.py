@@ -160,10 +160,30 @@ def _phases_in_turn(phases, member, shared):
     return [_phase_batches(ph, False, member, *shared) for ph in phases]
 
 
-def lane_schedule(tree, gid, threads: int, lanes: int = LANES, keep=None) -> dict:
+#: from this many agents the schedule is made on the tree relabelled in preorder (see :func:`lane_schedule`)
+_RELABEL_MIN = 1 << 15
+
+
+class _Preorder:
+    """A tree relabelled in depth-first preorder (children in index order): ``parent``, ``depths``."""
+
+    def __init__(self, parent: np.ndarray):
+        self.parent = parent
+        self.n_agents = parent.size
+        self.depths = cs.local_depths(parent)
+
+
+def lane_schedule(tree, gid, threads: int, lanes: int = LANES, keep=None, relabel: bool | None = None) -> dict:
     """Batches and ring rows: the top of the tree first (one thread), then subtree chunks in parallel.
 
     On one thread the whole tree is one phase (no split to compute, every ring reused).
+
+    ``relabel`` (default: from :data:`_RELABEL_MIN` agents) makes the schedule on the tree
+    relabelled in depth-first preorder and maps it back: the walk is the same (preorder keeps
+    every agent's children in their order), but a subtree's agents are neighbours in memory, so
+    the walk reads its arrays nearly in order instead of one cache miss per access in a tree
+    labelled at random (10⁶ agents: 0.45 → 0.2 s). A tree already in preorder (the subtree
+    engine's pieces) passes ``relabel=False``.
 
     The top's ring rows come first, then one pool per chunk. Returns a dict
     with ``seq`` (agents in batch order), ``bat_ptr`` (batch b is ``seq[bat_ptr[b]:bat_ptr[b + 1]]``),
@@ -172,6 +192,18 @@ def lane_schedule(tree, gid, threads: int, lanes: int = LANES, keep=None) -> dic
     (mean occupied lanes).
     """
     N = tree.n_agents
+    if relabel if relabel is not None else N >= _RELABEL_MIN:
+        order, pos, _ = cs.preorder(np.ascontiguousarray(tree.parent, dtype=np.int64))
+        par = np.asarray(tree.parent)[order]
+        lpar = np.where(par >= 0, pos[np.maximum(par, 0)], -1).astype(np.int64)
+        del par, pos
+        kp = None if keep is None else np.asarray(keep)[order]
+        sch = lane_schedule(_Preorder(lpar), np.asarray(gid)[order], threads, lanes, kp, relabel=False)
+        sch["seq"] = order[sch["seq"]].astype(np.int64)
+        row = np.empty(N, np.int64)
+        row[order] = sch["row"]
+        sch["row"] = row
+        return sch
     parent = np.ascontiguousarray(tree.parent, dtype=np.int64)
     G = int(gid.max()) + 1 if N else 1
     if threads > 1:

@@ -24,6 +24,8 @@ __all__ = [
     "pick_schedule",
     "even_chunks",
     "children",
+    "local_depths",
+    "preorder",
     "chunk_bounds",
     "PARALLEL_LEVEL_WIDTH",
     "MAX_TOP",
@@ -73,6 +75,57 @@ if numba is not None:
                 order[tail] = c
                 tail += 1
         return order, depth[order], start[1:] - start[:-1]
+
+
+if numba is not None:
+
+    @numba.njit(cache=True, nogil=True)
+    def _forest_preorder(parent):
+        """(order, pos, last) of a forest (parent[i] < i; roots have parent −1, taken in index order):
+        depth-first preorder with children in index order, its inverse, and the preorder position of
+        every agent's last child (−1 for a leaf)."""
+        N = parent.size
+        nxt = np.ones(N, np.int32)  # subtree sizes, then the next free preorder slot under each agent
+        for i in range(N - 1, -1, -1):
+            if parent[i] >= 0:
+                nxt[parent[i]] += nxt[i]
+        pos = np.empty(N, np.int32)
+        last = np.full(N, -1, np.int32)
+        off = 0
+        for i in range(N):
+            p = parent[i]
+            s = nxt[i]
+            if p < 0:
+                pos[i] = off
+                off += s
+            else:
+                pos[i] = nxt[p]
+                nxt[p] += s
+                last[p] = pos[i]  # children in increasing index get increasing slots: the last one wins
+            nxt[i] = pos[i] + 1
+        order = nxt  # reuse the buffer
+        for i in range(N):
+            order[pos[i]] = i
+        return order, pos, last
+
+    @numba.njit(cache=True, nogil=True)
+    def _local_depths(parent):
+        """Depths of a forest whose parents come first (parent[i] < i, roots −1)."""
+        d = np.zeros(parent.size, np.int64)
+        for i in range(parent.size):
+            if parent[i] >= 0:
+                d[i] = d[parent[i]] + 1
+        return d
+
+
+def preorder(parent: np.ndarray):
+    """(order, pos, last) of :func:`_forest_preorder` as int32 arrays (numba needed)."""
+    return _forest_preorder(np.ascontiguousarray(parent))
+
+
+def local_depths(parent: np.ndarray) -> np.ndarray:
+    """Depth of every agent of a forest with parent[i] < i (roots −1 are depth 0), int64 (numba needed)."""
+    return _local_depths(np.ascontiguousarray(parent))
 
 
 def schedule(
