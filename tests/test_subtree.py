@@ -63,6 +63,16 @@ def test_subtree_bitwise_compiled(monkeypatch, ex1, make, piece, history):
     _same_bits(a, b)
 
 
+@pytest.mark.parametrize("ahead", [False, True])
+def test_subtree_pieces_planned_ahead_or_in_turn(monkeypatch, ex1, ahead):
+    """Planning the next piece on a thread while the kernels run (or not) gives the compiled run's bits."""
+    protocol, exo = ex1
+    monkeypatch.setattr(subtree, "PLAN_AHEAD", ahead)
+    tree = random_tree(2000, delay=[1, 8], protocol_delay=[0, 6], root_delay=2, seed=8)
+    a, b = _both(monkeypatch, tree, protocol, exo, 90, 211, history="initial")
+    _same_bits(a, b)
+
+
 def test_subtree_heterogeneous_bitwise_and_numpy(monkeypatch):
     from pathlib import Path
 

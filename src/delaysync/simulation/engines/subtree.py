@@ -163,29 +163,37 @@ def make_setting(inp: EngineInput, threads: int, piece: int, n_rec: int | None =
     )
 
 
-def _piece_rings(f: Forest, st: Setting, agents, par, inside, prow, n_rows: int, inflow: dict):
-    """A piece's flat ring array and each agent's y/ξ read bases (slot 0: the virtual agent).
+@dataclass
+class _Piece:
+    """One piece planned ahead (:func:`_plan_piece`): all but its rings' contents, which come from the
+    inflow rows of the pieces before it."""
+
+    agents: np.ndarray  #: the piece's agents (global indices), in preorder
+    keep: np.ndarray  #: slot-indexed (0: the virtual agent): the ring is copied out after the run
+    sch: dict  #: the lane schedule of the piece
+    prev: np.ndarray  #: outside parents from earlier pieces of the forest (sorted), in ring order
+    ext_k: np.ndarray  #: the forest's own inflows the piece reads (sorted), after ``prev``
+    ybase: np.ndarray
+    xbase: np.ndarray
+    params: dict  #: ``W``, ``cvec``, ``pd``, ``rec_row`` (:func:`_piece_parameters`)
+
+
+def _ring_layout(f: Forest, st: Setting, agents, par, inside, prow, n_rows: int):
+    """Where a piece's rings sit and each agent's y/ξ read bases (slot 0: the virtual agent).
 
     After the piece's own ``n_rows`` rings (``prow``: the own-ring row of each agent's parent
     inside the piece) come the exosystem's region, then the rows of outside parents: earlier
-    pieces of this forest (``inflow``) or the forest's own inflows. Returns (hist, ybase, xbase,
-    is_root).
+    pieces of this forest (``prev``) or the forest's own inflows (``ext_k``). Returns (prev,
+    ext_k, ybase, xbase, is_root).
     """
     T, D, q, R = st.T, st.D, st.q, st.R
     D0, kap0, kaph0 = st.root_reads
     S = agents.size
-    # outside parents: earlier pieces of this forest (``inflow``), or the forest's own inflows
+    ext = f.ext[agents]
     prev = np.unique(par[~inside & (par >= 0)])
-    ext_k = np.unique(f.ext[agents][~inside & (par < 0) & (f.ext[agents] >= 0)])
+    ext_k = np.unique(ext[~inside & (par < 0) & (ext >= 0)])
     exo_at = n_rows * R
     in_at = exo_at + st.exo.size
-    hist = np.zeros(in_at + (prev.size + ext_k.size) * R)
-    hist[exo_at:in_at] = st.exo
-    for j, u in enumerate(prev):
-        hist[in_at + j * R : in_at + (j + 1) * R] = inflow[int(u)]
-    at_ext = in_at + prev.size * R
-    for j, k in enumerate(ext_k):
-        hist[at_ext + j * R : at_ext + (j + 1) * R] = f.inflows[int(k)]
     kappa = np.minimum(np.asarray(f.delay[agents], np.int64), T + 1)
     kappa_hat = np.minimum(np.asarray(f.protocol_delay[agents], np.int64), T + 1)
     base = np.empty(S, np.int64)
@@ -193,18 +201,33 @@ def _piece_rings(f: Forest, st: Setting, agents, par, inside, prow, n_rows: int,
     base[li] = prow[li] * R
     sel = np.flatnonzero(~inside & (par >= 0))
     base[sel] = in_at + np.searchsorted(prev, par[sel]) * R  # prev is sorted (np.unique)
-    sel = np.flatnonzero(~inside & (par < 0) & (f.ext[agents] >= 0))
-    base[sel] = at_ext + np.searchsorted(ext_k, f.ext[agents][sel]) * R
+    sel = np.flatnonzero(~inside & (par < 0) & (ext >= 0))
+    base[sel] = in_at + prev.size * R + np.searchsorted(ext_k, ext[sel]) * R
     ybase = np.empty(S + 1, np.int64)
     xbase = np.empty(S + 1, np.int64)
     ybase[0] = xbase[0] = exo_at
     ybase[1:] = base + (D - kappa) * q
     xbase[1:] = base + (D - kappa_hat) * q
-    is_root = f.ext[agents] == -2  # the tree's root: reads the exosystem's region
+    is_root = ext == -2  # the tree's root: reads the exosystem's region
     for r in np.flatnonzero(is_root) + 1:
         ybase[r] = exo_at + (D0 - kap0) * q
         xbase[r] = exo_at + (D0 - kaph0) * q
-    return hist, ybase, xbase, is_root
+    return prev, ext_k, ybase, xbase, is_root
+
+
+def _piece_rings(f: Forest, st: Setting, pc: _Piece, inflow: dict) -> np.ndarray:
+    """The piece's flat ring array: its own rings (zero), the exosystem's region, then the inflow rows."""
+    R = st.R
+    exo_at = int(pc.sch["n_rows"]) * R
+    in_at = exo_at + st.exo.size
+    hist = np.zeros(in_at + (pc.prev.size + pc.ext_k.size) * R)
+    hist[exo_at:in_at] = st.exo
+    for j, u in enumerate(pc.prev):
+        hist[in_at + j * R : in_at + (j + 1) * R] = inflow[int(u)]
+    at_ext = in_at + pc.prev.size * R
+    for j, k in enumerate(pc.ext_k):
+        hist[at_ext + j * R : at_ext + (j + 1) * R] = f.inflows[int(k)]
+    return hist
 
 
 def _piece_parameters(f: Forest, st: Setting, agents: np.ndarray, is_root: np.ndarray) -> dict:
@@ -231,17 +254,54 @@ def _piece_parameters(f: Forest, st: Setting, agents: np.ndarray, is_root: np.nd
     return {"W": W, "cvec": cvec, "pd": pd, "rec_row": rec_row}
 
 
+def _plan_piece(f: Forest, st: Setting, order, pos, last, a: int, b: int) -> _Piece:
+    """Everything of piece [a, b) of the preorder that does not depend on the pieces before it."""
+    from .compiled.lanes_schedule import LANES, lane_schedule
+
+    T = st.T
+    agents = order[a:b].astype(np.int64)
+    S = agents.size
+    par = f.parent[agents].astype(np.int64)
+    ppos = np.where(par >= 0, pos[np.maximum(par, 0)], -1).astype(np.int64)
+    inside = ppos >= a
+    lpar = np.empty(S + 1, np.int64)
+    lpar[0] = -1
+    lpar[1:] = np.where(inside, ppos - a + 1, 0)
+    gid = np.zeros(S + 1, np.int64)
+    if f.gid is not None:
+        gid[1:] = f.gid[agents]
+    keep = np.zeros(S + 1, np.bool_)
+    keep[1:] = last[agents] >= b  # a child after this piece: the ring is copied out at the end
+    if f.keep_out is not None:
+        keep[1:] |= f.keep_out[agents]
+    threads = st.threads if S * (T + 1) >= 100_000 else 1
+    sch = lane_schedule(_Local(lpar), gid, threads, LANES, keep, relabel=False)
+    prev, ext_k, ybase, xbase, is_root = _ring_layout(
+        f, st, agents, par, inside, sch["row"][lpar[1:]], int(sch["n_rows"])
+    )
+    return _Piece(agents, keep, sch, prev, ext_k, ybase, xbase, _piece_parameters(f, st, agents, is_root))
+
+
+#: pieces are planned one ahead on a thread while the kernels run (they release the GIL)
+PLAN_AHEAD = True
+
+
 def run_forest(f: Forest, st: Setting, progress=None):
     """Run forest ``f`` piece by piece; (errors_final, max_error raw, errors or None, rows kept out, most rows).
 
     ``max_error`` raw holds −1 where no agent of the forest had an error yet; ``rows`` maps local
-    agents of ``keep_out`` to their full-horizon (y, ξ) row.
+    agents of ``keep_out`` to their full-horizon (y, ξ) row. The next piece is planned
+    (:func:`_plan_piece`: its schedule, ring layout, parameters and initial states, mostly scattered
+    reads of N-sized arrays) on a thread while the lane kernels run the current one; only its rings'
+    inflow rows wait for the current piece.
     """
+    from concurrent.futures import ThreadPoolExecutor
+
     from .compiled import lanes as compiled_lanes
     from .compiled.lanes import RUN_ARGS
-    from .compiled.lanes_schedule import LANES, lane_schedule
+    from .compiled.lanes_schedule import LANES
 
-    T, D, R = st.T, st.D, st.R
+    T, R = st.T, st.R
     M = f.parent.size
     order, pos, last = preorder(f.parent)
     ef_all = np.full(M, np.nan)
@@ -251,57 +311,65 @@ def run_forest(f: Forest, st: Setting, progress=None):
     inflow: dict[int, np.ndarray] = {}  # agent → its (y, ξ) ring row over the horizon (D slots first)
     rows_out: dict[int, np.ndarray] = {}
     most = 0
-    for a in range(0, M, st.piece):
-        b = min(M, a + st.piece)
-        agents = order[a:b].astype(np.int64)
-        S = agents.size
-        par = f.parent[agents].astype(np.int64)
-        ppos = np.where(par >= 0, pos[np.maximum(par, 0)], -1).astype(np.int64)
-        inside = ppos >= a
-        lpar = np.empty(S + 1, np.int64)
-        lpar[0] = -1
-        lpar[1:] = np.where(inside, ppos - a + 1, 0)
-        gid = np.zeros(S + 1, np.int64)
-        if f.gid is not None:
-            gid[1:] = f.gid[agents]
-        keep = np.zeros(S + 1, np.bool_)
-        keep[1:] = last[agents] >= b  # a child after this piece: the ring is copied out at the end
-        if f.keep_out is not None:
-            keep[1:] |= f.keep_out[agents]
-        sch = lane_schedule(_Local(lpar), gid, st.threads if S * (T + 1) >= 100_000 else 1, LANES, keep, relabel=False)
-        row = sch["row"]
-        hist, ybase, xbase, is_root = _piece_rings(
-            f, st, agents, par, inside, row[lpar[1:]], int(sch["n_rows"]), inflow
-        )
-        ef = np.full(S + 1, np.nan)
-        errors = np.full((T + 1, S + 1), np.nan) if st.record_errors else np.zeros((0, 0))
-        cm = compiled_lanes.error_maxima(sch, T, LANES)
-        top_b0, top_b1 = sch["top_batches"]
-        # the lane kernel's arguments by name (tail maxima: none, tq = T + 1)
-        values = dict(top_b0=top_b0, top_b1=top_b1, cb_lo=sch["cb_lo"], cb_hi=sch["cb_hi"], bat_g=sch["bat_g"])
-        values.update(T=T, k0=0, D=D, init_hist=st.init_hist, cont=False, seq=sch["seq"], bat_ptr=sch["bat_ptr"])
-        values.update(hist=hist, ref=lane_ref, ybase=ybase, xbase=xbase, row=row, srow=np.zeros(0, np.int64))
-        values.update(sv_in=np.zeros(0), sv_out=np.zeros(0), cm=cm, ef=ef, errors=errors, states=st.states)
-        values.update(outputs=st.outputs, tq=T + 1, tm=np.full(S + 1, -1.0), lanes=LANES)
-        st.kern.run_lanes(*RUN_ARGS.bind(values, **_piece_parameters(f, st, agents, is_root)))
-        ef_all[agents] = ef[1:]
-        np.maximum(m_all, compiled_lanes.largest_errors(cm, T, LANES), out=m_all)
-        if errors_all is not None:
-            errors_all[:, agents] = errors[:, 1:]
-        for u in [u for u in inflow if last[u] < b]:  # every child has run: the row is no longer read
-            del inflow[u]
-        for k_ in np.flatnonzero(keep[1:]):
-            j, u = int(row[k_ + 1]), int(agents[k_])
-            r_ = hist[j * R : (j + 1) * R].copy()
-            if last[u] >= b:
-                inflow[u] = r_
-            if f.keep_out is not None and f.keep_out[u]:
-                rows_out[u] = r_
-        most = max(most, len(inflow))
-        if progress is not None and b < M:
-            progress(int(st.T * b // M), st.T)
-        del hist, sch, errors
+    starts = list(range(0, M, st.piece))
+    ahead = PLAN_AHEAD and len(starts) > 1
+    with ThreadPoolExecutor(max_workers=1) if ahead else _Inline() as pool:
+        nxt = pool.submit(_plan_piece, f, st, order, pos, last, 0, min(M, st.piece))
+        for a in starts:
+            b = min(M, a + st.piece)
+            pc = nxt.result()
+            if b < M:
+                nxt = pool.submit(_plan_piece, f, st, order, pos, last, b, min(M, b + st.piece))
+            agents, sch, S = pc.agents, pc.sch, pc.agents.size
+            hist = _piece_rings(f, st, pc, inflow)
+            ef = np.full(S + 1, np.nan)
+            errors = np.full((T + 1, S + 1), np.nan) if st.record_errors else np.zeros((0, 0))
+            cm = compiled_lanes.error_maxima(sch, T, LANES)
+            top_b0, top_b1 = sch["top_batches"]
+            # the lane kernel's arguments by name (tail maxima: none, tq = T + 1)
+            values = dict(top_b0=top_b0, top_b1=top_b1, cb_lo=sch["cb_lo"], cb_hi=sch["cb_hi"], bat_g=sch["bat_g"])
+            values.update(T=T, k0=0, D=st.D, init_hist=st.init_hist, cont=False, seq=sch["seq"])
+            values.update(bat_ptr=sch["bat_ptr"], hist=hist, ref=lane_ref, ybase=pc.ybase, xbase=pc.xbase)
+            values.update(row=sch["row"], srow=np.zeros(0, np.int64), sv_in=np.zeros(0), sv_out=np.zeros(0), cm=cm)
+            values.update(ef=ef, errors=errors, states=st.states, outputs=st.outputs, tq=T + 1)
+            values.update(tm=np.full(S + 1, -1.0), lanes=LANES)
+            st.kern.run_lanes(*RUN_ARGS.bind(values, **pc.params))
+            ef_all[agents] = ef[1:]
+            np.maximum(m_all, compiled_lanes.largest_errors(cm, T, LANES), out=m_all)
+            if errors_all is not None:
+                errors_all[:, agents] = errors[:, 1:]
+            for u in [u for u in inflow if last[u] < b]:  # every child has run: the row is no longer read
+                del inflow[u]
+            row = sch["row"]
+            for k_ in np.flatnonzero(pc.keep[1:]):
+                j, u = int(row[k_ + 1]), int(agents[k_])
+                r_ = hist[j * R : (j + 1) * R].copy()
+                if last[u] >= b:
+                    inflow[u] = r_
+                if f.keep_out is not None and f.keep_out[u]:
+                    rows_out[u] = r_
+            most = max(most, len(inflow))
+            if progress is not None and b < M:
+                progress(int(st.T * b // M), st.T)
+            del hist, sch, errors, pc
     return ef_all, m_all, errors_all, rows_out, most
+
+
+class _Inline:
+    """A stand-in for a one-thread pool that runs every task at once (one piece: nothing to overlap)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def submit(self, fn, *args):
+        from concurrent.futures import Future
+
+        fut: Future = Future()
+        fut.set_result(fn(*args))
+        return fut
 
 
 def whole_tree(inp: EngineInput) -> Forest:

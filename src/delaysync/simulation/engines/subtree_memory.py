@@ -21,7 +21,11 @@ INFLOW_ROWS_BOUND = 256
 
 
 def estimate_memory(s: MemorySpec, piece: int | None = None) -> int:
-    """Peak bytes of a subtree run: driver arrays per agent, one piece in flight, the inflow rows."""
+    """Peak bytes of a subtree run: driver arrays per agent, the pieces in flight, the inflow rows.
+
+    Two pieces are in flight when there is more than one: the next is planned (its schedule,
+    parameters and initial states) while the current one runs.
+    """
     piece = min(PIECE_AGENTS if piece is None else int(piece), s.N)
     D = max(int(s.max_delay), int(s.max_protocol_delay))
     q = s.p + s.n_shared
@@ -29,5 +33,6 @@ def estimate_memory(s: MemorySpec, piece: int | None = None) -> int:
     per_agent = DRIVER_BYTES_PER_AGENT + 8 * (s.n_state + 1)  # + 8: the initial states' draw
     rec = 8 * ((s.steps + 1) * (s.N if s.record_errors else 0) + (s.steps + 1) * s.n_recorded * (s.n_state + s.p))
     rec_piece = 8 * (s.steps + 1) * piece if s.record_errors else 0
-    flight = piece * (PIECE_BYTES_PER_AGENT + 8 * (s.n_state + s.n_ctrl)) + rec_piece + INFLOW_ROWS_BOUND * row
+    in_flight = 2 if s.N > piece else 1
+    flight = in_flight * piece * (PIECE_BYTES_PER_AGENT + 8 * (s.n_state + s.n_ctrl)) + rec_piece + INFLOW_ROWS_BOUND * row
     return int(s.N * per_agent + rec + flight + 8 * 64 * (s.steps + 1) + (1 << 22))
