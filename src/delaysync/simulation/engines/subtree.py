@@ -44,6 +44,7 @@ __all__ = ["NAME", "run", "prepare", "estimate_memory", "preorder", "PIECE_AGENT
 
 NAME = "subtree"
 
+
 def prepare(groups, hetero: bool, nsig: int | None = None) -> None:
     """Load (or compile) the lane kernels a run will use, before the run's clock starts."""
     from .compiled import lanes as compiled_lanes
