@@ -163,6 +163,16 @@ _SWEEPS: list = []
 def _sweep_tasks(numba):
     """The numba sweep giving every agent that is not a subtree's root its parent's task."""
     if not _SWEEPS:
+        _SWEEPS.append(_driver_kernels(numba)["sweep"])
+    return _SWEEPS[0]
+
+
+_KERNELS: dict = {}
+
+
+def _driver_kernels(numba) -> dict:
+    """The driver's O(N) passes in numba (one scan each instead of several numpy passes of gathers)."""
+    if not _KERNELS:
 
         @numba.njit(cache=True, nogil=True)
         def sweep(parent, is_root, task):
@@ -170,12 +180,43 @@ def _sweep_tasks(numba):
                 if not is_root[i]:
                     task[i] = task[parent[i]]
 
-        _SWEEPS.append(sweep)
-    return _SWEEPS[0]
+        @numba.njit(cache=True, nogil=True)
+        def top_parents(parent, task):
+            """Which top agents (task 0) have a child in a chunk."""
+            mark = np.zeros(parent.size, np.bool_)
+            for i in range(1, parent.size):
+                if task[i] > 0 and task[parent[i]] == 0:
+                    mark[parent[i]] = True
+            return mark
+
+        @numba.njit(cache=True, nogil=True)
+        def cut(parent, task, t, ids, local, lpar, outside):
+            """Local ids of task t's agents ``ids`` (sorted, so parents come first) and their local
+            parents (−1: none in the task); ``outside`` marks those whose parent is in another task."""
+            for j in range(ids.size):
+                local[ids[j]] = j
+            for j in range(ids.size):
+                pa = parent[ids[j]]
+                if pa >= 0 and task[pa] == t:
+                    lpar[j] = local[pa]
+                else:
+                    lpar[j] = -1
+                    outside[j] = pa >= 0
+
+        _KERNELS.update(sweep=sweep, top_parents=top_parents, cut=cut)
+    return _KERNELS
+
+
+#: rows drawn (and dropped) at a time while the driver walks the stream: a few MB, not a slice's 100
+WALK_ROWS = 1 << 18
 
 
 def _draw_plan(groups, seed):
-    """Per group, the generator state at every :data:`DRAW_SLICE` rows (the stream walked once)."""
+    """Per group, the generator state at every :data:`DRAW_SLICE` rows (the stream walked once).
+
+    The stream is walked :data:`WALK_ROWS` rows at a time: standard normals are drawn one after the
+    other with nothing carried between calls, so blocks consume it exactly as one (rows, n) draw.
+    """
     rng = np.random.default_rng(seed)
     plan = []
     for gi, g in enumerate(groups):
@@ -183,7 +224,8 @@ def _draw_plan(groups, seed):
         for lo in range(0, rows, DRAW_SLICE):
             hi = min(rows, lo + DRAW_SLICE)
             plan.append((gi, lo, hi, rng.bit_generator.state))
-            rng.standard_normal((hi - lo, n))  # consumed exactly as one (rows, n) draw consumes it
+            for a in range(lo, hi, WALK_ROWS):
+                rng.standard_normal((min(hi, a + WALK_ROWS) - a, n))
     return plan
 
 
@@ -193,18 +235,20 @@ def _forest_args(tree, task, t: int, pd, gid, rec_idx, rows_from_top, local: np.
     ``local`` (N entries, reused for every task) maps global ids to the task's local ones by one
     scatter and one gather: a binary search of 5·10⁶ parents took 4 s of the driver's time per task.
     """
+    from .engines.compiled.common import numba
+
     ids = np.flatnonzero(task == t)
-    par = np.asarray(tree.parent[ids])  # the tree's own dtype: int32 for a compact tree, no int64 copy
     small = np.int32 if tree.n_agents < 2**31 else np.int64
-    local[ids] = np.arange(ids.size, dtype=local.dtype)
-    safe = np.maximum(par, 0)
-    inside = (par >= 0) & (task[safe] == t)
-    lpar = np.where(inside, local[safe], -1).astype(small)
+    lpar = np.empty(ids.size, small)
+    out_mask = np.zeros(ids.size, np.bool_)
+    _driver_kernels(numba)["cut"](np.ascontiguousarray(tree.parent), task, t, ids, local, lpar, out_mask)
     ext = np.full(ids.size, -1, small)
-    ext[(par < 0)] = -2
-    outside = np.flatnonzero(~inside & (par >= 0))
-    need = np.unique(par[outside]).astype(np.int64)
-    ext[outside] = np.searchsorted(need, par[outside])
+    if ids.size and ids[0] == 0:
+        ext[0] = -2  # the tree's root (the only agent without a parent) reads the exosystem
+    outside = np.flatnonzero(out_mask)
+    par_out = np.asarray(tree.parent[ids[outside]]).astype(np.int64)
+    need = np.unique(par_out)
+    ext[outside] = np.searchsorted(need, par_out)
     w = tree.weight
     from ..network.tree import is_constant
 
@@ -328,12 +372,25 @@ def _check_run(inp: EngineInput, conn: LocalRun, spec, what: str) -> int:
 
 def _plan(inp: EngineInput, W: int, seed, initial) -> _Plan:
     """The tree cut into a top and chunks for ``W`` workers, what the forest tasks share, the draws."""
-    from .engines.compiled import lanes as compiled_lanes
-    from .engines.compiled.common import max_link_delay, own
+    from concurrent.futures import ThreadPoolExecutor
 
     tree, groups = inp.tree, inp.groups
     N, T = tree.n_agents, int(inp.steps)
-    task, nchunk = _split(tree, W)
+    with ThreadPoolExecutor(max_workers=1) as pool:  # the stream walk (numpy drops the GIL) beside the cut
+        walk = pool.submit(_draw_plan, groups, seed)
+        task, nchunk = _split(tree, W)
+        plan = _plan_rest(inp, tree, groups, N, T, task, nchunk, initial)
+        draws = walk.result()
+    plan.common["draw_groups"] = [gi for gi, *_ in draws]
+    plan.draws = draws
+    return plan
+
+
+def _plan_rest(inp: EngineInput, tree, groups, N: int, T: int, task, nchunk: int, initial) -> _Plan:
+    """:func:`_plan` after the cut: groups, path delays, the top's rows for the chunks, shared inputs."""
+    from .engines.compiled import lanes as compiled_lanes
+    from .engines.compiled.common import max_link_delay, own
+
     gid = None
     if len(groups) > 1:
         gid = np.empty(N, np.int8 if len(groups) < 128 else np.int32)
@@ -342,13 +399,11 @@ def _plan(inp: EngineInput, W: int, seed, initial) -> _Plan:
     pd = tree.path_delays
     rec_idx = np.asarray(inp.rec_idx, np.int64)
     # which top agents have a child in a chunk: their rows go to the chunks
-    par_all = np.asarray(tree.parent)
-    chunk_agents = task > 0
+    from .engines.compiled.common import numba
+
     from_top = np.zeros(0, np.int64)
     if N > 1:
-        pa = par_all[1:][chunk_agents[1:]]  # a boolean gather: no N-sized int64 index (160 MB at 2·10⁷)
-        from_top = np.unique(pa[task[pa] == 0]).astype(np.int64)
-        pa = None
+        from_top = np.flatnonzero(_driver_kernels(numba)["top_parents"](np.ascontiguousarray(tree.parent), task))
     nsig = inp.reference.shape[1]
     p = groups[0].agent.p
     q = p + groups[0].controller.n_shared
@@ -373,10 +428,8 @@ def _plan(inp: EngineInput, W: int, seed, initial) -> _Plan:
         "n_max": max(g.agent.n for g in groups),
         "nwmax": max(g.agent.n + g.controller.nc for g in groups),
     }
-    draws = _draw_plan(groups, seed)
-    common["draw_groups"] = [gi for gi, *_ in draws]
     over = _overrides(tree, groups, initial)
-    return _Plan(N, T, task, nchunk, gid, pd, rec_idx, from_top, common, draws, over)
+    return _Plan(N, T, task, nchunk, gid, pd, rec_idx, from_top, common, [], over)
 
 
 def _submit_draws(client, plan: _Plan, groups, scale: float) -> list:
