@@ -98,6 +98,8 @@ __all__ = [
     "predicted_error_floor",
     "network_c_range",
     "string_stability_cached",
+    "cache_key",
+    "remember",
     "depth_warning",
     "STRING_TOL",
 ]
@@ -534,20 +536,33 @@ def network_c_range(tree) -> tuple[float, float]:
 
 
 _CACHE: dict = {}
+#: the coefficients sampled by :func:`string_stability_cached` (part of what it memoises)
+CACHED_N_C = 3
 
 
-def string_stability_cached(pairs, c_min: float, c_max: float) -> StringStability:
-    """:func:`string_stability` memoised by the controllers' matrices and the range (a sweep repeats them)."""
-    key = (c_min, c_max) + tuple(
+def cache_key(pairs, c_min: float, c_max: float) -> tuple:
+    """What :func:`string_stability_cached` knows a result by: the range and every controller's matrices."""
+    return (c_min, c_max) + tuple(
         m.tobytes() + str(m.shape).encode()
         for a, k in pairs
         for m in (a.A, a.B, a.C, a.Cm, k.Ac, k.B1, k.B2, k.Bz, k.Fc, k.Hc)
     )
+
+
+def remember(key: tuple, stab: StringStability) -> None:
+    """Put a result found elsewhere (an on-disk memo, :mod:`delaysync.io.memo`) into the memo."""
+    if len(_CACHE) > 64:
+        _CACHE.clear()
+    _CACHE[key] = stab
+
+
+def string_stability_cached(pairs, c_min: float, c_max: float) -> StringStability:
+    """:func:`string_stability` memoised by the controllers' matrices and the range (a sweep repeats them)."""
+    key = cache_key(pairs, c_min, c_max)
     hit = _CACHE.get(key)
     if hit is None:
-        if len(_CACHE) > 64:
-            _CACHE.clear()
-        hit = _CACHE[key] = string_stability(pairs, c_min, c_max, n_c=3)
+        hit = string_stability(pairs, c_min, c_max, n_c=CACHED_N_C)
+        remember(key, hit)
     return hit
 
 

@@ -156,12 +156,13 @@ def _string_stability(sc, protocol, steps: int, floor: float | None = None, res=
     (``run``): a run whose counter-based tree was never built gives the depth it found.
     """
     from ..analysis.floor import network_floor
-    from ..analysis.string_stability import depth_warning, network_c_range, string_stability_cached
+    from ..analysis.string_stability import depth_warning, network_c_range
+    from ..io.memo import string_stability_memo
 
     pairs = list(protocol.controllers())
     lazy = res is not None and res.network_c_range is not None and not sc.tree_built and sc.links is None
     c_range = res.network_c_range if lazy else network_c_range(sc.tree)
-    stab = string_stability_cached(pairs, *c_range)
+    stab = string_stability_memo(pairs, *c_range)
     out: dict = {"string_stability": stab.to_dict()}
     with np.errstate(all="ignore"):  # a reference that overflows has no amplitude: no floor, no warning
         xr = sc.exosystem.trajectory(0, steps + 1)
