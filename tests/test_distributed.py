@@ -155,3 +155,44 @@ def test_lost_scattered_data_is_sent_again():
     with pytest.raises(DelaysyncError, match="scheduler: task 2 was lost"):
         distributed._result(Lost(), 2, lambda t: Lost())
     assert dd is not None
+
+
+def test_local_cluster_starts_beside_the_caller_and_a_failed_start_names_the_option(monkeypatch):
+    """``local:W`` returns before the cluster is up (the driver plans meanwhile); a start that fails
+    is one error naming the option where the client is first needed, and closing it is quiet."""
+    import threading
+
+    gate = threading.Event()
+    calls = []
+
+    def start(W):
+        calls.append(W)
+        gate.wait(5)
+        raise OSError("no ports left")
+
+    monkeypatch.setattr(distributed, "_start_local", start)
+    conn = distributed.connect("local:3", "--scheduler")
+    assert calls == [3] or calls == []  # the thread may not have begun yet: connect did not wait
+    view = distributed.connect(conn, "scheduler")  # a caller's run: a view that neither waits nor closes
+    gate.set()
+    with pytest.raises(DelaysyncError, match=r"^--scheduler: cannot start a local cluster of 3 workers \(OSError"):
+        view.client
+    conn.close()  # nothing was started: no error
+    assert calls == [3]
+
+
+def test_warm_up_loads_the_models_kernels():
+    """The warm-up task leaves the lane kernels of the run's models loaded in the worker's process."""
+    from delaysync.closedloop import Group
+    from delaysync.simulation.distributed_tasks import warm
+    from delaysync.simulation.engines.compiled import lanes
+
+    pytest.importorskip("numba")
+    _, protocol, _ = _problem(10)
+    models = [(protocol.agent, protocol.controller)]
+    lanes._KERNELS.clear()
+    warm(models, False, 1)
+    assert len(lanes._KERNELS) == 1
+    mod = next(iter(lanes._KERNELS.values()))
+    groups = [Group(a, k, np.zeros(0, np.int64)) for a, k in models]
+    assert lanes.get_kernel(groups, False, 1) is mod  # the forest task finds it: nothing loads twice

@@ -192,6 +192,7 @@ def run(
     W = max(1, len(client.scheduler_info().get("workers", {})))
     if spec is not None:
         dist.check_cluster_memory(conn, spec, W, what)
+    warm = dist.warm_workers(client, pairs, hetero, reference.shape[1])
     t_setup = time.perf_counter()
     N, T = rec.n, int(steps)
     top, top_par, chunks, nchunk = split(rec, W)
@@ -232,6 +233,8 @@ def run(
             futs.append(client.submit(_chunk_task, common, rec, ch, ab, x0, topf, pure=False, retries=3))
         pd_dtype = _pd_dtype(rec)
         out, summary = _merge(futs, [None] + [ch for _, ch in live], top, N, T, rec_idx, bool(record_errors), pd_dtype)
+    for f in warm:
+        f.release()
     out.setup_seconds = setup_seconds
     out.extra.update({"tasks": nchunk + 1, "workers": W, "schedule": "subtree (dask, counter-based tree)"})
     return out, summary

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["draw_task", "pick", "forest_task"]
+__all__ = ["draw_task", "pick", "forest_task", "warm"]
 
 
 def draw_task(state, rows: int, n: int, scale: float, task_of_row, n_tasks: int, override):
@@ -30,6 +30,18 @@ def pick(parts, t: int):
 
 
 _WORKER_KERNELS: dict = {}
+
+
+def warm(models, hetero: bool, nsig: int) -> None:
+    """Load the lane kernels of ``models`` (and the forest engine) on this worker, ahead of its first forest."""
+    from ..closedloop import Group
+    from .engines import subtree  # noqa: F401  (its numba passes load with the module's first use)
+    from .engines.compiled import lanes as compiled_lanes
+    from .engines.compiled.common import numba
+
+    if numba.get_num_threads() != 1:
+        numba.set_num_threads(1)
+    compiled_lanes.get_kernel([Group(a, k, np.zeros(0, np.int64)) for a, k in models], hetero, nsig)
 
 
 def forest_task(common: dict, fa: dict, x0_parts, top_result):
