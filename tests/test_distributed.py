@@ -176,7 +176,7 @@ def test_local_cluster_starts_beside_the_caller_and_a_failed_start_names_the_opt
     view = distributed.connect(conn, "scheduler")  # a caller's run: a view that neither waits nor closes
     gate.set()
     with pytest.raises(DelaysyncError, match=r"^--scheduler: cannot start a local cluster of 3 workers \(OSError"):
-        view.client
+        _ = view.client
     conn.close()  # nothing was started: no error
     assert calls == [3]
 
