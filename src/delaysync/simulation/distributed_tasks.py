@@ -22,7 +22,12 @@ def draw_task(state, rows: int, n: int, scale: float, task_of_row, n_tasks: int,
             np.multiply(x, scale, out=x)
     for r, vec in (override or {}).items():
         x[r] = vec
-    return [x[task_of_row == t] for t in range(n_tasks)]
+    # one stable grouping (a radix sort of the small task numbers) instead of a mask pass per task:
+    # each task's rows stay in increasing order
+    order = np.argsort(task_of_row, kind="stable")
+    ends = np.cumsum(np.bincount(task_of_row, minlength=n_tasks)[:n_tasks])
+    x = x[order]
+    return [x[a:b] for a, b in zip(np.concatenate(([0], ends[:-1])), ends)]
 
 
 def pick(parts, t: int):
@@ -82,10 +87,15 @@ def forest_task(common: dict, fa: dict, x0_parts, top_result):
     # initial states: the draws' rows of this task, in increasing global index within each group
     nwmax = common["nwmax"]
     W0 = np.zeros((M, nwmax))
-    gl = np.zeros(M, np.int64) if gid is None else np.asarray(gid, np.int64)
     for gi, (a, _) in enumerate(common["models"]):
         mine = [x for x, g_ in zip(x0_parts, common["draw_groups"]) if g_ == gi]
-        sel = np.flatnonzero(gl == gi)
+        if gid is None:  # one group: the draws' rows are the task's rows in order, copied slice by slice
+            at = 0
+            for x in mine:
+                W0[at : at + len(x), : a.n] = x
+                at += len(x)
+            continue
+        sel = np.flatnonzero(np.asarray(gid) == gi)
         if sel.size:
             W0[sel, : a.n] = np.concatenate(mine)
 
