@@ -80,3 +80,17 @@ def test_no_usable_folder_no_memo(pairs, tmp_path, monkeypatch):
     monkeypatch.setenv("DELAYSYNC_KERNEL_DIR", str(bad))
     stab = memo.string_stability_memo(pairs, 1 / 3, 1 / 3)
     _same(stab, ss.string_stability(pairs, 1 / 3, 1 / 3, n_c=ss.CACHED_N_C))
+
+
+def test_memo_names_change_with_the_libraries(pairs, folder, monkeypatch):
+    """A memo written under another numpy or scipy is not read: computing now might end a digit elsewhere."""
+    import numpy
+    import scipy
+
+    key = ss.cache_key(pairs, 1 / 3, 1 / 3)
+    here = memo.memo_path(folder, key)
+    for lib in (numpy, scipy):
+        with monkeypatch.context() as m:
+            m.setattr(lib, "__version__", lib.__version__ + ".other")
+            assert memo.memo_path(folder, key) != here, lib.__name__
+    assert memo.memo_path(folder, key) == here

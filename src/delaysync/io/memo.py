@@ -36,7 +36,13 @@ MEMO_VERSION = 1
 
 def memo_path(folder: Path, key: tuple) -> Path:
     """The memo file of ``key`` (:func:`~delaysync.analysis.string_stability.cache_key`) in ``folder``."""
-    h = hashlib.sha256(f"string-stability v{MEMO_VERSION} n_c={CACHED_N_C}".encode())
+    import numpy
+    import scipy
+
+    # the libraries' versions too: another scipy's optimiser may stop a last digit elsewhere, and a
+    # memo must give what computing would give now
+    tag = f"string-stability v{MEMO_VERSION} n_c={CACHED_N_C} numpy {numpy.__version__} scipy {scipy.__version__}"
+    h = hashlib.sha256(tag.encode())
     for part in key:
         h.update(repr(part).encode() if isinstance(part, float) else part)
         h.update(b"\0")
