@@ -49,7 +49,7 @@ def main():
     build = time.perf_counter() - t
     proto = ds.design(agent, "partial-state", K=[[0.0695, 1.7625, 1.2051]], H=[[1.4327], [0.4143], [0.6993]])
     exo = ds.Exosystem(agent.A, agent.C, [0.3, 0.1, 0.1])
-    est = estimate_memory("subtree", MemorySpec(N, 200, 3, 6, 1, 3, 10, 10))
+    est = estimate_memory("subtree" if engine == "auto" else engine, MemorySpec(N, 200, 3, 6, 1, 3, 10, 10))
     t = time.perf_counter()
     kw = {"scheduler": sched} if sched != "-" else {"engine": engine}
     r = ds.simulate(tree, proto, exo, 200, **kw)

@@ -14,6 +14,7 @@ from delaysync import Agent, Exosystem, design, random_tree, simulate
 from delaysync.analysis.cascade import rho_network
 from delaysync.analysis.horizon import information_horizon
 from delaysync.closedloop import make_groups
+from delaysync.errors import ModelError
 from delaysync.network import generators, path_tree, star_tree
 from delaysync.network import tree as tree_mod
 from delaysync.simulation.engines import subtree
@@ -184,3 +185,37 @@ def test_subtree_estimate_is_linear_and_small():
     need = estimate_memory("subtree", spec)
     assert need < 8 * 2**30  # the issue's target: 10^8 agents within 8 GB
     assert need < estimate_memory("compiled", spec) / 8
+
+
+def test_auto_prefers_the_subtree_engine_for_large_trees():
+    """``auto`` takes the subtree engine from AUTO_SUBTREE_MIN_AGENTS agents when it can run the call,
+    the compiled engine below that or when it cannot (non-ideal links, continuation, repeated records)."""
+    from delaysync.simulation import engines
+    from delaysync.simulation import run as simrun
+
+    big = engines.MemorySpec(engines.AUTO_SUBTREE_MIN_AGENTS, 200, 3, 6, 1, 3, 10, 10)
+    below = engines.MemorySpec(engines.AUTO_SUBTREE_MIN_AGENTS - 1, 200, 3, 6, 1, 3, 10, 10)
+    assert simrun._choose_engine("auto", big, 2**40, subtree_ok=True)[0] == "subtree"
+    assert simrun._choose_engine("auto", big, 2**40, subtree_ok=False)[0] == "compiled"
+    assert simrun._choose_engine("auto", below, 2**40, subtree_ok=True)[0] == "compiled"
+    assert simrun._choose_engine("compiled", big, 2**40, subtree_ok=True)[0] == "compiled"  # asked for: kept
+
+
+def test_auto_on_a_large_tree_runs_the_subtree_engine_to_the_compiled_bits(monkeypatch, ex1):
+    """The call's wiring: the threshold lowered to 2 000 agents, an auto run of 2 000 is the subtree
+    engine's and bitwise the compiled run; keep_state or a jittered link keeps it on the compiled engine."""
+    from delaysync.simulation import engines
+
+    protocol, exo = ex1
+    tree = random_tree(2000, delay=[1, 10], protocol_delay=[1, 10], root_delay=2, seed=7)
+    T = engines.AUTO_MIN_AGENT_STEPS // 2000  # long enough for the compiled engine under auto
+    monkeypatch.setattr(engines, "AUTO_SUBTREE_MIN_AGENTS", 2000)
+    a = simulate(tree, protocol, exo, T, engine="compiled", record=["5", "1999"], record_errors=True)
+    b = simulate(tree, protocol, exo, T, record=["5", "1999"], record_errors=True)
+    assert (a.engine, b.engine) == ("compiled", "subtree")
+    _same_bits(a, b)
+    assert simulate(tree, protocol, exo, T, keep_state=True).engine == "compiled"
+    with pytest.raises(ModelError, match=r"^record: node '5' is listed 2 times"):  # every engine: one row each
+        simulate(tree, protocol, exo, T, record=["7", "5", "5"])
+    links = {"jitter": [0, 1], "loss": 0.0}
+    assert simulate(tree, protocol, exo, T, links=links).engine == "compiled"

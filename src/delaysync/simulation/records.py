@@ -10,6 +10,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ..errors import ModelError
 from ..network import Tree
 from .labels import find_label
 
@@ -36,7 +37,13 @@ def record_indices(tree: Tree, record, steps: int, n: int, resume: bool) -> np.n
         return np.arange(tree.n_agents)
     if record is None:
         return np.zeros(0, np.int64)
-    return np.array([find_label(tree, lab, "record") for lab in record], dtype=np.int64)
+    idx = np.array([find_label(tree, lab, "record") for lab in record], dtype=np.int64)
+    _, first, counts = np.unique(idx, return_index=True, return_counts=True)
+    if counts.size and counts.max() > 1:  # the engines keep one row per recorded agent
+        k = int(np.argmax(counts > 1))
+        lab = list(record)[int(first[k])]
+        raise ModelError(f"record: node {lab!r} is listed {int(counts[k])} times; list each agent once")
+    return idx
 
 
 def default_record(tree: Tree, limit: int = DEFAULT_RECORD_LIMIT) -> Sequence | str:

@@ -117,10 +117,14 @@ def _memory_spec(
 AUTO_MIN_JITTER_STEPS = 50_000
 
 
-def _choose_engine(engine: str, spec, limit: int, state=None, jitter_steps: int = 0) -> tuple[str, dict]:
+def _choose_engine(
+    engine: str, spec, limit: int, state=None, jitter_steps: int = 0, subtree_ok: bool = False
+) -> tuple[str, dict]:
     """The engine to run within ``limit`` bytes, and the estimates; numba is looked for only if needed.
 
     A continued run (``state``) takes the engine of the run it continues (engines differ in the last bit).
+    ``subtree_ok``: the subtree engine can take the run (ideal links, no continuation, distinct
+    recorded agents), so ``auto`` prefers it to the compiled engine for large trees.
     """
     if engine not in engines.ENGINES:
         raise DelaysyncError(f"simulation.engine must be one of {', '.join(engines.ENGINES)}; got {engine!r}")
@@ -141,6 +145,9 @@ def _choose_engine(engine: str, spec, limit: int, state=None, jitter_steps: int 
             engine = "numpy"
         if need[engine] > limit and need["subtree"] <= limit and engines.compiled_available() and state is None:
             engine = "subtree"  # the compiled kernels in preorder pieces: a few dozen bytes per agent
+        large = spec.N >= engines.AUTO_SUBTREE_MIN_AGENTS
+        if engine == "compiled" and subtree_ok and large and need["subtree"] <= limit:
+            engine = "subtree"  # the same bits; pieces planned while the kernels run, less memory
     if need[engine] > limit:
         raise memory.memory_error(need[engine], limit)
     return engine, need
@@ -400,7 +407,8 @@ def _simulate_steps(tree, protocol, exosystem, steps, args: dict, o: _RunOptions
     spec = _memory_spec(tree, groups, opt.steps, o.record_errors, rec_idx.size, 0 if ideal else lk.hi, not ideal)
     limit = memory.available_memory() if memory_limit is None else memory_limit
     jit = 0 if ideal else (opt.steps + 1) * effective_jitter(lk, opt.steps)
-    name, need = _choose_engine(engine, spec, limit, o.resume_from, jit)
+    subtree_ok = ideal and not o.keep_state and o.resume_from is None and np.unique(rec_idx).size == rec_idx.size
+    name, need = _choose_engine(engine, spec, limit, o.resume_from, jit, subtree_ok)
     if name == "subtree" and not ideal:
         raise DelaysyncError("simulation.engine: 'subtree' runs ideal links only ([links] with jitter or loss)")
     X0 = initial_states(tree, groups, o.initial, opt.seed, o.initial_scale) if o.resume_from is None else None

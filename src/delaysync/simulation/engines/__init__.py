@@ -15,6 +15,12 @@ numbers to the last bit, whatever the process ran before):
   agent-steps N·(T + 1), or when the numpy engine's buffers would not fit in the memory the run
   may use (then compiled rather than a refusal); ``numpy`` otherwise (and whenever numba is
   missing or disabled);
+* ``subtree`` instead of ``compiled`` from :data:`AUTO_SUBTREE_MIN_AGENTS` agents, when it can take
+  the run (ideal links, no ``keep_state``/``resume_from``, distinct recorded agents): the same
+  bits, less memory (a few dozen bytes per agent), and faster as a whole — its pieces are planned
+  while the kernels run, where the compiled engine schedules the whole tree first (10⁷ agents,
+  random tree, the ``simulate`` call 11.9 s against 16.3 s; a path of 4·10⁶ agents 35 s against 92 s);
+  also when the others do not fit;
 * a continued run (``resume_from``) takes the engine of the run it continues.
 
 The choice depends on the problem (N, T, the memory estimate) and the installation (numba
@@ -50,6 +56,7 @@ __all__ = [
     "estimate_memory",
     "compiled_available",
     "AUTO_MIN_AGENT_STEPS",
+    "AUTO_SUBTREE_MIN_AGENTS",
     "compiled_loaded",
 ]
 
@@ -62,6 +69,9 @@ ENGINES = ("auto", "numpy", "compiled", "subtree")
 #: only from N·(T + 1) ≈ 2.5-3·10^6 (numpy ≈ 80-90 ns per agent-step there, compiled ≈ 5-10).
 #: The one crossover, whether or not kernels are loaded already (see the module notes).
 AUTO_MIN_AGENT_STEPS = 3_000_000
+#: engine="auto" runs the subtree engine from this many agents (2²², where trees are stored compact):
+#: at 3·10⁶ the two engines took the same time, at 5·10⁶ the subtree engine 4.6 s against 6.6 s
+AUTO_SUBTREE_MIN_AGENTS = 1 << 22
 
 _MODULES = {
     "numpy": f"{__name__}.numpy_engine",
