@@ -16,6 +16,7 @@ import pytest
 
 from delaysync import Agent, Exosystem, design, random_tree, simulate
 from delaysync.errors import DelaysyncError
+from delaysync.simulation import cluster as cluster_mod
 from delaysync.simulation import distributed
 
 from conftest import EX1_A, EX1_B, EX1_C, EX1_H, EX1_K, assert_unchanged_when_a_worker_dies
@@ -170,7 +171,7 @@ def test_local_cluster_starts_beside_the_caller_and_a_failed_start_names_the_opt
         gate.wait(5)
         raise OSError("no ports left")
 
-    monkeypatch.setattr(distributed, "_start_local", start)
+    monkeypatch.setattr(cluster_mod, "_start_local", start)
     conn = distributed.connect("local:3", "--scheduler")
     assert calls == [3] or calls == []  # the thread may not have begun yet: connect did not wait
     view = distributed.connect(conn, "scheduler")  # a caller's run: a view that neither waits nor closes
