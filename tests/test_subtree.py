@@ -189,7 +189,7 @@ def test_subtree_estimate_is_linear_and_small():
 
 def test_auto_prefers_the_subtree_engine_for_large_trees():
     """``auto`` takes the subtree engine from AUTO_SUBTREE_MIN_AGENTS agents when it can run the call,
-    the compiled engine below that or when it cannot (non-ideal links, continuation, repeated records)."""
+    the compiled engine below that or when it cannot (non-ideal links, continuation)."""
     from delaysync.simulation import engines
     from delaysync.simulation import run as simrun
 

@@ -38,9 +38,9 @@ _WORKER_KERNELS: dict = {}
 
 
 def warm(models, hetero: bool, nsig: int) -> None:
-    """Load the lane kernels of ``models`` (and the forest engine) on this worker, ahead of its first forest."""
+    """Load the lane kernels of ``models`` (and import the forest engine) on this worker, ahead of its first forest."""
     from ..closedloop import Group
-    from .engines import subtree  # noqa: F401  (its numba passes load with the module's first use)
+    from .engines import subtree  # noqa: F401  (imported now: the first forest task need not)
     from .engines.compiled import lanes as compiled_lanes
     from .engines.compiled.common import numba
 

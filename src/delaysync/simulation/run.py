@@ -123,8 +123,8 @@ def _choose_engine(
     """The engine to run within ``limit`` bytes, and the estimates; numba is looked for only if needed.
 
     A continued run (``state``) takes the engine of the run it continues (engines differ in the last bit).
-    ``subtree_ok``: the subtree engine can take the run (ideal links, no continuation, distinct
-    recorded agents), so ``auto`` prefers it to the compiled engine for large trees.
+    ``subtree_ok``: the subtree engine can take the run (ideal links, no continuation), so ``auto``
+    prefers it to the compiled engine for large trees.
     """
     if engine not in engines.ENGINES:
         raise DelaysyncError(f"simulation.engine must be one of {', '.join(engines.ENGINES)}; got {engine!r}")
@@ -407,7 +407,7 @@ def _simulate_steps(tree, protocol, exosystem, steps, args: dict, o: _RunOptions
     spec = _memory_spec(tree, groups, opt.steps, o.record_errors, rec_idx.size, 0 if ideal else lk.hi, not ideal)
     limit = memory.available_memory() if memory_limit is None else memory_limit
     jit = 0 if ideal else (opt.steps + 1) * effective_jitter(lk, opt.steps)
-    subtree_ok = ideal and not o.keep_state and o.resume_from is None and np.unique(rec_idx).size == rec_idx.size
+    subtree_ok = ideal and not o.keep_state and o.resume_from is None  # record_indices: each agent once
     name, need = _choose_engine(engine, spec, limit, o.resume_from, jit, subtree_ok)
     if name == "subtree" and not ideal:
         raise DelaysyncError("simulation.engine: 'subtree' runs ideal links only ([links] with jitter or loss)")
