@@ -37,7 +37,7 @@ import numpy as np
 from ...errors import DelaysyncError
 from .base import EngineInput, EngineOutput
 from .compiled.common import check_groups, max_link_delay, own
-from .compiled.schedule import local_depths, preorder
+from .compiled.schedule import preorder
 from .subtree_memory import PIECE_AGENTS, PIECE_BYTES_PER_AGENT, estimate_memory  # noqa: F401 - interface
 
 __all__ = ["NAME", "run", "prepare", "estimate_memory", "preorder", "PIECE_AGENTS", "PIECE_BYTES_PER_AGENT"]
@@ -52,15 +52,6 @@ def prepare(groups, hetero: bool, nsig: int | None = None) -> None:
     if nsig is None:
         nsig = groups[0].agent.p if hetero else groups[0].agent.n
     compiled_lanes.get_kernel(groups, hetero, nsig)
-
-
-class _Local:
-    """The piece as a tree for :func:`.compiled.lanes_schedule.lane_schedule` (parent, depths)."""
-
-    def __init__(self, parent: np.ndarray):
-        self.parent = parent
-        self.n_agents = parent.size
-        self.depths = local_depths(parent)
 
 
 def _group_rows(inp: EngineInput):
@@ -257,7 +248,7 @@ def _piece_parameters(f: Forest, st: Setting, agents: np.ndarray, is_root: np.nd
 
 def _plan_piece(f: Forest, st: Setting, order, pos, last, a: int, b: int) -> _Piece:
     """Everything of piece [a, b) of the preorder that does not depend on the pieces before it."""
-    from .compiled.lanes_schedule import LANES, lane_schedule
+    from .compiled.lanes_schedule import LANES, ParentTree, lane_schedule
 
     T = st.T
     agents = order[a:b].astype(np.int64)
@@ -276,7 +267,7 @@ def _plan_piece(f: Forest, st: Setting, order, pos, last, a: int, b: int) -> _Pi
     if f.keep_out is not None:
         keep[1:] |= f.keep_out[agents]
     threads = st.threads if S * (T + 1) >= 100_000 else 1
-    sch = lane_schedule(_Local(lpar), gid, threads, LANES, keep, relabel=False)
+    sch = lane_schedule(ParentTree(lpar), gid, threads, LANES, keep, relabel=False)
     prev, ext_k, ybase, xbase, is_root = _ring_layout(
         f, st, agents, par, inside, sch["row"][lpar[1:]], int(sch["n_rows"])
     )

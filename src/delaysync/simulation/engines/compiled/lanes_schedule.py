@@ -15,7 +15,7 @@ import numpy as np
 from . import schedule as cs  # its numba helpers exist only with numba
 from .common import numba
 
-__all__ = ["LANES", "lane_schedule"]
+__all__ = ["LANES", "ParentTree", "lane_schedule"]
 
 #: agents per batch: two AVX2 registers (or one AVX-512 register) of doubles per quantity
 LANES = 8
@@ -164,8 +164,9 @@ def _phases_in_turn(phases, member, shared):
 _RELABEL_MIN = 1 << 15
 
 
-class _Preorder:
-    """A tree relabelled in depth-first preorder (children in index order): ``parent``, ``depths``."""
+class ParentTree:
+    """A forest given by its parent array alone (parent[i] < i, roots −1), as :func:`lane_schedule`
+    reads a tree: ``parent``, ``n_agents``, ``depths`` — a tree relabelled in preorder, a subtree piece."""
 
     def __init__(self, parent: np.ndarray):
         self.parent = parent
@@ -198,7 +199,7 @@ def lane_schedule(tree, gid, threads: int, lanes: int = LANES, keep=None, relabe
         lpar = np.where(par >= 0, pos[np.maximum(par, 0)], -1).astype(np.int64)
         del par, pos
         kp = None if keep is None else np.asarray(keep)[order]
-        sch = lane_schedule(_Preorder(lpar), np.asarray(gid)[order], threads, lanes, kp, relabel=False)
+        sch = lane_schedule(ParentTree(lpar), np.asarray(gid)[order], threads, lanes, kp, relabel=False)
         sch["seq"] = order[sch["seq"]].astype(np.int64)
         row = np.empty(N, np.int64)
         row[order] = sch["row"]
