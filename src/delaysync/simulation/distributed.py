@@ -83,18 +83,8 @@ def _split(tree, W: int):
     rs = np.asarray(roots, np.int64)
     is_root[rs] = True
     task[rs] = [task_of_root[r] for r in roots]
-    _sweep_tasks(numba)(parent, is_root, task)
+    _driver_kernels(numba)["sweep"](parent, is_root, task)
     return task, nchunk
-
-
-_SWEEPS: list = []
-
-
-def _sweep_tasks(numba):
-    """The numba sweep giving every agent that is not a subtree's root its parent's task."""
-    if not _SWEEPS:
-        _SWEEPS.append(_driver_kernels(numba)["sweep"])
-    return _SWEEPS[0]
 
 
 _KERNELS: dict = {}
