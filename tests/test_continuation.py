@@ -101,6 +101,26 @@ def test_lanes_and_levels_states_agree(ex1, monkeypatch):
     assert_identical(c, d)
 
 
+@needs_numba
+def test_lane_blocks_continue_and_are_continued(ex1, monkeypatch):
+    """A deep chain (lane blocks: the whole horizon's rings are not needed) keeps the state of the
+    scalar levels run, bit for bit: each continues the other, and a continuation is one long run."""
+    protocol, exo = ex1
+    tree = path_tree(300, delay=[1, 8], protocol_delay=[1, 6], root_delay=2, seed=7)
+    kw = dict(engine="compiled", keep_state=True)
+    long = simulate(tree, protocol, exo, 2600, **kw)
+    a = simulate(tree, protocol, exo, 1100, **kw)
+    assert_identical(long, simulate(tree, protocol, exo, 2600, resume_from=a.engine_state, **kw))
+    monkeypatch.setenv("DELAYSYNC_KERNEL", "scalar")
+    s = simulate(tree, protocol, exo, 1100, **kw)
+    assert_identical(a, s)
+    c = simulate(tree, protocol, exo, 2600, resume_from=a.engine_state, **kw)  # scalar continues lane blocks
+    monkeypatch.setenv("DELAYSYNC_KERNEL", "auto")
+    d = simulate(tree, protocol, exo, 2600, resume_from=s.engine_state, **kw)  # lane blocks continue scalar
+    assert_identical(long, c)
+    assert_identical(long, d)
+
+
 def test_state_memory_is_per_parent_and_delay(ex1):
     protocol, exo = ex1
     tree = random_tree(300, delay=[1, 12], protocol_delay=[1, 5], seed=1)

@@ -318,10 +318,101 @@ def test_pipelined_chain_bitwise_equal_to_serial(ec, ex1, monkeypatch, history):
     args = (tree, groups, X0, xr, yr, T, False, history, np.array([0, 149, 150, 299]), True)
     budget = tree.n_agents * 4 * 8 * 60  # rings of 60 slots: many time blocks
     a = run(ec, monkeypatch, "scalar", *args, threads=2, history_budget=budget)
-    b = run(ec, monkeypatch, "auto", *args, threads=2, history_budget=budget)
+    b = run(ec, monkeypatch, "auto", *args, threads=2, history_budget=budget, layout="levels")  # not lane blocks
     assert a.extra["schedule"] == "levels" and b.extra["schedule"] == "levels pipelined"
     assert b.extra["block"] < a.extra["block"] and b.extra["ring_bytes"] <= a.extra["ring_bytes"]
     assert_bitwise(a, b)
+
+
+# ------------------------------------------------------------- deep chains in lock-step lanes
+def sparse_zero_chain(n: int, seed: int) -> Tree:
+    """A path whose links are delayed 1-6 steps, every 7th output link and every 11th protocol link by 0."""
+    rng = np.random.default_rng(seed)
+    kap, kah = rng.integers(1, 7, n), rng.integers(1, 6, n)
+    kap[::7], kah[::11] = 0, 0
+    return Tree.from_edges([(i, i + 1, 1.0, int(kap[i]), int(kah[i])) for i in range(1, n)], root_delay=2)
+
+
+def broom(seed: int) -> Tree:
+    """Two chains of 150 from one root, a leaf on every tenth agent: narrow levels, batches across chains
+    (too few agents ready at a time for the whole-horizon lanes)."""
+    rng = np.random.default_rng(seed)
+    edges = []
+    for c in range(2):
+        prev = 1
+        for i in range(150):
+            a = 10_000 * (c + 1) + i
+            edges.append((prev, a, 1.0, int(rng.integers(1, 8)), int(rng.integers(1, 5))))
+            if i % 10 == 0:
+                edges.append((a, a + 5_000, 1.0, int(rng.integers(0, 3)), int(rng.integers(0, 3))))
+            prev = a
+    return Tree.from_edges(edges, root_delay=1)
+
+
+@pytest.mark.parametrize("history", ["zero", "initial"])
+@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize("shape", ["chain", "broom"])
+def test_lane_blocks_bitwise_equal_to_scalar_levels(ec, ex1, monkeypatch, history, threads, shape):
+    """A deep, narrow tree runs the lane kernels in time blocks, a parent and its child in one batch
+    where their link is delayed (κ, κ̂ ≥ 1): the scalar levels run's numbers, bit for bit."""
+    protocol, exo = ex1
+    tree = sparse_zero_chain(300, 4) if shape == "chain" else broom(5)
+    T = 700
+    groups, X0, xr, yr = inputs(tree, protocol, exo, T)
+    rec = [0, 149, 150, tree.n_agents - 1]
+    args = (tree, groups, X0, xr, yr, T, False, history, np.array(rec), True)
+    budget = tree.n_agents * 4 * 8 * 60  # rings of ~60 slots: time blocks of ~40 steps
+    a = run(ec, monkeypatch, "scalar", *args, threads=2, history_budget=budget)
+    b = run(ec, monkeypatch, "auto", *args, threads=threads, history_budget=budget)
+    assert a.extra["schedule"] == "levels"
+    assert b.extra["schedule"] == "lane blocks" + (" pipelined" if threads == 2 else "")
+    assert ec.lane_blocks.MIN_LANE_BLOCK <= b.extra["block"] < T / 8 and b.extra["lane_fill"] > 4
+    assert_bitwise(a, b)
+    assert_close_to_numpy(args, b)
+
+
+def test_lane_blocks_heterogeneous_chain(ec, monkeypatch):
+    """Example 2's four models along a path in runs of 20 agents: batches end where the model changes."""
+    sc = hetero_case(50, 0)
+    protocol = sc.design()
+    tree = path_tree(240, delay=[1, 6], protocol_delay=[1, 4], root_delay=2, seed=3)
+    which = (np.arange(240) // 20) % 4
+    T = 1500
+    groups, X0, xr, yr = inputs(tree, protocol, sc.exosystem, T, (sc.models, which), 1)
+    args = (tree, groups, X0, xr, yr, T, True, "initial", np.array([0, 19, 20, 239]), True)
+    a = run(ec, monkeypatch, "scalar", *args, threads=2)
+    b = run(ec, monkeypatch, "auto", *args, threads=2)
+    assert b.extra["schedule"] == "lane blocks pipelined" and 6 < b.extra["lane_fill"] < 8
+    assert_bitwise(a, b)
+    assert_close_to_numpy(args, b)
+
+
+def test_chain_batches_by_hand(ec):
+    cut = ec.lane_blocks.chain_batches
+    seq, parent = np.arange(12), np.arange(-1, 11)
+    ones = np.ones(12, np.int64)
+    kap = ones.copy()
+    kap[4] = 0  # agent 4 reads agent 3 of the same step: a new batch
+    assert cut(seq, parent, np.zeros(12), kap, ones, 8).tolist() == [0, 4, 12]
+    kah = ones.copy()
+    kah[9] = 0
+    assert cut(seq, parent, np.zeros(12), ones, kah, 8).tolist() == [0, 8, 9, 12]  # full, then 8 | 9..11
+    gid = np.r_[np.zeros(5), np.ones(7)]
+    assert cut(seq, parent, gid, ones, ones, 8).tolist() == [0, 5, 12]
+    star = np.r_[-1, np.zeros(11)]  # siblings: a zero delay from their parent (batch 0) cuts nothing later
+    assert cut(seq, star, np.zeros(12), np.zeros(12), np.zeros(12), 8).tolist() == [0, 1, 9, 12]
+
+
+def test_lane_blocks_fall_back_to_scalar_when_lanes_stay_empty(ec, ex1, monkeypatch):
+    """Every other link without delay: batches of ~2 agents, below MIN_FILL — the scalar chain runs."""
+    protocol, exo = ex1
+    edges = [(i, i + 1, 1.0, i % 2, 1) for i in range(1, 200)]
+    tree = Tree.from_edges(edges, root_delay=1)
+    T = 400
+    groups, X0, xr, yr = inputs(tree, protocol, exo, T)
+    args = (tree, groups, X0, xr, yr, T, False, "zero", np.array([0]), False)
+    out = run(ec, monkeypatch, "auto", *args, threads=2, history_budget=200 * 4 * 8 * 60)
+    assert out.extra["schedule"] == "levels pipelined"
 
 
 def test_pipeline_split_balances_work(ec):

@@ -45,6 +45,7 @@ from ....errors import DelaysyncError
 from ..base import EngineInput, EngineOutput, EngineState, Schedule
 from ..kernel_cache import KERNEL_DIR_ENV, kernel_dir, load_module  # noqa: F401 - kernel_dir is public
 from ..step import Args, KernelBuilder, Step, names
+from . import lane_blocks
 from . import lanes as compiled_lanes
 from .common import (  # noqa: F401 - part of this engine's interface
     AGENT_ARGS,
@@ -341,7 +342,7 @@ def _saved_history(hist, sc: Schedule, parents, T: int, D: int, L: int, initial:
 
 def _pipelined_block(sc: Schedule, layout: str, kernel: str, threads: int, N: int, T: int, k0: int, B: int):
     """The block of a pipelined chain (a serial levels run over two threads), or None when not pipelined."""
-    if sc.mode != "levels" or layout != "auto" or kernel == "scalar" or threads < 2 or bool(np.any(sc.seg_par)):
+    if sc.mode != "levels" or layout not in ("auto", "levels") or kernel == "scalar" or threads < 2 or bool(np.any(sc.seg_par)):
         return None
     Bp = max(1, B // (PIPELINE_SLACK + 1))
     if N < PIPELINE_MIN_AGENTS or -(-(T + 1 - k0) // Bp) < PIPELINE_MIN_BLOCKS:
@@ -362,6 +363,17 @@ def _run_scalar(inp: EngineInput, W0, k0: int, threads: int, budget: int, layout
     if stateful and layout == "subtrees":
         raise DelaysyncError("compiled engine: a run that keeps or continues a state needs layout 'auto' or 'levels'")
     t_setup = time.perf_counter()  # scheduling and buffers are start-up, reported apart from the run
+    depths = np.asarray(tree.depths)
+    if layout == "auto" and kernel != "scalar" and np.bincount(depths).max() < PARALLEL_LEVEL_WIDTH:
+        # a deep, narrow tree (no level for threads to share): the lane kernels in time blocks, a
+        # chain's links in lock-step lanes, breadth-first (a stable sort by depth is parent-first)
+        sv_in = None if inp.state is None else inp.state.history
+        order = np.argsort(depths, kind="stable")
+        out = lane_blocks.run_lane_blocks(
+            inp, W0, k0, sv_in, inp.keep_state, order=order, threads=threads, budget=budget
+        )
+        if out is not None:
+            return _lanes_output(inp, out, W0, k0, threads)
     sc = pick_schedule(tree, threads, T - k0, D, q, budget, "levels" if stateful else layout)
     nchunk = max(4 * threads, int(sc.chunk_lo.size)) if sc.mode == "subtrees" else max(1, 4 * threads)
     # every per-agent array is laid out in processing order, so a block streams through memory
@@ -465,10 +477,10 @@ def _lanes_output(inp: EngineInput, out: dict, W, k0: int, threads: int) -> Engi
         setup_seconds=out["setup_seconds"],
         state=state,
         extra={
-            "block": T + 1 - k0,
+            "block": out.get("block", T + 1 - k0),
             "ring_bytes": out["ring_bytes"],
             "threads": threads,
-            "schedule": "lanes",
+            "schedule": out.get("schedule", "lanes"),
             "lane_fill": out["lane_fill"],
             **_tail_extra(inp, out["tail_max"]),
         },

@@ -63,6 +63,7 @@ ADV_ARGS = Args(
     ("T", "int64"),
     ("k0", "int64"),
     ("D", "int64"),
+    ("R", "int64"),
     ("init_hist", "boolean"),
     ("cont", "boolean"),
     ("seq", "i1"),
@@ -88,11 +89,14 @@ RUN_ARGS = (
     + ADV_ARGS.without("b", "crow", "S", "I")
     + Args(("lanes", "int64"))
 )
+#: the serial driver's (:mod:`.lane_blocks`: one time block of a run of batches, on one thread)
+SERIAL_ARGS = Args(("b0", "int64"), ("b1", "int64"), ("bat_g", "i1")) + ADV_ARGS.without("b", "crow", "S", "I")
+SERIAL_ARGS += Args(("lanes", "int64"))
 #: rows of ``lanes`` integers: 0 agent, 1 own ring offset (−1: none), 2 path delay · nsig, 3/4 start of
 #: the y/ξ read at relative step 0, 5 first step with an error (T + 1: never, padding), 6 record row,
 #: 7 offset of the saved history (−1: none)
 INT_ROWS = 8
-_SOURCE_VERSION = 10  #: bump when the generated code changes shape (10: explicit vectors; 9: the step module's builder)
+_SOURCE_VERSION = 11  #: bump when the generated code changes shape (11: R, run_serial; 10: explicit vectors)
 #: the names :func:`_vector_text` gives the operations of a scalar expression
 _VECTOR_OPS = {ast.Add: "vadd", ast.Sub: "vsub", ast.Mult: "vmul"}
 
@@ -176,7 +180,6 @@ class _Gen:
         b(
             "p0 = bat_ptr[b]",
             "m = bat_ptr[b + 1] - p0",
-            f"R = (D + T - k0 + 1) * {q}",
             "rec_err = errors.shape[0] > 0",
             "any_rec = False",
             "rings = False  # some lane has children (the schedule batches leaves apart)",
@@ -208,13 +211,12 @@ rings = rings or {I(1)} >= 0
                     b("hist[u8(j + t)] = sv_in[u8(s + t)]")
 
     def initial_history(self) -> None:
-        """History 'initial': the slots before step 0 hold step 0's (y, ξ) (just written)."""
+        """History 'initial': the slots before step 0 get step 0's (y, ξ), right after its ring write —
+        before any lane reads it, so that a child in the same batch (a chain) reads it at k < κ."""
         b, q = self.b, self.q
         with b.block("if k == 0 and init_hist and not cont:"):
-            with b.block(f"for l in range({self.lanes}):"):
-                b(f"j = {self.I(1)}")
-                with b.block("if j >= 0:"), b.block("for t in range(D):"), b.block(f"for r in range({q}):"):
-                    b(f"hist[u8(j + t * {q} + r)] = hist[u8(j + D * {q} + r)]")
+            with b.block("for t in range(D):"), b.block(f"for r in range({q}):"):
+                b(f"hist[u8(j + t * {q} + r)] = hist[u8(j + D * {q} + r)]")
 
     def step_records(self) -> None:
         """Step k's recorded states and outputs; at T the state reached (a continuation starts from it)."""
@@ -247,6 +249,7 @@ rings = rings or {I(1)} >= 0
                     b(f"j = {I(1, f'v + {i}')}")
                     with b.block("if j >= 0:"):
                         b(*self._ring_write(o, i))
+                        self.initial_history()
             b(f"ca = vld(S, {self.at('ca')})", f"act = vld(S, {self.at('act')})")
             for i in lanes4:
                 b(
@@ -349,7 +352,6 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, lanes: int) -> str:
             )
             gen.step_records()
             gen.vector_step()
-            gen.initial_history()
             gen.epilogue()
         gen.saved_history()
     return b.text()
@@ -384,6 +386,12 @@ for c in prange(cb_lo.size):
     cc = c
     for bb in range(cb_lo[c], cb_hi[c]):
         sdispatch(bat_g[bb], {call})""")
+    with b.kernel("run_serial", SERIAL_ARGS):  # batches b0 .. b1 − 1 in turn, on the calling thread
+        b(f"""S = np.empty({rows} * lanes)
+I = np.empty({INT_ROWS} * lanes, np.int64)
+cc = 0
+for bb in range(b0, b1):
+    sdispatch(bat_g[bb], {call})""")
     return b.text()
 
 
@@ -527,7 +535,8 @@ def run_lanes(
     top_b0, top_b1 = sch["top_batches"]
     # every kernel argument by its name (:data:`RUN_ARGS`)
     values = dict(top_b0=top_b0, top_b1=top_b1, cb_lo=sch["cb_lo"], cb_hi=sch["cb_hi"], bat_g=sch["bat_g"], T=T)
-    values.update(k0=k0, D=D, init_hist=init_hist, cont=cont, seq=sch["seq"], bat_ptr=sch["bat_ptr"], W=W, hist=hist)
+    values.update(k0=k0, D=D, R=R, init_hist=init_hist, cont=cont, seq=sch["seq"], bat_ptr=sch["bat_ptr"])
+    values.update(W=W, hist=hist)
     values.update(ref=lane_reference(ref, T), cvec=own(tree.coefficients, np.float64), ybase=ybase, xbase=xbase)
     values.update(pd=own(tree.path_delays, np.int64), row=row, srow=srow, sv_in=sv_in, sv_out=sv_out, cm=cm, ef=ef)
     values.update(errors=errors, rec_row=rec_row, states=states, outputs=outputs, tq=tq, tm=tm, lanes=lanes)
