@@ -320,7 +320,7 @@ def run_forest(f: Forest, st: Setting, progress=None):
             top_b0, top_b1 = sch["top_batches"]
             # the lane kernel's arguments by name (tail maxima: none, tq = T + 1)
             values = dict(top_b0=top_b0, top_b1=top_b1, cb_lo=sch["cb_lo"], cb_hi=sch["cb_hi"], bat_g=sch["bat_g"])
-            values.update(T=T, k0=0, D=st.D, init_hist=st.init_hist, cont=False, seq=sch["seq"])
+            values.update(T=T, k0=0, D=st.D, R=st.R, init_hist=st.init_hist, cont=False, seq=sch["seq"])
             values.update(bat_ptr=sch["bat_ptr"], hist=hist, ref=lane_ref, ybase=pc.ybase, xbase=pc.xbase)
             values.update(row=sch["row"], srow=np.zeros(0, np.int64), sv_in=np.zeros(0), sv_out=np.zeros(0), cm=cm)
             values.update(ef=ef, errors=errors, states=st.states, outputs=st.outputs, tq=T + 1)
