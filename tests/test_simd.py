@@ -190,12 +190,13 @@ def test_lanes_single_thread_and_tiny_trees(ec, ex1, monkeypatch):
 @pytest.mark.parametrize("relabel", [False, True])
 @pytest.mark.parametrize("threads", [1, 2])
 def test_lane_schedule_is_valid(ec, threads, relabel):
-    """Independent check: every agent once, parent in an earlier batch, one model per batch, and a
-    ring row never held by two agents whose lifetimes (own batch to last child's) overlap; made on
-    the tree as labelled and on the tree relabelled in preorder (mapped back)."""
+    """Independent check: every agent once, parent in an earlier batch (or in the same one, at an
+    earlier lane, over a delayed link), one model per batch, and a ring row never held by two agents
+    whose lifetimes (own batch to last child's) overlap; made on the tree as labelled and on the
+    tree relabelled in preorder (mapped back)."""
     from delaysync.simulation.engines.compiled import lanes_schedule as es
 
-    tree = random_tree(5000, delay=[1, 3], seed=7)
+    tree = random_tree(5000, delay=[0, 3], protocol_delay=[1, 3], seed=7)
     rng = np.random.default_rng(0)
     gid = rng.integers(0, 3, tree.n_agents)
     sch = es.lane_schedule(tree, gid, threads=threads, relabel=relabel)
@@ -209,7 +210,12 @@ def test_lane_schedule_is_valid(ec, threads, relabel):
         assert np.all(gid[real] == sch["bat_g"][b])
     assert np.all(batch_of >= 0)
     par = tree.parent[1:]
-    assert np.all(batch_of[par] < batch_of[1:])
+    lane_of = np.empty(tree.n_agents, int)
+    lane_of[sch["seq"]] = np.arange(tree.n_agents) - sch["bat_ptr"][batch_of[sch["seq"]]]
+    same = batch_of[par] == batch_of[1:]
+    assert np.all(batch_of[par] <= batch_of[1:])
+    assert np.all(tree.delay[1:][same] >= 1) and np.all(lane_of[par][same] < lane_of[1:][same])
+    assert 0 < same.mean() < 0.2  # a few chains fill batches that the ready agents leave short
     assert sch["fill"] > 6  # three models, 5000 agents: nearly full batches
     kids_last = np.full(tree.n_agents, -1)
     np.maximum.at(kids_last, par, batch_of[1:])
@@ -226,14 +232,16 @@ def test_lane_schedule_is_valid(ec, threads, relabel):
         for (_, e0, _), (s1, _, _) in zip(spans, spans[1:]):
             assert s1 > e0  # reused only after the last reader's batch
     assert np.all(sch["row"][par] >= 0)  # every parent has a ring
-    # leaves are batched apart (a batch of leaves writes no ring): no batch mixes leaves and parents
+    # leaves are batched apart (a batch of leaves writes no ring): a batch mixes leaves and parents
+    # only where it was filled with children of its agents
     has_kids = np.bincount(par, minlength=tree.n_agents) > 0
+    filled = set(batch_of[1:][same])
     mixed = [
         b
         for b in range(len(sch["bat_n"]))
         if len(set(has_kids[sch["seq"][sch["bat_ptr"][b] : sch["bat_ptr"][b + 1]]])) > 1
     ]
-    assert mixed == []
+    assert set(mixed) <= filled
     assert 0.3 < np.mean([not has_kids[sch["seq"][sch["bat_ptr"][b]]] for b in range(len(sch["bat_n"]))]) < 0.7
 
 

@@ -267,7 +267,11 @@ def _plan_piece(f: Forest, st: Setting, order, pos, last, a: int, b: int) -> _Pi
     if f.keep_out is not None:
         keep[1:] |= f.keep_out[agents]
     threads = st.threads if S * (T + 1) >= 100_000 else 1
-    sch = lane_schedule(ParentTree(lpar), gid, threads, LANES, keep, relabel=False)
+    # links delayed by κ, κ̂ ≥ 1 may share a batch (a chain in lock-step lanes); the virtual agent's
+    # children read complete inflow rows (or the exosystem), never its ring
+    delayed = np.ones(S + 1, np.bool_)
+    delayed[1:] = ~inside | ((f.delay[agents] >= 1) & (f.protocol_delay[agents] >= 1))
+    sch = lane_schedule(ParentTree(lpar, delayed), gid, threads, LANES, keep, relabel=False)
     prev, ext_k, ybase, xbase, is_root = _ring_layout(
         f, st, agents, par, inside, sch["row"][lpar[1:]], int(sch["n_rows"])
     )

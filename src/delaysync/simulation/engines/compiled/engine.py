@@ -342,7 +342,13 @@ def _saved_history(hist, sc: Schedule, parents, T: int, D: int, L: int, initial:
 
 def _pipelined_block(sc: Schedule, layout: str, kernel: str, threads: int, N: int, T: int, k0: int, B: int):
     """The block of a pipelined chain (a serial levels run over two threads), or None when not pipelined."""
-    if sc.mode != "levels" or layout not in ("auto", "levels") or kernel == "scalar" or threads < 2 or bool(np.any(sc.seg_par)):
+    if (
+        sc.mode != "levels"
+        or layout not in ("auto", "levels")
+        or kernel == "scalar"
+        or threads < 2
+        or bool(np.any(sc.seg_par))
+    ):
         return None
     Bp = max(1, B // (PIPELINE_SLACK + 1))
     if N < PIPELINE_MIN_AGENTS or -(-(T + 1 - k0) // Bp) < PIPELINE_MIN_BLOCKS:
@@ -363,17 +369,6 @@ def _run_scalar(inp: EngineInput, W0, k0: int, threads: int, budget: int, layout
     if stateful and layout == "subtrees":
         raise DelaysyncError("compiled engine: a run that keeps or continues a state needs layout 'auto' or 'levels'")
     t_setup = time.perf_counter()  # scheduling and buffers are start-up, reported apart from the run
-    depths = np.asarray(tree.depths)
-    if layout == "auto" and kernel != "scalar" and np.bincount(depths).max() < PARALLEL_LEVEL_WIDTH:
-        # a deep, narrow tree (no level for threads to share): the lane kernels in time blocks, a
-        # chain's links in lock-step lanes, breadth-first (a stable sort by depth is parent-first)
-        sv_in = None if inp.state is None else inp.state.history
-        order = np.argsort(depths, kind="stable")
-        out = lane_blocks.run_lane_blocks(
-            inp, W0, k0, sv_in, inp.keep_state, order=order, threads=threads, budget=budget
-        )
-        if out is not None:
-            return _lanes_output(inp, out, W0, k0, threads)
     sc = pick_schedule(tree, threads, T - k0, D, q, budget, "levels" if stateful else layout)
     nchunk = max(4 * threads, int(sc.chunk_lo.size)) if sc.mode == "subtrees" else max(1, 4 * threads)
     # every per-agent array is laid out in processing order, so a block streams through memory
@@ -508,9 +503,17 @@ def run(
         threads = 1 if inp.tree.n_agents * (T + 1 - k0) < SERIAL_MAX_AGENT_STEPS else n_threads()
     threads = max(1, int(threads))
     kernel = kernel_choice()
+    sv_in = None if inp.state is None else inp.state.history
+    # a deep, narrow tree (no level wide enough for threads to share) over a long horizon: the lane
+    # kernels in time blocks, pipelined (its whole-horizon rings would stream from memory on one thread)
+    narrow = kernel != "scalar" and layout == "auto" and _narrow(inp.tree)
+    if narrow and T - k0 > lane_blocks.LANE_BLOCK:
+        out = _lane_blocks(inp, W, k0, sv_in, threads, budget)
+        if out is not None:
+            return out
+        narrow = False
     if layout == "lanes" or (kernel != "scalar" and layout == "auto"):
         forced = layout == "lanes" or kernel == "simd"
-        sv_in = None if inp.state is None else inp.state.history
         out = compiled_lanes.run_lanes(
             inp,
             W,
@@ -524,4 +527,20 @@ def run(
         if out is not None:
             return _lanes_output(inp, out, W, k0, threads)
         layout = "auto"  # the rings of the whole horizon do not fit, or the lanes would stay empty: time blocks
+        if narrow:
+            out = _lane_blocks(inp, W, k0, sv_in, threads, budget)
+            if out is not None:
+                return out
     return _run_scalar(inp, W, k0, threads, budget, layout, kernel)
+
+
+def _narrow(tree) -> bool:
+    """No level of the tree is wide enough to be split over threads (a chain, a broom)."""
+    return int(np.bincount(np.asarray(tree.depths)).max()) < PARALLEL_LEVEL_WIDTH
+
+
+def _lane_blocks(inp: EngineInput, W, k0: int, sv_in, threads: int, budget: int) -> EngineOutput | None:
+    """:func:`.lane_blocks.run_lane_blocks` breadth-first (a stable sort by depth is parent-first)."""
+    order = np.argsort(np.asarray(inp.tree.depths), kind="stable")
+    out = lane_blocks.run_lane_blocks(inp, W, k0, sv_in, inp.keep_state, order=order, threads=threads, budget=budget)
+    return None if out is None else _lanes_output(inp, out, W, k0, threads)

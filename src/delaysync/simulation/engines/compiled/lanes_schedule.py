@@ -42,7 +42,26 @@ if numba is not None:
         return g
 
     @numba.njit(cache=True, nogil=True)
-    def _lane_batches(agents, seeds, parent, kid_start, kids, gid, G, lanes, member, permanent, row, rem, keep):
+    def _chain_fill(seq, at, m, lanes, g, kid_start, kids, gid, member, chained, delayed):
+        """Fill a batch of m < lanes agents with their children (then grandchildren …) of model g over
+        delayed links (``delayed[c]``: κ, κ̂ ≥ 1, so in lock-step lanes the child reads its parent's
+        step k − κ, already written); returns the new size. ``chained[c]`` marks the ones taken."""
+        j = 0
+        while j < m and m < lanes:
+            a = seq[at + j]
+            for t in range(kid_start[a], kid_start[a + 1]):
+                c = kids[t]
+                if m < lanes and member[c] and gid[c] == g and delayed[c]:
+                    seq[at + m] = c
+                    chained[c] = True
+                    m += 1
+            j += 1
+        return m
+
+    @numba.njit(cache=True, nogil=True)
+    def _lane_batches(
+        agents, seeds, parent, kid_start, kids, gid, G, lanes, member, permanent, row, rem, keep, delayed, chained
+    ):
         """Batches of up to ``lanes`` ready agents of one model, and ring rows from a free list.
 
         Ready agents wait in two stacks per model, leaves (no ring: nothing reads their outputs)
@@ -56,6 +75,8 @@ if numba is not None:
         top of the tree, read by later phases); n_rows is the number of rows taken. An agent with
         ``keep[a]`` (``keep`` empty: none) counts one child more, never run: it gets a row even as a
         leaf and its row is never reused (the subtree engine copies such rings out after the run).
+        A batch that would leave lanes empty takes its agents' children over delayed links
+        (``delayed``, empty: none; :func:`_chain_fill`), so a chain runs eight agents at a time.
         """
         G2 = 2 * G  # stack 2g: model g's agents with a ring, 2g + 1: its leaves
         cnt = np.zeros(G2 + 1, np.int64)
@@ -86,6 +107,8 @@ if numba is not None:
             base = cnt[g] + top[g]
             for l in range(m):
                 seq[done + l] = stack[base + l]
+            if m < lanes and delayed.size > 0:
+                m = _chain_fill(seq, done, m, lanes, g // 2, kid_start, kids, gid, member, chained, delayed)
             bat_n[nb] = m
             bat_g[nb] = g // 2
             nb += 1
@@ -116,7 +139,7 @@ if numba is not None:
                 a = seq[done + l]
                 for j in range(kid_start[a], kid_start[a + 1]):
                     c = kids[j]
-                    if member[c]:
+                    if member[c] and not (delayed.size > 0 and chained[c]):
                         h = _stack_of(c, gid, kid_start, keep)
                         stack[cnt[h] + top[h]] = c
                         top[h] += 1
@@ -144,14 +167,17 @@ def _phases(tree, parent: np.ndarray, threads: int) -> tuple[list[np.ndarray], n
 _PARALLEL_MIN = 1 << 16
 
 
-def _phase_batches(agents, permanent, member, parent, kid_start, kids, gid, G, lanes, row, rem, keep_):
+def _phase_batches(agents, permanent, member, parent, kid_start, kids, gid, G, lanes, row, rem, keep_, delayed):
     """One phase's batches (:func:`_lane_batches`), its rows numbered from 0; ``member`` is all False
     before and after (a phase marks its own agents), so one array serves phases run in turn."""
     agents = np.ascontiguousarray(agents, dtype=np.int64)
     member[agents] = True
     par = parent[agents]
     seeds = agents[(par < 0) | ~member[np.maximum(par, 0)]]
-    out = _lane_batches(agents, seeds, parent, kid_start, kids, gid, G, lanes, member, permanent, row, rem, keep_)
+    chained = np.zeros(parent.size if delayed.size else 0, np.bool_)
+    out = _lane_batches(
+        agents, seeds, parent, kid_start, kids, gid, G, lanes, member, permanent, row, rem, keep_, delayed, chained
+    )
     member[agents] = False
     return out
 
@@ -165,13 +191,22 @@ _RELABEL_MIN = 1 << 15
 
 
 class ParentTree:
-    """A forest given by its parent array alone (parent[i] < i, roots −1), as :func:`lane_schedule`
-    reads a tree: ``parent``, ``n_agents``, ``depths`` — a tree relabelled in preorder, a subtree piece."""
+    """A forest given by its parent array (parent[i] < i, roots −1), as :func:`lane_schedule` reads a
+    tree: ``parent``, ``n_agents``, ``depths`` and ``delayed`` (agents whose link to their parent is
+    delayed, κ, κ̂ ≥ 1; None: unknown, no chains in batches) — a tree relabelled in preorder, a piece."""
 
-    def __init__(self, parent: np.ndarray):
+    def __init__(self, parent: np.ndarray, delayed: np.ndarray | None = None):
         self.parent = parent
         self.n_agents = parent.size
         self.depths = cs.local_depths(parent)
+        self.delayed = delayed
+
+
+def delayed_links(tree) -> np.ndarray | None:
+    """Per agent whether its link to its parent has κ ≥ 1 and κ̂ ≥ 1 (a ``ParentTree``'s own, or a Tree's)."""
+    if isinstance(tree, ParentTree):
+        return tree.delayed
+    return (np.asarray(tree.delay) >= 1) & (np.asarray(tree.protocol_delay) >= 1)
 
 
 def lane_schedule(tree, gid, threads: int, lanes: int = LANES, keep=None, relabel: bool | None = None) -> dict:
@@ -199,7 +234,9 @@ def lane_schedule(tree, gid, threads: int, lanes: int = LANES, keep=None, relabe
         lpar = np.where(par >= 0, pos[np.maximum(par, 0)], -1).astype(np.int64)
         del par, pos
         kp = None if keep is None else np.asarray(keep)[order]
-        sch = lane_schedule(ParentTree(lpar), np.asarray(gid)[order], threads, lanes, kp, relabel=False)
+        dl = delayed_links(tree)
+        sub = ParentTree(lpar, None if dl is None else dl[order])
+        sch = lane_schedule(sub, np.asarray(gid)[order], threads, lanes, kp, relabel=False)
         sch["seq"] = order[sch["seq"]].astype(np.int64)
         row = np.empty(N, np.int64)
         row[order] = sch["row"]
@@ -215,8 +252,10 @@ def lane_schedule(tree, gid, threads: int, lanes: int = LANES, keep=None, relabe
     row = np.full(N, -1, np.int64)
     rem = np.zeros(N, np.int64)
     keep_ = np.zeros(0, np.bool_) if keep is None else np.ascontiguousarray(keep, dtype=np.bool_)
+    dl = delayed_links(tree)
+    delayed = np.zeros(0, np.bool_) if dl is None else np.ascontiguousarray(dl, dtype=np.bool_)
     # the top's rows are read by later phases: never reused
-    shared = (parent, kid_start, kids, gid, G, lanes, row, rem, keep_)
+    shared = (parent, kid_start, kids, gid, G, lanes, row, rem, keep_, delayed)
     member = np.zeros(N, np.bool_)
     results = [_phase_batches(phases[0], len(phases) > 1, member, *shared)]
     chunks = phases[1:]
