@@ -20,7 +20,11 @@ Two schedules:
 
 With ``DELAYSYNC_KERNEL`` at "auto" (the default) a run whose whole-horizon rings fit goes to the
 lane kernels of :mod:`.lanes` instead (8 agents of one model in lock-step, packed
-instructions); "scalar" keeps the kernels described here, for comparisons in one process.
+instructions; a chain's consecutive agents share a batch over delayed links), and a deep, narrow
+tree (no level of :data:`PARALLEL_LEVEL_WIDTH` agents) over more than
+:data:`~.lane_blocks.LANE_BLOCK` steps to the same kernels in time blocks (:mod:`.lane_blocks`,
+pipelined like the levels); "scalar" keeps the kernels described here, for comparisons in one
+process.
 
 Either way memory is O(rings · (D + B)), never O(N · T). Summary errors (per-agent final error
 and the per-step maximum over agents) are reduced as the run goes. A run can return the state it
@@ -487,10 +491,12 @@ def run(
 ) -> EngineOutput:
     """The compiled, agent-major engine; same results as the numpy engine (to rounding).
 
-    ``layout``: "auto" (lanes where the whole horizon's rings fit and the batches fill, else the
-    scalar kernel's subtrees or levels), "lanes", "subtrees" or "levels". ``extra`` of the result:
-    ``block`` (time-block length B), ``ring_bytes``, ``threads``, ``schedule`` ("lanes",
-    "subtrees", "levels" or "levels pipelined") and, for lanes, ``lane_fill``.
+    ``layout``: "auto" (lane blocks for a deep, narrow tree over a long horizon; lanes where the
+    whole horizon's rings fit and the batches fill; else the scalar kernel's subtrees or levels),
+    "lanes", "subtrees" or "levels" (the scalar kernel's, pipelined for a chain). ``extra`` of the
+    result: ``block`` (time-block length B), ``ring_bytes``, ``threads``, ``schedule`` ("lanes",
+    "lane blocks", "lane blocks pipelined", "subtrees", "levels" or "levels pipelined") and, for
+    the lane kernels, ``lane_fill``.
     """
     require_numba()
     if layout not in LAYOUTS:

@@ -28,10 +28,10 @@ doubles, the saved histories parents · D · q, within the history budget, never
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
-from ....errors import DelaysyncError
 from . import lanes as compiled_lanes
 from .common import max_link_delay, numba, own, recordings
 from .lanes_schedule import LANES
@@ -102,30 +102,40 @@ def _bases(parent, kappa, kappa_hat, prow, R: int, D: int, q: int, exo_at: int, 
     return yb, xb
 
 
-def run_lane_blocks(inp, W, k0: int, sv_in, keep: bool, *, order, threads: int, budget: int):
-    """The lane kernels over time blocks, batches cut from ``order`` (parent-first, e.g. breadth-first).
+@dataclass
+class _Plan:
+    """The batches, the two halves, the rings by block parity and the block of a lane-blocks run."""
 
-    ``W`` (internal order) is updated to x(T); ``sv_in`` is a continued run's saved history
-    (parents in internal order, D slots each), else None. Returns None (the caller takes the
-    scalar kernel) when the batches would be mostly padding (:data:`~.lanes.MIN_FILL`) or the
-    block would be shorter than :data:`MIN_LANE_BLOCK`; else the dict of :func:`.lanes.run_lanes`
-    with ``schedule`` ("lane blocks", "… pipelined") and ``block``.
-    """
+    seq: np.ndarray  #: agents in batch order
+    bat_ptr: np.ndarray  #: batch b is seq[bat_ptr[b]:bat_ptr[b + 1]]
+    bat_g: np.ndarray  #: the model of every batch
+    parents: np.ndarray  #: agents with children (internal order); srow numbers them
+    srow: np.ndarray  #: own ring row and saved-history row of every parent (−1: a leaf)
+    bs: int  #: the first batch of the second half (nb: one thread)
+    prows: list  #: ring rows by block parity (the crossing parents' differ)
+    rows: int  #: ring rows in all
+    B: int  #: time block (steps t0 .. t0 + B)
+
+    @property
+    def nb(self) -> int:
+        return self.bat_ptr.size - 1
+
+    @property
+    def pipelined(self) -> bool:
+        return self.bs < self.nb
+
+
+def _plan(inp, order, threads: int, budget: int, k0: int, D: int, q: int) -> _Plan | None:
+    """Batches of ``order``, the halves and the block; None where the lanes would stay mostly empty
+    (:data:`~.lanes.MIN_FILL`) or the block would be shorter than :data:`MIN_LANE_BLOCK`."""
     tree, groups = inp.tree, inp.groups
     N, T = tree.n_agents, int(inp.steps)
-    t_setup = time.perf_counter()
-    ref = own(inp.reference, np.float64)
-    nsig, p = ref.shape[1], groups[0].agent.p
-    q = p + groups[0].controller.n_shared
-    D = max_link_delay(tree)
     parent = np.ascontiguousarray(tree.parent, dtype=np.int64)
-    kappa = np.asarray(tree.delay, np.int64)
-    kappa_hat = np.asarray(tree.protocol_delay, np.int64)
     gid = np.empty(N, np.int64)
     for gi, g in enumerate(groups):
         gid[g.index] = gi
     seq = np.ascontiguousarray(order, dtype=np.int64)
-    bat_ptr = chain_batches(seq, parent, gid, kappa, kappa_hat, LANES)
+    bat_ptr = chain_batches(seq, parent, gid, tree.delay, tree.protocol_delay, LANES)
     nb = bat_ptr.size - 1
     if nb == 0 or N / nb < compiled_lanes.MIN_FILL:
         return None
@@ -134,92 +144,85 @@ def run_lane_blocks(inp, W, k0: int, sv_in, keep: bool, *, order, threads: int, 
     parents = np.flatnonzero(kids)
     srow = np.full(N, -1, np.int64)
     srow[parents] = np.arange(parents.size)
-    # two threads: batches [0, bs) run block b + 1 while [bs, nb) run block b
     nbuf = PIPELINE_SLACK + 1
     bs = _split(bat_g, groups) if threads >= 2 and N >= PIPELINE_MIN_AGENTS and nb >= 2 else nb
-    pos = np.empty(N, np.int64)
-    pos[seq] = np.arange(N)
-    cut = bat_ptr[bs]
-    crossing = np.unique(parent[1:][(pos[1:] >= cut) & (pos[np.maximum(parent[1:], 0)] < cut)]) if bs < nb else []
-    crossing = np.asarray(crossing, np.int64)
+    crossing = _crossing(parent, seq, int(bat_ptr[bs])) if bs < nb else np.zeros(0, np.int64)
     rows = parents.size + crossing.size * (nbuf - 1)
     B = _block_length(T - k0, D, rows, parents.size, q, budget)
-    n_blocks = -(-(T - k0) // max(B, 1))
-    if B < min(MIN_LANE_BLOCK, T - k0) or B == 0 and T > k0:
+    if B < min(MIN_LANE_BLOCK, T - k0):
         return None
-    if bs < nb and n_blocks < PIPELINE_MIN_BLOCKS:
-        return _serial_instead(inp, W, k0, sv_in, keep, seq, threads, budget)
-    kern = compiled_lanes.get_kernel(groups, inp.hetero, nsig, LANES)
-    R = (D + max(B, 0) + 1) * q
-    exo_at = rows * R
-    D0 = int(max(kappa[0], kappa_hat[0]))
-    # ring rows by block parity: the crossing parents' differ (one ring per block in flight)
+    if bs < nb and -(-(T - k0) // max(B, 1)) < PIPELINE_MIN_BLOCKS:  # too few blocks to pipeline
+        return _plan(inp, order, 1, budget, k0, D, q)
     prows = []
     for j in range(nbuf):
         r = srow.copy()
         if j and crossing.size:
             r[crossing] = parents.size + (j - 1) * crossing.size + np.arange(crossing.size)
         prows.append(r)
-    bases = [_bases(parent, kappa, kappa_hat, r, R, D, q, exo_at, D0) for r in prows]
+    return _Plan(seq, bat_ptr, bat_g, parents, srow, bs, prows, rows, B)
+
+
+def _crossing(parent, seq, cut: int) -> np.ndarray:
+    """Agents at positions before ``cut`` with a child at or after it (read by the other half)."""
+    pos = np.empty(parent.size, np.int64)
+    pos[seq] = np.arange(parent.size)
+    child = np.arange(1, parent.size)
+    far = (pos[child] >= cut) & (pos[parent[child]] < cut)
+    return np.unique(parent[child][far]).astype(np.int64)
+
+
+def run_lane_blocks(inp, W, k0: int, sv_in, keep: bool, *, order, threads: int, budget: int):
+    """The lane kernels over time blocks, batches cut from ``order`` (parent-first, e.g. breadth-first).
+
+    ``W`` (internal order) is updated to x(T); ``sv_in`` is a continued run's saved history
+    (parents in internal order, D slots each), else None. Returns None (the caller takes another
+    schedule) when the batches would be mostly padding (:data:`~.lanes.MIN_FILL`) or the block
+    would be shorter than :data:`MIN_LANE_BLOCK`; else the dict of :func:`.lanes.run_lanes` with
+    ``schedule`` ("lane blocks", "lane blocks pipelined") and ``block``.
+    """
+    tree, groups = inp.tree, inp.groups
+    N, T = tree.n_agents, int(inp.steps)
+    t_setup = time.perf_counter()
+    ref = own(inp.reference, np.float64)
+    nsig, p = ref.shape[1], groups[0].agent.p
+    q = p + groups[0].controller.n_shared
+    D = max_link_delay(tree)
+    plan = _plan(inp, order, threads, budget, k0, D, q)
+    if plan is None:
+        return None
+    kern = compiled_lanes.get_kernel(groups, inp.hetero, nsig, LANES)
+    B, R = plan.B, (D + plan.B + 1) * q
+    exo_at = plan.rows * R
+    kappa, kappa_hat = np.asarray(tree.delay, np.int64), np.asarray(tree.protocol_delay, np.int64)
+    D0 = int(max(kappa[0], kappa_hat[0]))
+    parent = np.asarray(tree.parent, np.int64)
+    bases = [_bases(parent, kappa, kappa_hat, r, R, D, q, exo_at, D0) for r in plan.prows]
     init_hist = inp.history == "initial"
-    hist = np.zeros(exo_at + (D0 + max(B, 0) + 1) * q)
-    sv = np.zeros(parents.size * D * q)
-    cont = sv_in is not None
-    if cont:
+    hist = np.zeros(exo_at + (D0 + B + 1) * q)
+    sv = np.zeros(plan.parents.size * D * q)  # every parent's D steps before the block
+    if sv_in is not None:
         sv[:] = own(sv_in, np.float64).ravel()
     errors, rec_row, states, outputs = recordings(inp, np.arange(N), T, N, p, all_rows=False)
-    cms = [np.full((T + 1) * LANES, -1.0) for _ in range(2 if bs < nb else 1)]
-    tq = T + 1 if inp.tail_from is None else int(inp.tail_from)
-    tm = np.full(N, -1.0)
-    ef = np.full(N, np.nan)
-    ref_full = compiled_lanes.lane_reference(ref, T)
-    yr = own(inp.yr, np.float64)
-    values = dict(bat_g=bat_g, D=D, R=R, init_hist=init_hist, seq=seq, bat_ptr=bat_ptr, W=W, hist=hist)
-    values.update(cvec=own(tree.coefficients, np.float64), pd=own(tree.path_delays, np.int64), srow=srow)
+    cms = [np.full((T + 1) * LANES, -1.0) for _ in range(2 if plan.pipelined else 1)]  # one per thread
+    tm, ef = np.full(N, -1.0), np.full(N, np.nan)
+    ref_full, yr = compiled_lanes.lane_reference(ref, T), own(inp.yr, np.float64)
+    values = dict(bat_g=plan.bat_g, D=D, R=R, init_hist=init_hist, seq=plan.seq, bat_ptr=plan.bat_ptr, W=W)
+    values.update(cvec=own(tree.coefficients, np.float64), pd=own(tree.path_delays, np.int64), srow=plan.srow)
     values.update(sv_in=sv, sv_out=sv, ef=ef, errors=errors, rec_row=rec_row, states=states, outputs=outputs)
-    values.update(tq=tq, tm=tm, lanes=LANES)
+    values.update(tq=T + 1 if inp.tail_from is None else int(inp.tail_from), tm=tm, lanes=LANES, hist=hist)
     setup_seconds = time.perf_counter() - t_setup
 
-    def block(b0: int, b1: int, t0: int, t1: int, _cm=None) -> None:
+    def block(b0: int, b1: int, t0: int, t1: int) -> None:
         """Batches [b0, b1) over steps t0 .. t1 (t1 included: the next block starts from x(t1))."""
-        j = ((t0 - k0) // B) % nbuf
-        w = 1 if b0 > 0 else 0
+        j = ((t0 - k0) // max(B, 1)) % len(plan.prows)
         if b0 == 0:  # the root's channel: y_r over the block's D0 steps before and its own steps
             ex = compiled_lanes.exo_region(yr, D0, t1, t0, q, init_hist)
             hist[exo_at : exo_at + ex.size] = ex
-        kern.run_serial(
-            *compiled_lanes.SERIAL_ARGS.bind(
-                values,
-                b0=b0,
-                b1=b1,
-                T=t1,
-                k0=t0,
-                cont=cont or t0 > k0,
-                ref=ref_full[(T - t1) * nsig :],
-                ybase=bases[j][0],
-                xbase=bases[j][1],
-                row=prows[j],
-                cm=cms[w],
-            )
-        )
+        more = dict(b0=b0, b1=b1, T=t1, k0=t0, cont=sv_in is not None or t0 > k0, cm=cms[1 if b0 else 0])
+        more.update(ref=ref_full[(T - t1) * nsig :], ybase=bases[j][0], xbase=bases[j][1], row=plan.prows[j])
+        kern.run_serial(*compiled_lanes.SERIAL_ARGS.bind(values, **more))
 
-    if bs < nb:
-        run_pipelined(
-            lambda b0, b1, t0, t1, cm: block(b0, b1, t0, min(t1, T)),
-            bs,
-            nb,
-            T - 1,
-            B,
-            inp.progress,
-            slack=PIPELINE_SLACK,
-            k0=k0,
-        ) if T > k0 else block(0, nb, k0, T)
-    else:
-        for t0 in range(k0, max(T, k0 + 1), max(B, 1)):
-            t1 = min(T, t0 + B)
-            block(0, nb, t0, t1)
-            if inp.progress is not None and t1 < T:
-                inp.progress(t1, T)
+    _run_blocks(block, plan, k0, T, inp.progress)
     out = {
         "errors_final": ef,
         "max_error_raw": compiled_lanes.largest_errors(np.concatenate(cms), T, LANES),
@@ -227,15 +230,36 @@ def run_lane_blocks(inp, W, k0: int, sv_in, keep: bool, *, order, threads: int, 
         "states": states,
         "outputs": outputs,
         "ring_bytes": int(hist.nbytes + sv.nbytes),
-        "lane_fill": N / nb,
+        "lane_fill": N / plan.nb,
         "setup_seconds": setup_seconds,
         "tail_max": compiled_lanes._roots(tm),
-        "schedule": "lane blocks" + (" pipelined" if bs < nb else ""),
+        "schedule": "lane blocks" + (" pipelined" if plan.pipelined else ""),
         "block": B,
     }
     if keep:
-        out.update(parents=parents, history=sv.reshape(parents.size, D, q))
+        out.update(parents=plan.parents, history=sv.reshape(plan.parents.size, D, q))
     return out
+
+
+def _run_blocks(block, plan: _Plan, k0: int, T: int, progress) -> None:
+    """Every block in turn on one thread, or the two halves pipelined (:func:`.pipeline.run_pipelined`)."""
+    if plan.pipelined:  # its blocks [t0, t1) end where the next starts: steps t0 .. t1 here
+        run_pipelined(
+            lambda b0, b1, t0, t1, _cm: block(b0, b1, t0, min(t1, T)),
+            plan.bs,
+            plan.nb,
+            T - 1,
+            plan.B,
+            progress,
+            slack=PIPELINE_SLACK,
+            k0=k0,
+        )
+        return
+    for t0 in range(k0, max(T, k0 + 1), max(plan.B, 1)):
+        t1 = min(T, t0 + plan.B)
+        block(0, plan.nb, t0, t1)
+        if progress is not None and t1 < T:
+            progress(t1, T)
 
 
 def _split(bat_g, groups) -> int:
@@ -243,10 +267,3 @@ def _split(bat_g, groups) -> int:
     cost = np.asarray([g.agent.n + g.controller.nc for g in groups], np.float64)[bat_g]
     c = np.cumsum(cost)
     return int(np.clip(np.searchsorted(c, c[-1] / 2), 1, bat_g.size - 1))
-
-
-def _serial_instead(inp, W, k0, sv_in, keep, seq, threads, budget):
-    """Too few blocks to pipeline: one thread."""
-    if threads < 2:  # pragma: no cover - guarded by the caller
-        raise DelaysyncError("lane blocks: no serial fallback below two threads")
-    return run_lane_blocks(inp, W, k0, sv_in, keep, order=seq, threads=1, budget=budget)

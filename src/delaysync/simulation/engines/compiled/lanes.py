@@ -1,14 +1,15 @@
 """Lane kernels of the compiled engine: up to ``LANES`` agents of one model advance in lock-step (SIMD).
 
-The scalar agent-major kernel (:mod:`.engine`) runs one or two agents at a time with their
-states in registers: its ≈ 110 flops per agent-step run at the scalar FMA peak. Here a *batch*
-of up to :data:`~.lanes_schedule.LANES` agents of the same model, none the parent of
-another, runs the whole horizon together, four lanes to a vector (:mod:`.vec4`): each step
-loads the lanes' states from a scratch row per quantity, computes (y, ξ) and writes it to each
-lane's ring (one packed store per four components), gathers the parents' delayed (y, ξ) and the
-reference delayed by κ_ir straight into vectors, and runs the update as packed fused
-multiply-adds (``vfmadd…pd ymm``). The per-step largest error is kept per lane (``cm``, squared);
-the square roots are taken once, on the maxima, the final and the recorded errors.
+The scalar agent-major kernel (:mod:`.engine`) runs one or two agents at a time with their states in
+registers: its ≈ 110 flops per agent-step run at the scalar FMA peak. Here a *batch* of up to
+:data:`~.lanes_schedule.LANES` agents of the same model (an agent and its parent only over a delayed
+link, κ, κ̂ ≥ 1, the parent at an earlier lane) runs the whole horizon together, four lanes to a
+vector (:mod:`.vec4`): each step loads the lanes' states from a scratch row per quantity, computes
+(y, ξ) and writes it to each lane's ring (one packed store per four components), gathers the
+parents' delayed (y, ξ) and the reference delayed by κ_ir straight into vectors, and runs the update
+as packed fused multiply-adds (``vfmadd…pd ymm``). The per-step largest error is kept per lane
+(``cm``, squared); the square roots are taken once, on the maxima, the final and the recorded
+errors.
 
 Each lane computes exactly the expressions of the scalar kernel in the same order — the step of
 :mod:`~delaysync.simulation.engines.step`, translated to vector operations by

@@ -1,11 +1,13 @@
 """Batches of the lane kernels (:mod:`.lanes`): which agents run together, which ring each writes.
 
-Per model a stack of *ready* agents (parent done); the fullest stack gives the next batch of up
-to ``lanes`` agents, popped from the top so the walk stays depth-first and few rings are alive at
-a time. A ring holds an agent's (y, ξ) over the whole horizon and goes back to a free list once
-all the agent's children have run, so the rings in use stay few and in cache. Independent
-subtrees (the split of :func:`.schedule.subtree_schedule`) are phases of their own, run
-in parallel, one pool of rings each.
+Per model a stack of *ready* agents (parent done); the fullest stack gives the next batch of up to
+``lanes`` agents, popped from the top so the walk stays depth-first and few rings are alive at a
+time. A batch left short (a chain has one ready agent at a time) takes its agents' children, then
+theirs, over delayed links (κ, κ̂ ≥ 1): in lock-step the child reads its parent's step k − κ, which
+an earlier step of the loop wrote. A ring holds an agent's (y, ξ) over the whole horizon and goes
+back to a free list once all the agent's children have run, so the rings in use stay few and in
+cache. Independent subtrees (the split of :func:`.schedule.subtree_schedule`) are phases of their
+own, run in parallel, one pool of rings each.
 """
 
 from __future__ import annotations
