@@ -63,6 +63,11 @@ class LocalRun:
                 box["cluster"], box["client"] = _start_local(W)
             except BaseException as exc:  # re-raised, naming ``what``, where the client is first needed
                 box["error"] = exc
+                return
+            try:
+                preload_workers(box["client"])
+            except Exception:  # pragma: no cover - a warm-up only: the run loads what it needs anyway
+                pass
 
         th = threading.Thread(target=start, name="delaysync-local-cluster", daemon=True)
         th.start()
@@ -156,6 +161,21 @@ def connect(spec, what: str = "scheduler", timeout: float = 10.0) -> LocalRun:
     except Exception as exc:
         raise DelaysyncError(f"{what}: cannot connect to {val!r} ({type(exc).__name__}: {exc})") from None
     return LocalRun(client, what=what)
+
+
+def preload_workers(client) -> None:
+    """Import the forest engine and numba on every worker as soon as the cluster is up (≈ 0.7 s each).
+
+    The driver is then still reading the scenario and designing (one core), so the import costs the
+    run nothing; later it would compete with the plan, the draws and the cutting for both cores.
+    Fire and forget: nothing waits for it, and a worker that never ran it imports on its first task.
+    """
+    from distributed import fire_and_forget
+
+    from .distributed_tasks import preload
+
+    for addr in client.scheduler_info().get("workers", {}):
+        fire_and_forget(client.submit(preload, workers=[addr], allow_other_workers=False, pure=False))
 
 
 def warm_workers(client, models, hetero: bool, nsig: int) -> list:

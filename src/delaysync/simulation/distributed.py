@@ -162,13 +162,10 @@ def _forest_args(tree, task, t: int, pd, gid, rec_idx, rows_from_top, local: np.
     lpar = np.empty(ids.size, small)
     out_mask = np.zeros(ids.size, np.bool_)
     _driver_kernels(numba)["cut"](np.ascontiguousarray(tree.parent), task, t, ids, local, lpar, out_mask)
-    ext = np.full(ids.size, -1, small)
-    if ids.size and ids[0] == 0:
-        ext[0] = -2  # the tree's root (the only agent without a parent) reads the exosystem
-    outside = np.flatnonzero(out_mask)
+    outside = np.flatnonzero(out_mask).astype(small)
     par_out = np.asarray(tree.parent[ids[outside]]).astype(np.int64)
     need = np.unique(par_out)
-    ext[outside] = np.searchsorted(need, par_out)
+    roots = np.flatnonzero(lpar < 0).astype(small)  # the outside parents' children and the tree's root
     w = tree.weight
     from ..network.tree import is_constant
 
@@ -183,15 +180,20 @@ def _forest_args(tree, task, t: int, pd, gid, rec_idx, rows_from_top, local: np.
     keep = None
     if rows_from_top is not None:
         keep = np.isin(ids, rows_from_top)
+    # κ_ir and ext only where the forest cannot work them out (its roots): a task rebuilds the rest
+    # (distributed_tasks._forest_reads), and a chunk's ids stay here (the merge finds them again)
     return {
-        "ids": ids.astype(small),
+        "ids": ids.astype(small) if t == 0 else None,
         "parent": lpar,
         "delay": np.asarray(tree.delay[ids]),
         "protocol_delay": np.asarray(tree.protocol_delay[ids]),
         "weight": weight,
-        "pd": np.asarray(pd[ids]),
+        "roots": roots,
+        "root_pd": np.asarray(pd[ids[roots]]).astype(np.int64),
+        "outside": outside,
+        "ext_out": np.searchsorted(need, par_out).astype(small),
+        "tree_root": bool(ids.size and ids[0] == 0),
         "gid": None if gid is None else gid[ids],
-        "ext": ext,
         "need": need,
         "keep_out": keep,
         "rec": rec,
@@ -387,8 +389,9 @@ def _scatter_forests(client, tree, plan: _Plan):
     that data nowhere, and the task reading it is then forgotten rather than rerun (submitting task
     by task to overlap the cutting with the first tasks failed the kill test 1 time in 4).
 
-    The tasks' global ids are not kept here: each task returns its own with its results (4 bytes per
-    agent back over the network), so the driver never holds N ids while it merges.
+    The tasks' global ids are not kept here, nor sent: the merge finds a task's again from the task
+    array (one scan), and a chunk gets only what its forest cannot work out from its own parents
+    (κ_ir and the inflow of its roots), so its arrays are 6 bytes per agent plus the models' index.
     """
     rec_of, fa_futs = [], []
     local = np.empty(plan.N, np.int32 if plan.N < 2**31 else np.int64)  # global → local ids, reused per task
@@ -475,7 +478,7 @@ def _merge(futs: list, rec_of: list, plan: _Plan, record_errors: bool, redo=None
     states = outputs = None
     for t in range(len(futs)):  # ``redo`` may replace an entry: read it each time
         r = _result(futs[t], t, redo)
-        ids = r["ids"]
+        ids = r["ids"] if r["ids"] is not None else np.flatnonzero(plan.task == t)
         ef[ids] = r["ef"]
         np.maximum(m, r["m"], out=m)
         if errors is not None:

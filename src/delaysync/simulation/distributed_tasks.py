@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["draw_task", "pick", "forest_task", "warm"]
+__all__ = ["draw_task", "pick", "forest_task", "preload", "warm"]
 
 
 def draw_task(state, rows: int, n: int, scale: float, task_of_row, n_tasks: int, override):
@@ -37,6 +37,16 @@ def pick(parts, t: int):
 _WORKER_KERNELS: dict = {}
 
 
+def preload() -> None:
+    """Import what a forest task runs (the forest engine, the lane kernels' module, numba) on this worker."""
+    from .engines import subtree  # noqa: F401
+    from .engines.compiled import lanes  # noqa: F401
+    from .engines.compiled.common import numba
+
+    if numba is not None and numba.get_num_threads() != 1:
+        numba.set_num_threads(1)
+
+
 def warm(models, hetero: bool, nsig: int) -> None:
     """Load the lane kernels of ``models`` (and import the forest engine) on this worker, ahead of its first forest."""
     from ..closedloop import Group
@@ -47,6 +57,44 @@ def warm(models, hetero: bool, nsig: int) -> None:
     if numba.get_num_threads() != 1:
         numba.set_num_threads(1)
     compiled_lanes.get_kernel([Group(a, k, np.zeros(0, np.int64)) for a, k in models], hetero, nsig)
+
+
+def _forest_reads(fa: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(κ_ir, ext) of a forest: as sent, or rebuilt from its roots alone (what the driver sends for a
+    chunk: κ_ir of the roots and ext of the agents whose parent is outside, a few per subtree).
+
+    κ_ir of an agent inside is its parent's plus its own κ (parents come first): integers, exact.
+    """
+    if "pd" in fa:
+        return fa["pd"], fa["ext"]
+    from .engines.compiled.common import numba
+
+    parent = fa["parent"]
+    ext = np.full(parent.size, -1, parent.dtype)
+    ext[fa["outside"]] = fa["ext_out"]
+    if fa["tree_root"]:
+        ext[0] = -2
+    pd = np.empty(parent.size, np.int64)
+    _kernels(numba)["path_delays"](parent, fa["delay"], fa["roots"], fa["root_pd"], pd)
+    return pd, ext
+
+
+_KERNELS: dict = {}
+
+
+def _kernels(numba) -> dict:
+    if not _KERNELS:
+
+        @numba.njit(cache=True, nogil=True)
+        def path_delays(parent, delay, roots, root_pd, out):
+            for j in range(roots.size):
+                out[roots[j]] = root_pd[j]
+            for j in range(parent.size):
+                if parent[j] >= 0:
+                    out[j] = out[parent[j]] + delay[j]
+
+        _KERNELS["path_delays"] = path_delays
+    return _KERNELS
 
 
 def forest_task(common: dict, fa: dict, x0_parts, top_result):
@@ -81,8 +129,9 @@ def forest_task(common: dict, fa: dict, x0_parts, top_result):
         1,
         subtree.PIECE_AGENTS,
     )
-    ids = fa["ids"]
-    M = ids.size
+    ids = fa.get("ids")  # the top's (its rows go out by global id); a chunk's ids stay with the driver
+    pd, ext = _forest_reads(fa)
+    M = pd.size
     gid = fa["gid"]
     # initial states: the draws' rows of this task, in increasing global index within each group
     nwmax = common["nwmax"]
@@ -113,10 +162,10 @@ def forest_task(common: dict, fa: dict, x0_parts, top_result):
         fa["delay"],
         fa["protocol_delay"],
         weight,
-        fa["pd"],
+        pd,
         gid,
         init,
-        fa["ext"],
+        ext,
         inflows,
         None,
         fa["rec"],
