@@ -110,6 +110,19 @@ class LocalRun:
         if self._cluster is not None:
             self._cluster.close()
 
+    @property
+    def pending(self) -> bool:
+        """A local cluster is still being started (on its thread; not joined yet)."""
+        return self._start is not None or (self._of is not None and self._of.pending)
+
+    def expected_workers(self) -> int:
+        """W of a local cluster still starting (without waiting for it), else the workers connected now."""
+        if self._start is not None:
+            return int(self._start[2])
+        if self._of is not None:
+            return self._of.expected_workers()
+        return max(1, len(self.client.scheduler_info().get("workers", {})))
+
     def worker_memory(self) -> list[int]:
         info = self.client.scheduler_info().get("workers", {})
         return [int(w.get("memory_limit") or 0) for w in info.values()]

@@ -212,6 +212,18 @@ def _estimate_task_bytes(n_agents: int, spec) -> int:
     return int(n_agents * per + rec + piece * sm.PIECE_BYTES_PER_AGENT + sm.INFLOW_ROWS_BOUND * row + (200 << 20))
 
 
+def _fits_local(spec, W: int) -> bool:
+    """Whether a task fits the memory a local cluster of W workers gives each (the machine's / W, as
+    Dask's ``memory_limit="auto"``): only then is the run planned before the workers are up."""
+    if spec is None:
+        return True
+    try:
+        from distributed.system import MEMORY_LIMIT
+    except ImportError:  # pragma: no cover - Dask is there when a local cluster starts
+        return False
+    return _estimate_task_bytes(-(-spec.N // max(1, CHUNKS_PER_WORKER * W)) + 1, spec) <= MEMORY_LIMIT / max(W, 1)
+
+
 def check_cluster_memory(conn: LocalRun, spec, W: int, what: str = "scheduler") -> None:
     """Refuse (naming ``what``) a run whose chunk tasks cannot fit the workers' memory limits."""
     mem = [m for m in conn.worker_memory() if m > 0]
@@ -252,10 +264,16 @@ def run(
     Steps: check the run and the cluster, plan it (the cut, the forests' shared inputs, the draws),
     submit the draws, scatter every forest's arrays, submit the forest tasks, merge their results.
     """
-    client = conn.client
-    W = _check_run(inp, conn, spec, what)
+    _check_input(inp, what)
     t_setup = time.perf_counter()
-    plan = _plan(inp, W, seed, initial)
+    plan = None
+    W0 = conn.expected_workers()
+    if conn.pending and _fits_local(spec, W0):  # plan on the driver while the local cluster starts
+        plan = _plan(inp, W0, seed, initial)
+    client = conn.client
+    W = _check_run(inp, conn, spec, what)  # the workers' own limits, before anything is sent
+    if plan is None or W != W0:  # (fewer workers came up than asked for: cut for those)
+        plan = _plan(inp, W, seed, initial)
     # after the plan, which keeps both cores busy: the workers load while the driver cuts and sends
     warm = warm_workers(client, [(g.agent, g.controller) for g in inp.groups], inp.hetero, inp.reference.shape[1])
     setup_seconds = time.perf_counter() - t_setup
@@ -282,14 +300,18 @@ def run(
     )
 
 
-def _check_run(inp: EngineInput, conn: LocalRun, spec, what: str) -> int:
-    """The number of workers, once the run is one the cluster can take (numba, no continuation, memory)."""
+def _check_input(inp: EngineInput, what: str) -> None:
+    """A run the cluster can take at all: numba for the kernels, no continuation."""
     from .engines.compiled import common as compiled_common
 
     if compiled_common.numba is None:
         raise DelaysyncError(f"{what}: a distributed run needs numba (the compiled kernels)")
     if inp.state is not None or inp.keep_state:
         raise DelaysyncError(f"{what}: continuing a run (keep_state, resume_from) runs in one process only")
+
+
+def _check_run(inp: EngineInput, conn: LocalRun, spec, what: str) -> int:
+    """The number of workers, once the cluster can take the run (its workers' memory)."""
     W = max(1, len(conn.client.scheduler_info().get("workers", {})))
     if spec is not None:
         check_cluster_memory(conn, spec, W, what)
