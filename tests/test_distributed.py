@@ -197,3 +197,27 @@ def test_warm_up_loads_the_models_kernels():
     mod = next(iter(lanes._KERNELS.values()))
     groups = [Group(a, k, np.zeros(0, np.int64)) for a, k in models]
     assert lanes.get_kernel(groups, False, 1) is mod  # the forest task finds it: nothing loads twice
+
+
+def test_a_chunks_arrays_rebuild_its_path_delays_and_inflows():
+    """A chunk is sent its local parents and delays, κ_ir and the inflow index only for its roots: the
+    worker's rebuild gives the tree's own κ_ir and the parent of every root (independent of the cut)."""
+    pytest.importorskip("numba")
+    from delaysync.simulation.distributed_tasks import _forest_reads
+
+    tree = random_tree(30_000, delay=[0, 9], protocol_delay=[1, 4], root_delay=3, seed=4)
+    task, nchunk = distributed._split(tree, 2)
+    local = np.empty(tree.n_agents, np.int32)
+    seen = np.zeros(tree.n_agents, bool)
+    for t in range(nchunk + 1):
+        fa = distributed._forest_args(tree, task, t, tree.path_delays, None, np.zeros(0, np.int64), None, local)
+        ids = np.flatnonzero(task == t)
+        assert (fa["ids"] is None) == (t > 0) and fa["parent"].size == ids.size
+        pd, ext = _forest_reads(fa)
+        assert np.array_equal(pd, tree.path_delays[ids])
+        outside = fa["parent"] < 0
+        roots = ids[outside & (ids > 0)]
+        assert np.array_equal(fa["need"][ext[outside & (ids > 0)]], tree.parent[roots])
+        assert np.all(ext[~outside] == -1) and (ext[0] == -2) == (ids[0] == 0)
+        seen[ids] = True
+    assert seen.all()
