@@ -97,6 +97,34 @@ def _kernels(numba) -> dict:
     return _KERNELS
 
 
+def _initial_states(X: list, gid, M: int, ns: list):
+    """``init(idx, out)`` of a forest of M agents: x_i(0) into ``out[:, :n]`` (the rest left as it is, 0).
+
+    ``X[g]`` holds group g's rows of this forest in increasing local index (one group: all of them).
+    """
+    if gid is None:
+        x, n = X[0], ns[0]
+
+        def init(idx, out):
+            out[:, :n] = np.take(x, idx, axis=0)  # np.take: 3x fancy indexing on rows read scattered
+
+        return init
+    gid = np.asarray(gid)
+    rank = np.empty(M, np.int64)  # each agent's row among its group's
+    for gi in range(len(X)):
+        sel = np.flatnonzero(gid == gi)
+        rank[sel] = np.arange(sel.size)
+
+    def init(idx, out):
+        gl = gid[idx]
+        for gi, x in enumerate(X):
+            sel = np.flatnonzero(gl == gi)
+            if sel.size:
+                out[sel, : ns[gi]] = np.take(x, rank[idx[sel]], axis=0)
+
+    return init
+
+
 def forest_task(common: dict, fa: dict, x0_parts, top_result):
     """Run one forest on a worker (one thread: the workers fill the cores)."""
     from ..closedloop import Group
@@ -133,23 +161,13 @@ def forest_task(common: dict, fa: dict, x0_parts, top_result):
     pd, ext = _forest_reads(fa)
     M = pd.size
     gid = fa["gid"]
-    # initial states: the draws' rows of this task, in increasing global index within each group
-    nwmax = common["nwmax"]
-    W0 = np.zeros((M, nwmax))
-    for gi, (a, _) in enumerate(common["models"]):
+    # initial states: the draws' rows of this task, in increasing global index within each group;
+    # a piece takes its agents' x_i(0) from them as one process does (the controller part stays 0)
+    X = []
+    for gi in range(len(common["models"])):
         mine = [x for x, g_ in zip(x0_parts, common["draw_groups"]) if g_ == gi]
-        if gid is None:  # one group: the draws' rows are the task's rows in order, copied slice by slice
-            at = 0
-            for x in mine:
-                W0[at : at + len(x), : a.n] = x
-                at += len(x)
-            continue
-        sel = np.flatnonzero(np.asarray(gid) == gi)
-        if sel.size:
-            W0[sel, : a.n] = np.concatenate(mine)
-
-    def init(idx, out):
-        np.take(W0, idx, axis=0, out=out)
+        X.append(mine[0] if len(mine) == 1 else np.concatenate(mine) if mine else None)
+    init = _initial_states(X, gid, M, [a.n for a, _ in common["models"]])
 
     w = fa["weight"]
     weight = np.broadcast_to(np.float64(w[1]), (M,)) if isinstance(w, tuple) else w
