@@ -221,3 +221,26 @@ def test_a_chunks_arrays_rebuild_its_path_delays_and_inflows():
         assert np.all(ext[~outside] == -1) and (ext[0] == -2) == (ids[0] == 0)
         seen[ids] = True
     assert seen.all()
+
+
+def test_the_warm_up_forest_is_a_chain_with_the_runs_array_types():
+    """The warm-up's tiny forest runs through the forest task (every helper a chunk calls) with the
+    types of this run's chunks, and its chain tracks the exosystem like one process's path would."""
+    pytest.importorskip("numba")
+    from delaysync.closedloop import make_groups
+    from delaysync.simulation.distributed_tasks import forest_task
+    from delaysync.simulation.engines import EngineInput
+
+    tree, protocol, exo = _problem(3000)
+    groups = make_groups(tree, protocol)
+    T = 400
+    xr = exo.trajectory(0, T + 1)
+    inp = EngineInput(tree, groups, None, xr, xr @ exo.C.T, T, False, "zero", np.zeros(0, np.int64), False)
+    plan = distributed._plan(inp, 2, 0, None)
+    common, fa, x0 = distributed._tiny_forest(tree, plan)
+    chunk = distributed._forest_args(tree, plan.task, 1, plan.pd, None, np.zeros(0, np.int64), None,
+                                     np.empty(tree.n_agents, np.int32))  # fmt: skip
+    for key in ("parent", "delay", "protocol_delay", "roots", "outside"):
+        assert fa[key].dtype == chunk[key].dtype, key
+    out = forest_task(common, fa, x0, None)
+    assert out["ef"].shape == (16,) and np.all(out["ef"] < 1e-6)  # a 16-agent chain from zero states settles

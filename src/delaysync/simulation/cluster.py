@@ -191,8 +191,22 @@ def preload_workers(client) -> None:
         fire_and_forget(client.submit(preload, workers=[addr], allow_other_workers=False, pure=False))
 
 
-def warm_workers(client, models, hetero: bool, nsig: int) -> list:
-    """One task per worker loading the lane kernels of ``models`` while the driver plans.
+def spread(client, k: int) -> dict:
+    """Where chunk ``k`` (1, 2, …) should run: worker (k − 1) mod W, others allowed (a lost worker's share moves).
+
+    Left to itself the scheduler puts a chunk where most of its inputs lie (the draws' rows), which
+    piled three chunks of four on one worker in one run of ``local:2`` (30 s instead of 24), and
+    did not steal them back.
+    """
+    addrs = sorted(client.scheduler_info().get("workers", {}))
+    if not addrs:
+        return {}
+    return {"workers": [addrs[(k - 1) % len(addrs)]], "allow_other_workers": True}
+
+
+def warm_workers(client, models, hetero: bool, nsig: int, forest=None) -> list:
+    """One task per worker loading the lane kernels of ``models`` (and running the tiny ``forest``,
+    see :func:`.distributed_tasks.warm`) while the driver cuts and sends.
 
     The top's forest task would otherwise load them first, and every chunk waits on the top.
     The futures are released once the run is merged (a lost worker's warm-up may run elsewhere: harmless).
@@ -202,5 +216,5 @@ def warm_workers(client, models, hetero: bool, nsig: int) -> list:
     futs = []
     for addr in client.scheduler_info().get("workers", {}):
         kw = {"workers": [addr], "allow_other_workers": True, "pure": False}
-        futs.append(client.submit(warm, models, bool(hetero), int(nsig), **kw))
+        futs.append(client.submit(warm, models, bool(hetero), int(nsig), forest, **kw))
     return futs

@@ -30,7 +30,7 @@ import numpy as np
 
 from ..errors import DelaysyncError
 from ..network.paths import subtree_sizes
-from .cluster import LocalRun, connect, parse_scheduler, warm_workers
+from .cluster import LocalRun, connect, parse_scheduler, spread, warm_workers
 from .distributed_tasks import draw_task as _draw_task
 from .distributed_tasks import forest_task as _forest_task
 from .distributed_tasks import pick as _pick
@@ -200,6 +200,35 @@ def _forest_args(tree, task, t: int, pd, gid, rec_idx, rows_from_top, local: np.
     }
 
 
+def _tiny_forest(tree, plan: _Plan, n: int = 16):
+    """(common, fa, x0_parts) of a chain of ``n`` agents reading the exosystem, with the array types of
+    this run's chunks (so the warm-up loads the compiled helpers' very specialisations)."""
+    small = np.int32 if tree.n_agents < 2**31 else np.int64
+    w = tree.weight
+    from ..network.tree import is_constant
+
+    fa = {
+        "ids": None,
+        "parent": np.arange(-1, n - 1, dtype=small),
+        "delay": np.ones(n, np.asarray(tree.delay).dtype),
+        "protocol_delay": np.ones(n, np.asarray(tree.protocol_delay).dtype),
+        "weight": ("const", 1.0) if is_constant(np.asarray(w)) else np.ones(n, np.asarray(w).dtype),
+        "roots": np.zeros(1, small),
+        "root_pd": np.full(1, plan.common["root_reads"][1], np.int64),  # κ_1r: its reads of y_r
+        "outside": np.zeros(0, small),
+        "ext_out": np.zeros(0, small),
+        "tree_root": True,
+        "gid": None if plan.gid is None else np.zeros(n, plan.gid.dtype),
+        "need": np.zeros(0, np.int64),
+        "keep_out": None,
+        "rec": None,
+    }
+    models = plan.common["models"]
+    common = dict(plan.common, n_rec=0, record_errors=False, draw_groups=list(range(len(models))))
+    x0 = [np.zeros((n if gi == 0 else 0, a.n)) for gi, (a, _) in enumerate(models)]
+    return common, fa, x0
+
+
 def _estimate_task_bytes(n_agents: int, spec) -> int:
     """Peak bytes of one chunk task: its forest's arrays, its initial states, one piece in flight."""
     from .engines import subtree_memory as sm
@@ -275,7 +304,8 @@ def run(
     if plan is None or W != W0:  # (fewer workers came up than asked for: cut for those)
         plan = _plan(inp, W, seed, initial)
     # after the plan, which keeps both cores busy: the workers load while the driver cuts and sends
-    warm = warm_workers(client, [(g.agent, g.controller) for g in inp.groups], inp.hetero, inp.reference.shape[1])
+    models = [(g.agent, g.controller) for g in inp.groups]
+    warm = warm_workers(client, models, inp.hetero, inp.reference.shape[1], _tiny_forest(inp.tree, plan))
     setup_seconds = time.perf_counter() - t_setup
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*[Ll]arge object.*")
@@ -432,7 +462,8 @@ def _submit_forests(client, plan: _Plan, draws: list, fa_futs: list) -> list:
     top = None
     for t in range(plan.nchunk + 1):
         x0 = [client.submit(_pick, d, t, pure=False, retries=3) for d in draws]
-        fut = client.submit(_forest_task, plan.common, fa_futs[t], x0, top, pure=False, retries=3)
+        where = spread(client, t) if t else {}
+        fut = client.submit(_forest_task, plan.common, fa_futs[t], x0, top, pure=False, retries=3, **where)
         top = fut if t == 0 else top
         futs.append(fut)
     return futs

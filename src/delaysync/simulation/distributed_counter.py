@@ -230,7 +230,8 @@ def run(
         for c, ch in live:
             ab = {p: above[p] for p in {p for _, _, p in ch}}
             x0 = [client.submit(tasks.pick, d, c + 1, pure=False, retries=3) for d in dfuts]
-            futs.append(client.submit(_chunk_task, common, rec, ch, ab, x0, topf, pure=False, retries=3))
+            where = dist.spread(client, c + 1)
+            futs.append(client.submit(_chunk_task, common, rec, ch, ab, x0, topf, pure=False, retries=3, **where))
         pd_dtype = _pd_dtype(rec)
         out, summary = _merge(futs, [None] + [ch for _, ch in live], top, N, T, rec_idx, bool(record_errors), pd_dtype)
     for f in warm:

@@ -47,8 +47,13 @@ def preload() -> None:
         numba.set_num_threads(1)
 
 
-def warm(models, hetero: bool, nsig: int) -> None:
-    """Load the lane kernels of ``models`` (and import the forest engine) on this worker, ahead of its first forest."""
+def warm(models, hetero: bool, nsig: int, forest=None) -> None:
+    """Load the lane kernels of ``models`` (and import the forest engine) on this worker, ahead of its first forest.
+
+    ``forest`` (``(common, fa, x0_parts)`` of a tiny forest with the run's array types, or None)
+    is run once, so that every compiled helper a forest calls (schedules, sweeps: ≈ 0.35 s of
+    loads from numba's cache) is loaded before the first chunk, not inside it.
+    """
     from ..closedloop import Group
     from .engines import subtree  # noqa: F401  (imported now: the first forest task need not)
     from .engines.compiled import lanes as compiled_lanes
@@ -57,6 +62,8 @@ def warm(models, hetero: bool, nsig: int) -> None:
     if numba.get_num_threads() != 1:
         numba.set_num_threads(1)
     compiled_lanes.get_kernel([Group(a, k, np.zeros(0, np.int64)) for a, k in models], hetero, nsig)
+    if forest is not None:
+        forest_task(*forest, None)
 
 
 def _forest_reads(fa: dict) -> tuple[np.ndarray, np.ndarray]:
