@@ -35,7 +35,7 @@ import numpy as np
 from . import lanes as compiled_lanes
 from .common import max_link_delay, numba, own, recordings
 from .lanes_schedule import LANES
-from .pipeline import PIPELINE_MIN_AGENTS, PIPELINE_MIN_BLOCKS, PIPELINE_SLACK, run_pipelined
+from .pipeline import PIPELINE_MIN_AGENTS, PIPELINE_MIN_BLOCKS, PIPELINE_SLACK, pipeline_split, run_pipelined
 
 __all__ = ["LANE_BLOCK", "MIN_LANE_BLOCK", "chain_batches", "run_lane_blocks"]
 
@@ -145,7 +145,8 @@ def _plan(inp, order, threads: int, budget: int, k0: int, D: int, q: int) -> _Pl
     srow = np.full(N, -1, np.int64)
     srow[parents] = np.arange(parents.size)
     nbuf = PIPELINE_SLACK + 1
-    bs = _split(bat_g, groups) if threads >= 2 and N >= PIPELINE_MIN_AGENTS and nb >= 2 else nb
+    # (a batch costs its model's state size, as an agent of the scalar chain does)
+    bs = pipeline_split(bat_g, groups) if threads >= 2 and N >= PIPELINE_MIN_AGENTS and nb >= 2 else nb
     crossing = _crossing(parent, seq, int(bat_ptr[bs])) if bs < nb else np.zeros(0, np.int64)
     rows = parents.size + crossing.size * (nbuf - 1)
     B = _block_length(T - k0, D, rows, parents.size, q, budget)
@@ -260,10 +261,3 @@ def _run_blocks(block, plan: _Plan, k0: int, T: int, progress) -> None:
         block(0, plan.nb, t0, t1)
         if progress is not None and t1 < T:
             progress(t1, T)
-
-
-def _split(bat_g, groups) -> int:
-    """The batch splitting the run into two halves of equal work (a batch costs its model's state size)."""
-    cost = np.asarray([g.agent.n + g.controller.nc for g in groups], np.float64)[bat_g]
-    c = np.cumsum(cost)
-    return int(np.clip(np.searchsorted(c, c[-1] / 2), 1, bat_g.size - 1))
