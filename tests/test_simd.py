@@ -395,6 +395,22 @@ def test_lane_blocks_heterogeneous_chain(ec, monkeypatch):
     assert_close_to_numpy(args, b)
 
 
+def test_lane_blocks_after_lanes_that_do_not_fit(ec, ex1, monkeypatch):
+    """A short horizon (lanes first) whose whole-horizon rings exceed the budget: lane blocks next."""
+    protocol, exo = ex1
+    tree = path_tree(400, delay=[1, 6], protocol_delay=[1, 4], root_delay=2, seed=9)
+    T = 200  # ≤ LANE_BLOCK: the whole-horizon lanes are tried first
+    groups, X0, xr, yr = inputs(tree, protocol, exo, T)
+    args = (tree, groups, X0, xr, yr, T, False, "initial", np.array([0, 399]), True)
+    budget = 4 * 8 * 8 * 150  # 8 rows of 150 slots: less than a batch's whole horizon (and the next's)
+    a = run(ec, monkeypatch, "scalar", *args, threads=2, history_budget=budget)
+    b = run(ec, monkeypatch, "auto", *args, threads=2, history_budget=tree.n_agents * 4 * 8 * 60)
+    c = run(ec, monkeypatch, "auto", *args, threads=2)
+    assert b.extra["schedule"].startswith("lane blocks") and c.extra["schedule"] == "lanes"
+    assert_bitwise(a, b)
+    assert_bitwise(a, c)
+
+
 def test_chain_batches_by_hand(ec):
     cut = ec.lane_blocks.chain_batches
     seq, parent = np.arange(12), np.arange(-1, 11)
