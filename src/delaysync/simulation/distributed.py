@@ -241,6 +241,11 @@ def _estimate_task_bytes(n_agents: int, spec) -> int:
     return int(n_agents * per + rec + piece * sm.PIECE_BYTES_PER_AGENT + sm.INFLOW_ROWS_BOUND * row + (200 << 20))
 
 
+def _chunk_task_bytes(spec, W: int) -> int:
+    """Peak bytes of the largest chunk task of a run on W workers (chunks of ⌈N / (2W)⌉ + 1 agents)."""
+    return _estimate_task_bytes(-(-spec.N // max(1, CHUNKS_PER_WORKER * W)) + 1, spec)
+
+
 def _fits_local(spec, W: int) -> bool:
     """Whether a task fits the memory a local cluster of W workers gives each (the machine's / W, as
     Dask's ``memory_limit="auto"``): only then is the run planned before the workers are up."""
@@ -250,7 +255,7 @@ def _fits_local(spec, W: int) -> bool:
         from distributed.system import MEMORY_LIMIT
     except ImportError:  # pragma: no cover - Dask is there when a local cluster starts
         return False
-    return _estimate_task_bytes(-(-spec.N // max(1, CHUNKS_PER_WORKER * W)) + 1, spec) <= MEMORY_LIMIT / max(W, 1)
+    return _chunk_task_bytes(spec, W) <= MEMORY_LIMIT / max(W, 1)
 
 
 def check_cluster_memory(conn: LocalRun, spec, W: int, what: str = "scheduler") -> None:
@@ -258,7 +263,7 @@ def check_cluster_memory(conn: LocalRun, spec, W: int, what: str = "scheduler") 
     mem = [m for m in conn.worker_memory() if m > 0]
     if not mem:
         return
-    per_task = _estimate_task_bytes(-(-spec.N // max(1, CHUNKS_PER_WORKER * W)) + 1, spec)
+    per_task = _chunk_task_bytes(spec, W)
     if per_task > max(mem):
         raise DelaysyncError(
             f"{what}: a task of this run needs about {per_task / 2**30:.3g} GiB but the largest worker has "
