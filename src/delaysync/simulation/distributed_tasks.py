@@ -55,12 +55,9 @@ def warm(models, hetero: bool, nsig: int, forest=None) -> None:
     loads from numba's cache) is loaded before the first chunk, not inside it.
     """
     from ..closedloop import Group
-    from .engines import subtree  # noqa: F401  (imported now: the first forest task need not)
     from .engines.compiled import lanes as compiled_lanes
-    from .engines.compiled.common import numba
 
-    if numba.get_num_threads() != 1:
-        numba.set_num_threads(1)
+    preload()  # (the forest engine imported now: the first forest task need not)
     compiled_lanes.get_kernel([Group(a, k, np.zeros(0, np.int64)) for a, k in models], hetero, nsig)
     if forest is not None:
         forest_task(*forest, None)

@@ -89,19 +89,6 @@ def _block_length(steps: int, D: int, rows: int, parents: int, q: int, budget: i
     return int(max(0, min(LANE_BLOCK, steps, room // per_slot - D - 1)))
 
 
-def _bases(parent, kappa, kappa_hat, prow, R: int, D: int, q: int, exo_at: int, D0: int):
-    """Where each agent's y and ξ reads of the block's first step start in ``hist`` (``prow``: ring rows)."""
-    N = parent.size
-    yb, xb = np.empty(N, np.int64), np.empty(N, np.int64)
-    if N > 1:
-        base = prow[parent[1:]] * R
-        yb[1:] = base + (D - kappa[1:]) * q
-        xb[1:] = base + (D - kappa_hat[1:]) * q
-    yb[0] = exo_at + (D0 - kappa[0]) * q
-    xb[0] = exo_at + (D0 - kappa_hat[0]) * q
-    return yb, xb
-
-
 @dataclass
 class _Plan:
     """The batches, the two halves, the rings by block parity and the block of a lane-blocks run."""
@@ -148,12 +135,13 @@ def _plan(inp, order, threads: int, budget: int, k0: int, D: int, q: int) -> _Pl
     # (a batch costs its model's state size, as an agent of the scalar chain does)
     bs = pipeline_split(bat_g, groups) if threads >= 2 and N >= PIPELINE_MIN_AGENTS and nb >= 2 else nb
     crossing = _crossing(parent, seq, int(bat_ptr[bs])) if bs < nb else np.zeros(0, np.int64)
-    rows = parents.size + crossing.size * (nbuf - 1)
-    B = _block_length(T - k0, D, rows, parents.size, q, budget)
+    B = _block_length(T - k0, D, parents.size + crossing.size * (nbuf - 1), parents.size, q, budget)
+    if bs < nb and -(-(T - k0) // max(B, 1)) < PIPELINE_MIN_BLOCKS:  # too few blocks to pipeline: one thread
+        bs, crossing = nb, np.zeros(0, np.int64)
+        B = _block_length(T - k0, D, parents.size, parents.size, q, budget)
     if B < min(MIN_LANE_BLOCK, T - k0):
         return None
-    if bs < nb and -(-(T - k0) // max(B, 1)) < PIPELINE_MIN_BLOCKS:  # too few blocks to pipeline
-        return _plan(inp, order, 1, budget, k0, D, q)
+    rows = parents.size + crossing.size * (nbuf - 1)
     prows = []
     for j in range(nbuf):
         r = srow.copy()
@@ -194,10 +182,9 @@ def run_lane_blocks(inp, W, k0: int, sv_in, keep: bool, *, order, threads: int, 
     kern = compiled_lanes.get_kernel(groups, inp.hetero, nsig, LANES)
     B, R = plan.B, (D + plan.B + 1) * q
     exo_at = plan.rows * R
-    kappa, kappa_hat = np.asarray(tree.delay, np.int64), np.asarray(tree.protocol_delay, np.int64)
-    D0 = int(max(kappa[0], kappa_hat[0]))
-    parent = np.asarray(tree.parent, np.int64)
-    bases = [_bases(parent, kappa, kappa_hat, r, R, D, q, exo_at, D0) for r in plan.prows]
+    # where each agent's reads start, by block parity (ybase, xbase) and the exosystem region's D0
+    reads = [compiled_lanes._read_bases(tree, r, R, D, q, T, k0, exo_at) for r in plan.prows]
+    bases, D0 = [(yb, xb) for yb, xb, _ in reads], reads[0][2]
     init_hist = inp.history == "initial"
     hist = np.zeros(exo_at + (D0 + B + 1) * q)
     sv = np.zeros(plan.parents.size * D * q)  # every parent's D steps before the block
