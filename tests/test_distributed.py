@@ -242,5 +242,11 @@ def test_the_warm_up_forest_is_a_chain_with_the_runs_array_types():
                                      np.empty(tree.n_agents, np.int32))  # fmt: skip
     for key in ("parent", "delay", "protocol_delay", "roots", "outside"):
         assert fa[key].dtype == chunk[key].dtype, key
-    out = forest_task(common, fa, x0, None)
+    from delaysync.simulation.engines.compiled.common import numba
+
+    threads = numba.get_num_threads()
+    try:
+        out = forest_task(common, fa, x0, None)  # (a worker's: it sets one numba thread)
+    finally:
+        numba.set_num_threads(threads)  # the rest of this process's tests keep theirs
     assert out["ef"].shape == (16,) and np.all(out["ef"] < 1e-6)  # a 16-agent chain from zero states settles

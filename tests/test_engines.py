@@ -203,8 +203,10 @@ def test_deep_path_memory_bounded_by_delays(ec, ex1_protocol, exo1):
     assert int(tree.path_delays.max()) > T / 2
     budget = 2 * 2**20
     groups = make_groups(tree, ex1_protocol)
-    out = ec.run(engine_input(tree, groups, initial_states(tree, groups), exo1, T), history_budget=budget)
-    assert out.extra["block"] < T and out.extra["ring_bytes"] <= budget  # blocked: no N × T buffer
+    for threads in (1, 2):  # (one thread: the lane blocks' rings without a second ring per block)
+        inp = engine_input(tree, groups, initial_states(tree, groups), exo1, T)
+        out = ec.run(inp, history_budget=budget, threads=threads)
+        assert out.extra["block"] < T and out.extra["ring_bytes"] <= budget  # blocked: no N × T buffer
     ref = simulate(tree, ex1_protocol, exo1, T, engine="numpy")
     assert close(ref.errors_final, out.errors_final, 1e-10) and close(ref.max_error, out.max_error, 1e-10)
 

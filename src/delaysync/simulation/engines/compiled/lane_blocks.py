@@ -82,11 +82,11 @@ def chain_batches(seq, parent, gid, kappa, kappa_hat, lanes: int = LANES) -> np.
     return _cut(*as64, int(lanes))
 
 
-def _block_length(steps: int, D: int, rows: int, parents: int, q: int, budget: int) -> int:
-    """B: :data:`LANE_BLOCK`, or the largest block whose rings and saved histories fit in ``budget``."""
-    per_slot = max(8 * rows * q, 1)
-    room = budget - 8 * parents * D * q
-    return int(max(0, min(LANE_BLOCK, steps, room // per_slot - D - 1)))
+def _block_length(steps: int, D: int, D0: int, rows: int, parents: int, q: int, budget: int) -> int:
+    """B: :data:`LANE_BLOCK`, or the largest block whose ``hist`` (``rows`` rings of D + B + 1 slots
+    and the exosystem's region of D0 + B + 1) and saved histories (D slots per parent) fit in ``budget``."""
+    fixed = 8 * q * (parents * D + rows * (D + 1) + D0 + 1)
+    return int(max(0, min(LANE_BLOCK, steps, (budget - fixed) // (8 * q * (rows + 1)))))
 
 
 @dataclass
@@ -135,10 +135,11 @@ def _plan(inp, order, threads: int, budget: int, k0: int, D: int, q: int) -> _Pl
     # (a batch costs its model's state size, as an agent of the scalar chain does)
     bs = pipeline_split(bat_g, groups) if threads >= 2 and N >= PIPELINE_MIN_AGENTS and nb >= 2 else nb
     crossing = _crossing(parent, seq, int(bat_ptr[bs])) if bs < nb else np.zeros(0, np.int64)
-    B = _block_length(T - k0, D, parents.size + crossing.size * (nbuf - 1), parents.size, q, budget)
+    D0 = int(max(min(tree.delay[0], T + 1), min(tree.protocol_delay[0], T + 1)))  # as lanes._read_bases
+    B = _block_length(T - k0, D, D0, parents.size + crossing.size * (nbuf - 1), parents.size, q, budget)
     if bs < nb and -(-(T - k0) // max(B, 1)) < PIPELINE_MIN_BLOCKS:  # too few blocks to pipeline: one thread
         bs, crossing = nb, np.zeros(0, np.int64)
-        B = _block_length(T - k0, D, parents.size, parents.size, q, budget)
+        B = _block_length(T - k0, D, D0, parents.size, parents.size, q, budget)
     if B < min(MIN_LANE_BLOCK, T - k0):
         return None
     rows = parents.size + crossing.size * (nbuf - 1)
