@@ -9,7 +9,11 @@ the wall time of the ``simulate`` call ("run s": the engine plus drawing the ini
 scheduling and judging) and of the whole process (imports and the result's hash included).
 ``--compare`` also runs the compiled engine where it fits, and checks the results are bitwise equal.
 
-    python benchmarks/bench_memory.py [--n 1e6,1e7] [--path 1e7] [--counter 2e7] [--workers 2] [--compare]
+    python benchmarks/bench_memory.py [--n 1e6,1e7] [--path 1e7] [--counter 2e7] [--workers 2] [--compare] [--pairs 8]
+
+``--pairs K``: each size K times, one process and the cluster alternating (which goes first
+alternates too), then the cluster's whole-process wall over one process's, pair by pair, with
+their median and range: on a shared machine a single pair can be off by 30 %.
 
 ``--counter``: ``generator = "random-counter"`` trees; one process builds the tree, the cluster
 run gets only the recipe (its driver's peak is then the per-agent results alone).
@@ -22,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import time
@@ -87,6 +92,7 @@ def main(argv=None) -> int:
     ap.add_argument("--counter", default="", help='sizes of "random-counter" trees (the cluster never builds them)')
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--compare", action="store_true", help="also the compiled engine (bitwise check)")
+    ap.add_argument("--pairs", type=int, default=1, help="runs of each size, alternating (ratios per pair)")
     a = ap.parse_args(argv)
     cases = [(float(n), g) for arg, g in ((a.n, "random"), (a.path, "path"), (a.counter, "counter"))
              for n in arg.split(",") if n]  # fmt: skip
@@ -96,18 +102,27 @@ def main(argv=None) -> int:
         hows = [("subtree", "-")] + ([("compiled", "-")] if a.compare else [])
         if gen in ("random", "counter") and a.workers:
             hows.append(("subtree", f"local:{a.workers}"))
-        hashes = set()
-        for engine, sched in hows:
-            d = point(N, gen, engine, sched)
-            how = engine if sched == "-" else sched
-            if "error" in d:
-                print(f"{N:>10.0e} {gen:<7} {how:<12} {d['error']}")
-                continue
-            hashes.add(d["hash"])
-            print(f"{N:>10.0e} {gen:<7} {how:<12} {d['est_gb']:7.2f} {d['rss_gb']:8.2f} "
-                  f"{d['rss_gb'] / d['est_gb']:8.2f} {d['worker_rss_gb']:9.2f} {d['build']:8.1f} {d['sim']:8.1f} "
-                  f"{d['run_wall']:8.1f} {d['wall']:8.1f}  {d['hash']} {d['verdict']}")  # fmt: skip
+        hashes, walls = set(), {}
+        for k in range(max(1, a.pairs)):
+            for engine, sched in hows if k % 2 == 0 else hows[::-1]:
+                d = point(N, gen, engine, sched)
+                how = engine if sched == "-" else sched
+                if "error" in d:
+                    print(f"{N:>10.0e} {gen:<7} {how:<12} {d['error']}")
+                    continue
+                hashes.add(d["hash"])
+                walls.setdefault(how, []).append(d["wall"])
+                print(f"{N:>10.0e} {gen:<7} {how:<12} {d['est_gb']:7.2f} {d['rss_gb']:8.2f} "
+                      f"{d['rss_gb'] / d['est_gb']:8.2f} {d['worker_rss_gb']:9.2f} {d['build']:8.1f} {d['sim']:8.1f} "
+                      f"{d['run_wall']:8.1f} {d['wall']:8.1f}  {d['hash']} {d['verdict']}", flush=True)  # fmt: skip
         print(f"{'':>10} {'':<7} results {'bitwise equal' if len(hashes) == 1 else 'DIFFER'} across {len(hashes)}")
+        cl = walls.get(f"local:{a.workers}", [])
+        if a.pairs > 1 and cl and len(cl) == len(walls.get("subtree", [])):
+            r = sorted(c / o for c, o in zip(cl, walls["subtree"]))
+            print(
+                f"{'':>10} {'':<7} local:{a.workers} / one process, whole process, {len(r)} pairs: median "
+                f"{statistics.median(r):.2f}x ({r[0]:.2f}-{r[-1]:.2f}x): " + ", ".join(f"{x:.2f}" for x in r)
+            )
     return 0
 
 
