@@ -228,7 +228,9 @@ def kernel_source(groups, hetero: bool, nsig: int) -> str:
 
 
 _KERNELS: dict = {}
-_SOURCE_VERSION = 7  #: bump when the generated code changes shape (7: inner kernels without signatures; 6: the step module's builder; 5: tail maxima)
+#: bump when the generated code changes shape (7: inner kernels without signatures; 6: the step module's
+#: builder; 5: tail maxima)
+_SOURCE_VERSION = 7
 
 
 def kernels_loaded() -> bool:

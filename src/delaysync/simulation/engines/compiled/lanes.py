@@ -97,7 +97,9 @@ SERIAL_ARGS += Args(("lanes", "int64"))
 #: the y/ξ read at relative step 0, 5 first step with an error (T + 1: never, padding), 6 record row,
 #: 7 offset of the saved history (−1: none)
 INT_ROWS = 8
-_SOURCE_VERSION = 12  #: bump when the generated code changes shape (12: inner kernels without signatures; 11: R, run_serial; 10: explicit vectors)
+#: bump when the generated code changes shape (12: inner kernels without signatures; 11: R, run_serial;
+#: 10: explicit vectors)
+_SOURCE_VERSION = 12
 #: the names :func:`_vector_text` gives the operations of a scalar expression
 _VECTOR_OPS = {ast.Add: "vadd", ast.Sub: "vsub", ast.Mult: "vmul"}
 
