@@ -97,9 +97,7 @@ SERIAL_ARGS += Args(("lanes", "int64"))
 #: the y/ξ read at relative step 0, 5 first step with an error (T + 1: never, padding), 6 record row,
 #: 7 offset of the saved history (−1: none)
 INT_ROWS = 8
-#: bump when the generated code changes shape (12: inner kernels without signatures; 11: R, run_serial;
-#: 10: explicit vectors)
-_SOURCE_VERSION = 12
+_SOURCE_VERSION = 11  #: bump when the generated code changes shape (11: R, run_serial; 10: explicit vectors)
 #: the names :func:`_vector_text` gives the operations of a scalar expression
 _VECTOR_OPS = {ast.Add: "vadd", ast.Sub: "vsub", ast.Mult: "vmul"}
 
@@ -343,7 +341,7 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, lanes: int) -> str:
     """
     gen = _Gen(g, err_state, nsig, lanes)
     b, q = gen.b, gen.q
-    with b.kernel(f"sadv_{gi}", ADV_ARGS, inner=True, fastmath=FASTMATH):
+    with b.kernel(f"sadv_{gi}", ADV_ARGS, fastmath=FASTMATH):
         gen.prologue()
         with b.block("for k in range(k0, T + 1):"):
             b(
