@@ -248,7 +248,7 @@ def _piece_parameters(f: Forest, st: Setting, agents: np.ndarray, is_root: np.nd
 
 def _plan_piece(f: Forest, st: Setting, order, pos, last, a: int, b: int) -> _Piece:
     """Everything of piece [a, b) of the preorder that does not depend on the pieces before it."""
-    from .compiled.lanes_schedule import LANES, ParentTree, lane_schedule
+    from .compiled.lanes_schedule import LANES, ParentTree, lane_schedule, lock_step_safe
 
     T = st.T
     agents = order[a:b].astype(np.int64)
@@ -270,7 +270,7 @@ def _plan_piece(f: Forest, st: Setting, order, pos, last, a: int, b: int) -> _Pi
     # links delayed by κ, κ̂ ≥ 1 may share a batch (a chain in lock-step lanes); the virtual agent's
     # children read complete inflow rows (or the exosystem), never its ring
     delayed = np.ones(S + 1, np.bool_)
-    delayed[1:] = ~inside | ((f.delay[agents] >= 1) & (f.protocol_delay[agents] >= 1))
+    delayed[1:] = ~inside | lock_step_safe(f.delay[agents], f.protocol_delay[agents])
     sch = lane_schedule(ParentTree(lpar, delayed), gid, threads, LANES, keep, relabel=False)
     prev, ext_k, ybase, xbase, is_root = _ring_layout(
         f, st, agents, par, inside, sch["row"][lpar[1:]], int(sch["n_rows"])

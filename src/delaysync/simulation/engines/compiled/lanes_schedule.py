@@ -204,11 +204,16 @@ class ParentTree:
         self.delayed = delayed
 
 
+def lock_step_safe(kappa, kappa_hat) -> np.ndarray:
+    """Links with κ ≥ 1 and κ̂ ≥ 1: a child may share its parent's batch (it reads step k − κ, written)."""
+    return (np.asarray(kappa) >= 1) & (np.asarray(kappa_hat) >= 1)
+
+
 def delayed_links(tree) -> np.ndarray | None:
     """Per agent whether its link to its parent has κ ≥ 1 and κ̂ ≥ 1 (a ``ParentTree``'s own, or a Tree's)."""
     if isinstance(tree, ParentTree):
         return tree.delayed
-    return (np.asarray(tree.delay) >= 1) & (np.asarray(tree.protocol_delay) >= 1)
+    return lock_step_safe(tree.delay, tree.protocol_delay)
 
 
 def lane_schedule(tree, gid, threads: int, lanes: int = LANES, keep=None, relabel: bool | None = None) -> dict:
