@@ -33,7 +33,10 @@ SRC = os.path.join(os.path.dirname(HERE), "src")
 
 
 def _scaled(name: str, agents: int | None, steps: int | None, out_dir: str) -> str:
-    """A copy of ``benchmarks/NAME.toml`` with another number of agents or steps."""
+    """A copy of ``benchmarks/NAME.toml`` with another number of agents or steps (``builtin:NAME``: a
+    built-in scenario's file, as it is)."""
+    if name.startswith("builtin:"):
+        return os.path.join(SRC, "delaysync", "builtin", "scenarios", f"{name[8:]}.toml")
     path = os.path.join(HERE, f"{name}.toml")
     if agents is None and steps is None:
         return path
@@ -59,6 +62,8 @@ CASES = {
     "hetero2e5": ("million_hetero", 200_000, None),
     "hetero1e6": ("million_hetero", None, None),
     "deep": ("deep_path", None, None),
+    # a paper example (heterogeneous, 10 agents): the whole process is fixed costs (imports, kernel loads)
+    "paper": ("builtin:paper-ex2-case3", None, None),
 }
 
 

@@ -294,7 +294,8 @@ def test_lane_schedule_made_on_threads_is_the_serial_one(ec, monkeypatch, thread
 
 
 def test_lane_kernel_is_packed(tmp_path):
-    """The generated lane kernel compiles to packed FMA on an AVX2 machine (fresh caches: inspect_asm)."""
+    """The generated lane kernel compiles to packed FMA on an AVX2 machine (fresh caches: inspect_asm), its
+    inner kernels once each."""
     if platform.machine() not in ("x86_64", "AMD64") or "avx2" not in Path("/proc/cpuinfo").read_text():
         pytest.skip("packed-FMA check is for x86-64 with AVX2")
     need_numba()
@@ -306,14 +307,19 @@ from delaysync import Agent, design, random_tree
 from delaysync.closedloop import make_groups
 from delaysync.simulation.engines.compiled import lanes as compiled_lanes
 groups = make_groups(random_tree(3), design(Agent(EX1_A, EX1_B, EX1_C), K=EX1_K, H=EX1_H))
-f = compiled_lanes.get_kernel(groups, False, 3).sadv_0
+mod = compiled_lanes.get_kernel(groups, False, 3)
+f = mod.sadv_0
 asm = f.inspect_asm(f.signatures[0])
 print(len(re.findall(r"vfn?madd\\d+pd\\s+%[yz]mm", asm)), len(re.findall(r"vfn?madd\\d+sd", asm)))
+print(len(mod.sadv_0.signatures), len(mod.sdispatch.signatures))
 """.format(tests=str(ROOT / "tests"))
     env = dict(os.environ, DELAYSYNC_KERNEL_DIR=str(tmp_path / "k"), NUMBA_CACHE_DIR=str(tmp_path / "c"))
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
-    packed, scalar = map(int, out.stdout.split())
+    (packed, scalar), sigs = (map(int, line.split()) for line in out.stdout.splitlines())
     assert packed >= 20 and packed > scalar
+    # the inner kernels (no eager signature: compiled inside the drivers) once each — a caller
+    # passing another integer type (a literal 0, prange's uint64) would compile them again
+    assert list(sigs) == [1, 1]
 
 
 # ------------------------------------------------------------------------------- deep chains

@@ -152,17 +152,26 @@ class KernelBuilder:
             self._depth -= 1
 
     @contextmanager
-    def kernel(self, name: str, args: Args, **options) -> Iterator[None]:
-        """``@njit(signature, cache=True, nogil=True, **options)`` and ``def name(args):``, body inside."""
+    def kernel(self, name: str, args: Args, *, inner: bool = False, **options) -> Iterator[None]:
+        """``@njit(signature, cache=True, nogil=True, **options)`` and ``def name(args):``, body inside.
+
+        An ``inner`` kernel (one only other kernels call: a model's step, a dispatcher) gets no
+        signature: it is compiled, and cached, as part of its callers, and a process that loads
+        the callers from numba's cache never loads it on its own (≈ 20 ms a kernel). numba compiles
+        it once per argument *type* its callers pass, so every call site must pass the table's types
+        (``np.int64(0)``, not the literal ``0``; ``np.int64(c)`` for a ``prange`` index, which is
+        unsigned): each extra type is another full compile of the model's step.
+        """
         opts = "".join(f", {k}={v!r}" for k, v in options.items())
-        self(f"@njit({args.signature()!r}, cache=True, nogil=True{opts})")
+        sig = "" if inner else f"{args.signature()!r}, "
+        self(f"@njit({sig}cache=True, nogil=True{opts})")
         with self.block(f"def {name}({args.names()}):"):
             yield
         self("")
 
     def dispatch(self, name: str, args: Args, targets: Sequence[str], call: str) -> None:
-        """``name(g, args)``: calls ``targets[g](call)`` (one kernel per group)."""
-        with self.kernel(name, Args(("g", "int64")) + args):
+        """``name(g, args)``: calls ``targets[g](call)`` (one kernel per group; an inner kernel)."""
+        with self.kernel(name, Args(("g", "int64")) + args, inner=True):
             for gi, target in enumerate(targets):
                 with self.block(f"{'if' if gi == 0 else 'elif'} g == {gi}:"):
                     self(f"{target}({call})")

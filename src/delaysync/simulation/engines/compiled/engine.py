@@ -178,7 +178,7 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, lanes: int) -> str:
     w, o = [names("w", st.nw, ln) for ln in ls], [names("o", st.q, ln) for ln in ls]
     zb, zh = [names("z", st.p, ln) for ln in ls], [names("h", st.nxi, ln) for ln in ls]
     b = KernelBuilder()
-    with b.kernel(f"adv{lanes}_{gi}", ADV_ARGS, fastmath=FASTMATH):
+    with b.kernel(f"adv{lanes}_{gi}", ADV_ARGS, inner=True, fastmath=FASTMATH):
         b("rec_err = errors.shape[0] > 0")
         for ln in ls:
             st.emit_load_agent(b, ln)
@@ -228,7 +228,9 @@ def kernel_source(groups, hetero: bool, nsig: int) -> str:
 
 
 _KERNELS: dict = {}
-_SOURCE_VERSION = 6  #: bump when the generated code changes shape (6: the step module's builder; 5: tail maxima)
+#: bump when the generated code changes shape (7: inner kernels without signatures; 6: the step module's
+#: builder; 5: tail maxima)
+_SOURCE_VERSION = 7
 
 
 def kernels_loaded() -> bool:

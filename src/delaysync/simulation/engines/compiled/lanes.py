@@ -97,7 +97,9 @@ SERIAL_ARGS += Args(("lanes", "int64"))
 #: the y/ξ read at relative step 0, 5 first step with an error (T + 1: never, padding), 6 record row,
 #: 7 offset of the saved history (−1: none)
 INT_ROWS = 8
-_SOURCE_VERSION = 11  #: bump when the generated code changes shape (11: R, run_serial; 10: explicit vectors)
+#: bump when the generated code changes shape (12: inner kernels without signatures; 11: R, run_serial;
+#: 10: explicit vectors)
+_SOURCE_VERSION = 12
 #: the names :func:`_vector_text` gives the operations of a scalar expression
 _VECTOR_OPS = {ast.Add: "vadd", ast.Sub: "vsub", ast.Mult: "vmul"}
 
@@ -341,7 +343,7 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, lanes: int) -> str:
     """
     gen = _Gen(g, err_state, nsig, lanes)
     b, q = gen.b, gen.q
-    with b.kernel(f"sadv_{gi}", ADV_ARGS, fastmath=FASTMATH):
+    with b.kernel(f"sadv_{gi}", ADV_ARGS, inner=True, fastmath=FASTMATH):
         gen.prologue()
         with b.block("for k in range(k0, T + 1):"):
             b(
@@ -378,19 +380,19 @@ def lanes_source(groups, hetero: bool, nsig: int, lanes: int = LANES) -> str:
     with b.kernel("run_lanes", RUN_ARGS, parallel=True):
         b(f"""S = np.empty({rows} * lanes)
 I = np.empty({INT_ROWS} * lanes, np.int64)
+cc = np.int64(0)  # one type for the chunk row everywhere: the inner kernels compile once
 for bb in range(top_b0, top_b1):
-    cc = 0
     sdispatch(bat_g[bb], {call})
 for c in prange(cb_lo.size):
     S = np.empty({rows} * lanes)
     I = np.empty({INT_ROWS} * lanes, np.int64)
-    cc = c
+    cc = np.int64(c)  # prange's index is unsigned
     for bb in range(cb_lo[c], cb_hi[c]):
         sdispatch(bat_g[bb], {call})""")
     with b.kernel("run_serial", SERIAL_ARGS):  # batches b0 .. b1 − 1 in turn, on the calling thread
         b(f"""S = np.empty({rows} * lanes)
 I = np.empty({INT_ROWS} * lanes, np.int64)
-cc = 0
+cc = np.int64(0)
 for bb in range(b0, b1):
     sdispatch(bat_g[bb], {call})""")
     return b.text()

@@ -66,7 +66,7 @@ __all__ = ["NAME", "run", "prepare", "kernel_source", "estimate_memory", "numba_
 NAME = "compiled"
 #: bump when the generated code changes shape (11: the step module's builder; 10: paired draws (align),
 #: tail maxima; 9: whole-run blocks read the held sample by index)
-_SOURCE_VERSION = 11
+_SOURCE_VERSION = 12  #: 12: inner kernels (a model's step, the dispatchers) without signatures
 #: jitter windows up to this wide keep their pending samples in registers (else in a small array)
 MAX_REGISTER_SLOTS = 8
 
@@ -265,7 +265,7 @@ def _group_source(gi: int, g, err_state: bool, nsig: int, width: int, pair: bool
     p, q = st.p, st.q
     w, o, v, z = names("w", st.nw), names("o", q), names("v", q), names("z", q)
     b = KernelBuilder()
-    with b.kernel(f"ladv_{gi}", ADV_ARGS, fastmath=FASTMATH):
+    with b.kernel(f"ladv_{gi}", ADV_ARGS, inner=True, fastmath=FASTMATH):
         b("rec_err = errors.shape[0] > 0", "npat = pat.size", "span = np.uint64(hi - lo + 1)")
         st.emit_load_agent(b)
         b("key0 = keys[a, 0]", "key1 = keys[a, 1]", "sh0 = held_s[a, 0]", "sh1 = held_s[a, 1]")
@@ -351,7 +351,7 @@ def _fast_source(gi: int, g, err_state: bool, nsig: int, lanes: int, pair: bool 
     p, q, ls = st.p, st.q, range(lanes)
     w, o, z = [names("w", st.nw, ln) for ln in ls], [names("o", q, ln) for ln in ls], [names("z", q, ln) for ln in ls]
     b = KernelBuilder()
-    with b.kernel(f"lfast{lanes}_{gi}", FAST_ARGS, fastmath=FASTMATH):
+    with b.kernel(f"lfast{lanes}_{gi}", FAST_ARGS, inner=True, fastmath=FASTMATH):
         b("rec_err = errors.shape[0] > 0", "npat = pat.size", "span = np.uint64(hi - lo + 1)")
         for ln in ls:
             st.emit_load_agent(b, ln)
