@@ -250,3 +250,23 @@ def test_the_warm_up_forest_is_a_chain_with_the_runs_array_types():
     finally:
         numba.set_num_threads(threads)  # the rest of this process's tests keep theirs
     assert out["ef"].shape == (16,) and np.all(out["ef"] < 1e-6)  # a 16-agent chain from zero states settles
+
+
+@pytest.mark.slow
+def test_a_script_without_the_main_guard_is_told_to_add_it(tmp_path):
+    """A script that starts a local cluster at its top level: its spawned workers import it again and
+    Dask says only "Nanny failed to start"; the error names the guard the script lacks."""
+    script = tmp_path / "unguarded.py"
+    script.write_text(
+        "from delaysync import Agent, Exosystem, design, random_tree, simulate\n"
+        "from delaysync.examples import example1_agent\n"
+        "a = example1_agent()\n"
+        "p = design(a, 'partial-state')\n"
+        "simulate(random_tree(50, delay=2, seed=0), p, Exosystem(a.A, a.C, [0.3, 0.1, 0.1]), 20, scheduler='local:1')\n"
+    )
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode != 0
+    last = r.stderr.strip().splitlines()[-1]
+    assert "scheduler: cannot start a local cluster of 1 worker (" in last
+    assert 'if __name__ == "__main__":' in last and str(script) in last

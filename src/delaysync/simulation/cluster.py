@@ -84,7 +84,8 @@ class LocalRun:
         if "error" in box:  # kept: every later use fails the same way
             exc = box["error"]
             raise DelaysyncError(
-                f"{self.what}: cannot start a local cluster of {W} workers ({type(exc).__name__}: {exc})"
+                f"{self.what}: cannot start a local cluster of {W} worker{'s' * (W != 1)} ({type(exc).__name__}: {exc})"
+                + _guard_hint(exc)
             ) from None
         self._start = None
         self._cluster, self._client = box["cluster"], box["client"]
@@ -126,6 +127,25 @@ class LocalRun:
     def worker_memory(self) -> list[int]:
         info = self.client.scheduler_info().get("workers", {})
         return [int(w.get("memory_limit") or 0) for w in info.values()]
+
+
+def _guard_hint(exc: BaseException) -> str:
+    """Why a script's local cluster may not start: its workers, spawned, import the script again.
+
+    A worker process of a LocalCluster starts by importing the caller's main module (the
+    ``spawn`` method of :mod:`multiprocessing`); a script that calls ``simulate(...,
+    scheduler="local:W")`` at its top level then starts a cluster inside each worker, which
+    multiprocessing refuses, and all the caller sees is Dask's "Nanny failed to start".
+    """
+    import sys
+
+    main = sys.modules.get("__main__")
+    if "Nanny failed to start" not in str(exc) or not getattr(main, "__file__", None):
+        return ""
+    return (
+        f"; if {main.__file__} calls simulate at its top level, put that code under "
+        "'if __name__ == \"__main__\":' (the workers import the script again)"
+    )
 
 
 def _start_local(W: int):
