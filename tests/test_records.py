@@ -3,11 +3,15 @@
 import numpy as np
 import pytest
 
+from delaysync.simulation import records
 from delaysync.simulation.records import MAX_COUNTED_VALUE, at_ranks, readable_subset
 
 
+@pytest.mark.parametrize("block", [None, 37, 256])
 @pytest.mark.parametrize("dtype", [np.int32, np.int64, np.uint16])
-def test_at_ranks_is_the_stable_argsort_at_those_ranks(dtype):
+def test_at_ranks_is_the_stable_argsort_at_those_ranks(dtype, block, monkeypatch):
+    if block is not None:  # the scan in blocks: occurrences counted across block edges
+        monkeypatch.setattr(records, "SCAN_BLOCK", block)
     rng = np.random.default_rng(7)
     for _ in range(200):
         n = int(rng.integers(1, 2000))

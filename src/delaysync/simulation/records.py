@@ -85,26 +85,51 @@ def readable_subset(path_delays: np.ndarray, count: int = AUTO_RECORD_AGENTS) ->
 
 #: :func:`at_ranks` counts (one bincount) up to this many distinct values; above, it sorts
 MAX_COUNTED_VALUE = 1 << 24
+#: values :func:`at_ranks` scans at a time (its temporaries: a few MB, whatever N)
+SCAN_BLOCK = 1 << 22
 
 
 def at_ranks(values: np.ndarray, ranks: np.ndarray) -> np.ndarray:
     """``np.argsort(values, kind="stable")[ranks]`` without sorting N values, for integers ≥ 0.
 
     κ_ir are small integers (a few hundred on a random tree of 10⁸ agents): one bincount gives the
-    value at each rank, and one scan per value picked gives the index, ties in index order (as
-    the stable sort has them). At 10⁸ agents the sort took about 10 s of ``record="auto"``'s choice
-    of a dozen agents; the counts take well under one. Other values (negative, float, larger than
+    value at each rank, and one scan, block by block, the index — the k-th occurrence of that value,
+    ties in index order as the stable sort has them. At 10⁸ agents the sort took about 10 s of
+    ``record="auto"``'s choice of a dozen agents; one bincount and a scan per value picked 0.3–0.45 s
+    at 2·10⁷, these two scans in blocks ≈ 0.075 s. Other values (negative, float, larger than
     :data:`MAX_COUNTED_VALUE`) are sorted.
     """
     ranks = np.asarray(ranks, np.int64)
     if values.dtype.kind not in "iu" or values.size == 0 or values.min() < 0 or values.max() > MAX_COUNTED_VALUE:
         return np.argsort(values, kind="stable")[ranks]
-    first = np.concatenate([[0], np.cumsum(np.bincount(values))])  # first[v]: rank of the first value v
+    # counted block by block: bincount copies int32 values into int64 first, and N at once were
+    # 8 N fresh bytes (0.2 s of page faults at 2·10⁷, more than the counting)
+    counts = np.zeros(int(values.max()) + 1, np.int64)
+    for lo in range(0, values.size, SCAN_BLOCK):
+        counts += np.bincount(values[lo : lo + SCAN_BLOCK], minlength=counts.size)
+    first = np.concatenate([[0], np.cumsum(counts)])  # first[v]: rank of the first value v
     value_at = np.searchsorted(first, ranks, side="right") - 1
+    need = ranks - first[value_at]  # the occurrence of its value each rank wants (0: the first)
+    picked = np.unique(value_at)
+    last = np.zeros(first.size, np.int64)  # the last occurrence wanted, per value
+    np.maximum.at(last, value_at, need)
+    wanted = np.zeros(first.size, np.bool_)
+    wanted[picked] = True
+    seen = np.zeros(first.size, np.int64)  # occurrences of each picked value before the block
     out = np.empty(ranks.size, np.int64)
-    for v in np.unique(value_at):
-        sel = np.flatnonzero(value_at == v)
-        out[sel] = np.flatnonzero(values == v)[ranks[sel] - first[v]]
+    for lo in range(0, values.size, SCAN_BLOCK):
+        blk = values[lo : lo + SCAN_BLOCK]
+        hit = np.flatnonzero(wanted[blk])
+        hv = blk[hit]
+        here = np.bincount(hv, minlength=first.size)
+        for v in np.flatnonzero(wanted):  # the values some rank still waits for
+            sel = np.flatnonzero((value_at == v) & (need >= seen[v]) & (need < seen[v] + here[v]))
+            if sel.size:
+                out[sel] = lo + hit[hv == v][need[sel] - seen[v]]
+            seen[v] += here[v]
+            wanted[v] = seen[v] <= last[v]
+        if not wanted.any():  # every rank found: the rest of the values need no scan
+            break
     return out
 
 
