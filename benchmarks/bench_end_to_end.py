@@ -28,6 +28,8 @@ import sys
 import tempfile
 import time
 
+from host import host_line
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 SRC = os.path.join(os.path.dirname(HERE), "src")
 
@@ -103,6 +105,7 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", default="million,hetero2e5,hetero1e6,deep")
     ap.add_argument("--kernel-dirs", default=None, help="NEW,BASE kernel folders to reuse (default: fresh ones)")
     a = ap.parse_args(argv)
+    print(host_line())  # timings compare only on one host
     sides = {"new": SRC, "base": os.path.abspath(a.baseline)}
     if a.kernel_dirs:
         kdirs = dict(zip(sides, a.kernel_dirs.split(",")))

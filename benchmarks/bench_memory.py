@@ -31,6 +31,8 @@ import subprocess
 import sys
 import time
 
+from host import host_line
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 SRC = os.path.join(os.path.dirname(HERE), "src")
 
@@ -94,6 +96,7 @@ def main(argv=None) -> int:
     ap.add_argument("--compare", action="store_true", help="also the compiled engine (bitwise check)")
     ap.add_argument("--pairs", type=int, default=1, help="runs of each size, alternating (ratios per pair)")
     a = ap.parse_args(argv)
+    print(host_line())  # timings compare only on one host
     cases = [(float(n), g) for arg, g in ((a.n, "random"), (a.path, "path"), (a.counter, "counter"))
              for n in arg.split(",") if n]  # fmt: skip
     print(f"{'N':>10} {'tree':<7} {'how':<12} {'est GB':>7} {'peak GB':>8} {'peak/est':>8} {'worker GB':>9} "

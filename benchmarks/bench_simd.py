@@ -21,6 +21,7 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from common import example1, flops_and_bytes, tree_for  # noqa: E402
+from host import host_line  # noqa: E402
 
 from delaysync import simulate  # noqa: E402
 from delaysync.closedloop import make_groups  # noqa: E402
@@ -85,6 +86,7 @@ def main(argv=None):
         "--threads", type=int, default=None, help="numba threads (1: per-core cost, robust to a busy machine)"
     )
     args = ap.parse_args(argv)
+    print(host_line())  # timings compare only on one host
     if not ec.numba_available():
         print("numba is not available: nothing to compare")
         return None
