@@ -223,6 +223,27 @@ def test_a_chunks_arrays_rebuild_its_path_delays_and_inflows():
     assert seen.all()
 
 
+def test_a_tasks_recorded_agents_are_found_whichever_side_is_searched():
+    """``rec`` of a task: (local position, record row) of every recorded agent in it, each once — with a
+    few recorded agents (searched among the task's ids) and with every agent (the other way round)."""
+    pytest.importorskip("numba")
+    tree = random_tree(5_000, delay=[1, 5], seed=2)
+    task, nchunk = distributed._split(tree, 2)
+    local = np.empty(tree.n_agents, np.int32)
+    rng = np.random.default_rng(5)
+    for rec_idx in (rng.permutation(tree.n_agents)[:7], rng.permutation(tree.n_agents), np.array([0, 4_999])):
+        rows = 0
+        for t in range(nchunk + 1):
+            fa = distributed._forest_args(tree, task, t, tree.path_delays, None, rec_idx, None, local)
+            ids = np.flatnonzero(task == t)
+            j, r = fa["rec"]
+            want = np.flatnonzero(np.isin(rec_idx, ids))  # the record rows whose agent is in task t
+            assert np.array_equal(np.sort(r), want) and np.array_equal(ids[j], rec_idx[r])
+            assert np.all(np.diff(j) > 0)  # in the task's order
+            rows += r.size
+        assert rows == rec_idx.size
+
+
 def test_the_warm_up_forest_is_a_chain_with_the_runs_array_types():
     """The warm-up's tiny forest runs through the forest task (every helper a chunk calls) with the
     types of this run's chunks, and its chain tracks the exosystem like one process's path would."""

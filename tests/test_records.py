@@ -21,6 +21,14 @@ def test_at_ranks_is_the_stable_argsort_at_those_ranks(dtype, block, monkeypatch
         assert np.array_equal(at_ranks(values, ranks), want)
 
 
+def test_at_ranks_refuses_ranks_outside_the_array():
+    with pytest.raises(IndexError, match="ranks must lie in 0 .. 2"):
+        at_ranks(np.array([1, 0, 2], np.int32), [3])
+    with pytest.raises(IndexError):
+        at_ranks(np.array([1, 0, 2], np.int32), [-1])
+    assert at_ranks(np.array([1, 0, 2], np.int32), []).tolist() == []
+
+
 def test_at_ranks_falls_back_to_sorting_other_values():
     values = np.array([3.5, -1.0, 3.5, 0.25])
     assert at_ranks(values, [0, 1, 2, 3]).tolist() == [1, 3, 0, 2]

@@ -172,12 +172,16 @@ def _forest_args(tree, task, t: int, pd, gid, rec_idx, rows_from_top, local: np.
     weight = ("const", float(w[1]) if w.size > 1 else 1.0) if is_constant(np.asarray(w)) else w[ids]
     rec = None
     if rec_idx.size:
-        # the recorded agents looked up among the task's sorted ids (a dozen searches, not one per agent)
         by = np.argsort(rec_idx, kind="stable")
         rs, rr = np.asarray(rec_idx, np.int64)[by], by.astype(np.int64)
-        at = np.minimum(np.searchsorted(ids, rs), max(ids.size - 1, 0))
-        hit = (ids[at] == rs) if ids.size else np.zeros(rs.size, np.bool_)
-        rec = (at[hit].astype(np.int64), rr[hit])
+        if rs.size <= ids.size:  # the recorded agents searched among the task's sorted ids (a dozen searches)
+            at = np.minimum(np.searchsorted(ids, rs), max(ids.size - 1, 0))
+            hit = (ids[at] == rs) if ids.size else np.zeros(rs.size, np.bool_)
+            rec = (at[hit].astype(np.int64), rr[hit])
+        else:  # more recorded agents than the task has (record="all"): the task's ids among them
+            at = np.minimum(np.searchsorted(rs, ids), rs.size - 1)
+            hit = rs[at] == ids
+            rec = (np.flatnonzero(hit).astype(np.int64), rr[at[hit]])
     keep = None
     if rows_from_top is not None:
         keep = np.isin(ids, rows_from_top)

@@ -85,21 +85,24 @@ def readable_subset(path_delays: np.ndarray, count: int = AUTO_RECORD_AGENTS) ->
 
 #: :func:`at_ranks` counts (one bincount) up to this many distinct values; above, it sorts
 MAX_COUNTED_VALUE = 1 << 24
-#: values :func:`at_ranks` scans at a time (its temporaries: a few MB, whatever N)
+#: values :func:`at_ranks` scans at a time (its temporaries are a block's, not N's)
 SCAN_BLOCK = 1 << 22
 
 
 def at_ranks(values: np.ndarray, ranks: np.ndarray) -> np.ndarray:
     """``np.argsort(values, kind="stable")[ranks]`` without sorting N values, for integers ≥ 0.
 
-    κ_ir are small integers (a few hundred on a random tree of 10⁸ agents): one bincount gives the
-    value at each rank, and one scan, block by block, the index — the k-th occurrence of that value,
+    κ_ir are small integers (a few hundred on a random tree of 10⁸ agents): counting them (a
+    bincount per block) gives the value at each rank, and one more scan, block by block, the index —
+    the k-th occurrence of that value,
     ties in index order as the stable sort has them. At 10⁸ agents the sort took about 10 s of
     ``record="auto"``'s choice of a dozen agents; one bincount and a scan per value picked 0.3–0.45 s
     at 2·10⁷, these two scans in blocks ≈ 0.075 s. Other values (negative, float, larger than
     :data:`MAX_COUNTED_VALUE`) are sorted.
     """
     ranks = np.asarray(ranks, np.int64)
+    if ranks.size and (ranks.min() < 0 or ranks.max() >= values.size):
+        raise IndexError(f"at_ranks: ranks must lie in 0 .. {values.size - 1}; got {ranks.min()} .. {ranks.max()}")
     if values.dtype.kind not in "iu" or values.size == 0 or values.min() < 0 or values.max() > MAX_COUNTED_VALUE:
         return np.argsort(values, kind="stable")[ranks]
     # counted block by block: bincount copies int32 values into int64 first, and N at once were
