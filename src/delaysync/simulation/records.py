@@ -83,7 +83,7 @@ def readable_subset(path_delays: np.ndarray, count: int = AUTO_RECORD_AGENTS) ->
     return np.unique(np.concatenate([[0], picked]))[:count]
 
 
-#: :func:`at_ranks` counts (one bincount) up to this many distinct values; above, it sorts
+#: :func:`at_ranks` counts (bincounts) up to this many distinct values; above, it sorts
 MAX_COUNTED_VALUE = 1 << 24
 #: values :func:`at_ranks` scans at a time (its temporaries are a block's, not N's)
 SCAN_BLOCK = 1 << 22
@@ -93,12 +93,12 @@ def at_ranks(values: np.ndarray, ranks: np.ndarray) -> np.ndarray:
     """``np.argsort(values, kind="stable")[ranks]`` without sorting N values, for integers ≥ 0.
 
     κ_ir are small integers (a few hundred on a random tree of 10⁸ agents): counting them (a
-    bincount per block) gives the value at each rank, and one more scan, block by block, the index —
-    the k-th occurrence of that value,
-    ties in index order as the stable sort has them. At 10⁸ agents the sort took about 10 s of
-    ``record="auto"``'s choice of a dozen agents; one bincount and a scan per value picked 0.3–0.45 s
-    at 2·10⁷, these two scans in blocks ≈ 0.075 s. Other values (negative, float, larger than
-    :data:`MAX_COUNTED_VALUE`) are sorted.
+    bincount per block of :data:`SCAN_BLOCK` values) gives the value at each rank, and one more scan,
+    block by block, the index — the k-th occurrence of that value, ties in index order as the stable
+    sort has them. At 10⁸ agents the sort took about 10 s of ``record="auto"``'s choice of a dozen
+    agents; one bincount of all N values and a scan per value picked 0.3–0.45 s at 2·10⁷, these two
+    scans in blocks ≈ 0.075 s. Other values (negative, float, larger than
+    :data:`MAX_COUNTED_VALUE`) are sorted. Ranks outside 0 .. N − 1 raise IndexError.
     """
     ranks = np.asarray(ranks, np.int64)
     if ranks.size and (ranks.min() < 0 or ranks.max() >= values.size):
